@@ -1,0 +1,91 @@
+"""Settings of the API gateway, read from ``SWARMTRACK_API_*`` environment variables.
+
+Built with ``swarmtrack_shared.settings.build_settings(ApiSettings)`` at start-up, never at import.
+Nested blocks use ``__``: ``SWARMTRACK_API_WRITER__FLUSH_INTERVAL_S=0.5``,
+``SWARMTRACK_API_BUS__CONNECT='["tcp/127.0.0.1:7447"]'``, ``SWARMTRACK_API_RIGS='["rig0"]'``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+from swarmtrack_shared.bus import BusSettings
+
+RigId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+#: Hard cap of rows in one history page; the ``limit`` query parameter is validated against it.
+HISTORY_LIMIT_MAX = 10_000
+
+
+class WriterSettings(BaseModel):
+    """How track states are batched into SQLite by the writer thread."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    flush_interval_s: float = Field(0.25, gt=0.0, le=60.0, description="longest a state waits in memory")
+    flush_rows: int = Field(20_000, ge=1, description="flush as soon as this many rows are pending")
+    inbox_messages: int = Field(2_000, ge=1, description="TracksMsg queued for the writer; overflow drops "
+                                                         "the oldest, counted as writer.dropped")
+
+
+class RetentionSettings(BaseModel):
+    """How much history is kept. ``None`` keeps everything.
+
+    Age is measured per rig against the newest capture time stored for that rig, not the wall
+    clock: capture times may come from a simulation clock.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_age_s: float | None = Field(None, gt=0.0)
+    max_rows: int | None = Field(None, ge=1)
+    interval_s: float = Field(10.0, gt=0.0, description="how often retention runs in the writer thread")
+
+
+class StreamSettings(BaseModel):
+    """WebSocket push of track updates."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    client_queue: int = Field(64, ge=1, description="messages buffered per client; a slow client loses "
+                                                    "the oldest (counted as stream.dropped)")
+    max_clients: int = Field(64, ge=1)
+
+
+class ApiSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SWARMTRACK_API_", env_nested_delimiter="__", extra="forbid")
+
+    bus: BusSettings = BusSettings()
+    host: str = Field("127.0.0.1", description="bind address; anything off loopback requires api_key")
+    port: int = Field(8000, ge=1, le=65535)
+    db_path: Path = Field(Path("swarmtrack-history.sqlite3"), description="SQLite history file")
+    rigs: list[RigId] | None = Field(None, description="rigs to follow; None follows every rig")
+    stale_after_s: float | None = Field(
+        5.0, gt=0.0, description="a rig whose last TracksMsg arrived longer ago (receive clock) is left out "
+                                 "of the current tracks; None keeps its last tracks forever")
+    writer: WriterSettings = WriterSettings()
+    retention: RetentionSettings = RetentionSettings()
+    stream: StreamSettings = StreamSettings()
+    api_key: SecretStr | None = Field(None, min_length=16, description="if set, every endpoint but /health, "
+                                      "/live and /ready needs the header X-API-Key")
+    log_level: str = Field("INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
+
+    @model_validator(mode="after")
+    def _key_required_off_loopback(self) -> "ApiSettings":
+        if not _is_loopback_host(self.host) and self.api_key is None:
+            raise ValueError(f"host {self.host!r} is not loopback: set api_key (SWARMTRACK_API_API_KEY) "
+                             "so that the tracks are not served to anyone on the network")
+        return self
+
+
+def _is_loopback_host(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name may resolve anywhere

@@ -1,0 +1,154 @@
+"""The camera service: runs the simulated stereo rig and routes each frame to one live detector.
+
+Publishes: frames (to one worker each), ground truth, and the rig description (queryable).
+Consumes: detector liveliness tokens (who is alive) and detections (acknowledgements).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, declare_publisher, open_session, subscribe_decoded, wait_for
+from swarmtrack_shared.service import PeriodicStats, default_instance_id
+
+from .dispatch import Dispatcher
+from .settings import CameraSettings
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+log = logging.getLogger("swarmtrack.camera")
+
+
+def resolve_scenario(name_or_path: str) -> Path:
+    """A scenario file path from a bundled name (``paper_10``) or a path."""
+    path = Path(name_or_path)
+    if path.suffix in {".yaml", ".yml"} and path.exists():
+        return path
+    bundled = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if bundled.exists():
+        return bundled
+    names = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+    raise FileNotFoundError(f"scenario {name_or_path!r} is neither a file nor a bundled scenario ({names})")
+
+
+def truth_message(frame, rig_id: str, capture_time_s: float, producer: str) -> schemas.TruthMsg:
+    def box(row):
+        return None if any(v != v for v in row) else tuple(float(v) for v in row)  # NaN: out of view
+
+    drones = [
+        schemas.TruthDrone(
+            id=int(frame.ids[i]), position=tuple(map(float, frame.positions_world[i])),
+            velocity=tuple(map(float, frame.velocities_world[i])),
+            box_left=box(frame.boxes_left[i]), box_right=box(frame.boxes_right[i]),
+            visible_left=float(frame.visible_left[i]), visible_right=float(frame.visible_right[i]),
+        )
+        for i in range(len(frame.ids))
+    ]
+    return schemas.TruthMsg(rig_id=rig_id, seq=frame.seq, capture_time_s=capture_time_s,
+                            producer=producer, drones=drones)
+
+
+class CameraService:
+    """Owns the bus objects of one simulated rig; ``run`` is the frame loop."""
+
+    def __init__(self, settings: CameraSettings) -> None:
+        from .sim import Simulator, load_scenario  # the simulator's imports stay out of other tools
+
+        self.settings = settings
+        self.instance = settings.instance_id or default_instance_id("camera")
+        self.scenario = load_scenario(resolve_scenario(settings.scenario))
+        self.rig = self.scenario.build_rig()
+        self.sim = Simulator(self.scenario, self.rig)
+        self.rig_id = self.rig.rig_id
+        self.counters = Counters()
+        self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s)
+        self._lock = threading.Lock()  # dispatcher state: frame loop vs zenoh callbacks
+        self.session = open_session(settings.bus)
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._truth_pub = declare_publisher(self.session, keys.truth(self.rig_id))
+        rig_json = self.rig.model_dump_json()
+        self._rig_queryable = self.session.declare_queryable(
+            keys.rig(self.rig_id), lambda query: query.reply(keys.rig(self.rig_id), rig_json)
+        )
+        self._acks = subscribe_decoded(
+            self.session, keys.detections(self.rig_id),
+            lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self._on_detections,
+            self.counters, log, "detections",
+        )
+        self._alive = self.session.liveliness().declare_subscriber(
+            keys.detectors_alive(self.rig_id), self._on_liveliness, history=True
+        )
+
+    # ---- callbacks (zenoh threads) --------------------------------------------------------
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        worker = keys.worker_of_detector_key(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.dispatcher.worker_joined(worker)
+                log.info("detector %s joined", worker)
+            else:
+                lost = self.dispatcher.worker_left(worker)
+                self.counters.inc("frames.unacknowledged_at_leave", len(lost))
+                log.info("detector %s left with %d frame(s) in flight", worker, len(lost))
+
+    def _on_detections(self, msg: schemas.DetectionsMsg) -> None:
+        with self._lock:
+            if not self.dispatcher.acknowledged(msg.producer, msg.seq):
+                self.counters.inc("detections.unexpected")
+
+    # ---- frame loop -----------------------------------------------------------------------
+    def _publisher_for(self, worker: str) -> zenoh.Publisher:
+        if worker not in self._publishers:
+            self._publishers[worker] = declare_publisher(self.session, keys.frames(self.rig_id, worker), lossy=True)
+        return self._publishers[worker]
+
+    def run(self, stop: threading.Event) -> None:
+        settings = self.settings
+        if settings.wait_for_detectors_s > 0:
+            found = wait_for(lambda: bool(self.dispatcher.workers) or stop.is_set(), settings.wait_for_detectors_s)
+            if not found:
+                log.warning("no detector after %.1fs; frames are dropped until one joins", settings.wait_for_detectors_s)
+        stats = PeriodicStats(log, self.counters, settings.stats_interval_s,
+                              extra=lambda: {"detectors": len(self.dispatcher.workers)}).start()
+        epoch, start = time.time(), time.monotonic()
+        log.info("rig %s: scenario %s, %d drones, %d fps, speed %s", self.rig_id, self.scenario.name,
+                 self.scenario.n_drones, self.scenario.fps, settings.speed)
+        try:
+            generated = 0
+            while not stop.is_set() and (settings.max_frames == 0 or generated < settings.max_frames):
+                frame = self.sim.step()
+                capture_time = epoch + frame.t  # the simulation clock, anchored at start
+                self._publish(frame, capture_time)
+                generated += 1
+                if settings.speed > 0:  # pace on the sim clock so capture times stay exact
+                    delay = start + frame.t / settings.speed - time.monotonic()
+                    if delay > 0:
+                        stop.wait(delay)
+        finally:
+            stats.stop()
+
+    def _publish(self, frame, capture_time: float) -> None:
+        self.counters.inc("frames.generated")
+        fields = {"rig_id": self.rig_id, "seq": frame.seq, "capture_time_s": capture_time, "producer": self.instance}
+        if self.settings.publish_truth:
+            truth, truth_meta = schemas.encode(truth_message(frame, self.rig_id, capture_time, self.instance))
+            self._truth_pub.put(truth, attachment=truth_meta)
+        with self._lock:
+            worker = self.dispatcher.choose(frame.seq, time.monotonic())
+        if worker is None:
+            self.counters.inc("frames.dropped_no_worker")
+            return
+        payload, attachment = schemas.encode_frame(fields, frame.left, frame.right, self.settings.encoding,
+                                                   self.settings.jpeg_quality)
+        self._publisher_for(worker).put(payload, attachment=attachment)
+        self.counters.inc("frames.sent")
+
+    def close(self) -> None:
+        for entity in (self._alive, self._acks, self._rig_queryable, self._truth_pub, *self._publishers.values()):
+            entity.undeclare()
+        self.session.close()

@@ -1,0 +1,161 @@
+"""Detector backends: configuration (one pydantic model per backend), base class and factory.
+
+A backend turns BGR uint8 images into detections (K, 6) float32 rows
+``(x1, y1, x2, y2, score, class_id)`` in original image pixels, after NMS, sorted by score.
+Backend modules are imported only when a backend of their type is created, so a process that
+runs the classical backend never imports onnxruntime.
+"""
+
+from __future__ import annotations
+
+import abc
+import importlib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+from swarmtrack_detector.nms import select_detections
+from swarmtrack_detector.yolo import Layout
+
+
+class BackendConfigBase(BaseModel):
+    """Selection settings shared by every backend."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # Low by default: the tracker's second association stage feeds on low-score boxes.
+    score_threshold: float = Field(0.1, ge=0.0, le=1.0)
+    iou_threshold: float = Field(0.5, ge=0.0, le=1.0)  # the paper's NMS overlap
+    class_filter: tuple[int, ...] | None = None  # keep only these class ids; None keeps all
+    max_detections: int = Field(300, gt=0)
+    class_agnostic_nms: bool = False
+
+
+class ClassicalConfig(BackendConfigBase):
+    """Dark blobs on a brighter sky (the paper's first experiment): background subtraction."""
+
+    type: Literal["classical"] = "classical"
+    # The background is estimated at 1/downscale resolution: cheaper, and smooth anyway.
+    downscale: int = Field(4, ge=1, le=16)
+    # Side (full-resolution px) of the closing that erases dark objects from the background
+    # estimate; it must exceed the largest drone on screen.
+    background_kernel_px: int = Field(161, ge=3)
+    # A pixel is foreground when darker than the background by max(min_contrast, noise_sigmas *
+    # the image's robust noise sigma) grey levels.
+    min_contrast: float = Field(14.0, gt=0)
+    noise_sigmas: float = Field(5.0, ge=0)
+    min_area_px: int = Field(9, ge=1)
+    max_area_px: int = Field(250_000, ge=1)
+    max_aspect_ratio: float = Field(8.0, ge=1.0)
+    # Contrast (grey levels, the blob's 90th percentile) that earns a score of 1.
+    full_score_contrast: float = Field(60.0, gt=0)
+    class_id: int = Field(0, ge=0)
+    class_name: str = "drone"
+
+
+class OnnxConfig(BackendConfigBase):
+    """A YOLO-family ONNX model run by ONNX Runtime."""
+
+    type: Literal["onnx"] = "onnx"
+    model_path: Path
+    # None: use ``<model_path>.json``-style manifest (model.onnx -> model.json) when present.
+    manifest_path: Path | None = None
+    # Forces the output layout instead of reading it from the manifest or the graph.
+    layout: Layout | None = None
+    # auto: CUDA when onnxruntime-gpu offers it, else CPU.
+    execution_provider: Literal["auto", "cpu", "cuda"] = "auto"
+    intra_op_threads: int = Field(0, ge=0)  # 0 lets ONNX Runtime choose
+
+
+DetectorConfig = Annotated[Union[ClassicalConfig, OnnxConfig], Field(discriminator="type")]
+_CONFIG_ADAPTER: TypeAdapter = TypeAdapter(DetectorConfig)
+
+# type -> "module:Class", imported on first use.
+_BACKENDS: dict[str, str] = {
+    "classical": "swarmtrack_detector.backends.classical:ClassicalBackend",
+    "onnx": "swarmtrack_detector.backends.onnx:OnnxBackend",
+}
+
+
+def parse_detector_config(data: Mapping[str, Any]) -> BackendConfigBase:
+    """A dict such as ``{"type": "onnx", "model_path": ...}`` -> the matching config model."""
+    return _CONFIG_ADAPTER.validate_python(dict(data))
+
+
+class DetectorBackend(abc.ABC):
+    """Base class: subclasses implement :meth:`detect_batch`."""
+
+    def __init__(self, config: BackendConfigBase) -> None:
+        self.config = config
+
+    @property
+    @abc.abstractmethod
+    def class_names(self) -> list[str]:
+        """Names indexed by class id."""
+
+    @abc.abstractmethod
+    def detect_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """(H, W, 3) uint8 BGR images -> one (K, 6) float32 detection array each."""
+
+    def detect(self, image: np.ndarray) -> np.ndarray:
+        return self.detect_batch([image])[0]
+
+    def detect_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        left_dets, right_dets = self.detect_batch([left, right])
+        return left_dets, right_dets
+
+    def warmup(self, image_hw: tuple[int, int] = (800, 800)) -> None:
+        """Run once on blank frames so lazy allocations happen before the first real frame."""
+        blank = np.full((*image_hw, 3), 200, dtype=np.uint8)
+        self.detect_pair(blank, blank.copy())
+
+    def close(self) -> None:
+        """Release resources (sessions, threads); the default has none."""
+
+    def _select(
+        self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True
+    ) -> np.ndarray:
+        cfg = self.config
+        return select_detections(
+            boxes,
+            scores,
+            class_ids,
+            score_threshold=cfg.score_threshold,
+            iou_threshold=cfg.iou_threshold,
+            class_filter=cfg.class_filter,
+            max_detections=cfg.max_detections,
+            class_agnostic=cfg.class_agnostic_nms,
+            apply_nms=apply_nms,
+        )
+
+
+def backend_class(type_name: str) -> type[DetectorBackend]:
+    """Import and return the backend class registered for a config ``type``."""
+    try:
+        target = _BACKENDS[type_name]
+    except KeyError:
+        raise ValueError(f"unknown detector backend {type_name!r}; known: {sorted(_BACKENDS)}") from None
+    module_name, class_name = target.split(":")
+    return getattr(importlib.import_module(module_name), class_name)
+
+
+def create_backend(config: BackendConfigBase | Mapping[str, Any]) -> DetectorBackend:
+    """Build the backend a config (or a plain dict with a ``type`` key) describes."""
+    if not isinstance(config, BackendConfigBase):
+        config = parse_detector_config(config)
+    return backend_class(config.type)(config)
+
+
+__all__ = [
+    "BackendConfigBase",
+    "ClassicalConfig",
+    "DetectorBackend",
+    "DetectorConfig",
+    "OnnxConfig",
+    "backend_class",
+    "create_backend",
+    "parse_detector_config",
+]

@@ -1,0 +1,143 @@
+"""ONNX Runtime backend for YOLO-family detectors (YOLOv6, YOLOv8/YOLO11, end-to-end exports).
+
+onnxruntime is imported in the constructor only, so importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarmtrack_detector.backends import DetectorBackend, OnnxConfig
+from swarmtrack_detector.yolo import (
+    END2END_OUTPUT_NAMES,
+    Layout,
+    ModelManifest,
+    decode_outputs,
+    detect_layout,
+    preprocess,
+)
+
+log = logging.getLogger(__name__)
+
+
+def find_manifest(model_path: Path) -> Path | None:
+    """``model.json`` or ``model.onnx.json`` beside the model, whichever exists first."""
+    for candidate in (model_path.with_suffix(".json"), model_path.with_name(model_path.name + ".json")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def choose_providers(requested: str, available: Sequence[str]) -> list[str]:
+    """Execution providers to ask for, best first; CPU always closes the list as a fallback."""
+    if requested == "cuda" and "CUDAExecutionProvider" not in available:
+        raise RuntimeError(
+            "execution_provider='cuda' but this onnxruntime has no CUDAExecutionProvider "
+            f"(available: {list(available)}); install onnxruntime-gpu"
+        )
+    if requested in ("cuda", "auto") and "CUDAExecutionProvider" in available:
+        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
+    return ["CPUExecutionProvider"]
+
+
+class OnnxBackend(DetectorBackend):
+    """Letterbox -> ONNX Runtime session -> layout decoding -> NMS -> original-image pixels."""
+
+    config: OnnxConfig
+
+    def __init__(self, config: OnnxConfig) -> None:
+        super().__init__(config)
+        import onnxruntime as ort
+
+        model_path = Path(config.model_path)
+        if not model_path.is_file():
+            raise FileNotFoundError(f"ONNX model not found: {model_path}")
+        manifest_path = config.manifest_path or find_manifest(model_path)
+        self.manifest = ModelManifest.load(manifest_path) if manifest_path else ModelManifest()
+
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = config.intra_op_threads
+        # One graph at a time: inter-op parallelism only adds thread contention here.
+        options.inter_op_num_threads = 1
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        providers = choose_providers(config.execution_provider, ort.get_available_providers())
+        self._session = ort.InferenceSession(str(model_path), options, providers=providers)
+        self.providers: list[str] = self._session.get_providers()
+        if config.execution_provider == "cuda" and "CUDAExecutionProvider" not in self.providers:
+            raise RuntimeError("CUDAExecutionProvider failed to initialise (no usable GPU?)")
+
+        model_input = self._session.get_inputs()[0]
+        if len(model_input.shape) != 4:
+            raise ValueError(f"expected an NCHW image input, got shape {model_input.shape}")
+        self._input_name = model_input.name
+        self._input_dtype = np.float16 if model_input.type == "tensor(float16)" else np.float32
+        batch_dim, _, graph_h, graph_w = model_input.shape
+        # A dynamic batch takes the stereo pair in one run; a fixed batch of 1 needs two.
+        self._max_batch = 2 if not isinstance(batch_dim, int) or batch_dim >= 2 else 1
+        self._fixed_batch = batch_dim if isinstance(batch_dim, int) else None
+        in_h = self.manifest.input_height or (graph_h if isinstance(graph_h, int) else None)
+        in_w = self.manifest.input_width or (graph_w if isinstance(graph_w, int) else None)
+        if in_h is None or in_w is None:
+            raise ValueError("the model's input size is dynamic: give input_width/height in its manifest")
+        self.input_hw: tuple[int, int] = (in_h, in_w)
+
+        outputs = self._session.get_outputs()
+        self._output_names = [o.name for o in outputs]
+        num_classes = len(self.manifest.class_names) if self.manifest.class_names else None
+        self.layout: Layout | None = (
+            config.layout
+            or self.manifest.layout
+            or detect_layout(self._output_names, [o.shape for o in outputs], num_classes)
+        )
+        self._num_classes = num_classes
+        self._set_output_order()
+        log.info("ONNX model %s: input %s, layout %s, providers %s", model_path, self.input_hw, self.layout, self.providers)
+
+    def _set_output_order(self) -> None:
+        # End-to-end outputs are read by name where the export names them (order may differ).
+        if self.layout == "end2end" and set(END2END_OUTPUT_NAMES) <= set(self._output_names):
+            self._run_outputs: list[str] = list(END2END_OUTPUT_NAMES)
+        else:
+            self._run_outputs = self._output_names
+
+    @property
+    def class_names(self) -> list[str]:
+        if self.manifest.class_names:
+            return list(self.manifest.class_names)
+        return [str(i) for i in range(self._num_classes or 1)]
+
+    def _run(self, batch: np.ndarray) -> list[np.ndarray]:
+        if self._fixed_batch is not None and batch.shape[0] < self._fixed_batch:
+            # A fixed batch larger than what we have: fill the rest with the first image.
+            filler = np.repeat(batch[:1], self._fixed_batch - batch.shape[0], axis=0)
+            batch = np.concatenate([batch, filler])
+        outputs = self._session.run(self._run_outputs, {self._input_name: batch.astype(self._input_dtype, copy=False)})
+        if self.layout is None:
+            # Symbolic output dimensions: decide from the first concrete shapes.
+            self.layout = detect_layout(self._run_outputs, [o.shape for o in outputs], self._num_classes)
+            if self.layout is None:
+                raise ValueError(f"cannot tell the output layout from shapes {[o.shape for o in outputs]}")
+            self._set_output_order()
+        return outputs
+
+    def detect_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        results: list[np.ndarray] = []
+        for start in range(0, len(images), self._max_batch):
+            chunk = images[start : start + self._max_batch]
+            batch, transforms = preprocess(chunk, self.input_hw, self.manifest.normalisation, self.manifest.pad_value)
+            outputs = self._run(batch)
+            assert self.layout is not None
+            # Outputs may cover padding items of a fixed batch: decode only the real ones.
+            run_batch = self._fixed_batch or len(chunk)
+            candidates = decode_outputs(outputs, self.layout, run_batch, self.config.score_threshold)
+            for cand, transform in zip(candidates[: len(chunk)], transforms):
+                boxes = transform.to_original(cand.boxes)
+                results.append(self._select(boxes, cand.scores, cand.class_ids, apply_nms=not cand.nms_done))
+        return results
+
+    def close(self) -> None:
+        self._session = None

@@ -1,0 +1,116 @@
+"""Non-maximum suppression and the final selection of detections.
+
+All boxes are xyxy in pixels. The detection row format used by every backend is
+``(x1, y1, x2, y2, score, class_id)`` as float32, shape (K, 6).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+DETECTION_COLUMNS = 6
+
+
+def empty_detections() -> np.ndarray:
+    return np.zeros((0, DETECTION_COLUMNS), dtype=np.float32)
+
+
+def box_area(boxes: np.ndarray) -> np.ndarray:
+    """(N, 4) xyxy -> (N,) areas; degenerate (inverted) boxes count as zero."""
+    widths = np.clip(boxes[:, 2] - boxes[:, 0], 0.0, None)
+    heights = np.clip(boxes[:, 3] - boxes[:, 1], 0.0, None)
+    return widths * heights
+
+
+def iou_one_to_many(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """IoU of one box (4,) against (N, 4) boxes -> (N,)."""
+    inter_w = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0.0, None)
+    inter_h = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0.0, None)
+    intersection = inter_w * inter_h
+    union = box_area(box[None, :])[0] + box_area(boxes) - intersection
+    # A zero union only happens for two empty boxes; they do not suppress each other.
+    return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np.ndarray:
+    """Greedy NMS: keep the best box, drop the rest that overlap it by IoU > threshold, repeat.
+
+    boxes (N, 4) xyxy, scores (N,) -> kept indices (K,) int64, sorted by score descending.
+    Class-agnostic; see :func:`batched_nms` for per-class suppression.
+    """
+    if not 0.0 <= iou_threshold <= 1.0:
+        raise ValueError(f"iou_threshold must be in [0, 1], got {iou_threshold}")
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)  # (N,)
+    if boxes.shape[0] != scores.shape[0]:
+        raise ValueError(f"{boxes.shape[0]} boxes but {scores.shape[0]} scores")
+    # Stable sort so that equal scores keep their input order (deterministic output).
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    while order.size > 0:
+        best = order[0]
+        keep.append(int(best))
+        if order.size == 1:
+            break
+        rest = order[1:]
+        order = rest[iou_one_to_many(boxes[best], boxes[rest]) <= iou_threshold]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def batched_nms(
+    boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float = 0.5
+) -> np.ndarray:
+    """Per-class NMS in one pass: boxes of different classes never suppress each other.
+
+    Shifts each class's boxes by a class-dependent offset larger than any coordinate, so
+    boxes of different classes cannot overlap, then runs plain :func:`nms`.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    if boxes.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    span = float(np.max(np.abs(boxes))) * 2.0 + 1.0
+    offsets = np.asarray(class_ids, dtype=np.float64).reshape(-1, 1) * span  # (N, 1)
+    return nms(boxes + offsets, scores, iou_threshold)
+
+
+def select_detections(
+    boxes: np.ndarray,
+    scores: np.ndarray,
+    class_ids: np.ndarray,
+    *,
+    score_threshold: float,
+    iou_threshold: float,
+    class_filter: Sequence[int] | None = None,
+    max_detections: int | None = None,
+    class_agnostic: bool = False,
+    apply_nms: bool = True,
+) -> np.ndarray:
+    """Threshold, filter by class, suppress and cap candidates -> (K, 6) float32, score desc.
+
+    boxes (N, 4) xyxy, scores (N,), class_ids (N,). ``apply_nms=False`` is for models that
+    already ran NMS inside the graph (end-to-end exports): the rest of the selection still runs.
+    """
+    boxes = np.asarray(boxes, dtype=np.float32).reshape(-1, 4)
+    scores = np.asarray(scores, dtype=np.float32).reshape(-1)
+    class_ids = np.asarray(class_ids).reshape(-1)
+    mask = scores >= score_threshold
+    if class_filter is not None:
+        mask &= np.isin(class_ids, np.asarray(list(class_filter)))
+    boxes, scores, class_ids = boxes[mask], scores[mask], class_ids[mask]
+    if boxes.shape[0] == 0:
+        return empty_detections()
+    if not apply_nms:
+        keep = np.argsort(-scores, kind="stable")
+    elif class_agnostic:
+        keep = nms(boxes, scores, iou_threshold)
+    else:
+        keep = batched_nms(boxes, scores, class_ids, iou_threshold)
+    if max_detections is not None:
+        keep = keep[:max_detections]
+    detections = np.empty((keep.size, DETECTION_COLUMNS), dtype=np.float32)
+    detections[:, 0:4] = boxes[keep]
+    detections[:, 4] = scores[keep]
+    detections[:, 5] = class_ids[keep]
+    return detections

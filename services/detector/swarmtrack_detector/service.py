@@ -1,0 +1,89 @@
+"""The detector service: one worker of a pool that shares a rig's frame stream.
+
+Consumes the frames the camera routes to this worker (keys.frames(rig, worker)); announces itself
+with a liveliness token only once it is ready, and withdraws the token before it stops, then
+finishes the frames it already holds, so a worker can leave without losing frames.
+Publishes one DetectionsMsg per frame (which also acknowledges the frame to the camera).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
+from swarmtrack_shared.service import PeriodicStats, default_instance_id
+
+from .backends import create_backend
+from .settings import DetectorSettings
+
+log = logging.getLogger("swarmtrack.detector")
+
+
+def to_detections(rows) -> list[schemas.Detection]:
+    """(K, 6) x1, y1, x2, y2, score, class_id -> message detections."""
+    return [
+        schemas.Detection(box=(float(r[0]), float(r[1]), float(r[2]), float(r[3])),
+                          score=min(max(float(r[4]), 0.0), 1.0), class_id=int(r[5]))
+        for r in rows
+    ]
+
+
+class DetectorService:
+    def __init__(self, settings: DetectorSettings) -> None:
+        self.settings = settings
+        self.instance = settings.instance_id or default_instance_id("detector")
+        self.counters = Counters()
+        self.backend = create_backend(settings.backend)
+        self.backend.warmup()  # the first inference is slow: do it before announcing ourselves
+        self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "frames")
+        self.session = open_session(settings.bus)
+        self._pub = declare_publisher(self.session, keys.detections(settings.rig_id))
+        self._sub = subscribe_decoded(self.session, keys.frames(settings.rig_id, self.instance),
+                                      schemas.decode_frame, self.inbox.put, self.counters, log, "frames")
+        self._token = self.session.liveliness().declare_token(keys.detector_alive(settings.rig_id, self.instance))
+        log.info("worker %s ready for rig %s with backend %s", self.instance, settings.rig_id,
+                 settings.backend.type)
+
+    def run(self, stop: threading.Event) -> None:
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s).start()
+        try:
+            while not stop.is_set():
+                item = self.inbox.get(timeout=0.1)
+                if item is not None:
+                    self._detect(*item)
+            # Leave cleanly: stop being chosen, then finish what was already routed here.
+            self._token.undeclare()
+            self._token = None
+            deadline = time.monotonic() + self.settings.drain_timeout_s
+            idle_since = time.monotonic()
+            # Frames routed just before the camera saw the token go arrive within milliseconds.
+            while time.monotonic() < deadline and time.monotonic() - idle_since < 0.3:
+                item = self.inbox.get(timeout=0.05)
+                if item is not None:
+                    self._detect(*item)
+                    idle_since = time.monotonic()
+        finally:
+            stats.stop()
+
+    def _detect(self, header: schemas.FrameHeader, left, right) -> None:
+        started = time.perf_counter()
+        left_rows, right_rows = self.backend.detect_pair(left, right)
+        elapsed_ms = (time.perf_counter() - started) * 1e3
+        msg = schemas.DetectionsMsg(
+            rig_id=header.rig_id, seq=header.seq, capture_time_s=header.capture_time_s, producer=self.instance,
+            width=header.width, height=header.height, left=to_detections(left_rows),
+            right=to_detections(right_rows), detect_ms=elapsed_ms,
+        )
+        payload, attachment = schemas.encode(msg)
+        self._pub.put(payload, attachment=attachment)
+        self.counters.inc("frames.detected")
+
+    def close(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+        self._sub.undeclare()
+        self._pub.undeclare()
+        self.session.close()

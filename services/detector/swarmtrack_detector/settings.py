@@ -1,0 +1,24 @@
+"""Detector service settings (env prefix SWARMTRACK_DETECTOR_)."""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from swarmtrack_shared.bus import BusSettings
+
+from .backends import ClassicalConfig, DetectorConfig
+
+
+class DetectorSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SWARMTRACK_DETECTOR_", env_nested_delimiter="__",
+                                      extra="forbid")
+
+    bus: BusSettings = Field(default_factory=BusSettings)
+    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$",
+                                    description="worker id on the bus; default: detector-<host>-<pid>")
+    backend: DetectorConfig = Field(default_factory=ClassicalConfig)
+    inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
+    drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")
+    stats_interval_s: float = Field(10.0, ge=0)

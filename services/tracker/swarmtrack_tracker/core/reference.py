@@ -1,0 +1,124 @@
+"""Straightforward reference tracker: one filterpy KalmanFilter per track, dense association.
+
+Same semantics as ``Tracker3D`` written the obvious way (a list of track objects, loops,
+dense N x M cost matrices). It exists to test the batched tracker against and as the
+baseline in benchmarks/bench_tracker.py; it is far too slow for 1,000 targets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+from . import kalman
+from .association import associate_dense
+from .tracker import TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
+
+
+class _Track:
+    def __init__(self, track_id: int, position, covariance, t: float, config: TrackerConfig):
+        self.id = track_id
+        self.filter = KalmanFilter(dim_x=kalman.STATE_DIM, dim_z=kalman.MEAS_DIM)
+        self.filter.x = np.concatenate([position, np.zeros(3)])
+        self.filter.P = np.zeros((kalman.STATE_DIM, kalman.STATE_DIM))
+        self.filter.P[:3, :3] = covariance
+        self.filter.P[3:, 3:] = config.init_velocity_std**2 * np.eye(3)
+        self.filter.H = kalman.MEASUREMENT_MATRIX.copy()
+        self.status = TrackStatus.CONFIRMED if config.min_hits <= 1 else TrackStatus.TENTATIVE
+        self.age = 0
+        self.hits = 1
+        self.misses = 0
+        self.last_seen = t
+        self.det_index = -1
+
+
+class FilterpyTracker3D:
+    """Reference implementation of ``Tracker3D.update`` (same arguments, same snapshot)."""
+
+    def __init__(self, config: TrackerConfig | None = None):
+        self.config = TrackerConfig() if config is None else config
+        self._tracks: list[_Track] = []
+        self._next_id = 1
+        self._last_t: float | None = None
+
+    def _match(self, tracks: list[_Track], det_rows: list[int], positions, covariances):
+        """Dense association of tracks with the given detection rows; returns unmatched rows."""
+        if not tracks or not det_rows:
+            return det_rows
+        track_positions = np.array([track.filter.x[:3] for track in tracks])
+        track_covs = np.array([track.filter.P[:3, :3] for track in tracks])
+        hit_tracks, hit_dets = associate_dense(track_positions, track_covs,
+                                               positions[det_rows], covariances[det_rows],
+                                               self.config.gate)
+        for track_pos, det_pos in zip(hit_tracks, hit_dets):
+            tracks[track_pos].det_index = det_rows[det_pos]
+        matched_rows = {det_rows[det_pos] for det_pos in hit_dets}
+        return [row for row in det_rows if row not in matched_rows]
+
+    def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
+        cfg = self.config
+        positions, covariances, scores = validate_detections(positions, covariances, scores)
+        if self._last_t is not None and t - self._last_t > cfg.max_dt:
+            self._tracks = []
+        for track in self._tracks:
+            dt = t - self._last_t
+            track.filter.F = kalman.constant_velocity_transition(dt)
+            track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=cfg.accel_std**2,
+                                                    block_size=3, order_by_dim=False)
+            track.filter.predict()
+            track.age += 1
+            track.det_index = -1
+        self._last_t = t
+
+        high = [row for row in range(len(scores)) if scores[row] >= cfg.high_score]
+        low = [row for row in range(len(scores)) if cfg.low_score <= scores[row] < cfg.high_score]
+        high = self._match([tr for tr in self._tracks if tr.status != TrackStatus.TENTATIVE],
+                           high, positions, covariances)
+        self._match([tr for tr in self._tracks
+                     if tr.status == TrackStatus.CONFIRMED and tr.det_index < 0],
+                    low, positions, covariances)
+        high = self._match([tr for tr in self._tracks if tr.status == TrackStatus.TENTATIVE],
+                           high, positions, covariances)
+
+        survivors = []
+        for track in self._tracks:
+            if track.det_index >= 0:
+                track.filter.update(positions[track.det_index], R=covariances[track.det_index])
+                track.hits += 1
+                track.misses = 0
+                track.last_seen = t
+                if track.status == TrackStatus.LOST or track.hits >= cfg.min_hits:
+                    track.status = TrackStatus.CONFIRMED
+                survivors.append(track)
+                continue
+            track.misses += 1
+            if track.status == TrackStatus.CONFIRMED:
+                track.status = TrackStatus.LOST
+            if track.status == TrackStatus.LOST and track.misses <= cfg.max_lost_frames:
+                survivors.append(track)
+        self._tracks = survivors
+
+        for row in high:
+            if scores[row] >= cfg.new_track_score:
+                track = _Track(self._next_id, positions[row], covariances[row], t, cfg)
+                track.det_index = row
+                self._next_id += 1
+                self._tracks.append(track)
+        return self._snapshot(t)
+
+    def _snapshot(self, t: float) -> TrackSnapshot:
+        tracks = self._tracks
+        return TrackSnapshot(
+            t=t,
+            ids=np.array([tr.id for tr in tracks], dtype=np.int64),
+            status=np.array([tr.status for tr in tracks], dtype=np.int8),
+            positions=np.array([tr.filter.x[:3] for tr in tracks]).reshape(-1, 3),
+            velocities=np.array([tr.filter.x[3:] for tr in tracks]).reshape(-1, 3),
+            covariances=np.array([tr.filter.P[:3, :3] for tr in tracks]).reshape(-1, 3, 3),
+            ages=np.array([tr.age for tr in tracks], dtype=np.int64),
+            hits=np.array([tr.hits for tr in tracks], dtype=np.int64),
+            last_seen=np.array([tr.last_seen for tr in tracks], dtype=float),
+            predicted=np.array([tr.det_index < 0 for tr in tracks], dtype=bool),
+            det_index=np.array([tr.det_index for tr in tracks], dtype=np.int64),
+        )

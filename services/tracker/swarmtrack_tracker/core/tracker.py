@@ -1,0 +1,245 @@
+"""Multi-target 3D tracker: batched Kalman filter plus ByteTrack-style two-stage association.
+
+Per frame (``Tracker3D.update``):
+1. every track is predicted to the frame time t;
+2. high-score detections (>= high_score) are matched to confirmed and lost tracks;
+3. low-score detections (low_score <= s < high_score) to the still-unmatched confirmed tracks,
+   so a weak detection keeps a confident track alive but never revives or starts one;
+4. the remaining high-score detections to tentative tracks; unmatched tentative tracks die;
+5. the remaining high-score detections with score >= new_track_score start tentative tracks;
+6. unmatched confirmed tracks become lost and are coasted; a lost track matched again is
+   confirmed with its old id; a track lost for more than max_lost_frames frames is deleted.
+Detections below low_score are ignored.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from . import kalman
+from .association import associate
+
+
+class TrackStatus(enum.IntEnum):
+    TENTATIVE = 0
+    CONFIRMED = 1
+    LOST = 2
+
+
+class TrackerConfig(BaseModel):
+    """Tracker parameters; defaults follow the paper (ByteTrack thresholds, 25 lost frames)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    high_score: float = Field(0.6, gt=0.0, le=1.0, description="first-stage detection score")
+    low_score: float = Field(0.1, ge=0.0, lt=1.0, description="below this a detection is ignored")
+    new_track_score: float = Field(0.7, gt=0.0, le=1.0, description="score to start a track")
+    max_lost_frames: int = Field(25, ge=0, description="frames a lost track is kept")
+    min_hits: int = Field(2, ge=1, description="measurements before a track is confirmed")
+    gate: float = Field(16.27, gt=0.0,
+                        description="chi-square gate on d^2, 3 dof (16.27 = 99.9%)")
+    accel_std: float = Field(5.0, gt=0.0, description="white acceleration std, m/s^2")
+    init_velocity_std: float = Field(2.0, gt=0.0, description="velocity prior std of a new "
+                                     "track, m/s")
+    max_dt: float = Field(1.0, gt=0.0, description="a longer gap between frames (s) ends all "
+                          "tracks: the prediction would be meaningless")
+
+    @model_validator(mode="after")
+    def _thresholds_ordered(self) -> "TrackerConfig":
+        if not self.low_score < self.high_score <= self.new_track_score:
+            raise ValueError(
+                "scores must satisfy low_score < high_score <= new_track_score, got "
+                f"low_score={self.low_score}, high_score={self.high_score}, "
+                f"new_track_score={self.new_track_score}"
+            )
+        return self
+
+
+@dataclass(frozen=True)
+class TrackSnapshot:
+    """Every live track after one update, ordered by id. K = number of live tracks."""
+
+    t: float
+    ids: np.ndarray  # (K,) int64
+    status: np.ndarray  # (K,) int8 TrackStatus
+    positions: np.ndarray  # (K, 3)
+    velocities: np.ndarray  # (K, 3)
+    covariances: np.ndarray  # (K, 3, 3) position block of P
+    ages: np.ndarray  # (K,) frames since birth
+    hits: np.ndarray  # (K,) measurements so far
+    last_seen: np.ndarray  # (K,) time of the last measurement, s
+    predicted: np.ndarray  # (K,) bool, no measurement this frame
+    det_index: np.ndarray  # (K,) input row matched this frame, -1 if none
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+
+def validate_detections(positions, covariances, scores):
+    """Detections as float arrays (M, 3), (M, 3, 3), (M,); ValueError naming what is wrong."""
+    positions = np.asarray(positions, dtype=float)
+    covariances = np.asarray(covariances, dtype=float)
+    scores = np.asarray(scores, dtype=float)
+    if positions.size == 0 and covariances.size == 0 and scores.size == 0:
+        return np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (M, 3), got {positions.shape}")
+    count = positions.shape[0]
+    if covariances.shape != (count, 3, 3):
+        raise ValueError(f"covariances must have shape ({count}, 3, 3), got {covariances.shape}")
+    if scores.shape != (count,):
+        raise ValueError(f"scores must have shape ({count},), got {scores.shape}")
+    for name, values in (("positions", positions), ("covariances", covariances),
+                         ("scores", scores)):
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"{name} must be finite")
+    if not np.allclose(covariances, covariances.transpose(0, 2, 1), rtol=1e-9, atol=1e-15):
+        raise ValueError("covariances must be symmetric")
+    try:
+        np.linalg.cholesky(covariances)
+    except np.linalg.LinAlgError:
+        bad = int(np.argmin(np.linalg.eigvalsh(covariances)[:, 0]))
+        raise ValueError(f"covariances must be positive definite (row {bad} is not)") from None
+    return positions, covariances, scores
+
+
+class Tracker3D:
+    """Tracks 3D points over frames; call ``update`` once per frame, also with no detections.
+
+    Track state lives in parallel arrays ordered by id (births are appended with increasing
+    ids, deletions compact), so every step is a batched numpy operation over tracks.
+    """
+
+    def __init__(self, config: TrackerConfig | None = None):
+        self.config = TrackerConfig() if config is None else config
+        self._next_id = 1
+        self._last_t: float | None = None
+        self._drop_all_tracks()
+
+    def _drop_all_tracks(self) -> None:
+        self._states = np.empty((0, kalman.STATE_DIM))  # (N, 6)
+        self._state_covs = np.empty((0, kalman.STATE_DIM, kalman.STATE_DIM))  # (N, 6, 6)
+        self._ids = np.empty(0, dtype=np.int64)
+        self._status = np.empty(0, dtype=np.int8)
+        self._ages = np.empty(0, dtype=np.int64)
+        self._hits = np.empty(0, dtype=np.int64)
+        self._misses = np.empty(0, dtype=np.int64)  # consecutive frames without a measurement
+        self._last_seen = np.empty(0)
+
+    def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
+        """Advance to capture time t (s) with detections positions (M, 3), covariances
+        (M, 3, 3), scores (M,); returns the live tracks."""
+        cfg = self.config
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"timestamp must be finite, got {t}")
+        if self._last_t is not None and not t > self._last_t:
+            raise ValueError(f"timestamps must increase: got t={t!r} after t={self._last_t!r}")
+        positions, covariances, scores = validate_detections(positions, covariances, scores)
+
+        if self._last_t is not None:
+            dt = t - self._last_t
+            if dt > cfg.max_dt:
+                self._drop_all_tracks()
+            else:
+                self._states, self._state_covs = kalman.predict(
+                    self._states, self._state_covs, kalman.constant_velocity_transition(dt),
+                    kalman.white_acceleration_noise(dt, cfg.accel_std))
+        self._last_t = t
+        self._ages += 1
+
+        det_of_track = self._associate(positions, covariances, scores)  # (N,)
+        matched = det_of_track >= 0
+        rows = np.flatnonzero(matched)
+        if rows.size:
+            self._states[rows], self._state_covs[rows] = kalman.update(
+                self._states[rows], self._state_covs[rows],
+                positions[det_of_track[rows]], covariances[det_of_track[rows]])
+        self._advance_lifecycle(matched, t)
+        det_of_track = det_of_track[self._keep_live_tracks(matched)]
+
+        used = np.zeros(scores.shape[0], dtype=bool)
+        used[det_of_track[det_of_track >= 0]] = True
+        newborn = np.flatnonzero(~used & (scores >= cfg.new_track_score))
+        self._start_tracks(positions[newborn], covariances[newborn], t)
+        det_of_track = np.concatenate([det_of_track, newborn])
+        return self._snapshot(t, det_of_track)
+
+    def _associate(self, positions, covariances, scores) -> np.ndarray:
+        """The three association stages; returns the detection row per track, -1 if none."""
+        cfg = self.config
+        track_positions = self._states[:, :3]  # (N, 3)
+        track_covs = self._state_covs[:, :3, :3]  # (N, 3, 3)
+        det_of_track = np.full(self._ids.shape[0], -1, dtype=np.intp)  # (N,)
+
+        def match(track_rows: np.ndarray, det_rows: np.ndarray) -> np.ndarray:
+            """Match the given tracks and detections; returns the unmatched detection rows."""
+            hit_tracks, hit_dets = associate(
+                track_positions[track_rows], track_covs[track_rows],
+                positions[det_rows], covariances[det_rows], cfg.gate)
+            det_of_track[track_rows[hit_tracks]] = det_rows[hit_dets]
+            return np.delete(det_rows, hit_dets)
+
+        high = np.flatnonzero(scores >= cfg.high_score)
+        low = np.flatnonzero((scores >= cfg.low_score) & (scores < cfg.high_score))
+        status = self._status
+        high = match(np.flatnonzero(status != TrackStatus.TENTATIVE), high)
+        match(np.flatnonzero((status == TrackStatus.CONFIRMED) & (det_of_track < 0)), low)
+        match(np.flatnonzero(status == TrackStatus.TENTATIVE), high)
+        return det_of_track
+
+    def _advance_lifecycle(self, matched: np.ndarray, t: float) -> None:
+        status = self._status
+        self._hits[matched] += 1
+        self._misses[matched] = 0
+        self._misses[~matched] += 1
+        self._last_seen[matched] = t
+        confirm = matched & (
+            (status == TrackStatus.LOST)
+            | ((status == TrackStatus.TENTATIVE) & (self._hits >= self.config.min_hits)))
+        status[confirm] = TrackStatus.CONFIRMED
+        status[~matched & (status == TrackStatus.CONFIRMED)] = TrackStatus.LOST
+
+    def _keep_live_tracks(self, matched: np.ndarray) -> np.ndarray:
+        """Delete unmatched tentative tracks and tracks lost too long; returns the kept mask."""
+        keep = matched | ((self._status == TrackStatus.LOST)
+                          & (self._misses <= self.config.max_lost_frames))
+        self._states, self._state_covs = self._states[keep], self._state_covs[keep]
+        self._ids, self._status = self._ids[keep], self._status[keep]
+        self._ages, self._hits = self._ages[keep], self._hits[keep]
+        self._misses, self._last_seen = self._misses[keep], self._last_seen[keep]
+        return keep
+
+    def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> None:
+        count = positions.shape[0]
+        states, state_covs = kalman.initiate(positions, covariances, self.config.init_velocity_std)
+        status = TrackStatus.CONFIRMED if self.config.min_hits <= 1 else TrackStatus.TENTATIVE
+        self._states = np.concatenate([self._states, states])
+        self._state_covs = np.concatenate([self._state_covs, state_covs])
+        self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + count)])
+        self._next_id += count
+        self._status = np.concatenate([self._status, np.full(count, status, dtype=np.int8)])
+        self._ages = np.concatenate([self._ages, np.zeros(count, dtype=np.int64)])
+        self._hits = np.concatenate([self._hits, np.ones(count, dtype=np.int64)])
+        self._misses = np.concatenate([self._misses, np.zeros(count, dtype=np.int64)])
+        self._last_seen = np.concatenate([self._last_seen, np.full(count, t)])
+
+    def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
+        return TrackSnapshot(
+            t=t,
+            ids=self._ids.copy(),
+            status=self._status.copy(),
+            positions=self._states[:, :3].copy(),
+            velocities=self._states[:, 3:].copy(),
+            covariances=self._state_covs[:, :3, :3].copy(),
+            ages=self._ages.copy(),
+            hits=self._hits.copy(),
+            last_seen=self._last_seen.copy(),
+            predicted=det_of_track < 0,
+            det_index=det_of_track.astype(np.int64),
+        )

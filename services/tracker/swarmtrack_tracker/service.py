@@ -1,0 +1,98 @@
+"""The tracker service: 3D points of each frame, in seq order -> tracks.
+
+Points may arrive out of order (several detectors share a stream): they are put back in order
+within a bounded window before the filter sees them, since the filter's time step comes from
+capture timestamps and must not run backwards.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
+from swarmtrack_shared.reorder import ReorderBuffer
+from swarmtrack_shared.service import PeriodicStats, default_instance_id
+
+from .core import Tracker3D, TrackSnapshot, TrackStatus
+from .settings import TrackerSettings
+
+log = logging.getLogger("swarmtrack.tracker")
+STATUS_NAMES = {int(TrackStatus.TENTATIVE): "tentative", int(TrackStatus.CONFIRMED): "confirmed",
+                int(TrackStatus.LOST): "lost"}
+
+
+def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PointsMsg -> positions (M, 3), covariances (M, 3, 3), scores (M,)."""
+    m = len(msg.points)
+    positions = np.array([p.position for p in msg.points], dtype=float).reshape(m, 3)
+    covariances = np.array([p.covariance for p in msg.points], dtype=float).reshape(m, 3, 3)
+    scores = np.array([p.score for p in msg.points], dtype=float).reshape(m)
+    return positions, covariances, scores
+
+
+def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -> schemas.TracksMsg:
+    tracks = [
+        schemas.Track(
+            id=int(snap.ids[i]), status=STATUS_NAMES[int(snap.status[i])], predicted=bool(snap.predicted[i]),
+            position=tuple(map(float, snap.positions[i])), velocity=tuple(map(float, snap.velocities[i])),
+            covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
+            age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
+        )
+        for i in range(len(snap.ids))
+    ]
+    return schemas.TracksMsg(rig_id=msg.rig_id, seq=msg.seq, capture_time_s=msg.capture_time_s,
+                             producer=producer, tracks=tracks)
+
+
+class TrackerService:
+    def __init__(self, settings: TrackerSettings) -> None:
+        self.settings = settings
+        self.instance = settings.instance_id or default_instance_id("tracker")
+        self.counters = Counters()
+        self.tracker = Tracker3D(settings.tracker)
+        self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
+                                                                       settings.reorder_timeout_s)
+        self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "points")
+        self.session = open_session(settings.bus)
+        self._pub = declare_publisher(self.session, keys.tracks(settings.rig_id))
+        self._sub = subscribe_decoded(
+            self.session, keys.points(settings.rig_id), lambda p, a: schemas.decode(schemas.PointsMsg, p, a),
+            self.inbox.put, self.counters, log, "points",
+        )
+
+    def run(self, stop: threading.Event) -> None:
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats).start()
+        try:
+            while not stop.is_set():
+                msg = self.inbox.get(timeout=0.02)
+                now = time.monotonic()
+                ready = self.reorder.push(msg.seq, msg, now) if msg is not None else self.reorder.poll(now)
+                for frame in ready:
+                    self._track(frame)
+        finally:
+            stats.stop()
+
+    def _track(self, msg: schemas.PointsMsg) -> None:
+        positions, covariances, scores = measurement_arrays(msg)
+        try:
+            snap = self.tracker.update(msg.capture_time_s, positions, covariances, scores)
+        except ValueError as exc:  # e.g. a capture time that runs backwards (a restarted camera)
+            self.counters.inc("points.rejected")
+            log.warning("frame %d rejected by the tracker: %s", msg.seq, exc)
+            return
+        payload, attachment = schemas.encode(tracks_message(snap, msg, self.instance))
+        self._pub.put(payload, attachment=attachment)
+        self.counters.inc("tracks.published")
+
+    def _extra_stats(self) -> dict:
+        return {"late": self.reorder.late, "skipped": self.reorder.skipped}
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._pub.undeclare()
+        self.session.close()

@@ -1,0 +1,24 @@
+"""Tracker service settings (env prefix SWARMTRACK_TRACKER_)."""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from swarmtrack_shared.bus import BusSettings
+
+from .core import TrackerConfig
+
+
+class TrackerSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SWARMTRACK_TRACKER_", env_nested_delimiter="__",
+                                      extra="forbid")
+
+    bus: BusSettings = Field(default_factory=BusSettings)
+    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    tracker: TrackerConfig = Field(default_factory=TrackerConfig)
+    reorder_window: int = Field(8, ge=1, description="frames held to restore seq order")
+    reorder_timeout_s: float = Field(0.25, ge=0, description="longest wait for a missing frame")
+    inbox_size: int = Field(256, ge=1)
+    stats_interval_s: float = Field(10.0, ge=0)

@@ -1,0 +1,167 @@
+"""Numerical core of the triangulator: left/right matching and stereo triangulation.
+
+Detections are rows ``(x1, y1, x2, y2, score, class_id)`` in rectified image pixels (see
+swarmtrack_shared.rig for the conventions). Nothing here does I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy.optimize import linear_sum_assignment
+
+from swarmtrack_shared.rig import StereoRig
+
+# Cost given to gated-out pairs. Large enough that the assignment first maximises the number
+# of admissible pairs, then minimises their cost; such pairs are dropped afterwards.
+_GATED_COST = 1.0e6
+
+
+class StereoMatchConfig(BaseModel):
+    """Gates and cost weights of the left/right assignment."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # Epipolar gate: rectified images put a point on the same row in both views.
+    max_row_diff_px: float = Field(4.0, gt=0)
+    # Depth range of interest; it bounds the disparity to [fx B / max_depth, fx B / min_depth].
+    min_depth_m: float = Field(0.5, gt=0)
+    max_depth_m: float = Field(20.0, gt=0)
+    # Both views see a drone at (almost) the same depth, so its box has (almost) the same size.
+    max_size_ratio: float = Field(1.6, gt=1.0)
+    require_same_class: bool = True
+    # Known physical extent of the targets (metres): a box of extent s px then predicts a
+    # disparity of B * s / object_size_m, which tells apart drones on the same image row.
+    # None switches that cost term off.
+    object_size_m: float | None = Field(0.3, gt=0)
+    # Factor by which the observed disparity may differ from the size-predicted one before the
+    # cost term reaches 1 (the term is soft: it never gates).
+    size_disparity_tolerance: float = Field(2.0, gt=1.0)
+    row_weight: float = Field(1.0, ge=0)
+    size_weight: float = Field(1.0, ge=0)
+    size_disparity_weight: float = Field(1.0, ge=0)
+
+    @model_validator(mode="after")
+    def _depth_range_ordered(self) -> "StereoMatchConfig":
+        if self.min_depth_m >= self.max_depth_m:
+            raise ValueError("min_depth_m must be smaller than max_depth_m")
+        return self
+
+    def disparity_range_px(self, rig: StereoRig) -> tuple[float, float]:
+        focal_baseline = rig.fx * rig.baseline_m
+        return focal_baseline / self.max_depth_m, focal_baseline / self.min_depth_m
+
+
+def box_centres(detections: np.ndarray) -> np.ndarray:
+    """(N, >=4) xyxy rows -> (N, 2) box centres (u, v) in pixels."""
+    d = np.atleast_2d(np.asarray(detections, dtype=np.float64))
+    return np.stack([(d[:, 0] + d[:, 2]) * 0.5, (d[:, 1] + d[:, 3]) * 0.5], axis=1)
+
+
+def pair_costs(
+    left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cost (L, R) of pairing each left with each right detection, and the admissible mask (L, R)."""
+    left = np.asarray(left_dets, dtype=np.float64)
+    right = np.asarray(right_dets, dtype=np.float64)
+    centre_l, centre_r = box_centres(left), box_centres(right)  # (L, 2), (R, 2)
+    size_l = np.clip(left[:, 2:4] - left[:, 0:2], 1e-6, None)  # (L, 2) widths, heights
+    size_r = np.clip(right[:, 2:4] - right[:, 0:2], 1e-6, None)  # (R, 2)
+
+    row_diff = np.abs(centre_l[:, None, 1] - centre_r[None, :, 1])  # (L, R)
+    disparity = centre_l[:, None, 0] - centre_r[None, :, 0]  # (L, R)
+    # Worst of the width and height log-ratios, so a box must agree in both dimensions.
+    log_size_ratio = np.max(np.abs(np.log(size_l[:, None, :] / size_r[None, :, :])), axis=2)  # (L, R)
+
+    d_min, d_max = cfg.disparity_range_px(rig)
+    admissible = (
+        (row_diff <= cfg.max_row_diff_px)
+        & (disparity >= d_min)
+        & (disparity <= d_max)
+        & (log_size_ratio <= np.log(cfg.max_size_ratio))
+    )
+    if cfg.require_same_class:
+        admissible &= left[:, None, 5] == right[None, :, 5]
+
+    cost = cfg.row_weight * (row_diff / cfg.max_row_diff_px) ** 2
+    cost += cfg.size_weight * (log_size_ratio / np.log(cfg.max_size_ratio)) ** 2
+    if cfg.object_size_m is not None:
+        # Extent in px of each pair: the mean of both boxes' larger side.
+        extent_px = 0.5 * (size_l.max(axis=1)[:, None] + size_r.max(axis=1)[None, :])  # (L, R)
+        predicted_disparity = rig.baseline_m * extent_px / cfg.object_size_m
+        safe_disparity = np.clip(disparity, 1e-6, None)
+        log_disparity_error = np.log(safe_disparity / predicted_disparity)
+        cost += cfg.size_disparity_weight * (log_disparity_error / np.log(cfg.size_disparity_tolerance)) ** 2
+    return cost, admissible
+
+
+def match_stereo(
+    left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig
+) -> np.ndarray:
+    """One global left/right assignment for a frame -> pairs (P, 2) int64 (left row, right row).
+
+    Pairs outside the gates (row difference, disparity range, size ratio, class) are never
+    returned; detections without an admissible partner stay unmatched (see :func:`unmatched`).
+    Pairs are sorted by left row.
+    """
+    left = np.asarray(left_dets, dtype=np.float64).reshape(-1, 6)  # (L, 6)
+    right = np.asarray(right_dets, dtype=np.float64).reshape(-1, 6)  # (R, 6)
+    if left.shape[0] == 0 or right.shape[0] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    cost, admissible = pair_costs(left, right, rig, cfg)
+    assignment_cost = np.where(admissible, cost, _GATED_COST)
+    rows, cols = linear_sum_assignment(assignment_cost)
+    keep = admissible[rows, cols]
+    pairs = np.stack([rows[keep], cols[keep]], axis=1).astype(np.int64)
+    return pairs[np.argsort(pairs[:, 0], kind="stable")]
+
+
+def unmatched(pairs: np.ndarray, n_left: int, n_right: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of the left and right detections that ``pairs`` leaves without a partner."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    left_free = np.setdiff1d(np.arange(n_left), pairs[:, 0])
+    right_free = np.setdiff1d(np.arange(n_right), pairs[:, 1])
+    return left_free, right_free
+
+
+def triangulate(
+    uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rectified stereo triangulation -> (xyz_cam (P, 3), cov_cam (P, 3, 3)) in the left camera frame.
+
+    Paper eqs. 1-3 with separate focal lengths: D = xL - xR, Z = fx B / D,
+    X = (xL - cx) B / D, Y = (yL - cy) fx B / (fy D). The covariance propagates an independent
+    ``rig.centre_sigma_px`` error on xL, yL and xR to first order: J diag(s^2) J^T.
+    Raises ValueError for non-positive disparities (points at or beyond infinity).
+    """
+    uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (P, 2)
+    u_right = np.asarray(u_right, dtype=np.float64).reshape(-1)  # (P,)
+    if uv_left.shape[0] != u_right.shape[0]:
+        raise ValueError(f"{uv_left.shape[0]} left points but {u_right.shape[0]} right abscissae")
+    x_left, y_left = uv_left[:, 0], uv_left[:, 1]
+    disparity = x_left - u_right  # (P,)
+    if np.any(~(disparity > 0)):
+        raise ValueError("disparity xL - xR must be positive for every point")
+
+    baseline, fx, fy = rig.baseline_m, rig.fx, rig.fy
+    dx = x_left - rig.cx  # (P,)
+    dy = y_left - rig.cy  # (P,)
+    inv_d = 1.0 / disparity
+    aspect = fx / fy  # converts a row offset into the column-pixel units of the disparity
+    xyz = np.stack(
+        [dx * baseline * inv_d, dy * aspect * baseline * inv_d, fx * baseline * inv_d], axis=1
+    )  # (P, 3)
+
+    # Jacobian (P, 3, 3) of (X, Y, Z) with respect to (xL, yL, xR); dD/dxL = 1, dD/dxR = -1.
+    b_over_d = baseline * inv_d
+    b_over_d2 = baseline * inv_d**2
+    jac = np.zeros((uv_left.shape[0], 3, 3))
+    jac[:, 0, 0] = b_over_d - dx * b_over_d2
+    jac[:, 0, 2] = dx * b_over_d2
+    jac[:, 1, 0] = -dy * aspect * b_over_d2
+    jac[:, 1, 1] = aspect * b_over_d
+    jac[:, 1, 2] = dy * aspect * b_over_d2
+    jac[:, 2, 0] = -fx * b_over_d2
+    jac[:, 2, 2] = fx * b_over_d2
+    cov = rig.centre_sigma_px**2 * jac @ jac.transpose(0, 2, 1)  # (P, 3, 3)
+    return xyz, cov

@@ -1,0 +1,110 @@
+"""The triangulator service: detections of both views -> matched pairs -> 3D points in the world.
+
+Stateless per frame, so frames are handled in arrival order (the tracker restores seq order).
+Unmatched detections are counted, never turned into points.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
+from swarmtrack_shared.rig import StereoRig
+from swarmtrack_shared.service import PeriodicStats, default_instance_id
+
+from .core import StereoMatchConfig, match_stereo, triangulate
+from .settings import TriangulatorSettings
+
+log = logging.getLogger("swarmtrack.triangulator")
+
+
+def detections_array(dets: list[schemas.Detection]) -> np.ndarray:
+    """Message detections -> (K, 6) float32 x1, y1, x2, y2, score, class_id."""
+    rows = np.zeros((len(dets), 6), dtype=np.float32)
+    for i, det in enumerate(dets):
+        rows[i, :4], rows[i, 4], rows[i, 5] = det.box, det.score, det.class_id
+    return rows
+
+
+def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchConfig,
+                   producer: str) -> schemas.PointsMsg:
+    """One frame's detections -> its PointsMsg in world coordinates."""
+    left, right = detections_array(msg.left), detections_array(msg.right)
+    pairs = match_stereo(left, right, rig, cfg)  # (P, 2)
+    points: list[schemas.Point3D] = []
+    if len(pairs):
+        pl, pr = left[pairs[:, 0]], right[pairs[:, 1]]
+        uv_left = np.stack([(pl[:, 0] + pl[:, 2]) / 2, (pl[:, 1] + pl[:, 3]) / 2], axis=1)  # (P, 2)
+        u_right = (pr[:, 0] + pr[:, 2]) / 2  # (P,)
+        xyz_cam, cov_cam = triangulate(uv_left.astype(float), u_right.astype(float), rig)
+        xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
+        scores = np.minimum(pl[:, 4], pr[:, 4])  # a point is as sure as its weaker view
+        for i in range(len(pairs)):
+            points.append(schemas.Point3D(
+                position=tuple(map(float, xyz[i])), covariance=tuple(tuple(map(float, r)) for r in cov[i]),
+                score=float(scores[i]), disparity_px=float(uv_left[i, 0] - u_right[i]),
+                left_box=tuple(map(float, pl[i, :4])), right_box=tuple(map(float, pr[i, :4])),
+            ))
+    return schemas.PointsMsg(
+        rig_id=msg.rig_id, seq=msg.seq, capture_time_s=msg.capture_time_s, producer=producer,
+        points=points, unmatched_left=len(left) - len(pairs), unmatched_right=len(right) - len(pairs),
+    )
+
+
+def fetch_rig(session, rig_id: str, timeout_s: float, stop: threading.Event | None = None) -> StereoRig:
+    """Ask the camera for its rig description, retrying until ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not (stop and stop.is_set()):
+        for reply in session.get(keys.rig(rig_id), timeout=2.0):
+            if reply.ok is not None:
+                return StereoRig.model_validate_json(reply.ok.payload.to_bytes())
+        time.sleep(0.2)
+    raise TimeoutError(f"no camera answered for rig {rig_id!r} within {timeout_s:.0f}s "
+                       "(start the camera, or set SWARMTRACK_TRIANGULATOR_RIG_FILE)")
+
+
+class TriangulatorService:
+    def __init__(self, settings: TriangulatorSettings) -> None:
+        self.settings = settings
+        self.instance = settings.instance_id or default_instance_id("triangulator")
+        self.counters = Counters()
+        self.session = open_session(settings.bus)
+        if settings.rig_file is not None:
+            self.rig = StereoRig.from_file(settings.rig_file)
+        else:
+            self.rig = fetch_rig(self.session, settings.rig_id, settings.rig_query_timeout_s)
+        if self.rig.rig_id != settings.rig_id:
+            raise ValueError(f"rig file describes rig {self.rig.rig_id!r}, settings say {settings.rig_id!r}")
+        self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "detections")
+        self._pub = declare_publisher(self.session, keys.points(settings.rig_id))
+        self._sub = subscribe_decoded(
+            self.session, keys.detections(settings.rig_id),
+            lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self.inbox.put, self.counters, log,
+            "detections",
+        )
+        log.info("rig %s: fx=%.1f baseline=%.3fm", self.rig.rig_id, self.rig.fx, self.rig.baseline_m)
+
+    def run(self, stop: threading.Event) -> None:
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s).start()
+        try:
+            while not stop.is_set():
+                msg = self.inbox.get(timeout=0.1)
+                if msg is None:
+                    continue
+                out = points_message(msg, self.rig, self.settings.matching, self.instance)
+                payload, attachment = schemas.encode(out)
+                self._pub.put(payload, attachment=attachment)
+                self.counters.inc("points.published", len(out.points))
+                self.counters.inc("detections.unmatched", out.unmatched_left + out.unmatched_right)
+        finally:
+            stats.stop()
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._pub.undeclare()
+        self.session.close()

@@ -1,0 +1,26 @@
+"""Triangulator service settings (env prefix SWARMTRACK_TRIANGULATOR_)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from swarmtrack_shared.bus import BusSettings
+
+from .core import StereoMatchConfig
+
+
+class TriangulatorSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SWARMTRACK_TRIANGULATOR_", env_nested_delimiter="__",
+                                      extra="forbid")
+
+    bus: BusSettings = Field(default_factory=BusSettings)
+    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    rig_file: Path | None = Field(None, description="StereoRig JSON/YAML; default: ask the camera")
+    rig_query_timeout_s: float = Field(30.0, gt=0)
+    matching: StereoMatchConfig = Field(default_factory=StereoMatchConfig)
+    inbox_size: int = Field(256, ge=1)
+    stats_interval_s: float = Field(10.0, ge=0)

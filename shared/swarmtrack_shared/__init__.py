@@ -1,0 +1,1 @@
+"""swarmtrack common library."""

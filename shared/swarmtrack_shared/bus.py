@@ -1,0 +1,226 @@
+"""The zenoh bus: sessions from settings with safe defaults, publishers, and guarded subscribers.
+
+Safe defaults (this project's rule): multicast scouting off, explicit ``tcp/127.0.0.1:PORT``
+endpoints; any endpoint beyond loopback must be allowed explicitly with ``allow_remote``.
+
+Delivery policy (see ZENOH.md): frames are published with congestion control DROP and consumed
+through a small newest-wins inbox, so one slow consumer never stalls the camera; detections,
+points and tracks use BLOCK and a bounded FIFO inbox whose overflow is counted, never silent.
+"""
+
+from __future__ import annotations
+
+import collections
+import ipaddress
+import json
+import logging
+import re
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Generic, Literal, TypeVar
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .schemas import DecodeError
+
+log = logging.getLogger("swarmtrack.bus")
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+class BusSettings(BaseModel):
+    """How a service reaches the zenoh network."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["client", "peer", "router"] = "client"
+    connect: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
+    listen: list[str] = Field(default_factory=list)
+    allow_remote: bool = Field(False, description="allow endpoints beyond loopback (deployments)")
+    connect_timeout_ms: int = Field(10_000, ge=-1, description="-1: wait for the router forever")
+
+    @field_validator("connect", "listen")
+    @classmethod
+    def _endpoints_well_formed(cls, endpoints: list[str]) -> list[str]:
+        for endpoint in endpoints:
+            if not _ENDPOINT.match(endpoint):
+                raise ValueError(f"{endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447'")
+        return endpoints
+
+    @model_validator(mode="after")
+    def _loopback_unless_allowed(self) -> "BusSettings":
+        if not self.allow_remote:
+            for endpoint in [*self.connect, *self.listen]:
+                host = _ENDPOINT.match(endpoint).group(2).strip("[]")
+                if not _is_loopback(host):
+                    raise ValueError(f"endpoint {endpoint!r} is not on loopback; set allow_remote "
+                                     "to open the bus to other hosts")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("a client needs at least one connect endpoint")
+        return self
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: only allowed with allow_remote
+
+
+def zenoh_config(settings: BusSettings) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(settings.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(settings.connect))
+    conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
+    if settings.mode == "client":
+        conf.insert_json5("connect/timeout_ms", json.dumps(settings.connect_timeout_ms))
+    return conf
+
+
+def open_session(settings: BusSettings) -> zenoh.Session:
+    """Open a zenoh session from settings. Close it when done (an open one hangs interpreter exit)."""
+    return zenoh.open(zenoh_config(settings))
+
+
+def open_router(listen: list[str], allow_remote: bool = False) -> zenoh.Session:
+    """Run a zenoh router inside this process, listening on ``listen``."""
+    settings = BusSettings(mode="router", connect=[], listen=listen, allow_remote=allow_remote)
+    return open_session(settings)
+
+
+def declare_publisher(session: zenoh.Session, key: str, *, lossy: bool = False) -> zenoh.Publisher:
+    """Frames are lossy (DROP: newest wins); every other message blocks rather than vanish."""
+    if lossy:
+        return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+    )
+
+
+# ---- counting -------------------------------------------------------------------------------
+class Counters:
+    """Thread-safe named counters (messages in, malformed, dropped, ...)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._values: collections.Counter[str] = collections.Counter()
+
+    def inc(self, name: str, n: int = 1) -> None:
+        with self._lock:
+            self._values[name] += n
+
+    def get(self, name: str) -> int:
+        with self._lock:
+            return self._values[name]
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._values)
+
+
+T = TypeVar("T")
+
+
+class Inbox(Generic[T]):
+    """A bounded queue between a zenoh callback thread and a worker thread.
+
+    When full, the oldest item is dropped and counted under ``<name>.dropped``: a stalled worker
+    must not block the session's delivery thread (which would stop every other subscriber).
+    """
+
+    def __init__(self, maxlen: int, counters: Counters, name: str) -> None:
+        self._items: collections.deque[T] = collections.deque()
+        self._maxlen = maxlen
+        self._cond = threading.Condition()
+        self._counters = counters
+        self._name = name
+
+    def put(self, item: T) -> None:
+        with self._cond:
+            if len(self._items) >= self._maxlen:
+                self._items.popleft()
+                self._counters.inc(f"{self._name}.dropped")
+            self._items.append(item)
+            self._cond.notify()
+
+    def get(self, timeout: float) -> T | None:
+        with self._cond:
+            if not self._items:
+                self._cond.wait(timeout)
+            return self._items.popleft() if self._items else None
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._items)
+
+
+def sample_bytes(sample: zenoh.Sample) -> tuple[bytes, bytes | None]:
+    attachment = sample.attachment
+    return sample.payload.to_bytes(), (attachment.to_bytes() if attachment is not None else None)
+
+
+class RateLimitedLog:
+    """Logs a repeated warning at most once per ``interval_s``, with the count in between."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = 5.0) -> None:
+        self._logger, self._interval, self._last, self._suppressed = logger, interval_s, 0.0, 0
+        self._lock = threading.Lock()
+
+    def warning(self, msg: str, *args: Any) -> None:
+        with self._lock:
+            now = time.monotonic()
+            if now - self._last < self._interval:
+                self._suppressed += 1
+                return
+            suppressed, self._suppressed, self._last = self._suppressed, 0, now
+        suffix = f" (+{suppressed} similar suppressed)" if suppressed else ""
+        self._logger.warning(msg + suffix, *args)
+
+
+def subscribe_decoded(
+    session: zenoh.Session,
+    key: str,
+    decode: Callable[[bytes, bytes | None], T],
+    deliver: Callable[[T], None],
+    counters: Counters,
+    logger: logging.Logger,
+    name: str,
+) -> zenoh.Subscriber:
+    """Subscribe to ``key``; decode each sample; hand good ones to ``deliver``.
+
+    A malformed sample is logged (rate-limited), counted under ``<name>.malformed`` and dropped;
+    the subscription goes on. ``deliver`` should be quick (e.g. ``Inbox.put``).
+    """
+    warn = RateLimitedLog(logger)
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        counters.inc(f"{name}.received")
+        try:
+            payload, attachment = sample_bytes(sample)
+            message = decode(payload, attachment)
+        except (DecodeError, ValueError) as exc:
+            counters.inc(f"{name}.malformed")
+            warn.warning("dropped malformed message on %s: %s", sample.key_expr, exc)
+            return
+        try:
+            deliver(message)
+        except Exception:  # a bug in a handler must not kill the session's delivery thread
+            counters.inc(f"{name}.handler_errors")
+            logger.exception("handler failed for a message on %s", sample.key_expr)
+
+    return session.declare_subscriber(key, on_sample)
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout_s`` passes; returns its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval_s)
+    return predicate()

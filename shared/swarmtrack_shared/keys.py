@@ -1,0 +1,92 @@
+"""Every zenoh key expression of the system, built in one place.
+
+No other module formats a key string. Planes are kept apart so that a ``**`` subscriber on data
+never sees health traffic:
+
+    swarmtrack/v1/data/<rig>/...     data plane (frames, detections, points, tracks, truth)
+    swarmtrack/v1/health/<rig>/...   liveliness tokens of workers
+
+The schema version is part of every key (``v1``) and of every message (``schema_version``).
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "swarmtrack"
+VERSION = "v1"
+_CHUNK = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def _chunk(value: str, what: str) -> str:
+    # Keys must not carry wildcards, separators or '@' chunks (AdvancedPublisher reserves those).
+    if not _CHUNK.match(value):
+        raise ValueError(f"{what} {value!r} must match {_CHUNK.pattern} to be used in a key")
+    return value
+
+
+def _data(rig_id: str) -> str:
+    return f"{ROOT}/{VERSION}/data/{_chunk(rig_id, 'rig id')}"
+
+
+def frames(rig_id: str, worker_id: str) -> str:
+    """Stereo frames routed to one detector worker.
+
+    Payload: the left then the right image bytes; attachment: ``FrameHeader`` JSON.
+    Published by the camera, each frame to exactly one live detector; consumed by that detector.
+    """
+    return f"{_data(rig_id)}/frames/{_chunk(worker_id, 'worker id')}"
+
+
+def frames_any(rig_id: str) -> str:
+    """Every frame of a rig, whichever worker it was routed to (recorders, previews)."""
+    return f"{_data(rig_id)}/frames/*"
+
+
+def detections(rig_id: str) -> str:
+    """Detections of both views of one frame (``DetectionsMsg``). Detector -> triangulator, camera (acks)."""
+    return f"{_data(rig_id)}/detections"
+
+
+def points(rig_id: str) -> str:
+    """Triangulated 3D points in world metres (``PointsMsg``). Triangulator -> tracker."""
+    return f"{_data(rig_id)}/points"
+
+
+def tracks(rig_id: str) -> str:
+    """Current 3D tracks of one frame (``TracksMsg``). Tracker -> API and any user subscriber."""
+    return f"{_data(rig_id)}/tracks"
+
+
+def truth(rig_id: str) -> str:
+    """Simulator ground truth of one frame (``TruthMsg``). Camera (simulated) -> evaluation."""
+    return f"{_data(rig_id)}/truth"
+
+
+def rig(rig_id: str) -> str:
+    """Queryable served by the camera: the rig's ``StereoRig`` JSON (intrinsics, baseline, pose).
+
+    The camera is the source of truth for its geometry; the triangulator asks it at start-up
+    unless it is given a rig file.
+    """
+    return f"{_data(rig_id)}/rig"
+
+
+def any_rig(key_of_rig) -> str:
+    """The same data key over every rig, e.g. ``any_rig(tracks)`` -> ``swarmtrack/v1/data/*/tracks``."""
+    return key_of_rig("__RIG__").replace("__RIG__", "*")
+
+
+def detector_alive(rig_id: str, worker_id: str) -> str:
+    """Liveliness token a detector worker declares while it accepts frames of ``rig_id``."""
+    return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/detector/{_chunk(worker_id, 'worker id')}"
+
+
+def detectors_alive(rig_id: str) -> str:
+    """Selector of every detector worker's liveliness token for ``rig_id``."""
+    return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/detector/*"
+
+
+def worker_of_detector_key(key: str) -> str:
+    """The worker id at the end of a ``detector_alive`` key."""
+    return str(key).rsplit("/", 1)[-1]

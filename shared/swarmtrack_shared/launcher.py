@@ -1,0 +1,169 @@
+"""``swarmtrack``: run the whole system on one machine as separate local processes.
+
+    swarmtrack up [--detectors N] [--scenario paper_10] [--api-port 8000] ...
+    swarmtrack router [--listen tcp/127.0.0.1:7447]
+
+``up`` runs a zenoh router inside the launcher, starts every service as its own process (each
+opens its own session: never fork after zenoh is in use), prints where the API is, and stops
+them all on Ctrl-C or SIGTERM: SIGTERM to each child by PID, SIGKILL after a grace period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from dataclasses import dataclass
+
+from .bus import DEFAULT_ROUTER, open_router
+
+log = logging.getLogger("swarmtrack.launcher")
+
+
+@dataclass
+class Child:
+    name: str
+    module: str
+    env: dict[str, str]
+    process: subprocess.Popen | None = None
+
+
+def service_plan(args: argparse.Namespace) -> list[Child]:
+    """The processes of one rig, in start order (consumers before producers)."""
+    connect = json.dumps([args.router])
+
+    def env(prefix: str, **values) -> dict[str, str]:
+        out = {f"SWARMTRACK_{prefix}_BUS__CONNECT": connect}
+        out.update({f"SWARMTRACK_{prefix}_{k.upper()}": str(v) for k, v in values.items()})
+        return out
+
+    children = [
+        Child("api", "swarmtrack_api", env("API", host=args.api_host, port=args.api_port, db_path=args.db)),
+        Child("tracker", "swarmtrack_tracker", env("TRACKER")),
+        Child("triangulator", "swarmtrack_triangulator", env("TRIANGULATOR")),
+    ]
+    detector_env = {}
+    if args.model:
+        detector_env["backend"] = json.dumps({"type": "onnx", "model_path": args.model})
+    for i in range(args.detectors):
+        children.append(Child(f"detector-{i}", "swarmtrack_detector",
+                              env("DETECTOR", instance_id=f"detector-{i}", **detector_env)))
+    camera_env = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames}
+    children.append(Child("camera", "swarmtrack_camera", env("CAMERA", **camera_env)))
+    return children
+
+
+def start(child: Child) -> None:
+    env = {**os.environ, **child.env, "PYTHONUNBUFFERED": "1"}
+    child.process = subprocess.Popen([sys.executable, "-m", child.module], env=env)
+    log.info("started %s (pid %d)", child.name, child.process.pid)
+
+
+def stop_all(children: list[Child], grace_s: float = 10.0) -> None:
+    """SIGTERM every child we started (by PID), newest first; SIGKILL what outlives the grace."""
+    running = [c for c in reversed(children) if c.process is not None and c.process.poll() is None]
+    for child in running:
+        child.process.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for child in running:
+        try:
+            child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("%s (pid %d) ignored SIGTERM; killing it", child.name, child.process.pid)
+            child.process.kill()
+            child.process.wait()
+
+
+def wait_http(url: str, timeout_s: float, alive: callable) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and alive():
+        try:
+            with urllib.request.urlopen(url, timeout=1.0) as response:
+                if response.status == 200:
+                    return True
+        except OSError:
+            time.sleep(0.2)
+    return False
+
+
+def up(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    router = open_router([args.router])
+    children = service_plan(args)
+    status = 0
+    try:
+        for child in children:
+            start(child)
+        api_url = f"http://{args.api_host}:{args.api_port}"
+        api = children[0]
+        if wait_http(f"{api_url}/health", 60.0, lambda: api.process.poll() is None):
+            print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
+                  "Ctrl-C stops everything.", flush=True)
+        while not stop.wait(0.5):
+            exited = [c for c in children if c.process.poll() is not None]
+            if not exited:
+                continue
+            camera_done = all(c.name == "camera" and c.process.returncode == 0 for c in exited)
+            if camera_done and args.max_frames:
+                log.info("camera finished its %d frames; stopping", args.max_frames)
+                time.sleep(2.0)  # let the last frames drain through the pipeline
+            else:
+                for c in exited:
+                    log.error("%s exited with status %s; stopping everything", c.name, c.process.returncode)
+                status = 1
+            break
+    finally:
+        stop_all(children)
+        router.close()
+    return status
+
+
+def router_main(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    router = open_router(args.listen, allow_remote=args.allow_remote)
+    print(f"zenoh router listening on {', '.join(args.listen)}", flush=True)
+    stop.wait()
+    router.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="swarmtrack", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_up = sub.add_parser("up", help="run router and every service on this machine")
+    p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
+    p_up.add_argument("--scenario", default="paper_10", help="bundled scenario name or YAML path")
+    p_up.add_argument("--model", default=None, help="ONNX model for the detectors (default: classical)")
+    p_up.add_argument("--router", default=DEFAULT_ROUTER, help="router endpoint (loopback)")
+    p_up.add_argument("--api-host", default="127.0.0.1")
+    p_up.add_argument("--api-port", type=int, default=8000)
+    p_up.add_argument("--db", default="swarmtrack-history.sqlite3", help="SQLite history file")
+    p_up.add_argument("--speed", type=float, default=1.0, help="simulation speed (1 = real time)")
+    p_up.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: run until Ctrl-C)")
+    p_router = sub.add_parser("router", help="run a zenoh router alone")
+    p_router.add_argument("--listen", action="append", default=None)
+    p_router.add_argument("--allow-remote", action="store_true", help="allow listening beyond loopback")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=os.environ.get("SWARMTRACK_LOG_LEVEL", "INFO").upper(),
+                        format="%(asctime)s %(levelname)s launcher: %(message)s")
+    if args.command == "up":
+        if args.detectors < 1:
+            parser.error("--detectors must be >= 1")
+        return up(args)
+    args.listen = args.listen or [DEFAULT_ROUTER]
+    return router_main(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Reordering by sequence number within a bounded window (pure logic, no I/O).
+
+Several detector instances share one frame stream, so their results arrive out of order.
+Stages whose state depends on order (the tracker) put messages back in ``seq`` order: an item is
+held until every earlier seq has arrived, the window is full, or the oldest held item has waited
+``timeout_s``; then the gap is skipped. An item older than what was already released is late and
+is dropped (counted), since releasing it would run time backwards.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class ReorderBuffer(Generic[T]):
+    def __init__(self, window: int = 8, timeout_s: float = 0.25) -> None:
+        if window < 1:
+            raise ValueError("window must be >= 1")
+        if timeout_s < 0:
+            raise ValueError("timeout_s must be >= 0")
+        self.window, self.timeout_s = window, timeout_s
+        self._heap: list[tuple[int, float, T]] = []  # (seq, arrival time, item)
+        self._next: int | None = None  # the seq expected next
+        self.late = 0  # items dropped because a later seq was already released
+        self.duplicates = 0
+        self.skipped = 0  # seqs given up on (gaps)
+
+    def push(self, seq: int, item: T, now: float) -> list[T]:
+        """Add an item that arrived at ``now``; returns the items now releasable, in order."""
+        if self._next is not None and seq < self._next:
+            self.late += 1
+            return self.poll(now)
+        if any(s == seq for s, _, _ in self._heap):
+            self.duplicates += 1
+            return self.poll(now)
+        heapq.heappush(self._heap, (seq, now, item))
+        return self.poll(now)
+
+    def poll(self, now: float) -> list[T]:
+        """Release what is due without new input (call periodically so a gap cannot stall)."""
+        released: list[T] = []
+        while self._heap:
+            seq, arrived, item = self._heap[0]
+            in_order = self._next is None or seq == self._next
+            overdue = len(self._heap) > self.window or now - min(a for _, a, _ in self._heap) >= self.timeout_s
+            if not (in_order or overdue):
+                break
+            heapq.heappop(self._heap)
+            if self._next is not None and seq > self._next:
+                self.skipped += seq - self._next
+            self._next = seq + 1
+            released.append(item)
+        return released
+
+    def __len__(self) -> int:
+        return len(self._heap)

@@ -1,0 +1,169 @@
+"""Stereo rig description: intrinsics, baseline, image size and the rig's pose in the world.
+
+Conventions (used by every stage):
+- World frame: metres, origin at the centre of the observed volume, Z up (right-handed).
+- Camera frame (OpenCV): x right, y down, z forward (optical axis), metres.
+- The left camera is the rig's reference. Images are rectified: the right camera sits at +baseline
+  along the left camera's x axis, with the same intrinsics and orientation, so a point at depth Z
+  appears at x_left - x_right = fx * B / Z (the disparity) and on the same image row.
+- ``rotation_world_from_left`` and ``position_world_m`` map camera to world:
+  p_world = R @ p_cam + t.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+
+class StereoRig(BaseModel):
+    """A rectified, calibrated stereo pair and its pose in the world."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    width: int = Field(800, gt=0, le=16384)
+    height: int = Field(800, gt=0, le=16384)
+    fx: float = Field(600.0, gt=0)
+    fy: float = Field(600.0, gt=0)
+    cx: float = 400.0
+    cy: float = 400.0
+    baseline_m: float = Field(0.12, gt=0)
+    rotation_world_from_left: tuple[tuple[float, float, float], ...] = (
+        (1.0, 0.0, 0.0),
+        (0.0, 1.0, 0.0),
+        (0.0, 0.0, 1.0),
+    )
+    position_world_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # 1-sigma error of a box centre in pixels; sets the covariance of triangulated points.
+    centre_sigma_px: float = Field(0.5, gt=0)
+
+    @field_validator("rotation_world_from_left")
+    @classmethod
+    def _rotation_is_proper(cls, value: tuple) -> tuple:
+        r = np.asarray(value, dtype=float)
+        if r.shape != (3, 3):
+            raise ValueError("must be a 3x3 matrix")
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            raise ValueError("must be a proper rotation (orthonormal, det +1)")
+        return value
+
+    @model_validator(mode="after")
+    def _principal_point_inside(self) -> "StereoRig":
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            raise ValueError("principal point (cx, cy) must lie inside the image")
+        return self
+
+    # ---- matrices -------------------------------------------------------------------------
+    @property
+    def K(self) -> np.ndarray:  # (3, 3)
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def R_world_from_left(self) -> np.ndarray:  # (3, 3)
+        return np.asarray(self.rotation_world_from_left, dtype=float)
+
+    @property
+    def t_world_from_left(self) -> np.ndarray:  # (3,)
+        return np.asarray(self.position_world_m, dtype=float)
+
+    def projection_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(P_left, P_right), each (3, 4), in the left camera's frame (OpenCV's convention)."""
+        p_left = self.K @ np.hstack([np.eye(3), np.zeros((3, 1))])
+        p_right = self.K @ np.hstack([np.eye(3), np.array([[-self.baseline_m], [0.0], [0.0]])])
+        return p_left, p_right
+
+    # ---- frame changes --------------------------------------------------------------------
+    def camera_to_world(self, points_cam: np.ndarray) -> np.ndarray:
+        """(N, 3) left-camera points -> (N, 3) world points."""
+        return np.asarray(points_cam) @ self.R_world_from_left.T + self.t_world_from_left
+
+    def world_to_camera(self, points_world: np.ndarray) -> np.ndarray:
+        """(N, 3) world points -> (N, 3) left-camera points."""
+        return (np.asarray(points_world) - self.t_world_from_left) @ self.R_world_from_left
+
+    def covariance_to_world(self, cov_cam: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) covariances in the camera frame -> (N, 3, 3) in the world frame."""
+        r = self.R_world_from_left
+        return r @ np.asarray(cov_cam) @ r.T
+
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World points (N, 3) -> (uv_left (N, 2), uv_right (N, 2), depth (N,)) in pixels/metres.
+
+        Points behind the camera get depth <= 0; callers must mask them.
+        """
+        pc = self.world_to_camera(np.atleast_2d(points_world))
+        z = pc[:, 2]
+        safe_z = np.where(np.abs(z) < 1e-9, 1e-9, z)
+        u_left = self.fx * pc[:, 0] / safe_z + self.cx
+        v = self.fy * pc[:, 1] / safe_z + self.cy
+        u_right = self.fx * (pc[:, 0] - self.baseline_m) / safe_z + self.cx
+        return np.stack([u_left, v], axis=1), np.stack([u_right, v], axis=1), z
+
+    def depth_sigma(self, depth_m: float | np.ndarray, disparity_sigma_px: float | None = None):
+        """Stereo noise floor: sigma_Z = Z^2 / (f B) * sigma_d."""
+        sigma_d = disparity_sigma_px if disparity_sigma_px is not None else np.sqrt(2) * self.centre_sigma_px
+        return np.asarray(depth_m) ** 2 / (self.fx * self.baseline_m) * sigma_d
+
+    # ---- construction and files -----------------------------------------------------------
+    @classmethod
+    def looking_at(
+        cls,
+        distance_m: float = 3.0,
+        azimuth_deg: float = 0.0,
+        elevation_deg: float = 0.0,
+        target: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        **intrinsics,
+    ) -> "StereoRig":
+        """A rig whose baseline midpoint sits ``distance_m`` from ``target``, looking at it.
+
+        Azimuth turns the rig about the world Z axis (0 deg: the rig stands on -Y looking
+        along +Y); elevation raises it above the horizontal (90 deg: looking straight down).
+        """
+        az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
+        target_v = np.asarray(target, dtype=float)
+        direction = np.array([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+        centre = target_v + distance_m * direction
+        rotation = look_at_rotation(centre, target_v)
+        baseline = intrinsics.get("baseline_m", cls.model_fields["baseline_m"].default)
+        left_position = centre - rotation[:, 0] * baseline / 2.0
+        return cls(
+            rotation_world_from_left=tuple(tuple(float(x) for x in row) for row in rotation),
+            position_world_m=tuple(float(x) for x in left_position),
+            **intrinsics,
+        )
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "StereoRig":
+        """Load a rig from a JSON or YAML file (keys as the fields of this model)."""
+        path = Path(path)
+        text = path.read_text()
+        if path.suffix.lower() in {".yaml", ".yml"}:
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+        return cls.model_validate(data)
+
+    def to_file(self, path: str | Path) -> None:
+        Path(path).write_text(self.model_dump_json(indent=2))
+
+
+def look_at_rotation(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Rotation world_from_camera (3, 3) of an OpenCV camera at ``eye`` looking at ``target``.
+
+    Columns are the camera's x (right), y (down) and z (forward) axes in world coordinates.
+    """
+    forward = np.asarray(target, float) - np.asarray(eye, float)
+    forward /= np.linalg.norm(forward)
+    up_v = np.asarray(up, dtype=float)
+    if abs(float(forward @ up_v)) > 0.999:  # looking straight up or down: pick another "up"
+        up_v = np.array([0.0, 1.0, 0.0])
+    right = np.cross(forward, up_v)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward], axis=1)

@@ -1,0 +1,232 @@
+"""Message schemas of the data plane, with one strict encode and one strict decode.
+
+Every message is a pydantic model stamped with ``schema_version``. On the wire:
+- JSON messages: the body is the model's JSON; the attachment is a small JSON object
+  ``{"v": 1, "type": ..., "seq": ..., "t": ..., "producer": ...}`` so that a consumer can
+  route or drop a message without parsing the body.
+- Stereo frames: the body is the raw bytes of the left then the right image; the attachment is
+  the ``FrameHeader`` JSON (metadata rides in the attachment, images never travel as JSON).
+
+Decoding is strict: unknown fields, a wrong version or type, a body that does not match its
+attachment or a wrong image size raise ``DecodeError`` with a message saying what was wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, ClassVar, Literal, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+SCHEMA_VERSION = 1
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+BoxXYXY = tuple[float, float, float, float]
+Id = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
+class DecodeError(ValueError):
+    """A message that cannot be decoded; the text says why."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Message(_Strict):
+    """Common header of every data-plane message."""
+
+    kind: ClassVar[str] = "message"
+    schema_version: Literal[1] = SCHEMA_VERSION
+    rig_id: Id
+    seq: int = Field(ge=0)
+    capture_time_s: float = Field(description="capture time of the frame, seconds (epoch or sim clock)")
+    producer: str = Field("", max_length=128, description="service instance that published this")
+
+
+# ---- frames ---------------------------------------------------------------------------------
+class FrameHeader(Message):
+    """Metadata of one stereo frame; rides in the attachment of the frame's binary payload."""
+
+    kind: ClassVar[str] = "frame"
+    width: int = Field(gt=0, le=16384)
+    height: int = Field(gt=0, le=16384)
+    encoding: Literal["bgr8", "jpeg"] = "bgr8"
+    left_bytes: int = Field(ge=0, description="length of the left image in the payload")
+    right_bytes: int = Field(ge=0, description="length of the right image in the payload")
+
+
+def encode_frame(header_fields: dict, left: np.ndarray, right: np.ndarray, encoding: str = "bgr8",
+                 jpeg_quality: int = 90) -> tuple[bytes, bytes]:
+    """Stereo pair (H, W, 3) uint8 BGR x2 -> (payload, attachment)."""
+    if left.shape != right.shape or left.ndim != 3 or left.shape[2] != 3 or left.dtype != np.uint8:
+        raise ValueError(f"left/right must be equal (H, W, 3) uint8 images, got {left.shape} {right.shape}")
+    height, width = left.shape[:2]
+    if encoding == "bgr8":
+        left_b, right_b = np.ascontiguousarray(left).tobytes(), np.ascontiguousarray(right).tobytes()
+    elif encoding == "jpeg":
+        import cv2
+
+        params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
+        left_b = cv2.imencode(".jpg", left, params)[1].tobytes()
+        right_b = cv2.imencode(".jpg", right, params)[1].tobytes()
+    else:
+        raise ValueError(f"unknown frame encoding {encoding!r}")
+    header = FrameHeader(width=width, height=height, encoding=encoding, left_bytes=len(left_b),
+                         right_bytes=len(right_b), **header_fields)
+    return left_b + right_b, header.model_dump_json().encode()
+
+
+def decode_frame(payload: bytes, attachment: bytes | None) -> tuple[FrameHeader, np.ndarray, np.ndarray]:
+    """(payload, attachment) -> (header, left (H, W, 3) uint8, right (H, W, 3) uint8)."""
+    if not attachment:
+        raise DecodeError("frame without attachment: the FrameHeader is missing")
+    header = _validate(FrameHeader, attachment)
+    if len(payload) != header.left_bytes + header.right_bytes:
+        raise DecodeError(f"frame payload is {len(payload)} bytes, header says "
+                          f"{header.left_bytes} + {header.right_bytes}")
+    left_b, right_b = payload[: header.left_bytes], payload[header.left_bytes:]
+    shape = (header.height, header.width, 3)
+    if header.encoding == "bgr8":
+        expected = header.width * header.height * 3
+        if header.left_bytes != expected or header.right_bytes != expected:
+            raise DecodeError(f"bgr8 frame of {header.width}x{header.height} needs {expected} bytes a view")
+        left = np.frombuffer(left_b, np.uint8).reshape(shape)
+        right = np.frombuffer(right_b, np.uint8).reshape(shape)
+    else:
+        import cv2
+
+        left = cv2.imdecode(np.frombuffer(left_b, np.uint8), cv2.IMREAD_COLOR)
+        right = cv2.imdecode(np.frombuffer(right_b, np.uint8), cv2.IMREAD_COLOR)
+        if left is None or right is None or left.shape != shape or right.shape != shape:
+            raise DecodeError("jpeg frame does not decode to the size its header states")
+    return header, left, right
+
+
+# ---- detections -----------------------------------------------------------------------------
+class Detection(_Strict):
+    """One box in image pixels (x1, y1, x2, y2), after NMS."""
+
+    box: BoxXYXY
+    score: float = Field(ge=0.0, le=1.0)
+    class_id: int = Field(0, ge=0)
+
+
+class DetectionsMsg(Message):
+    """Detections of both views of one stereo frame."""
+
+    kind: ClassVar[str] = "detections"
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    left: list[Detection]
+    right: list[Detection]
+    detect_ms: float = Field(0.0, ge=0.0, description="time the detector spent on this pair")
+
+
+# ---- 3D points ------------------------------------------------------------------------------
+class Point3D(_Strict):
+    """One triangulated drone: world position in metres and its covariance (m^2)."""
+
+    position: Vec3
+    covariance: Mat3
+    score: float = Field(ge=0.0, le=1.0)
+    disparity_px: float
+    left_box: BoxXYXY
+    right_box: BoxXYXY
+
+
+class PointsMsg(Message):
+    """Triangulated points of one frame, in the world frame."""
+
+    kind: ClassVar[str] = "points"
+    points: list[Point3D]
+    unmatched_left: int = Field(0, ge=0)
+    unmatched_right: int = Field(0, ge=0)
+
+
+# ---- tracks ---------------------------------------------------------------------------------
+TrackStatusName = Literal["tentative", "confirmed", "lost"]
+
+
+class Track(_Strict):
+    """One track's state at the frame's capture time (world frame)."""
+
+    id: int = Field(ge=1)
+    status: TrackStatusName
+    predicted: bool = Field(description="no measurement this frame: position is the filter's prediction")
+    position: Vec3
+    velocity: Vec3
+    covariance: Mat3
+    age: int = Field(ge=0, description="frames since the track was born")
+    hits: int = Field(ge=0, description="frames with a measurement")
+    last_seen_s: float = Field(description="capture time of the last measurement")
+
+
+class TracksMsg(Message):
+    kind: ClassVar[str] = "tracks"
+    tracks: list[Track]
+
+
+# ---- ground truth ---------------------------------------------------------------------------
+class TruthDrone(_Strict):
+    id: int = Field(ge=1)
+    position: Vec3
+    velocity: Vec3
+    box_left: BoxXYXY | None
+    box_right: BoxXYXY | None
+    visible_left: float = Field(ge=0.0, le=1.0)
+    visible_right: float = Field(ge=0.0, le=1.0)
+
+
+class TruthMsg(Message):
+    """Simulator ground truth for one frame (world frame)."""
+
+    kind: ClassVar[str] = "truth"
+    drones: list[TruthDrone]
+
+
+# ---- one encode, one decode -----------------------------------------------------------------
+M = TypeVar("M", bound=Message)
+JSON_MESSAGES: dict[str, type[Message]] = {
+    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg)
+}
+
+
+def encode(msg: Message) -> tuple[bytes, bytes]:
+    """Message -> (payload JSON bytes, attachment JSON bytes)."""
+    if type(msg).kind not in JSON_MESSAGES:
+        raise TypeError(f"{type(msg).__name__} is not a JSON data-plane message")
+    attachment = {"v": msg.schema_version, "type": msg.kind, "seq": msg.seq,
+                  "t": msg.capture_time_s, "producer": msg.producer}
+    return msg.model_dump_json().encode(), json.dumps(attachment, separators=(",", ":")).encode()
+
+
+def decode(cls: type[M], payload: bytes, attachment: bytes | None) -> M:
+    """(payload, attachment) -> a ``cls`` message; raises DecodeError on anything malformed."""
+    if not attachment:
+        raise DecodeError(f"{cls.kind} message without attachment")
+    try:
+        meta = json.loads(attachment)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DecodeError(f"attachment is not JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise DecodeError("attachment must be a JSON object")
+    if meta.get("v") != SCHEMA_VERSION:
+        raise DecodeError(f"unsupported schema version {meta.get('v')!r} (this build reads {SCHEMA_VERSION})")
+    if meta.get("type") != cls.kind:
+        raise DecodeError(f"expected a {cls.kind} message, attachment says {meta.get('type')!r}")
+    msg = _validate(cls, payload)
+    if meta.get("seq") != msg.seq:
+        raise DecodeError(f"attachment seq {meta.get('seq')!r} does not match body seq {msg.seq}")
+    return msg
+
+
+def _validate(cls: type[M], raw: bytes) -> M:
+    try:
+        return cls.model_validate_json(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "<body>"
+        raise DecodeError(f"invalid {cls.kind}: {where}: {first['msg']} ({exc.error_count()} error(s))") from None

@@ -1,0 +1,40 @@
+"""Test helpers shipped with the library: a real zenoh router on a free loopback port."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from collections.abc import Iterator
+
+from .bus import BusSettings, open_router, open_session
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@contextlib.contextmanager
+def local_router() -> Iterator[str]:
+    """Run a zenoh router in this process on loopback; yields its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router([endpoint])
+    try:
+        yield endpoint
+    finally:
+        router.close()
+
+
+def client_settings(endpoint: str) -> BusSettings:
+    return BusSettings(mode="client", connect=[endpoint], connect_timeout_ms=5000)
+
+
+@contextlib.contextmanager
+def client_session(endpoint: str):
+    session = open_session(client_settings(endpoint))
+    try:
+        yield session
+    finally:
+        session.close()

@@ -1,0 +1,6 @@
+"""Training pipeline for swarmtrack's drone detector (PyTorch; never a runtime dependency).
+
+Modules: datasets (YOLO folders, augmentation), halmstad (real-video converter), synthetic
+(simulator-based generator), model (YOLOv6-style network), assigner (task-aligned assigner),
+loss (varifocal + GIoU), train (CLI), evaluate (mAP, precision/recall), export (ONNX + manifest).
+"""
