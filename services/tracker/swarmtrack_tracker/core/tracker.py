@@ -43,14 +43,19 @@ class TrackerConfig(BaseModel):
     min_hits: int = Field(2, ge=1, description="measurements before a track is confirmed")
     gate: float = Field(16.27, gt=0.0,
                         description="chi-square gate on d^2, 3 dof (16.27 = 99.9%)")
-    accel_std: float = Field(5.0, gt=0.0, description="white acceleration std, m/s^2")
-    init_velocity_std: float = Field(2.0, gt=0.0, description="velocity prior std of a new "
-                                     "track, m/s")
+    # Acceleration is modelled as white noise, so sustained turns need a margin over the
+    # simulated drones' manoeuvres (up to 1.5-2 m/s^2); 2.0 let coasting tracks drift out of
+    # the gate in benchmarks/bench_tracker.py, 3.0 keeps the innovations chi-square consistent.
+    accel_std: float = Field(3.0, gt=0.0, description="white acceleration std, m/s^2")
+    # The simulated drones fly at up to 1 m/s; a wider prior only widens the gate of a new
+    # track, letting it grab a neighbour's detection on its second frame in dense swarms.
+    init_velocity_std: float = Field(1.0, gt=0.0, description="velocity prior std of a new "
+                                     "track, m/s per axis")
     max_dt: float = Field(1.0, gt=0.0, description="a longer gap between frames (s) ends all "
                           "tracks: the prediction would be meaningless")
 
     @model_validator(mode="after")
-    def _thresholds_ordered(self) -> "TrackerConfig":
+    def _thresholds_ordered(self) -> TrackerConfig:
         if not self.low_score < self.high_score <= self.new_track_score:
             raise ValueError(
                 "scores must satisfy low_score < high_score <= new_track_score, got "

@@ -1,0 +1,374 @@
+"""Tracker3D behaviour: identities through crossings, occlusions and score bands; API guards."""
+
+import numpy as np
+import pydantic
+import pytest
+from scipy.spatial import cKDTree
+
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
+from swarmtrack_tracker.core.reference import FilterpyTracker3D
+
+FRAME_DT = 0.04  # 25 fps
+NOISE_STD = np.array([0.01, 0.01, 0.02])  # measurement 1-sigma per axis, m
+
+
+def detections(rng, truth, scores=None):
+    """Noisy measurements of truth (K, 3) in shuffled row order.
+
+    Returns positions (K, 3), covariances (K, 3, 3), scores (K,) and target_of_row (K,).
+    """
+    count = truth.shape[0]
+    order = rng.permutation(count)
+    positions = truth[order] + rng.normal(0.0, NOISE_STD, (count, 3))
+    covariances = np.tile(np.diag(NOISE_STD**2), (count, 1, 1))
+    scores = np.full(count, 0.9) if scores is None else np.asarray(scores, dtype=float)[order]
+    return positions, covariances, scores, order
+
+
+def id_of_target(snapshot, target_of_row):
+    """{target: track id} for every track that was matched to a measurement this frame."""
+    rows = snapshot.det_index
+    return {int(target_of_row[row]): int(track_id)
+            for track_id, row in zip(snapshot.ids, rows) if row >= 0}
+
+
+def track_of(snapshot, track_id):
+    """Index of track_id in the snapshot, or None if it is not live."""
+    where = np.flatnonzero(snapshot.ids == track_id)
+    return int(where[0]) if where.size else None
+
+
+def constant_velocity_targets(rng, count, spacing, speed):
+    """Targets on a grid (no two closer than spacing) moving at constant velocity."""
+    side = int(np.ceil(count ** (1 / 3)))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    starts = grid[rng.permutation(grid.shape[0])[:count]] * spacing
+    directions = rng.normal(size=(count, 3))
+    velocities = speed * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    return starts.astype(float), velocities
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_crossing_targets_keep_their_ids(seed):
+    """Three targets at 1 m/s from directions 120 degrees apart pass through one point, 10 cm
+    apart along the noisiest axis (5 sigma of the 2 cm noise there): every confirmed match of
+    a target uses the same id from its second frame to the end, and no other track is ever
+    confirmed. (A rare true measurement outside the 99.9% gate may start a tentative track for
+    a frame; that is not an identity change.)"""
+    rng = np.random.default_rng(seed)
+    angles = np.deg2rad([0.0, 120.0, 240.0])
+    velocities = np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)  # (3, 3)
+    offsets = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, -0.1]])
+    tracker = Tracker3D()
+    ids_seen = {k: set() for k in range(3)}
+    for frame in range(50):
+        t = frame * FRAME_DT
+        truth = offsets + velocities * (t - 1.0)  # closest together at t = 1 s (frame 25)
+        positions, covs, scores, target_of_row = detections(rng, truth)
+        snapshot = tracker.update(t, positions, covs, scores)
+        if frame == 0:
+            continue
+        confirmed = snapshot.status == TrackStatus.CONFIRMED
+        assert set(snapshot.ids[confirmed].tolist()) <= {1, 2, 3}
+        assert {1, 2, 3} <= set(snapshot.ids.tolist())
+        for k in np.flatnonzero(confirmed & (snapshot.det_index >= 0)):
+            ids_seen[int(target_of_row[snapshot.det_index[k]])].add(int(snapshot.ids[k]))
+    assert all(len(ids) == 1 for ids in ids_seen.values())
+    assert set.union(*ids_seen.values()) == {1, 2, 3}
+
+
+def run_occlusion(gap, hidden_from=20, frames=70, seed=3):
+    """Four targets 1 m apart at constant velocity; target 0 has no detections for `gap`
+    frames starting at frame `hidden_from`. Returns the per-frame snapshots, truths and
+    target->id maps."""
+    rng = np.random.default_rng(seed)
+    starts, velocities = constant_velocity_targets(rng, 4, spacing=1.0, speed=0.8)
+    tracker = Tracker3D()
+    history = []
+    for frame in range(frames):
+        t = frame * FRAME_DT
+        truth = starts + velocities * t
+        visible = np.arange(4)
+        if hidden_from <= frame < hidden_from + gap:
+            visible = visible[1:]
+        positions, covs, scores, rows = detections(rng, truth[visible])
+        snapshot = tracker.update(t, positions, covs, scores)
+        history.append((snapshot, truth, id_of_target(snapshot, visible[rows])))
+    return history
+
+
+@pytest.mark.parametrize("gap", [5, 12, 20, 25])
+def test_occluded_target_is_coasted_and_recovered_with_the_same_id(gap):
+    """While hidden (up to max_lost_frames = 25 frames) the track is LOST, predicted, within
+    one drone size (0.3 m) of the truth and inside its own 99.9% covariance ellipsoid; when
+    seen again it is CONFIRMED with the same id."""
+    hidden_from = 20
+    history = run_occlusion(gap, hidden_from)
+    original_id = history[hidden_from - 1][2][0]
+    for frame in range(hidden_from, hidden_from + gap):
+        snapshot, truth, _ = history[frame]
+        k = track_of(snapshot, original_id)
+        assert k is not None
+        assert snapshot.status[k] == TrackStatus.LOST and snapshot.predicted[k]
+        assert snapshot.det_index[k] == -1
+        error = truth[0] - snapshot.positions[k]
+        assert np.linalg.norm(error) < 0.3  # one drone size, after up to 1 s of coasting
+        assert error @ np.linalg.solve(snapshot.covariances[k], error) < 16.27
+    for snapshot, _, ids in history[hidden_from + gap:]:
+        assert ids[0] == original_id
+        assert snapshot.status[track_of(snapshot, original_id)] == TrackStatus.CONFIRMED
+    assert len(history[-1][0]) == 4
+
+
+@pytest.mark.parametrize("gap", [26, 35])
+def test_target_missing_longer_than_max_lost_frames_gets_a_new_id(gap):
+    """After more than 25 missed frames the track is deleted; the reappearing target starts a
+    new track with a fresh, larger id, and the other targets are untouched."""
+    hidden_from = 20
+    history = run_occlusion(gap, hidden_from)
+    original_ids = history[hidden_from - 1][2]
+    deleted_at = hidden_from + 25  # 26th missed frame
+    assert track_of(history[deleted_at - 1][0], original_ids[0]) is not None
+    for snapshot, _, _ in history[deleted_at:]:
+        assert track_of(snapshot, original_ids[0]) is None
+    snapshot, _, ids = history[hidden_from + gap]
+    assert ids[0] > max(original_ids.values())
+    assert snapshot.status[track_of(snapshot, ids[0])] == TrackStatus.TENTATIVE
+    final_snapshot, _, final_ids = history[-1]
+    assert final_ids == {**original_ids, 0: ids[0]}
+    assert np.all(final_snapshot.status == TrackStatus.CONFIRMED)
+
+
+def single_target_run(tracker, scores, start_frame=0):
+    """Feed one target at constant velocity with the given per-frame scores (None = no
+    detection); returns the snapshots."""
+    rng = np.random.default_rng(5)
+    snapshots = []
+    for i, score in enumerate(scores):
+        t = (start_frame + i) * FRAME_DT
+        truth = np.array([[0.5 * t, -0.2 * t, 1.0]])
+        if score is None:
+            snapshots.append(tracker.update(t, np.empty((0, 3)), np.empty((0, 3, 3)),
+                                            np.empty(0)))
+        else:
+            positions, covs, _, _ = detections(rng, truth)
+            snapshots.append(tracker.update(t, positions, covs, [score]))
+    return snapshots
+
+
+def test_low_score_detections_keep_a_confirmed_track_alive():
+    """After confirmation, 40 frames of only 0.1-0.59 detections (longer than max_lost_frames)
+    keep the same track CONFIRMED and measured, never lost."""
+    scores = [0.9] * 5 + list(np.linspace(0.1, 0.59, 40))
+    snapshots = single_target_run(Tracker3D(), scores)
+    for snapshot in snapshots[1:]:
+        assert snapshot.ids.tolist() == [1]
+        assert snapshot.status.tolist() == [TrackStatus.CONFIRMED]
+        assert snapshot.det_index.tolist() == [0] and not snapshot.predicted[0]
+    assert snapshots[-1].hits[0] == len(scores)
+
+
+def test_low_score_detections_do_not_revive_a_lost_track():
+    """Stage 2 only serves confirmed tracks: a LOST track stays lost under 0.3 detections and
+    is recovered, same id, by a high-score one."""
+    snapshots = single_target_run(Tracker3D(), [0.9] * 5 + [None] * 3 + [0.3] * 4 + [0.9])
+    for snapshot in snapshots[5:12]:
+        assert snapshot.status.tolist() == [TrackStatus.LOST] and snapshot.predicted[0]
+    assert snapshots[-1].ids.tolist() == [1]
+    assert snapshots[-1].status.tolist() == [TrackStatus.CONFIRMED]
+
+
+@pytest.mark.parametrize("score", [0.1, 0.3, 0.59, 0.6, 0.65, 0.699])
+def test_detections_below_new_track_score_never_start_a_track(score):
+    """Repeated detections scored under new_track_score (0.7) start no track."""
+    snapshots = single_target_run(Tracker3D(), [score] * 10)
+    assert all(len(snapshot) == 0 for snapshot in snapshots)
+
+
+def test_detection_at_new_track_score_starts_a_tentative_track_confirmed_next_frame():
+    """A 0.7 detection starts track 1 (tentative, age 0, one hit); the next match confirms it
+    (min_hits = 2); a 0.65 follow-up is a high detection and also matches."""
+    snapshots = single_target_run(Tracker3D(), [0.7, 0.65, 0.65])
+    first, second, third = snapshots
+    assert first.ids.tolist() == [1] and first.status.tolist() == [TrackStatus.TENTATIVE]
+    assert first.ages.tolist() == [0] and first.hits.tolist() == [1]
+    assert first.det_index.tolist() == [0] and not first.predicted[0]
+    assert second.status.tolist() == [TrackStatus.CONFIRMED] and second.hits.tolist() == [2]
+    assert third.ages.tolist() == [2] and third.last_seen[0] == pytest.approx(2 * FRAME_DT)
+
+
+def test_unmatched_tentative_track_is_removed():
+    """A tentative track that misses its second frame is deleted, not kept as lost."""
+    snapshots = single_target_run(Tracker3D(), [0.9, None, None])
+    assert len(snapshots[0]) == 1 and len(snapshots[1]) == 0 and len(snapshots[2]) == 0
+
+
+def test_scores_below_low_score_are_ignored():
+    """Detections under 0.1 neither update a confirmed track (it turns LOST) nor start one."""
+    snapshots = single_target_run(Tracker3D(), [0.9] * 4 + [0.05] * 3)
+    for snapshot in snapshots[4:]:
+        assert snapshot.status.tolist() == [TrackStatus.LOST]
+        assert snapshot.det_index.tolist() == [-1]
+
+
+def separated_targets(rng, count, spacing, speed, frames, min_separation):
+    """Constant-velocity targets that stay at least min_separation apart for `frames` frames:
+    random grid starts and directions, redrawing the velocities of any pair that gets closer
+    (a closer pass would be a physically ambiguous crossing, not a tracker error)."""
+    starts, velocities = constant_velocity_targets(rng, count, spacing, speed)
+    times = np.arange(frames) * FRAME_DT
+    for _ in range(100):
+        too_close = set()
+        for t in times:
+            too_close |= cKDTree(starts + velocities * t).query_pairs(min_separation)
+        if not too_close:
+            return starts, velocities
+        redraw = np.unique(np.array(sorted(too_close)).ravel())
+        directions = rng.normal(size=(redraw.size, 3))
+        velocities[redraw] = speed * directions / np.linalg.norm(directions, axis=1,
+                                                                 keepdims=True)
+    raise RuntimeError("could not separate the targets")
+
+
+def run_many_targets(config, num_targets=500, frames=50):
+    """num_targets targets (0.5 m grid, 1 m/s in random directions, never closer than 15 cm,
+    noise 1-2 cm). Returns per-frame snapshots and {target: set of ids it was matched to},
+    and the number of target-frames in which a target's measurement was not matched to it."""
+    rng = np.random.default_rng(8)
+    starts, velocities = separated_targets(rng, num_targets, spacing=0.5, speed=1.0,
+                                           frames=frames, min_separation=0.15)
+    tracker = Tracker3D(config)
+    snapshots, ids_of_target, missed = [], {k: set() for k in range(num_targets)}, 0
+    for frame in range(frames):
+        positions, covs, scores, rows = detections(rng, starts + velocities * frame * FRAME_DT)
+        snapshot = tracker.update(frame * FRAME_DT, positions, covs, scores)
+        matched = id_of_target(snapshot, rows)
+        for target, track_id in matched.items():
+            if track_id <= num_targets:  # ids beyond that are fresh tracks for missed matches
+                ids_of_target[target].add(track_id)
+        missed += sum(1 for track_id in matched.values() if track_id > num_targets)
+        snapshots.append(snapshot)
+    return snapshots, ids_of_target, missed
+
+
+def test_many_targets_all_confirmed_without_id_switches():
+    """500 targets for 50 frames: from the second frame every target has a confirmed track
+    matched to it, and each keeps one id throughout. The gate is widened to the 1 - 1e-6
+    chi-square quantile (30.66) because 25,000 gate tests at 99.9% would, by design, miss about
+    25 true measurements; the default gate is covered by the next test."""
+    snapshots, ids_of_target, missed = run_many_targets(TrackerConfig(gate=30.66))
+    assert missed == 0
+    assert all(len(ids) == 1 for ids in ids_of_target.values())
+    assert sorted(set.union(*ids_of_target.values())) == list(range(1, 501))
+    for snapshot in snapshots[1:]:
+        assert len(snapshot) == 500 and np.all(snapshot.status == TrackStatus.CONFIRMED)
+
+
+def test_many_targets_default_gate_has_no_id_switches():
+    """With the default 99.9% gate an occasional true measurement falls outside the gate (the
+    track coasts one frame, a spurious tentative track appears and dies); that must stay rare
+    (< 0.5% of target-frames, 0.1% expected) and must never switch an id."""
+    snapshots, ids_of_target, missed = run_many_targets(TrackerConfig())
+    assert missed < 0.005 * 500 * 50
+    assert all(len(ids) == 1 for ids in ids_of_target.values())
+    original_ids = set(range(1, 501))
+    assert all(original_ids <= set(snapshot.ids.tolist()) for snapshot in snapshots)
+
+
+def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
+    """Batched tracker == per-track filterpy tracker with dense association, field by field,
+    on a dense scene with jittered frame times, 10% misses, clutter, mixed scores and
+    occlusions."""
+    rng = np.random.default_rng(21)
+    num_targets = 40
+    starts = rng.uniform(-1.0, 1.0, (num_targets, 3))
+    velocities = rng.normal(0.0, 0.5, (num_targets, 3))
+    fast, reference = Tracker3D(), FilterpyTracker3D()
+    t = 0.0
+    saw_lost = saw_low_match = False
+    for frame in range(80):
+        t += FRAME_DT * rng.uniform(0.8, 1.2)
+        visible = rng.random(num_targets) > 0.1
+        if 30 <= frame < 45:
+            visible[:3] = False
+        truth = starts[visible] + velocities[visible] * t
+        clutter = rng.uniform(-1.5, 1.5, (3, 3))
+        scores = np.concatenate([rng.uniform(0.05, 1.0, truth.shape[0]),
+                                 rng.uniform(0.6, 1.0, 3)])
+        positions, covs, scores, _ = detections(rng, np.concatenate([truth, clutter]), scores)
+        got = fast.update(t, positions, covs, scores)
+        expected = reference.update(t, positions, covs, scores)
+        for name in ("ids", "status", "ages", "hits", "last_seen", "predicted", "det_index"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
+        for name in ("positions", "velocities", "covariances"):
+            np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=0,
+                                       atol=1e-9, err_msg=name)
+        saw_lost |= bool(np.any(got.status == TrackStatus.LOST))
+        matched = got.det_index[got.det_index >= 0]
+        saw_low_match |= bool(np.any(scores[matched] < 0.6))
+    assert saw_lost and saw_low_match
+
+
+def test_timestamps_must_increase():
+    """A repeated or earlier timestamp raises ValueError naming the two times."""
+    tracker = Tracker3D()
+    empty = (np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0))
+    tracker.update(1.0, *empty)
+    with pytest.raises(ValueError, match="timestamps must increase"):
+        tracker.update(1.0, *empty)
+    with pytest.raises(ValueError, match="after t=1.0"):
+        tracker.update(0.5, *empty)
+    with pytest.raises(ValueError, match="finite"):
+        tracker.update(float("nan"), *empty)
+
+
+def test_empty_frames_coast_tracks_and_accept_plain_lists():
+    """M == 0 (arrays or empty lists) is a normal frame: confirmed tracks go LOST and are
+    predicted along their velocity."""
+    tracker = Tracker3D()
+    snapshots = single_target_run(tracker, [0.9] * 10)
+    snapshot = tracker.update(10 * FRAME_DT, [], [], [])
+    assert snapshot.status.tolist() == [TrackStatus.LOST] and snapshot.predicted[0]
+    step = snapshot.positions[0] - snapshots[-1].positions[0]
+    np.testing.assert_allclose(step, snapshots[-1].velocities[0] * FRAME_DT, atol=1e-12)
+    assert len(Tracker3D().update(0.0, [], [], [])) == 0
+
+
+def test_gap_longer_than_max_dt_ends_all_tracks():
+    """A stall longer than max_dt drops every track; the next detections start new ids."""
+    tracker = Tracker3D(TrackerConfig(max_dt=0.5))
+    single_target_run(tracker, [0.9] * 3)
+    snapshot = single_target_run(tracker, [0.9], start_frame=100)[0]
+    assert snapshot.ids.tolist() == [2]
+    assert snapshot.status.tolist() == [TrackStatus.TENTATIVE]
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"high_score": 1.5}, "high_score"),
+    ({"max_lost_frames": -1}, "max_lost_frames"),
+    ({"gate": 0.0}, "gate"),
+    ({"accel_std": float("inf")}, "accel_std"),
+    ({"min_hits": 0}, "min_hits"),
+    ({"low_score": 0.65}, "low_score"),
+    ({"new_track_score": 0.5}, "new_track_score"),
+    ({"gating": 9.0}, "gating"),
+])
+def test_config_validation_errors_name_the_field(kwargs, field):
+    """Out-of-range values, misordered thresholds and unknown keys are rejected by name."""
+    with pytest.raises(pydantic.ValidationError, match=field):
+        TrackerConfig(**kwargs)
+
+
+@pytest.mark.parametrize("positions, covariances, scores, message", [
+    (np.zeros((2, 2)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), "positions"),
+    (np.zeros((2, 3)), np.tile(np.eye(3), (3, 1, 1)), np.ones(2), "covariances"),
+    (np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(3), "scores"),
+    (np.full((1, 3), np.nan), np.eye(3)[None], np.ones(1), "finite"),
+    (np.zeros((1, 3)), np.diag([1.0, 1.0, -1.0])[None], np.ones(1), "positive definite"),
+    (np.zeros((1, 3)), np.array([[[1.0, 0.5, 0], [0, 1, 0], [0, 0, 1]]]), np.ones(1),
+     "symmetric"),
+])
+def test_malformed_detections_raise(positions, covariances, scores, message):
+    """Wrong shapes, non-finite values and invalid covariances raise ValueError."""
+    with pytest.raises(ValueError, match=message):
+        Tracker3D().update(0.0, positions, covariances, scores)
