@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import binascii
 import logging
+import math
 import sqlite3
 import threading
 import time
@@ -57,13 +58,15 @@ class CurrentTracks:
         with self._lock:
             snapshots = dict(self._by_rig)
         if not include_stale and self._stale_after_s is not None:
-            now = self._clock()
-            snapshots = {rig: snap for rig, snap in snapshots.items()
-                         if now - snap.received_monotonic <= self._stale_after_s}
+            snapshots = {rig: snap for rig, snap in snapshots.items() if not self.is_stale(snap)}
         return dict(sorted(snapshots.items()))
 
+    def age_s(self, snapshot: RigSnapshot) -> float:
+        """Seconds since the snapshot's message arrived."""
+        return self._clock() - snapshot.received_monotonic
+
     def is_stale(self, snapshot: RigSnapshot) -> bool:
-        return self._stale_after_s is not None and self._clock() - snapshot.received_monotonic > self._stale_after_s
+        return self._stale_after_s is not None and self.age_s(snapshot) > self._stale_after_s
 
     def find(self, track_id: int) -> list[tuple[TracksMsg, Track]]:
         """Every (message, track) with this id among the fresh rigs (ids are unique per rig only)."""
@@ -132,11 +135,14 @@ class Cursor:
     @classmethod
     def decode(cls, token: str) -> "Cursor":
         try:
-            text = base64.urlsafe_b64decode(token + "=" * (-len(token) % 4)).decode()
-            t_text, row_text = text.split(":")
-            return cls(float(t_text), int(row_text))
+            raw = base64.b64decode(token + "=" * (-len(token) % 4), altchars=b"-_", validate=True)
+            t_text, row_text = raw.decode().split(":")
+            cursor = cls(float(t_text), int(row_text))
         except (ValueError, UnicodeDecodeError, binascii.Error):
-            raise ValueError(f"cursor {token!r} is not a token returned as 'next' by this API") from None
+            cursor = None
+        if cursor is None or not math.isfinite(cursor.t):
+            raise ValueError(f"cursor {token!r} is not a token returned as 'next' by this API")
+        return cursor
 
 
 @dataclass(frozen=True)
@@ -165,7 +171,9 @@ class HistoryQuery:
     def where(self) -> tuple[str, list]:
         clauses, params = [], []
         if self.rig_id is not None:
-            clauses.append("rig_id = ?")
+            # Without a track id, "+rig_id" keeps SQLite off the (rig_id, track_id, t) index, whose
+            # use would sort the whole rig per page; walking the (t) index stays in order instead.
+            clauses.append("rig_id = ?" if self.track_id is not None else "+rig_id = ?")
             params.append(self.rig_id)
         if self.track_id is not None:
             clauses.append("track_id = ?")
@@ -232,17 +240,20 @@ class HistoryDb:
     @staticmethod
     def apply_retention(conn: sqlite3.Connection, max_age_s: float | None, max_rows: int | None) -> int:
         """Delete states older than ``max_age_s`` (per rig, against its newest capture time) and the
-        oldest-inserted states beyond ``max_rows``. Returns the number of rows deleted."""
+        oldest-inserted states beyond the newest ``max_rows``. Returns the number of rows deleted."""
         deleted = 0
         with _transaction(conn):
             if max_age_s is not None:
                 for rig, newest_t in conn.execute("SELECT rig_id, newest_t FROM rigs").fetchall():
-                    deleted += conn.execute("DELETE FROM track_states WHERE t < ? AND rig_id = ?",
+                    # "+rig_id": walk the (t) index over the old rows only, not the rig's index.
+                    deleted += conn.execute("DELETE FROM track_states WHERE t < ? AND +rig_id = ?",
                                             (newest_t - max_age_s, rig)).rowcount
             if max_rows is not None:
+                # row ids grow by one per insert, so this keeps at most the newest max_rows rows
+                # (fewer where age retention left gaps) without counting the table.
                 deleted += conn.execute(
-                    "DELETE FROM track_states WHERE row_id < (SELECT row_id FROM track_states "
-                    "ORDER BY row_id DESC LIMIT 1 OFFSET ?)", (max_rows - 1,)).rowcount
+                    "DELETE FROM track_states WHERE row_id <= (SELECT max(row_id) FROM track_states) - ?",
+                    (max_rows,)).rowcount
         return deleted
 
     # ---- reads ----
@@ -365,11 +376,17 @@ class HistoryWriter:
         pending: list[tuple] = []
         flush_at = None  # monotonic deadline of the oldest pending row
         next_retention = time.monotonic() + self._retention.interval_s
-        poll_s = min(self._settings.flush_interval_s, 0.1)
+        poll_s = min(self._settings.flush_interval_s, 0.1)  # how soon stop() is noticed
         try:
             while True:
                 stopping = self._stopping.is_set()
-                message = self._inbox.get(timeout=0.0 if stopping else poll_s)
+                if stopping:
+                    wait_s = 0.0
+                elif pending:  # wake up for the flush deadline, not a poll period after it
+                    wait_s = min(poll_s, max(0.0, flush_at - time.monotonic()))
+                else:
+                    wait_s = poll_s
+                message = self._inbox.get(timeout=wait_s)
                 if message is not None:
                     if not pending:
                         flush_at = time.monotonic() + self._settings.flush_interval_s

@@ -1,0 +1,84 @@
+# swarmtrack on Docker: the zenoh router image plus one container per stage.
+#   SWARMTRACK_API_KEY=change-me docker compose up --build
+#   docker compose up --scale detector=3      # several detectors share the frame stream
+# Containers talk over the compose network (hence allow_remote); the API is published on the
+# host's loopback only. A GPU detector: see docker-compose.gpu.yml.
+x-bus: &bus
+  SWARMTRACK_LOG_LEVEL: INFO
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    command: ["-c", "/etc/zenoh/zenohd.json5", "--rest-http-port", "8000"]
+    volumes:
+      - ./deploy/zenohd.json5:/etc/zenoh/zenohd.json5:ro
+    healthcheck:
+      test: ["CMD", "wget", "-qO-", "http://127.0.0.1:8000/@/local/router"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+
+  camera:
+    build: { context: ., dockerfile: services/camera/Dockerfile }
+    environment:
+      <<: *bus
+      SWARMTRACK_CAMERA_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_CAMERA_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_CAMERA_BUS__CONNECT_TIMEOUT_MS: "-1"
+      SWARMTRACK_CAMERA_SCENARIO: ${SWARMTRACK_SCENARIO:-paper_10}
+      # Between containers frames travel over TCP, not shared memory: JPEG keeps them small.
+      SWARMTRACK_CAMERA_ENCODING: jpeg
+    depends_on:
+      router: { condition: service_healthy }
+
+  detector:
+    build: { context: ., dockerfile: services/detector/Dockerfile }
+    environment:
+      <<: *bus
+      SWARMTRACK_DETECTOR_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_DETECTOR_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_DETECTOR_BUS__CONNECT_TIMEOUT_MS: "-1"
+    depends_on:
+      router: { condition: service_healthy }
+
+  triangulator:
+    build: { context: ., dockerfile: services/triangulator/Dockerfile }
+    environment:
+      <<: *bus
+      SWARMTRACK_TRIANGULATOR_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_TRIANGULATOR_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_TRIANGULATOR_BUS__CONNECT_TIMEOUT_MS: "-1"
+    depends_on:
+      router: { condition: service_healthy }
+
+  tracker:
+    build: { context: ., dockerfile: services/tracker/Dockerfile }
+    environment:
+      <<: *bus
+      SWARMTRACK_TRACKER_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_TRACKER_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_TRACKER_BUS__CONNECT_TIMEOUT_MS: "-1"
+    depends_on:
+      router: { condition: service_healthy }
+
+  api:
+    build: { context: ., dockerfile: services/api/Dockerfile }
+    environment:
+      <<: *bus
+      SWARMTRACK_API_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_API_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_API_BUS__CONNECT_TIMEOUT_MS: "-1"
+      SWARMTRACK_API_HOST: 0.0.0.0
+      SWARMTRACK_API_PORT: "8000"
+      SWARMTRACK_API_DB_PATH: /data/history.sqlite3
+      # Beyond loopback the API refuses to start without a key (header X-API-Key, 16+ characters).
+      SWARMTRACK_API_API_KEY: ${SWARMTRACK_API_KEY:?set SWARMTRACK_API_KEY to a secret of 16 or more characters}
+    volumes:
+      - history:/data
+    ports:
+      - "127.0.0.1:8000:8000"
+    depends_on:
+      router: { condition: service_healthy }
+
+volumes:
+  history:

@@ -1,0 +1,82 @@
+"""Prometheus metrics: the service's counters and gauges read at scrape time, plus HTTP timings.
+
+Each app has its own registry (several apps in one process, as in tests, never collide).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+
+from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from .runtime import ApiRuntime
+
+
+class RuntimeCollector(Collector):
+    """Reads the runtime on each scrape: nothing is updated on the ingest path for metrics."""
+
+    def __init__(self, get_runtime: Callable[[], ApiRuntime | None]) -> None:
+        self._get_runtime = get_runtime
+
+    def collect(self) -> Iterator[Metric]:
+        runtime = self._get_runtime()
+        if runtime is None:  # scraped before start-up finished
+            return
+        events = CounterMetricFamily("swarmtrack_api_events", "events of the service: tracks.received, "
+                                     "tracks.malformed, writer.rows, writer.dropped, stream.dropped, ...",
+                                     labels=["event"])
+        for name, value in sorted(runtime.counters.snapshot().items()):
+            events.add_metric([name], value)
+        yield events
+        yield GaugeMetricFamily("swarmtrack_api_history_rows", "track states stored in SQLite",
+                                value=runtime.writer.rows)
+        yield GaugeMetricFamily("swarmtrack_api_writer_queue", "TracksMsg waiting for the history writer",
+                                value=runtime.writer.queued)
+        yield GaugeMetricFamily("swarmtrack_api_bus_connected", "1 while the zenoh session reaches the network",
+                                value=int(runtime.bus_connected()))
+        yield GaugeMetricFamily("swarmtrack_api_stream_clients", "connected WebSocket stream clients",
+                                value=runtime.broadcast.clients)
+        current = GaugeMetricFamily("swarmtrack_api_current_tracks", "current tracks of fresh rigs",
+                                    labels=["rig", "status"])
+        for rig_id, snapshot in runtime.current.rigs().items():
+            for track_status, n in sorted(Counter(t.status for t in snapshot.message.tracks).items()):
+                current.add_metric([rig_id, track_status], n)
+        yield current
+
+
+class HttpMetrics:
+    """ASGI middleware timing each HTTP request by method, route template and status.
+
+    The route template (``/api/v1/tracks/{track_id}``), not the raw path, keeps the label set
+    bounded; unmatched paths share the label ``unmatched``.
+    """
+
+    def __init__(self, app: ASGIApp, registry: CollectorRegistry) -> None:
+        self.app = app
+        self.duration = Histogram("swarmtrack_api_http_request_duration_seconds", "HTTP request handling time",
+                                  ["method", "route", "status"], registry=registry,
+                                  buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5))
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        start = time.perf_counter()
+        status_code = 500  # an exception before the response started
+
+        async def send_with_status(message: Message) -> None:
+            nonlocal status_code
+            if message["type"] == "http.response.start":
+                status_code = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_with_status)
+        finally:
+            route = getattr(scope.get("route"), "path", "unmatched")
+            self.duration.labels(scope["method"], route, str(status_code)).observe(time.perf_counter() - start)

@@ -1,0 +1,1 @@
+"""HTTP and WebSocket routes of the API, one module per resource."""

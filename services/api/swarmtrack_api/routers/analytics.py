@@ -1,0 +1,92 @@
+"""Swarm analytics of the current tracks, per rig (see analytics.py for the definitions)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, Depends, Query
+from pydantic import BaseModel, ConfigDict, Field
+from swarmtrack_shared.schemas import TrackStatusName, Vec3
+
+from ..analytics import close_approaches, swarm_stats
+from ..settings import RigId
+from .deps import Runtime, require_api_key
+
+router = APIRouter(prefix="/api/v1", tags=["analytics"], dependencies=[Depends(require_api_key)])
+
+
+class CloseApproachPublic(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    track_a: int
+    track_b: int
+    time_to_closest_s: float = Field(description="from the frame's capture time, within the horizon")
+    closest_distance_m: float
+    distance_now_m: float
+
+
+class SwarmAnalyticsPublic(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    rig_id: str
+    seq: int
+    updated_at: float = Field(description="capture time of the frame analysed")
+    count: int = Field(description="tracks analysed (after the status filter)")
+    centroid: Vec3 | None
+    extent: Vec3 | None = Field(description="axis-aligned bounding box size, m")
+    bbox_volume_m3: float | None
+    density_per_m3: float | None = Field(description="count / bounding-box volume; null when the box is flat")
+    mean_nearest_neighbour_m: float | None
+    polarisation: float | None = Field(description="|mean unit velocity|: 1 aligned, ~0 disordered; "
+                                                   "null when no track moves")
+    close_approaches: list[CloseApproachPublic] = Field(description="pairs predicted (constant velocity) to "
+                                                                    "come within separation_m inside horizon_s, "
+                                                                    "soonest first, at most max_alerts")
+    close_approaches_total: int = Field(description="all such pairs, including those beyond max_alerts")
+
+
+class AnalyticsPublic(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    data: list[SwarmAnalyticsPublic]
+    count: int
+
+
+@router.get("/analytics", response_model=AnalyticsPublic)
+def analytics(
+    runtime: Runtime,
+    rig: Annotated[list[RigId] | None, Query(description="only these rigs")] = None,
+    status_: Annotated[list[TrackStatusName] | None, Query(alias="status", description="tracks to include; "
+                                                           "confirmed only when omitted")] = None,
+    separation_m: Annotated[float, Query(gt=0.0, le=100.0, description="alert distance")] = 0.5,
+    horizon_s: Annotated[float, Query(ge=0.0, le=60.0, description="how far ahead to predict")] = 2.0,
+    max_alerts: Annotated[int, Query(ge=0, le=10_000, description="close approaches listed per rig")] = 100,
+) -> AnalyticsPublic:
+    """Count, centroid, extent, density, mean nearest-neighbour distance, polarisation and
+    close-approach alerts of each fresh rig's latest frame (confirmed tracks by default)."""
+    statuses = set(status_ or ["confirmed"])
+    data = []
+    for rig_id, snapshot in runtime.current.rigs().items():
+        if rig is not None and rig_id not in rig:
+            continue
+        tracks = sorted((t for t in snapshot.message.tracks if t.status in statuses), key=lambda t: t.id)
+        positions = np.array([t.position for t in tracks], dtype=float).reshape(-1, 3)   # (N, 3)
+        velocities = np.array([t.velocity for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
+        stats = swarm_stats(positions, velocities)
+        alerts = close_approaches(positions, velocities, separation_m, horizon_s)
+        data.append(SwarmAnalyticsPublic(
+            rig_id=rig_id, seq=snapshot.message.seq, updated_at=snapshot.message.capture_time_s, count=stats.count,
+            centroid=_vec(stats.centroid), extent=_vec(stats.extent), bbox_volume_m3=stats.bbox_volume_m3,
+            density_per_m3=stats.density_per_m3, mean_nearest_neighbour_m=stats.mean_nearest_neighbour_m,
+            polarisation=stats.polarisation,
+            close_approaches=[CloseApproachPublic(
+                track_a=tracks[a.i].id, track_b=tracks[a.j].id, time_to_closest_s=a.time_to_closest_s,
+                closest_distance_m=a.closest_distance_m, distance_now_m=a.distance_now_m)
+                for a in alerts[:max_alerts]],
+            close_approaches_total=len(alerts)))
+    return AnalyticsPublic(data=data, count=len(data))
+
+
+def _vec(array: np.ndarray | None) -> Vec3 | None:
+    return None if array is None else tuple(float(v) for v in array)

@@ -1,0 +1,60 @@
+"""Health, liveness and readiness; open without an API key so that orchestrators can probe."""
+
+from __future__ import annotations
+
+import sqlite3
+from contextlib import closing
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse
+
+from ..models import HealthPublic, ProbePublic, RigHealth
+from ..runtime import COUNTER_PREFIX, ApiRuntime
+from .deps import Runtime
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=HealthPublic)
+def health(runtime: Runtime) -> HealthPublic:
+    """What the service sees: bus link, message counters, stored rows, latest message per rig."""
+    counters = runtime.counters.snapshot()
+    bus_connected = runtime.bus_connected()
+    rigs = []
+    for rig_id, snapshot in runtime.current.rigs(include_stale=True).items():
+        age = runtime.current.age_s(snapshot)
+        rigs.append(RigHealth(rig_id=rig_id, seq=snapshot.message.seq, tracks=len(snapshot.message.tracks),
+                              last_message_age_s=age, stale=runtime.current.is_stale(snapshot)))
+    return HealthPublic(
+        status="ok" if bus_connected and runtime.writer.alive else "degraded",
+        bus_connected=bus_connected,
+        messages_received=counters.get(f"{COUNTER_PREFIX}.received", 0),
+        messages_malformed=counters.get(f"{COUNTER_PREFIX}.malformed", 0),
+        counters=counters, db_rows=runtime.writer.rows, writer_queued=runtime.writer.queued, rigs=rigs)
+
+
+@router.get("/live", response_model=ProbePublic, responses={503: {"model": ProbePublic}})
+def live(runtime: Runtime) -> JSONResponse:
+    """Alive while the history writer thread runs (the one part that cannot recover by itself)."""
+    return _probe({"writer": runtime.writer.alive})
+
+
+@router.get("/ready", response_model=ProbePublic, responses={503: {"model": ProbePublic}})
+def ready(runtime: Runtime) -> JSONResponse:
+    """Ready when the bus is connected, the writer runs and the history file answers."""
+    return _probe({"bus": runtime.bus_connected(), "writer": runtime.writer.alive, "db": _db_answers(runtime)})
+
+
+def _db_answers(runtime: ApiRuntime) -> bool:
+    try:
+        with closing(runtime.db.connect_reader()) as conn:
+            conn.execute("SELECT 1 FROM track_states LIMIT 1").fetchall()
+        return True
+    except sqlite3.Error:
+        return False
+
+
+def _probe(checks: dict[str, bool]) -> JSONResponse:
+    ok = all(checks.values())
+    body = ProbePublic(status="ok" if ok else "failing", checks=checks)
+    return JSONResponse(body.model_dump(), status_code=200 if ok else 503)

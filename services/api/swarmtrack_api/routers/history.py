@@ -1,0 +1,172 @@
+"""Durable history: every stored track state, in capture-time order, paged with a cursor."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
+from fastapi.responses import StreamingResponse
+from swarmtrack_shared.schemas import TrackStatusName
+
+from ..models import ErrorPublic, HistoryPage, TrackStatePublic, state_fields
+from ..settings import HISTORY_LIMIT_MAX, RigId
+from ..store import COLUMNS, Cursor, HistoryQuery, Region
+from .deps import Runtime, require_api_key
+
+router = APIRouter(prefix="/api/v1", tags=["history"], dependencies=[Depends(require_api_key)])
+
+_ERRORS = {404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}}
+Limit = Annotated[int, Query(ge=1, le=HISTORY_LIMIT_MAX, description=f"states per page, at most {HISTORY_LIMIT_MAX}")]
+CursorToken = Annotated[str | None, Query(max_length=200, description="the 'next' token of the previous page")]
+Bound = Annotated[float | None, Query()]
+
+
+@dataclass
+class TimeRange:
+    start: float | None
+    end: float | None
+
+
+def time_range(
+    start: Annotated[float | None, Query(description="first capture time (inclusive)")] = None,
+    end: Annotated[float | None, Query(description="last capture time (inclusive)")] = None,
+) -> TimeRange:
+    if start is not None and end is not None and start > end:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=f"start {start} is after end {end}")
+    return TimeRange(start, end)
+
+
+def region(min_x: Bound = None, min_y: Bound = None, min_z: Bound = None,
+           max_x: Bound = None, max_y: Bound = None, max_z: Bound = None) -> Region | None:
+    """World box in metres; a missing bound is open. ``None`` when no bound is given."""
+    lows, highs = (min_x, min_y, min_z), (max_x, max_y, max_z)
+    if all(v is None for v in (*lows, *highs)):
+        return None
+    try:
+        return Region(tuple(-math.inf if v is None else v for v in lows),
+                      tuple(math.inf if v is None else v for v in highs))
+    except ValueError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+
+
+def parse_cursor(cursor: CursorToken = None) -> Cursor | None:
+    if cursor is None:
+        return None
+    try:
+        return Cursor.decode(cursor)
+    except ValueError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+
+
+Statuses = Annotated[list[TrackStatusName] | None, Query(alias="status", description="only these statuses")]
+
+
+def _page(runtime: Runtime, query: HistoryQuery, limit: int, after: Cursor | None) -> HistoryPage:
+    rows, next_cursor = runtime.db.page(query, limit, after)
+    return HistoryPage(data=[TrackStatePublic.of_row(row) for row in rows], count=len(rows),
+                       next=next_cursor.encode() if next_cursor else None)
+
+
+@router.get("/history", response_model=HistoryPage, responses=_ERRORS)
+def history(
+    runtime: Runtime,
+    times: Annotated[TimeRange, Depends(time_range)],
+    box: Annotated[Region | None, Depends(region)],
+    after: Annotated[Cursor | None, Depends(parse_cursor)],
+    rig: Annotated[RigId | None, Query(description="only this rig")] = None,
+    status_: Statuses = None,
+    limit: Limit = 1000,
+) -> HistoryPage:
+    """Stored states of every track, ordered by capture time, filtered by time, rig, status and
+    world box. Follow ``next`` (as ``?cursor=``) with the same filters for the following page."""
+    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, statuses=_tuple(status_), region=box)
+    return _page(runtime, query, limit, after)
+
+
+@router.get("/tracks/{track_id}/history", response_model=HistoryPage, responses=_ERRORS)
+def track_history(
+    runtime: Runtime,
+    track_id: Annotated[int, Path(ge=1)],
+    times: Annotated[TimeRange, Depends(time_range)],
+    after: Annotated[Cursor | None, Depends(parse_cursor)],
+    rig: Annotated[RigId | None, Query(description="rig id; needed when the id exists on several rigs")] = None,
+    limit: Limit = 1000,
+) -> HistoryPage:
+    """Stored states of one track in capture-time order. 404 when the id was never seen (on
+    ``rig``); 409 when it exists on several rigs and ``rig`` is not given."""
+    rigs = set(runtime.db.rigs_with_track(track_id)) | {msg.rig_id for msg, _ in runtime.current.find(track_id)}
+    if rig is not None:
+        if rig not in rigs:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"track {track_id} has no history on rig {rig!r}")
+    elif not rigs:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"track {track_id} has no history")
+    elif len(rigs) > 1:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"track {track_id} exists on rigs "
+                            f"{', '.join(sorted(rigs))}: pass ?rig= to choose one")
+    else:
+        (rig,) = rigs
+    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id)
+    return _page(runtime, query, limit, after)
+
+
+@router.get("/history/export", responses={200: {"content": {"text/csv": {}, "application/x-ndjson": {}}}, **_ERRORS})
+def export_history(
+    runtime: Runtime,
+    times: Annotated[TimeRange, Depends(time_range)],
+    box: Annotated[Region | None, Depends(region)],
+    format: Annotated[Literal["csv", "jsonl"], Query(description="CSV (one column per stored field) "
+                                                                  "or JSON Lines of TrackStatePublic")] = "csv",
+    rig: Annotated[RigId | None, Query()] = None,
+    track_id: Annotated[int | None, Query(ge=1)] = None,
+    status_: Statuses = None,
+    limit: Annotated[int | None, Query(ge=1, description="at most this many states; all when omitted")] = None,
+) -> StreamingResponse:
+    """Every matching state in capture-time order, streamed (no page cap)."""
+    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id,
+                         statuses=_tuple(status_), region=box)
+    rows = runtime.db.iter_rows(query, limit=limit)
+    if format == "csv":
+        body, media = _csv_lines(rows), "text/csv"
+    else:
+        body, media = _jsonl_lines(rows), "application/x-ndjson"
+    return StreamingResponse(body, media_type=media,
+                             headers={"Content-Disposition": f'attachment; filename="swarmtrack-history.{format}"'})
+
+
+def _csv_lines(rows: Iterator[dict]) -> Iterator[str]:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for n, row in enumerate(rows, 1):
+        writer.writerow(row[c] for c in COLUMNS)
+        if n % 1000 == 0:  # hand the client chunks, not one line per write
+            yield _drain(buffer)
+    yield _drain(buffer)
+
+
+def _jsonl_lines(rows: Iterator[dict]) -> Iterator[str]:
+    lines = []
+    for row in rows:
+        lines.append(json.dumps(state_fields(row), separators=(",", ":")))
+        if len(lines) == 1000:
+            yield "\n".join(lines) + "\n"
+            lines = []
+    if lines:
+        yield "\n".join(lines) + "\n"
+
+
+def _drain(buffer: io.StringIO) -> str:
+    text = buffer.getvalue()
+    buffer.seek(0)
+    buffer.truncate()
+    return text
+
+
+def _tuple(values: list[str] | None) -> tuple[str, ...] | None:
+    return tuple(values) if values else None

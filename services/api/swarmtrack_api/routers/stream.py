@@ -1,0 +1,69 @@
+"""WebSocket push of track updates as TracksMsg arrive on the bus."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query, WebSocket, status
+from pydantic import Field
+from swarmtrack_shared.schemas import TrackStatusName, TracksMsg
+
+from ..models import TrackPublic, TracksPublic
+from ..settings import RigId
+from .deps import Runtime, require_api_key_ws
+
+router = APIRouter(prefix="/api/v1", tags=["stream"])
+
+
+class TracksUpdate(TracksPublic):
+    """One frame of one rig, as sent on /api/v1/stream (after the client's status filter)."""
+
+    rig_id: str
+    seq: int
+    updated_at: float = Field(description="capture time of the frame")
+
+
+def update_of(message: TracksMsg, statuses: frozenset[str] | None) -> TracksUpdate:
+    data = [TrackPublic.of(message, track) for track in sorted(message.tracks, key=lambda tr: tr.id)
+            if statuses is None or track.status in statuses]
+    return TracksUpdate(rig_id=message.rig_id, seq=message.seq, updated_at=message.capture_time_s,
+                        data=data, count=len(data))
+
+
+@router.websocket("/stream", dependencies=[Depends(require_api_key_ws)])
+async def stream(
+    websocket: WebSocket,
+    runtime: Runtime,
+    rig: Annotated[list[RigId] | None, Query()] = None,
+    status_: Annotated[list[TrackStatusName] | None, Query(alias="status")] = None,
+) -> None:
+    """Sends a ``TracksUpdate`` JSON text message for every TracksMsg of the chosen rigs (all by
+    default), keeping only tracks of the chosen statuses. A client that reads too slowly skips
+    the oldest updates. Closes with 1013 when the server has max_clients already."""
+    await websocket.accept()
+    client = runtime.broadcast.subscribe(frozenset(rig) if rig else None)
+    if client is None:
+        await websocket.close(code=status.WS_1013_TRY_AGAIN_LATER, reason="too many stream clients")
+        return
+    statuses = frozenset(status_) if status_ else None
+    # The client never sends anything we need, but reading is how a disconnect is noticed while
+    # no update is due; otherwise a gone client would hold its queue until the next message.
+    disconnected = asyncio.ensure_future(_until_disconnect(websocket))
+    try:
+        while True:
+            next_update = asyncio.ensure_future(client.queue.get())
+            done, _ = await asyncio.wait({next_update, disconnected}, return_when=asyncio.FIRST_COMPLETED)
+            if disconnected in done:
+                next_update.cancel()
+                return
+            await websocket.send_text(update_of(next_update.result(), statuses).model_dump_json())
+    finally:
+        runtime.broadcast.unsubscribe(client)
+        disconnected.cancel()
+        await asyncio.gather(disconnected, return_exceptions=True)  # reap it, whatever it ended with
+
+
+async def _until_disconnect(websocket: WebSocket) -> None:
+    while (await websocket.receive())["type"] != "websocket.disconnect":
+        pass

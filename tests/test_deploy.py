@@ -1,0 +1,54 @@
+"""docker-compose.yml and the Dockerfiles: no Docker engine runs here, so check what can be checked.
+
+Every service the compose file names exists, is built from a Dockerfile that exists, runs a
+module that exists, and its environment is accepted by that service's settings class.
+"""
+
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from swarmtrack_shared.settings import build_settings
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+SERVICES = {"camera", "detector", "triangulator", "tracker", "api"}
+
+
+def settings_class(service: str):
+    module = importlib.import_module(f"swarmtrack_{service}.settings")
+    return next(getattr(module, n) for n in dir(module) if n.endswith("Settings") and n != "BaseSettings"
+                and getattr(module, n).__module__ == module.__name__)
+
+
+def test_compose_names_router_and_every_service():
+    assert set(COMPOSE["services"]) == SERVICES | {"router"}
+    assert COMPOSE["services"]["router"]["image"].startswith("eclipse/zenoh:1.10")
+    config = (ROOT / "deploy/zenohd.json5").read_text()
+    assert re.search(r"multicast:\s*\{\s*enabled:\s*false", config)
+
+
+@pytest.mark.parametrize("service", sorted(SERVICES))
+def test_service_builds_from_existing_dockerfile_and_runs_existing_module(service):
+    spec = COMPOSE["services"][service]
+    dockerfile = ROOT / spec["build"]["context"] / spec["build"]["dockerfile"]
+    assert dockerfile.exists()
+    text = dockerfile.read_text()
+    for src in re.findall(r"^COPY (\S+) ", text, re.M):
+        assert (ROOT / src).exists(), f"{dockerfile} copies missing {src}"
+    module = re.search(r'^CMD \["python", "-m", "([\w.]+)"\]', text, re.M).group(1)
+    assert importlib.util.find_spec(module) is not None
+    assert "HEALTHCHECK" in text
+    assert spec["depends_on"]["router"]["condition"] == "service_healthy"
+
+
+@pytest.mark.parametrize("service", sorted(SERVICES))
+def test_service_environment_is_accepted_by_its_settings(service):
+    env = {k: str(v) for k, v in COMPOSE["services"][service]["environment"].items()}
+    env = {k: re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", v) for k, v in env.items()}  # compose defaults
+    env = {k: re.sub(r"\$\{[A-Z_]+:\?[^}]*\}", "compose-required-secret-value", v) for k, v in env.items()}
+    settings = build_settings(settings_class(service), env)
+    assert settings.bus.connect == ["tcp/router:7447"] and settings.bus.allow_remote
