@@ -11,74 +11,36 @@ them all on Ctrl-C or SIGTERM: SIGTERM to each child by PID, SIGKILL after a gra
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
 import urllib.request
-from dataclasses import dataclass
 
 from .bus import DEFAULT_ROUTER, open_router
+from .processes import ServiceProcess, service_env, stop_all
 
 log = logging.getLogger("swarmtrack.launcher")
 
 
-@dataclass
-class Child:
-    name: str
-    module: str
-    env: dict[str, str]
-    process: subprocess.Popen | None = None
-
-
-def service_plan(args: argparse.Namespace) -> list[Child]:
+def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     """The processes of one rig, in start order (consumers before producers)."""
-    connect = json.dumps([args.router])
-
-    def env(prefix: str, **values) -> dict[str, str]:
-        out = {f"SWARMTRACK_{prefix}_BUS__CONNECT": connect}
-        out.update({f"SWARMTRACK_{prefix}_{k.upper()}": str(v) for k, v in values.items()})
-        return out
-
-    children = [
-        Child("api", "swarmtrack_api", env("API", host=args.api_host, port=args.api_port, db_path=args.db)),
-        Child("tracker", "swarmtrack_tracker", env("TRACKER")),
-        Child("triangulator", "swarmtrack_triangulator", env("TRIANGULATOR")),
+    router = args.router
+    plan = [
+        ServiceProcess("api", "swarmtrack_api",
+                       service_env("API", router, host=args.api_host, port=args.api_port, db_path=args.db)),
+        ServiceProcess("tracker", "swarmtrack_tracker", service_env("TRACKER", router)),
+        ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router)),
     ]
-    detector_env = {}
-    if args.model:
-        detector_env["backend"] = json.dumps({"type": "onnx", "model_path": args.model})
+    backend = {"type": "onnx", "model_path": args.model} if args.model else None
     for i in range(args.detectors):
-        children.append(Child(f"detector-{i}", "swarmtrack_detector",
-                              env("DETECTOR", instance_id=f"detector-{i}", **detector_env)))
-    camera_env = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames}
-    children.append(Child("camera", "swarmtrack_camera", env("CAMERA", **camera_env)))
-    return children
-
-
-def start(child: Child) -> None:
-    env = {**os.environ, **child.env, "PYTHONUNBUFFERED": "1"}
-    child.process = subprocess.Popen([sys.executable, "-m", child.module], env=env)
-    log.info("started %s (pid %d)", child.name, child.process.pid)
-
-
-def stop_all(children: list[Child], grace_s: float = 10.0) -> None:
-    """SIGTERM every child we started (by PID), newest first; SIGKILL what outlives the grace."""
-    running = [c for c in reversed(children) if c.process is not None and c.process.poll() is None]
-    for child in running:
-        child.process.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    for child in running:
-        try:
-            child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            log.warning("%s (pid %d) ignored SIGTERM; killing it", child.name, child.process.pid)
-            child.process.kill()
-            child.process.wait()
+        plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
+                                   service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
+    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env(
+        "CAMERA", router, scenario=args.scenario, speed=args.speed, max_frames=args.max_frames)))
+    return plan
 
 
 def wait_http(url: str, timeout_s: float, alive: callable) -> bool:
@@ -102,23 +64,22 @@ def up(args: argparse.Namespace) -> int:
     status = 0
     try:
         for child in children:
-            start(child)
+            child.start()
         api_url = f"http://{args.api_host}:{args.api_port}"
-        api = children[0]
-        if wait_http(f"{api_url}/health", 60.0, lambda: api.process.poll() is None):
+        if wait_http(f"{api_url}/health", 60.0, children[0].running):
             print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
                   "Ctrl-C stops everything.", flush=True)
         while not stop.wait(0.5):
-            exited = [c for c in children if c.process.poll() is not None]
+            exited = [c for c in children if not c.running()]
             if not exited:
                 continue
-            camera_done = all(c.name == "camera" and c.process.returncode == 0 for c in exited)
+            camera_done = all(c.name == "camera" and c.returncode == 0 for c in exited)
             if camera_done and args.max_frames:
                 log.info("camera finished its %d frames; stopping", args.max_frames)
                 time.sleep(2.0)  # let the last frames drain through the pipeline
             else:
                 for c in exited:
-                    log.error("%s exited with status %s; stopping everything", c.name, c.process.returncode)
+                    log.error("%s exited with status %s; stopping everything", c.name, c.returncode)
                 status = 1
             break
     finally:

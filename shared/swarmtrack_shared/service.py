@@ -90,3 +90,25 @@ def run_service(name: str, settings_cls, make_service) -> int:
     finally:
         service.close()
     return 0
+
+
+class Heartbeat:
+    """Liveness reported from a service's work loop: touches a file at most once a second.
+
+    The file is named by ``SWARMTRACK_HEARTBEAT_FILE`` (unset: does nothing); a container's
+    healthcheck runs ``python -m swarmtrack_shared.healthcheck FILE`` to see that the loop turns.
+    """
+
+    def __init__(self, path: str | None) -> None:
+        self._path, self._last = path, 0.0
+
+    @classmethod
+    def from_env(cls) -> "Heartbeat":
+        return cls(os.environ.get("SWARMTRACK_HEARTBEAT_FILE") or None)
+
+    def beat(self) -> None:
+        now = time.monotonic()
+        if self._path and now - self._last >= 1.0:
+            self._last = now
+            with open(self._path, "a"):
+                os.utime(self._path)

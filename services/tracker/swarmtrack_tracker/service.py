@@ -16,7 +16,7 @@ import numpy as np
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
 from swarmtrack_shared.reorder import ReorderBuffer
-from swarmtrack_shared.service import PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, PeriodicStats, default_instance_id
 
 from .core import Tracker3D, TrackSnapshot, TrackStatus
 from .settings import TrackerSettings
@@ -54,6 +54,7 @@ class TrackerService:
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("tracker")
         self.counters = Counters()
+        self.heartbeat = Heartbeat.from_env()
         self.tracker = Tracker3D(settings.tracker)
         self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
                                                                        settings.reorder_timeout_s)
@@ -69,6 +70,7 @@ class TrackerService:
         stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats).start()
         try:
             while not stop.is_set():
+                self.heartbeat.beat()
                 msg = self.inbox.get(timeout=0.02)
                 now = time.monotonic()
                 ready = self.reorder.push(msg.seq, msg, now) if msg is not None else self.reorder.poll(now)

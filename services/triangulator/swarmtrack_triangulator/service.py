@@ -15,7 +15,7 @@ import numpy as np
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
 from swarmtrack_shared.rig import StereoRig
-from swarmtrack_shared.service import PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, PeriodicStats, default_instance_id
 
 from .core import StereoMatchConfig, match_stereo, triangulate
 from .settings import TriangulatorSettings
@@ -73,6 +73,7 @@ class TriangulatorService:
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("triangulator")
         self.counters = Counters()
+        self.heartbeat = Heartbeat.from_env()
         self.session = open_session(settings.bus)
         if settings.rig_file is not None:
             self.rig = StereoRig.from_file(settings.rig_file)
@@ -93,6 +94,7 @@ class TriangulatorService:
         stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s).start()
         try:
             while not stop.is_set():
+                self.heartbeat.beat()
                 msg = self.inbox.get(timeout=0.1)
                 if msg is None:
                     continue

@@ -1,0 +1,102 @@
+"""Throughput of the whole pipeline and of each stage, on this machine.
+
+    .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
+
+Per stage: each numerical core timed in this process on the same simulated frames (one core
+each, as each service is one process). End to end: the real services as separate processes over
+a real zenoh router, the camera running as fast as it can (frames that find every detector busy
+are dropped, so the figure is what the pipeline sustains), plus the latency from capture to
+tracks at the real 25 fps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarmtrack_camera.sim import Simulator, load_scenario
+from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
+from swarmtrack_detector.service import to_detections
+from swarmtrack_eval.pipeline import Pipeline
+from swarmtrack_shared import schemas
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig
+from swarmtrack_tracker.service import measurement_arrays, tracks_message
+from swarmtrack_triangulator.core import StereoMatchConfig
+from swarmtrack_triangulator.service import points_message
+
+SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
+
+
+def ms(samples: list[float]) -> float:
+    return statistics.median(samples) * 1e3
+
+
+def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
+    sc = load_scenario(scenario)
+    rig = sc.build_rig()
+    sim, backend = Simulator(sc, rig), create_backend(backend_cfg)
+    backend.warmup()
+    tracker, match_cfg = Tracker3D(TrackerConfig()), StereoMatchConfig()
+    t_sim, t_det, t_tri, t_trk = [], [], [], []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        f = sim.step()
+        t1 = time.perf_counter()
+        left, right = backend.detect_pair(f.left, f.right)
+        t2 = time.perf_counter()
+        det_msg = schemas.DetectionsMsg(rig_id=rig.rig_id, seq=f.seq, capture_time_s=f.t, width=rig.width,
+                                        height=rig.height, left=to_detections(left), right=to_detections(right))
+        t3 = time.perf_counter()
+        pts = points_message(det_msg, rig, match_cfg, "bench")
+        t4 = time.perf_counter()
+        snap = tracker.update(f.t, *measurement_arrays(pts))
+        tracks_message(snap, pts, "bench")
+        t5 = time.perf_counter()
+        t_sim.append(t1 - t0)
+        t_det.append(t2 - t1)
+        t_tri.append(t4 - t3)
+        t_trk.append(t5 - t4)
+    return {"sim": ms(t_sim), "detect": ms(t_det), "triangulate": ms(t_tri), "track": ms(t_trk)}
+
+
+def end_to_end(scenario: str, frames: int, backend: dict | None, speed: float) -> tuple[float, float, float]:
+    """(tracked frames per second, latency p50 ms, p95 ms) over the bus."""
+    with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=frames, backend=backend,
+                                                        speed=speed) as run:
+        run.wait_for_camera(timeout_s=600)
+        tracked = len(run.recorder.tracks)
+        latencies = [run.recorder.arrivals[s] - m.capture_time_s for s, m in run.recorder.tracks.items()]
+        wall = run.wall_s
+    lat = np.array(latencies) * 1e3
+    return tracked / wall, float(np.percentile(lat, 50)), float(np.percentile(lat, 95))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--drones", type=int, nargs="+", default=[10, 30], choices=sorted(SCENARIOS))
+    parser.add_argument("--model", default=None, help="ONNX model (default: the classical backend)")
+    args = parser.parse_args()
+    backend_cfg = OnnxConfig(model_path=args.model) if args.model else ClassicalConfig()
+    backend_env = {"type": "onnx", "model_path": args.model} if args.model else None
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"backend: {backend_cfg.type}, {args.frames} frames per run")
+    header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (max)", "e2e fps @25",
+              "latency p50 ms", "p95 ms")
+    print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    for n in args.drones:
+        stages = stage_times(SCENARIOS[n], args.frames, backend_cfg)
+        fps_max, _, _ = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=0.0)
+        fps_rt, p50, p95 = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=1.0)
+        row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, p50, p95)
+        print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+"""End to end: every service in its own process over a real zenoh router on loopback.
+
+The simulated rig flies the paper's first scenario (10 drones, 2 m cube, rig 3 m away, 800x800,
+25 fps); the API must then report 10 confirmed tracks close to the ground truth.
+"""
+
+import json
+import time
+
+import httpx
+import numpy as np
+import pytest
+import zenoh
+
+from swarmtrack_camera.sim import load_scenario
+from swarmtrack_eval.metrics import score_tracking
+from swarmtrack_eval.pipeline import Pipeline
+from swarmtrack_shared import keys
+from swarmtrack_shared.processes import ServiceProcess, service_env
+from swarmtrack_shared.rig import StereoRig
+
+pytestmark = pytest.mark.integration
+
+
+def report(name: str, score, rig: StereoRig) -> None:
+    floor = f", stereo depth noise floor at 3 m: {float(rig.depth_sigma(3.0)) * 100:.1f} cm"
+    print(f"\n[{name}] frames={score.frames} mean 3D error={score.mean_error_m * 100:.2f} cm "
+          f"(std {score.std_error_m * 100:.2f} cm), detection rate={score.detection_rate:.3f}, "
+          f"false tracks/frame={score.false_tracks_per_frame:.2f}, confirmed ids={score.distinct_ids}{floor}")
+
+
+def test_ten_drones_end_to_end_through_the_api(tmp_path):
+    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True) as run:
+        run.wait_for_camera()
+        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", params={"status": "confirmed"}, timeout=10).json()
+        history = httpx.get(f"{run.api_url}/api/v1/history", params={"limit": 50}, timeout=10).json()
+        health = httpx.get(f"{run.api_url}/health", timeout=10).json()
+        score = score_tracking(run.recorder.truth, run.recorder.tracks, warmup_frames=15)
+        assert all(p.running() for p in run.processes[:-1]), run.logs()
+    report("classical, 10 drones", score, load_scenario("paper_10").build_rig())
+    assert tracks["count"] == 10, tracks
+    assert {t["status"] for t in tracks["data"]} == {"confirmed"}
+    assert len({t["id"] for t in tracks["data"]}) == 10
+    assert len(history["data"]) == 50
+    assert health["status"] == "ok"
+    assert score.detection_rate > 0.95
+    assert score.mean_error_m < 0.05  # metres; the paper reported 0.068 for 10 drones
+    assert score.distinct_ids <= 12  # stable ids: at most a couple of re-births over 6 s
+
+
+def test_two_detectors_share_one_stream_exactly_once(tmp_path):
+    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2) as run:
+        run.wait_for_camera()
+        detections = dict(run.recorder.detections)
+        truth = dict(run.recorder.truth)
+    assert len(truth) == 120
+    per_seq = {seq: len(copies) for seq, copies in detections.items()}
+    assert set(per_seq) == set(range(120)), f"frames without detections: {sorted(set(range(120)) - set(per_seq))}"
+    assert set(per_seq.values()) == {1}, "a frame was detected twice"
+    workers = [copies[0].producer for copies in detections.values()]
+    assert set(workers) == {"detector-0", "detector-1"}
+    assert min(workers.count("detector-0"), workers.count("detector-1")) >= 30  # both really work
+
+
+def test_detectors_join_and_leave_without_losing_frames(tmp_path):
+    """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost."""
+    with Pipeline("paper_10", tmp_path, max_frames=200, speed=1.0) as run:
+        endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
+        time.sleep(2.5)
+        joiner = ServiceProcess("detector-late", "swarmtrack_detector",
+                                service_env("DETECTOR", endpoint, instance_id="detector-late"),
+                                tmp_path / "late.log").start()
+        run.processes.insert(0, joiner)
+        time.sleep(2.5)
+        run.processes[1 + [p.name for p in run.processes[1:]].index("detector-0")].stop()
+        run.wait_for_camera()
+        detections = dict(run.recorder.detections)
+    assert set(detections) == set(range(200)), f"lost: {sorted(set(range(200)) - set(detections))}"
+    assert all(len(c) == 1 for c in detections.values())
+    workers = {c[0].producer for c in detections.values()}
+    assert workers == {"detector-0", "detector-late"}
+
+
+def test_malformed_messages_are_counted_and_dropped(tmp_path):
+    with Pipeline("paper_10", tmp_path, max_frames=175, with_api=True) as run:
+        endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        with zenoh.open(conf) as vandal:
+            time.sleep(2.0)
+            bad = [(b"not json", b'{"v":1}'), (b"{}", None), (b"\x00" * 10, b"\xff")]
+            for key in (keys.frames("rig0", "detector-0"), keys.detections("rig0"), keys.points("rig0"),
+                        keys.tracks("rig0"), keys.truth("rig0")):
+                for payload, attachment in bad:
+                    vandal.put(key, payload, attachment=attachment)
+            run.wait_for_camera()
+        health = httpx.get(f"{run.api_url}/health", timeout=10).json()
+        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", params={"status": "confirmed"}, timeout=10).json()
+        alive = {p.name: p.running() for p in run.processes if p.name != "camera"}
+        logs = {p.name: p.output() for p in run.processes}
+    assert all(alive.values()), alive
+    for name in ("detector-0", "triangulator", "tracker", "camera"):
+        assert "dropped malformed message" in logs[name], f"{name} did not report the bad input"
+    assert "malformed" in json.dumps(health)
+    assert tracks["count"] == 10  # and the system still tracks every drone afterwards
+    assert np.isfinite([t["position"][0] for t in tracks["data"]]).all()
