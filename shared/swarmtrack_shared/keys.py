@@ -63,6 +63,13 @@ def truth(rig_id: str) -> str:
     return f"{_data(rig_id)}/truth"
 
 
+def preview(rig_id: str) -> str:
+    """Low-rate preview of the left image: JPEG payload; ``PreviewHeader`` JSON in the attachment
+    (frame seq, image size, the scale from full resolution, the detections of that frame).
+    Published by detectors every few hundred ms; consumed by the API's dashboard."""
+    return f"{_data(rig_id)}/preview"
+
+
 def rig(rig_id: str) -> str:
     """Queryable served by the camera: the rig's ``StereoRig`` JSON (intrinsics, baseline, pose).
 
@@ -85,6 +92,18 @@ def detector_alive(rig_id: str, worker_id: str) -> str:
 def detectors_alive(rig_id: str) -> str:
     """Selector of every detector worker's liveliness token for ``rig_id``."""
     return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/detector/*"
+
+
+def stats(rig_id: str, service: str, instance: str) -> str:
+    """Periodic counters and latency histograms of one service instance (``ServiceStats``).
+    Published by every service; consumed by the API's /metrics."""
+    return (f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/stats/{_chunk(service, 'service')}/"
+            f"{_chunk(instance, 'instance id')}")
+
+
+def stats_any() -> str:
+    """Selector of every service's stats, over every rig."""
+    return f"{ROOT}/{VERSION}/health/*/stats/*/*"
 
 
 def worker_of_detector_key(key: str) -> str:

@@ -162,6 +162,7 @@ class Track(_Strict):
     age: int = Field(ge=0, description="frames since the track was born")
     hits: int = Field(ge=0, description="frames with a measurement")
     last_seen_s: float = Field(description="capture time of the last measurement")
+    box_left: BoxXYXY | None = Field(None, description="left-image box of this frame's measurement, if any")
 
 
 class TracksMsg(Message):
@@ -187,10 +188,43 @@ class TruthMsg(Message):
     drones: list[TruthDrone]
 
 
+# ---- preview and service health ------------------------------------------------------------
+class PreviewHeader(Message):
+    """Attachment of a preview JPEG: the left image of frame ``seq``, scaled by ``scale``."""
+
+    kind: ClassVar[str] = "preview"
+    width: int = Field(gt=0, description="preview image width (pixels)")
+    height: int = Field(gt=0)
+    scale: float = Field(gt=0, le=1, description="preview pixels per full-resolution pixel")
+    detections: list[Detection] = Field(description="left detections, full-resolution pixels")
+
+
+class LatencyHistogram(_Strict):
+    """Cumulative counts of processing times per upper bound (Prometheus' histogram layout)."""
+
+    bounds_ms: tuple[float, ...]
+    counts: tuple[int, ...] = Field(description="observations <= each bound, cumulative")
+    count: int = Field(ge=0)
+    sum_ms: float = Field(ge=0)
+
+
+class ServiceStats(Message):
+    """Counters and latency histograms of one service instance since it started.
+
+    ``seq`` numbers the reports; ``capture_time_s`` is the wall time of the report.
+    """
+
+    kind: ClassVar[str] = "stats"
+    service: Id
+    uptime_s: float = Field(ge=0)
+    counters: dict[str, int]
+    latency: dict[str, LatencyHistogram] = Field(default_factory=dict)
+
+
 # ---- one encode, one decode -----------------------------------------------------------------
 M = TypeVar("M", bound=Message)
 JSON_MESSAGES: dict[str, type[Message]] = {
-    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg)
+    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg, ServiceStats)
 }
 
 
@@ -221,6 +255,29 @@ def decode(cls: type[M], payload: bytes, attachment: bytes | None) -> M:
     if meta.get("seq") != msg.seq:
         raise DecodeError(f"attachment seq {meta.get('seq')!r} does not match body seq {msg.seq}")
     return msg
+
+
+def encode_preview(header_fields: dict, left: "np.ndarray", detections: list[Detection], max_width: int = 640,
+                   quality: int = 70) -> tuple[bytes, bytes]:
+    """Left image (H, W, 3) uint8 BGR -> (JPEG payload, PreviewHeader attachment), downscaled."""
+    import cv2
+
+    scale = min(1.0, max_width / left.shape[1])
+    small = cv2.resize(left, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1 else left
+    jpeg = cv2.imencode(".jpg", small, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])[1].tobytes()
+    header = PreviewHeader(width=small.shape[1], height=small.shape[0], scale=scale, detections=detections,
+                           **header_fields)
+    return jpeg, header.model_dump_json().encode()
+
+
+def decode_preview(payload: bytes, attachment: bytes | None) -> tuple[PreviewHeader, bytes]:
+    """(payload, attachment) -> (header, JPEG bytes); the JPEG is checked for its magic bytes only."""
+    if not attachment:
+        raise DecodeError("preview without attachment: the PreviewHeader is missing")
+    header = _validate(PreviewHeader, attachment)
+    if not payload.startswith(b"\xff\xd8"):
+        raise DecodeError("preview payload is not a JPEG image")
+    return header, payload
 
 
 def _validate(cls: type[M], raw: bytes) -> M:

@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from . import keys, schemas
 from .bus import Counters
 
 
@@ -41,32 +42,95 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
+LATENCY_BOUNDS_MS = (0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000)
+
+
+class LatencyRecorder:
+    """Per-stage processing-time histograms (cumulative buckets, as Prometheus wants them)."""
+
+    def __init__(self, bounds_ms: tuple[float, ...] = LATENCY_BOUNDS_MS) -> None:
+        self.bounds_ms = tuple(bounds_ms)
+        self._lock = threading.Lock()
+        self._stages: dict[str, list] = {}  # stage -> [counts per bound, count, sum_ms]
+
+    def observe(self, stage: str, seconds: float) -> None:
+        value_ms = seconds * 1e3
+        with self._lock:
+            counts, _, _ = entry = self._stages.setdefault(stage, [[0] * len(self.bounds_ms), 0, 0.0])
+            for i, bound in enumerate(self.bounds_ms):
+                if value_ms <= bound:
+                    counts[i] += 1
+            entry[1] += 1
+            entry[2] += value_ms
+
+    def snapshot(self) -> dict[str, schemas.LatencyHistogram]:
+        with self._lock:
+            return {
+                stage: schemas.LatencyHistogram(bounds_ms=self.bounds_ms, counts=tuple(counts), count=count,
+                                                sum_ms=total)
+                for stage, (counts, count, total) in self._stages.items()
+            }
+
+
 class PeriodicStats:
-    """Logs the counters every ``interval_s`` seconds from a daemon thread."""
+    """Every ``interval_s``: logs the counters and, given a session, publishes ``ServiceStats``
+    on ``keys.stats(rig, service, instance)`` (the API turns them into Prometheus metrics)."""
 
     def __init__(self, logger: logging.Logger, counters: Counters, interval_s: float = 10.0,
-                 extra: Callable[[], dict] | None = None) -> None:
+                 extra: Callable[[], dict] | None = None, *, session=None, rig_id: str = "rig0",
+                 service: str = "", instance: str = "", latency: LatencyRecorder | None = None,
+                 publish_interval_s: float = 2.0) -> None:
         self._logger, self._counters, self._interval, self._extra = logger, counters, interval_s, extra
+        self._latency, self._service, self._instance, self._rig_id = latency, service, instance, rig_id
+        self._publisher = None
+        if session is not None and service:
+            from .bus import declare_publisher
+
+            self._publisher = declare_publisher(session, keys.stats(rig_id, service, instance), lossy=True)
+        self._publish_interval = publish_interval_s
+        self._started = time.monotonic()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="stats", daemon=True)
 
     def start(self) -> "PeriodicStats":
-        if self._interval > 0:
+        if self._interval > 0 or self._publisher is not None:
             self._thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        if self._publisher is not None:
+            self._publisher.undeclare()
+            self._publisher = None
+
+    def _values(self) -> dict:
+        values = self._counters.snapshot()
+        if self._extra:
+            values.update(self._extra())
+        return values
 
     def _run(self) -> None:
-        last = time.monotonic()
-        while not self._stop.wait(self._interval):
+        tick = min(t for t in (self._interval, self._publish_interval if self._publisher else 0) if t > 0)
+        last_log = last_pub = time.monotonic()
+        seq = 0
+        while not self._stop.wait(tick):
             now = time.monotonic()
-            values = self._counters.snapshot()
-            if self._extra:
-                values.update(self._extra())
-            self._logger.info("stats over %.0fs: %s", now - last, values)
-            last = now
+            if self._interval > 0 and now - last_log >= self._interval - 1e-3:
+                self._logger.info("stats over %.0fs: %s", now - last_log, self._values())
+                last_log = now
+            if self._publisher is not None and now - last_pub >= self._publish_interval - 1e-3:
+                msg = schemas.ServiceStats(
+                    rig_id=self._rig_id, seq=seq, capture_time_s=time.time(), producer=self._instance,
+                    service=self._service, uptime_s=now - self._started,
+                    counters={k: int(v) for k, v in self._values().items()},
+                    latency=self._latency.snapshot() if self._latency else {},
+                )
+                payload, attachment = schemas.encode(msg)
+                self._publisher.put(payload, attachment=attachment)
+                seq += 1
+                last_pub = now
 
 
 def run_service(name: str, settings_cls, make_service) -> int:

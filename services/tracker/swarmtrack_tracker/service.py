@@ -16,7 +16,7 @@ import numpy as np
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
 from swarmtrack_shared.reorder import ReorderBuffer
-from swarmtrack_shared.service import Heartbeat, PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .core import Tracker3D, TrackSnapshot, TrackStatus
 from .settings import TrackerSettings
@@ -42,6 +42,7 @@ def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -
             position=tuple(map(float, snap.positions[i])), velocity=tuple(map(float, snap.velocities[i])),
             covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
             age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
+            box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
         )
         for i in range(len(snap.ids))
     ]
@@ -55,6 +56,8 @@ class TrackerService:
         self.instance = settings.instance_id or default_instance_id("tracker")
         self.counters = Counters()
         self.heartbeat = Heartbeat.from_env()
+        self.latency = LatencyRecorder()
+        self._alive = (0, 0)  # (tracks, confirmed tracks) after the latest frame
         self.tracker = Tracker3D(settings.tracker)
         self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
                                                                        settings.reorder_timeout_s)
@@ -67,7 +70,9 @@ class TrackerService:
         )
 
     def run(self, stop: threading.Event) -> None:
-        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats).start()
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats,
+                              session=self.session, rig_id=self.settings.rig_id, service="tracker",
+                              instance=self.instance, latency=self.latency).start()
         try:
             while not stop.is_set():
                 self.heartbeat.beat()
@@ -81,18 +86,25 @@ class TrackerService:
 
     def _track(self, msg: schemas.PointsMsg) -> None:
         positions, covariances, scores = measurement_arrays(msg)
+        started = time.perf_counter()
         try:
             snap = self.tracker.update(msg.capture_time_s, positions, covariances, scores)
         except ValueError as exc:  # e.g. a capture time that runs backwards (a restarted camera)
             self.counters.inc("points.rejected")
             log.warning("frame %d rejected by the tracker: %s", msg.seq, exc)
             return
-        payload, attachment = schemas.encode(tracks_message(snap, msg, self.instance))
+        self._alive = (len(snap.ids), int(np.count_nonzero(snap.status == TrackStatus.CONFIRMED)))
+        out = tracks_message(snap, msg, self.instance)
+        self.latency.observe("track", time.perf_counter() - started)
+        payload, attachment = schemas.encode(out)
         self._pub.put(payload, attachment=attachment)
         self.counters.inc("tracks.published")
+        self.counters.inc("frames.tracked")
 
     def _extra_stats(self) -> dict:
-        return {"late": self.reorder.late, "skipped": self.reorder.skipped}
+        alive = self._alive
+        return {"reorder.late": self.reorder.late, "reorder.skipped": self.reorder.skipped,
+                "tracks.alive": alive[0], "tracks.confirmed": alive[1]}
 
     def close(self) -> None:
         self._sub.undeclare()

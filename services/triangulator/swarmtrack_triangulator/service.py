@@ -15,7 +15,7 @@ import numpy as np
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
 from swarmtrack_shared.rig import StereoRig
-from swarmtrack_shared.service import Heartbeat, PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .core import StereoMatchConfig, match_stereo, triangulate
 from .settings import TriangulatorSettings
@@ -74,6 +74,7 @@ class TriangulatorService:
         self.instance = settings.instance_id or default_instance_id("triangulator")
         self.counters = Counters()
         self.heartbeat = Heartbeat.from_env()
+        self.latency = LatencyRecorder()
         self.session = open_session(settings.bus)
         if settings.rig_file is not None:
             self.rig = StereoRig.from_file(settings.rig_file)
@@ -91,14 +92,18 @@ class TriangulatorService:
         log.info("rig %s: fx=%.1f baseline=%.3fm", self.rig.rig_id, self.rig.fx, self.rig.baseline_m)
 
     def run(self, stop: threading.Event) -> None:
-        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s).start()
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, session=self.session,
+                              rig_id=self.settings.rig_id, service="triangulator", instance=self.instance,
+                              latency=self.latency).start()
         try:
             while not stop.is_set():
                 self.heartbeat.beat()
                 msg = self.inbox.get(timeout=0.1)
                 if msg is None:
                     continue
+                started = time.perf_counter()
                 out = points_message(msg, self.rig, self.settings.matching, self.instance)
+                self.latency.observe("triangulate", time.perf_counter() - started)
                 payload, attachment = schemas.encode(out)
                 self._pub.put(payload, attachment=attachment)
                 self.counters.inc("points.published", len(out.points))
