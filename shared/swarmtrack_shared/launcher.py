@@ -2,6 +2,7 @@
 
     swarmtrack up [--detectors N] [--scenario paper_10] [--api-port 8000] ...
     swarmtrack router [--listen tcp/127.0.0.1:7447]
+    swarmtrack record|replay|info ...   (see swarmtrack_shared.recording)
 
 ``up`` runs a zenoh router inside the launcher, starts every service as its own process (each
 opens its own session: never fork after zenoh is in use), prints where the API is, and stops
@@ -100,8 +101,16 @@ def router_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="swarmtrack", description=__doc__.split("\n\n")[0])
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in {"record", "replay", "info"}:
+        from . import recording
+
+        return recording.main(argv)
+    parser = argparse.ArgumentParser(prog="swarmtrack", description="Run swarmtrack on this machine.")
     sub = parser.add_subparsers(dest="command", required=True)
+    for name, text in (("record", "record bus topics to an MCAP file"), ("replay", "replay an MCAP recording"),
+                       ("info", "summarise an MCAP recording")):
+        sub.add_parser(name, help=f"{text} (see 'swarmtrack {name} --help')")
     p_up = sub.add_parser("up", help="run router and every service on this machine")
     p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
     p_up.add_argument("--scenario", default="paper_10", help="bundled scenario name or YAML path")

@@ -1,6 +1,8 @@
-"""The camera service: runs the simulated stereo rig and routes each frame to one live detector.
+"""The camera service: runs the simulated stereo rig, or plays a real frame source, and routes
+each frame to one live detector.
 
-Publishes: frames (to one worker each), ground truth, and the rig description (queryable).
+Publishes: frames (to one worker each), ground truth (simulator only), and the rig description
+(queryable): the scenario's rig, or for a real source its rig file / rectified calibration.
 Consumes: detector liveliness tokens (who is alive) and detections (acknowledgements).
 """
 
@@ -9,31 +11,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from pathlib import Path
 
 import zenoh
 
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, declare_publisher, open_session, subscribe_decoded, wait_for
-from swarmtrack_shared.service import PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .dispatch import Dispatcher
+from .providers import FrameProvider, ProvidedFrame, SimulatedProvider, SourceProvider
 from .settings import CameraSettings
 
-SCENARIO_DIR = Path(__file__).parent / "scenarios"
 log = logging.getLogger("swarmtrack.camera")
-
-
-def resolve_scenario(name_or_path: str) -> Path:
-    """A scenario file path from a bundled name (``paper_10``) or a path."""
-    path = Path(name_or_path)
-    if path.suffix in {".yaml", ".yml"} and path.exists():
-        return path
-    bundled = SCENARIO_DIR / f"{name_or_path}.yaml"
-    if bundled.exists():
-        return bundled
-    names = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
-    raise FileNotFoundError(f"scenario {name_or_path!r} is neither a file nor a bundled scenario ({names})")
 
 
 def truth_message(frame, rig_id: str, capture_time_s: float, producer: str) -> schemas.TruthMsg:
@@ -53,19 +42,25 @@ def truth_message(frame, rig_id: str, capture_time_s: float, producer: str) -> s
                             producer=producer, drones=drones)
 
 
+def make_provider(settings: CameraSettings) -> FrameProvider:
+    """The simulator of ``settings.scenario``, or the real source when ``settings.source`` is set."""
+    if settings.source is not None:
+        return SourceProvider(settings.source, settings.rig_file)
+    return SimulatedProvider(settings.scenario)  # a bundled name or a path: load_scenario resolves it
+
+
 class CameraService:
-    """Owns the bus objects of one simulated rig; ``run`` is the frame loop."""
+    """Owns the bus objects of one rig; ``run`` is the frame loop."""
 
     def __init__(self, settings: CameraSettings) -> None:
-        from .sim import Simulator, load_scenario  # the simulator's imports stay out of other tools
-
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("camera")
-        self.scenario = load_scenario(resolve_scenario(settings.scenario))
-        self.rig = self.scenario.build_rig()
-        self.sim = Simulator(self.scenario, self.rig)
+        self.provider = make_provider(settings)
+        self.rig = self.provider.rig
         self.rig_id = self.rig.rig_id
         self.counters = Counters()
+        self.heartbeat = Heartbeat.from_env()
+        self.latency = LatencyRecorder()
         self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s)
         self._lock = threading.Lock()  # dispatcher state: frame loop vs zenoh callbacks
         self.session = open_session(settings.bus)
@@ -114,29 +109,38 @@ class CameraService:
             if not found:
                 log.warning("no detector after %.1fs; frames are dropped until one joins", settings.wait_for_detectors_s)
         stats = PeriodicStats(log, self.counters, settings.stats_interval_s,
-                              extra=lambda: {"detectors": len(self.dispatcher.workers)}).start()
+                              extra=lambda: {"detectors": len(self.dispatcher.workers)}, session=self.session,
+                              rig_id=self.rig_id, service="camera", instance=self.instance,
+                              latency=self.latency).start()
         epoch, start = time.time(), time.monotonic()
-        log.info("rig %s: scenario %s, %d drones, %d fps, speed %s", self.rig_id, self.scenario.name,
-                 self.scenario.n_drones, self.scenario.fps, settings.speed)
+        provider = self.provider
+        log.info("rig %s: %s, speed %s", self.rig_id, provider.describe(), settings.speed)
         try:
-            generated = 0
+            generated, first_t = 0, None
             while not stop.is_set() and (settings.max_frames == 0 or generated < settings.max_frames):
-                frame = self.sim.step()
-                capture_time = epoch + frame.t  # the simulation clock, anchored at start
+                self.heartbeat.beat()
+                started = time.perf_counter()
+                frame = provider.next_frame()
+                self.latency.observe("capture", time.perf_counter() - started)
+                if frame is None:
+                    log.info("source ended after %d frame(s)", generated)
+                    break
+                first_t = frame.t_s if first_t is None else first_t
+                capture_time = provider.capture_time(frame, epoch)  # sim/media clock anchored at start
                 self._publish(frame, capture_time)
                 generated += 1
-                if settings.speed > 0:  # pace on the sim clock so capture times stay exact
-                    delay = start + frame.t / settings.speed - time.monotonic()
+                if settings.speed > 0 and provider.relative_time:  # pace on the frame clock
+                    delay = start + (frame.t_s - first_t) / settings.speed - time.monotonic()
                     if delay > 0:
                         stop.wait(delay)
         finally:
             stats.stop()
 
-    def _publish(self, frame, capture_time: float) -> None:
+    def _publish(self, frame: ProvidedFrame, capture_time: float) -> None:
         self.counters.inc("frames.generated")
         fields = {"rig_id": self.rig_id, "seq": frame.seq, "capture_time_s": capture_time, "producer": self.instance}
-        if self.settings.publish_truth:
-            truth, truth_meta = schemas.encode(truth_message(frame, self.rig_id, capture_time, self.instance))
+        if self.settings.publish_truth and frame.truth is not None:
+            truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance))
             self._truth_pub.put(truth, attachment=truth_meta)
         with self._lock:
             worker = self.dispatcher.choose(frame.seq, time.monotonic())
@@ -152,3 +156,4 @@ class CameraService:
         for entity in (self._alive, self._acks, self._rig_queryable, self._truth_pub, *self._publishers.values()):
             entity.undeclare()
         self.session.close()
+        self.provider.close()

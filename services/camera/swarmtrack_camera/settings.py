@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
-
 from swarmtrack_shared.bus import BusSettings
+
+from .sources import SourceConfig
 
 
 class CameraSettings(BaseSettings):
@@ -17,6 +19,13 @@ class CameraSettings(BaseSettings):
     bus: BusSettings = Field(default_factory=BusSettings)
     instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
     scenario: str = Field("paper_10", description="a bundled scenario name or a path to a scenario YAML")
+    # A real source replaces the simulator, e.g. SWARMTRACK_CAMERA_SOURCE='{"type": "video_pair",
+    # "left": "l.mp4", "right": "r.mp4", "calibration": "rig.yaml"}' (see swarmtrack_camera.sources).
+    # File sources are paced by ``speed`` on their media time (leave the source's own ``realtime``
+    # off), live cameras deliver as they grab; a file source's end ends the service (status 0).
+    source: SourceConfig | None = Field(None, description="real frame-pair source; unset: the simulator")
+    rig_file: Path | None = Field(None, description="StereoRig JSON/YAML of the source (calibrate --rig-out); "
+                                  "unset: the rectified rig of source.calibration, id rig0, at the origin")
     speed: float = Field(1.0, ge=0.0, description="1 = real time, 2 = twice as fast, 0 = as fast as possible")
     max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
@@ -24,5 +33,13 @@ class CameraSettings(BaseSettings):
     max_in_flight: int = Field(2, ge=1, description="frames a detector may hold unacknowledged")
     ack_timeout_s: float = Field(2.0, gt=0)
     wait_for_detectors_s: float = Field(10.0, ge=0, description="how long to wait for a first detector")
-    publish_truth: bool = True
+    publish_truth: bool = Field(True, description="simulator only: real sources have no truth")
     stats_interval_s: float = Field(10.0, ge=0)
+
+    @model_validator(mode="after")
+    def _rig_file_needs_a_source(self) -> "CameraSettings":
+        if self.rig_file is not None and self.source is None:
+            raise ValueError("rig_file describes a real source; the simulator's rig comes from its scenario")
+        if self.source is not None and self.rig_file is None and self.source.calibration is None:
+            raise ValueError("a source needs rig_file or source.calibration: the triangulator needs its geometry")
+        return self

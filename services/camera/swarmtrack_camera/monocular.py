@@ -1,0 +1,370 @@
+"""Monocular mode on real footage: our detector and a 2D view of our tracker on one video.
+
+    python -m swarmtrack_camera.monocular VIDEO.mp4 [--labels V.csv] [--backend classical|onnx \\
+        --model PATH] [--max-frames N] [--out annotated.mp4] [--json report.json]
+
+Runs a detector backend of swarmtrack_detector on every frame (``DetectorBackend.detect``, one
+image) and feeds the boxes to swarmtrack_tracker's ``Tracker3D`` in pixels. With labels (the
+Halmstad drone-dataset CSV beside the video by default, see ``sources.load_halmstad_labels``) it
+reports detection precision and recall at IoU 0.3 and 0.5 and how well the tracks cover the
+labelled target; without, detections and tracks per frame (the bird videos: every detection of
+a drone detector there is a false alarm).
+
+2D adaptation of the tracker: each box centre becomes the point (cx, cy, 0) in pixels with an
+isotropic covariance sigma^2 I, sigma = max(min_centre_sigma_px, centre_sigma_frac * sqrt(w h)),
+so the z axis carries nothing but that same noise; the tracker's motion parameters are set in
+pixels (``PixelTrackingConfig``), its thresholds (ByteTrack stages, 25 lost frames) are the paper's.
+A track's box is its filtered centre with the size of the last detection it was matched to.
+
+The camera package does not depend on the detector or tracker packages: they are imported when
+this tool runs, so ``swarmtrack-detector`` (with onnxruntime for ``--backend onnx``) and
+``swarmtrack-tracker`` must be installed to use it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from .sources import Box, SourceError, VideoSource, load_halmstad_labels
+
+IOU_THRESHOLDS = (0.3, 0.5)
+
+
+# ---- numerical core -------------------------------------------------------------------------
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Boxes (N, 4) and (M, 4) as x1, y1, x2, y2 -> IoU (N, M)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)  # (N, M)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+
+def greedy_match(iou: np.ndarray, threshold: float) -> list[tuple[int, int]]:
+    """Pairs (row, col) taken in falling IoU order, each row and column once, IoU >= threshold."""
+    pairs: list[tuple[int, int]] = []
+    if iou.size == 0:
+        return pairs
+    rows_used, cols_used = set(), set()
+    order = np.argsort(-iou, axis=None, kind="stable")
+    for flat in order:
+        row, col = divmod(int(flat), iou.shape[1])
+        if iou[row, col] < threshold:
+            break
+        if row in rows_used or col in cols_used:
+            continue
+        rows_used.add(row)
+        cols_used.add(col)
+        pairs.append((row, col))
+    return pairs
+
+
+@dataclass
+class DetectionCounts:
+    true_positives: int = 0
+    false_positives: int = 0
+    false_negatives: int = 0
+
+    @property
+    def precision(self) -> float:
+        found = self.true_positives + self.false_positives
+        return self.true_positives / found if found else float("nan")
+
+    @property
+    def recall(self) -> float:
+        labelled = self.true_positives + self.false_negatives
+        return self.true_positives / labelled if labelled else float("nan")
+
+
+class DetectionEvaluator:
+    """Precision and recall of detections against labelled boxes, per IoU threshold.
+
+    Each label is matched to at most one detection (greedy by IoU): a second detection on the
+    same target is a false positive, as in the VOC/COCO protocols.
+    """
+
+    def __init__(self, iou_thresholds=IOU_THRESHOLDS) -> None:
+        self.counts = {float(t): DetectionCounts() for t in iou_thresholds}
+
+    def add(self, boxes: np.ndarray, labels: np.ndarray) -> None:
+        """Detections (K, 4) and labelled boxes (L, 4) of one frame."""
+        iou = iou_matrix(boxes, labels)  # (K, L)
+        for threshold, counts in self.counts.items():
+            matched = len(greedy_match(iou, threshold))
+            counts.true_positives += matched
+            counts.false_positives += len(boxes) - matched
+            counts.false_negatives += len(labels) - matched
+
+
+class PixelTrackingConfig(BaseModel):
+    """The tracker's motion model in pixels, and the measurement noise of a box centre."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    accel_std_px: float = Field(400.0, gt=0, description="white acceleration std, px/s^2 (camera pans too)")
+    init_velocity_std_px: float = Field(150.0, gt=0, description="velocity prior of a new track, px/s")
+    centre_sigma_frac: float = Field(0.1, gt=0, description="centre sigma as a fraction of sqrt(w h)")
+    min_centre_sigma_px: float = Field(1.0, gt=0)
+
+
+def box_measurements(detections: np.ndarray, config: PixelTrackingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Detections (K, 6) -> tracker points (K, 3) = (cx, cy, 0), covariances (K, 3, 3), scores (K,)."""
+    detections = np.asarray(detections, dtype=np.float64).reshape(-1, 6)
+    centres = np.stack([(detections[:, 0] + detections[:, 2]) / 2, (detections[:, 1] + detections[:, 3]) / 2,
+                        np.zeros(len(detections))], axis=1)  # (K, 3)
+    sizes = np.sqrt(np.clip(detections[:, 2] - detections[:, 0], 0, None) * np.clip(detections[:, 3] - detections[:, 1], 0, None))
+    sigma = np.maximum(config.min_centre_sigma_px, config.centre_sigma_frac * sizes)  # (K,)
+    covariances = (sigma**2)[:, None, None] * np.eye(3)[None]  # (K, 3, 3)
+    return centres, covariances, np.clip(detections[:, 4], 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class TrackBoxes:
+    """Live tracks of one frame in pixels. T = number of live tracks."""
+
+    ids: np.ndarray  # (T,) int64
+    confirmed: np.ndarray  # (T,) bool: status CONFIRMED (measured this frame or within min_hits)
+    predicted: np.ndarray  # (T,) bool: no detection this frame
+    boxes: np.ndarray  # (T, 4) filtered centre with the last matched detection's size
+
+
+class PixelTracker:
+    """``Tracker3D`` on box centres in pixels (see the module docstring)."""
+
+    def __init__(self, config: PixelTrackingConfig | None = None, tracker_config=None) -> None:
+        from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
+
+        self.config = config or PixelTrackingConfig()
+        base = tracker_config or TrackerConfig()
+        self._tracker = Tracker3D(base.model_copy(update={
+            "accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px}))
+        self._confirmed = TrackStatus.CONFIRMED
+        self._size: dict[int, tuple[float, float]] = {}  # id -> (w, h) of its last detection
+
+    def update(self, t: float, detections: np.ndarray) -> TrackBoxes:
+        """Advance to time t (s) with one frame's detections (K, 6)."""
+        detections = np.asarray(detections, dtype=np.float64).reshape(-1, 6)
+        positions, covariances, scores = box_measurements(detections, self.config)
+        snapshot = self._tracker.update(t, positions, covariances, scores)
+        boxes = np.zeros((len(snapshot), 4))
+        for row, track_id in enumerate(snapshot.ids.tolist()):
+            det = int(snapshot.det_index[row])
+            if det >= 0:
+                self._size[track_id] = (detections[det, 2] - detections[det, 0], detections[det, 3] - detections[det, 1])
+            width, height = self._size[track_id]
+            cx, cy = snapshot.positions[row, :2]
+            boxes[row] = (cx - width / 2, cy - height / 2, cx + width / 2, cy + height / 2)
+        live = set(snapshot.ids.tolist())
+        self._size = {k: v for k, v in self._size.items() if k in live}
+        return TrackBoxes(snapshot.ids.copy(), snapshot.status == self._confirmed, snapshot.predicted.copy(), boxes)
+
+
+class TrackEvaluator:
+    """How confirmed tracks cover the labelled target(s), and how stable their ids are.
+
+    A labelled box is covered when a confirmed track's box overlaps it by IoU >= ``iou``; an id
+    switch is a covered frame whose covering id differs from the previous covered frame's (one
+    target per video, as in the Halmstad set). A confirmed track covering no label is a false track.
+    """
+
+    def __init__(self, iou: float = 0.3) -> None:
+        self.iou = iou
+        self.frames = self.labelled = self.covered = self.id_switches = 0
+        self.confirmed_tracks = self.false_tracks = 0
+        self.ids: set[int] = set()
+        self._last_cover_id: int | None = None
+
+    def add(self, tracks: TrackBoxes, labels: np.ndarray | None) -> None:
+        """One frame's tracks and its labelled boxes (L, 4), or None for an unlabelled video."""
+        ids, boxes = tracks.ids[tracks.confirmed], tracks.boxes[tracks.confirmed]
+        self.frames += 1
+        self.confirmed_tracks += len(ids)
+        self.ids.update(ids.tolist())
+        if labels is None:
+            return
+        pairs = greedy_match(iou_matrix(boxes, labels), self.iou)
+        self.false_tracks += len(ids) - len(pairs)
+        self.labelled += len(labels)
+        self.covered += len(pairs)
+        if pairs:
+            cover_id = int(ids[pairs[0][0]])
+            if self._last_cover_id is not None and cover_id != self._last_cover_id:
+                self.id_switches += 1
+            self._last_cover_id = cover_id
+
+
+# ---- running on a video ---------------------------------------------------------------------
+@dataclass
+class MonocularReport:
+    video: str
+    backend: str
+    frames: int
+    labelled_frames: int  # frames whose label has a box
+    detections: int
+    detect_ms_mean: float
+    detection: dict[str, dict[str, float]] = field(default_factory=dict)  # "iou=0.3" -> counts, precision, recall
+    tracks: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def detections_per_frame(self) -> float:
+        return self.detections / self.frames if self.frames else float("nan")
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "detections_per_frame": self.detections_per_frame}
+
+    def table(self) -> str:
+        lines = [f"{self.video}: {self.frames} frames ({self.labelled_frames} with a labelled target), "
+                 f"backend {self.backend}, {self.detections_per_frame:.2f} detections/frame, "
+                 f"{self.detect_ms_mean:.1f} ms/frame"]
+        if self.detection:
+            lines.append(f"  {'IoU':>5} {'TP':>6} {'FP':>6} {'FN':>6} {'precision':>10} {'recall':>8}")
+            for name, row in self.detection.items():
+                lines.append(f"  {name[4:]:>5} {row['true_positives']:6.0f} {row['false_positives']:6.0f} "
+                             f"{row['false_negatives']:6.0f} {row['precision']:10.3f} {row['recall']:8.3f}")
+        t = self.tracks
+        line = (f"  tracks: {t['distinct_confirmed_ids']:.0f} confirmed id(s), "
+                f"{t['confirmed_per_frame']:.2f} confirmed/frame")
+        if "coverage" in t:
+            line += (f", target covered in {t['coverage']:.3f} of labelled frames (IoU >= {t['iou']}), "
+                     f"{t['id_switches']:.0f} id switch(es), {t['false_tracks_per_frame']:.2f} false tracks/frame")
+        lines.append(line)
+        return "\n".join(lines)
+
+
+def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, label: Box | None) -> np.ndarray:
+    out = image.copy()
+
+    def rect(box, colour, thickness):
+        x1, y1, x2, y2 = (int(round(v)) for v in box)
+        cv2.rectangle(out, (x1, y1), (x2, y2), colour, thickness)
+
+    if label is not None:
+        rect(label, (0, 200, 0), 1)  # green: label
+    for det in detections:
+        rect(det[:4], (0, 220, 255), 1)  # yellow: detections
+    for track_id, box, confirmed in zip(tracks.ids, tracks.boxes, tracks.confirmed):
+        if confirmed:
+            rect(box, (0, 0, 255), 2)  # red: confirmed tracks with their id
+            cv2.putText(out, str(track_id), (int(box[0]), max(10, int(box[1]) - 3)), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.45, (0, 0, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def run_monocular(video: str | Path, backend, labels: dict[int, Box | None] | None = None,
+                  max_frames: int = 0, annotated_out: str | Path | None = None,
+                  tracking: PixelTrackingConfig | None = None, backend_name: str = "") -> MonocularReport:
+    """Detect and track every frame of ``video`` (up to ``max_frames``, 0: all) with ``backend``
+    (a swarmtrack_detector DetectorBackend); score against ``labels`` when given."""
+    detection_eval = DetectionEvaluator()
+    track_eval = TrackEvaluator()
+    tracker = PixelTracker(tracking)
+    frames = labelled = total_detections = 0
+    detect_s = 0.0
+    writer = None
+    with VideoSource(video) as source:
+        fps = source.fps if source.fps > 0 else 30.0
+        if annotated_out is not None:
+            writer = cv2.VideoWriter(str(annotated_out), cv2.VideoWriter_fourcc(*"mp4v"), fps, source.size)
+            if not writer.isOpened():
+                raise SourceError(f"cannot write annotated video {annotated_out}")
+        try:
+            for frame in source:
+                if max_frames and frames >= max_frames:
+                    break
+                started = time.perf_counter()
+                detections = np.asarray(backend.detect(frame.image)).reshape(-1, 6)  # (K, 6)
+                detect_s += time.perf_counter() - started
+                # Frame index / fps, not the container's timestamp: the tracker needs strictly
+                # increasing times and some files repeat or omit them.
+                tracks = tracker.update(frame.index / fps, detections)
+                label = labels.get(frame.index) if labels is not None else None
+                label_boxes = None  # (L, 4) with labels, L = 0 on a frame without a target
+                if labels is not None:
+                    label_boxes = np.asarray([label] if label is not None else [], dtype=float).reshape(-1, 4)
+                    detection_eval.add(detections[:, :4], label_boxes)
+                    labelled += len(label_boxes)
+                track_eval.add(tracks, label_boxes)
+                total_detections += len(detections)
+                frames += 1
+                if writer is not None:
+                    writer.write(_draw(frame.image, detections, tracks, label))
+        finally:
+            if writer is not None:
+                writer.release()
+    track_summary = {"distinct_confirmed_ids": float(len(track_eval.ids)),
+                     "confirmed_per_frame": track_eval.confirmed_tracks / frames if frames else float("nan")}
+    if labels is not None:
+        track_summary.update({
+            "iou": track_eval.iou,
+            "coverage": track_eval.covered / track_eval.labelled if track_eval.labelled else float("nan"),
+            "id_switches": float(track_eval.id_switches),
+            "false_tracks_per_frame": track_eval.false_tracks / frames if frames else float("nan"),
+        })
+    detection = {}
+    if labels is not None:
+        detection = {f"iou={t}": {**asdict(c), "precision": c.precision, "recall": c.recall}
+                     for t, c in detection_eval.counts.items()}
+    return MonocularReport(video=Path(video).name, backend=backend_name or type(backend).__name__, frames=frames,
+                           labelled_frames=labelled, detections=total_detections,
+                           detect_ms_mean=1000 * detect_s / frames if frames else float("nan"),
+                           detection=detection, tracks=track_summary)
+
+
+def make_backend(kind: str, model: Path | None = None, score_threshold: float | None = None):
+    """A swarmtrack_detector backend; imported here so the camera package does not need it."""
+    from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
+
+    extra = {} if score_threshold is None else {"score_threshold": score_threshold}
+    if kind == "classical":
+        return create_backend(ClassicalConfig(**extra))
+    if model is None:
+        raise ValueError("--backend onnx needs --model PATH")
+    return create_backend(OnnxConfig(model_path=model, **extra))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m swarmtrack_camera.monocular", description=__doc__.split("\n\n")[0])
+    parser.add_argument("video", type=Path)
+    parser.add_argument("--labels", type=Path, help="Halmstad CSV (default: the video's .csv if present)")
+    parser.add_argument("--no-labels", action="store_true", help="ignore any label file")
+    parser.add_argument("--backend", choices=("classical", "onnx"), default="classical")
+    parser.add_argument("--model", type=Path, help="ONNX model (with --backend onnx)")
+    parser.add_argument("--score-threshold", type=float, help="detector score threshold (default: the backend's)")
+    parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+    parser.add_argument("--out", type=Path, help="write an annotated MP4 here")
+    parser.add_argument("--json", type=Path, help="write the report as JSON here")
+    args = parser.parse_args(argv)
+    try:
+        labels_path = args.labels or (args.video.with_suffix(".csv") if args.video.with_suffix(".csv").is_file() else None)
+        labels = None if args.no_labels or labels_path is None else load_halmstad_labels(labels_path)
+        backend = make_backend(args.backend, args.model, args.score_threshold)
+        try:
+            report = run_monocular(args.video, backend, labels, args.max_frames, args.out, backend_name=args.backend)
+        finally:
+            backend.close()
+    except (SourceError, ValueError, OSError) as exc:
+        print(f"{parser.prog}: {exc}", file=sys.stderr)
+        return 2
+    print(report.table())
+    if args.json is not None:
+        args.json.write_text(json.dumps(report.to_dict(), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

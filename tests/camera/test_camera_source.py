@@ -1,0 +1,185 @@
+"""The camera service playing a real frame source instead of the simulator.
+
+Real zenoh router, real video files in tmp_path, and a fake detector worker that declares its
+liveliness token, receives the frames routed to it and acknowledges each with a detections
+message, as a real detector does.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from swarmtrack_camera.calibration import StereoCalibration
+from swarmtrack_camera.providers import SourceProvider
+from swarmtrack_camera.service import CameraService
+from swarmtrack_camera.settings import CameraSettings
+from swarmtrack_camera.sources import VideoPairConfig
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import wait_for
+from swarmtrack_shared.processes import service_env
+from swarmtrack_shared.rig import StereoRig
+from swarmtrack_shared.settings import ConfigError, build_settings
+from swarmtrack_shared.testing import client_session, client_settings
+
+RIG = "rig0"
+WORKER = "det-fake"
+SIZE = (64, 48)  # (width, height)
+N_FRAMES = 8
+LEVEL_STEP = 20  # grey level per frame index: left 20 i + 20, right 20 i + 30
+
+
+def write_video(path: Path, levels: list[int]) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, SIZE)
+    assert writer.isOpened()
+    for level in levels:
+        writer.write(np.full((SIZE[1], SIZE[0], 3), level, np.uint8))
+    writer.release()
+    return path
+
+
+def frame_index(image: np.ndarray, offset: int) -> int:
+    centre = image[10:-10, 10:-10]  # away from the borders a rectification may blacken
+    return int(round((float(centre.mean()) - offset) / LEVEL_STEP))
+
+
+@pytest.fixture
+def videos(tmp_path) -> tuple[Path, Path]:
+    left = write_video(tmp_path / "left.avi", [LEVEL_STEP * i + 20 for i in range(N_FRAMES)])
+    right = write_video(tmp_path / "right.avi", [LEVEL_STEP * i + 30 for i in range(N_FRAMES)])
+    return left, right
+
+
+class FakeDetector:
+    """A detector worker in name only: liveliness token, frames in, empty detections out."""
+
+    def __init__(self, session) -> None:
+        self.frames: list[tuple[schemas.FrameHeader, np.ndarray, np.ndarray]] = []
+        self._lock = threading.Lock()
+        self._pub = session.declare_publisher(keys.detections(RIG))
+        self._sub = session.declare_subscriber(keys.frames(RIG, WORKER), self._on_frame)
+        self._token = session.liveliness().declare_token(keys.detector_alive(RIG, WORKER))
+
+    def _on_frame(self, sample) -> None:
+        header, left, right = schemas.decode_frame(sample.payload.to_bytes(), sample.attachment.to_bytes())
+        with self._lock:
+            self.frames.append((header, left, right))
+        ack = schemas.DetectionsMsg(rig_id=RIG, seq=header.seq, capture_time_s=header.capture_time_s,
+                                    producer=WORKER, width=header.width, height=header.height, left=[], right=[])
+        payload, attachment = schemas.encode(ack)
+        self._pub.put(payload, attachment=attachment)
+
+    def count(self) -> int:
+        with self._lock:
+            return len(self.frames)
+
+    def close(self) -> None:
+        for entity in (self._token, self._sub, self._pub):
+            entity.undeclare()
+
+
+def shifted_calibration() -> StereoCalibration:
+    """An ideal rig whose rectified principal point is 3 px right of the raw one."""
+    width, height = SIZE
+    k = np.array([[50.0, 0, width / 2], [0, 50.0, height / 2], [0, 0, 1]])
+    p1 = np.hstack([k, np.zeros((3, 1))])
+    p1[0, 2] += 3.0
+    p2 = p1.copy()
+    p2[0, 3] = -50.0 * 0.1
+    zeros = np.zeros((1, 5))
+    return StereoCalibration(
+        image_size=SIZE, K1=k, D1=zeros, K2=k, D2=zeros, R=np.eye(3), T=np.array([[-0.1], [0.0], [0.0]]),
+        E=np.zeros((3, 3)), F=np.zeros((3, 3)), R1=np.eye(3), R2=np.eye(3), P1=p1, P2=p2, Q=np.eye(4),
+    )
+
+
+def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path):
+    """Every pair of two video files reaches the live detector once, in order, rectified, with
+    the calibration's rectified rig served on keys.rig; no ground truth is published; the
+    service ends by itself at the end of the files."""
+    left, right = videos
+    calibration = shifted_calibration()
+    calibration.save(tmp_path / "rig.yaml")
+    source = VideoPairConfig(left=left, right=right, calibration=tmp_path / "rig.yaml")
+    # max_in_flight covers the whole clip: unpaced, the camera may outrun the acknowledgements,
+    # and a frame with every worker busy is dropped by design.
+    settings = CameraSettings(bus=client_settings(router_endpoint), source=source, speed=0,
+                              max_in_flight=N_FRAMES, wait_for_detectors_s=10, stats_interval_s=0)
+    with client_session(router_endpoint) as worker_session:
+        detector = FakeDetector(worker_session)
+        truth: list = []
+        truth_sub = worker_session.declare_subscriber(keys.truth(RIG), truth.append)
+        service = CameraService(settings)
+        try:
+            served = [StereoRig.model_validate_json(r.ok.payload.to_bytes())
+                      for r in worker_session.get(keys.rig(RIG), timeout=2.0) if r.ok is not None]
+            stop = threading.Event()
+            runner = threading.Thread(target=service.run, args=(stop,))
+            runner.start()
+            runner.join(30)
+            assert not runner.is_alive(), "the service did not end with its source"
+            wait_for(lambda: detector.count() >= N_FRAMES, 5.0)
+        finally:
+            service.close()
+            truth_sub.undeclare()
+            detector.close()
+    assert served == [calibration.rectified_rig()]
+    assert [h.seq for h, _, _ in detector.frames] == list(range(N_FRAMES))
+    assert [frame_index(left_img, 20) for _, left_img, _ in detector.frames] == list(range(N_FRAMES))
+    assert [frame_index(right_img, 30) for _, _, right_img in detector.frames] == list(range(N_FRAMES))
+    first_left = detector.frames[0][1]
+    assert first_left[:, :3].max() == 0 and first_left[:, 3:].min() > 0  # shifted 3 px by rectification
+    assert truth == []
+    capture = [h.capture_time_s for h, _, _ in detector.frames]
+    assert np.allclose(np.diff(capture), 1 / 25, atol=1e-3)  # media time, anchored at the start
+    assert service.counters.get("frames.sent") == N_FRAMES
+
+
+def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path):
+    """``python -m swarmtrack_camera`` with SWARMTRACK_CAMERA_SOURCE (JSON) and a rig file sends
+    the video pairs, paced at the video's 25 fps, and exits 0 when the files end."""
+    left, right = videos
+    rig = StereoRig(rig_id=RIG, width=SIZE[0], height=SIZE[1], fx=50, fy=50, cx=32, cy=24, baseline_m=0.1)
+    rig.to_file(tmp_path / "rig.json")
+    source = {"type": "video_pair", "left": str(left), "right": str(right)}
+    env = {**os.environ, **service_env("CAMERA", router_endpoint, source=source, rig_file=str(tmp_path / "rig.json"),
+                                       max_in_flight=N_FRAMES, wait_for_detectors_s=20, stats_interval_s=0)}
+    with client_session(router_endpoint) as worker_session:
+        detector = FakeDetector(worker_session)
+        started = time.monotonic()
+        result = subprocess.run([sys.executable, "-m", "swarmtrack_camera"], env=env, capture_output=True,
+                                text=True, timeout=60)
+        wait_for(lambda: detector.count() >= N_FRAMES, 5.0)
+        detector.close()
+    assert result.returncode == 0, result.stderr
+    assert [h.seq for h, _, _ in detector.frames] == list(range(N_FRAMES))
+    assert [frame_index(img, 20) for _, img, _ in detector.frames] == list(range(N_FRAMES))
+    assert detector.frames[0][0].width == SIZE[0] and time.monotonic() - started > (N_FRAMES - 1) / 25
+
+
+def test_source_settings_are_validated(videos, tmp_path):
+    """A rig file without a source, a source without any rig, and a rig for another image size
+    are configuration errors, not silent misbehaviour."""
+    left, right = videos
+    source = json.dumps({"type": "video_pair", "left": str(left), "right": str(right)})
+    with pytest.raises(ConfigError, match="rig_file describes a real source"):
+        build_settings(CameraSettings, {"SWARMTRACK_CAMERA_RIG_FILE": str(tmp_path / "rig.json")})
+    with pytest.raises(ConfigError, match="needs rig_file or source.calibration"):
+        build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": source})
+    with pytest.raises(ConfigError, match="source"):
+        build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": json.dumps({"type": "tape", "path": "x"})})
+    StereoRig(rig_id=RIG, width=80, height=60, cx=40, cy=30).to_file(tmp_path / "big.json")
+    settings = build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": source,
+                                               "SWARMTRACK_CAMERA_RIG_FILE": str(tmp_path / "big.json")})
+    provider = SourceProvider(settings.source, settings.rig_file)
+    with pytest.raises(ValueError, match="64x48 but rig rig0 is 80x60"):
+        provider.next_frame()
+    provider.close()

@@ -1,0 +1,315 @@
+"""Recording to MCAP and replaying onto the bus: exact bytes, order, pacing, frame routing, bad files.
+
+Every test runs a real zenoh router (``router_endpoint``) and writes real files in tmp_path.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from mcap.writer import Writer
+from swarmtrack_shared import keys, recording, schemas
+from swarmtrack_shared.bus import wait_for
+from swarmtrack_shared.rig import StereoRig
+from swarmtrack_shared.testing import client_session
+
+RIG = "rig0"
+
+
+class Collector:
+    """Subscriber that keeps (key, payload, attachment) of every sample, in arrival order."""
+
+    def __init__(self, session, key: str) -> None:
+        self.items: list[tuple[str, bytes, bytes | None]] = []
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample) -> None:
+        attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
+        with self._lock:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes(), attachment))
+
+    def count(self) -> int:
+        with self._lock:
+            return len(self.items)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def frame_message(seq: int) -> tuple[bytes, bytes]:
+    rng = np.random.default_rng(seq)
+    left, right = (rng.integers(0, 256, (12, 16, 3), dtype=np.uint8) for _ in range(2))
+    return schemas.encode_frame({"rig_id": RIG, "seq": seq, "capture_time_s": 50.0 + seq * 0.04}, left, right)
+
+
+def scripted_messages(n_frames: int = 4) -> list[tuple[str, bytes, bytes | None]]:
+    """Frames, detections, points, tracks and truth interleaved as the pipeline would send them,
+    plus one sample without attachment (the recorder keeps whatever arrives)."""
+    out = []
+    for seq in range(n_frames):
+        t = 50.0 + seq * 0.04
+        out.append((keys.frames(RIG, "det-a"), *frame_message(seq)))
+        out.append((keys.truth(RIG), *schemas.encode(schemas.TruthMsg(rig_id=RIG, seq=seq, capture_time_s=t, drones=[]))))
+        det = schemas.Detection(box=(1.0, 2.0, 5.0, 6.0), score=0.9)
+        out.append((keys.detections(RIG), *schemas.encode(schemas.DetectionsMsg(
+            rig_id=RIG, seq=seq, capture_time_s=t, producer="det-a", width=16, height=12, left=[det], right=[det]))))
+        out.append((keys.points(RIG), *schemas.encode(schemas.PointsMsg(rig_id=RIG, seq=seq, capture_time_s=t, points=[]))))
+        out.append((keys.tracks(RIG), *schemas.encode(schemas.TracksMsg(rig_id=RIG, seq=seq, capture_time_s=t, tracks=[]))))
+    out.append((keys.tracks(RIG), b"not json at all", None))
+    return out
+
+
+def publish_all(session, messages, gap_s: float = 0.005) -> None:
+    publishers = {}
+    for key, payload, attachment in messages:
+        if key not in publishers:
+            publishers[key] = session.declare_publisher(key)
+        if attachment is None:
+            publishers[key].put(payload)
+        else:
+            publishers[key].put(payload, attachment=attachment)
+        time.sleep(gap_s)
+    for publisher in publishers.values():
+        publisher.undeclare()
+
+
+def record(endpoint: str, path, messages, topics=recording.TOPICS, gap_s: float = 0.005,
+           serve_rig: StereoRig | None = None) -> recording.RecordingStats:
+    with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
+        queryable = None
+        if serve_rig is not None:
+            rig_json = serve_rig.model_dump_json()
+            queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig_json))
+        recorder = recording.Recorder(rec_session, path, topics, rig=RIG).start()
+        time.sleep(0.3)  # subscriptions reach the router
+        publish_all(producer, messages, gap_s)
+        expected = sum(1 for key, *_ in messages if recording.topic_of_key(key) in topics)
+        wait_for(lambda: sum(recorder.counters.snapshot().values()) >= expected, 5.0)
+        stats = recorder.stop()
+        if queryable is not None:
+            queryable.undeclare()
+    return stats
+
+
+def test_pack_keeps_none_and_empty_attachments_apart():
+    """The on-file framing round-trips payload and attachment, and None differs from b''."""
+    for payload, attachment in [(b"abc", b'{"t":1}'), (b"", b""), (b"xyz", None), (b"\x00" * 9, b"\xff" * 3)]:
+        assert recording.unpack(recording.pack(payload, attachment)) == (payload, attachment)
+    with pytest.raises(recording.RecordingError, match="runs past"):
+        recording.unpack(b"\x10\x00\x00\x00abc")
+
+
+def test_topics_and_keys():
+    """Topic names are validated; concrete keys map back to their topic; '*' records every rig."""
+    assert recording.parse_topics("tracks, points,tracks") == ("tracks", "points")
+    with pytest.raises(ValueError, match="unknown or no topics"):
+        recording.parse_topics("tracks,bogus")
+    assert recording.topic_of_key(keys.frames("r1", "w9")) == "frames"
+    assert recording.topic_of_key(keys.truth("r1")) == "truth"
+    assert recording.topic_key("points", "*") == keys.any_rig(keys.points)
+    assert recording.rig_of_frames_key(keys.frames("r1", "w9")) == "r1"
+    with pytest.raises(ValueError):
+        recording.topic_of_key(keys.rig("r1"))
+
+
+def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
+    """Every recorded sample (payload, attachment, key) comes back byte-identical and in order;
+    the file keeps capture times, receive times in order and per-key sequence numbers."""
+    path = tmp_path / "run.mcap"
+    messages = scripted_messages()
+    stats = record(router_endpoint, path, messages)
+    assert stats.dropped == 0
+    assert stats.messages == {"frames": 4, "detections": 4, "points": 4, "tracks": 5, "truth": 4}
+
+    reader = recording.RecordingReader(path)
+    stored = list(reader.messages())
+    assert [(m.key, m.payload, m.attachment) for m in stored] == messages
+    receive = [m.receive_time_ns for m in stored]
+    assert receive == sorted(receive)
+    assert stored[0].kind == "frame" and stored[0].capture_time_ns == 50_000_000_000
+    assert stored[-1].capture_time_ns == stored[-1].receive_time_ns  # no attachment: receive time
+    assert [m.sequence for m in stored if m.topic == "points"] == [0, 1, 2, 3]
+    assert {c.key: c.messages for c in reader.channels}[keys.tracks(RIG)] == 5
+
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        collector = Collector(listener, f"{keys.ROOT}/{keys.VERSION}/data/**")
+        time.sleep(0.3)
+        replay_stats = recording.replay(player, reader, rate=0)
+        wait_for(lambda: collector.count() >= len(messages), 5.0)
+        collector.close()
+    assert replay_stats.published == stats.messages
+    assert collector.items == messages
+
+
+def test_topic_selection_on_record_and_replay(router_endpoint, tmp_path):
+    """Only the chosen topics are recorded, and replay can narrow them further."""
+    path = tmp_path / "some.mcap"
+    messages = scripted_messages(2)
+    record(router_endpoint, path, messages, topics=("tracks", "truth"))
+    reader = recording.RecordingReader(path)
+    assert {c.topic for c in reader.channels} == {"tracks", "truth"}
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        collector = Collector(listener, f"{keys.ROOT}/{keys.VERSION}/data/**")
+        time.sleep(0.3)
+        recording.replay(player, reader, rate=0, topics="truth")
+        wait_for(lambda: collector.count() >= 2, 5.0)
+        time.sleep(0.2)
+        collector.close()
+    assert collector.items == [m for m in messages if m[0] == keys.truth(RIG)]
+
+
+def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_path):
+    """Frames recorded for worker det-a go to --frames-to's worker, or round-robin to the live
+    detectors (liveliness tokens); their bytes are unchanged and the recorded rig is served."""
+    path = tmp_path / "frames.mcap"
+    messages = [m for m in scripted_messages(4) if recording.topic_of_key(m[0]) == "frames"]
+    rig = StereoRig(rig_id=RIG, width=16, height=12, cx=8, cy=6)
+    record(router_endpoint, path, messages, topics=("frames",), serve_rig=rig, gap_s=0.15)
+    reader = recording.RecordingReader(path)
+    assert StereoRig.model_validate_json(reader.rigs[RIG]) == rig
+
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        old = Collector(listener, keys.frames(RIG, "det-a"))
+        new = Collector(listener, keys.frames(RIG, "det-new"))
+        time.sleep(0.3)
+        recording.replay(player, reader, rate=0, frames_to="det-new")
+        wait_for(lambda: new.count() >= 4, 5.0)
+        assert [(p, a) for _, p, a in new.items] == [(p, a) for _, p, a in messages]
+        assert old.count() == 0
+
+        tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-x", "det-y")]
+        live = {w: Collector(listener, keys.frames(RIG, w)) for w in ("det-x", "det-y")}
+        served: list[StereoRig] = []
+        player_thread = threading.Thread(target=lambda: recording.replay(
+            player, reader, rate=0.5, frames_to_live=True, wait_for_detectors_s=5.0))
+        player_thread.start()
+        time.sleep(0.3)
+        for reply in listener.get(keys.rig(RIG), timeout=2.0):
+            if reply.ok is not None:
+                served.append(StereoRig.model_validate_json(reply.ok.payload.to_bytes()))
+        player_thread.join(30)
+        wait_for(lambda: sum(c.count() for c in live.values()) >= 4, 5.0)
+        for token in tokens:
+            token.undeclare()
+        for c in (old, new, *live.values()):
+            c.close()
+    assert served == [rig]
+    assert [c.count() for c in live.values()] == [2, 2]
+    got = sorted(p for c in live.values() for _, p, _ in c.items)
+    assert got == sorted(p for _, p, _ in messages)
+
+
+def test_rate_paces_the_replay(router_endpoint, tmp_path):
+    """Rate 1 takes about the recorded span, rate 4 about a quarter of it, rate 0 no pacing at all."""
+    path = tmp_path / "paced.mcap"
+    messages = [(keys.tracks(RIG), *schemas.encode(schemas.TracksMsg(rig_id=RIG, seq=i, capture_time_s=float(i), tracks=[])))
+                for i in range(6)]
+    record(router_endpoint, path, messages, topics=("tracks",), gap_s=0.1)
+    reader = recording.RecordingReader(path)
+    span_s = reader.duration_s
+    assert 0.4 < span_s < 1.5
+    with client_session(router_endpoint) as player:
+        real = recording.replay(player, reader, rate=1.0).duration_s
+        fast = recording.replay(player, reader, rate=4.0).duration_s
+        unpaced = recording.replay(player, reader, rate=0).duration_s
+    assert span_s * 0.9 < real < span_s + 1.0
+    assert span_s / 4 * 0.9 < fast < real
+    assert unpaced < fast
+
+
+def test_bad_files_are_refused_clearly(tmp_path):
+    """Missing, non-MCAP, truncated and corrupted files raise RecordingError saying which; the CLI
+    exits 2 with the message."""
+    good = tmp_path / "good.mcap"
+    with open(good, "wb") as handle:
+        writer = Writer(handle)
+        writer.start(profile=recording.PROFILE, library="test")
+        schema = writer.register_schema("tracks", "jsonschema", b"{}")
+        channel = writer.register_channel(keys.tracks(RIG), recording.MESSAGE_ENCODING, schema, {"topic": "tracks"})
+        rng = np.random.default_rng(0)
+        for i in range(200):  # incompressible, so the middle of the file lies inside a chunk
+            payload = rng.integers(0, 256, 500, dtype=np.uint8).tobytes()
+            writer.add_message(channel, log_time=i, data=recording.pack(payload, b"{}"), publish_time=i)
+        writer.finish()
+    data = good.read_bytes()
+    assert len(list(recording.RecordingReader(good).messages())) == 200
+
+    with pytest.raises(recording.RecordingError, match="not found"):
+        recording.RecordingReader(tmp_path / "missing.mcap")
+    (tmp_path / "text.mcap").write_text("hello, I am not a recording")
+    with pytest.raises(recording.RecordingError, match="not an MCAP file"):
+        recording.RecordingReader(tmp_path / "text.mcap")
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(recording.RecordingError, match="truncated"):
+        recording.RecordingReader(tmp_path / "cut.mcap")
+    flipped = bytearray(data)
+    middle = len(data) // 2
+    flipped[middle:middle + 64] = bytes(b ^ 0x5A for b in flipped[middle:middle + 64])
+    (tmp_path / "flipped.mcap").write_bytes(bytes(flipped))
+    with pytest.raises(recording.RecordingError, match="corrupt"):
+        list(recording.RecordingReader(tmp_path / "flipped.mcap").messages())
+
+    result = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "replay", str(tmp_path / "cut.mcap")],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "truncated" in result.stderr
+
+
+def test_cli_record_info_replay(router_endpoint, tmp_path):
+    """``record --duration`` in its own process writes what was published meanwhile; ``info``
+    lists it; ``replay --rate 0`` publishes it again."""
+    path = tmp_path / "cli.mcap"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "swarmtrack_shared.recording", "record", "--out", str(path), "--topics", "tracks",
+         "--rig", RIG, "--duration", "4", "--router", router_endpoint],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with client_session(router_endpoint) as producer:
+            publisher = producer.declare_publisher(keys.tracks(RIG))
+            seq = 0
+            while recorder.poll() is None and seq < 400:
+                payload, attachment = schemas.encode(schemas.TracksMsg(rig_id=RIG, seq=seq, capture_time_s=float(seq), tracks=[]))
+                publisher.put(payload, attachment=attachment)
+                seq += 1
+                time.sleep(0.02)
+            publisher.undeclare()
+        output, _ = recorder.communicate(timeout=30)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    assert recorder.returncode == 0, output
+    stored = list(recording.RecordingReader(path).messages())
+    assert len(stored) > 10, output
+    seqs = [schemas.decode(schemas.TracksMsg, m.payload, m.attachment).seq for m in stored]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing lost in between
+
+    info = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "info", str(path)],
+                          capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0 and keys.tracks(RIG) in info.stdout and f"{len(stored)}" in info.stdout
+
+    with client_session(router_endpoint) as listener:
+        collector = Collector(listener, keys.tracks(RIG))
+        time.sleep(0.3)
+        replayed = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "replay", str(path),
+                                   "--rate", "0", "--router", router_endpoint],
+                                  capture_output=True, text=True, timeout=60)
+        wait_for(lambda: collector.count() >= len(stored), 5.0)
+        collector.close()
+    assert replayed.returncode == 0, replayed.stdout + replayed.stderr
+    assert [(p, a) for _, p, a in collector.items] == [(m.payload, m.attachment) for m in stored]
+
+
+def test_unwritable_output_is_refused(router_endpoint, tmp_path):
+    """A recording into a folder that does not exist fails at start, naming the path."""
+    with client_session(router_endpoint) as session:
+        recorder = recording.Recorder(session, tmp_path / "absent" / "run.mcap", ["tracks"])
+        with pytest.raises(recording.RecordingError, match="cannot write recording"):
+            recorder.start()
