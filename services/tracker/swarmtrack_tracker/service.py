@@ -58,6 +58,7 @@ class TrackerService:
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
         self._alive = (0, 0)  # (tracks, confirmed tracks) after the latest frame
+        self._last_capture_s: float | None = None  # newest capture time received
         self.tracker = Tracker3D(settings.tracker)
         self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
                                                                        settings.reorder_timeout_s)
@@ -77,12 +78,27 @@ class TrackerService:
             while not stop.is_set():
                 self.heartbeat.beat()
                 msg = self.inbox.get(timeout=0.02)
+                if msg is not None:
+                    self._restart_if_clock_went_back(msg)
                 now = time.monotonic()
                 ready = self.reorder.push(msg.seq, msg, now) if msg is not None else self.reorder.poll(now)
                 for frame in ready:
                     self._track(frame)
         finally:
             stats.stop()
+
+    def _restart_if_clock_went_back(self, msg: schemas.PointsMsg) -> None:
+        """A camera that restarted sends seq 0 and earlier capture times again: without this the
+        reorder stage would drop every frame as late and the filter would refuse them forever.
+        Tracks start over, with ids that continue after the old ones (ids are never reused)."""
+        last, now_t = self._last_capture_s, msg.capture_time_s
+        if last is not None and now_t < last - self.settings.restart_after_s:
+            log.warning("capture clock went back %.1fs (a camera restart?): tracks start over", last - now_t)
+            self.counters.inc("tracker.restarts")
+            self.tracker = Tracker3D(self.settings.tracker, first_id=self.tracker.next_id)
+            self.reorder = ReorderBuffer(self.settings.reorder_window, self.settings.reorder_timeout_s)
+            last = None
+        self._last_capture_s = now_t if last is None else max(now_t, last)
 
     def _track(self, msg: schemas.PointsMsg) -> None:
         positions, covariances, scores = measurement_arrays(msg)

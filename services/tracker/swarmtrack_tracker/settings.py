@@ -20,5 +20,7 @@ class TrackerSettings(BaseSettings):
     tracker: TrackerConfig = Field(default_factory=TrackerConfig)
     reorder_window: int = Field(8, ge=1, description="frames held to restore seq order")
     reorder_timeout_s: float = Field(0.25, ge=0, description="longest wait for a missing frame")
+    restart_after_s: float = Field(2.0, gt=0, description="capture time going back more than this "
+                                   "means the camera restarted: tracks start over")
     inbox_size: int = Field(256, ge=1)
     stats_interval_s: float = Field(10.0, ge=0)

@@ -120,11 +120,18 @@ class Tracker3D:
     ids, deletions compact), so every step is a batched numpy operation over tracks.
     """
 
-    def __init__(self, config: TrackerConfig | None = None):
+    def __init__(self, config: TrackerConfig | None = None, first_id: int = 1):
+        if first_id < 1:
+            raise ValueError("first_id must be >= 1")
         self.config = TrackerConfig() if config is None else config
-        self._next_id = 1
+        self._next_id = first_id
         self._last_t: float | None = None
         self._drop_all_tracks()
+
+    @property
+    def next_id(self) -> int:
+        """The id the next new track will get (ids are never reused by this tracker)."""
+        return self._next_id
 
     def _drop_all_tracks(self) -> None:
         self._states = np.empty((0, kalman.STATE_DIM))  # (N, 6)

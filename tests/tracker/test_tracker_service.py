@@ -1,0 +1,61 @@
+"""The tracker service over a real zenoh router: order restored, camera restarts survived."""
+
+import logging
+import threading
+import time
+
+import pytest
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, declare_publisher, subscribe_decoded, wait_for
+from swarmtrack_shared.settings import build_settings
+from swarmtrack_shared.testing import client_session
+from swarmtrack_tracker.service import TrackerService
+from swarmtrack_tracker.settings import TrackerSettings
+
+EYE = ((1e-4, 0.0, 0.0), (0.0, 1e-4, 0.0), (0.0, 0.0, 1e-4))
+
+
+def points(seq: int, t: float, x: float) -> schemas.PointsMsg:
+    point = schemas.Point3D(position=(x, 0.0, 0.0), covariance=EYE, score=0.9, disparity_px=20.0,
+                            left_box=(0, 0, 1, 1), right_box=(0, 0, 1, 1))
+    return schemas.PointsMsg(rig_id="rig0", seq=seq, capture_time_s=t, points=[point])
+
+
+@pytest.fixture
+def tracker_service(router_endpoint):
+    settings = build_settings(TrackerSettings, {}, bus={"connect": [router_endpoint]}, stats_interval_s=0,
+                              reorder_timeout_s=0.1)
+    service = TrackerService(settings)
+    stop = threading.Event()
+    thread = threading.Thread(target=service.run, args=(stop,), daemon=True)
+    thread.start()
+    yield service
+    stop.set()
+    thread.join(5)
+    service.close()
+
+
+def test_out_of_order_points_are_tracked_in_order_and_a_restart_starts_over(router_endpoint, tracker_service):
+    received: list[schemas.TracksMsg] = []
+    with client_session(router_endpoint) as session:
+        sub = subscribe_decoded(session, keys.tracks("rig0"), lambda p, a: schemas.decode(schemas.TracksMsg, p, a),
+                                received.append, Counters(), logging.getLogger("test"), "tracks")
+        pub = declare_publisher(session, keys.points("rig0"))
+        time.sleep(0.5)
+        order = [0, 2, 1, 3, 5, 4, 6, 7]  # as two detectors might deliver them
+        for seq in order:
+            payload, attachment = schemas.encode(points(seq, 1000.0 + seq * 0.04, 0.01 * seq))
+            pub.put(payload, attachment=attachment)
+        assert wait_for(lambda: len(received) == 8, 5.0)
+        assert [m.seq for m in received] == list(range(8))
+        first_ids = {t.id for m in received for t in m.tracks}
+        # The camera restarts: seq and capture time start again from the beginning.
+        for seq in range(4):
+            payload, attachment = schemas.encode(points(seq, 500.0 + seq * 0.04, 0.0))
+            pub.put(payload, attachment=attachment)
+        assert wait_for(lambda: len(received) == 12, 5.0), ([m.seq for m in received], tracker_service.counters.snapshot())
+        sub.undeclare()
+    after = {t.id for m in received[8:] for t in m.tracks}
+    assert after and min(after) > max(first_ids)  # a new track with a fresh id, never a reused one
+    assert tracker_service.counters.get("tracker.restarts") == 1
