@@ -1,0 +1,1 @@
+"""swarmtrack evaluation: real services over the bus, scored against simulator ground truth."""

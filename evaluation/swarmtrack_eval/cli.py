@@ -1,0 +1,87 @@
+"""``python -m swarmtrack_eval``: run the paper's experiments, rebuild the report, write the scenarios.
+
+    python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--out results/]
+    python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
+    python -m swarmtrack_eval scenarios [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES
+from .experiments import EXPERIMENTS, QUICK, SCENARIO_DIR, stale_scenarios, write_scenarios
+from .peers import PEER_NAMES
+
+
+def _write_outputs(results: dict, out: Path, docs: Path | None) -> None:
+    from . import plots, report
+
+    out.mkdir(parents=True, exist_ok=True)
+    report.write_json(results, out / "results.json")
+    results = json.loads((out / "results.json").read_text())  # the saved form: NaN -> null, as `report` reads it
+    report.write_csv(results, out / "results.csv")
+    text = report.markdown(results)
+    (out / "results.md").write_text(text)
+    made = plots.all_plots(results, out)
+    if docs is not None:
+        report.update_docs(docs, text)
+    print(text)
+    print(f"wrote {out / 'results.json'}, results.csv, results.md and {len(made)} plots"
+          + (f"; updated {docs}" if docs else ""))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m swarmtrack_eval", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run the experiments through the real services over the bus")
+    run.add_argument("--quick", action="store_true",
+                     help=f"the CI form: {', '.join(QUICK)} only, one scenario each, 100 frames")
+    run.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
+    run.add_argument("--out", type=Path, default=Path("results"))
+    run.add_argument("--frames", type=int, default=None, help="frames per scenario (default 200, quick 100)")
+    run.add_argument("--speed", type=float, default=1.0, help="camera speed, 1 = real time (25 fps)")
+    run.add_argument("--gate", type=float, default=DEFAULT_GATE_M, help="match gate in metres")
+    run.add_argument("--warmup", type=int, default=DEFAULT_WARMUP_FRAMES, help="first tracked frames not scored")
+    run.add_argument("--peers", nargs="+", choices=PEER_NAMES, default=list(PEER_NAMES))
+    run.add_argument("--docs", type=Path, default=None, help="also update the results section of this Markdown file")
+    run.add_argument("--workdir", type=Path, default=None, help="service logs (default: a new temporary folder)")
+
+    rep = sub.add_parser("report", help="rebuild tables and plots from a saved results.json")
+    rep.add_argument("--results", type=Path, default=Path("results/results.json"))
+    rep.add_argument("--out", type=Path, default=None, help="default: the folder of --results")
+    rep.add_argument("--docs", type=Path, default=None)
+
+    scen = sub.add_parser("scenarios", help=f"write the experiment scenario files into {SCENARIO_DIR}")
+    scen.add_argument("--check", action="store_true", help="only check that the committed files are current")
+
+    args = parser.parse_args(argv)
+    if args.command == "scenarios":
+        if args.check:
+            stale = stale_scenarios()
+            if stale:
+                print(f"out of date: {', '.join(stale)}; run `python -m swarmtrack_eval scenarios`", file=sys.stderr)
+                return 1
+            print("scenario files are current")
+            return 0
+        for path in write_scenarios():
+            print(path)
+        return 0
+    if args.command == "report":
+        results = json.loads(args.results.read_text())
+        _write_outputs(results, args.out or args.results.parent, args.docs)
+        return 0
+
+    from .run import run_experiments
+
+    experiments = args.experiments or (list(QUICK) if args.quick else list(EXPERIMENTS))
+    frames = args.frames or (100 if args.quick else 200)
+    results = run_experiments(experiments, quick=args.quick, frames=frames, speed=args.speed,
+                              peers=tuple(args.peers), gate_m=args.gate, warmup_frames=args.warmup,
+                              workdir=args.workdir)
+    _write_outputs(results, args.out, args.docs)
+    return 0

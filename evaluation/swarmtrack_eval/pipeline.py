@@ -1,0 +1,85 @@
+"""Runs the real services as separate processes over a real zenoh router, and records the output.
+
+    with Pipeline("paper_10", workdir=tmp, max_frames=150) as run:
+        run.wait_for_camera()
+        ...query the API at run.api_url...
+    score_tracking(run.recorder.truth, run.recorder.tracks)
+
+Nothing here calls the services' functions directly: frames, detections, points and tracks all
+travel over the bus exactly as in a deployment.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from swarmtrack_shared.bus import wait_for
+from swarmtrack_shared.processes import ServiceProcess, service_env, stop_all
+from swarmtrack_shared.testing import client_session, free_port, local_router
+
+from .recorder import Recorder
+
+
+class Pipeline:
+    def __init__(self, scenario: str, workdir: Path, *, max_frames: int, detectors: int = 1,
+                 backend: dict | None = None, speed: float = 1.0, with_api: bool = False,
+                 tracker: dict | None = None, camera_extra: dict | None = None, rig_id: str = "rig0") -> None:
+        self.scenario, self.workdir, self.max_frames = scenario, Path(workdir), max_frames
+        self.detectors, self.backend, self.speed, self.with_api = detectors, backend, speed, with_api
+        self.tracker, self.camera_extra, self.rig_id = tracker, camera_extra or {}, rig_id
+        self.processes: list[ServiceProcess] = []
+        self.api_url: str | None = None
+        self.recorder: Recorder | None = None
+        self.wall_s = 0.0
+
+    def __enter__(self) -> "Pipeline":
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self._router_cm = local_router()
+        endpoint = self._router_cm.__enter__()
+        self._session_cm = client_session(endpoint)
+        session = self._session_cm.__enter__()
+        self.recorder = Recorder(session, self.rig_id)
+        stats = {"stats_interval_s": 0}
+
+        def proc(name: str, module: str, prefix: str, **values) -> None:
+            env = service_env(prefix, endpoint, **values)
+            self.processes.append(ServiceProcess(name, module, env, self.workdir / f"{name}.log").start())
+
+        if self.with_api:
+            port = free_port()
+            self.api_url = f"http://127.0.0.1:{port}"
+            proc("api", "swarmtrack_api", "API", port=port, db_path=str(self.workdir / "history.sqlite3"))
+        proc("tracker", "swarmtrack_tracker", "TRACKER", tracker=self.tracker, **stats)
+        proc("triangulator", "swarmtrack_triangulator", "TRIANGULATOR", **stats)
+        for i in range(self.detectors):
+            proc(f"detector-{i}", "swarmtrack_detector", "DETECTOR", instance_id=f"detector-{i}",
+                 backend=self.backend, **stats)
+        self._started = time.monotonic()
+        proc("camera", "swarmtrack_camera", "CAMERA", scenario=self.scenario, speed=self.speed,
+             max_frames=self.max_frames, wait_for_detectors_s=60, **{**stats, **self.camera_extra})
+        return self
+
+    @property
+    def camera(self) -> ServiceProcess:
+        return self.processes[-1]
+
+    def wait_for_camera(self, timeout_s: float = 300.0) -> None:
+        """Wait until the camera has sent its frames and the last tracks have come through."""
+        if not wait_for(lambda: not self.camera.running(), timeout_s, interval_s=0.1):
+            raise TimeoutError(f"camera still running after {timeout_s}s:\n{self.camera.output()[-2000:]}")
+        self.wall_s = time.monotonic() - self._started
+        if self.camera.returncode != 0:
+            raise RuntimeError(f"camera failed ({self.camera.returncode}):\n{self.camera.output()[-3000:]}")
+        last = self.max_frames - 1
+        wait_for(lambda: last in self.recorder.tracks, 10.0)  # the tail drains through the stages
+        time.sleep(0.3)
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {p.name} (exit {p.returncode})\n{p.output()[-1500:]}" for p in self.processes)
+
+    def __exit__(self, *exc) -> None:
+        stop_all(self.processes)
+        self.recorder.close()
+        self._session_cm.__exit__(None, None, None)
+        self._router_cm.__exit__(None, None, None)

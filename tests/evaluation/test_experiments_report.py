@@ -1,0 +1,152 @@
+"""Experiment scenario files, and the report (tables, CSV, JSON, plots) built from a results document."""
+
+import copy
+import csv
+import json
+
+import pytest
+import yaml
+
+from swarmtrack_camera.sim import load_scenario
+from swarmtrack_eval import plots, report
+from swarmtrack_eval.cli import main
+from swarmtrack_eval.evaluate import score_run
+from swarmtrack_eval.experiments import BASE, DENSITIES, EXPERIMENTS, run_key, scenario_documents, stale_scenarios
+from swarmtrack_eval.peers import make_tracker
+from swarmtrack_eval.run import selected_points
+
+
+def test_committed_scenario_files_are_current_and_valid():
+    """Every experiment point has a committed YAML file equal to the generator's, loadable by the camera."""
+    assert stale_scenarios() == []
+    assert main(["scenarios", "--check"]) == 0
+    for experiment in EXPERIMENTS.values():
+        for point in experiment.points:
+            scenario = load_scenario(point.path)
+            assert scenario.name == point.scenario
+            assert (scenario.camera.width, scenario.camera.height, scenario.fps) == (800, 800, 25.0)
+            assert scenario.drone.size_m == 0.3
+
+
+def without(doc: dict, field: tuple[str, ...]) -> dict:
+    """A deep copy of ``doc`` without its name and the nested ``field``."""
+    doc = copy.deepcopy({k: v for k, v in doc.items() if k != "name"})
+    inner = doc
+    for key in field[:-1]:
+        inner = inner[key]
+    del inner[field[-1]]
+    return doc
+
+
+@pytest.mark.parametrize("experiment, field", [
+    ("angle", ("camera", "elevation_deg")), ("distance", ("camera", "distance_m")),
+    ("count", ("n_drones",)), ("density", ("volume", "size_m")), ("tracking", ("n_drones",)),
+])
+def test_each_sweep_varies_one_parameter_from_the_paper_setup(experiment, field):
+    """Apart from the swept field, every point of a sweep is the paper's set-up (BASE) exactly."""
+    docs = scenario_documents()
+    swept = []
+    for point in EXPERIMENTS[experiment].points:
+        assert without(docs[point.scenario], field) == without(BASE, field), point.scenario
+        value = docs[point.scenario]
+        for key in field:
+            value = value[key]
+        swept.append(value)
+    assert len(set(swept)) == len(swept)
+
+
+def test_sweep_values_are_the_papers():
+    assert [p.value for p in EXPERIMENTS["angle"].points] == [0, 30, 60, 90]
+    assert [p.value for p in EXPERIMENTS["distance"].points] == [2, 3, 5, 7, 9]
+    assert [p.value for p in EXPERIMENTS["count"].points] == [5, 10, 15, 20, 25]
+    assert [p.value for p in EXPERIMENTS["tracking"].points] == [10, 20, 30]
+    docs = scenario_documents()
+    for rho, point in zip(DENSITIES, EXPERIMENTS["density"].points):
+        doc = docs[point.scenario]
+        assert doc["n_drones"] / doc["volume"]["size_m"] ** 3 == pytest.approx(rho, rel=1e-3)
+    assert docs["crisscross_20"]["motion"]["type"] == "crisscross"
+
+
+def test_identical_scenarios_share_one_run():
+    docs = scenario_documents()
+    same = {run_key(docs[name]) for name in ("tracking_10", "angle_00", "distance_3m", "count_10")}
+    assert len(same) == 1
+    assert run_key(docs["tracking_10"]) != run_key(docs["tracking_20"])
+
+
+def test_quick_selection_and_unknown_experiment():
+    chosen = selected_points(["tracking", "crisscross"], quick=True)
+    assert {k: [p.scenario for p in v] for k, v in chosen.items()} == {
+        "tracking": ["tracking_10"], "crisscross": ["crisscross_20"]}
+    with pytest.raises(ValueError, match="unknown experiments"):
+        selected_points(["nope"], quick=False)
+
+
+@pytest.fixture(scope="module")
+def results(recording):
+    """A results document as run_experiments builds it, from the scripted recording."""
+    run = score_run(recording, {name: make_tracker(name, 25.0) for name in ("ours", "norfair")}).as_dict()
+    return {
+        "meta": {"created": "2024-01-01T00:00:00+00:00", "machine": "test", "python": "3.11", "quick": True,
+                 "frames_per_run": 60, "speed": 1.0, "gate_m": 0.3, "warmup_frames": 10, "wall_s": 1.0,
+                 "workdir": "", "peers": ["ours", "norfair"], "skipped_peers": {"sort": "not installed (x)"},
+                 "versions": {}},
+        "experiments": {
+            "tracking": {"title": "Tracking", "x_label": "drones", "points": [
+                {"value": 10, "label": "10 drones", "scenario": "tracking_10", "run": "tracking_10"}]},
+            "distance": {"title": "Camera distance", "x_label": "m", "points": [
+                {"value": 3, "label": "3 m", "scenario": "distance_3m", "run": "tracking_10"},
+                {"value": 5, "label": "5 m", "scenario": "distance_5m", "run": "tracking_10"}]},
+        },
+        "runs": {"tracking_10": run},
+    }
+
+
+def test_report_outputs(results, tmp_path):
+    """JSON round-trips (NaN -> null), the CSV has a row per point and tracker, the Markdown shows the
+    paper's figures beside ours, and every plot is a PNG under 200 KB."""
+    report.write_json(results, tmp_path / "results.json")
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["runs"]["tracking_10"]["bus"]["mot"]["mota"] == pytest.approx(
+        results["runs"]["tracking_10"]["bus"]["mot"]["mota"], abs=1e-5)
+    report.write_csv(saved, tmp_path / "results.csv")
+    rows = list(csv.DictReader(open(tmp_path / "results.csv")))
+    assert len(rows) == 3 * 3  # 3 points x (bus, ours, norfair)
+    assert {r["tracker"] for r in rows} == {"ours (bus)", "ours", "norfair"}
+    text = report.markdown(saved)
+    assert "| 10 | 6.8 | 2.5 |" in text  # the paper's 10-drone mean and sigma in cm
+    assert "sort (not installed (x))" in text
+    assert "Trackers side by side: tracking_10" in text
+    made = plots.all_plots(saved, tmp_path)
+    assert {p.name for p in made} == {"tracking_per_frame.png", "peers.png", "peers_hota.png", "sweep_distance.png"}
+    for path in made:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert path.stat().st_size < 200_000
+
+
+def test_update_docs_replaces_only_the_results_block(tmp_path):
+    doc = tmp_path / "evaluation.md"
+    doc.write_text(f"# Title\n\nprose\n\n{report.DOCS_BEGIN}\nold\n{report.DOCS_END}\n\nmore prose\n")
+    report.update_docs(doc, "new table")
+    assert doc.read_text() == f"# Title\n\nprose\n\n{report.DOCS_BEGIN}\nnew table\n{report.DOCS_END}\n\nmore prose\n"
+
+
+def test_report_command_rebuilds_from_saved_results(results, tmp_path, capsys):
+    report.write_json(results, tmp_path / "results.json")
+    assert main(["report", "--results", str(tmp_path / "results.json")]) == 0
+    assert (tmp_path / "results.md").read_text() in capsys.readouterr().out
+    assert yaml.safe_load((tmp_path / "results.csv").read_text().splitlines()[0].split(",")[0]) == "experiment"
+
+
+def test_a_failed_run_is_reported_and_left_out(results, tmp_path):
+    """A scenario whose pipeline failed is named in the report; its points are skipped, the rest shown."""
+    broken = copy.deepcopy(results)
+    broken["experiments"]["distance"]["points"].append(
+        {"value": 9, "label": "9 m", "scenario": "distance_9m", "run": "distance_9m"})
+    broken["failed"] = {"distance_9m": "TimeoutError: camera still running after 160s"}
+    text = report.markdown(broken)
+    assert "Run distance_9m FAILED and is left out: TimeoutError" in text
+    assert "| 9 m |" not in text and "| 3 m |" in text
+    report.write_csv(broken, tmp_path / "results.csv")
+    assert not any(r["scenario"] == "distance_9m" for r in csv.DictReader(open(tmp_path / "results.csv")))
+    assert (plots.sweep(broken, "distance", tmp_path)).exists()
