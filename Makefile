@@ -2,34 +2,44 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
-PACKAGES := shared services/camera services/detector services/triangulator services/tracker services/api evaluation
+SERVICES := shared services/camera services/detector services/triangulator services/tracker services/api
 # Evaluation peers whose declared requirements would break the environment (see the file).
 NODEPS := evaluation/requirements-nodeps.txt
+RUNTIME_STAMP := $(VENV)/.installed-runtime
+DEV_STAMP := $(VENV)/.installed-dev
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup setup-dev demo test test-fast lint bench clean
 
-$(STAMP): $(addsuffix /pyproject.toml,$(PACKAGES)) requirements-dev.txt $(NODEPS)
+$(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install -q $(addprefix -e ,$(filter-out evaluation,$(PACKAGES))) -e 'evaluation[peers]' \
-		-r requirements-dev.txt
+	$(BIN)/python -m pip install -q $(addprefix -e ,$(SERVICES))
+	touch $@
+
+# Tests also need the evaluation package, its peers and the test tools.
+$(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(NODEPS)
+	$(BIN)/python -m pip install -q -e 'evaluation[peers]' -r requirements-dev.txt
 	$(BIN)/python -m pip install -q --no-deps -r $(NODEPS)
 	touch $@
 
-setup: $(STAMP)
+setup: $(RUNTIME_STAMP)
+
+setup-dev: $(DEV_STAMP)
 
 demo: setup
 	$(BIN)/swarmtrack up
 
-test: setup
+test: setup-dev
 	$(BIN)/python -m pytest
 
-test-fast: setup
+test-fast: setup-dev
 	$(BIN)/python -m pytest -m "not integration"
 
-bench: setup
+lint: setup-dev
+	$(BIN)/ruff check .
+
+bench: setup-dev
 	$(BIN)/python benchmarks/bench_pipeline.py
 	$(BIN)/python benchmarks/bench_tracker.py
 
