@@ -23,6 +23,8 @@ import numpy as np
 from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.service import to_detections
+from swarmtrack_detector.settings import DetectorSettings
+from swarmtrack_detector.stereo import stereo_disparities
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
@@ -43,15 +45,18 @@ def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
     sim, backend = Simulator(sc, rig), create_backend(backend_cfg)
     backend.warmup()
     tracker, match_cfg = Tracker3D(TrackerConfig()), StereoMatchConfig()
+    settings = DetectorSettings()
     t_sim, t_det, t_tri, t_trk = [], [], [], []
     for _ in range(frames):
         t0 = time.perf_counter()
         f = sim.step()
         t1 = time.perf_counter()
         left, right = backend.detect_pair(f.left, f.right)
+        disparities = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px)
         t2 = time.perf_counter()
         det_msg = schemas.DetectionsMsg(rig_id=rig.rig_id, seq=f.seq, capture_time_s=f.t, width=rig.width,
-                                        height=rig.height, left=to_detections(left), right=to_detections(right))
+                                        height=rig.height, left=to_detections(left, disparities),
+                                        right=to_detections(right))
         t3 = time.perf_counter()
         pts = points_message(det_msg, rig, match_cfg, "bench")
         t4 = time.perf_counter()

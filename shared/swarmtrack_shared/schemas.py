@@ -112,6 +112,9 @@ class Detection(_Strict):
     box: BoxXYXY
     score: float = Field(ge=0.0, le=1.0)
     class_id: int = Field(0, ge=0)
+    disparity_px: float | None = Field(
+        None, description="left boxes only: sub-pixel disparity of the object, matched along the right "
+        "image's rows by the detector (None: not measured)")
 
 
 class DetectionsMsg(Message):

@@ -5,21 +5,23 @@ The simulated rig flies the paper's first scenario (10 drones, 2 m cube, rig 3 m
 """
 
 import json
+import subprocess
+import sys
 import time
 
 import httpx
-import numpy as np
 import pytest
-import zenoh
 
 from swarmtrack_camera.sim import load_scenario
 from swarmtrack_eval.metrics import score_tracking
 from swarmtrack_eval.pipeline import Pipeline
-from swarmtrack_shared import keys
 from swarmtrack_shared.processes import ServiceProcess, service_env
 from swarmtrack_shared.rig import StereoRig
 
 pytestmark = pytest.mark.integration
+# Half real time: the tracker's clock is the capture timestamps, so tracking is unchanged, and a
+# busy 2-core machine still keeps up (the camera drops frames that find every detector busy).
+SPEED = 0.5
 
 
 def report(name: str, score, rig: StereoRig) -> None:
@@ -30,26 +32,29 @@ def report(name: str, score, rig: StereoRig) -> None:
 
 
 def test_ten_drones_end_to_end_through_the_api(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED) as run:
         run.wait_for_camera()
-        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", params={"status": "confirmed"}, timeout=10).json()
+        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", timeout=10).json()
         history = httpx.get(f"{run.api_url}/api/v1/history", params={"limit": 50}, timeout=10).json()
         health = httpx.get(f"{run.api_url}/health", timeout=10).json()
         score = score_tracking(run.recorder.truth, run.recorder.tracks, warmup_frames=15)
         assert all(p.running() for p in run.processes[:-1]), run.logs()
     report("classical, 10 drones", score, load_scenario("paper_10").build_rig())
-    assert tracks["count"] == 10, tracks
-    assert {t["status"] for t in tracks["data"]} == {"confirmed"}
-    assert len({t["id"] for t in tracks["data"]}) == 10
+    # Every drone has one track; at any instant one may be coasting (lost) through a missed detection.
+    held = [t for t in tracks["data"] if t["status"] in ("confirmed", "lost")]
+    assert len(held) == 10 and len({t["id"] for t in held}) == 10, tracks
+    assert sum(t["status"] == "confirmed" for t in held) >= 8
     assert len(history["data"]) == 50
     assert health["status"] == "ok"
     assert score.detection_rate > 0.95
-    assert score.mean_error_m < 0.05  # metres; the paper reported 0.068 for 10 drones
-    assert score.distinct_ids <= 12  # stable ids: at most a couple of re-births over 6 s
+    assert score.mean_error_m < 0.03  # metres; the paper reported 0.068 for 10 drones
+    assert score.std_error_m < 0.03
+    assert score.false_tracks_per_frame < 0.5
+    assert score.distinct_ids <= 11  # stable ids: at most one re-birth over 6 s of flight
 
 
 def test_two_detectors_share_one_stream_exactly_once(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2, speed=SPEED) as run:
         run.wait_for_camera()
         detections = dict(run.recorder.detections)
         truth = dict(run.recorder.truth)
@@ -64,14 +69,14 @@ def test_two_detectors_share_one_stream_exactly_once(tmp_path):
 
 def test_detectors_join_and_leave_without_losing_frames(tmp_path):
     """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost."""
-    with Pipeline("paper_10", tmp_path, max_frames=200, speed=1.0) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, camera_extra={"stats_interval_s": 1}) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
-        time.sleep(2.5)
+        time.sleep(4.0)
         joiner = ServiceProcess("detector-late", "swarmtrack_detector",
                                 service_env("DETECTOR", endpoint, instance_id="detector-late"),
                                 tmp_path / "late.log").start()
         run.processes.insert(0, joiner)
-        time.sleep(2.5)
+        time.sleep(4.0)
         run.processes[1 + [p.name for p in run.processes[1:]].index("detector-0")].stop()
         run.wait_for_camera()
         detections = dict(run.recorder.detections)
@@ -81,28 +86,40 @@ def test_detectors_join_and_leave_without_losing_frames(tmp_path):
     assert workers == {"detector-0", "detector-late"}
 
 
+VANDAL = """
+import sys, time, zenoh
+from swarmtrack_shared import keys
+from swarmtrack_shared.bus import declare_publisher
+from swarmtrack_shared.testing import client_session
+with client_session(sys.argv[1]) as session:
+    targets = (keys.frames("rig0", "detector-0"), keys.detections("rig0"), keys.points("rig0"),
+               keys.tracks("rig0"), keys.truth("rig0"))
+    publishers = [declare_publisher(session, key) for key in targets]
+    time.sleep(1.0)
+    for _ in range(3):
+        for publisher in publishers:
+            for payload, attachment in [(b"not json", b'{"v":1}'), (b"{}", None), (b"\\x00" * 10, b"\\xff")]:
+                publisher.put(payload, attachment=attachment)
+        time.sleep(0.5)
+"""
+
+
 def test_malformed_messages_are_counted_and_dropped(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=175, with_api=True) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=175, with_api=True, speed=SPEED) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        with zenoh.open(conf) as vandal:
-            time.sleep(2.0)
-            bad = [(b"not json", b'{"v":1}'), (b"{}", None), (b"\x00" * 10, b"\xff")]
-            for key in (keys.frames("rig0", "detector-0"), keys.detections("rig0"), keys.points("rig0"),
-                        keys.tracks("rig0"), keys.truth("rig0")):
-                for payload, attachment in bad:
-                    vandal.put(key, payload, attachment=attachment)
-            run.wait_for_camera()
+        # The bad producer is a process of its own, as it would be in a deployment.
+        vandal = subprocess.run([sys.executable, "-c", VANDAL, endpoint], capture_output=True, text=True, timeout=60)
+        assert vandal.returncode == 0, vandal.stderr
+        run.wait_for_camera()
         health = httpx.get(f"{run.api_url}/health", timeout=10).json()
-        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", params={"status": "confirmed"}, timeout=10).json()
+        tracks = httpx.get(f"{run.api_url}/api/v1/tracks", timeout=10).json()
         alive = {p.name: p.running() for p in run.processes if p.name != "camera"}
         logs = {p.name: p.output() for p in run.processes}
+        score = score_tracking(run.recorder.truth, run.recorder.tracks, warmup_frames=15)
     assert all(alive.values()), alive
     for name in ("detector-0", "triangulator", "tracker", "camera"):
         assert "dropped malformed message" in logs[name], f"{name} did not report the bad input"
     assert "malformed" in json.dumps(health)
-    assert tracks["count"] == 10  # and the system still tracks every drone afterwards
-    assert np.isfinite([t["position"][0] for t in tracks["data"]]).all()
+    # ...and the system still tracks every drone (a track may be coasting through a missed frame).
+    assert sum(t["status"] in ("confirmed", "lost") for t in tracks["data"]) == 10
+    assert score.detection_rate > 0.95 and score.mean_error_m < 0.03

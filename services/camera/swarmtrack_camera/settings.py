@@ -30,7 +30,7 @@ class CameraSettings(BaseSettings):
     max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
-    max_in_flight: int = Field(2, ge=1, description="frames a detector may hold unacknowledged")
+    max_in_flight: int = Field(3, ge=1, description="frames a detector may hold unacknowledged")
     ack_timeout_s: float = Field(2.0, gt=0)
     wait_for_detectors_s: float = Field(10.0, ge=0, description="how long to wait for a first detector")
     publish_truth: bool = Field(True, description="simulator only: real sources have no truth")

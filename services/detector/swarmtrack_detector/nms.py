@@ -59,9 +59,7 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np
     return np.asarray(keep, dtype=np.int64)
 
 
-def batched_nms(
-    boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float = 0.5
-) -> np.ndarray:
+def batched_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float = 0.5) -> np.ndarray:
     """Per-class NMS in one pass: boxes of different classes never suppress each other.
 
     Shifts each class's boxes by a class-dependent offset larger than any coordinate, so

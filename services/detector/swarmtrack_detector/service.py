@@ -12,22 +12,27 @@ import logging
 import threading
 import time
 
+import numpy as np
+
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
-from swarmtrack_shared.service import PeriodicStats, default_instance_id
+from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .backends import create_backend
+from .stereo import stereo_disparities
 from .settings import DetectorSettings
 
 log = logging.getLogger("swarmtrack.detector")
 
 
-def to_detections(rows) -> list[schemas.Detection]:
-    """(K, 6) x1, y1, x2, y2, score, class_id -> message detections."""
+def to_detections(rows, disparities=None) -> list[schemas.Detection]:
+    """(K, 6) x1, y1, x2, y2, score, class_id [+ (K,) disparity, NaN = none] -> message detections."""
     return [
         schemas.Detection(box=(float(r[0]), float(r[1]), float(r[2]), float(r[3])),
-                          score=min(max(float(r[4]), 0.0), 1.0), class_id=int(r[5]))
-        for r in rows
+                          score=min(max(float(r[4]), 0.0), 1.0), class_id=int(r[5]),
+                          disparity_px=None if disparities is None or not np.isfinite(disparities[i])
+                          else float(disparities[i]))
+        for i, r in enumerate(rows)
     ]
 
 
@@ -36,21 +41,36 @@ class DetectorService:
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("detector")
         self.counters = Counters()
+        self.heartbeat = Heartbeat.from_env()
+        self.latency = LatencyRecorder()
+        self._last_preview = 0.0
         self.backend = create_backend(settings.backend)
         self.backend.warmup()  # the first inference is slow: do it before announcing ourselves
+        self._warm_up_stereo()
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "frames")
         self.session = open_session(settings.bus)
         self._pub = declare_publisher(self.session, keys.detections(settings.rig_id))
+        self._preview_pub = declare_publisher(self.session, keys.preview(settings.rig_id), lossy=True)
         self._sub = subscribe_decoded(self.session, keys.frames(settings.rig_id, self.instance),
                                       schemas.decode_frame, self.inbox.put, self.counters, log, "frames")
         self._token = self.session.liveliness().declare_token(keys.detector_alive(settings.rig_id, self.instance))
         log.info("worker %s ready for rig %s with backend %s", self.instance, settings.rig_id,
                  settings.backend.type)
 
+    def _warm_up_stereo(self) -> None:
+        """One measurement on a synthetic pair, so the first real frames are not the slow ones."""
+        image = np.full((64, 128, 3), 200, np.uint8)
+        image[28:36, 60:70] = 40
+        stereo_disparities(image, image, np.array([[58.0, 26.0, 72.0, 38.0, 1.0, 0.0]]),
+                           *self.settings.disparity_search_px)
+
     def run(self, stop: threading.Event) -> None:
-        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s).start()
+        stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, session=self.session,
+                              rig_id=self.settings.rig_id, service="detector", instance=self.instance,
+                              latency=self.latency).start()
         try:
             while not stop.is_set():
+                self.heartbeat.beat()
                 item = self.inbox.get(timeout=0.1)
                 if item is not None:
                     self._detect(*item)
@@ -71,19 +91,31 @@ class DetectorService:
     def _detect(self, header: schemas.FrameHeader, left, right) -> None:
         started = time.perf_counter()
         left_rows, right_rows = self.backend.detect_pair(left, right)
-        elapsed_ms = (time.perf_counter() - started) * 1e3
+        disparities = None
+        if self.settings.measure_disparity:
+            disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
+        elapsed = time.perf_counter() - started
+        self.latency.observe("detect", elapsed)
         msg = schemas.DetectionsMsg(
             rig_id=header.rig_id, seq=header.seq, capture_time_s=header.capture_time_s, producer=self.instance,
-            width=header.width, height=header.height, left=to_detections(left_rows),
-            right=to_detections(right_rows), detect_ms=elapsed_ms,
+            width=header.width, height=header.height, left=to_detections(left_rows, disparities),
+            right=to_detections(right_rows), detect_ms=elapsed * 1e3,
         )
         payload, attachment = schemas.encode(msg)
         self._pub.put(payload, attachment=attachment)
         self.counters.inc("frames.detected")
+        now = time.monotonic()
+        if self.settings.preview_interval_s > 0 and now - self._last_preview >= self.settings.preview_interval_s:
+            self._last_preview = now
+            fields = {"rig_id": header.rig_id, "seq": header.seq, "capture_time_s": header.capture_time_s,
+                      "producer": self.instance}
+            jpeg, meta = schemas.encode_preview(fields, left, msg.left)
+            self._preview_pub.put(jpeg, attachment=meta)
 
     def close(self) -> None:
         if self._token is not None:
             self._token.undeclare()
         self._sub.undeclare()
         self._pub.undeclare()
+        self._preview_pub.undeclare()
         self.session.close()

@@ -19,6 +19,10 @@ class DetectorSettings(BaseSettings):
     instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$",
                                     description="worker id on the bus; default: detector-<host>-<pid>")
     backend: DetectorConfig = Field(default_factory=ClassicalConfig)
+    measure_disparity: bool = Field(True, description="measure each left box's sub-pixel disparity by matching "
+                                "its object pixels in the right image (the triangulator's depth)")
+    disparity_search_px: tuple[float, float] = Field((2.0, 200.0), description="disparities searched (px)")
+    preview_interval_s: float = Field(0.5, ge=0, description="publish a JPEG preview this often (0: never)")
     inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
     drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")
     stats_interval_s: float = Field(10.0, ge=0)

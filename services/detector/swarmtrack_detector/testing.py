@@ -4,9 +4,10 @@
 dark-pixel mask and its first and second moments over sliding windows, so every window that
 fully contains a blob predicts that blob's exact box (centroid, and size from the variance).
 Windows that cut a blob score 0, and the several windows around each blob give duplicate boxes
-for NMS to remove. Dark pixels whose blue channel is bright belong to class 1, the others to
-class 0, so a channel-order mistake in preprocessing changes the classes. The graph writes its
-predictions in any of the layouts in :mod:`swarmtrack_detector.yolo`.
+for NMS to remove. A pixel is dark when its red and green are; dark pixels with a bright blue
+channel belong to class 1, the others to class 0, so a blue blob fed in the wrong channel
+order is not found at all. The graph writes its predictions in any of the layouts in
+:mod:`swarmtrack_detector.yolo`.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from onnx import TensorProto, helper, numpy_helper
 
 from swarmtrack_detector.yolo import Layout
 
-DARK_LEVEL = 0.35  # a pixel is "dark" when all its channels are below this (0..1 input)
-BLUE_LEVEL = 0.15  # a dark pixel whose blue channel exceeds this is class 1
+DARK_LEVEL = 0.35  # a pixel is "dark" when its red and green are below this (0..1 input)
+BLUE_LEVEL = 0.5  # a dark pixel whose blue channel exceeds this is class 1
 END2END_TOP_K = 50
 NUM_CLASSES = 2
 
@@ -59,7 +60,7 @@ def build_blob_detector(
 ) -> onnx.ModelProto:
     """A real ONNX dark-blob detector with input ``images`` (B, 3, H, W) RGB in [0, 1].
 
-    Blobs up to ``window - 2`` input pixels wide are found exactly; score = clip(dark fraction
+    Blobs up to ``window - 3`` input pixels wide are found exactly; score = clip(dark fraction
     of the window * score_gain, 0, 1), zeroed when the box touches the window's edge. The
     end-to-end layouts run ONNX NonMaxSuppression inside the graph (``end2end`` with batch 1,
     as TensorRT-style exports are).
@@ -71,7 +72,8 @@ def build_blob_detector(
     g = _GraphBuilder()
 
     # Dark mask and its moments, stacked on the channel axis so one pooling does all.
-    brightest = g.op("ReduceMax", "images", axes=[1], keepdims=1)  # (B, 1, H, W)
+    red_green = g.op("Slice", "images", g.const([0], np.int64), g.const([2], np.int64), g.const([1], np.int64))
+    brightest = g.op("ReduceMax", red_green, axes=[1], keepdims=1)  # (B, 1, H, W)
     dark = g.op("Cast", g.op("Less", brightest, g.const(DARK_LEVEL)), to=TensorProto.FLOAT)
     blue = g.op("Slice", "images", g.const([2], np.int64), g.const([3], np.int64), g.const([1], np.int64))
     blue_dark = g.op("Mul", dark, g.op("Cast", g.op("Greater", blue, g.const(BLUE_LEVEL)), to=TensorProto.FLOAT))
@@ -81,7 +83,9 @@ def build_blob_detector(
     y_map = g.const(np.broadcast_to(rows, (1, 1, in_h, in_w)))
     dark_x = g.op("Mul", dark, x_map)
     dark_y = g.op("Mul", dark, y_map)
-    stacked = g.op("Concat", dark, dark_x, dark_y, g.op("Mul", dark_x, x_map), g.op("Mul", dark_y, y_map), blue_dark, axis=1)
+    stacked = g.op(
+        "Concat", dark, dark_x, dark_y, g.op("Mul", dark_x, x_map), g.op("Mul", dark_y, y_map), blue_dark, axis=1
+    )
     pooled = g.op("AveragePool", stacked, kernel_shape=[window, window], strides=[stride, stride])  # (B, 6, gh, gw)
 
     def channel(i: int) -> str:
@@ -111,7 +115,8 @@ def build_blob_detector(
         g.op("Sub", y1, g.const(win_y0)),
         g.op("Sub", g.const(win_y0 + window), y2),
     )
-    inside = g.op("Clip", margin, g.const(0.0), g.const(1.0))
+    # Cut boxes sit on the border up to float error; a margin of 1.5 px or more scores fully.
+    inside = g.op("Clip", g.op("Sub", margin, g.const(0.5)), g.const(0.0), g.const(1.0))
     score = g.op("Mul", inside, g.op("Clip", g.op("Mul", mass, g.const(score_gain)), g.const(0.0), g.const(1.0)))
     blue_fraction = g.op("Div", channel(5), safe_mass)
     cls1 = g.op("Mul", score, blue_fraction)
@@ -140,7 +145,9 @@ def build_blob_detector(
             g.const([nms_score]),
             center_point_box=1,
         )  # (M, 3): batch, class, anchor
-        picked_boxes = g.op("GatherND", boxes_xyxy, g.op("Gather", selected, g.const([0, 2], np.int64), axis=1))  # (M, 4)
+        picked_boxes = g.op(
+            "GatherND", boxes_xyxy, g.op("Gather", selected, g.const([0, 2], np.int64), axis=1)
+        )  # (M, 4)
         picked_scores = g.op("GatherND", class_scores, selected)  # (M,)
         picked_class = g.op("Gather", selected, g.const(1, np.int64), axis=1)  # (M,)
         if layout == "end2end_ort":
@@ -231,7 +238,9 @@ def draw_quadcopter(image: np.ndarray, centre: tuple[float, float], span_px: flo
     arm = max(1, int(round(span_px * 0.06)))
     tips = [(cx - half + rotor_r, cy - half * 0.35), (cx + half - rotor_r, cy - half * 0.35)]
     body_w, body_h = span_px * 0.32, span_px * 0.22
-    cv2.rectangle(mask, (int(cx - body_w / 2), int(cy - body_h / 2)), (int(cx + body_w / 2), int(cy + body_h / 2)), 255, -1)
+    cv2.rectangle(
+        mask, (int(cx - body_w / 2), int(cy - body_h / 2)), (int(cx + body_w / 2), int(cy + body_h / 2)), 255, -1
+    )
     for tx, ty in tips:
         cv2.line(mask, (int(cx), int(cy)), (int(tx), int(ty)), 255, arm)
         cv2.ellipse(mask, (int(tx), int(ty)), (rotor_r, max(1, rotor_r // 3)), 0, 0, 360, 255, -1)

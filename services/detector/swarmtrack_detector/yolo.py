@@ -216,9 +216,7 @@ def _xywh_to_xyxy(xywh: np.ndarray) -> np.ndarray:
     return np.concatenate([xywh[:, 0:2] - half, xywh[:, 0:2] + half], axis=1)
 
 
-def decode_dense(
-    predictions: np.ndarray, layout: Layout, score_threshold: float
-) -> Candidates:
+def decode_dense(predictions: np.ndarray, layout: Layout, score_threshold: float) -> Candidates:
     """One image's dense predictions -> candidates with score >= ``score_threshold``.
 
     ``predictions``: (N, 5 + C) for yolov6, (4 + C, N) for yolov8 (one batch item).

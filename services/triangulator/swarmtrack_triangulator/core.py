@@ -40,6 +40,17 @@ class StereoMatchConfig(BaseModel):
     row_weight: float = Field(1.0, ge=0)
     size_weight: float = Field(1.0, ge=0)
     size_disparity_weight: float = Field(1.0, ge=0)
+    # A left box may carry the disparity the detector measured by matching its pixels in the
+    # right image (sub-pixel, far sharper than box centres). A partner whose box disparity is
+    # further than this from it is refused; within, the difference is costed at this scale.
+    measured_disparity_gate_px: float = Field(4.0, gt=0)
+    measured_disparity_weight: float = Field(4.0, ge=0)
+    # 1-sigma error of a measured disparity (px): sets the depth covariance of such points.
+    measured_disparity_sigma_px: float = Field(0.1, gt=0)
+    # Isotropic error floor (m, 1 sigma) added to every point: a box's centre is not the drone's
+    # centre (legs, tilt, yaw and partial views move it by a few percent of the drone's size),
+    # an error pixel noise does not describe and that would make the tracker over-confident.
+    position_sigma_floor_m: float = Field(0.02, ge=0)
 
     @model_validator(mode="after")
     def _depth_range_ordered(self) -> "StereoMatchConfig":
@@ -59,9 +70,13 @@ def box_centres(detections: np.ndarray) -> np.ndarray:
 
 
 def pair_costs(
-    left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig
+    left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig,
+    left_disparities: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Cost (L, R) of pairing each left with each right detection, and the admissible mask (L, R)."""
+    """Cost (L, R) of pairing each left with each right detection, and the admissible mask (L, R).
+
+    ``left_disparities`` (L,): measured disparity of each left box, NaN where none.
+    """
     left = np.asarray(left_dets, dtype=np.float64)
     right = np.asarray(right_dets, dtype=np.float64)
     centre_l, centre_r = box_centres(left), box_centres(right)  # (L, 2), (R, 2)
@@ -92,13 +107,21 @@ def pair_costs(
         safe_disparity = np.clip(disparity, 1e-6, None)
         log_disparity_error = np.log(safe_disparity / predicted_disparity)
         cost += cfg.size_disparity_weight * (log_disparity_error / np.log(cfg.size_disparity_tolerance)) ** 2
+    if left_disparities is not None:
+        measured = np.asarray(left_disparities, dtype=np.float64).reshape(-1)[:, None]  # (L, 1)
+        has = np.isfinite(measured)
+        gap = np.where(has, np.abs(disparity - np.where(has, measured, 0.0)), 0.0)  # (L, R)
+        admissible &= gap <= cfg.measured_disparity_gate_px
+        cost += cfg.measured_disparity_weight * (gap / cfg.measured_disparity_gate_px) ** 2
     return cost, admissible
 
 
-def match_stereo(
-    left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig
-) -> np.ndarray:
+def match_stereo(left_dets: np.ndarray, right_dets: np.ndarray, rig: StereoRig, cfg: StereoMatchConfig,
+                 left_disparities: np.ndarray | None = None) -> np.ndarray:
     """One global left/right assignment for a frame -> pairs (P, 2) int64 (left row, right row).
+
+    ``left_disparities`` (L,), optional: disparities measured for the left boxes (NaN: none),
+    which must agree with a partner's box disparity (see StereoMatchConfig).
 
     Pairs outside the gates (row difference, disparity range, size ratio, class) are never
     returned; detections without an admissible partner stay unmatched (see :func:`unmatched`).
@@ -108,7 +131,7 @@ def match_stereo(
     right = np.asarray(right_dets, dtype=np.float64).reshape(-1, 6)  # (R, 6)
     if left.shape[0] == 0 or right.shape[0] == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    cost, admissible = pair_costs(left, right, rig, cfg)
+    cost, admissible = pair_costs(left, right, rig, cfg, left_disparities)
     assignment_cost = np.where(admissible, cost, _GATED_COST)
     rows, cols = linear_sum_assignment(assignment_cost)
     keep = admissible[rows, cols]
@@ -124,14 +147,15 @@ def unmatched(pairs: np.ndarray, n_left: int, n_right: int) -> tuple[np.ndarray,
     return left_free, right_free
 
 
-def triangulate(
-    uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig
-) -> tuple[np.ndarray, np.ndarray]:
+def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
+                disparity_sigma_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rectified stereo triangulation -> (xyz_cam (P, 3), cov_cam (P, 3, 3)) in the left camera frame.
 
     Paper eqs. 1-3 with separate focal lengths: D = xL - xR, Z = fx B / D,
-    X = (xL - cx) B / D, Y = (yL - cy) fx B / (fy D). The covariance propagates an independent
-    ``rig.centre_sigma_px`` error on xL, yL and xR to first order: J diag(s^2) J^T.
+    X = (xL - cx) B / D, Y = (yL - cy) fx B / (fy D). The covariance is first order, J S J^T with
+    J the Jacobian with respect to (xL, yL, D). By default xL, yL and xR carry independent
+    errors of ``rig.centre_sigma_px`` (so D = xL - xR shares xL's error); where
+    ``disparity_sigma_px`` (P,) is finite, D was measured on its own with that error.
     Raises ValueError for non-positive disparities (points at or beyond infinity).
     """
     uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (P, 2)
@@ -148,20 +172,24 @@ def triangulate(
     dy = y_left - rig.cy  # (P,)
     inv_d = 1.0 / disparity
     aspect = fx / fy  # converts a row offset into the column-pixel units of the disparity
-    xyz = np.stack(
-        [dx * baseline * inv_d, dy * aspect * baseline * inv_d, fx * baseline * inv_d], axis=1
-    )  # (P, 3)
+    xyz = np.stack([dx * baseline * inv_d, dy * aspect * baseline * inv_d, fx * baseline * inv_d], axis=1)  # (P, 3)
 
-    # Jacobian (P, 3, 3) of (X, Y, Z) with respect to (xL, yL, xR); dD/dxL = 1, dD/dxR = -1.
+    # Jacobian (P, 3, 3) of (X, Y, Z) with respect to (xL, yL, D).
     b_over_d = baseline * inv_d
     b_over_d2 = baseline * inv_d**2
     jac = np.zeros((uv_left.shape[0], 3, 3))
-    jac[:, 0, 0] = b_over_d - dx * b_over_d2
-    jac[:, 0, 2] = dx * b_over_d2
-    jac[:, 1, 0] = -dy * aspect * b_over_d2
+    jac[:, 0, 0] = b_over_d
+    jac[:, 0, 2] = -dx * b_over_d2
     jac[:, 1, 1] = aspect * b_over_d
-    jac[:, 1, 2] = dy * aspect * b_over_d2
-    jac[:, 2, 0] = -fx * b_over_d2
-    jac[:, 2, 2] = fx * b_over_d2
-    cov = rig.centre_sigma_px**2 * jac @ jac.transpose(0, 2, 1)  # (P, 3, 3)
+    jac[:, 1, 2] = -dy * aspect * b_over_d2
+    jac[:, 2, 2] = -fx * b_over_d2
+    # Input covariance (P, 3, 3) of (xL, yL, D).
+    s2 = rig.centre_sigma_px**2
+    inputs = np.tile(np.array([[s2, 0.0, s2], [0.0, s2, 0.0], [s2, 0.0, 2.0 * s2]]), (uv_left.shape[0], 1, 1))
+    if disparity_sigma_px is not None:
+        sigma_d = np.asarray(disparity_sigma_px, dtype=np.float64).reshape(-1)  # (P,)
+        measured = np.isfinite(sigma_d)
+        inputs[measured, 0, 2] = inputs[measured, 2, 0] = 0.0
+        inputs[measured, 2, 2] = sigma_d[measured] ** 2
+    cov = jac @ inputs @ jac.transpose(0, 2, 1)  # (P, 3, 3)
     return xyz, cov

@@ -23,26 +23,34 @@ from .settings import TriangulatorSettings
 log = logging.getLogger("swarmtrack.triangulator")
 
 
-def detections_array(dets: list[schemas.Detection]) -> np.ndarray:
-    """Message detections -> (K, 6) float32 x1, y1, x2, y2, score, class_id."""
-    rows = np.zeros((len(dets), 6), dtype=np.float32)
+def detections_array(dets: list[schemas.Detection]) -> tuple[np.ndarray, np.ndarray]:
+    """Message detections -> rows (K, 6) float x1, y1, x2, y2, score, class_id, and the
+    measured disparities (K,) (NaN where the detector measured none)."""
+    rows = np.zeros((len(dets), 6), dtype=np.float64)
+    disparities = np.full(len(dets), np.nan)
     for i, det in enumerate(dets):
         rows[i, :4], rows[i, 4], rows[i, 5] = det.box, det.score, det.class_id
-    return rows
+        if det.disparity_px is not None:
+            disparities[i] = det.disparity_px
+    return rows, disparities
 
 
 def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchConfig,
                    producer: str) -> schemas.PointsMsg:
     """One frame's detections -> its PointsMsg in world coordinates."""
-    left, right = detections_array(msg.left), detections_array(msg.right)
-    pairs = match_stereo(left, right, rig, cfg)  # (P, 2)
+    (left, measured), (right, _) = detections_array(msg.left), detections_array(msg.right)
+    pairs = match_stereo(left, right, rig, cfg, measured)  # (P, 2)
     points: list[schemas.Point3D] = []
     if len(pairs):
-        pl, pr = left[pairs[:, 0]], right[pairs[:, 1]]
+        pl, pr, pm = left[pairs[:, 0]], right[pairs[:, 1]], measured[pairs[:, 0]]
         uv_left = np.stack([(pl[:, 0] + pl[:, 2]) / 2, (pl[:, 1] + pl[:, 3]) / 2], axis=1)  # (P, 2)
-        u_right = (pr[:, 0] + pr[:, 2]) / 2  # (P,)
-        xyz_cam, cov_cam = triangulate(uv_left.astype(float), u_right.astype(float), rig)
+        has = np.isfinite(pm)
+        # Depth from the measured disparity where there is one (sub-pixel), else from box centres.
+        u_right = np.where(has, uv_left[:, 0] - np.where(has, pm, 0.0), (pr[:, 0] + pr[:, 2]) / 2)  # (P,)
+        sigma_d = np.where(has, cfg.measured_disparity_sigma_px, np.nan)
+        xyz_cam, cov_cam = triangulate(uv_left, u_right, rig, sigma_d)
         xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
+        cov = cov + cfg.position_sigma_floor_m**2 * np.eye(3)
         scores = np.minimum(pl[:, 4], pr[:, 4])  # a point is as sure as its weaker view
         for i in range(len(pairs)):
             points.append(schemas.Point3D(
@@ -76,12 +84,8 @@ class TriangulatorService:
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
         self.session = open_session(settings.bus)
-        if settings.rig_file is not None:
-            self.rig = StereoRig.from_file(settings.rig_file)
-        else:
-            self.rig = fetch_rig(self.session, settings.rig_id, settings.rig_query_timeout_s)
-        if self.rig.rig_id != settings.rig_id:
-            raise ValueError(f"rig file describes rig {self.rig.rig_id!r}, settings say {settings.rig_id!r}")
+        # Subscribe before asking the camera for the rig: the camera starts sending frames as
+        # soon as it answers, and detections of those first frames must not be missed.
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "detections")
         self._pub = declare_publisher(self.session, keys.points(settings.rig_id))
         self._sub = subscribe_decoded(
@@ -89,6 +93,12 @@ class TriangulatorService:
             lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self.inbox.put, self.counters, log,
             "detections",
         )
+        if settings.rig_file is not None:
+            self.rig = StereoRig.from_file(settings.rig_file)
+        else:
+            self.rig = fetch_rig(self.session, settings.rig_id, settings.rig_query_timeout_s)
+        if self.rig.rig_id != settings.rig_id:
+            raise ValueError(f"rig file describes rig {self.rig.rig_id!r}, settings say {settings.rig_id!r}")
         log.info("rig %s: fx=%.1f baseline=%.3fm", self.rig.rig_id, self.rig.fx, self.rig.baseline_m)
 
     def run(self, stop: threading.Event) -> None:

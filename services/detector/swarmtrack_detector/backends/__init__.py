@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, model_validator
 
 from swarmtrack_detector.nms import select_detections
 from swarmtrack_detector.yolo import Layout
@@ -47,13 +47,42 @@ class ClassicalConfig(BackendConfigBase):
     # the image's robust noise sigma) grey levels.
     min_contrast: float = Field(14.0, gt=0)
     noise_sigmas: float = Field(5.0, ge=0)
+    # Each blob then grows over pixels within edge_grow_px of it that are darker by
+    # max(edge_min_contrast, edge_noise_sigmas * sigma): faint thin parts (rotor discs seen
+    # edge-on) then reach the box in both views alike, which steadies the disparity.
+    edge_min_contrast: float = Field(8.0, gt=0)
+    edge_noise_sigmas: float = Field(3.5, ge=0)
+    edge_grow_px: int = Field(6, ge=0, le=64)
     min_area_px: int = Field(9, ge=1)
     max_area_px: int = Field(250_000, ge=1)
     max_aspect_ratio: float = Field(8.0, ge=1.0)
     # Contrast (grey levels, the blob's 90th percentile) that earns a score of 1.
-    full_score_contrast: float = Field(60.0, gt=0)
+    full_score_contrast: float = Field(100.0, gt=0)
+    # Touching drones merge into one blob; it is split where thresholds at these fractions of
+    # its contrast leave several dark cores of >= min_core_fraction of the largest one's area.
+    split_merged: bool = True
+    core_levels: tuple[float, ...] = (0.55, 0.7, 0.85)
+    min_core_fraction: float = Field(0.25, gt=0, le=1)
+    # Cores of drones that touch are joined by a thin neck: also try eroding them this many
+    # times (3x3) at each level.
+    max_core_erosions: int = Field(3, ge=0, le=10)
+    # Each part of a split must hold this fraction of the blob, else the blob stays whole.
+    min_region_fraction: float = Field(0.2, gt=0, le=0.5)
+    # Centre each box horizontally on its blob's darkness centroid (keeping its width): far
+    # steadier between the two views than the extreme pixels are, so disparities (and depths)
+    # come out several times more precise.
+    centre_on_centroid: bool = True
     class_id: int = Field(0, ge=0)
     class_name: str = "drone"
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ClassicalConfig":
+        levels = self.core_levels
+        if not levels or any(not 0.0 < lv < 1.0 for lv in levels) or list(levels) != sorted(set(levels)):
+            raise ValueError("core_levels must be strictly increasing fractions in (0, 1)")
+        if self.min_area_px > self.max_area_px:
+            raise ValueError("min_area_px must not exceed max_area_px")
+        return self
 
 
 class OnnxConfig(BackendConfigBase):
@@ -61,7 +90,7 @@ class OnnxConfig(BackendConfigBase):
 
     type: Literal["onnx"] = "onnx"
     model_path: Path
-    # None: use ``<model_path>.json``-style manifest (model.onnx -> model.json) when present.
+    # None: the manifest beside the model (model.json, else model.onnx.json) if there is one.
     manifest_path: Path | None = None
     # Forces the output layout instead of reading it from the manifest or the graph.
     layout: Layout | None = None
@@ -112,7 +141,7 @@ class DetectorBackend(abc.ABC):
         blank = np.full((*image_hw, 3), 200, dtype=np.uint8)
         self.detect_pair(blank, blank.copy())
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, a no-op for backends that hold nothing
         """Release resources (sessions, threads); the default has none."""
 
     def _select(

@@ -95,7 +95,9 @@ class OnnxBackend(DetectorBackend):
         )
         self._num_classes = num_classes
         self._set_output_order()
-        log.info("ONNX model %s: input %s, layout %s, providers %s", model_path, self.input_hw, self.layout, self.providers)
+        log.info(
+            "ONNX model %s: input %s, layout %s, providers %s", model_path, self.input_hw, self.layout, self.providers
+        )
 
     def _set_output_order(self) -> None:
         # End-to-end outputs are read by name where the export names them (order may differ).

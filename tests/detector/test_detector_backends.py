@@ -1,0 +1,68 @@
+"""Backend configuration, factory and the lazy onnxruntime import."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pydantic import TypeAdapter, ValidationError
+
+from swarmtrack_detector.backends import (
+    ClassicalConfig,
+    DetectorBackend,
+    DetectorConfig,
+    OnnxConfig,
+    create_backend,
+    parse_detector_config,
+)
+
+
+def test_config_union_picks_the_backend_by_type():
+    """The discriminated union turns plain dicts into the right config model."""
+    adapter = TypeAdapter(DetectorConfig)
+    assert isinstance(adapter.validate_python({"type": "classical", "min_contrast": 20}), ClassicalConfig)
+    onnx_cfg = parse_detector_config({"type": "onnx", "model_path": "m.onnx", "intra_op_threads": 2})
+    assert isinstance(onnx_cfg, OnnxConfig) and onnx_cfg.intra_op_threads == 2
+    assert onnx_cfg.iou_threshold == 0.5 and onnx_cfg.score_threshold <= 0.1
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        {"type": "classical", "min_contrst": 20},  # misspelt key
+        {"type": "onnx"},  # model_path missing
+        {"type": "onnx", "model_path": "m.onnx", "min_contrast": 3},  # other backend's key
+        {"type": "yolo", "model_path": "m.onnx"},  # unknown type
+        {"type": "classical", "iou_threshold": 1.5},
+        {"type": "classical", "max_detections": 0},
+        {"type": "classical", "core_levels": [0.8, 0.5]},  # must rise
+        {"type": "classical", "min_area_px": 50, "max_area_px": 40},
+    ],
+)
+def test_bad_configs_are_rejected(data):
+    """extra='forbid' and field bounds catch typos and out-of-range values."""
+    with pytest.raises(ValidationError):
+        parse_detector_config(data)
+
+
+def test_create_backend_from_dict_and_contract():
+    """create_backend accepts a dict; detect_pair returns two (K, 6) float32 arrays."""
+    backend = create_backend({"type": "classical"})
+    assert isinstance(backend, DetectorBackend)
+    backend.warmup()
+    blank = np.full((120, 160, 3), 210, dtype=np.uint8)
+    left, right = backend.detect_pair(blank, blank)
+    assert left.shape == (0, 6) and right.dtype == np.float32
+
+
+def test_classical_process_never_imports_onnxruntime():
+    """Importing the backends package and running the classical backend leaves onnxruntime
+    unimported, so a classical-only service needs no ONNX Runtime at all."""
+    code = (
+        "import sys\n"
+        "from swarmtrack_detector.backends import ClassicalConfig, create_backend\n"
+        "b = create_backend(ClassicalConfig()); b.warmup()\n"
+        "assert 'onnxruntime' not in sys.modules, 'onnxruntime was imported'\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr

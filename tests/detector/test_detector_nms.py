@@ -1,0 +1,70 @@
+"""NMS and detection selection."""
+
+import cv2
+import numpy as np
+import pytest
+
+from swarmtrack_detector.nms import batched_nms, nms, select_detections
+
+
+def random_boxes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    # Clustered boxes so that many overlap at all IoU levels.
+    centres = rng.uniform(0, 200, (n // 5 + 1, 2))[rng.integers(0, n // 5 + 1, n)] + rng.normal(0, 8, (n, 2))
+    sizes = rng.uniform(5, 40, (n, 2))
+    boxes = np.concatenate([centres - sizes / 2, centres + sizes / 2], axis=1)
+    return boxes, rng.uniform(0, 1, n)
+
+
+@pytest.mark.parametrize("iou_threshold", [0.3, 0.5, 0.7])
+def test_nms_matches_opencv_on_random_boxes(iou_threshold):
+    """Greedy NMS keeps exactly the boxes cv2.dnn.NMSBoxes keeps, in the same score order."""
+    rng = np.random.default_rng(int(iou_threshold * 10))
+    for _ in range(20):
+        boxes, scores = random_boxes(rng, 150)
+        ours = nms(boxes, scores, iou_threshold)
+        xywh = np.concatenate([boxes[:, :2], boxes[:, 2:] - boxes[:, :2]], axis=1)
+        theirs = np.asarray(cv2.dnn.NMSBoxes(xywh.tolist(), scores.tolist(), 0.0, iou_threshold)).reshape(-1)
+        assert ours.tolist() == theirs.tolist()
+        assert np.all(np.diff(scores[ours]) <= 0)
+
+
+def test_nms_default_threshold_is_half():
+    """IoU exactly 0.5 is kept (suppression needs IoU > 0.5); just above 0.5 is suppressed."""
+    reference = [0.0, 0.0, 10.0, 10.0]
+    iou_half = [0.0, 0.0, 10.0, 5.0]  # IoU 50 / 100
+    iou_above_half = [0.0, 0.0, 10.0, 5.1]  # IoU 51 / 100
+    scores = np.array([0.9, 0.8])
+    assert nms(np.array([reference, iou_half]), scores).tolist() == [0, 1]
+    assert nms(np.array([reference, iou_above_half]), scores).tolist() == [0]
+
+
+def test_nms_empty_and_validation():
+    """No boxes give no indices; mismatched inputs and bad thresholds raise."""
+    assert nms(np.zeros((0, 4)), np.zeros(0)).shape == (0,)
+    with pytest.raises(ValueError):
+        nms(np.zeros((2, 4)), np.zeros(3))
+    with pytest.raises(ValueError):
+        nms(np.zeros((1, 4)), np.zeros(1), iou_threshold=1.5)
+
+
+def test_batched_nms_keeps_overlapping_boxes_of_different_classes():
+    """Identical boxes of two classes both survive per-class NMS; same-class duplicates do not."""
+    boxes = np.array([[10, 10, 50, 50], [10, 10, 50, 50], [11, 11, 51, 51]], dtype=float)
+    scores = np.array([0.9, 0.8, 0.7])
+    kept = batched_nms(boxes, scores, np.array([0, 1, 0]))
+    assert kept.tolist() == [0, 1]
+
+
+def test_select_detections_threshold_filter_cap():
+    """Score threshold, class filter and max_detections apply; rows are (x1,y1,x2,y2,score,cls)."""
+    boxes = np.array([[0, 0, 10, 10], [100, 0, 110, 10], [200, 0, 210, 10], [300, 0, 310, 10]], dtype=float)
+    scores = np.array([0.05, 0.9, 0.5, 0.7])
+    classes = np.array([0, 0, 1, 0])
+    dets = select_detections(boxes, scores, classes, score_threshold=0.1, iou_threshold=0.5)
+    assert dets.dtype == np.float32 and dets.shape == (3, 6)
+    assert dets[:, 4].tolist() == pytest.approx([0.9, 0.7, 0.5])
+    assert dets[0].tolist() == pytest.approx([100, 0, 110, 10, 0.9, 0])
+    only_zero = select_detections(boxes, scores, classes, score_threshold=0.1, iou_threshold=0.5, class_filter=[0])
+    assert set(only_zero[:, 5].tolist()) == {0.0} and len(only_zero) == 2
+    capped = select_detections(boxes, scores, classes, score_threshold=0.0, iou_threshold=0.5, max_detections=2)
+    assert capped[:, 4].tolist() == pytest.approx([0.9, 0.7])

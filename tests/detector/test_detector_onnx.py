@@ -1,0 +1,158 @@
+"""ONNX backend end to end: real ONNX Runtime sessions on small real detector graphs.
+
+The graphs (swarmtrack_detector.testing.build_blob_detector) find dark squares from the image
+content, so these tests check preprocessing, the letterbox mapping, each output layout's
+decoding and the NMS together against squares drawn at known places.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from swarmtrack_detector.backends import OnnxConfig, create_backend
+from swarmtrack_detector.backends.onnx import OnnxBackend, choose_providers
+from swarmtrack_detector.nms import iou_one_to_many
+from swarmtrack_detector.testing import build_blob_detector, draw_squares, save_model
+
+INPUT_HW = (320, 384)  # network input (H, W); differs in aspect from the images below
+MANIFEST = {"class_names": ["dark", "blue"], "normalisation": {"scale": 1 / 255, "channel_order": "RGB"}}
+
+
+def scene(rng: np.random.Generator, image_hw=(600, 800)):
+    """Dark squares (some blue) on a grid with gaps wider than the detector's window."""
+    h, w = image_hw
+    boxes, blue = [], []
+    for y in range(40, h - 80, 160):
+        for x in range(40, w - 80, 160):
+            if rng.uniform() < 0.7:
+                size = int(rng.integers(32, 60))
+                ox, oy = rng.integers(0, 30, 2)
+                boxes.append([x + ox, y + oy, x + ox + size, y + oy + size])
+                blue.append(rng.uniform() < 0.4)
+    boxes, blue = np.array(boxes), np.array(blue)
+    return draw_squares(image_hw, boxes, blue), boxes.astype(np.float32), blue.astype(int)
+
+
+def assert_detects(dets: np.ndarray, boxes: np.ndarray, classes: np.ndarray, tol_px: float = 2.0):
+    assert dets.dtype == np.float32 and dets.shape[1] == 6
+    assert len(dets) == len(boxes), f"{len(dets)} detections for {len(boxes)} squares"
+    for box, cls in zip(boxes, classes):
+        best = int(np.argmax(iou_one_to_many(box, dets[:, :4])))
+        np.testing.assert_allclose(dets[best, :4], box, atol=tol_px)
+        assert dets[best, 5] == cls
+    assert np.all(np.diff(dets[:, 4]) <= 0)
+
+
+class CountingSession:
+    """Wraps an InferenceSession to record the batch size of every run."""
+
+    def __init__(self, session):
+        self._session = session
+        self.batches: list[int] = []
+
+    def run(self, names, feeds):
+        self.batches.append(next(iter(feeds.values())).shape[0])
+        return self._session.run(names, feeds)
+
+    def get_providers(self):
+        return self._session.get_providers()
+
+
+LAYOUTS = [
+    ("yolov6", True),
+    ("yolov6", False),
+    ("yolov8", True),
+    ("yolov8", False),
+    ("end2end", False),
+    ("end2end_ort", True),
+    ("end2end_ort", False),
+]
+
+
+@pytest.mark.parametrize("layout,dynamic_batch", LAYOUTS)
+def test_layout_decoded_through_onnxruntime(tmp_path, layout, dynamic_batch):
+    """Each layout, with and without a dynamic batch: every square found at its true place and
+    class, in original pixels; the pair goes in one run exactly when the batch is dynamic."""
+    model_path = save_model(build_blob_detector(layout, INPUT_HW, dynamic_batch), tmp_path / "m.onnx", MANIFEST)
+    backend = create_backend(OnnxConfig(model_path=model_path, execution_provider="cpu", intra_op_threads=1))
+    assert isinstance(backend, OnnxBackend) and backend.layout == layout
+    assert backend.class_names == ["dark", "blue"] and backend.input_hw == INPUT_HW
+    backend._session = CountingSession(backend._session)
+    rng = np.random.default_rng(hash(layout) % 1000)
+    left, left_boxes, left_cls = scene(rng)
+    right, right_boxes, right_cls = scene(rng)
+    left_dets, right_dets = backend.detect_pair(left, right)
+    assert backend._session.batches == ([2] if dynamic_batch else [1, 1])
+    assert_detects(left_dets, left_boxes, left_cls)
+    assert_detects(right_dets, right_boxes, right_cls)
+
+
+def test_layout_detected_without_manifest(tmp_path):
+    """With no manifest the layout comes from the graph, and the default RGB / 255 input works."""
+    for layout in ("yolov6", "yolov8", "end2end", "end2end_ort"):
+        model = build_blob_detector(layout, INPUT_HW, dynamic_batch=layout != "end2end")
+        path = save_model(model, tmp_path / f"{layout}.onnx")
+        backend = create_backend({"type": "onnx", "model_path": str(path), "execution_provider": "cpu"})
+        assert backend.layout == layout
+        image, boxes, classes = scene(np.random.default_rng(7))
+        assert_detects(backend.detect(image), boxes, classes)
+
+
+def test_wrong_channel_order_loses_the_blue_squares(tmp_path):
+    """A manifest claiming BGR input feeds the channels swapped: the blue squares disappear,
+    which shows the channel-order setting really reaches the network."""
+    manifest = {"normalisation": {"channel_order": "BGR"}}
+    path = save_model(build_blob_detector("yolov8", INPUT_HW), tmp_path / "m.onnx", manifest)
+    backend = create_backend(OnnxConfig(model_path=path, execution_provider="cpu"))
+    image, boxes, classes = scene(np.random.default_rng(3))
+    assert classes.sum() > 0
+    dets = backend.detect(image)
+    assert len(dets) == int((classes == 0).sum())
+
+
+def test_selection_settings_apply(tmp_path):
+    """class_filter, max_detections and score_threshold act on the ONNX backend's output."""
+    path = save_model(build_blob_detector("yolov6", INPUT_HW), tmp_path / "m.onnx", MANIFEST)
+    image, boxes, classes = scene(np.random.default_rng(5))
+    only_blue = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", class_filter=(1,)))
+    dets = only_blue.detect(image)
+    assert len(dets) == int(classes.sum()) and set(dets[:, 5].tolist()) <= {1.0}
+    capped = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", max_detections=2))
+    assert len(capped.detect(image)) == 2
+    tiny = draw_squares((600, 800), np.array([[100, 100, 106, 106], [400, 300, 460, 360]]))
+    strict = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", score_threshold=0.5))
+    loose = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", score_threshold=0.01))
+    assert len(strict.detect(tiny)) == 1 and len(loose.detect(tiny)) == 2
+
+
+def test_forced_layout_and_dynamic_input_size(tmp_path):
+    """config.layout overrides detection; a graph with symbolic H, W needs the manifest's size
+    and then runs at it; a missing model file fails clearly."""
+    path = save_model(build_blob_detector("yolov8", INPUT_HW), tmp_path / "m.onnx")
+    backend = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", layout="yolov8"))
+    assert backend.layout == "yolov8"
+
+    model = build_blob_detector("yolov8", INPUT_HW)
+    dims = model.graph.input[0].type.tensor_type.shape.dim
+    dims[2].dim_param, dims[3].dim_param = "height", "width"
+    dynamic = save_model(model, tmp_path / "dyn.onnx")
+    with pytest.raises(ValueError, match="input size"):
+        create_backend(OnnxConfig(model_path=dynamic, execution_provider="cpu"))
+    (tmp_path / "dyn.json").write_text(json.dumps({"input_height": INPUT_HW[0], "input_width": INPUT_HW[1]}))
+    sized = create_backend(OnnxConfig(model_path=dynamic, execution_provider="cpu"))
+    assert sized.input_hw == INPUT_HW
+    image, boxes, classes = scene(np.random.default_rng(11))
+    assert_detects(sized.detect(image), boxes, classes)
+
+    with pytest.raises(FileNotFoundError):
+        create_backend(OnnxConfig(model_path=tmp_path / "missing.onnx"))
+
+
+def test_provider_choice():
+    """auto prefers CUDA only where onnxruntime offers it; an explicit cuda without it fails."""
+    assert choose_providers("auto", ["CPUExecutionProvider"]) == ["CPUExecutionProvider"]
+    assert choose_providers("auto", ["CUDAExecutionProvider", "CPUExecutionProvider"])[0] == "CUDAExecutionProvider"
+    assert choose_providers("cpu", ["CUDAExecutionProvider", "CPUExecutionProvider"]) == ["CPUExecutionProvider"]
+    with pytest.raises(RuntimeError):
+        choose_providers("cuda", ["CPUExecutionProvider"])

@@ -1,0 +1,208 @@
+"""Stereo matching and triangulation (swarmtrack_triangulator.core)."""
+
+import cv2
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from swarmtrack_shared.rig import StereoRig
+from swarmtrack_triangulator.core import StereoMatchConfig, match_stereo, pair_costs, triangulate, unmatched
+
+# Unequal focal lengths and an off-centre principal point catch fx/fy and cx/cy mix-ups.
+RIG = StereoRig(fx=600.0, fy=640.0, cx=410.0, cy=385.0, baseline_m=0.12, centre_sigma_px=0.5)
+DRONE_M = 0.3
+
+
+def boxes_for(points_cam: np.ndarray, rig: StereoRig = RIG, size_m: float = DRONE_M, score: float = 0.9):
+    """Left and right detections (N, 6) of drones of ``size_m`` at camera-frame points (N, 3)."""
+    uv_l, uv_r, depth = rig.project(rig.camera_to_world(points_cam))
+    half_w = 0.5 * rig.fx * size_m / depth
+    half_h = 0.5 * rig.fy * size_m / depth
+
+    def rows(uv):
+        return np.stack(
+            [
+                uv[:, 0] - half_w,
+                uv[:, 1] - half_h,
+                uv[:, 0] + half_w,
+                uv[:, 1] + half_h,
+                np.full(len(uv), score),
+                np.zeros(len(uv)),
+            ],
+            axis=1,
+        )
+
+    return rows(uv_l), rows(uv_r)
+
+
+def random_points(rng, n):
+    return np.stack([rng.uniform(-1.5, 1.5, n), rng.uniform(-1.5, 1.5, n), rng.uniform(2.0, 6.0, n)], axis=1)
+
+
+def test_triangulate_matches_opencv_triangulate_points():
+    """On exact projections (rig.projection_matrices) both methods recover the same 3D points."""
+    rng = np.random.default_rng(1)
+    points = random_points(rng, 200)
+    p_left, p_right = RIG.projection_matrices()
+    homogeneous = np.hstack([points, np.ones((len(points), 1))])
+    uv_l = (p_left @ homogeneous.T).T
+    uv_l = uv_l[:, :2] / uv_l[:, 2:]
+    uv_r = (p_right @ homogeneous.T).T
+    uv_r = uv_r[:, :2] / uv_r[:, 2:]
+    xyz, _ = triangulate(uv_l, uv_r[:, 0], RIG)
+    reference = cv2.triangulatePoints(p_left, p_right, uv_l.T, uv_r.T)
+    reference = (reference[:3] / reference[3]).T
+    np.testing.assert_allclose(xyz, reference, atol=1e-6)
+    np.testing.assert_allclose(xyz, points, atol=1e-9)
+
+
+def test_point_straight_ahead_has_the_textbook_disparity():
+    """A point 3 m ahead on the optical axis sits at disparity fx * B / 3 and triangulates back."""
+    _, uv_r, _ = RIG.project(RIG.camera_to_world(np.array([[0.0, 0.0, 3.0]])))
+    assert RIG.cx - uv_r[0, 0] == pytest.approx(RIG.fx * RIG.baseline_m / 3.0)
+    xyz, cov = triangulate(np.array([[RIG.cx, RIG.cy]]), uv_r[:, 0], RIG)
+    np.testing.assert_allclose(xyz[0], [0.0, 0.0, 3.0], atol=1e-12)
+    # On the axis the depth variance is the rig's stereo noise floor.
+    assert np.sqrt(cov[0, 2, 2]) == pytest.approx(float(RIG.depth_sigma(3.0)))
+
+
+def test_covariance_matches_monte_carlo():
+    """First-order covariance agrees with the sample covariance of noisy pixel measurements."""
+    rng = np.random.default_rng(2)
+    points = np.array([[0.6, -0.4, 2.5], [-1.0, 0.8, 4.0], [0.2, 0.1, 3.0]])
+    uv_l, uv_r, _ = RIG.project(RIG.camera_to_world(points))
+    _, cov = triangulate(uv_l, uv_r[:, 0], RIG)
+    n = 100_000
+    sigma = RIG.centre_sigma_px
+    for i in range(len(points)):
+        noisy_l = uv_l[i] + rng.normal(0.0, sigma, (n, 2))
+        noisy_r = uv_r[i, 0] + rng.normal(0.0, sigma, n)
+        samples, _ = triangulate(noisy_l, noisy_r, RIG)
+        empirical = np.cov(samples.T)
+        assert np.linalg.norm(empirical - cov[i]) / np.linalg.norm(cov[i]) < 0.03
+        # The off-diagonal X-Z coupling is what a diagonal model would miss.
+        assert np.sign(empirical[0, 2]) == np.sign(cov[i, 0, 2])
+
+
+def test_triangulate_rejects_bad_input():
+    """Non-positive disparity and mismatched lengths raise instead of returning garbage."""
+    with pytest.raises(ValueError):
+        triangulate(np.array([[400.0, 400.0]]), np.array([400.0]), RIG)
+    with pytest.raises(ValueError):
+        triangulate(np.array([[400.0, 400.0]]), np.array([390.0, 380.0]), RIG)
+
+
+def test_match_recovers_shuffled_pairs_and_triangulates():
+    """Random scene, right detections shuffled: the assignment undoes the shuffle."""
+    rng = np.random.default_rng(3)
+    points = random_points(rng, 12)
+    left, right = boxes_for(points)
+    left_order, right_order = rng.permutation(12), rng.permutation(12)
+    left, right = left[left_order], right[right_order]
+    pairs = match_stereo(left, right, RIG, StereoMatchConfig())
+    assert len(pairs) == 12
+    # Each pair must refer to the same original drone.
+    assert np.array_equal(left_order[pairs[:, 0]], right_order[pairs[:, 1]])
+    assert np.all(np.diff(pairs[:, 0]) > 0)
+    centres_l = (left[pairs[:, 0], 0:2] + left[pairs[:, 0], 2:4]) / 2
+    centres_r = (right[pairs[:, 1], 0:2] + right[pairs[:, 1], 2:4]) / 2
+    xyz, _ = triangulate(centres_l, centres_r[:, 0], RIG)
+    np.testing.assert_allclose(xyz, points[left_order[pairs[:, 0]]], atol=1e-9)
+
+
+def test_drones_on_one_row_told_apart_by_disparity_and_size():
+    """Three drones on one image row at 2, 2.5 and 3 m: wrong pairings pass every gate, and
+    the box-size agreement and the size-predicted disparity each pick the truth on their own."""
+    depths = np.array([2.0, 2.5, 3.0])
+    u_left = np.array([420.0, 440.0, 460.0])  # close enough that the views interleave
+    v = 420.0
+    points = np.stack([(u_left - RIG.cx) * depths / RIG.fx, (v - RIG.cy) * depths / RIG.fy, depths], axis=1)
+    left, right = boxes_for(points)
+    right = right[::-1]
+    truth = [[0, 2], [1, 1], [2, 0]]
+    _, admissible = pair_costs(left, right, RIG, StereoMatchConfig())
+    wrong = admissible.copy()
+    wrong[[0, 1, 2], [2, 1, 0]] = False
+    assert wrong.sum() >= 2  # the gates alone leave the assignment ambiguous
+    assert match_stereo(left, right, RIG, StereoMatchConfig()).tolist() == truth
+    size_only = StereoMatchConfig(object_size_m=None)
+    assert match_stereo(left, right, RIG, size_only).tolist() == truth
+    disparity_only = StereoMatchConfig(size_weight=0.0)
+    assert match_stereo(left, right, RIG, disparity_only).tolist() == truth
+
+
+def test_unpartnered_detections_stay_unmatched():
+    """An extra right box off every left row and a left box with negative disparity get no pair."""
+    rng = np.random.default_rng(4)
+    points = random_points(rng, 5)
+    left, right = boxes_for(points)
+    stray_right = right[:1].copy()
+    stray_right[0, [1, 3]] += 150.0  # 150 px down: outside the epipolar gate
+    right = np.vstack([right, stray_right])
+    bad_left = left[:1].copy()
+    bad_left[0, [0, 2]] = right[0, [0, 2]] - 30.0  # left of its right twin: negative disparity
+    bad_left[0, [1, 3]] = 5.0, 35.0
+    left = np.vstack([left, bad_left])
+    pairs = match_stereo(left, right, RIG, StereoMatchConfig())
+    assert len(pairs) == 5
+    left_free, right_free = unmatched(pairs, len(left), len(right))
+    assert left_free.tolist() == [5] and right_free.tolist() == [5]
+
+
+def test_gates_reject_size_class_and_depth():
+    """Pairs with mismatched size, class, or a disparity outside the depth range are refused."""
+    left, right = boxes_for(np.array([[0.0, 0.0, 3.0]]))
+    cfg = StereoMatchConfig()
+    assert len(match_stereo(left, right, RIG, cfg)) == 1
+    big = right.copy()
+    big[0, 2:4] += 60.0  # far larger box
+    assert len(match_stereo(left, big, RIG, cfg)) == 0
+    other_class = right.copy()
+    other_class[0, 5] = 1.0
+    assert len(match_stereo(left, other_class, RIG, cfg)) == 0
+    assert len(match_stereo(left, other_class, RIG, StereoMatchConfig(require_same_class=False))) == 1
+    # 3 m is beyond a 2.5 m maximum depth: disparity too small.
+    assert len(match_stereo(left, right, RIG, StereoMatchConfig(max_depth_m=2.5))) == 0
+    assert match_stereo(np.zeros((0, 6)), right, RIG, cfg).shape == (0, 2)
+
+
+def test_config_validation():
+    """Configs forbid unknown keys and an inverted depth range."""
+    with pytest.raises(ValidationError):
+        StereoMatchConfig(max_row_px=3)
+    with pytest.raises(ValidationError):
+        StereoMatchConfig(min_depth_m=5.0, max_depth_m=4.0)
+
+
+def test_measured_disparities_pick_the_right_partner_among_lookalikes():
+    """Two same-size drones on one row: box geometry alone is ambiguous, the measurement is not."""
+    from swarmtrack_shared.rig import StereoRig
+    from swarmtrack_triangulator.core import StereoMatchConfig, match_stereo
+
+    rig = StereoRig()
+    left = np.array([[300, 390, 340, 410, 0.9, 0], [420, 390, 460, 410, 0.9, 0]], float)
+    right = np.array([[280, 390, 320, 410, 0.9, 0], [300, 390, 340, 410, 0.9, 0]], float)
+    measured = np.array([20.0, 120.0])  # left 0 -> right 0 (d=20), left 1 -> right 1 (d=120)
+    pairs = match_stereo(left, right, rig, StereoMatchConfig(object_size_m=None), measured)
+    assert pairs.tolist() == [[0, 0], [1, 1]]
+    # A partner whose box disparity contradicts the measurement is refused outright.
+    pairs = match_stereo(left[:1], right[1:], rig, StereoMatchConfig(), np.array([20.0]))
+    assert len(pairs) == 0
+
+
+def test_covariance_with_a_measured_disparity_matches_monte_carlo():
+    from swarmtrack_shared.rig import StereoRig
+    from swarmtrack_triangulator.core import triangulate
+
+    rig = StereoRig(centre_sigma_px=0.5)
+    rng = np.random.default_rng(3)
+    uv, disparity, sigma_d = np.array([[450.0, 380.0]]), 24.0, 0.1
+    _, cov = triangulate(uv, uv[:, 0] - disparity, rig, np.array([sigma_d]))
+    n = 200_000
+    noisy_uv = uv + rng.normal(0, rig.centre_sigma_px, (n, 2))
+    noisy_d = disparity + rng.normal(0, sigma_d, n)
+    xyz, _ = triangulate(noisy_uv, noisy_uv[:, 0] - noisy_d, rig)
+    np.testing.assert_allclose(cov[0], np.cov(xyz.T), rtol=0.05, atol=1e-7)
+    # Depth is far sharper than with box centres (sigma_d = sqrt(2) * 0.5 px there).
+    _, cov_boxes = triangulate(uv, uv[:, 0] - disparity, rig)
+    assert cov[0, 2, 2] < cov_boxes[0, 2, 2] / 20
