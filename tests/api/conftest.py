@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
+import threading
+from collections.abc import Iterator
+
+import numpy as np
 import pytest
+import uvicorn
 import zenoh
 from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.settings import build_settings
-from swarmtrack_shared.testing import client_session, client_settings
+from swarmtrack_shared.testing import client_session, client_settings, free_port
 
+from swarmtrack_api.app import create_app
 from swarmtrack_api.settings import ApiSettings, WriterSettings
 
 
@@ -27,22 +34,53 @@ def make_tracks_msg(rig_id: str, seq: int, t: float, tracks: list[schemas.Track]
     return schemas.TracksMsg(rig_id=rig_id, seq=seq, capture_time_s=t, producer="test", tracks=tracks)
 
 
+def make_image(width: int = 800, height: int = 800, seed: int = 0) -> np.ndarray:
+    """A BGR test picture (H, W, 3) uint8: a gradient sky with a few dark blobs."""
+    rng = np.random.default_rng(seed)
+    rows = np.linspace(120, 220, height, dtype=np.float32)[:, None]                    # (H, 1)
+    image = np.repeat(np.repeat(rows, width, axis=1)[:, :, None], 3, axis=2)           # (H, W, 3)
+    image[..., 0] += 30  # bluish
+    for x, y in rng.integers(60, min(width, height) - 60, size=(5, 2)):
+        image[y - 12:y + 12, x - 20:x + 20] = 30
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
 class TracksPublisher:
-    """Publishes TracksMsg on keys.tracks(rig) from its own real zenoh session."""
+    """Publishes TracksMsg on keys.tracks(rig) (and previews, stats) from its own real zenoh session."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self._session = session
         self._publishers: dict[str, zenoh.Publisher] = {}
 
+    def _publisher_for(self, key: str) -> zenoh.Publisher:
+        if key not in self._publishers:
+            self._publishers[key] = bus.declare_publisher(self._session, key)
+        return self._publishers[key]
+
     def _publisher(self, rig_id: str) -> zenoh.Publisher:
-        if rig_id not in self._publishers:
-            self._publishers[rig_id] = bus.declare_publisher(self._session, keys.tracks(rig_id))
-        return self._publishers[rig_id]
+        return self._publisher_for(keys.tracks(rig_id))
+
+    def wait_matched_key(self, key: str, timeout_s: float = 15.0) -> None:
+        """Block until the API's subscriber is known to this publisher (else early puts are lost)."""
+        publisher = self._publisher_for(key)
+        assert bus.wait_for(lambda: publisher.matching_status.matching, timeout_s), f"API never subscribed to {key}"
 
     def wait_matched(self, rig_id: str, timeout_s: float = 15.0) -> None:
-        """Block until the API's subscriber is known to this publisher (else early puts are lost)."""
-        publisher = self._publisher(rig_id)
-        assert bus.wait_for(lambda: publisher.matching_status.matching, timeout_s), "API never subscribed"
+        self.wait_matched_key(keys.tracks(rig_id), timeout_s)
+
+    def put(self, key: str, payload: bytes, attachment: bytes | None) -> None:
+        self._publisher_for(key).put(payload, attachment=attachment)
+
+    def publish_preview(self, rig_id: str, seq: int, t: float, image: np.ndarray,
+                        detections: list[schemas.Detection]) -> schemas.PreviewHeader:
+        """The detector's preview of frame ``seq`` (downscaled JPEG + PreviewHeader)."""
+        jpeg, attachment = schemas.encode_preview({"rig_id": rig_id, "seq": seq, "capture_time_s": t,
+                                                   "producer": "test"}, image, detections)
+        self.put(keys.preview(rig_id), jpeg, attachment)
+        return schemas.PreviewHeader.model_validate_json(attachment)
+
+    def publish_stats(self, stats: schemas.ServiceStats) -> None:
+        self.put(keys.stats(stats.rig_id, stats.service, stats.producer), *schemas.encode(stats))
 
     def publish(self, message: schemas.TracksMsg) -> None:
         payload, attachment = schemas.encode(message)
@@ -59,14 +97,25 @@ class TracksPublisher:
                 make_track(i + 1, position=(0.01 * seq, 0.0, float(i)), t=t) for i in range(tracks_per_frame)]))
 
 
-@pytest.fixture(name="make_track")
+@pytest.fixture(name="make_track", scope="session")
 def _make_track():
     return make_track
 
 
-@pytest.fixture(name="make_tracks_msg")
+@pytest.fixture(name="make_image", scope="session")
+def _make_image():
+    return make_image
+
+
+@pytest.fixture(name="make_tracks_msg", scope="session")
 def _make_tracks_msg():
     return make_tracks_msg
+
+
+@pytest.fixture(name="tracks_publisher", scope="session")
+def _tracks_publisher():
+    """The TracksPublisher class, for fixtures wider than one test (they open their own session)."""
+    return TracksPublisher
 
 
 @pytest.fixture
@@ -86,3 +135,25 @@ def api_settings(router_endpoint, tmp_path):
         return build_settings(ApiSettings, environ={}, **fields)
 
     return make
+
+
+@contextlib.contextmanager
+def serve(settings: ApiSettings) -> Iterator[str]:
+    """The app under a real uvicorn server on a free loopback port, in a thread; yields its base URL."""
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_config=None,
+                                           lifespan="on", timeout_graceful_shutdown=2))
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    try:
+        assert bus.wait_for(lambda: server.started or not thread.is_alive(), 30.0), "uvicorn did not start"
+        assert server.started, "uvicorn exited during start-up"
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(15.0)
+
+
+@pytest.fixture(name="serve", scope="session")
+def _serve():
+    return serve

@@ -222,3 +222,17 @@ def test_openapi_documents_resources(api_settings):
                   "/api/v1/tracks/{track_id}": "#/components/schemas/TrackPublic",
                   "/api/v1/history": "#/components/schemas/HistoryPage",
                   "/health": "#/components/schemas/HealthPublic"}
+
+
+def test_unknown_query_parameters_and_huge_ids_are_refused(api_settings):
+    """A parameter the route does not declare (a typo) is a 422 naming it, not silently ignored;
+    ids beyond SQLite's 64-bit integers are a 422, not a server error."""
+    with TestClient(create_app(api_settings())) as client:
+        typo = client.get("/api/v1/tracks", params={"stauts": "lost"})
+        on_health = client.get("/health", params={"verbose": "1"})
+        known = client.get("/api/v1/tracks", params={"status": "lost"})
+        huge = [client.get(path).status_code for path in (f"/api/v1/tracks/{2**63}", f"/api/v1/tracks/{2**63}/history")]
+        huge_export = client.get("/api/v1/history/export", params={"track_id": 2**70})
+    assert typo.status_code == 422 and typo.json()["detail"][0]["loc"] == ["query", "stauts"]
+    assert on_health.status_code == 422 and known.status_code == 200
+    assert huge == [422, 422] and huge_export.status_code == 422

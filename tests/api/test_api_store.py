@@ -46,7 +46,8 @@ def test_cursor_round_trip_and_garbage():
     cursor = Cursor(1712345678.123456789, 42)
     assert Cursor.decode(cursor.encode()) == cursor
     nan_cursor = Cursor(float("nan"), 1).encode()
-    for token in ("", "abc", "bm90LWEtY3Vyc29y", Cursor(1.0, 1).encode() + "!!", nan_cursor):
+    beyond_int64 = Cursor(1.0, 2**63).encode()  # SQLite could not even bind it
+    for token in ("", "abc", "bm90LWEtY3Vyc29y", Cursor(1.0, 1).encode() + "!!", nan_cursor, beyond_int64):
         with pytest.raises(ValueError, match="cursor"):
             Cursor.decode(token)
 

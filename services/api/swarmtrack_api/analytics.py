@@ -121,6 +121,8 @@ def close_approaches(positions: np.ndarray, velocities: np.ndarray, separation_m
     if positions.shape != velocities.shape:
         raise ValueError(f"positions {positions.shape} and velocities {velocities.shape} differ")
     n = len(positions)
+    if n < 2:  # no pair (and no mean to centre on)
+        return []
     # Relative terms from dot products: for p = pj - pi, v = vj - vi,
     # |p|^2, p.v and |v|^2 expand into (B, N) matrix products, with no (B, N, 3) arrays.
     pos = positions - positions.mean(axis=0)                            # (N, 3) centred for accuracy
@@ -136,7 +138,8 @@ def close_approaches(positions: np.ndarray, velocities: np.ndarray, separation_m
         vv = vv_diag[rows, None] + vv_diag[None, :] - 2.0 * _pairwise_dot(vel[rows], vel)           # (B, N)
         pv = (pv_diag[None, :] + pv_diag[rows, None]
               - _pairwise_dot(vel[rows], pos) - _pairwise_dot(pos[rows], vel))                       # (B, N)
-        t_star = np.clip(np.divide(-pv, vv, out=np.zeros_like(vv), where=vv > _EPS), 0.0, horizon_s)
+        # + 0.0: a pair moving apart gets t* = 0.0, not -0.0
+        t_star = np.clip(np.divide(-pv, vv, out=np.zeros_like(vv), where=vv > _EPS), 0.0, horizon_s) + 0.0
         closest2 = np.maximum(pp + 2.0 * t_star * pv + t_star**2 * vv, 0.0)                        # (B, N)
         r, c = np.nonzero(closest2 < separation_m**2)
         upper = c > r + start                                                  # each pair once, never i == j

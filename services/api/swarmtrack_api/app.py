@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import asyncio
+import logging
+import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from prometheus_client import CollectorRegistry
 
-from .metrics import HttpMetrics, RuntimeCollector
-from .routers import analytics, health, history, metrics, stream, tracks
+from .metrics import HttpMetrics, RuntimeCollector, ServiceStatsCollector
+from .routers import analytics, dashboard, health, history, metrics, rigs, services, stream, tracks
 from .runtime import ApiRuntime
 from .settings import ApiSettings
 
@@ -23,11 +25,45 @@ the latest frame of each rig in memory and every track state in SQLite.
 * ``/api/v1/history``, ``/api/v1/tracks/{id}/history``: stored states by capture time, paged with
   ``next`` -> ``?cursor=``; ``/api/v1/history/export``: CSV or JSON Lines.
 * ``/api/v1/analytics``: swarm statistics and close-approach alerts per rig.
+* ``/api/v1/rigs``: rigs seen; ``/api/v1/rigs/{rig}/preview`` and ``preview.jpg``: the newest left
+  camera image with its detections and the tracks of that same frame.
+* ``/api/v1/services``: every pipeline service instance from its stats reports (up, rates, latency).
 * WebSocket ``/api/v1/stream?rig=..&status=..``: one JSON ``TracksUpdate`` per frame as it arrives.
-* ``/health``, ``/live``, ``/ready`` (never need a key), ``/metrics`` (Prometheus).
+* ``/health``, ``/live``, ``/ready`` (never need a key), ``/metrics`` (Prometheus: this service and
+  every service that reports stats).
+* ``/`` (also ``/dashboard``): the live web dashboard.
 
-When the service has an ``api_key``, send it as the ``X-API-Key`` header.
+A query parameter a route does not declare is refused with 422 (a typo never widens a filter).
+When the service has an ``api_key``, send it as the ``X-API-Key`` header (the WebSocket also takes
+``?key=``; open the dashboard once as ``/?key=...``).
 """
+
+_KEY_IN_URL = re.compile(r"([?&]key=)[^&\s\"]*")
+
+
+class RedactKeyInUrls(logging.Filter):
+    """Blanks ``key=`` query values in uvicorn's request lines: the dashboard and the WebSocket
+    stream carry the API key in the URL, and logs must not."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        # Argument by argument: uvicorn's access formatter unpacks record.args by position.
+        if isinstance(record.args, tuple):
+            record.args = tuple(_redact(a) if isinstance(a, str) else a for a in record.args)
+        if isinstance(record.msg, str):
+            record.msg = _redact(record.msg)
+        return True
+
+
+def _redact(text: str) -> str:
+    return _KEY_IN_URL.sub(r"\1***", text)
+
+
+def redact_keys_in_server_logs() -> None:
+    for name in ("uvicorn.access", "uvicorn.error"):
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactKeyInUrls) for f in logger.filters):
+            logger.addFilter(RedactKeyInUrls())
+
 
 
 def create_app(settings: ApiSettings) -> FastAPI:
@@ -60,10 +96,17 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.include_router(history.router)
     app.include_router(stream.router)
     app.include_router(analytics.router)
+    app.include_router(rigs.router)
+    app.include_router(services.router)
     app.include_router(health.router)
     app.include_router(metrics.router)
+    app.include_router(dashboard.router)
+    app.mount("/static", dashboard.static_files(), name="static")
+    redact_keys_in_server_logs()
     registry = CollectorRegistry()
-    registry.register(RuntimeCollector(lambda: getattr(app.state, "runtime", None)))
+    get_runtime = lambda: getattr(app.state, "runtime", None)  # noqa: E731  (None until start-up is done)
+    registry.register(RuntimeCollector(get_runtime))
+    registry.register(ServiceStatsCollector(get_runtime))
     app.state.metrics_registry = registry
     app.add_middleware(HttpMetrics, registry=registry)
     return app

@@ -1,4 +1,5 @@
-"""Prometheus metrics: the service's counters and gauges read at scrape time, plus HTTP timings.
+"""Prometheus metrics: the service's counters and gauges read at scrape time, plus HTTP timings,
+plus every other service's ServiceStats reports (so one scrape of the API covers the pipeline).
 
 Each app has its own registry (several apps in one process, as in tests, never collide).
 """
@@ -10,8 +11,9 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 
 from prometheus_client import CollectorRegistry, Histogram
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, HistogramMetricFamily, Metric
 from prometheus_client.registry import Collector
+from prometheus_client.utils import floatToGoString
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .runtime import ApiRuntime
@@ -47,6 +49,56 @@ class RuntimeCollector(Collector):
             for track_status, n in sorted(Counter(t.status for t in snapshot.message.tracks).items()):
                 current.add_metric([rig_id, track_status], n)
         yield current
+
+
+INSTANCE_LABELS = ["rig", "service", "instance"]
+
+
+class ServiceStatsCollector(Collector):
+    """The latest ServiceStats of every instance as metric families, labelled rig/service/instance.
+
+    Running totals become ``swarmtrack_service_events_total{counter=...}``, levels named in
+    ``services.gauge_names`` become ``swarmtrack_service_gauge{gauge=...}``, latency histograms
+    ``swarmtrack_stage_latency_ms{stage=...}`` (buckets as reported, cumulative). An instance
+    whose last report is older than ``down_after_s`` keeps its last values with
+    ``swarmtrack_service_up`` 0, until it is forgotten.
+    """
+
+    def __init__(self, get_runtime: Callable[[], ApiRuntime | None]) -> None:
+        self._get_runtime = get_runtime
+
+    def collect(self) -> Iterator[Metric]:
+        runtime = self._get_runtime()
+        if runtime is None:
+            return
+        store = runtime.services
+        up = GaugeMetricFamily("swarmtrack_service_up", "1 while the instance reports its stats, 0 once it "
+                               "missed about 3 report intervals", labels=INSTANCE_LABELS)
+        uptime = GaugeMetricFamily("swarmtrack_service_uptime_seconds", "uptime of the instance at its last "
+                                   "report", labels=INSTANCE_LABELS)
+        age = GaugeMetricFamily("swarmtrack_service_report_age_seconds", "seconds since the instance's last "
+                                "report arrived", labels=INSTANCE_LABELS)
+        events = CounterMetricFamily("swarmtrack_service_events", "running totals reported by a service: "
+                                     "frames.sent, frames.detected, points.published, tracks.published, "
+                                     "*.dropped, *.malformed, ...", labels=[*INSTANCE_LABELS, "counter"])
+        gauges = GaugeMetricFamily("swarmtrack_service_gauge", "levels reported by a service: tracks.alive, "
+                                   "tracks.confirmed, detectors", labels=[*INSTANCE_LABELS, "gauge"])
+        latency = HistogramMetricFamily("swarmtrack_stage_latency_ms", "processing time of a pipeline stage "
+                                        "(detect, triangulate, track), milliseconds",
+                                        labels=[*INSTANCE_LABELS, "stage"])
+        for state in store.instances():
+            labels = list(state.key)
+            report = state.report
+            up.add_metric(labels, int(state.up))
+            uptime.add_metric(labels, report.uptime_s)
+            age.add_metric(labels, state.age_s)
+            for name, value in sorted(report.counters.items()):
+                (gauges if name in store.gauges else events).add_metric([*labels, name], value)
+            for stage, histogram in sorted(report.latency.items()):
+                buckets = [(floatToGoString(b), c) for b, c in zip(histogram.bounds_ms, histogram.counts)]
+                latency.add_metric([*labels, stage], [*buckets, ("+Inf", histogram.count)],
+                                   sum_value=histogram.sum_ms)
+        yield from (up, uptime, age, events, gauges, latency)
 
 
 class HttpMetrics:

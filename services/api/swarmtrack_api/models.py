@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pydantic import BaseModel, ConfigDict, Field
-from swarmtrack_shared.schemas import Mat3, Track, TracksMsg, TrackStatusName, Vec3
+from swarmtrack_shared.schemas import BoxXYXY, Mat3, Track, TracksMsg, TrackStatusName, Vec3
 
 
 class _Public(BaseModel):
@@ -12,6 +14,22 @@ class _Public(BaseModel):
 
 class ErrorPublic(_Public):
     detail: str = Field(description="what was wrong")
+
+
+class ValidationIssuePublic(BaseModel):
+    """One problem found while validating a request (FastAPI's format; extra keys may appear)."""
+
+    loc: list[str | int] = Field(description="where: e.g. ['query', 'limit']")
+    msg: str
+    type: str
+    input: Any = None
+
+
+class InvalidRequestPublic(_Public):
+    """422: the request's parameters are invalid, each problem listed, or one message for a
+    problem across parameters (e.g. start after end)."""
+
+    detail: str | list[ValidationIssuePublic]
 
 
 class TrackPublic(_Public):
@@ -29,13 +47,15 @@ class TrackPublic(_Public):
     last_seen_s: float = Field(description="capture time of the last measurement")
     updated_at: float = Field(description="capture time of the frame this state belongs to")
     seq: int = Field(description="sequence number of that frame's TracksMsg")
+    box_left: BoxXYXY | None = Field(None, description="left-image box (x1, y1, x2, y2, full-resolution "
+                                                       "pixels) of this frame's measurement; null when predicted")
 
     @classmethod
     def of(cls, message: TracksMsg, track: Track) -> "TrackPublic":
         return cls(id=track.id, rig_id=message.rig_id, status=track.status, predicted=track.predicted,
                    position=track.position, velocity=track.velocity, covariance=track.covariance,
                    age=track.age, hits=track.hits, last_seen_s=track.last_seen_s,
-                   updated_at=message.capture_time_s, seq=message.seq)
+                   updated_at=message.capture_time_s, seq=message.seq, box_left=track.box_left)
 
 
 class TracksPublic(_Public):
@@ -104,3 +124,87 @@ class HealthPublic(_Public):
 class ProbePublic(_Public):
     status: str
     checks: dict[str, bool]
+
+
+# ---- rigs and previews ---------------------------------------------------------------------
+class RigPublic(_Public):
+    """One rig seen on the bus and what arrived from it since the service started."""
+
+    rig_id: str
+    tracks_messages: int = Field(description="TracksMsg received")
+    current_tracks: int = Field(description="tracks in its latest TracksMsg (0 when stale)")
+    last_tracks_seq: int | None
+    last_tracks_age_s: float | None = Field(description="seconds since the latest TracksMsg arrived")
+    stale: bool = Field(description="no TracksMsg within stale_after_s")
+    previews: int = Field(description="camera previews received")
+    last_preview_seq: int | None
+    last_preview_age_s: float | None
+    services: int = Field(description="service instances reporting stats for this rig")
+
+
+class RigsPublic(_Public):
+    data: list[RigPublic]
+    count: int
+
+
+class PreviewBoxPublic(_Public):
+    box: BoxXYXY = Field(description="x1, y1, x2, y2 in preview pixels")
+    score: float
+
+
+class PreviewTrackPublic(_Public):
+    id: int
+    status: TrackStatusName
+    predicted: bool
+    box: BoxXYXY | None = Field(description="left-image box in preview pixels; null without a measurement")
+
+
+class PreviewPublic(_Public):
+    """The newest camera preview of a rig (or the kept one of ``?seq=``) and the tracks of that frame."""
+
+    rig_id: str
+    seq: int = Field(description="frame of the preview; fetch the image with preview.jpg?seq=")
+    capture_time_s: float
+    width: int = Field(description="preview image width, pixels")
+    height: int
+    scale: float = Field(description="preview pixels per full-resolution pixel")
+    age_s: float = Field(description="seconds since the preview arrived")
+    detections: list[PreviewBoxPublic] = Field(description="left detections of the frame")
+    tracks: list[PreviewTrackPublic] | None = Field(description="tracks of the same frame; null while its "
+                                                                "TracksMsg has not arrived (or is no longer kept)")
+
+
+# ---- other services' stats -----------------------------------------------------------------
+class LatencyPublic(_Public):
+    """Processing time of one stage, from the histogram of the last report interval when it had
+    observations, else since the instance started."""
+
+    count: int = Field(description="observations summarised")
+    recent: bool = Field(description="true: over the last report interval; false: since start")
+    mean_ms: float | None
+    p50_ms: float | None
+    p95_ms: float | None
+    p99_ms: float | None
+
+
+class ServicePublic(_Public):
+    """One service instance, from its latest ServiceStats report."""
+
+    rig_id: str
+    service: str
+    instance: str
+    up: bool = Field(description="a report arrived within down_after_s")
+    seq: int = Field(description="number of the latest report")
+    uptime_s: float
+    report_age_s: float = Field(description="seconds since the latest report arrived")
+    counters: dict[str, int] = Field(description="running totals since the instance started")
+    gauges: dict[str, int] = Field(description="levels at the report, e.g. tracks.alive")
+    rates: dict[str, float] = Field(description="per-second increase of each total over the last report "
+                                                "interval; empty after the first report")
+    latency: dict[str, LatencyPublic]
+
+
+class ServicesPublic(_Public):
+    data: list[ServicePublic]
+    count: int
+    up: int = Field(description="instances up")

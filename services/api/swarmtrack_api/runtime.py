@@ -1,4 +1,5 @@
-"""The running service: bus session, subscriptions, current state, history writer, broadcast.
+"""The running service: bus session, subscriptions, current state, history writer, broadcast,
+previews with the tracks of their frames, and the other services' stats reports.
 
 Created and closed by the app's lifespan; HTTP handlers reach it as ``app.state.runtime``.
 """
@@ -7,17 +8,26 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
 
 import zenoh
 from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.bus import Counters
 
 from .broadcast import TracksBroadcast
+from .live import LiveFrames
+from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
 from .store import CurrentTracks, HistoryDb, HistoryWriter
 
 log = logging.getLogger("swarmtrack.api")
 COUNTER_PREFIX = "tracks"  # counters tracks.received / tracks.malformed / tracks.handler_errors
+# Counters of the other subscriptions: preview.received / .malformed / .handler_errors, stats.*
+PREVIEW_PREFIX, STATS_PREFIX = "preview", "stats"
+
+
+def _decode_tracks(payload: bytes, attachment: bytes | None) -> schemas.TracksMsg:
+    return schemas.decode(schemas.TracksMsg, payload, attachment)
 
 
 class ApiRuntime:
@@ -28,13 +38,25 @@ class ApiRuntime:
         self.db = HistoryDb(settings.db_path)
         self.writer = HistoryWriter(self.db, settings.writer, settings.retention, self.counters)
         self.broadcast = TracksBroadcast(settings.stream, self.counters)
+        self.live = LiveFrames(settings.preview.previews_kept, settings.preview.tracks_frames)
+        self.services = ServiceStatsStore(settings.services, settings.rigs)
         self.session: zenoh.Session | None = None
         self._subscribers: list[zenoh.Subscriber] = []
 
-    def subscription_keys(self) -> list[str]:
+    def _rig_keys(self, key_of_rig) -> list[str]:
         if self.settings.rigs is None:
-            return [keys.any_rig(keys.tracks)]
-        return [keys.tracks(rig) for rig in self.settings.rigs]
+            return [keys.any_rig(key_of_rig)]
+        return [key_of_rig(rig) for rig in self.settings.rigs]
+
+    def _subscriptions(self) -> list[tuple[str, Callable, Callable, str]]:
+        """(key, decode, deliver, counter prefix) of every subscription."""
+        return [
+            *((key, _decode_tracks, self._on_tracks, COUNTER_PREFIX) for key in self._rig_keys(keys.tracks)),
+            *((key, schemas.decode_preview, self._on_preview, PREVIEW_PREFIX) for key in self._rig_keys(keys.preview)),
+            # Stats keys cannot be narrowed per rig (keys.stats wants concrete chunks): the store
+            # ignores reports of rigs not followed.
+            (keys.stats_any(), decode_stats, self.services.update, STATS_PREFIX),
+        ]
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         """Start the writer, open the bus and subscribe; on failure undo what was started."""
@@ -42,22 +64,26 @@ class ApiRuntime:
         self.broadcast.bind(loop)
         try:
             self.session = bus.open_session(self.settings.bus)
-            for key in self.subscription_keys():
+            for key, decode, deliver, prefix in self._subscriptions():
                 self._subscribers.append(bus.subscribe_decoded(
-                    self.session, key, decode=lambda p, a: schemas.decode(schemas.TracksMsg, p, a),
-                    deliver=self._on_tracks, counters=self.counters, logger=log, name=COUNTER_PREFIX))
+                    self.session, key, decode=decode, deliver=deliver, counters=self.counters, logger=log,
+                    name=prefix))
         except Exception:
             log.error("could not open the bus (%s, connect=%s)", self.settings.bus.mode, self.settings.bus.connect)
             self.close()
             raise
-        log.info("subscribed to %s; history in %s (%d rows)", ", ".join(self.subscription_keys()),
+        log.info("subscribed to %s; history in %s (%d rows)", ", ".join(k for k, *_ in self._subscriptions()),
                  self.db.path, self.writer.rows)
 
     def _on_tracks(self, message: schemas.TracksMsg) -> None:
         # zenoh thread: each step only takes a lock or schedules work elsewhere.
         self.current.update(message)
+        self.live.add_tracks(message)
         self.writer.submit(message)
         self.broadcast.publish_threadsafe(message)
+
+    def _on_preview(self, preview: tuple[schemas.PreviewHeader, bytes]) -> None:
+        self.live.add_preview(*preview)
 
     def bus_connected(self) -> bool:
         if self.session is None or self.session.is_closed():

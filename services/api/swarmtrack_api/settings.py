@@ -15,7 +15,10 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
 
-RigId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+RIG_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+RigId = Annotated[str, Field(pattern=RIG_ID_PATTERN)]
+#: Largest id or seq a client may ask for: SQLite's INTEGER is 64-bit signed.
+INT64_MAX = 2**63 - 1
 
 #: Hard cap of rows in one history page; the ``limit`` query parameter is validated against it.
 HISTORY_LIMIT_MAX = 10_000
@@ -56,6 +59,38 @@ class StreamSettings(BaseModel):
     max_clients: int = Field(64, ge=1)
 
 
+class PreviewSettings(BaseModel):
+    """Camera previews for the dashboard, and the recent frames whose tracks go with them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    previews_kept: int = Field(4, ge=1, le=100, description="newest previews kept per rig (about 2 s at "
+                                                            "one every 0.5 s), so that a client reading the "
+                                                            "JSON then the JPEG of one seq gets the same frame")
+    tracks_frames: int = Field(200, ge=1, le=10_000, description="TracksMsg kept per rig by seq (8 s at 25 Hz) "
+                                                                 "to find the tracks of a preview's frame")
+
+
+class ServiceHealthSettings(BaseModel):
+    """ServiceStats reports of the other services (detector, triangulator, tracker, camera)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    down_after_s: float = Field(6.0, gt=0.0, description="an instance is down once its last report is older "
+                                                         "(3 report intervals of 2 s)")
+    forget_after_s: float = Field(600.0, gt=0.0, description="an instance silent this long is dropped, so that "
+                                                             "replaced workers do not stay listed for ever")
+    gauge_names: list[str] = Field(["tracks.alive", "tracks.confirmed", "detectors"],
+                                   description="counters of a report that are levels, not running totals: "
+                                               "exported as gauges")
+
+    @model_validator(mode="after")
+    def _forget_after_down(self) -> "ServiceHealthSettings":
+        if self.forget_after_s < self.down_after_s:
+            raise ValueError(f"forget_after_s ({self.forget_after_s}) must be >= down_after_s ({self.down_after_s})")
+        return self
+
+
 class ApiSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SWARMTRACK_API_", env_nested_delimiter="__", extra="forbid")
 
@@ -70,8 +105,11 @@ class ApiSettings(BaseSettings):
     writer: WriterSettings = WriterSettings()
     retention: RetentionSettings = RetentionSettings()
     stream: StreamSettings = StreamSettings()
+    preview: PreviewSettings = PreviewSettings()
+    services: ServiceHealthSettings = ServiceHealthSettings()
     api_key: SecretStr | None = Field(None, min_length=16, description="if set, every endpoint but /health, "
-                                      "/live and /ready needs the header X-API-Key")
+                                      "/live, /ready and the dashboard's static page needs the header X-API-Key "
+                                      "(the WebSocket stream also takes it as ?key=)")
     log_level: str = Field("INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
 
     @model_validator(mode="after")

@@ -140,7 +140,8 @@ class Cursor:
             cursor = cls(float(t_text), int(row_text))
         except (ValueError, UnicodeDecodeError, binascii.Error):
             cursor = None
-        if cursor is None or not math.isfinite(cursor.t):
+        # row ids are SQLite INTEGERs: a value beyond 64 bits cannot have come from this API
+        if cursor is None or not math.isfinite(cursor.t) or not 0 <= cursor.row_id < 2**63:
             raise ValueError(f"cursor {token!r} is not a token returned as 'next' by this API")
         return cursor
 

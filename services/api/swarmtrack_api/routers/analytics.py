@@ -5,15 +5,16 @@ from __future__ import annotations
 from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 from pydantic import BaseModel, ConfigDict, Field
 from swarmtrack_shared.schemas import TrackStatusName, Vec3
 
 from ..analytics import close_approaches, swarm_stats
 from ..settings import RigId
-from .deps import Runtime, require_api_key
+from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
-router = APIRouter(prefix="/api/v1", tags=["analytics"], dependencies=[Depends(require_api_key)])
+router = APIRouter(prefix="/api/v1", tags=["analytics"], dependencies=GUARDED,
+                   responses=GUARDED_RESPONSES)
 
 
 class CloseApproachPublic(BaseModel):
@@ -56,9 +57,9 @@ class AnalyticsPublic(BaseModel):
 @router.get("/analytics", response_model=AnalyticsPublic)
 def analytics(
     runtime: Runtime,
-    rig: Annotated[list[RigId] | None, Query(description="only these rigs")] = None,
-    status_: Annotated[list[TrackStatusName] | None, Query(alias="status", description="tracks to include; "
-                                                           "confirmed only when omitted")] = None,
+    rig: Annotated[tuple[RigId, ...], Query(description="only these rigs; every rig when omitted")] = (),
+    status_: Annotated[tuple[TrackStatusName, ...],
+                       Query(alias="status", description="tracks to include; confirmed only when omitted")] = (),
     separation_m: Annotated[float, Query(gt=0.0, le=100.0, description="alert distance")] = 0.5,
     horizon_s: Annotated[float, Query(ge=0.0, le=60.0, description="how far ahead to predict")] = 2.0,
     max_alerts: Annotated[int, Query(ge=0, le=10_000, description="close approaches listed per rig")] = 100,
@@ -68,7 +69,7 @@ def analytics(
     statuses = set(status_ or ["confirmed"])
     data = []
     for rig_id, snapshot in runtime.current.rigs().items():
-        if rig is not None and rig_id not in rig:
+        if rig and rig_id not in rig:
             continue
         tracks = sorted((t for t in snapshot.message.tracks if t.status in statuses), key=lambda t: t.id)
         positions = np.array([t.position for t in tracks], dtype=float).reshape(-1, 3)   # (N, 3)

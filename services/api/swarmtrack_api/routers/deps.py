@@ -5,15 +5,27 @@ from __future__ import annotations
 import secrets
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Security, WebSocket, WebSocketException, status
+from fastapi import Depends, HTTPException, Request, Security, WebSocket, WebSocketException, status
+from fastapi.dependencies.models import Dependant
+from fastapi.exceptions import RequestValidationError
 from fastapi.security import APIKeyHeader
 from starlette.requests import HTTPConnection
 
+from ..models import ErrorPublic, InvalidRequestPublic
 from ..runtime import ApiRuntime
 
 API_KEY_HEADER = "X-API-Key"
+#: Browsers cannot set headers on a WebSocket, so the stream also takes the key as ``?key=``
+#: (the app redacts it from uvicorn's log lines).
+API_KEY_QUERY = "key"
 _api_key_header = APIKeyHeader(name=API_KEY_HEADER, auto_error=False,
                                description="required when the service is configured with api_key")
+
+
+#: Documented on every route that checks its query (422) and on those behind the key (401).
+INVALID = {422: {"model": InvalidRequestPublic, "description": "invalid or unknown parameters"}}
+GUARDED_RESPONSES = {401: {"model": ErrorPublic, "description": f"missing or wrong {API_KEY_HEADER} header"},
+                     **INVALID}
 
 
 def get_runtime(connection: HTTPConnection) -> ApiRuntime:
@@ -38,5 +50,36 @@ def require_api_key(runtime: Runtime, supplied: Annotated[str | None, Security(_
 
 
 def require_api_key_ws(websocket: WebSocket, runtime: Runtime) -> None:
-    if not _key_matches(runtime, websocket.headers.get(API_KEY_HEADER)):
-        raise WebSocketException(status.WS_1008_POLICY_VIOLATION, reason=f"missing or wrong {API_KEY_HEADER} header")
+    supplied = websocket.headers.get(API_KEY_HEADER)
+    if supplied is None:
+        supplied = websocket.query_params.get(API_KEY_QUERY)
+    if not _key_matches(runtime, supplied):
+        raise WebSocketException(status.WS_1008_POLICY_VIOLATION,
+                                 reason=f"missing or wrong {API_KEY_HEADER} header or ?{API_KEY_QUERY}=")
+
+
+def _query_names(dependant: Dependant) -> set[str]:
+    """Every query parameter a route declares, its dependencies' included (by wire name). A walk of
+    a few nodes per request: routes and dependants are unhashable, so there is nothing to cache on."""
+    names = {field.alias for field in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _query_names(sub)
+    return names
+
+
+def reject_unknown_query(request: Request) -> None:
+    """A query parameter the route does not declare is a 422, not silently ignored: a typo such
+    as ``?stauts=lost`` would otherwise return every track."""
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None:
+        return
+    unknown = sorted(set(request.query_params) - _query_names(dependant))
+    if unknown:
+        raise RequestValidationError([{"type": "extra_forbidden", "loc": ("query", name),
+                                       "msg": "unknown query parameter", "input": request.query_params.get(name)}
+                                      for name in unknown])
+
+
+#: The dependencies of every data route: the key, and no parameter the route does not know.
+GUARDED = [Depends(require_api_key), Depends(reject_unknown_query)]

@@ -5,14 +5,14 @@ from __future__ import annotations
 import sqlite3
 from contextlib import closing
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse
 
 from ..models import HealthPublic, ProbePublic, RigHealth
 from ..runtime import COUNTER_PREFIX, ApiRuntime
-from .deps import Runtime
+from .deps import INVALID, Runtime, reject_unknown_query
 
-router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"], dependencies=[Depends(reject_unknown_query)], responses=INVALID)
 
 
 @router.get("/health", response_model=HealthPublic)

@@ -14,14 +14,15 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
 from fastapi.responses import StreamingResponse
 from swarmtrack_shared.schemas import TrackStatusName
 
-from ..models import ErrorPublic, HistoryPage, TrackStatePublic, state_fields
-from ..settings import HISTORY_LIMIT_MAX, RigId
+from ..models import ErrorPublic, HistoryPage, InvalidRequestPublic, TrackStatePublic, state_fields
+from ..settings import HISTORY_LIMIT_MAX, INT64_MAX, RigId
 from ..store import COLUMNS, Cursor, HistoryQuery, Region
-from .deps import Runtime, require_api_key
+from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
-router = APIRouter(prefix="/api/v1", tags=["history"], dependencies=[Depends(require_api_key)])
+router = APIRouter(prefix="/api/v1", tags=["history"], dependencies=GUARDED,
+                   responses=GUARDED_RESPONSES)
 
-_ERRORS = {404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}}
+_ERRORS = {404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": InvalidRequestPublic}}
 Limit = Annotated[int, Query(ge=1, le=HISTORY_LIMIT_MAX, description=f"states per page, at most {HISTORY_LIMIT_MAX}")]
 CursorToken = Annotated[str | None, Query(max_length=200, description="the 'next' token of the previous page")]
 Bound = Annotated[float | None, Query()]
@@ -64,7 +65,9 @@ def parse_cursor(cursor: CursorToken = None) -> Cursor | None:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
 
 
-Statuses = Annotated[list[TrackStatusName] | None, Query(alias="status", description="only these statuses")]
+# Repeatable parameters are plain arrays (a query parameter cannot be null), empty when omitted.
+Statuses = Annotated[tuple[TrackStatusName, ...],
+                     Query(alias="status", description="only these statuses; every status when omitted")]
 
 
 def _page(runtime: Runtime, query: HistoryQuery, limit: int, after: Cursor | None) -> HistoryPage:
@@ -80,19 +83,19 @@ def history(
     box: Annotated[Region | None, Depends(region)],
     after: Annotated[Cursor | None, Depends(parse_cursor)],
     rig: Annotated[RigId | None, Query(description="only this rig")] = None,
-    status_: Statuses = None,
+    status_: Statuses = (),
     limit: Limit = 1000,
 ) -> HistoryPage:
     """Stored states of every track, ordered by capture time, filtered by time, rig, status and
     world box. Follow ``next`` (as ``?cursor=``) with the same filters for the following page."""
-    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, statuses=_tuple(status_), region=box)
+    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, statuses=status_ or None, region=box)
     return _page(runtime, query, limit, after)
 
 
 @router.get("/tracks/{track_id}/history", response_model=HistoryPage, responses=_ERRORS)
 def track_history(
     runtime: Runtime,
-    track_id: Annotated[int, Path(ge=1)],
+    track_id: Annotated[int, Path(ge=1, le=INT64_MAX)],
     times: Annotated[TimeRange, Depends(time_range)],
     after: Annotated[Cursor | None, Depends(parse_cursor)],
     rig: Annotated[RigId | None, Query(description="rig id; needed when the id exists on several rigs")] = None,
@@ -123,13 +126,13 @@ def export_history(
     format: Annotated[Literal["csv", "jsonl"], Query(description="CSV (one column per stored field) "
                                                                   "or JSON Lines of TrackStatePublic")] = "csv",
     rig: Annotated[RigId | None, Query()] = None,
-    track_id: Annotated[int | None, Query(ge=1)] = None,
-    status_: Statuses = None,
+    track_id: Annotated[int | None, Query(ge=1, le=INT64_MAX)] = None,
+    status_: Statuses = (),
     limit: Annotated[int | None, Query(ge=1, description="at most this many states; all when omitted")] = None,
 ) -> StreamingResponse:
     """Every matching state in capture-time order, streamed (no page cap)."""
     query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id,
-                         statuses=_tuple(status_), region=box)
+                         statuses=status_ or None, region=box)
     rows = runtime.db.iter_rows(query, limit=limit)
     if format == "csv":
         body, media = _csv_lines(rows), "text/csv"
@@ -166,7 +169,3 @@ def _drain(buffer: io.StringIO) -> str:
     buffer.seek(0)
     buffer.truncate()
     return text
-
-
-def _tuple(values: list[str] | None) -> tuple[str, ...] | None:
-    return tuple(values) if values else None

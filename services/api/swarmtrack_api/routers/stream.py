@@ -40,7 +40,10 @@ async def stream(
 ) -> None:
     """Sends a ``TracksUpdate`` JSON text message for every TracksMsg of the chosen rigs (all by
     default), keeping only tracks of the chosen statuses. A client that reads too slowly skips
-    the oldest updates. Closes with 1013 when the server has max_clients already."""
+    the oldest updates. Closes with 1013 when the server has max_clients already.
+
+    With an api_key configured, send it as ``X-API-Key`` or, from a browser (which cannot set
+    headers on a WebSocket), as ``?key=``; a wrong or missing key closes with 1008."""
     await websocket.accept()
     client = runtime.broadcast.subscribe(frozenset(rig) if rig else None)
     if client is None:

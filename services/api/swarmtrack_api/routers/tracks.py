@@ -4,33 +4,35 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
+from fastapi import APIRouter, HTTPException, Path, Query, status
 from swarmtrack_shared.schemas import TrackStatusName
 
 from ..models import ErrorPublic, TrackPublic, TracksPublic
-from ..settings import RigId
-from .deps import Runtime, require_api_key
+from ..settings import INT64_MAX, RigId
+from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
-router = APIRouter(prefix="/api/v1", tags=["tracks"], dependencies=[Depends(require_api_key)])
+router = APIRouter(prefix="/api/v1", tags=["tracks"], dependencies=GUARDED,
+                   responses=GUARDED_RESPONSES)
 
-TrackId = Annotated[int, Path(ge=1, description="track id (unique within a rig)")]
+TrackId = Annotated[int, Path(ge=1, le=INT64_MAX, description="track id (unique within a rig)")]
 RigQuery = Annotated[RigId | None, Query(description="rig id; needed when the id exists on several rigs")]
 
 
 @router.get("/tracks", response_model=TracksPublic)
 def list_tracks(
     runtime: Runtime,
-    rig: Annotated[list[RigId] | None, Query(description="only these rigs (repeatable)")] = None,
-    status_: Annotated[list[TrackStatusName] | None, Query(alias="status",
-                                                           description="only these statuses (repeatable)")] = None,
+    rig: Annotated[tuple[RigId, ...], Query(description="only these rigs (repeatable); every rig when omitted")] = (),
+    status_: Annotated[tuple[TrackStatusName, ...],
+                       Query(alias="status", description="only these statuses (repeatable); every status when "
+                                                         "omitted")] = (),
 ) -> TracksPublic:
     """Current tracks of every fresh rig, every status unless filtered, ordered by rig then id."""
     data = []
     for rig_id, snapshot in runtime.current.rigs().items():
-        if rig is not None and rig_id not in rig:
+        if rig and rig_id not in rig:
             continue
         for track in sorted(snapshot.message.tracks, key=lambda tr: tr.id):
-            if status_ is None or track.status in status_:
+            if not status_ or track.status in status_:
                 data.append(TrackPublic.of(snapshot.message, track))
     return TracksPublic(data=data, count=len(data))
 

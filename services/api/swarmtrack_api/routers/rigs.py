@@ -1,0 +1,93 @@
+"""Rigs seen on the bus, and each rig's camera preview with the tracks of the same frame."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Query, status
+from fastapi.responses import Response
+from swarmtrack_shared.schemas import BoxXYXY
+
+from ..live import Preview
+from ..models import ErrorPublic, PreviewBoxPublic, PreviewPublic, PreviewTrackPublic, RigPublic, RigsPublic
+from ..settings import INT64_MAX, RIG_ID_PATTERN
+from .deps import GUARDED, GUARDED_RESPONSES, Runtime
+
+router = APIRouter(prefix="/api/v1", tags=["rigs"], dependencies=GUARDED,
+                   responses=GUARDED_RESPONSES)
+
+RigPath = Annotated[str, Path(pattern=RIG_ID_PATTERN, description="rig id")]
+SeqQuery = Annotated[int | None, Query(ge=0, le=INT64_MAX, description="a kept preview's frame; the newest "
+                                                                       "when omitted")]
+_NOT_FOUND = {404: {"model": ErrorPublic}}
+
+
+@router.get("/rigs", response_model=RigsPublic)
+def list_rigs(runtime: Runtime) -> RigsPublic:
+    """Every rig that sent tracks, previews or stats since the service started, sorted by id."""
+    activity = runtime.live.activity()
+    current = runtime.current.rigs(include_stale=True)
+    services: dict[str, int] = {}
+    for instance in runtime.services.instances():
+        services[instance.report.rig_id] = services.get(instance.report.rig_id, 0) + 1
+    data = []
+    for rig_id in sorted(set(activity) | set(services)):
+        seen = activity.get(rig_id)
+        snapshot = current.get(rig_id)
+        stale = snapshot is None or runtime.current.is_stale(snapshot)
+        data.append(RigPublic(
+            rig_id=rig_id,
+            tracks_messages=seen.tracks_messages if seen else 0,
+            current_tracks=0 if stale else len(snapshot.message.tracks),
+            last_tracks_seq=seen.last_tracks_seq if seen else None,
+            last_tracks_age_s=_age(runtime, seen.last_tracks_monotonic if seen else None),
+            stale=stale,
+            previews=seen.previews if seen else 0,
+            last_preview_seq=seen.last_preview_seq if seen else None,
+            last_preview_age_s=_age(runtime, seen.last_preview_monotonic if seen else None),
+            services=services.get(rig_id, 0)))
+    return RigsPublic(data=data, count=len(data))
+
+
+def _age(runtime: Runtime, monotonic: float | None) -> float | None:
+    return None if monotonic is None else runtime.live.age_s(monotonic)
+
+
+def _find_preview(runtime: Runtime, rig: str, seq: int | None) -> Preview:
+    preview = runtime.live.preview(rig, seq)
+    if preview is None:
+        which = f"of frame {seq} is kept" if seq is not None else "has arrived yet"
+        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"no preview of rig {rig!r} {which}")
+    return preview
+
+
+def _scaled(box: BoxXYXY, scale: float) -> BoxXYXY:
+    return tuple(v * scale for v in box)
+
+
+@router.get("/rigs/{rig}/preview", response_model=PreviewPublic, responses=_NOT_FOUND)
+def preview_meta(runtime: Runtime, rig: RigPath, seq: SeqQuery = None) -> PreviewPublic:
+    """The preview's frame, its detections and the tracks of that same frame, all boxes in preview
+    pixels (divide by ``scale`` for full resolution). 404 until a detector sent a preview."""
+    preview = _find_preview(runtime, rig, seq)
+    header = preview.header
+    frame_tracks = runtime.live.tracks_at(rig, header.seq)
+    tracks = None if frame_tracks is None else [
+        PreviewTrackPublic(id=t.id, status=t.status, predicted=t.predicted,
+                           box=None if t.box_left is None else _scaled(t.box_left, header.scale))
+        for t in sorted(frame_tracks.tracks, key=lambda t: t.id)]
+    return PreviewPublic(
+        rig_id=rig, seq=header.seq, capture_time_s=header.capture_time_s, width=header.width, height=header.height,
+        scale=header.scale, age_s=runtime.live.age_s(preview.received_monotonic),
+        detections=[PreviewBoxPublic(box=_scaled(d.box, header.scale), score=d.score) for d in header.detections],
+        tracks=tracks)
+
+
+@router.get("/rigs/{rig}/preview.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {}}, "description": "the left image, downscaled"},
+                       **_NOT_FOUND})
+def preview_image(runtime: Runtime, rig: RigPath, seq: SeqQuery = None) -> Response:
+    """The preview JPEG (newest, or of ``?seq=`` while kept); its frame is in ``X-Preview-Seq``."""
+    preview = _find_preview(runtime, rig, seq)
+    return Response(preview.jpeg, media_type="image/jpeg",
+                    headers={"X-Preview-Seq": str(preview.header.seq), "Cache-Control": "no-store"})

@@ -1,0 +1,637 @@
+// swarmtrack live dashboard: plain JS and canvas, served by the API, reading only the API.
+//
+// Tracks come from the WebSocket /api/v1/stream (every frame); while it is down the page polls
+// /api/v1/tracks. The preview, analytics, services and health are polled. Every drawn track's
+// pixel position is written to its canvas as data-positions (JSON), so that tests and users can
+// see what the page shows.
+"use strict";
+
+(() => {
+  const TRAIL_SECONDS = 3.0;            // trail length, capture time
+  const TRAIL_MAX_POINTS = 150;
+  const BASE_HALF_EXTENT_M = 1.25;      // views always show the 2 m cube around the origin
+  const CUBE_HALF_M = 1.0;
+  const POLL_TRACKS_MS = 250;
+  const POLL_PREVIEW_MS = 300;
+  const POLL_ANALYTICS_MS = 1000;
+  const POLL_SERVICES_MS = 2000;
+  const POLL_RIGS_MS = 2000;
+  const TABLE_MIN_INTERVAL_MS = 200;    // the table is text: 5 Hz is plenty
+  const RATE_WINDOW_MS = 3000;
+  const STATUS_COLOURS = { confirmed: "#34d399", tentative: "#fbbf24", lost: "#94a3b8" };
+  const VIEW_BACKGROUND = "#0f151d";
+  const MAIN_COUNTER = { camera: "frames.sent", detector: "frames.detected", triangulator: "points.published",
+                         tracker: "tracks.published" };
+  const PROBLEM = /(dropped|malformed|handler_errors|rejected|failed)/;
+
+  const $ = (id) => document.getElementById(id);
+
+  // ---- the API key: given once as ?key=, kept for this tab, sent with every request --------
+  const KEY_STORE = "swarmtrack.apiKey";
+  const query = new URLSearchParams(location.search);
+  if (query.has("key")) {
+    sessionStorage.setItem(KEY_STORE, query.get("key"));
+    query.delete("key");
+    const rest = query.toString();
+    history.replaceState(null, "", location.pathname + (rest ? "?" + rest : "") + location.hash);
+  }
+  let apiKey = sessionStorage.getItem(KEY_STORE) || "";
+  const forcePolling = query.get("transport") === "poll";
+
+  class HttpError extends Error {
+    constructor(status, path) { super(`${path}: HTTP ${status}`); this.status = status; }
+  }
+
+  async function api(path, { raw = false } = {}) {
+    const response = await fetch(path, { headers: apiKey ? { "X-API-Key": apiKey } : {}, cache: "no-store" });
+    if (response.status === 401) askForKey();
+    if (!response.ok) throw new HttpError(response.status, path);
+    return raw ? response : response.json();
+  }
+
+  function askForKey() {
+    $("key-form").hidden = false;
+  }
+
+  $("key-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    apiKey = $("key-input").value.trim();
+    sessionStorage.setItem(KEY_STORE, apiKey);
+    $("key-form").hidden = true;
+    if (socket) socket.close();  // reconnects with the new key
+  });
+
+  // ---- state per rig -------------------------------------------------------------------------
+  const rigs = new Map();  // rig id -> { update, trails: Map(id -> [{t, p}]), seqs: [[ms, seq]] }
+  let selectedRig = new URLSearchParams(location.hash.slice(1)).get("rig") || null;
+  let alertPairs = new Set();  // "a-b" of the selected rig's close approaches
+
+  function rigState(id) {
+    let rig = rigs.get(id);
+    if (!rig) {
+      rig = { update: null, trails: new Map(), seqs: [] };
+      rigs.set(id, rig);
+      addRigOption(id);
+    }
+    return rig;
+  }
+
+  function ingest(update) {
+    const rig = rigState(update.rig_id);
+    const previous = rig.update;
+    if (previous && update.seq === previous.seq && update.updated_at === previous.updated_at) return;
+    if (previous && update.updated_at < previous.updated_at) rig.trails.clear();  // a restarted camera
+    rig.update = update;
+    const now = performance.now();
+    rig.seqs.push([now, update.seq]);
+    while (rig.seqs.length > 2 && rig.seqs[0][0] < now - RATE_WINDOW_MS) rig.seqs.shift();
+    const alive = new Set();
+    for (const track of update.data) {
+      alive.add(track.id);
+      let trail = rig.trails.get(track.id);
+      if (!trail) rig.trails.set(track.id, (trail = []));
+      trail.push({ t: update.updated_at, p: track.position });
+      while (trail.length > TRAIL_MAX_POINTS || (trail.length && trail[0].t < update.updated_at - TRAIL_SECONDS)) {
+        trail.shift();
+      }
+    }
+    for (const id of [...rig.trails.keys()]) if (!alive.has(id)) rig.trails.delete(id);
+    if (!selectedRig) selectRig(update.rig_id);
+    scheduleRender();
+  }
+
+  function frameRate(rig) {
+    if (rig.seqs.length < 2) return null;
+    const [t0, s0] = rig.seqs[0];
+    const [t1, s1] = rig.seqs[rig.seqs.length - 1];
+    return t1 > t0 && s1 >= s0 ? ((s1 - s0) * 1000) / (t1 - t0) : null;
+  }
+
+  // ---- rig selection -------------------------------------------------------------------------
+  function addRigOption(id) {
+    const select = $("rig-select");
+    if ([...select.options].some((o) => o.value === id)) return;
+    const placeholder = [...select.options].find((o) => o.value === "");
+    if (placeholder) placeholder.remove();
+    const option = new Option(id, id);
+    const after = [...select.options].find((o) => o.value > id);
+    select.add(option, after || null);
+    if (id === selectedRig) select.value = id;
+  }
+
+  function selectRig(id) {
+    selectedRig = id;
+    $("rig-select").value = id;
+    history.replaceState(null, "", location.pathname + location.search + "#rig=" + encodeURIComponent(id));
+    for (const view of views) view.extent = null;
+    shownPreview = null;
+    previewMeta = null;
+    alertPairs = new Set();
+    scheduleRender();
+  }
+
+  $("rig-select").addEventListener("change", (event) => selectRig(event.target.value));
+
+  // ---- track transport: WebSocket, polling while it is down --------------------------------
+  let socket = null;
+  let retryMs = 1000;
+  let pollTimer = null;
+
+  function setTransport(state, text) {
+    const badge = $("transport");
+    badge.dataset.state = state;
+    badge.textContent = text;
+  }
+
+  function connectStream() {
+    if (forcePolling) {
+      setTransport("polling", "polling");
+      startPolling();
+      return;
+    }
+    const url = new URL("api/v1/stream", location.href);
+    url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
+    if (apiKey) url.searchParams.set("key", apiKey);
+    const ws = new WebSocket(url);
+    socket = ws;
+    ws.onopen = () => {
+      retryMs = 1000;
+      stopPolling();
+      setTransport("live", "live · WebSocket");
+    };
+    ws.onmessage = (event) => ingest(JSON.parse(event.data));
+    ws.onclose = () => {
+      if (socket !== ws) return;
+      socket = null;
+      setTransport("polling", "polling · reconnecting");
+      startPolling();
+      setTimeout(connectStream, retryMs);
+      retryMs = Math.min(retryMs * 2, 15000);
+    };
+  }
+
+  function startPolling() {
+    if (pollTimer === null) pollTimer = setInterval(pollTracks, POLL_TRACKS_MS);
+  }
+
+  function stopPolling() {
+    clearInterval(pollTimer);
+    pollTimer = null;
+  }
+
+  async function pollTracks() {
+    const path = selectedRig ? `api/v1/tracks?rig=${encodeURIComponent(selectedRig)}` : "api/v1/tracks";
+    let body;
+    try { body = await api(path); } catch { return; }
+    const byRig = new Map();
+    for (const track of body.data) {
+      if (!byRig.has(track.rig_id)) byRig.set(track.rig_id, []);
+      byRig.get(track.rig_id).push(track);
+    }
+    const quiet = selectedRig && !byRig.has(selectedRig) ? rigs.get(selectedRig) : null;
+    if (quiet && quiet.update && quiet.update.data.length) {
+      // The rig has no current tracks (went stale, or all tracks ended): show none.
+      quiet.update = { ...quiet.update, data: [], count: 0 };
+      quiet.trails.clear();
+      scheduleRender();
+    }
+    for (const [rigId, tracks] of byRig) {
+      ingest({ rig_id: rigId, seq: tracks[0].seq, updated_at: tracks[0].updated_at, data: tracks, count: tracks.length });
+    }
+  }
+
+  // ---- drawing -------------------------------------------------------------------------------
+  const views = [
+    { canvas: $("view-top"), axes: [0, 1], names: ["x", "y"], extent: null },
+    { canvas: $("view-side"), axes: [0, 2], names: ["x", "z"], extent: null },
+  ];
+  let renderQueued = false;
+  let lastTableMs = 0;
+  let tableTimer = null;
+
+  function scheduleRender() {
+    if (!renderQueued) {
+      renderQueued = true;
+      requestAnimationFrame(render);
+    }
+  }
+
+  function render() {
+    renderQueued = false;
+    const rig = selectedRig ? rigs.get(selectedRig) : null;
+    for (const view of views) drawView(view, rig);
+    renderHeader(rig);
+    const now = performance.now();
+    if (now - lastTableMs >= TABLE_MIN_INTERVAL_MS) {
+      lastTableMs = now;
+      renderTable(rig);
+    } else if (tableTimer === null) {
+      tableTimer = setTimeout(() => { tableTimer = null; scheduleRender(); }, TABLE_MIN_INTERVAL_MS);
+    }
+    drawPreviewOverlay();
+  }
+
+  function sizeCanvas(canvas) {
+    const dpr = window.devicePixelRatio || 1;
+    const width = canvas.clientWidth;
+    const height = canvas.clientHeight;
+    if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
+      canvas.width = Math.round(width * dpr);
+      canvas.height = Math.round(height * dpr);
+    }
+    const ctx = canvas.getContext("2d");
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    return { ctx, width, height };
+  }
+
+  // The world window of a view: the cube plus a margin, grown (never shrunk) to hold every track
+  // and trail of the selected rig, so the picture does not jump with every frame.
+  function growExtent(view, rig) {
+    const [a, b] = view.axes;
+    const extent = view.extent || { lo: [-BASE_HALF_EXTENT_M, -BASE_HALF_EXTENT_M], hi: [BASE_HALF_EXTENT_M, BASE_HALF_EXTENT_M] };
+    if (rig) {
+      for (const trail of rig.trails.values()) {
+        for (const { p } of trail) {
+          extent.lo = [Math.min(extent.lo[0], p[a] - 0.2), Math.min(extent.lo[1], p[b] - 0.2)];
+          extent.hi = [Math.max(extent.hi[0], p[a] + 0.2), Math.max(extent.hi[1], p[b] + 0.2)];
+        }
+      }
+    }
+    view.extent = extent;
+    return extent;
+  }
+
+  function drawView(view, rig) {
+    const { canvas, axes: [a, b], names } = view;
+    const { ctx, width, height } = sizeCanvas(canvas);
+    ctx.fillStyle = VIEW_BACKGROUND;
+    ctx.fillRect(0, 0, width, height);
+    const { lo, hi } = growExtent(view, rig);
+    const pad = 26;
+    const scale = Math.min((width - 2 * pad) / (hi[0] - lo[0]), (height - 2 * pad) / (hi[1] - lo[1]));
+    const mid = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2];
+    const px = (u) => width / 2 + (u - mid[0]) * scale;
+    const py = (v) => height / 2 - (v - mid[1]) * scale;  // world up is screen up
+
+    // grid every 0.5 m, labelled every metre
+    ctx.lineWidth = 1;
+    ctx.font = "11px system-ui, sans-serif";
+    ctx.textBaseline = "middle";
+    const left = mid[0] - width / 2 / scale, right = mid[0] + width / 2 / scale;
+    const bottom = mid[1] - height / 2 / scale, top = mid[1] + height / 2 / scale;
+    for (let u = Math.ceil(left * 2) / 2; u <= right; u += 0.5) {
+      ctx.strokeStyle = Math.abs(u) < 1e-9 ? "#2f3f52" : "#1a2430";
+      ctx.beginPath(); ctx.moveTo(px(u), 0); ctx.lineTo(px(u), height); ctx.stroke();
+      if (Number.isInteger(u)) { ctx.fillStyle = "#5b6b7e"; ctx.textAlign = "center"; ctx.fillText(u.toFixed(0), px(u), height - 9); }
+    }
+    for (let v = Math.ceil(bottom * 2) / 2; v <= top; v += 0.5) {
+      ctx.strokeStyle = Math.abs(v) < 1e-9 ? "#2f3f52" : "#1a2430";
+      ctx.beginPath(); ctx.moveTo(0, py(v)); ctx.lineTo(width, py(v)); ctx.stroke();
+      if (Number.isInteger(v)) { ctx.fillStyle = "#5b6b7e"; ctx.textAlign = "left"; ctx.fillText(v.toFixed(0), 6, py(v)); }
+    }
+    // the observed 2 m cube
+    ctx.setLineDash([5, 4]);
+    ctx.strokeStyle = "#3b4d63";
+    ctx.strokeRect(px(-CUBE_HALF_M), py(CUBE_HALF_M), 2 * CUBE_HALF_M * scale, 2 * CUBE_HALF_M * scale);
+    ctx.setLineDash([]);
+    ctx.fillStyle = "#7c8da1";
+    ctx.textAlign = "right";
+    ctx.fillText(names[0] + " →", width - 8, height - 9);
+    ctx.textAlign = "left";
+    ctx.fillText("↑ " + names[1], 6, 12);
+
+    const positions = {};
+    let trailPoints = 0;
+    const update = rig && rig.update;
+    const tracks = update ? update.data : [];
+    // Lines first, discs and labels over them: no trail hides where a drone is.
+    for (const track of tracks) {
+      const colour = STATUS_COLOURS[track.status] || "#ffffff";
+      const trail = rig.trails.get(track.id) || [];
+      trailPoints += trail.length;
+      ctx.lineWidth = 2;
+      ctx.strokeStyle = colour;
+      for (let i = 1; i < trail.length; i++) {  // older segments fade out
+        ctx.globalAlpha = 0.08 + 0.6 * (i / trail.length);
+        ctx.beginPath();
+        ctx.moveTo(px(trail[i - 1].p[a]), py(trail[i - 1].p[b]));
+        ctx.lineTo(px(trail[i].p[a]), py(trail[i].p[b]));
+        ctx.stroke();
+      }
+      ctx.globalAlpha = 1;
+      // heading: where the track will be in 0.25 s
+      ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      ctx.moveTo(px(track.position[a]), py(track.position[b]));
+      ctx.lineTo(px(track.position[a] + 0.25 * track.velocity[a]), py(track.position[b] + 0.25 * track.velocity[b]));
+      ctx.stroke();
+    }
+    ctx.font = "600 11px system-ui, sans-serif";
+    ctx.textAlign = "left";
+    for (const track of tracks) {
+      const colour = STATUS_COLOURS[track.status] || "#ffffff";
+      const x = px(track.position[a]);
+      const y = py(track.position[b]);
+      ctx.beginPath();
+      ctx.arc(x, y, 5.5, 0, 2 * Math.PI);
+      if (track.status === "lost" || track.predicted) {  // hollow: no measurement behind it
+        ctx.fillStyle = VIEW_BACKGROUND;
+        ctx.fill();
+        ctx.setLineDash(track.predicted ? [2, 2] : []);
+        ctx.lineWidth = 2;
+        ctx.strokeStyle = colour;
+        ctx.stroke();
+        ctx.setLineDash([]);
+      } else {
+        ctx.fillStyle = colour;
+        ctx.fill();
+      }
+      ctx.fillStyle = "#e5edf5";
+      ctx.fillText(String(track.id), x + 8, y - 8);
+      positions[track.id] = [Math.round(x * 10) / 10, Math.round(y * 10) / 10];
+    }
+    canvas.dataset.positions = JSON.stringify(positions);
+    canvas.dataset.count = String(update ? update.data.length : 0);
+    canvas.dataset.trailPoints = String(trailPoints);
+    canvas.dataset.seq = update ? String(update.seq) : "";
+  }
+
+  // ---- header and table ------------------------------------------------------------------
+  function renderHeader(rig) {
+    const update = rig && rig.update;
+    $("frame-seq").textContent = update ? String(update.seq) : "–";
+    const fps = rig ? frameRate(rig) : null;
+    $("frame-rate").textContent = fps === null ? "–" : fps.toFixed(1);
+    if (update) {
+      const confirmed = update.data.filter((t) => t.status === "confirmed").length;
+      $("track-count").textContent = `${update.data.length} (${confirmed} confirmed)`;
+    } else {
+      $("track-count").textContent = "–";
+    }
+  }
+
+  const fixed = (value, digits) => (value === null || value === undefined ? "–" : value.toFixed(digits));
+
+  function cell(row, text, className) {
+    const td = row.insertCell();
+    td.textContent = text;
+    if (className) td.className = className;
+    return td;
+  }
+
+  function renderTable(rig) {
+    const body = $("tracks-table").tBodies[0];
+    const update = rig && rig.update;
+    const tracks = update ? [...update.data].sort((p, q) => p.id - q.id) : [];
+    const alerting = new Set();
+    for (const pair of alertPairs) for (const id of pair.split("-")) alerting.add(Number(id));
+    const rows = document.createDocumentFragment();
+    for (const track of tracks) {
+      const row = document.createElement("tr");
+      row.dataset.trackId = String(track.id);
+      row.dataset.status = track.status;
+      if (alerting.has(track.id)) row.className = "alerting";
+      cell(row, String(track.id), "track-id").style.color = STATUS_COLOURS[track.status];
+      const status = row.insertCell();
+      const pill = document.createElement("span");
+      pill.className = `pill ${track.status}`;
+      pill.textContent = track.status;
+      status.append(pill);
+      if (track.predicted) {
+        const tag = document.createElement("span");
+        tag.className = "tag";
+        tag.textContent = "predicted";
+        status.append(tag);
+      }
+      track.position.forEach((v, axis) => { cell(row, fixed(v, 2), "num").dataset.axis = "xyz"[axis]; });
+      cell(row, fixed(Math.hypot(...track.velocity), 2) + " m/s", "num");
+      cell(row, String(track.age), "num");
+      cell(row, String(track.hits), "num");
+      rows.append(row);
+    }
+    body.replaceChildren(rows);
+    $("tracks-empty").hidden = tracks.length > 0;
+    $("tracks-caption").textContent = update ? `rig ${update.rig_id} · t = ${update.updated_at.toFixed(2)} s` : "";
+  }
+
+  // ---- camera preview ----------------------------------------------------------------------
+  let shownPreview = null;  // { rig, seq } of the image on screen
+  let previewMeta = null;   // the preview JSON of that image
+  let previewUrl = null;
+
+  async function refreshPreview() {
+    if (!selectedRig) return;
+    const rig = selectedRig;
+    const wrap = $("preview-wrap");
+    let meta;
+    try {
+      meta = await api(`api/v1/rigs/${encodeURIComponent(rig)}/preview`);
+    } catch (error) {
+      if (error.status === 404 && rig === selectedRig) {
+        wrap.dataset.state = "empty";
+        $("preview-caption").textContent = "";
+      }
+      return;
+    }
+    if (rig !== selectedRig) return;
+    if (!shownPreview || shownPreview.rig !== rig || shownPreview.seq !== meta.seq) {
+      // The JPEG of exactly this seq, so the overlay and the image are the same frame.
+      const response = await api(`api/v1/rigs/${encodeURIComponent(rig)}/preview.jpg?seq=${meta.seq}`, { raw: true });
+      const url = URL.createObjectURL(await response.blob());
+      const img = $("preview-img");
+      await new Promise((resolve, reject) => { img.onload = resolve; img.onerror = reject; img.src = url; });
+      if (previewUrl) URL.revokeObjectURL(previewUrl);
+      previewUrl = url;
+      img.dataset.seq = String(meta.seq);
+      shownPreview = { rig, seq: meta.seq };
+    }
+    previewMeta = meta;
+    wrap.dataset.state = meta.age_s > 5 ? "stale" : "live";
+    const tracks = meta.tracks === null ? "tracks pending" : `${meta.tracks.length} tracks`;
+    const age = meta.age_s > 5 ? ` · ${meta.age_s.toFixed(0)} s old` : "";
+    $("preview-caption").textContent = `frame ${meta.seq} · ${meta.detections.length} detections · ${tracks}${age}`;
+    drawPreviewOverlay();
+  }
+
+  function drawPreviewOverlay() {
+    const canvas = $("preview-overlay");
+    const { ctx, width, height } = sizeCanvas(canvas);
+    ctx.clearRect(0, 0, width, height);
+    const meta = previewMeta;
+    if (!meta) { canvas.dataset.trackIds = ""; return; }
+    // object-fit: contain - the image is centred with bars on the long side
+    const s = Math.min(width / meta.width, height / meta.height);
+    const ox = (width - meta.width * s) / 2;
+    const oy = (height - meta.height * s) / 2;
+    const rect = (box) => [ox + box[0] * s, oy + box[1] * s, (box[2] - box[0]) * s, (box[3] - box[1]) * s];
+    ctx.lineWidth = 1;
+    ctx.strokeStyle = "rgba(255, 255, 255, 0.55)";
+    ctx.setLineDash([3, 3]);
+    for (const detection of meta.detections) ctx.strokeRect(...rect(detection.box));
+    ctx.setLineDash([]);
+    const drawn = [];
+    ctx.font = "600 11px system-ui, sans-serif";
+    ctx.textBaseline = "bottom";
+    ctx.textAlign = "left";
+    for (const track of meta.tracks || []) {
+      if (!track.box) continue;
+      const [x, y, w, h] = rect(track.box);
+      const colour = STATUS_COLOURS[track.status] || "#ffffff";
+      ctx.lineWidth = 2;
+      ctx.strokeStyle = colour;
+      ctx.strokeRect(x, y, w, h);
+      const label = String(track.id);
+      const labelWidth = ctx.measureText(label).width + 8;
+      ctx.fillStyle = colour;
+      ctx.fillRect(x - 1, y - 15, labelWidth, 15);
+      ctx.fillStyle = "#0b1017";
+      ctx.fillText(label, x + 3, y - 2);
+      drawn.push(track.id);
+    }
+    canvas.dataset.trackIds = drawn.join(",");
+  }
+
+  // ---- analytics ---------------------------------------------------------------------------
+  function figure(list, name, value, unit) {
+    const box = document.createElement("div");
+    const dt = document.createElement("dt");
+    dt.textContent = name;
+    const dd = document.createElement("dd");
+    dd.textContent = value;
+    if (unit) {
+      const small = document.createElement("small");
+      small.textContent = " " + unit;
+      dd.append(small);
+    }
+    box.append(dt, dd);
+    list.append(box);
+  }
+
+  const vec = (v, digits) => (v ? v.map((x) => x.toFixed(digits)).join(", ") : "–");
+
+  async function refreshAnalytics() {
+    if (!selectedRig) return;
+    const body = await api(`api/v1/analytics?rig=${encodeURIComponent(selectedRig)}`);
+    renderSwarm(body.data[0]);
+  }
+
+  function renderSwarm(swarm) {
+    const figures = document.createDocumentFragment();
+    figure(figures, "Tracks", swarm ? String(swarm.count) : "–");
+    figure(figures, "Mean nearest neighbour", swarm ? fixed(swarm.mean_nearest_neighbour_m, 2) : "–", "m");
+    figure(figures, "Centroid", swarm ? vec(swarm.centroid, 2) : "–", "m");
+    figure(figures, "Extent", swarm ? vec(swarm.extent, 2) : "–", "m");
+    figure(figures, "Density", swarm ? fixed(swarm.density_per_m3, 2) : "–", "/m³");
+    figure(figures, "Polarisation", swarm ? fixed(swarm.polarisation, 2) : "–");
+    $("swarm-figures").replaceChildren(figures);
+    const alerts = $("alerts");
+    const items = document.createDocumentFragment();
+    alertPairs = new Set();
+    for (const a of swarm ? swarm.close_approaches.slice(0, 8) : []) {
+      alertPairs.add(`${a.track_a}-${a.track_b}`);
+      const li = document.createElement("li");
+      li.className = "alert";
+      const pair = document.createElement("b");
+      pair.textContent = `${a.track_a} ↔ ${a.track_b}`;
+      li.append(pair, a.time_to_closest_s > 0
+        ? ` in ${a.time_to_closest_s.toFixed(2)} s: ${a.closest_distance_m.toFixed(2)} m (now ${a.distance_now_m.toFixed(2)} m)`
+        : ` ${a.distance_now_m.toFixed(2)} m apart, closest now`);
+      items.append(li);
+    }
+    if (swarm && swarm.close_approaches_total > 8) {
+      const li = document.createElement("li");
+      li.className = "empty";
+      li.textContent = `and ${swarm.close_approaches_total - 8} more`;
+      items.append(li);
+    }
+    if (!items.childNodes.length) {
+      const li = document.createElement("li");
+      li.className = "empty";
+      li.textContent = "None predicted.";
+      items.append(li);
+    }
+    alerts.replaceChildren(items);
+  }
+
+  // ---- services and health -----------------------------------------------------------------
+  function duration(seconds) {
+    if (seconds < 60) return `${seconds.toFixed(0)} s`;
+    if (seconds < 3600) return `${Math.floor(seconds / 60)} min`;
+    return `${(seconds / 3600).toFixed(1)} h`;
+  }
+
+  function throughput(service) {
+    const main = MAIN_COUNTER[service.service];
+    const name = main in service.rates ? main
+      : Object.keys(service.rates).sort((p, q) => service.rates[q] - service.rates[p])[0];
+    return name === undefined ? "–" : `${service.rates[name].toFixed(1)}/s ${name}`;
+  }
+
+  function latency(service) {
+    const parts = Object.entries(service.latency).map(([stage, l]) =>
+      `${stage} ${fixed(l.p50_ms, 1)} / ${fixed(l.p95_ms, 1)} ms`);
+    return parts.length ? parts.join(" · ") : "–";
+  }
+
+  async function refreshHealth() {
+    const health = await api("health");  // never needs the key
+    const badge = $("api-health");
+    badge.dataset.state = health.status === "ok" ? "ok" : "degraded";
+    $("api-health-text").textContent = `api ${health.status} · ${health.db_rows.toLocaleString()} rows`;
+    badge.title = health.bus_connected ? "bus connected" : "bus disconnected";
+  }
+
+  async function refreshServices() {
+    const services = await api("api/v1/services");
+    const body = $("services-table").tBodies[0];
+    const rows = document.createDocumentFragment();
+    for (const service of services.data) {
+      const row = document.createElement("tr");
+      row.dataset.service = service.service;
+      row.dataset.up = String(service.up);
+      const dot = document.createElement("span");
+      dot.className = `dot ${service.up ? "up" : "down"}`;
+      dot.title = service.up ? "up" : `no report for ${service.report_age_s.toFixed(0)} s`;
+      row.insertCell().append(dot);
+      cell(row, service.service + (rigs.size > 1 ? ` (${service.rig_id})` : ""));
+      cell(row, service.instance, "muted");
+      cell(row, duration(service.uptime_s), "num");
+      cell(row, throughput(service));
+      cell(row, latency(service));
+      const problems = Object.entries(service.counters).filter(([name, n]) => PROBLEM.test(name) && n > 0);
+      cell(row, problems.length ? problems.map(([name, n]) => `${name} ${n}`).join(", ") : "none",
+           problems.length ? "problem" : "ok");
+      rows.append(row);
+    }
+    body.replaceChildren(rows);
+    $("services-empty").hidden = services.count > 0;
+    $("services-caption").textContent = services.count ? `${services.up} of ${services.count} up` : "";
+  }
+
+  async function refreshRigs() {
+    const body = await api("api/v1/rigs");
+    for (const rig of body.data) rigState(rig.rig_id);
+    if (!selectedRig && body.data.length) selectRig(body.data[0].rig_id);
+    else if (selectedRig) addRigOption(selectedRig);
+  }
+
+  // ---- start ---------------------------------------------------------------------------------
+  function every(ms, task) {
+    const run = async () => {
+      try { await task(); } catch (error) { if (!(error instanceof HttpError)) console.warn(error); }
+      setTimeout(run, ms);
+    };
+    run();
+  }
+
+  if (selectedRig) rigState(selectedRig);
+  window.addEventListener("resize", scheduleRender);
+  connectStream();
+  every(POLL_RIGS_MS, refreshRigs);
+  every(POLL_PREVIEW_MS, refreshPreview);
+  every(POLL_ANALYTICS_MS, refreshAnalytics);
+  every(POLL_SERVICES_MS, refreshServices);
+  every(POLL_SERVICES_MS, refreshHealth);
+  renderSwarm(null);
+  scheduleRender();
+})();
