@@ -39,9 +39,21 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
-    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env(
-        "CAMERA", router, scenario=args.scenario, speed=args.speed, max_frames=args.max_frames)))
+    camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames}
+    if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
+        camera.update(source=_load_mapping(args.source), rig_file=args.rig_file)
+    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera)))
     return plan
+
+
+def _load_mapping(path: str) -> dict:
+    """A JSON or YAML file's mapping (the camera validates it as a source config)."""
+    import json
+
+    import yaml
+
+    text = open(path).read()
+    return yaml.safe_load(text) if path.endswith((".yaml", ".yml")) else json.loads(text)
 
 
 def wait_http(url: str, timeout_s: float, alive: callable) -> bool:
@@ -115,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
     p_up.add_argument("--scenario", default="paper_10", help="bundled scenario name or YAML path")
     p_up.add_argument("--model", default=None, help="ONNX model for the detectors (default: classical)")
+    p_up.add_argument("--source", default=None,
+                      help="real stereo source config (JSON/YAML: video_pair, side_by_side, image_folders, live)")
+    p_up.add_argument("--rig-file", default=None, help="rig of the --source (default: its calibration)")
     p_up.add_argument("--router", default=DEFAULT_ROUTER, help="router endpoint (loopback)")
     p_up.add_argument("--api-host", default="127.0.0.1")
     p_up.add_argument("--api-port", type=int, default=8000)
