@@ -2,9 +2,16 @@
 #   SWARMTRACK_API_KEY=change-me docker compose up --build
 #   docker compose up --scale detector=3      # several detectors share the frame stream
 # Containers talk over the compose network (hence allow_remote); the API is published on the
-# host's loopback only. A GPU detector: see docker-compose.gpu.yml.
+# host's loopback only.
 x-bus: &bus
   SWARMTRACK_LOG_LEVEL: INFO
+# Services without HTTP report liveness from their work loop (a heartbeat file).
+x-heartbeat: &heartbeat
+  test: ["CMD", "python", "-m", "swarmtrack_shared.healthcheck", "/tmp/heartbeat", "15"]
+  interval: 10s
+  timeout: 3s
+  start_period: 30s
+  retries: 3
 
 services:
   router:
@@ -19,7 +26,8 @@ services:
       retries: 10
 
   camera:
-    build: { context: ., dockerfile: services/camera/Dockerfile }
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: camera } }
+    healthcheck: *heartbeat
     environment:
       <<: *bus
       SWARMTRACK_CAMERA_BUS__CONNECT: '["tcp/router:7447"]'
@@ -32,7 +40,8 @@ services:
       router: { condition: service_healthy }
 
   detector:
-    build: { context: ., dockerfile: services/detector/Dockerfile }
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: detector } }
+    healthcheck: *heartbeat
     environment:
       <<: *bus
       SWARMTRACK_DETECTOR_BUS__CONNECT: '["tcp/router:7447"]'
@@ -42,7 +51,8 @@ services:
       router: { condition: service_healthy }
 
   triangulator:
-    build: { context: ., dockerfile: services/triangulator/Dockerfile }
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: triangulator } }
+    healthcheck: *heartbeat
     environment:
       <<: *bus
       SWARMTRACK_TRIANGULATOR_BUS__CONNECT: '["tcp/router:7447"]'
@@ -52,7 +62,8 @@ services:
       router: { condition: service_healthy }
 
   tracker:
-    build: { context: ., dockerfile: services/tracker/Dockerfile }
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: tracker } }
+    healthcheck: *heartbeat
     environment:
       <<: *bus
       SWARMTRACK_TRACKER_BUS__CONNECT: '["tcp/router:7447"]'
@@ -62,7 +73,13 @@ services:
       router: { condition: service_healthy }
 
   api:
-    build: { context: ., dockerfile: services/api/Dockerfile }
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: api } }
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=2)"]
+      interval: 10s
+      timeout: 3s
+      start_period: 20s
+      retries: 3
     environment:
       <<: *bus
       SWARMTRACK_API_BUS__CONNECT: '["tcp/router:7447"]'

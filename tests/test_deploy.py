@@ -35,13 +35,16 @@ def test_compose_names_router_and_every_service():
 def test_service_builds_from_existing_dockerfile_and_runs_existing_module(service):
     spec = COMPOSE["services"][service]
     dockerfile = ROOT / spec["build"]["context"] / spec["build"]["dockerfile"]
-    assert dockerfile.exists()
     text = dockerfile.read_text()
+    service_arg = spec["build"]["args"]["SERVICE"]
     for src in re.findall(r"^COPY (\S+) ", text, re.M):
+        src = src.replace("${SERVICE}", service_arg)
         assert (ROOT / src).exists(), f"{dockerfile} copies missing {src}"
-    module = re.search(r'^CMD \["python", "-m", "([\w.]+)"\]', text, re.M).group(1)
+    module = re.search(r"SERVICE_MODULE=(\S+)", text).group(1).replace("${SERVICE}", service_arg)
     assert importlib.util.find_spec(module) is not None
-    assert "HEALTHCHECK" in text
+    assert (ROOT / "services" / service_arg / "pyproject.toml").exists()
+    check = spec["healthcheck"]["test"]
+    assert check[0] == "CMD" and importlib.util.find_spec(check[3] if check[2] == "-m" else "urllib") is not None
     assert spec["depends_on"]["router"]["condition"] == "service_healthy"
 
 
