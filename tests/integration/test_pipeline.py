@@ -17,6 +17,7 @@ from swarmtrack_eval.metrics import score_tracking
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared.processes import ServiceProcess, service_env
 from swarmtrack_shared.rig import StereoRig
+from swarmtrack_triangulator.core import StereoMatchConfig
 
 pytestmark = pytest.mark.integration
 # Half real time: the tracker's clock is the capture timestamps, so tracking is unchanged, and a
@@ -25,7 +26,9 @@ SPEED = 0.5
 
 
 def report(name: str, score, rig: StereoRig) -> None:
-    floor = f", stereo depth noise floor at 3 m: {float(rig.depth_sigma(3.0)) * 100:.1f} cm"
+    sigma_d = StereoMatchConfig().measured_disparity_sigma_px
+    floor = (f"; stereo depth noise floor at 3 m (Z^2/(f B) x disparity error): {float(rig.depth_sigma(3.0, sigma_d)) * 100:.1f} cm "
+             f"with measured disparities ({sigma_d} px), {float(rig.depth_sigma(3.0)) * 100:.1f} cm from box centres")
     print(f"\n[{name}] frames={score.frames} mean 3D error={score.mean_error_m * 100:.2f} cm "
           f"(std {score.std_error_m * 100:.2f} cm), detection rate={score.detection_rate:.3f}, "
           f"false tracks/frame={score.false_tracks_per_frame:.2f}, confirmed ids={score.distinct_ids}{floor}")
