@@ -129,30 +129,39 @@ T = TypeVar("T")
 class Inbox(Generic[T]):
     """A bounded queue between a zenoh callback thread and a worker thread.
 
-    When full, the oldest item is dropped and counted under ``<name>.dropped``: a stalled worker
+    When full, the oldest items are dropped and counted under ``<name>.dropped``: a stalled worker
     must not block the session's delivery thread (which would stop every other subscriber).
+    The bound is on the items' total ``weight`` (1 each by default; e.g. rows per message).
     """
 
-    def __init__(self, maxlen: int, counters: Counters, name: str) -> None:
-        self._items: collections.deque[T] = collections.deque()
-        self._maxlen = maxlen
+    def __init__(self, maxlen: int, counters: Counters, name: str, weight: Callable[[T], int] | None = None) -> None:
+        self._items: collections.deque[tuple[T, int]] = collections.deque()
+        self._maxlen, self._total = maxlen, 0
+        self._weight = weight or (lambda _item: 1)
         self._cond = threading.Condition()
         self._counters = counters
         self._name = name
 
     def put(self, item: T) -> None:
+        weight = max(1, int(self._weight(item)))
         with self._cond:
-            if len(self._items) >= self._maxlen:
-                self._items.popleft()
+            while self._items and self._total + weight > self._maxlen:
+                _, dropped = self._items.popleft()
+                self._total -= dropped
                 self._counters.inc(f"{self._name}.dropped")
-            self._items.append(item)
+            self._items.append((item, weight))
+            self._total += weight
             self._cond.notify()
 
     def get(self, timeout: float) -> T | None:
         with self._cond:
             if not self._items:
                 self._cond.wait(timeout)
-            return self._items.popleft() if self._items else None
+            if not self._items:
+                return None
+            item, weight = self._items.popleft()
+            self._total -= weight
+            return item
 
     def __len__(self) -> int:
         with self._cond:

@@ -31,8 +31,8 @@ class WriterSettings(BaseModel):
 
     flush_interval_s: float = Field(0.25, gt=0.0, le=60.0, description="longest a state waits in memory")
     flush_rows: int = Field(20_000, ge=1, description="flush as soon as this many rows are pending")
-    inbox_messages: int = Field(250, ge=1, description="TracksMsg queued for the writer (10 s at 25 Hz); "
-                                                       "overflow drops the oldest, counted as writer.dropped")
+    max_queued_rows: int = Field(500_000, ge=1, description="track states queued for the writer (20 s of 1,000 "
+                                 "tracks at 25 Hz); overflow drops the oldest messages, counted as writer.dropped")
 
 
 class RetentionSettings(BaseModel):

@@ -333,7 +333,8 @@ class HistoryWriter:
         self._settings = writer
         self._retention = retention
         self._counters = counters
-        self._inbox: Inbox[TracksMsg] = Inbox(writer.inbox_messages, counters, "writer")
+        self._inbox: Inbox[TracksMsg] = Inbox(writer.max_queued_rows, counters, "writer",
+                                              weight=lambda msg: len(msg.tracks))
         self._stopping = threading.Event()
         self._rows_lock = threading.Lock()
         self._rows = db.count()  # kept exact from here on, so /health never scans the table
