@@ -6,7 +6,8 @@ Per stage: each numerical core timed in this process on the same simulated frame
 each, as each service is one process). End to end: the real services as separate processes over
 a real zenoh router, the camera running as fast as it can (frames that find every detector busy
 are dropped, so the figure is what the pipeline sustains), plus the latency from capture to
-tracks at the real 25 fps.
+tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
+camera's clock) to the arrival of the frame's tracks.
 """
 
 from __future__ import annotations
@@ -70,16 +71,18 @@ def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
     return {"sim": ms(t_sim), "detect": ms(t_det), "triangulate": ms(t_tri), "track": ms(t_trk)}
 
 
-def end_to_end(scenario: str, frames: int, backend: dict | None, speed: float) -> tuple[float, float, float]:
-    """(tracked frames per second, latency p50 ms, p95 ms) over the bus."""
+def end_to_end(scenario: str, frames: int, backend: dict | None, speed: float) -> tuple[float, float, float, int]:
+    """(tracked frames per second in steady state, latency p50 ms, p95 ms, frames dropped) over the bus."""
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=frames, backend=backend,
                                                         speed=speed) as run:
         run.wait_for_camera(timeout_s=600)
-        tracked = len(run.recorder.tracks)
+        arrivals = sorted(run.recorder.arrivals.values())
         latencies = [run.recorder.arrivals[s] - m.capture_time_s for s, m in run.recorder.tracks.items()]
-        wall = run.wall_s
+        dropped = frames - len(run.recorder.tracks)
+    # From the first to the last tracks message: start-up and the camera's own pace do not count.
+    fps = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan")
     lat = np.array(latencies) * 1e3
-    return tracked / wall, float(np.percentile(lat, 50)), float(np.percentile(lat, 95))
+    return fps, float(np.percentile(lat, 50)), float(np.percentile(lat, 95)), dropped
 
 
 def main() -> None:
@@ -92,14 +95,15 @@ def main() -> None:
     backend_env = {"type": "onnx", "model_path": args.model} if args.model else None
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
           f"backend: {backend_cfg.type}, {args.frames} frames per run")
-    header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (max)", "e2e fps @25",
-              "latency p50 ms", "p95 ms")
+    header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
+              "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     for n in args.drones:
         stages = stage_times(SCENARIOS[n], args.frames, backend_cfg)
-        fps_max, _, _ = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=0.0)
-        fps_rt, p50, p95 = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=1.0)
-        row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, p50, p95)
+        fps_max, _, _, _ = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=0.0)
+        fps_rt, p50, p95, dropped = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=1.0)
+        row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, dropped,
+               p50, p95)
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
 
 
