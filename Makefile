@@ -8,7 +8,10 @@ NODEPS := evaluation/requirements-nodeps.txt
 RUNTIME_STAMP := $(VENV)/.installed-runtime
 DEV_STAMP := $(VENV)/.installed-dev
 
-.PHONY: setup setup-dev demo test test-fast lint bench clean
+TRAIN_VENV ?= .venv-train
+TRAIN_STAMP := $(TRAIN_VENV)/.installed
+
+.PHONY: setup setup-dev setup-train demo test test-fast test-training lint bench clean
 
 $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
@@ -23,7 +26,17 @@ $(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(
 	$(BIN)/python -m pip install -q --no-deps -r $(NODEPS)
 	touch $@
 
+# Training only (PyTorch, pinned to the CPU wheel on this machine's disk); no service needs it.
+$(TRAIN_STAMP): training/pyproject.toml shared/pyproject.toml services/camera/pyproject.toml
+	$(PYTHON) -m venv $(TRAIN_VENV)
+	$(TRAIN_VENV)/bin/python -m pip install -q --upgrade pip setuptools wheel
+	$(TRAIN_VENV)/bin/python -m pip install -q -e shared -e services/camera -e 'training[synthetic]' \
+		pytest pytest-timeout
+	touch $@
+
 setup: $(RUNTIME_STAMP)
+
+setup-train: $(TRAIN_STAMP)
 
 setup-dev: $(DEV_STAMP)
 
@@ -32,6 +45,10 @@ demo: setup
 
 test: setup-dev
 	$(BIN)/python -m pytest
+
+# The training pipeline's tests, in its own environment (they need torch).
+test-training: setup-train
+	$(TRAIN_VENV)/bin/python -m pytest tests/training -p no:cacheprovider
 
 test-fast: setup-dev
 	$(BIN)/python -m pytest -m "not integration"
@@ -44,4 +61,4 @@ bench: setup-dev
 	$(BIN)/python benchmarks/bench_tracker.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) $(TRAIN_VENV) .pytest_cache

@@ -28,7 +28,10 @@ from .pipeline import Pipeline
 def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0) -> Recording:
     """Run one scenario through the real pipeline and keep what it published."""
     scenario = load_scenario(scenario_path)
-    with Pipeline(str(Path(scenario_path).resolve()), workdir, max_frames=frames, speed=speed) as run:
+    # The classical backend, as in the published results (docs/evaluation.md); the shipped ONNX
+    # model is scored by the integration tests and benchmarks/bench_detector_model.py.
+    with Pipeline(str(Path(scenario_path).resolve()), workdir, max_frames=frames, speed=speed,
+                  backend={"type": "classical"}) as run:
         run.wait_for_camera(timeout_s=120 + 4 * frames / scenario.fps)
         rec = run.recorder
         return Recording(

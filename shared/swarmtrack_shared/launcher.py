@@ -35,7 +35,7 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
         ServiceProcess("tracker", "swarmtrack_tracker", service_env("TRACKER", router)),
         ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router)),
     ]
-    backend = {"type": "onnx", "model_path": args.model} if args.model else None
+    backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
@@ -126,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up = sub.add_parser("up", help="run router and every service on this machine")
     p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
     p_up.add_argument("--scenario", default="paper_10", help="bundled scenario name or YAML path")
-    p_up.add_argument("--model", default=None, help="ONNX model for the detectors (default: classical)")
+    p_up.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
+                      help="detection backend: the shipped ONNX model (default) or the classical OpenCV one")
+    p_up.add_argument("--model", default=None, help="another ONNX model (YOLOv6/v8/YOLO11 export) for the detectors")
     p_up.add_argument("--source", default=None,
                       help="real stereo source config (JSON/YAML: video_pair, side_by_side, image_folders, live)")
     p_up.add_argument("--rig-file", default=None, help="rig of the --source (default: its calibration)")

@@ -26,11 +26,22 @@ def test_config_union_picks_the_backend_by_type():
     assert onnx_cfg.iou_threshold == 0.5 and onnx_cfg.score_threshold <= 0.1
 
 
+def test_the_shipped_model_is_the_onnx_default_and_loads():
+    """Guards the package: the trained model and its manifest ship inside swarmtrack_detector."""
+    from swarmtrack_detector.backends import SHIPPED_MODEL, OnnxConfig, create_backend
+
+    config = parse_detector_config({"type": "onnx"})
+    assert isinstance(config, OnnxConfig) and config.model_path == SHIPPED_MODEL and SHIPPED_MODEL.exists()
+    backend = create_backend(config)
+    left, right = backend.detect_pair(np.full((96, 160, 3), 200, np.uint8), np.full((96, 160, 3), 200, np.uint8))
+    assert left.shape[1] == 6 and right.shape[1] == 6
+
+
 @pytest.mark.parametrize(
     "data",
     [
         {"type": "classical", "min_contrst": 20},  # misspelt key
-        {"type": "onnx"},  # model_path missing
+        {"type": "onnx", "model_path": None},  # no model
         {"type": "onnx", "model_path": "m.onnx", "min_contrast": 3},  # other backend's key
         {"type": "yolo", "model_path": "m.onnx"},  # unknown type
         {"type": "classical", "iou_threshold": 1.5},

@@ -34,15 +34,17 @@ def report(name: str, score, rig: StereoRig) -> None:
           f"false tracks/frame={score.false_tracks_per_frame:.2f}, confirmed ids={score.distinct_ids}{floor}")
 
 
-def test_ten_drones_end_to_end_through_the_api(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED) as run:
+@pytest.mark.parametrize("backend", ["onnx", "classical"])
+def test_ten_drones_end_to_end_through_the_api(tmp_path, backend):
+    """The paper's first scenario with the shipped model (the default) and the classical detector."""
+    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED, backend={"type": backend}) as run:
         run.wait_for_camera()
         tracks = httpx.get(f"{run.api_url}/api/v1/tracks", timeout=10).json()
         history = httpx.get(f"{run.api_url}/api/v1/history", params={"limit": 50}, timeout=10).json()
         health = httpx.get(f"{run.api_url}/health", timeout=10).json()
         score = score_tracking(run.recorder.truth, run.recorder.tracks, warmup_frames=15)
         assert all(p.running() for p in run.processes[:-1]), run.logs()
-    report("classical, 10 drones", score, load_scenario("paper_10").build_rig())
+    report(f"{backend}, 10 drones", score, load_scenario("paper_10").build_rig())
     # Every drone has one track; at any instant one may be coasting (lost) through a missed detection.
     held = [t for t in tracks["data"] if t["status"] in ("confirmed", "lost")]
     assert len(held) == 10 and len({t["id"] for t in held}) == 10, tracks

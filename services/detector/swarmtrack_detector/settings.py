@@ -7,7 +7,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
 
-from .backends import ClassicalConfig, DetectorConfig
+from .backends import DetectorConfig, OnnxConfig
 
 
 class DetectorSettings(BaseSettings):
@@ -18,7 +18,9 @@ class DetectorSettings(BaseSettings):
     rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$",
                                     description="worker id on the bus; default: detector-<host>-<pid>")
-    backend: DetectorConfig = Field(default_factory=ClassicalConfig)
+    # Default: swarmtrack's own trained model (see training/README.md); {"type": "classical"} is the
+    # OpenCV contour detector of the paper's first experiment.
+    backend: DetectorConfig = Field(default_factory=OnnxConfig)
     measure_disparity: bool = Field(True, description="measure each left box's sub-pixel disparity by matching "
                                 "its object pixels in the right image (the triangulator's depth)")
     disparity_search_px: tuple[float, float] = Field((2.0, 200.0), description="disparities searched (px)")

@@ -50,10 +50,11 @@ class ModelManifest(BaseModel):
     """Optional JSON file next to a model (``<model>.json``) describing how to feed and read it.
 
     Every field may be left out: the input size then comes from the graph, the layout is
-    detected from the graph's outputs and the normalisation is YOLO's usual RGB / 255.
+    detected from the graph's outputs and the normalisation is YOLO's usual RGB / 255. Other keys
+    (metrics, provenance, checksums: a model package's documentation) are ignored here.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="ignore", frozen=True)
 
     input_width: int | None = Field(None, gt=0, le=8192)
     input_height: int | None = Field(None, gt=0, le=8192)

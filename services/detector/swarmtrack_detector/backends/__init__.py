@@ -85,11 +85,15 @@ class ClassicalConfig(BackendConfigBase):
         return self
 
 
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "drone_yolo6s.onnx"
+
+
 class OnnxConfig(BackendConfigBase):
     """A YOLO-family ONNX model run by ONNX Runtime."""
 
     type: Literal["onnx"] = "onnx"
-    model_path: Path
+    # Default: swarmtrack's own model, shipped in this package (see training/README.md).
+    model_path: Path = SHIPPED_MODEL
     # None: the manifest beside the model (model.json, else model.onnx.json) if there is one.
     manifest_path: Path | None = None
     # Forces the output layout instead of reading it from the manifest or the graph.

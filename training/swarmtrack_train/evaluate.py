@@ -1,0 +1,267 @@
+"""Evaluation on YOLO folders: COCO AP (pycocotools) at chosen IoUs, precision/recall at a score
+threshold, and detections per frame on frames without targets (hard negatives such as birds).
+
+Runs either the ONNX model through onnxruntime (what the detector service ships) or a torch model
+through the same output layout and the same numpy post-processing. Frames run at their native
+resolution, padded to a multiple of 16.
+
+CLI:
+``python -m swarmtrack_train.evaluate --model models/drone_yolo6s.onnx --data /tmp/halmstad_yolo/val
+  --negatives /tmp/halmstad_yolo/val_birds --threshold 0.3``
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .datasets import YoloFolder, to_model_input
+from .model import INPUT_MULTIPLE, DroneYolo, ExportModel
+from .postprocess import Detections, postprocess
+
+MATCH_IOU = 0.3  # the paper's mAP threshold; also the IoU at which precision/recall are quoted
+
+
+class OnnxPredictor:
+    """BGR frames -> (B, N, 5 + C) through onnxruntime on the CPU."""
+
+    def __init__(self, path: str | Path, threads: int = 2):
+        import onnxruntime as ort
+
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.input_name = self.session.get_inputs()[0].name
+
+    def __call__(self, images_bgr: list[np.ndarray]) -> np.ndarray:
+        return self.session.run(None, {self.input_name: to_model_input(images_bgr, INPUT_MULTIPLE)})[0]
+
+
+class TorchPredictor:
+    """Same contract as OnnxPredictor for a torch model (used for validation during training)."""
+
+    def __init__(self, model: DroneYolo):
+        self.model = ExportModel(model).eval()
+
+    @torch.no_grad()
+    def __call__(self, images_bgr: list[np.ndarray]) -> np.ndarray:
+        return self.model(torch.from_numpy(to_model_input(images_bgr, INPUT_MULTIPLE))).numpy()
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    boxes_xyxy: np.ndarray  # (M, 4)
+    classes: np.ndarray  # (M,)
+
+
+def predict_folder(
+    predictor,
+    folder: YoloFolder,
+    score_floor: float = 0.001,
+    nms_iou: float = 0.45,
+    indices: list[int] | None = None,
+    progress: bool = True,
+) -> tuple[list[Detections], list[GroundTruth]]:
+    """Run every (or the chosen) image one at a time; keep everything above ``score_floor``."""
+    detections, truths = [], []
+    indices = range(len(folder)) if indices is None else indices
+    for index in tqdm(indices, desc="eval", unit="img", disable=not progress, mininterval=5):
+        image = folder.load(index)
+        output = predictor([image])[0]
+        detections.append(postprocess(output, score_floor, nms_iou, image_size=image.shape[:2]))
+        item = folder.items[index]
+        truths.append(GroundTruth(item.boxes_xyxy, item.classes))
+    return detections, truths
+
+
+def coco_average_precision(
+    detections: list[Detections], truths: list[GroundTruth], iou_thresholds: tuple[float, ...]
+) -> dict[float, float]:
+    """COCO-style AP (101-point, all areas, up to 100 detections per image), averaged over
+    classes, for each IoU threshold; pycocotools does the matching and integration."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    images, annotations, results = [], [], []
+    classes = sorted({int(c) for t in truths for c in t.classes} | {0})
+    for image_id, (dets, gt) in enumerate(zip(detections, truths)):
+        images.append({"id": image_id})
+        for box, cls in zip(gt.boxes_xyxy, gt.classes):
+            w, h = float(box[2] - box[0]), float(box[3] - box[1])
+            annotations.append(
+                {"id": len(annotations) + 1, "image_id": image_id, "category_id": int(cls),
+                 "bbox": [float(box[0]), float(box[1]), w, h], "area": w * h, "iscrowd": 0}
+            )
+        for box, score, cls in zip(dets.boxes_xyxy, dets.scores, dets.classes):
+            results.append(
+                {"image_id": image_id, "category_id": int(cls), "score": float(score),
+                 "bbox": [float(box[0]), float(box[1]), float(box[2] - box[0]), float(box[3] - box[1])]}
+            )
+    if not annotations:
+        return {t: float("nan") for t in iou_thresholds}
+    if not results:
+        return {t: 0.0 for t in iou_thresholds}
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
+        coco = COCO()
+        coco.dataset = {"images": images, "annotations": annotations, "categories": [{"id": c} for c in classes]}
+        coco.createIndex()
+        evaluator = COCOeval(coco, coco.loadRes(results), "bbox")
+        evaluator.params.iouThrs = np.asarray(iou_thresholds, dtype=np.float64)
+        evaluator.evaluate()
+        evaluator.accumulate()
+    precision = evaluator.eval["precision"]  # (T, recall points, classes, areas, max dets)
+    out = {}
+    for i, threshold in enumerate(iou_thresholds):
+        values = precision[i, :, :, 0, -1]
+        out[threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
+    return out
+
+
+def match_detections(
+    detections: list[Detections], truths: list[GroundTruth], iou_threshold: float
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Greedy by descending score per image (as COCO). -> (scores (D,), true positive (D,), #gt).
+    Because higher scores match first, the flags hold for every score threshold."""
+    from .assigner import pairwise_iou
+
+    all_scores, all_tp, n_truth = [], [], 0
+    for dets, gt in zip(detections, truths):
+        n_truth += len(gt.boxes_xyxy)
+        order = np.argsort(-dets.scores, kind="stable")
+        tp = np.zeros(len(order), dtype=bool)
+        if len(gt.boxes_xyxy) and len(order):
+            ious = pairwise_iou(torch.from_numpy(dets.boxes_xyxy[order]), torch.from_numpy(gt.boxes_xyxy)).numpy()
+            same_class = dets.classes[order][:, None] == gt.classes[None, :]
+            ious = np.where(same_class, ious, 0.0)
+            taken = np.zeros(len(gt.boxes_xyxy), dtype=bool)
+            for d in range(len(order)):
+                candidates = np.where(taken, -1.0, ious[d])
+                best = int(candidates.argmax())
+                if candidates[best] >= iou_threshold:
+                    taken[best] = True
+                    tp[d] = True
+        all_scores.append(dets.scores[order])
+        all_tp.append(tp)
+    return np.concatenate(all_scores) if all_scores else np.zeros(0), np.concatenate(all_tp) if all_tp else np.zeros(0, bool), n_truth
+
+
+def precision_recall_at(scores: np.ndarray, tp: np.ndarray, n_truth: int, threshold: float) -> tuple[float, float]:
+    kept = scores >= threshold
+    n_tp = int(tp[kept].sum())
+    precision = n_tp / int(kept.sum()) if kept.any() else 1.0
+    recall = n_tp / n_truth if n_truth else float("nan")
+    return precision, recall
+
+
+def pick_threshold(scores: np.ndarray, tp: np.ndarray, n_truth: int, min_precision: float) -> float:
+    """Lowest score threshold (= highest recall) whose precision is still >= min_precision; the
+    F1-best threshold when no threshold reaches it."""
+    order = np.argsort(-scores, kind="stable")
+    sorted_scores, cum_tp = scores[order], np.cumsum(tp[order])
+    precision = cum_tp / np.arange(1, len(order) + 1)
+    recall = cum_tp / max(n_truth, 1)
+    ok = np.flatnonzero(precision >= min_precision)
+    if ok.size:
+        return float(sorted_scores[ok[-1]])
+    f1 = 2 * precision * recall / np.maximum(precision + recall, 1e-9)
+    return float(sorted_scores[int(f1.argmax())]) if len(order) else 0.5
+
+
+def summarise(
+    detections: list[Detections], truths: list[GroundTruth], threshold: float
+) -> dict[str, float]:
+    """Metrics of one folder at one shipped score threshold."""
+    ap = coco_average_precision(detections, truths, (0.3, 0.5))
+    scores30, tp30, n_truth = match_detections(detections, truths, 0.3)
+    scores50, tp50, _ = match_detections(detections, truths, 0.5)
+    p30, r30 = precision_recall_at(scores30, tp30, n_truth, threshold)
+    p50, r50 = precision_recall_at(scores50, tp50, n_truth, threshold)
+    empty = [d for d, t in zip(detections, truths) if len(t.boxes_xyxy) == 0]
+    per_frame = [int((d.scores >= threshold).sum()) for d in detections]
+    return {
+        "images": len(truths),
+        "objects": n_truth,
+        "ap30": ap[0.3],
+        "ap50": ap[0.5],
+        "threshold": threshold,
+        "precision_iou30": p30,
+        "recall_iou30": r30,
+        "precision_iou50": p50,
+        "recall_iou50": r50,
+        "detections_per_frame": float(np.mean(per_frame)) if per_frame else 0.0,
+        "empty_frames": len(empty),
+        "detections_per_empty_frame": float(np.mean([(d.scores >= threshold).sum() for d in empty])) if empty else float("nan"),
+    }
+
+
+def evaluate_model(
+    predictor,
+    folders: dict[str, YoloFolder],
+    threshold: float | None,
+    min_precision: float = 0.9,
+    pick_on: list[str] | None = None,
+    max_images: int | None = None,
+    seed: int = 0,
+) -> dict[str, dict[str, float]]:
+    """Evaluate several named folders. With ``threshold=None`` the threshold is picked on the
+    folders ``pick_on`` taken together (highest recall at precision >= ``min_precision``, IoU 0.3;
+    include target-free folders there so that their false positives count) and used for all."""
+    raw = {}
+    rng = np.random.default_rng(seed)
+    for name, folder in folders.items():
+        indices = None
+        if max_images is not None and len(folder) > max_images:
+            indices = sorted(rng.choice(len(folder), max_images, replace=False).tolist())
+        raw[name] = predict_folder(predictor, folder, indices=indices)
+    if threshold is None:
+        if not pick_on or any(name not in raw for name in pick_on):
+            raise ValueError("give a threshold or the folders to pick it on")
+        detections = [d for name in pick_on for d in raw[name][0]]
+        truths = [t for name in pick_on for t in raw[name][1]]
+        scores, tp, n_truth = match_detections(detections, truths, MATCH_IOU)
+        threshold = pick_threshold(scores, tp, n_truth, min_precision)
+    return {name: summarise(dets, truths, threshold) for name, (dets, truths) in raw.items()}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Evaluate a detector on YOLO folders.")
+    parser.add_argument("--model", type=Path, required=True, help=".onnx, or a training checkpoint .pt")
+    parser.add_argument("--data", type=Path, nargs="+", required=True, help="folders with targets")
+    parser.add_argument("--negatives", type=Path, nargs="*", default=[], help="folders of target-free frames")
+    parser.add_argument("--threshold", type=float, default=None, help="score threshold; default: read from the model's manifest, else picked on all folders together")
+    parser.add_argument("--min-precision", type=float, default=0.9)
+    parser.add_argument("--max-images", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.model.suffix == ".onnx":
+        predictor = OnnxPredictor(args.model, args.threads)
+        manifest = args.model.with_suffix(".json")
+        if args.threshold is None and manifest.is_file():
+            args.threshold = json.loads(manifest.read_text())["score_threshold"]
+    else:
+        from .train import load_checkpoint
+
+        predictor = TorchPredictor(load_checkpoint(args.model)[0])
+    folders = {str(p): YoloFolder(p) for p in [*args.data, *args.negatives]}
+    results = evaluate_model(
+        predictor, folders, args.threshold, args.min_precision, pick_on=list(folders), max_images=args.max_images
+    )
+    text = json.dumps(results, indent=1)
+    print(text)
+    if args.json:
+        args.json.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
