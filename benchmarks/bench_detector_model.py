@@ -1,11 +1,11 @@
 """Raw onnxruntime speed of the shipped detector model (no pre/post-processing, no NMS).
 
-Times one forward pass of ``models/drone_yolo6s.onnx`` on the CPU for a single frame and a stereo
+Times one forward pass of ``services/detector/swarmtrack_detector/models/drone_yolo6s.onnx`` on the CPU for a single frame and a stereo
 pair (batch 2) at 800x800 (the paper's size) and 640x512 (the Halmstad videos), with 1 and 2
 threads, and prints median / best milliseconds and stereo pairs per second. Needs only numpy and
 onnxruntime (the service environment, not the training one).
 
-    .venv/bin/python benchmarks/bench_detector_model.py [--model models/drone_yolo6s.onnx] [--repeats 30]
+    .venv/bin/python benchmarks/bench_detector_model.py [--model services/detector/swarmtrack_detector/models/drone_yolo6s.onnx] [--repeats 30]
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def time_run(session: ort.InferenceSession, shape: tuple[int, int, int, int], re
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=REPO / "models" / "drone_yolo6s.onnx")
+    parser.add_argument("--model", type=Path, default=REPO / "services" / "detector" / "swarmtrack_detector" / "models" / "drone_yolo6s.onnx")
     parser.add_argument("--repeats", type=int, default=30)
     args = parser.parse_args()
     manifest = args.model.with_suffix(".json")

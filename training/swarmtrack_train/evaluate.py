@@ -6,7 +6,7 @@ through the same output layout and the same numpy post-processing. Frames run at
 resolution, padded to a multiple of 16.
 
 CLI:
-``python -m swarmtrack_train.evaluate --model models/drone_yolo6s.onnx --data /tmp/halmstad_yolo/val
+``python -m swarmtrack_train.evaluate --model services/detector/swarmtrack_detector/models/drone_yolo6s.onnx --data /tmp/halmstad_yolo/val
   --negatives /tmp/halmstad_yolo/val_birds --threshold 0.3``
 """
 

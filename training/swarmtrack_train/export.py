@@ -8,7 +8,7 @@ onnxruntime on YOLO folders, pick the shipped score threshold there, time it, an
 commands that reproduce the file.
 
 CLI:
-``python -m swarmtrack_train.export --weights /tmp/swarmtrack_runs/drone/best.pt --out models/drone_yolo6s.onnx
+``python -m swarmtrack_train.export --weights /tmp/swarmtrack_runs/drone/best.pt --out services/detector/swarmtrack_detector/models/drone_yolo6s.onnx
   --eval real_val=/tmp/halmstad_yolo/val real_birds=/tmp/halmstad_yolo/val_birds synthetic_val=/tmp/synth_val
   --pick-on real_val real_birds``
 """
@@ -166,7 +166,7 @@ def build_manifest(
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Export a checkpoint to ONNX and write its manifest.")
     parser.add_argument("--weights", type=Path, required=True)
-    parser.add_argument("--out", type=Path, default=Path("models/drone_yolo6s.onnx"))
+    parser.add_argument("--out", type=Path, default=Path("services/detector/swarmtrack_detector/models/drone_yolo6s.onnx"))
     parser.add_argument("--eval", nargs="*", default=[], metavar="NAME=FOLDER", help="folders to evaluate the ONNX file on")
     parser.add_argument("--pick-on", nargs="*", default=[], metavar="NAME", help="--eval names whose union picks the threshold")
     parser.add_argument("--threshold", type=float, default=None, help="fixed score threshold instead of picking")
