@@ -63,6 +63,12 @@ def truth(rig_id: str) -> str:
     return f"{_data(rig_id)}/truth"
 
 
+def analytics(rig_id: str) -> str:
+    """Swarm figures of a rig's latest frame (``SwarmAnalyticsMsg``), about once a second.
+    Published by the API; consumed by anyone (collision avoidance, dashboards)."""
+    return f"{_data(rig_id)}/analytics"
+
+
 def preview(rig_id: str) -> str:
     """Low-rate preview of the left image: JPEG payload; ``PreviewHeader`` JSON in the attachment
     (frame seq, image size, the scale from full resolution, the detections of that frame).

@@ -191,6 +191,32 @@ class TruthMsg(Message):
     drones: list[TruthDrone]
 
 
+# ---- swarm analytics -------------------------------------------------------------------------
+class CloseApproach(_Strict):
+    """Two tracks predicted (constant velocity) to come within the alert separation."""
+
+    track_a: int
+    track_b: int
+    time_to_closest_s: float = Field(ge=0, description="from the frame's capture time")
+    closest_distance_m: float = Field(ge=0)
+    distance_now_m: float = Field(ge=0)
+
+
+class SwarmAnalyticsMsg(Message):
+    """Swarm figures of the confirmed tracks of frame ``seq`` (world frame)."""
+
+    kind: ClassVar[str] = "analytics"
+    count: int = Field(ge=0)
+    centroid: Vec3 | None
+    extent: Vec3 | None = Field(description="axis-aligned bounding box size, m")
+    density_per_m3: float | None = Field(description="count / bounding-box volume; None when the box is flat")
+    mean_nearest_neighbour_m: float | None
+    polarisation: float | None = Field(description="|mean unit velocity|: 1 aligned, ~0 disordered")
+    separation_m: float = Field(gt=0, description="alert distance used")
+    horizon_s: float = Field(ge=0, description="prediction horizon used")
+    close_approaches: list[CloseApproach]
+
+
 # ---- preview and service health ------------------------------------------------------------
 class PreviewHeader(Message):
     """Attachment of a preview JPEG: the left image of frame ``seq``, scaled by ``scale``."""
@@ -227,7 +253,7 @@ class ServiceStats(Message):
 # ---- one encode, one decode -----------------------------------------------------------------
 M = TypeVar("M", bound=Message)
 JSON_MESSAGES: dict[str, type[Message]] = {
-    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg, ServiceStats)
+    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg, ServiceStats, SwarmAnalyticsMsg)
 }
 
 

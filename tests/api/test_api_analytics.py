@@ -138,3 +138,31 @@ def test_analytics_endpoint_per_rig(api_settings, publisher, make_track, make_tr
     assert alerts[(20, 40)]["time_to_closest_s"] == pytest.approx(0.7)
     assert len(capped["close_approaches"]) == 1 and capped["close_approaches_total"] == 2
     assert bad.status_code == 422
+
+
+def test_analytics_are_published_on_the_bus(api_settings, publisher, make_track, make_tracks_msg, router_endpoint):
+    """Any zenoh subscriber gets each rig's swarm figures, the same the endpoint serves."""
+    import logging
+
+    from swarmtrack_shared import keys, schemas
+    from swarmtrack_shared.bus import Counters, subscribe_decoded
+    from swarmtrack_shared.testing import client_session
+
+    tracks = [make_track(10, position=(0.0, 0.0, 1.0), velocity=(1.0, 0.0, 0.0)),
+              make_track(20, position=(2.0, 0.0, 1.0), velocity=(-1.0, 0.0, 0.0))]
+    received: list[schemas.SwarmAnalyticsMsg] = []
+    with client_session(router_endpoint) as listener, \
+            TestClient(create_app(api_settings(analytics={"interval_s": 0.1}))) as client:
+        sub = subscribe_decoded(listener, keys.analytics("rig0"),
+                                lambda p, a: schemas.decode(schemas.SwarmAnalyticsMsg, p, a), received.append,
+                                Counters(), logging.getLogger("test"), "analytics")
+        publisher.wait_matched("rig0")
+        publisher.publish(make_tracks_msg("rig0", 9, 3.0, tracks))
+        assert wait_for(lambda: len(received) >= 1, 15.0)
+        served = client.get("/api/v1/analytics").json()["data"][0]
+        sub.undeclare()
+    msg = received[0]
+    assert (msg.rig_id, msg.seq, msg.capture_time_s, msg.count) == ("rig0", 9, 3.0, 2)
+    assert [(a.track_a, a.track_b) for a in msg.close_approaches] == [(10, 20)]
+    assert msg.centroid == pytest.approx(served["centroid"]) and msg.polarisation == served["polarisation"]
+    assert len(received) == 1  # a rig's frame is published once, not every interval

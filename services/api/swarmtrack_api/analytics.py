@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from swarmtrack_shared import schemas
 
 _BLOCK_ROWS = 256
 _EPS = 1e-12
@@ -150,3 +151,30 @@ def close_approaches(positions: np.ndarray, velocities: np.ndarray, separation_m
                      for a, b, t, d, d0 in zip(r, c, t_star[r, c], closest, now))
     found.sort(key=lambda a: (a.time_to_closest_s, a.closest_distance_m, a.i, a.j))
     return found
+
+
+def analyse_frame(message, statuses: set[str], separation_m: float, horizon_s: float, max_alerts: int,
+                  producer: str = "") -> tuple[schemas.SwarmAnalyticsMsg, int]:
+    """One rig's TracksMsg -> (its SwarmAnalyticsMsg, the number of close approaches before the cap).
+
+    Shared by GET /api/v1/analytics and the analytics topic, so both say the same.
+    """
+    tracks = sorted((t for t in message.tracks if t.status in statuses), key=lambda t: t.id)
+    positions = np.array([t.position for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
+    velocities = np.array([t.velocity for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
+    stats = swarm_stats(positions, velocities)
+    alerts = close_approaches(positions, velocities, separation_m, horizon_s)
+
+    def vec(array):
+        return None if array is None else tuple(float(v) for v in array)
+
+    msg = schemas.SwarmAnalyticsMsg(
+        rig_id=message.rig_id, seq=message.seq, capture_time_s=message.capture_time_s, producer=producer,
+        count=stats.count, centroid=vec(stats.centroid), extent=vec(stats.extent),
+        density_per_m3=stats.density_per_m3, mean_nearest_neighbour_m=stats.mean_nearest_neighbour_m,
+        polarisation=stats.polarisation, separation_m=separation_m, horizon_s=horizon_s,
+        close_approaches=[schemas.CloseApproach(
+            track_a=tracks[a.i].id, track_b=tracks[a.j].id, time_to_closest_s=a.time_to_closest_s,
+            closest_distance_m=a.closest_distance_m, distance_now_m=a.distance_now_m) for a in alerts[:max_alerts]],
+    )
+    return msg, len(alerts)

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 from collections.abc import Callable
 
 import zenoh
 from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.bus import Counters
 
+from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
 from .live import LiveFrames
 from .service_stats import ServiceStatsStore, decode_stats
@@ -42,6 +44,8 @@ class ApiRuntime:
         self.services = ServiceStatsStore(settings.services, settings.rigs)
         self.session: zenoh.Session | None = None
         self._subscribers: list[zenoh.Subscriber] = []
+        self._analytics_stop = threading.Event()
+        self._analytics_thread = threading.Thread(target=self._publish_analytics, name="analytics", daemon=True)
 
     def _rig_keys(self, key_of_rig) -> list[str]:
         if self.settings.rigs is None:
@@ -72,6 +76,8 @@ class ApiRuntime:
             log.error("could not open the bus (%s, connect=%s)", self.settings.bus.mode, self.settings.bus.connect)
             self.close()
             raise
+        if self.settings.analytics.interval_s > 0:
+            self._analytics_thread.start()
         log.info("subscribed to %s; history in %s (%d rows)", ", ".join(k for k, *_ in self._subscriptions()),
                  self.db.path, self.writer.rows)
 
@@ -81,6 +87,26 @@ class ApiRuntime:
         self.live.add_tracks(message)
         self.writer.submit(message)
         self.broadcast.publish_threadsafe(message)
+
+    def _publish_analytics(self) -> None:
+        """Each interval, every rig's swarm figures of its newest frame on keys.analytics(rig)."""
+        cfg = self.settings.analytics
+        publishers: dict[str, zenoh.Publisher] = {}
+        last_seq: dict[str, int] = {}
+        while not self._analytics_stop.wait(cfg.interval_s):
+            for rig_id, snapshot in self.current.rigs().items():
+                if last_seq.get(rig_id) == snapshot.message.seq:
+                    continue  # nothing new for this rig
+                msg, _ = analyse_frame(snapshot.message, {"confirmed"}, cfg.separation_m, cfg.horizon_s,
+                                       cfg.max_alerts, producer="api")
+                if rig_id not in publishers:
+                    publishers[rig_id] = bus.declare_publisher(self.session, keys.analytics(rig_id))
+                payload, attachment = schemas.encode(msg)
+                publishers[rig_id].put(payload, attachment=attachment)
+                last_seq[rig_id] = snapshot.message.seq
+                self.counters.inc("analytics.published")
+        for publisher in publishers.values():
+            publisher.undeclare()
 
     def _on_preview(self, preview: tuple[schemas.PreviewHeader, bytes]) -> None:
         self.live.add_preview(*preview)
@@ -96,6 +122,9 @@ class ApiRuntime:
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self._subscribers.clear()
+        self._analytics_stop.set()
+        if self._analytics_thread.is_alive():
+            self._analytics_thread.join(timeout=5)
         if self.session is not None:
             self.session.close()
         self.writer.stop()

@@ -91,6 +91,17 @@ class ServiceHealthSettings(BaseModel):
         return self
 
 
+class AnalyticsTopicSettings(BaseModel):
+    """The swarm figures the API publishes on keys.analytics(rig) (0 s: not published)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    interval_s: float = Field(1.0, ge=0.0, le=3600.0, description="publish each rig's figures this often")
+    separation_m: float = Field(0.5, gt=0.0, le=100.0, description="close-approach alert distance")
+    horizon_s: float = Field(2.0, ge=0.0, le=60.0, description="how far ahead approaches are predicted")
+    max_alerts: int = Field(100, ge=0, le=10_000)
+
+
 class ApiSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SWARMTRACK_API_", env_nested_delimiter="__", extra="forbid")
 
@@ -98,6 +109,7 @@ class ApiSettings(BaseSettings):
     host: str = Field("127.0.0.1", description="bind address; anything off loopback requires api_key")
     port: int = Field(8000, ge=1, le=65535)
     db_path: Path = Field(Path("swarmtrack-history.sqlite3"), description="SQLite history file")
+    analytics: AnalyticsTopicSettings = Field(default_factory=AnalyticsTopicSettings)
     rigs: list[RigId] | None = Field(None, description="rigs to follow; None follows every rig")
     stale_after_s: float | None = Field(
         5.0, gt=0.0, description="a rig whose last TracksMsg arrived longer ago (receive clock) is left out "

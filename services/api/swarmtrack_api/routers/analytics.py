@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query
 from pydantic import BaseModel, ConfigDict, Field
 from swarmtrack_shared.schemas import TrackStatusName, Vec3
 
-from ..analytics import close_approaches, swarm_stats
+from ..analytics import analyse_frame
 from ..settings import RigId
 from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
@@ -71,23 +71,9 @@ def analytics(
     for rig_id, snapshot in runtime.current.rigs().items():
         if rig and rig_id not in rig:
             continue
-        tracks = sorted((t for t in snapshot.message.tracks if t.status in statuses), key=lambda t: t.id)
-        positions = np.array([t.position for t in tracks], dtype=float).reshape(-1, 3)   # (N, 3)
-        velocities = np.array([t.velocity for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
-        stats = swarm_stats(positions, velocities)
-        alerts = close_approaches(positions, velocities, separation_m, horizon_s)
+        msg, total = analyse_frame(snapshot.message, statuses, separation_m, horizon_s, max_alerts)
+        stats = msg.model_dump(exclude={"schema_version", "producer", "capture_time_s", "separation_m", "horizon_s"})
+        volume = None if msg.extent is None else float(np.prod(msg.extent))
         data.append(SwarmAnalyticsPublic(
-            rig_id=rig_id, seq=snapshot.message.seq, updated_at=snapshot.message.capture_time_s, count=stats.count,
-            centroid=_vec(stats.centroid), extent=_vec(stats.extent), bbox_volume_m3=stats.bbox_volume_m3,
-            density_per_m3=stats.density_per_m3, mean_nearest_neighbour_m=stats.mean_nearest_neighbour_m,
-            polarisation=stats.polarisation,
-            close_approaches=[CloseApproachPublic(
-                track_a=tracks[a.i].id, track_b=tracks[a.j].id, time_to_closest_s=a.time_to_closest_s,
-                closest_distance_m=a.closest_distance_m, distance_now_m=a.distance_now_m)
-                for a in alerts[:max_alerts]],
-            close_approaches_total=len(alerts)))
+            **stats, updated_at=msg.capture_time_s, bbox_volume_m3=volume, close_approaches_total=total))
     return AnalyticsPublic(data=data, count=len(data))
-
-
-def _vec(array: np.ndarray | None) -> Vec3 | None:
-    return None if array is None else tuple(float(v) for v in array)
