@@ -44,14 +44,14 @@ demo: setup
 	$(BIN)/swarmtrack up
 
 test: setup-dev
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --ignore=tests/training  # those need torch: make test-training
 
 # The training pipeline's tests, in its own environment (they need torch).
 test-training: setup-train
 	$(TRAIN_VENV)/bin/python -m pytest tests/training -p no:cacheprovider
 
 test-fast: setup-dev
-	$(BIN)/python -m pytest -m "not integration"
+	$(BIN)/python -m pytest --ignore=tests/training -m "not integration"
 
 lint: setup-dev
 	$(BIN)/ruff check .
