@@ -19,9 +19,13 @@ SERVICES = {"camera", "detector", "triangulator", "tracker", "api"}
 
 
 def settings_class(service: str):
+    """The service's pydantic-settings class (the one built from the environment)."""
+    from pydantic_settings import BaseSettings
+
     module = importlib.import_module(f"swarmtrack_{service}.settings")
-    return next(getattr(module, n) for n in dir(module) if n.endswith("Settings") and n != "BaseSettings"
-                and getattr(module, n).__module__ == module.__name__)
+    (cls,) = [obj for obj in vars(module).values()
+              if isinstance(obj, type) and issubclass(obj, BaseSettings) and obj.__module__ == module.__name__]
+    return cls
 
 
 def test_compose_names_router_and_every_service():
