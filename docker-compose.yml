@@ -16,9 +16,8 @@ x-heartbeat: &heartbeat
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["-c", "/etc/zenoh/zenohd.json5", "--rest-http-port", "8000"]
-    volumes:
-      - ./deploy/zenohd.json5:/etc/zenoh/zenohd.json5:ro
+    # Listens inside the compose network only (no port is published); multicast scouting off.
+    command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--rest-http-port", "8000"]
     healthcheck:
       test: ["CMD", "wget", "-qO-", "http://127.0.0.1:8000/@/local/router"]
       interval: 5s

@@ -31,8 +31,9 @@ def settings_class(service: str):
 def test_compose_names_router_and_every_service():
     assert set(COMPOSE["services"]) == SERVICES | {"router"}
     assert COMPOSE["services"]["router"]["image"].startswith("eclipse/zenoh:1.10")
-    config = (ROOT / "deploy/zenohd.json5").read_text()
-    assert re.search(r"multicast:\s*\{\s*enabled:\s*false", config)
+    command = COMPOSE["services"]["router"]["command"]
+    assert "--no-multicast-scouting" in command
+    assert "ports" not in COMPOSE["services"]["router"]  # reachable from the compose network only
 
 
 @pytest.mark.parametrize("service", sorted(SERVICES))
