@@ -24,10 +24,12 @@ from .recorder import Recorder
 class Pipeline:
     def __init__(self, scenario: str, workdir: Path, *, max_frames: int, detectors: int = 1,
                  backend: dict | None = None, speed: float = 1.0, with_api: bool = False,
-                 tracker: dict | None = None, camera_extra: dict | None = None, rig_id: str = "rig0") -> None:
+                 tracker: dict | None = None, camera_extra: dict | None = None, detector_extra: dict | None = None,
+                 rig_id: str = "rig0") -> None:
         self.scenario, self.workdir, self.max_frames = scenario, Path(workdir), max_frames
         self.detectors, self.backend, self.speed, self.with_api = detectors, backend, speed, with_api
         self.tracker, self.camera_extra, self.rig_id = tracker, camera_extra or {}, rig_id
+        self.detector_extra = detector_extra or {}
         self.processes: list[ServiceProcess] = []
         self.api_url: str | None = None
         self.recorder: Recorder | None = None
@@ -54,7 +56,7 @@ class Pipeline:
         proc("triangulator", "swarmtrack_triangulator", "TRIANGULATOR", **stats)
         for i in range(self.detectors):
             proc(f"detector-{i}", "swarmtrack_detector", "DETECTOR", instance_id=f"detector-{i}",
-                 backend=self.backend, **stats)
+                 backend=self.backend, **{**stats, **self.detector_extra})
         self._started = time.monotonic()
         proc("camera", "swarmtrack_camera", "CAMERA", scenario=self.scenario, speed=self.speed,
              max_frames=self.max_frames, wait_for_detectors_s=60, **{**stats, **self.camera_extra})
