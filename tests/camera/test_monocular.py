@@ -139,13 +139,13 @@ def test_cli_with_an_onnx_backend(tmp_path, capsys):
 
 
 def test_cli_errors_exit_2(tmp_path, capsys):
-    """A missing video and an ONNX backend without a model are reported, exit status 2."""
+    """A missing video and a missing ONNX model are reported, exit status 2."""
     assert main([str(tmp_path / "none.mp4")]) == 2
     assert "not found" in capsys.readouterr().err
     video, labels_path = tmp_path / "square.avi", tmp_path / "square.csv"
     write_moving_square(video, labels_path, frames=3)
-    assert main([str(video), "--backend", "onnx"]) == 2
-    assert "--model" in capsys.readouterr().err
+    assert main([str(video), "--backend", "onnx", "--model", str(tmp_path / "none.onnx")]) == 2
+    assert "none.onnx" in capsys.readouterr().err
 
 
 def test_real_halmstad_drone_video(tmp_path, capsys):

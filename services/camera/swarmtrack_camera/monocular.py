@@ -120,6 +120,10 @@ class PixelTrackingConfig(BaseModel):
     init_velocity_std_px: float = Field(150.0, gt=0, description="velocity prior of a new track, px/s")
     centre_sigma_frac: float = Field(0.1, gt=0, description="centre sigma as a fraction of sqrt(w h)")
     min_centre_sigma_px: float = Field(1.0, gt=0)
+    # Score thresholds (high, low, new track); None: the paper's 0.6 / 0.1 / 0.7. The shipped
+    # model's scores are IoU-aware (true drones on real footage score about 0.25-0.5), so it wants
+    # lower ones, e.g. (0.35, 0.1, 0.4).
+    score_thresholds: tuple[float, float, float] | None = None
 
 
 def box_measurements(detections: np.ndarray, config: PixelTrackingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,8 +155,11 @@ class PixelTracker:
 
         self.config = config or PixelTrackingConfig()
         base = tracker_config or TrackerConfig()
-        self._tracker = Tracker3D(base.model_copy(update={
-            "accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px}))
+        update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px}
+        if self.config.score_thresholds is not None:
+            high, low, new = self.config.score_thresholds
+            update.update(high_score=high, low_score=low, new_track_score=new)
+        self._tracker = Tracker3D(TrackerConfig.model_validate({**base.model_dump(), **update}))
         self._confirmed = TrackStatus.CONFIRMED
         self._size: dict[int, tuple[float, float]] = {}  # id -> (w, h) of its last detection
 
@@ -332,8 +339,8 @@ def make_backend(kind: str, model: Path | None = None, score_threshold: float | 
     extra = {} if score_threshold is None else {"score_threshold": score_threshold}
     if kind == "classical":
         return create_backend(ClassicalConfig(**extra))
-    if model is None:
-        raise ValueError("--backend onnx needs --model PATH")
+    if model is None:  # the model shipped with the detector package
+        return create_backend(OnnxConfig(**extra))
     return create_backend(OnnxConfig(model_path=model, **extra))
 
 
@@ -342,9 +349,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("video", type=Path)
     parser.add_argument("--labels", type=Path, help="Halmstad CSV (default: the video's .csv if present)")
     parser.add_argument("--no-labels", action="store_true", help="ignore any label file")
-    parser.add_argument("--backend", choices=("classical", "onnx"), default="classical")
-    parser.add_argument("--model", type=Path, help="ONNX model (with --backend onnx)")
+    parser.add_argument("--backend", choices=("classical", "onnx"), default="onnx",
+                        help="the shipped ONNX model (default) or the classical OpenCV detector")
+    parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
     parser.add_argument("--score-threshold", type=float, help="detector score threshold (default: the backend's)")
+    parser.add_argument("--track-scores", type=float, nargs=3, metavar=("HIGH", "LOW", "NEW"),
+                        help="tracker score thresholds (default: the paper's 0.6 0.1 0.7; the shipped model's "
+                             "IoU-aware scores want e.g. 0.35 0.1 0.4)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
     parser.add_argument("--out", type=Path, help="write an annotated MP4 here")
     parser.add_argument("--json", type=Path, help="write the report as JSON here")
@@ -354,7 +365,9 @@ def main(argv: list[str] | None = None) -> int:
         labels = None if args.no_labels or labels_path is None else load_halmstad_labels(labels_path)
         backend = make_backend(args.backend, args.model, args.score_threshold)
         try:
-            report = run_monocular(args.video, backend, labels, args.max_frames, args.out, backend_name=args.backend)
+            tracking = PixelTrackingConfig(score_thresholds=tuple(args.track_scores) if args.track_scores else None)
+            report = run_monocular(args.video, backend, labels, args.max_frames, args.out, tracking=tracking,
+                                   backend_name=args.backend)
         finally:
             backend.close()
     except (SourceError, ValueError, OSError) as exc:
