@@ -22,6 +22,7 @@ import urllib.request
 
 from .bus import DEFAULT_ROUTER, open_router
 from .processes import ServiceProcess, service_env, stop_all
+from .settings import load_mapping
 
 log = logging.getLogger("swarmtrack.launcher")
 
@@ -41,19 +42,9 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
-        camera.update(source=_load_mapping(args.source), rig_file=args.rig_file)
+        camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
     plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera)))
     return plan
-
-
-def _load_mapping(path: str) -> dict:
-    """A JSON or YAML file's mapping (the camera validates it as a source config)."""
-    import json
-
-    import yaml
-
-    text = open(path).read()
-    return yaml.safe_load(text) if path.endswith((".yaml", ".yml")) else json.loads(text)
 
 
 def wait_http(url: str, timeout_s: float, alive: callable) -> bool:

@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import IO
 
@@ -96,8 +97,6 @@ class ServiceProcess:
 
 def stop_all(processes: list[ServiceProcess], grace_s: float = 10.0) -> None:
     """SIGTERM all at once (newest first), then wait for each within one shared grace period."""
-    import time
-
     started = [p for p in reversed(processes) if p.process is not None]
     for proc in started:
         proc.terminate()

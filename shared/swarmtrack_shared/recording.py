@@ -677,15 +677,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def record_main(argv: Sequence[str] | None = None) -> int:
-    """``swarmtrack record ...``: the ``record`` command with its own arguments."""
-    return main(["record", *(sys.argv[1:] if argv is None else argv)])
-
-
-def replay_main(argv: Sequence[str] | None = None) -> int:
-    """``swarmtrack replay ...``: the ``replay`` command with its own arguments."""
-    return main(["replay", *(sys.argv[1:] if argv is None else argv)])
-
-
 if __name__ == "__main__":
     sys.exit(main())

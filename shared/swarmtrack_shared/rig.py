@@ -12,7 +12,6 @@ Conventions (used by every stage):
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -139,14 +138,9 @@ class StereoRig(BaseModel):
     @classmethod
     def from_file(cls, path: str | Path) -> "StereoRig":
         """Load a rig from a JSON or YAML file (keys as the fields of this model)."""
-        path = Path(path)
-        text = path.read_text()
-        if path.suffix.lower() in {".yaml", ".yml"}:
-            import yaml
+        from .settings import load_mapping
 
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
+        data = load_mapping(path)
         return cls.model_validate(data)
 
     def to_file(self, path: str | Path) -> None:

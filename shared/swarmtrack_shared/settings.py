@@ -8,14 +8,27 @@ launcher can pass overrides.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import TypeVar
 
 from pydantic import ValidationError
 from pydantic_settings import BaseSettings
 
 S = TypeVar("S", bound=BaseSettings)
+
+
+def load_mapping(path: str | Path):
+    """The content of a JSON or YAML file (by suffix); the caller validates it."""
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() in {".yaml", ".yml"}:
+        import yaml
+
+        return yaml.safe_load(text)
+    return json.loads(text)
 
 
 class ConfigError(ValueError):

@@ -18,7 +18,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from swarmtrack_camera.calibration import StereoCalibration
 from swarmtrack_camera.providers import SourceProvider
 from swarmtrack_camera.service import CameraService
 from swarmtrack_camera.settings import CameraSettings
@@ -86,27 +85,12 @@ class FakeDetector:
             entity.undeclare()
 
 
-def shifted_calibration() -> StereoCalibration:
-    """An ideal rig whose rectified principal point is 3 px right of the raw one."""
-    width, height = SIZE
-    k = np.array([[50.0, 0, width / 2], [0, 50.0, height / 2], [0, 0, 1]])
-    p1 = np.hstack([k, np.zeros((3, 1))])
-    p1[0, 2] += 3.0
-    p2 = p1.copy()
-    p2[0, 3] = -50.0 * 0.1
-    zeros = np.zeros((1, 5))
-    return StereoCalibration(
-        image_size=SIZE, K1=k, D1=zeros, K2=k, D2=zeros, R=np.eye(3), T=np.array([[-0.1], [0.0], [0.0]]),
-        E=np.zeros((3, 3)), F=np.zeros((3, 3)), R1=np.eye(3), R2=np.eye(3), P1=p1, P2=p2, Q=np.eye(4),
-    )
-
-
-def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path):
+def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path, toy_calibration):
     """Every pair of two video files reaches the live detector once, in order, rectified, with
     the calibration's rectified rig served on keys.rig; no ground truth is published; the
     service ends by itself at the end of the files."""
     left, right = videos
-    calibration = shifted_calibration()
+    calibration = toy_calibration(*SIZE)
     calibration.save(tmp_path / "rig.yaml")
     source = VideoPairConfig(left=left, right=right, calibration=tmp_path / "rig.yaml")
     # max_in_flight covers the whole clip: unpaced, the camera may outrun the acknowledgements,

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from swarmtrack_camera.calibration import StereoCalibration
 from swarmtrack_camera.rectify import Rectifier
 from swarmtrack_camera.sources import (
     BackoffPolicy,
@@ -196,22 +195,7 @@ def test_left_right_frame_size_mismatch(tmp_path):
 
 
 # ---- rectification through the source ---------------------------------------------------
-def toy_calibration(width: int, height: int) -> StereoCalibration:
-    """An ideal rig whose rectified left camera is shifted by 3 px in x (visible in the remap)."""
-    k = np.array([[50.0, 0, width / 2], [0, 50.0, height / 2], [0, 0, 1]])
-    p1 = np.hstack([k, np.zeros((3, 1))])
-    p1[0, 2] += 3.0
-    p2 = p1.copy()
-    p2[0, 3] = -50.0 * 0.1
-    zeros = np.zeros((1, 5))
-    return StereoCalibration(
-        image_size=(width, height), K1=k, D1=zeros, K2=k, D2=zeros, R=np.eye(3),
-        T=np.array([[-0.1], [0.0], [0.0]]), E=np.zeros((3, 3)), F=np.zeros((3, 3)),
-        R1=np.eye(3), R2=np.eye(3), P1=p1, P2=p2, Q=np.eye(4),
-    )
-
-
-def test_source_rectifies_with_calibration(tmp_path):
+def test_source_rectifies_with_calibration(tmp_path, toy_calibration):
     """With a calibration file, frames come out remapped by the Rectifier."""
     rng = np.random.default_rng(0)
     (tmp_path / "L").mkdir()
@@ -230,7 +214,7 @@ def test_source_rectifies_with_calibration(tmp_path):
     np.testing.assert_array_equal(pair.left[:, 5:20], image[:, 2:17])  # shifted 3 px right
 
 
-def test_calibration_size_must_fit_frames(tmp_path, video_pair):
+def test_calibration_size_must_fit_frames(tmp_path, video_pair, toy_calibration):
     """A calibration for another image size is refused (videos: at open; folders: on read)."""
     toy_calibration(80, 60).save(tmp_path / "rig.yaml")
     left, right = video_pair

@@ -50,9 +50,6 @@ class Dispatcher:
         """Record a result; False when the frame was not in flight at that worker."""
         return self._in_flight.get(worker, {}).pop(seq, None) is not None
 
-    def in_flight(self, worker: str) -> int:
-        return len(self._in_flight.get(worker, {}))
-
     def _expire(self, now: float) -> None:
         for flight in self._in_flight.values():
             stale = [seq for seq, sent in flight.items() if now - sent > self.ack_timeout_s]

@@ -24,7 +24,6 @@ for the Halmstad drone-detection videos.
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import re
 import time
@@ -39,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator,
 
 from swarmtrack_camera.calibration import CalibrationError, natural_sort_key
 from swarmtrack_camera.rectify import Rectifier
+from swarmtrack_shared.settings import load_mapping
 
 logger = logging.getLogger(__name__)
 
@@ -187,13 +187,7 @@ def load_source_config(path: str | Path) -> SourceConfig:
     path = Path(path)
     if not path.is_file():
         raise SourceOpenError(f"source config not found: {path}")
-    text = path.read_text()
-    if path.suffix.lower() in {".yaml", ".yml"}:
-        import yaml
-
-        data = yaml.safe_load(text)
-    else:
-        data = json.loads(text)
+    data = load_mapping(path)
     return parse_source_config(data)
 
 
