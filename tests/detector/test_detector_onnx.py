@@ -45,14 +45,17 @@ def assert_detects(dets: np.ndarray, boxes: np.ndarray, classes: np.ndarray, tol
 
 
 class CountingSession:
-    """Wraps an InferenceSession to record the batch size of every run."""
+    """Wraps an InferenceSession to record the input shape of every run."""
 
     def __init__(self, session):
         self._session = session
         self.batches: list[int] = []
+        self.shapes: list[tuple[int, ...]] = []
 
     def run(self, names, feeds):
-        self.batches.append(next(iter(feeds.values())).shape[0])
+        batch = next(iter(feeds.values()))
+        self.batches.append(batch.shape[0])
+        self.shapes.append(batch.shape)
         return self._session.run(names, feeds)
 
     def get_providers(self):
@@ -156,3 +159,43 @@ def test_provider_choice():
     assert choose_providers("cpu", ["CUDAExecutionProvider", "CPUExecutionProvider"]) == ["CPUExecutionProvider"]
     with pytest.raises(RuntimeError):
         choose_providers("cuda", ["CPUExecutionProvider"])
+
+
+def test_native_resize_runs_frames_unscaled_and_boxes_stay_in_frame_pixels():
+    """The shipped model is fully convolutional: in "native" mode a 200 x 330 pair runs as one
+    batch padded up to the manifest's size multiple (not letterboxed to 800 x 800) and the boxes
+    are the graph's own, unscaled; "letterbox" enlarges the same frames to 800 x 800."""
+    from swarmtrack_detector.backends import SHIPPED_MODEL
+    from swarmtrack_detector.yolo import decode_outputs, pad_native, preprocess
+
+    rng = np.random.default_rng(5)
+    left = np.clip(rng.normal(170, 20, (200, 330, 3)), 0, 255).astype(np.uint8)
+    left[80:92, 150:170] = 30  # a small dark object
+    right = np.roll(left, -6, axis=1)
+    shapes = {}
+    for mode in ("native", "letterbox"):
+        backend = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize=mode, score_threshold=0.01))
+        spy = CountingSession(backend._session)
+        backend._session = spy
+        dets_left, _ = backend.detect_pair(left, right)
+        shapes[mode] = spy.shapes
+    m = backend.manifest.size_multiple
+    padded_hw = (-(-200 // m) * m, -(-330 // m) * m)
+    assert shapes == {"native": [(2, 3, *padded_hw)], "letterbox": [(2, 3, 800, 800)]}
+
+    padded, transform = pad_native(left, padded_hw, backend.manifest.pad_value)
+    assert padded.shape == (*padded_hw, 3) and transform.scale == 1.0 and (padded[200:] == backend.manifest.pad_value).all()
+    batch, _ = preprocess([left], None, backend.manifest.normalisation, backend.manifest.pad_value, m)
+    raw = backend._session.run(None, {"images": batch})
+    direct = decode_outputs(raw, "yolov6", 1, 0.01)[0]
+    native = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize="native", score_threshold=0.01))
+    found = native.detect(left)
+    assert len(found) > 0
+    top = direct.boxes[int(np.argmax(direct.scores))]
+    np.testing.assert_allclose(found[0, :4], np.clip(top, 0, [330, 200, 330, 200]), atol=1e-3)
+
+
+def test_native_resize_needs_a_graph_with_dynamic_size(tmp_path):
+    path = save_model(build_blob_detector("yolov6", INPUT_HW), tmp_path / "m.onnx")
+    with pytest.raises(ValueError, match="dynamic height and width"):
+        create_backend(OnnxConfig(model_path=path, execution_provider="cpu", resize="native"))

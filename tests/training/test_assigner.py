@@ -80,3 +80,24 @@ def test_no_ground_truth_gives_no_positives():
         torch.zeros((2, 0), dtype=torch.long), torch.zeros((2, 0, 4)), torch.zeros((2, 0), dtype=torch.bool),
     )
     assert not out[3].any() and float(out[2].sum()) == 0.0
+
+
+def test_aligned_targets_give_the_best_cell_of_every_box_a_full_score():
+    """score_target="aligned": each box's best cell gets 1 however loose the box (with "iou" it
+    would get the box's best IoU, which differs between a tight and a loose box)."""
+    anchors = _grid()
+    pred = torch.cat([anchors - 4, anchors + 4], 1)[None]  # 8 px predictions everywhere
+    gt = torch.tensor([[[10.0, 10.0, 20.0, 20.0], [30.0, 30.0, 62.0, 62.0]]])  # tight-ish, loose
+    labels, valid = torch.zeros((1, 2), dtype=torch.long), torch.ones((1, 2), dtype=torch.bool)
+    scores = torch.full((1, len(anchors), 1), 0.5)
+    results = {}
+    for target in ("iou", "aligned"):
+        _, boxes, target_scores, fg = TaskAlignedAssigner(score_target=target)(scores, pred, anchors, labels, gt, valid)
+        results[target] = [float(target_scores[0, (boxes[0] == gt[0, m]).all(1) & fg[0], 0].max()) for m in range(2)]
+    assert results["aligned"] == pytest.approx([1.0, 1.0], abs=1e-5)
+    assert results["iou"][1] < 0.2 < results["iou"][0] < 1.0  # the loose box's best IoU is small
+
+
+def test_unknown_score_target_is_refused():
+    with pytest.raises(ValueError, match="score_target"):
+        TaskAlignedAssigner(score_target="binary")

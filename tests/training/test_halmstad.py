@@ -77,3 +77,32 @@ def test_convert_normalises_boxes_aligns_frames_and_keeps_videos_apart(tmp_path)
     bird_split = seen[bird]
     assert read_yolo_labels(out / bird_split / "labels" / f"{bird}_00001.txt")[1].shape == (0, 4)
     assert read_yolo_labels(out / bird_split / "distractors" / f"{bird}_00001.txt")[1].shape == (1, 4)
+
+
+def test_excluded_videos_are_dropped_after_the_split_and_listed(tmp_path):
+    """A mislabelled video is written nowhere, the others keep the side they had, split.json says why."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for i in range(5):
+        _write_video(src, f"V_DRONE_{i:03d}", 2, {1: "8,12,16,24"})
+    _write_video(src, "V_BIRD_000", 2, {})
+    _write_video(src, "V_BIRD_001", 2, {})
+    full = convert_halmstad(src, tmp_path / "all", frame_step=1, val_fraction=0.4, seed=0, exclude={})
+    dropped = full["videos"]["val"][0]
+    cut = convert_halmstad(src, tmp_path / "cut", frame_step=1, val_fraction=0.4, seed=0, exclude={dropped: "bad boxes"})
+    assert cut["excluded"] == {dropped: {"split": "val", "reason": "bad boxes"}}
+    assert not list((tmp_path / "cut").rglob(f"{dropped}_*"))
+    for split, names in full["videos"].items():
+        assert cut["videos"][split] == [n for n in names if n != dropped]
+    assert cut["counts"]["val"]["videos"] == full["counts"]["val"]["videos"] - 1
+
+
+def test_the_known_mislabelled_video_is_excluded_by_default(tmp_path):
+    """V_DRONE_108 (an unlabelled second flyer) is left out unless asked for."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("V_DRONE_001", "V_DRONE_002", "V_DRONE_108", "V_BIRD_001", "V_BIRD_002"):
+        _write_video(src, name, 2, {1: "8,12,16,24"})
+    summary = convert_halmstad(src, tmp_path / "out", frame_step=1, val_fraction=0.4, seed=0)
+    assert list(summary["excluded"]) == ["V_DRONE_108"]
+    assert not list((tmp_path / "out").rglob("V_DRONE_108_*"))

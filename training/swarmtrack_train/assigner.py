@@ -5,13 +5,21 @@ cell nearest to the box centre (a box smaller than a stride may contain no cell 
 Each candidate gets the alignment metric ``score ** alpha * IoU ** beta`` (predicted score of the
 gt class, IoU of the predicted box with the gt); the ``topk`` best are positives. A cell claimed
 by several boxes goes to the one it overlaps most. Soft class targets are the alignment metric
-normalised per box so that its best cell gets that box's best IoU (YOLOv6's recipe): the
-classifier learns a localisation-aware score.
+normalised per box so that its best cell gets either that box's best IoU (``score_target="iou"``,
+YOLOv6's recipe: a localisation-aware score) or 1 (``"aligned"``: the score is a confidence that a
+target is there, ranked among a box's cells by alignment). With loosely drawn labels (the real
+videos: a ~30 px box around a few-pixel drone) the best IoU reachable differs from video to video,
+so IoU targets make scores incomparable across videos: one threshold then keeps most drones of one
+video and few of another.
 """
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
+
+ScoreTarget = Literal["iou", "aligned"]
 
 
 def pairwise_iou(boxes_a: torch.Tensor, boxes_b: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
@@ -27,10 +35,15 @@ def pairwise_iou(boxes_a: torch.Tensor, boxes_b: torch.Tensor, eps: float = 1e-9
 
 
 class TaskAlignedAssigner:
-    def __init__(self, topk: int = 10, alpha: float = 1.0, beta: float = 6.0, eps: float = 1e-9):
+    def __init__(
+        self, topk: int = 10, alpha: float = 1.0, beta: float = 6.0, eps: float = 1e-9, score_target: ScoreTarget = "iou"
+    ):
         if topk < 1 or alpha < 0 or beta < 0:
             raise ValueError("topk >= 1, alpha >= 0, beta >= 0")
+        if score_target not in ("iou", "aligned"):
+            raise ValueError(f"score_target must be 'iou' or 'aligned', not {score_target!r}")
         self.topk, self.alpha, self.beta, self.eps = topk, alpha, beta, eps
+        self.score_target = score_target
 
     @torch.no_grad()
     def __call__(
@@ -79,8 +92,13 @@ class TaskAlignedAssigner:
 
         metric = metric * positive
         max_metric = metric.amax(-1, keepdim=True)  # (B, M, 1)
-        max_iou = (ious * positive).amax(-1, keepdim=True)  # (B, M, 1)
-        normalised = (metric * max_iou / (max_metric + self.eps)).amax(1)  # (B, N)
+        if self.score_target == "iou":
+            peak = (ious * positive).amax(-1, keepdim=True)  # (B, M, 1): the box's best IoU
+        else:
+            peak = positive.any(-1, keepdim=True).float()  # (B, M, 1): 1
+        # A relative guard, not "+ eps": a loose box's metric (IoU ** 6 of an early prediction)
+        # can be ~1e-8, where an added 1e-9 would shrink its targets by a tenth.
+        normalised = (metric * peak / max_metric.clamp(min=1e-30)).amax(1)  # (B, N)
         target_scores = torch.zeros((batch, cells, classes), device=device)
         target_scores.scatter_(-1, target_labels.unsqueeze(-1), normalised.unsqueeze(-1))
         target_scores = target_scores * fg.unsqueeze(-1)

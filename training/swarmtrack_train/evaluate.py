@@ -19,6 +19,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -31,10 +32,16 @@ MATCH_IOU = 0.3  # the paper's mAP threshold; also the IoU at which precision/re
 
 
 class OnnxPredictor:
-    """BGR frames -> (B, N, 5 + C) through onnxruntime on the CPU."""
+    """BGR frames -> (B, N, 5 + C) through onnxruntime on the CPU. ``scale`` resizes the frames
+    first (boxes come back in the original pixels): the detector service letterboxes every frame to
+    the manifest's 800 x 800, which enlarges a 640 x 512 real video by 1.25."""
 
-    def __init__(self, path: str | Path, threads: int = 2):
+    def __init__(self, path: str | Path, threads: int = 2, scale: float = 1.0):
         import onnxruntime as ort
+
+        if scale <= 0:
+            raise ValueError("scale must be > 0")
+        self.scale = scale
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
@@ -43,7 +50,14 @@ class OnnxPredictor:
         self.input_name = self.session.get_inputs()[0].name
 
     def __call__(self, images_bgr: list[np.ndarray]) -> np.ndarray:
-        return self.session.run(None, {self.input_name: to_model_input(images_bgr, INPUT_MULTIPLE)})[0]
+        if self.scale != 1.0:
+            interpolation = cv2.INTER_LINEAR if self.scale > 1 else cv2.INTER_AREA
+            images_bgr = [cv2.resize(im, None, fx=self.scale, fy=self.scale, interpolation=interpolation) for im in images_bgr]
+        output = self.session.run(None, {self.input_name: to_model_input(images_bgr, INPUT_MULTIPLE)})[0]
+        if self.scale != 1.0:
+            output = output.copy()
+            output[..., :4] /= self.scale  # cx, cy, w, h back to the original frame's pixels
+        return output
 
 
 class TorchPredictor:
@@ -241,11 +255,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--min-precision", type=float, default=0.9)
     parser.add_argument("--max-images", type=int, default=None)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--scale", type=float, default=1.0, help="resize frames by this factor first (ONNX models only)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.model.suffix == ".onnx":
-        predictor = OnnxPredictor(args.model, args.threads)
+        predictor = OnnxPredictor(args.model, args.threads, args.scale)
         manifest = args.model.with_suffix(".json")
         if args.threshold is None and manifest.is_file():
             args.threshold = json.loads(manifest.read_text())["score_threshold"]

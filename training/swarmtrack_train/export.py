@@ -31,12 +31,17 @@ from .model import INPUT_MULTIPLE, STRIDE, DroneYolo, ExportModel, count_paramet
 from .train import load_checkpoint
 
 OPSET = 13
-SCORE_SEMANTICS = (
-    "IoU-aware (varifocal loss): a score estimates the box's IoU with the object, so true positives "
-    "score ~0.4-0.8 on tight synthetic boxes but ~0.25-0.5 on the loosely labelled real videos (10th-90th "
-    "percentiles); "
-    "use score_threshold (picked on real val + bird videos at precision >= 0.8, IoU 0.3), not a generic 0.5/0.6"
-)
+SCORE_SEMANTICS = {
+    "iou": (
+        "IoU-aware (varifocal loss, IoU targets): a score estimates the box's IoU with the object, so true "
+        "positives score lower on loosely labelled boxes; use score_threshold, not a generic 0.5/0.6"
+    ),
+    "aligned": (
+        "confidence (varifocal loss, task-aligned targets whose best cell per object is 1): a score says how "
+        "sure the model is that a drone is there, comparable across videos however loose their labels; "
+        "score_threshold is the highest-recall threshold at the stated precision on real val + bird videos (IoU 0.3)"
+    ),
+}
 INPUT_NAME, OUTPUT_NAME = "images", "outputs"
 
 
@@ -101,8 +106,9 @@ def sha256_of(path: Path) -> str:
 
 def detector_fields(class_names: list[str]) -> dict:
     """The keys swarmtrack_detector's ModelManifest reads (services/detector/.../yolo.py): the
-    letterbox size (the paper's 800 x 800; the graph itself takes any multiple of 16), RGB / 255
-    normalisation, the YOLOv6 layout, class names and YOLO's grey padding."""
+    nominal size (the paper's 800 x 800; the graph takes any multiple of 16 and the detector runs
+    frames at their native size), RGB / 255 normalisation, the YOLOv6 layout, class names and
+    YOLO's grey padding."""
     return {
         "input_width": 800,
         "input_height": 800,
@@ -110,13 +116,19 @@ def detector_fields(class_names: list[str]) -> dict:
         "layout": "yolov6",
         "class_names": list(class_names),
         "pad_value": PAD_VALUE,
+        # Fully convolutional and trained on native-scale crops: the detector runs frames unscaled.
+        "resize": "native",
+        "size_multiple": INPUT_MULTIPLE,
     }
 
 
 def build_manifest(
     onnx_path: Path, model: DroneYolo, checkpoint: dict, threshold: float, nms_iou: float,
     metrics: dict, speed: dict | None, reproduce: list[str], class_names: list[str], training_data: dict,
+    threshold_rule: dict | None = None,
 ) -> dict:
+    # Checkpoints from before --score-target trained with IoU targets.
+    score_target = (checkpoint.get("args") or {}).get("score_target", "iou")
     return {
         **detector_fields(class_names),
         "name": onnx_path.stem,
@@ -144,7 +156,9 @@ def build_manifest(
             "nms": "not in the graph: score = objectness * class score, then class-wise NMS",
         },
         "score_threshold": round(threshold, 4),
-        "score_semantics": SCORE_SEMANTICS,
+        "score_threshold_rule": threshold_rule,
+        "score_target": score_target,
+        "score_semantics": SCORE_SEMANTICS[score_target],
         "nms_iou": nms_iou,
         "architecture": {
             "family": "YOLOv6-style: RepVGG backbone (folded), SimSPPF, stride-16 -> stride-8 fusion, anchor-free decoupled head",
@@ -202,8 +216,14 @@ def main(argv: list[str] | None = None) -> None:
     speed = {"stereo_pair_800": time_onnx(args.out, 2, (800, 800), args.threads),
              "single_800": time_onnx(args.out, 1, (800, 800), args.threads)}
     training_data = json.loads(args.training_data.read_text()) if args.training_data else {}
+    rule = (
+        {"fixed": threshold} if args.threshold is not None
+        else {"picked_on": args.pick_on or list(metrics), "min_precision": args.min_precision, "match_iou": 0.3,
+              "rule": "lowest threshold (highest recall) whose precision is still >= min_precision"}
+    )
     manifest = build_manifest(
-        args.out, model, checkpoint, threshold, args.nms_iou, metrics, speed, args.reproduce, args.class_names, training_data
+        args.out, model, checkpoint, threshold, args.nms_iou, metrics, speed, args.reproduce, args.class_names,
+        training_data, rule,
     )
     args.out.with_suffix(".json").write_text(json.dumps(json_safe(manifest), indent=1, allow_nan=False) + "\n")
     print(json.dumps({"manifest": str(args.out.with_suffix(".json")), "threshold": threshold, "speed": speed, "metrics": metrics}, indent=1))

@@ -28,6 +28,12 @@ from tqdm import tqdm
 from .datasets import write_yolo_labels, xyxy_to_xywhn
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+# Videos whose labels are wrong in a way that would teach or score the wrong thing. They are left
+# out after the split (so every other video keeps its side) and listed in split.json.
+KNOWN_BAD_LABELS = {
+    "V_DRONE_108": "a second flying object, never labelled, in almost every frame; the labelled drone "
+    "appears only in the last ~90 frames",
+}
 DEFAULT_SOURCE = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
 
 
@@ -104,9 +110,16 @@ def convert_video(
 
 
 def convert_halmstad(
-    source: Path, out: Path, frame_step: int = 3, val_fraction: float = 0.2, seed: int = 0
+    source: Path,
+    out: Path,
+    frame_step: int = 3,
+    val_fraction: float = 0.2,
+    seed: int = 0,
+    exclude: dict[str, str] | None = None,
 ) -> dict:
-    """Convert the whole folder; -> the split summary that is also written to ``split.json``."""
+    """Convert the whole folder; -> the split summary that is also written to ``split.json``.
+    ``exclude`` (video stem -> reason; default KNOWN_BAD_LABELS) is split as usual, then dropped."""
+    exclude = KNOWN_BAD_LABELS if exclude is None else exclude
     if frame_step < 1:
         raise ValueError("frame_step must be >= 1")
     videos = sorted(p for p in source.glob("V_*.mp4") if p.with_suffix(".csv").is_file())
@@ -115,11 +128,12 @@ def convert_halmstad(
     train, val = split_videos([v.stem for v in videos], val_fraction, seed)
     assignment = {name: "train" for name in train}
     assignment.update({name: "val" if "DRONE" in name else "val_birds" for name in val})
+    excluded = {name: {"split": assignment.pop(name), "reason": exclude[name]} for name in sorted(exclude) if name in assignment}
     for split in ("train", "val", "val_birds"):
         for sub in ("images", "labels", "distractors"):
             (out / split / sub).mkdir(parents=True, exist_ok=True)
     counts = {split: {"videos": 0, "frames": 0, "boxes": 0} for split in ("train", "val", "val_birds")}
-    for video in tqdm(videos, desc="halmstad", unit="video"):
+    for video in tqdm([v for v in videos if v.stem in assignment], desc="halmstad", unit="video"):
         split = assignment[video.stem]
         frames, n_boxes = convert_video(video, out / split, frame_step, is_drone_video="DRONE" in video.stem)
         counts[split]["videos"] += 1
@@ -132,6 +146,7 @@ def convert_halmstad(
         "seed": seed,
         "counts": counts,
         "videos": {split: sorted(n for n, s in assignment.items() if s == split) for split in counts},
+        "excluded": excluded,
     }
     (out / "split.json").write_text(json.dumps(summary, indent=1))
     (out / "data.yaml").write_text(
@@ -147,8 +162,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frame-step", type=int, default=3, help="keep every n-th frame")
     parser.add_argument("--val-fraction", type=float, default=0.2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep-bad-labels", action="store_true",
+                        help=f"convert the known mislabelled videos too ({', '.join(KNOWN_BAD_LABELS)})")
     args = parser.parse_args(argv)
-    summary = convert_halmstad(args.src, args.out, args.frame_step, args.val_fraction, args.seed)
+    exclude = {} if args.keep_bad_labels else KNOWN_BAD_LABELS
+    summary = convert_halmstad(args.src, args.out, args.frame_step, args.val_fraction, args.seed, exclude)
     print(json.dumps(summary["counts"], indent=1))
 
 

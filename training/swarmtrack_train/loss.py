@@ -18,7 +18,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .assigner import TaskAlignedAssigner
+from .assigner import ScoreTarget, TaskAlignedAssigner
 from .model import STRIDE, decode_boxes, make_anchors
 
 
@@ -33,6 +33,7 @@ class LossConfig(BaseModel):
     align_alpha: float = Field(1.0, ge=0)
     align_beta: float = Field(6.0, ge=0)
     normalise: Literal["image", "batch"] = "image"
+    score_target: ScoreTarget = "iou"  # see assigner.py: "aligned" for loosely labelled data
 
 
 def giou(boxes_a: torch.Tensor, boxes_b: torch.Tensor, eps: float = 1e-7) -> torch.Tensor:
@@ -81,7 +82,7 @@ def targets_to_padded(
 class DetectionLoss:
     def __init__(self, config: LossConfig | None = None):
         self.config = config = config or LossConfig()
-        self.assigner = TaskAlignedAssigner(config.topk, config.align_alpha, config.align_beta)
+        self.assigner = TaskAlignedAssigner(config.topk, config.align_alpha, config.align_beta, score_target=config.score_target)
 
     def __call__(
         self,

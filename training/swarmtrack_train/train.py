@@ -139,7 +139,7 @@ def train(args: argparse.Namespace) -> dict:
         model.train()
     else:
         model = DroneYolo(DetectorConfig(num_classes=num_classes, widths=tuple(args.widths), depths=tuple(args.depths), head_width=args.head_width))
-    criterion = DetectionLoss(LossConfig())
+    criterion = DetectionLoss(LossConfig(score_target=args.score_target))
     optimizer = build_optimizer(model, args.lr, args.momentum, args.weight_decay)
     ema = ModelEMA(model)
     steps_per_epoch = len(loader)
@@ -175,7 +175,7 @@ def train(args: argparse.Namespace) -> dict:
             sums["loss"] += float(loss.detach())
             for key in ("cls", "box", "positives"):
                 sums[key] += parts[key]
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", lr=f"{lr:.2e}")
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", lr=f"{lr:.2e}", refresh=False)
         record = {"epoch": epoch + 1, "lr": lr, "minutes": round((time.time() - started) / 60, 2)}
         record.update({k: round(v / max(steps_this_epoch, 1), 4) for k, v in sums.items()})
         record["steps"], steps_this_epoch = steps_this_epoch, 0
@@ -230,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--widths", type=int, nargs=4, default=list(DetectorConfig().widths))
     parser.add_argument("--depths", type=int, nargs=3, default=list(DetectorConfig().depths))
     parser.add_argument("--head-width", type=int, default=DetectorConfig().head_width)
+    parser.add_argument("--score-target", choices=["iou", "aligned"], default="iou",
+                        help="class target of a box's best cell: its IoU (YOLOv6) or 1 (scores comparable across loosely labelled videos)")
     parser.add_argument("--resume-weights", type=Path, default=None, help="start from a checkpoint's weights (fine-tune)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--workers", type=int, default=0, help="loader processes; 0 is fastest on 2 cores (no thread oversubscription)")

@@ -62,6 +62,12 @@ class ModelManifest(BaseModel):
     layout: Layout | None = None
     class_names: list[str] | None = None
     pad_value: int = Field(114, ge=0, le=255)
+    # "letterbox": fit every frame into input_width x input_height (fixed-size exports).
+    # "native": run frames at their own resolution, padded bottom/right to ``size_multiple`` (a
+    # fully convolutional graph trained at native scale: resizing a 640 x 512 video to 800 x 800
+    # changes the drones' apparent size and costs precision).
+    resize: Literal["letterbox", "native"] = "letterbox"
+    size_multiple: int = Field(32, gt=0, le=256)
 
     @classmethod
     def load(cls, path: str | Path) -> "ModelManifest":
@@ -133,18 +139,42 @@ def letterbox(
     return padded, transform
 
 
+def native_input_hw(images: Sequence[np.ndarray], multiple: int) -> tuple[int, int]:
+    """Smallest (H, W), multiples of ``multiple``, that hold every image of a batch unscaled."""
+    height = max(image.shape[0] for image in images)
+    width = max(image.shape[1] for image in images)
+    return -(-height // multiple) * multiple, -(-width // multiple) * multiple
+
+
+def pad_native(image: np.ndarray, input_hw: tuple[int, int], pad_value: int = 114) -> tuple[np.ndarray, LetterboxTransform]:
+    """(H, W, 3) uint8 -> unscaled image padded bottom/right to ``input_hw``, and its (identity) transform."""
+    in_h, in_w = input_hw
+    height, width = image.shape[:2]
+    padded = cv2.copyMakeBorder(
+        image, 0, in_h - height, 0, in_w - width, cv2.BORDER_CONSTANT, value=(pad_value, pad_value, pad_value)
+    )
+    return padded, LetterboxTransform(scale=1.0, pad_x=0, pad_y=0, original_width=width, original_height=height)
+
+
 def preprocess(
     images: Sequence[np.ndarray],
-    input_hw: tuple[int, int],
+    input_hw: tuple[int, int] | None,
     normalisation: Normalisation,
     pad_value: int = 114,
+    size_multiple: int = 32,
 ) -> tuple[np.ndarray, list[LetterboxTransform]]:
-    """BGR uint8 images -> (B, 3, in_h, in_w) float32 network batch and one transform each."""
+    """BGR uint8 images -> (B, 3, in_h, in_w) float32 network batch and one transform each.
+    ``input_hw=None``: native resolution, padded to the batch's ``size_multiple`` size."""
     letterboxed, transforms = [], []
     for image in images:
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError(f"expected (H, W, 3) uint8 BGR, got {image.shape} {image.dtype}")
-        padded, transform = letterbox(image, input_hw, pad_value)
+    native_hw = native_input_hw(images, size_multiple) if input_hw is None else None
+    for image in images:
+        if native_hw is not None:
+            padded, transform = pad_native(image, native_hw, pad_value)
+        else:
+            padded, transform = letterbox(image, input_hw, pad_value)
         letterboxed.append(padded)
         transforms.append(transform)
     batch = np.stack(letterboxed)  # (B, H, W, 3) BGR

@@ -101,6 +101,8 @@ class OnnxConfig(BackendConfigBase):
     # auto: CUDA when onnxruntime-gpu offers it, else CPU.
     execution_provider: Literal["auto", "cpu", "cuda"] = "auto"
     intra_op_threads: int = Field(0, ge=0)  # 0 lets ONNX Runtime choose
+    # auto: the manifest's "resize" (native resolution for swarmtrack's model, letterbox otherwise).
+    resize: Literal["auto", "letterbox", "native"] = "auto"
 
 
 DetectorConfig = Annotated[Union[ClassicalConfig, OnnxConfig], Field(discriminator="type")]

@@ -45,7 +45,7 @@ def choose_providers(requested: str, available: Sequence[str]) -> list[str]:
 
 
 class OnnxBackend(DetectorBackend):
-    """Letterbox -> ONNX Runtime session -> layout decoding -> NMS -> original-image pixels."""
+    """Letterbox (or native size, padded) -> ONNX Runtime session -> layout decoding -> NMS -> original-image pixels."""
 
     config: OnnxConfig
 
@@ -84,6 +84,11 @@ class OnnxBackend(DetectorBackend):
         if in_h is None or in_w is None:
             raise ValueError("the model's input size is dynamic: give input_width/height in its manifest")
         self.input_hw: tuple[int, int] = (in_h, in_w)
+        self.resize = self.manifest.resize if config.resize == "auto" else config.resize
+        if self.resize == "native" and (isinstance(graph_h, int) or isinstance(graph_w, int)):
+            raise ValueError(
+                f"resize='native' needs a graph with dynamic height and width, this one takes {graph_h}x{graph_w}"
+            )
 
         outputs = self._session.get_outputs()
         self._output_names = [o.name for o in outputs]
@@ -96,7 +101,8 @@ class OnnxBackend(DetectorBackend):
         self._num_classes = num_classes
         self._set_output_order()
         log.info(
-            "ONNX model %s: input %s, layout %s, providers %s", model_path, self.input_hw, self.layout, self.providers
+            "ONNX model %s: input %s (%s), layout %s, providers %s",
+            model_path, self.input_hw, self.resize, self.layout, self.providers,
         )
 
     def _set_output_order(self) -> None:
@@ -130,7 +136,10 @@ class OnnxBackend(DetectorBackend):
         results: list[np.ndarray] = []
         for start in range(0, len(images), self._max_batch):
             chunk = images[start : start + self._max_batch]
-            batch, transforms = preprocess(chunk, self.input_hw, self.manifest.normalisation, self.manifest.pad_value)
+            batch, transforms = preprocess(
+                chunk, None if self.resize == "native" else self.input_hw, self.manifest.normalisation,
+                self.manifest.pad_value, self.manifest.size_multiple,
+            )
             outputs = self._run(batch)
             assert self.layout is not None
             # Outputs may cover padding items of a fixed batch: decode only the real ones.
