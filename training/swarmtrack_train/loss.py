@@ -2,7 +2,7 @@
 
 Positives are rare (a drone covers a handful of the 1600 cells of a 320 px crop), so:
 - Varifocal loss (VFL): negatives are down-weighted by ``alpha * p ** gamma`` (easy background
-  stops contributing), positives are weighted by their soft IoU-aware target.
+  stops contributing), positives are weighted by their soft (task-aligned) target.
 - Both terms are divided by the sum of the soft targets, so the loss scale does not depend on how
   many cells happen to be positive. YOLOv6 divides by the batch's sum; the default here divides
   each image by its own sum and averages images, so a real frame with one drone weighs as much

@@ -120,9 +120,10 @@ class PixelTrackingConfig(BaseModel):
     init_velocity_std_px: float = Field(150.0, gt=0, description="velocity prior of a new track, px/s")
     centre_sigma_frac: float = Field(0.1, gt=0, description="centre sigma as a fraction of sqrt(w h)")
     min_centre_sigma_px: float = Field(1.0, gt=0)
-    # Score thresholds (high, low, new track); None: the paper's 0.6 / 0.1 / 0.7. The shipped
-    # model's scores are IoU-aware (true drones on real footage score about 0.25-0.5), so it wants
-    # lower ones, e.g. (0.35, 0.1, 0.4).
+    # Score thresholds (high, low, new track); None: the paper's 0.6 / 0.1 / 0.7. On real footage
+    # the shipped model's true drones mostly score 0.45-0.7, so a new-track threshold of 0.7
+    # rarely starts a track there: (0.46, 0.25, 0.55) with a detector threshold of 0.25 tracks the
+    # held-out Halmstad videos (README, "Real cameras").
     score_thresholds: tuple[float, float, float] | None = None
 
 
@@ -354,8 +355,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
     parser.add_argument("--score-threshold", type=float, help="detector score threshold (default: the backend's)")
     parser.add_argument("--track-scores", type=float, nargs=3, metavar=("HIGH", "LOW", "NEW"),
-                        help="tracker score thresholds (default: the paper's 0.6 0.1 0.7; the shipped model's "
-                             "IoU-aware scores want e.g. 0.35 0.1 0.4)")
+                        help="tracker score thresholds (default: the paper's 0.6 0.1 0.7; on real footage the "
+                             "shipped model wants 0.46 0.25 0.55 with --score-threshold 0.25)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
     parser.add_argument("--out", type=Path, help="write an annotated MP4 here")
     parser.add_argument("--json", type=Path, help="write the report as JSON here")
