@@ -127,6 +127,32 @@ def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_
     assert service.counters.get("frames.sent") == N_FRAMES
 
 
+def test_a_detector_is_routed_to_only_once_its_frame_subscriber_is_seen(router_endpoint, videos, tmp_path):
+    """A liveliness token alone does not make a detector routable: the token and the frame
+    subscription travel separately, and a frame put before the subscription is known would vanish.
+    With a token and no subscriber, every frame is counted as dropped, none as sent; a subscriber
+    declared later is then routed to."""
+    left, right = videos
+    StereoRig(rig_id=RIG, width=SIZE[0], height=SIZE[1], fx=50, fy=50, cx=32, cy=24, baseline_m=0.1).to_file(tmp_path / "rig.json")
+    settings = CameraSettings(bus=client_settings(router_endpoint), source=VideoPairConfig(left=left, right=right),
+                              rig_file=tmp_path / "rig.json", speed=1.0, max_in_flight=N_FRAMES, wait_for_detectors_s=1.0, stats_interval_s=0)
+    with client_session(router_endpoint) as worker_session:
+        token = worker_session.liveliness().declare_token(keys.detector_alive(RIG, WORKER))
+        service = CameraService(settings)
+        try:
+            stop = threading.Event()
+            service.run(stop)  # 8 frames at 25 fps after waiting 1 s for a routable detector
+            assert service.counters.get("frames.sent") == 0
+            assert service.counters.get("frames.dropped_no_worker") == N_FRAMES
+            sub = worker_session.declare_subscriber(keys.frames(RIG, WORKER), lambda sample: None)
+            assert wait_for(service._admit_ready_workers, 5.0)
+            assert service.dispatcher.workers == [WORKER]
+            sub.undeclare()
+        finally:
+            service.close()
+            token.undeclare()
+
+
 def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path):
     """``python -m swarmtrack_camera`` with SWARMTRACK_CAMERA_SOURCE (JSON) and a rig file sends
     the video pairs, paced at the video's 25 fps, and exits 0 when the files end."""

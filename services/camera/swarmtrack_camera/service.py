@@ -63,6 +63,10 @@ class CameraService:
         self.latency = LatencyRecorder()
         self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s)
         self._lock = threading.Lock()  # dispatcher state: frame loop vs zenoh callbacks
+        # Detectors whose token has arrived but whose frame subscriber this session does not see
+        # yet: the token and the subscription reach us by different paths, and a frame put before
+        # the subscription arrives is dropped on our side without an error.
+        self._pending: set[str] = set()
         self.session = open_session(settings.bus)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._truth_pub = declare_publisher(self.session, keys.truth(self.rig_id))
@@ -84,9 +88,9 @@ class CameraService:
         worker = keys.worker_of_detector_key(sample.key_expr)
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
-                self.dispatcher.worker_joined(worker)
-                log.info("detector %s joined", worker)
+                self._pending.add(worker)
             else:
+                self._pending.discard(worker)
                 lost = self.dispatcher.worker_left(worker)
                 self.counters.inc("frames.unacknowledged_at_leave", len(lost))
                 log.info("detector %s left with %d frame(s) in flight", worker, len(lost))
@@ -97,6 +101,22 @@ class CameraService:
                 self.counters.inc("detections.unexpected")
 
     # ---- frame loop -----------------------------------------------------------------------
+    def _admit_ready_workers(self) -> bool:
+        """Route to a pending detector once its frames key has a subscriber we can see. Runs on
+        the frame loop's thread (publishers are declared here, not in zenoh callbacks).
+        -> whether any detector is routable."""
+        with self._lock:
+            pending = sorted(self._pending)
+        for worker in pending:
+            if self._publisher_for(worker).matching_status.matching:
+                with self._lock:
+                    if worker in self._pending:  # it may have left meanwhile
+                        self._pending.discard(worker)
+                        self.dispatcher.worker_joined(worker)
+                        log.info("detector %s joined", worker)
+        with self._lock:
+            return bool(self.dispatcher.workers)
+
     def _publisher_for(self, worker: str) -> zenoh.Publisher:
         if worker not in self._publishers:
             self._publishers[worker] = declare_publisher(self.session, keys.frames(self.rig_id, worker), lossy=True)
@@ -105,7 +125,7 @@ class CameraService:
     def run(self, stop: threading.Event) -> None:
         settings = self.settings
         if settings.wait_for_detectors_s > 0:
-            found = wait_for(lambda: bool(self.dispatcher.workers) or stop.is_set(), settings.wait_for_detectors_s)
+            found = wait_for(lambda: self._admit_ready_workers() or stop.is_set(), settings.wait_for_detectors_s)
             if not found:
                 log.warning("no detector after %.1fs; frames are dropped until one joins", settings.wait_for_detectors_s)
         stats = PeriodicStats(log, self.counters, settings.stats_interval_s,
@@ -142,6 +162,7 @@ class CameraService:
         if self.settings.publish_truth and frame.truth is not None:
             truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance))
             self._truth_pub.put(truth, attachment=truth_meta)
+        self._admit_ready_workers()
         with self._lock:
             worker = self.dispatcher.choose(frame.seq, time.monotonic())
         if worker is None:
