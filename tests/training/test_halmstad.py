@@ -97,12 +97,21 @@ def test_excluded_videos_are_dropped_after_the_split_and_listed(tmp_path):
     assert cut["counts"]["val"]["videos"] == full["counts"]["val"]["videos"] - 1
 
 
-def test_the_known_mislabelled_video_is_excluded_by_default(tmp_path):
-    """V_DRONE_108 (an unlabelled second flyer) is left out unless asked for."""
+def test_the_known_mislabelled_videos_are_excluded_unless_kept(tmp_path):
+    """V_DRONE_106-108 (flyers in view, never or hardly labelled) are left out by default; the CLI
+    keeps the ones named in --keep-bad-labels and refuses names it does not know."""
+    from swarmtrack_train.halmstad import main
+
     src = tmp_path / "src"
     src.mkdir()
-    for name in ("V_DRONE_001", "V_DRONE_002", "V_DRONE_108", "V_BIRD_001", "V_BIRD_002"):
+    for name in ("V_DRONE_001", "V_DRONE_002", "V_DRONE_106", "V_DRONE_107", "V_DRONE_108", "V_BIRD_001", "V_BIRD_002"):
         _write_video(src, name, 2, {1: "8,12,16,24"})
     summary = convert_halmstad(src, tmp_path / "out", frame_step=1, val_fraction=0.4, seed=0)
-    assert list(summary["excluded"]) == ["V_DRONE_108"]
-    assert not list((tmp_path / "out").rglob("V_DRONE_108_*"))
+    assert sorted(summary["excluded"]) == ["V_DRONE_106", "V_DRONE_107", "V_DRONE_108"]
+    assert not list((tmp_path / "out").rglob("V_DRONE_10[678]_*"))
+
+    main(["--src", str(src), "--out", str(tmp_path / "kept"), "--frame-step", "1", "--keep-bad-labels", "V_DRONE_106"])
+    written = {p.name.rsplit("_", 1)[0] for p in (tmp_path / "kept").rglob("images/*.jpg")}
+    assert "V_DRONE_106" in written and not written & {"V_DRONE_107", "V_DRONE_108"}
+    with pytest.raises(SystemExit):
+        main(["--src", str(src), "--out", str(tmp_path / "x"), "--keep-bad-labels", "V_DRONE_001"])

@@ -30,7 +30,10 @@ from .datasets import write_yolo_labels, xyxy_to_xywhn
 REPO_ROOT = Path(__file__).resolve().parents[2]
 # Videos whose labels are wrong in a way that would teach or score the wrong thing. They are left
 # out after the split (so every other video keeps its side) and listed in split.json.
+# V_DRONE_106-108 are one scene: flying objects in view throughout, boxes in 88 of 915 frames.
 KNOWN_BAD_LABELS = {
+    "V_DRONE_106": "no box in any frame although flying objects are in view (the scene of V_DRONE_108)",
+    "V_DRONE_107": "no box in any frame although flying objects are in view (the scene of V_DRONE_108)",
     "V_DRONE_108": "a second flying object, never labelled, in almost every frame; the labelled drone "
     "appears only in the last ~90 frames",
 }
@@ -162,10 +165,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frame-step", type=int, default=3, help="keep every n-th frame")
     parser.add_argument("--val-fraction", type=float, default=0.2)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--keep-bad-labels", action="store_true",
-                        help=f"convert the known mislabelled videos too ({', '.join(KNOWN_BAD_LABELS)})")
+    parser.add_argument("--keep-bad-labels", nargs="*", default=None, metavar="VIDEO",
+                        help=f"convert these known mislabelled videos too (no names: all of {', '.join(KNOWN_BAD_LABELS)})")
     args = parser.parse_args(argv)
-    exclude = {} if args.keep_bad_labels else KNOWN_BAD_LABELS
+    keep = set(KNOWN_BAD_LABELS) if args.keep_bad_labels == [] else set(args.keep_bad_labels or ())
+    if unknown := keep - set(KNOWN_BAD_LABELS):
+        parser.error(f"--keep-bad-labels: not a known mislabelled video: {', '.join(sorted(unknown))}")
+    exclude = {name: why for name, why in KNOWN_BAD_LABELS.items() if name not in keep}
     summary = convert_halmstad(args.src, args.out, args.frame_step, args.val_fraction, args.seed, exclude)
     print(json.dumps(summary["counts"], indent=1))
 
