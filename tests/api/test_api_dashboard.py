@@ -184,13 +184,16 @@ def test_dashboard_shows_moving_tracks_preview_analytics_and_services(api_settin
         side_second = _drawn(page, "#view-side")
         rows = page.eval_on_selector_all("#tracks-table tbody tr",
                                          "rows => rows.map(r => [Number(r.dataset.trackId), r.dataset.status])")
-        page.wait_for_function("document.querySelector('#preview-overlay').dataset.trackIds", timeout=15_000)
+        # Predicates as functions, not bare expressions: Playwright re-evaluates a bare expression
+        # with eval() inside the page, which the dashboard's CSP (script-src 'self') refuses
+        # whenever the condition is not already true on the first try.
+        page.wait_for_function("() => document.querySelector('#preview-overlay').dataset.trackIds", timeout=15_000)
         image = page.evaluate("""() => { const img = document.querySelector('#preview-img');
             return {width: img.naturalWidth, height: img.naturalHeight, seq: Number(img.dataset.seq),
                     overlay: document.querySelector('#preview-overlay').dataset.trackIds}; }""")
         page.wait_for_selector('#services-table tr[data-service="tracker"][data-up="true"]', timeout=15_000)
         page.wait_for_selector('#services-table tr[data-service="detector"][data-up="true"]', timeout=15_000)
-        page.wait_for_function("document.querySelector('#swarm-figures dd')?.textContent === '6'", timeout=15_000)
+        page.wait_for_function("() => document.querySelector('#swarm-figures dd')?.textContent === '6'", timeout=15_000)
         page.wait_for_timeout(1500)  # let the trails grow to a few seconds for the picture
         page.screenshot(path=str(tmp_path / "dashboard.png"), full_page=True)
         shutil.copyfile(tmp_path / "dashboard.png", "/tmp/dashboard.png")
@@ -227,7 +230,7 @@ def test_dashboard_with_an_api_key(api_settings, publisher, router_endpoint, ser
         polling = browser.new_page()
         polling.goto(base + f"/dashboard?key={KEY}&transport=poll")
         polling.wait_for_selector('#tracks-table tbody tr[data-track-id="4"]', timeout=15_000)
-        polling.wait_for_function("document.querySelector('#preview-img').naturalWidth > 0", timeout=15_000)
+        polling.wait_for_function("() => document.querySelector('#preview-img').naturalWidth > 0", timeout=15_000)
         transport = polling.get_attribute("#transport", "data-state")
         address = polling.url
         key_form_hidden = polling.eval_on_selector("#key-form", "form => form.hidden")
