@@ -58,7 +58,8 @@ def test_preview_is_served_with_the_tracks_of_its_frame(api_settings, publisher,
         predicted = make_track(4, predicted=True)
         publisher.publish(make_tracks_msg("rig0", 10, 0.4, [predicted, track]))
         publisher.publish(make_tracks_msg("rig0", 11, 0.44, [make_track(9)]))  # a later frame
-        assert wait_for(lambda: client.get("/api/v1/tracks").json()["data"][0]["seq"] == 11, 15.0)
+        # No tracks at all until the first message lands: check the list before indexing it.
+        assert wait_for(lambda: [t["seq"] for t in client.get("/api/v1/tracks").json()["data"]][:1] == [11], 15.0)
         meta = client.get("/api/v1/rigs/rig0/preview").json()
         jpg = client.get("/api/v1/rigs/rig0/preview.jpg")
         by_seq = client.get("/api/v1/rigs/rig0/preview.jpg", params={"seq": 10})
