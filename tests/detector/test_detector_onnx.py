@@ -177,7 +177,7 @@ def test_native_resize_runs_frames_unscaled_and_boxes_stay_in_frame_pixels():
         backend = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize=mode, score_threshold=0.01))
         spy = CountingSession(backend._session)
         backend._session = spy
-        dets_left, _ = backend.detect_pair(left, right)
+        backend.detect_pair(left, right)
         shapes[mode] = spy.shapes
     m = backend.manifest.size_multiple
     padded_hw = (-(-200 // m) * m, -(-330 // m) * m)

@@ -33,8 +33,8 @@ MATCH_IOU = 0.3  # the paper's mAP threshold; also the IoU at which precision/re
 
 class OnnxPredictor:
     """BGR frames -> (B, N, 5 + C) through onnxruntime on the CPU. ``scale`` resizes the frames
-    first (boxes come back in the original pixels): the detector service letterboxes every frame to
-    the manifest's 800 x 800, which enlarges a 640 x 512 real video by 1.25."""
+    first (boxes come back in the original pixels), e.g. 1.25 to see what letterboxing a 640 x 512
+    video to 800 x 800 would do; the detector runs our model unscaled (manifest "resize": "native")."""
 
     def __init__(self, path: str | Path, threads: int = 2, scale: float = 1.0):
         import onnxruntime as ort

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .datasets import PAD_VALUE, YoloFolder
-from .evaluate import OnnxPredictor, evaluate_model
+from .evaluate import MATCH_IOU, OnnxPredictor, evaluate_model
 from .model import INPUT_MULTIPLE, STRIDE, DroneYolo, ExportModel, count_parameters
 from .train import load_checkpoint
 
@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> None:
     training_data = json.loads(args.training_data.read_text()) if args.training_data else {}
     rule = (
         {"fixed": threshold} if args.threshold is not None
-        else {"picked_on": args.pick_on or list(metrics), "min_precision": args.min_precision, "match_iou": 0.3,
+        else {"picked_on": args.pick_on or list(metrics), "min_precision": args.min_precision, "match_iou": MATCH_IOU,
               "rule": "lowest threshold (highest recall) whose precision is still >= min_precision"}
     )
     manifest = build_manifest(
