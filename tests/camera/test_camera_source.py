@@ -60,7 +60,8 @@ def videos(tmp_path) -> tuple[Path, Path]:
 class FakeDetector:
     """A detector worker in name only: liveliness token, frames in, empty detections out."""
 
-    def __init__(self, session) -> None:
+    def __init__(self, session, work_s: float = 0.0) -> None:
+        self.work_s = work_s  # time "spent detecting" each frame before acknowledging it
         self.frames: list[tuple[schemas.FrameHeader, np.ndarray, np.ndarray]] = []
         self._lock = threading.Lock()
         self._pub = session.declare_publisher(keys.detections(RIG))
@@ -71,6 +72,7 @@ class FakeDetector:
         header, left, right = schemas.decode_frame(sample.payload.to_bytes(), sample.attachment.to_bytes())
         with self._lock:
             self.frames.append((header, left, right))
+        time.sleep(self.work_s)
         ack = schemas.DetectionsMsg(rig_id=RIG, seq=header.seq, capture_time_s=header.capture_time_s,
                                     producer=WORKER, width=header.width, height=header.height, left=[], right=[])
         payload, attachment = schemas.encode(ack)
@@ -88,17 +90,16 @@ class FakeDetector:
 def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path, toy_calibration):
     """Every pair of two video files reaches the live detector once, in order, rectified, with
     the calibration's rectified rig served on keys.rig; no ground truth is published; the
-    service ends by itself at the end of the files."""
+    service ends by itself at the end of the files. Unpaced (speed 0), nothing is dropped even
+    though the detector is slower than the files and may hold only one frame: the camera waits."""
     left, right = videos
     calibration = toy_calibration(*SIZE)
     calibration.save(tmp_path / "rig.yaml")
     source = VideoPairConfig(left=left, right=right, calibration=tmp_path / "rig.yaml")
-    # max_in_flight covers the whole clip: unpaced, the camera may outrun the acknowledgements,
-    # and a frame with every worker busy is dropped by design.
     settings = CameraSettings(bus=client_settings(router_endpoint), source=source, speed=0,
-                              max_in_flight=N_FRAMES, wait_for_detectors_s=10, stats_interval_s=0)
+                              max_in_flight=1, wait_for_detectors_s=10, stats_interval_s=0)
     with client_session(router_endpoint) as worker_session:
-        detector = FakeDetector(worker_session)
+        detector = FakeDetector(worker_session, work_s=0.03)
         truth: list = []
         truth_sub = worker_session.declare_subscriber(keys.truth(RIG), truth.append)
         service = CameraService(settings)
@@ -125,6 +126,8 @@ def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_
     capture = [h.capture_time_s for h, _, _ in detector.frames]
     assert np.allclose(np.diff(capture), 1 / 25, atol=1e-3)  # media time, anchored at the start
     assert service.counters.get("frames.sent") == N_FRAMES
+    assert service.counters.get("frames.dropped_no_worker") == 0
+    assert service.counters.get("frames.waited_for_detector") > 0  # 30 ms a frame: it had to wait
 
 
 def test_a_detector_is_routed_to_only_once_its_frame_subscriber_is_seen(router_endpoint, videos, tmp_path):

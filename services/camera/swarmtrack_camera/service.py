@@ -4,6 +4,10 @@ each frame to one live detector.
 Publishes: frames (to one worker each), ground truth (simulator only), and the rig description
 (queryable): the scenario's rig, or for a real source its rig file / rectified calibration.
 Consumes: detector liveliness tokens (who is alive) and detections (acknowledgements).
+
+Live (a camera, or a paced file or simulator): a frame no detector can take is dropped and counted,
+and frames travel lossy (newest wins). Unpaced (speed 0) file or simulator: every frame is
+processed; the camera waits for a free detector slot and publishes reliably.
 """
 
 from __future__ import annotations
@@ -63,6 +67,10 @@ class CameraService:
         self.latency = LatencyRecorder()
         self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s)
         self._lock = threading.Lock()  # dispatcher state: frame loop vs zenoh callbacks
+        self._slot_freed = threading.Condition(self._lock)  # an acknowledgement or a leave
+        # Unpaced file or simulator frames are work to finish, not a live feed to keep up with:
+        # wait for a detector's free slot and publish reliably rather than drop.
+        self.lossless = settings.speed == 0 and self.provider.relative_time
         # Detectors whose token has arrived but whose frame subscriber this session does not see
         # yet: the token and the subscription reach us by different paths, and a frame put before
         # the subscription arrives is dropped on our side without an error.
@@ -93,12 +101,14 @@ class CameraService:
                 self._pending.discard(worker)
                 lost = self.dispatcher.worker_left(worker)
                 self.counters.inc("frames.unacknowledged_at_leave", len(lost))
+                self._slot_freed.notify_all()
                 log.info("detector %s left with %d frame(s) in flight", worker, len(lost))
 
     def _on_detections(self, msg: schemas.DetectionsMsg) -> None:
         with self._lock:
             if not self.dispatcher.acknowledged(msg.producer, msg.seq):
                 self.counters.inc("detections.unexpected")
+            self._slot_freed.notify_all()
 
     # ---- frame loop -----------------------------------------------------------------------
     def _admit_ready_workers(self) -> bool:
@@ -119,7 +129,8 @@ class CameraService:
 
     def _publisher_for(self, worker: str) -> zenoh.Publisher:
         if worker not in self._publishers:
-            self._publishers[worker] = declare_publisher(self.session, keys.frames(self.rig_id, worker), lossy=True)
+            self._publishers[worker] = declare_publisher(self.session, keys.frames(self.rig_id, worker),
+                                                         lossy=not self.lossless)
         return self._publishers[worker]
 
     def run(self, stop: threading.Event) -> None:
@@ -127,7 +138,8 @@ class CameraService:
         if settings.wait_for_detectors_s > 0:
             found = wait_for(lambda: self._admit_ready_workers() or stop.is_set(), settings.wait_for_detectors_s)
             if not found:
-                log.warning("no detector after %.1fs; frames are dropped until one joins", settings.wait_for_detectors_s)
+                log.warning("no detector after %.1fs; frames %s until one joins", settings.wait_for_detectors_s,
+                            "wait" if self.lossless else "are dropped")
         stats = PeriodicStats(log, self.counters, settings.stats_interval_s,
                               extra=lambda: {"detectors": len(self.dispatcher.workers)}, session=self.session,
                               rig_id=self.rig_id, service="camera", instance=self.instance,
@@ -147,7 +159,7 @@ class CameraService:
                     break
                 first_t = frame.t_s if first_t is None else first_t
                 capture_time = provider.capture_time(frame, epoch)  # sim/media clock anchored at start
-                self._publish(frame, capture_time)
+                self._publish(frame, capture_time, stop)
                 generated += 1
                 if settings.speed > 0 and provider.relative_time:  # pace on the frame clock
                     delay = start + (frame.t_s - first_t) / settings.speed - time.monotonic()
@@ -156,15 +168,31 @@ class CameraService:
         finally:
             stats.stop()
 
-    def _publish(self, frame: ProvidedFrame, capture_time: float) -> None:
+    def _choose_worker(self, seq: int, stop: threading.Event) -> str | None:
+        """The detector for frame ``seq``; None drops the frame. Live: None when every detector is
+        busy (real time wins). Lossless: wait until one has a free slot (or until stopped)."""
+        waited = False
+        while True:
+            self.heartbeat.beat()  # waiting on detectors is not hanging
+            self._admit_ready_workers()
+            with self._lock:
+                worker = self.dispatcher.choose(seq, time.monotonic())
+                if worker is not None or not self.lossless or stop.is_set():
+                    return worker
+                if not waited:
+                    waited = True
+                    self.counters.inc("frames.waited_for_detector")
+                # Re-check now and then: a pending detector may become routable, and frames
+                # never acknowledged expire after ack_timeout_s.
+                self._slot_freed.wait(0.05)
+
+    def _publish(self, frame: ProvidedFrame, capture_time: float, stop: threading.Event) -> None:
         self.counters.inc("frames.generated")
         fields = {"rig_id": self.rig_id, "seq": frame.seq, "capture_time_s": capture_time, "producer": self.instance}
         if self.settings.publish_truth and frame.truth is not None:
             truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance))
             self._truth_pub.put(truth, attachment=truth_meta)
-        self._admit_ready_workers()
-        with self._lock:
-            worker = self.dispatcher.choose(frame.seq, time.monotonic())
+        worker = self._choose_worker(frame.seq, stop)
         if worker is None:
             self.counters.inc("frames.dropped_no_worker")
             return

@@ -26,7 +26,8 @@ class CameraSettings(BaseSettings):
     source: SourceConfig | None = Field(None, description="real frame-pair source; unset: the simulator")
     rig_file: Path | None = Field(None, description="StereoRig JSON/YAML of the source (calibrate --rig-out); "
                                   "unset: the rectified rig of source.calibration, id rig0, at the origin")
-    speed: float = Field(1.0, ge=0.0, description="1 = real time, 2 = twice as fast, 0 = as fast as possible")
+    speed: float = Field(1.0, ge=0.0, description="1 = real time, 2 = twice as fast, 0 = as fast as the detectors "
+                         "take frames, none dropped (files and the simulator)")
     max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
