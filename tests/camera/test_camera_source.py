@@ -179,8 +179,8 @@ def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path
 
 
 def test_source_settings_are_validated(videos, tmp_path):
-    """A rig file without a source, a source without any rig, and a rig for another image size
-    are configuration errors, not silent misbehaviour."""
+    """A rig file without a source, a source without any rig, a lossless live camera and a rig
+    for another image size are configuration errors, not silent misbehaviour."""
     left, right = videos
     source = json.dumps({"type": "video_pair", "left": str(left), "right": str(right)})
     with pytest.raises(ConfigError, match="rig_file describes a real source"):
@@ -189,6 +189,14 @@ def test_source_settings_are_validated(videos, tmp_path):
         build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": source})
     with pytest.raises(ConfigError, match="source"):
         build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": json.dumps({"type": "tape", "path": "x"})})
+    live = json.dumps({"type": "live", "left": 0, "right": 1, "calibration": str(tmp_path / "rig.yaml")})
+    with pytest.raises(ConfigError, match="lossless: a live camera does not wait"):
+        build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": live, "SWARMTRACK_CAMERA_LOSSLESS": "true"})
+    unpaced_live = build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": live, "SWARMTRACK_CAMERA_SPEED": "0"})
+    assert not unpaced_live.lossless_delivery  # speed paces files only; a live camera stays live
+    assert build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SPEED": "0"}).lossless_delivery  # the simulator
+    assert not build_settings(CameraSettings, {}).lossless_delivery
+    assert build_settings(CameraSettings, {"SWARMTRACK_CAMERA_LOSSLESS": "1"}).lossless_delivery
     StereoRig(rig_id=RIG, width=80, height=60, cx=40, cy=30).to_file(tmp_path / "big.json")
     settings = build_settings(CameraSettings, {"SWARMTRACK_CAMERA_SOURCE": source,
                                                "SWARMTRACK_CAMERA_RIG_FILE": str(tmp_path / "big.json")})

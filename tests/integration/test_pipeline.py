@@ -23,10 +23,9 @@ pytestmark = pytest.mark.integration
 # Half real time: the tracker's clock is the capture timestamps, so tracking is unchanged, and a
 # busy 2-core machine still keeps up (the camera drops frames that find every detector busy).
 SPEED = 0.5
-# The routing tests check that no frame is lost or doubled by the routing itself, so they give the
-# detectors room to queue instead of letting the camera drop frames that find them all busy.
-ROOMY = dict(backend={"type": "classical"}, camera_extra={"max_in_flight": 8},
-             detector_extra={"inbox_size": 10})
+# The routing tests check that no frame is lost or doubled by the routing itself, so the camera
+# runs lossless: it waits for a free detector and publishes reliably instead of dropping.
+LOSSLESS = dict(backend={"type": "classical"}, camera_extra={"lossless": True})
 
 
 def report(name: str, score, rig: StereoRig) -> None:
@@ -63,7 +62,7 @@ def test_ten_drones_end_to_end_through_the_api(tmp_path, backend):
 
 
 def test_two_detectors_share_one_stream_exactly_once(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2, speed=SPEED, **ROOMY) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2, speed=SPEED, **LOSSLESS) as run:
         run.wait_for_camera()
         detections = dict(run.recorder.detections)
         truth = dict(run.recorder.truth)
@@ -78,11 +77,11 @@ def test_two_detectors_share_one_stream_exactly_once(tmp_path):
 
 def test_detectors_join_and_leave_without_losing_frames(tmp_path):
     """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost."""
-    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, **ROOMY) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, **LOSSLESS) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
         time.sleep(4.0)
         joiner = ServiceProcess("detector-late", "swarmtrack_detector",
-                                service_env("DETECTOR", endpoint, instance_id="detector-late", inbox_size=10,
+                                service_env("DETECTOR", endpoint, instance_id="detector-late",
                                             backend={"type": "classical"}),
                                 tmp_path / "late.log").start()
         run.processes.insert(0, joiner)

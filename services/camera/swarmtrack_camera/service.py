@@ -6,8 +6,8 @@ Publishes: frames (to one worker each), ground truth (simulator only), and the r
 Consumes: detector liveliness tokens (who is alive) and detections (acknowledgements).
 
 Live (a camera, or a paced file or simulator): a frame no detector can take is dropped and counted,
-and frames travel lossy (newest wins). Unpaced (speed 0) file or simulator: every frame is
-processed; the camera waits for a free detector slot and publishes reliably.
+and frames travel lossy (newest wins). Lossless (by default an unpaced file or simulator, speed 0):
+every frame is processed; the camera waits for a free detector slot and publishes reliably.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ class CameraService:
         self._slot_freed = threading.Condition(self._lock)  # an acknowledgement or a leave
         # Unpaced file or simulator frames are work to finish, not a live feed to keep up with:
         # wait for a detector's free slot and publish reliably rather than drop.
-        self.lossless = settings.speed == 0 and self.provider.relative_time
+        self.lossless = settings.lossless_delivery
         # Detectors whose token has arrived but whose frame subscriber this session does not see
         # yet: the token and the subscription reach us by different paths, and a frame put before
         # the subscription arrives is dropped on our side without an error.

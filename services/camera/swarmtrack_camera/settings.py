@@ -9,7 +9,7 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
 
-from .sources import SourceConfig
+from .sources import LiveStereoConfig, SourceConfig
 
 
 class CameraSettings(BaseSettings):
@@ -27,7 +27,9 @@ class CameraSettings(BaseSettings):
     rig_file: Path | None = Field(None, description="StereoRig JSON/YAML of the source (calibrate --rig-out); "
                                   "unset: the rectified rig of source.calibration, id rig0, at the origin")
     speed: float = Field(1.0, ge=0.0, description="1 = real time, 2 = twice as fast, 0 = as fast as the detectors "
-                         "take frames, none dropped (files and the simulator)")
+                         "take frames")
+    lossless: bool | None = Field(None, description="wait for a free detector and publish frames reliably instead "
+                                  "of dropping them; unset: on when unpaced (speed 0); not for live cameras")
     max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
@@ -43,4 +45,13 @@ class CameraSettings(BaseSettings):
             raise ValueError("rig_file describes a real source; the simulator's rig comes from its scenario")
         if self.source is not None and self.rig_file is None and self.source.calibration is None:
             raise ValueError("a source needs rig_file or source.calibration: the triangulator needs its geometry")
+        if self.lossless and isinstance(self.source, LiveStereoConfig):
+            raise ValueError("lossless: a live camera does not wait for the detectors (its frames would go stale)")
         return self
+
+    @property
+    def lossless_delivery(self) -> bool:
+        """Files and the simulator can wait for the detectors; a live camera cannot."""
+        if self.lossless is not None:
+            return self.lossless
+        return self.speed == 0 and not isinstance(self.source, LiveStereoConfig)
