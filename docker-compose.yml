@@ -68,6 +68,10 @@ services:
       SWARMTRACK_TRACKER_BUS__CONNECT: '["tcp/router:7447"]'
       SWARMTRACK_TRACKER_BUS__ALLOW_REMOTE: "true"
       SWARMTRACK_TRACKER_BUS__CONNECT_TIMEOUT_MS: "-1"
+      # The id ledger: a restarted tracker goes on after the ids already in the history.
+      SWARMTRACK_TRACKER_STATE_DIR: /data
+    volumes:
+      - tracker-state:/data
     depends_on:
       router: { condition: service_healthy }
 
@@ -98,3 +102,4 @@ services:
 
 volumes:
   history:
+  tracker-state:

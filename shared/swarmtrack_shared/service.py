@@ -137,7 +137,8 @@ def run_service(name: str, settings_cls, make_service) -> int:
     """The ``python -m`` entry of a service: settings, logging, signals, run, close.
 
     ``make_service(settings)`` returns an object with ``run(stop_event)`` and ``close()``.
-    A configuration error exits with status 2 and a message naming the field.
+    A configuration error (also one ``make_service`` finds, such as an unreadable state file)
+    exits with status 2 and a message naming the field or file.
     """
     from .settings import ConfigError, build_settings
 
@@ -148,7 +149,11 @@ def run_service(name: str, settings_cls, make_service) -> int:
         return 2
     setup_logging(name, getattr(settings, "instance_id", None) or str(os.getpid()))
     stop = stop_on_signals()
-    service = make_service(settings)
+    try:
+        service = make_service(settings)
+    except ConfigError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
     try:
         service.run(stop)
     finally:

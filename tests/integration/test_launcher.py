@@ -1,5 +1,6 @@
 """`swarmtrack up`: the one-command local deployment starts everything, serves tracks, stops cleanly."""
 
+import json
 import os
 import re
 import signal
@@ -52,7 +53,8 @@ def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
         url = f"http://127.0.0.1:{api_port}/api/v1/tracks"
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            if sum(t["status"] == "confirmed" for t in httpx.get(url, timeout=5).json()["data"]) >= 8:
+            tracks = httpx.get(url, timeout=5).json()["data"]
+            if sum(t["status"] == "confirmed" for t in tracks) >= 8:
                 break
             time.sleep(1)
         else:
@@ -60,6 +62,9 @@ def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
         assert not [pid for pid in children if alive(pid)], "a child outlived the launcher"
+        # The tracker's id ledger (default --state-dir in the working directory) is above every id.
+        ledger = json.loads((tmp_path / "swarmtrack-state" / "tracker-ids-rig0.json").read_text())
+        assert ledger["next_free_id"] > max(t["id"] for t in tracks)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -59,3 +59,42 @@ def test_out_of_order_points_are_tracked_in_order_and_a_restart_starts_over(rout
     after = {t.id for m in received[8:] for t in m.tracks}
     assert after and min(after) > max(first_ids)  # a new track with a fresh id, never a reused one
     assert tracker_service.counters.get("tracker.restarts") == 1
+
+
+def run_tracker_over(router_endpoint, state_dir, frames: list[schemas.PointsMsg]) -> list[schemas.TracksMsg]:
+    """One tracker process's life: start, track ``frames``, stop."""
+    settings = build_settings(TrackerSettings, {}, bus={"connect": [router_endpoint]}, stats_interval_s=0,
+                              reorder_timeout_s=0.1, state_dir=state_dir)
+    service = TrackerService(settings)
+    stop = threading.Event()
+    thread = threading.Thread(target=service.run, args=(stop,), daemon=True)
+    thread.start()
+    received: list[schemas.TracksMsg] = []
+    try:
+        with client_session(router_endpoint) as session:
+            sub = subscribe_decoded(session, keys.tracks("rig0"),
+                                    lambda p, a: schemas.decode(schemas.TracksMsg, p, a), received.append,
+                                    Counters(), logging.getLogger("test"), "tracks")
+            pub = declare_publisher(session, keys.points("rig0"))
+            time.sleep(0.5)
+            for msg in frames:
+                payload, attachment = schemas.encode(msg)
+                pub.put(payload, attachment=attachment)
+            assert wait_for(lambda: len(received) == len(frames), 5.0)
+            sub.undeclare()
+    finally:
+        stop.set()
+        thread.join(5)
+        service.close()
+    return received
+
+
+def test_track_ids_go_on_after_a_tracker_restart_with_a_state_dir(router_endpoint, tmp_path):
+    """The history is keyed by track id: a restarted tracker must not hand out the old ids again.
+    Without a state dir each run starts at 1 (the documented default)."""
+    frames = [points(seq, 1000.0 + seq * 0.04, 0.01 * seq) for seq in range(6)]
+    first = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames) for t in m.tracks}
+    second = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames) for t in m.tracks}
+    assert first and second and min(second) > max(first)
+    fresh = {t.id for m in run_tracker_over(router_endpoint, None, frames) for t in m.tracks}
+    assert fresh == {1}

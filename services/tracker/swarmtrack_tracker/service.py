@@ -19,6 +19,7 @@ from swarmtrack_shared.reorder import ReorderBuffer
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .core import Tracker3D, TrackSnapshot, TrackStatus
+from .ids import IdLedger
 from .settings import TrackerSettings
 
 log = logging.getLogger("swarmtrack.tracker")
@@ -59,7 +60,12 @@ class TrackerService:
         self.latency = LatencyRecorder()
         self._alive = (0, 0)  # (tracks, confirmed tracks) after the latest frame
         self._last_capture_s: float | None = None  # newest capture time received
-        self.tracker = Tracker3D(settings.tracker)
+        self.ids = IdLedger.in_dir(settings.state_dir, settings.rig_id) if settings.state_dir else None
+        self._ledger_failing = False
+        self.tracker = Tracker3D(settings.tracker, first_id=self.ids.first_id() if self.ids else 1)
+        if self.ids:
+            log.info("track ids of rig %s start at %d (ledger %s)", settings.rig_id, self.tracker.next_id,
+                     self.ids.path)
         self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
                                                                        settings.reorder_timeout_s)
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "points")
@@ -109,6 +115,7 @@ class TrackerService:
             self.counters.inc("points.rejected")
             log.warning("frame %d rejected by the tracker: %s", msg.seq, exc)
             return
+        self._reserve_ids()  # before any new id is published
         self._alive = (len(snap.ids), int(np.count_nonzero(snap.status == TrackStatus.CONFIRMED)))
         out = tracks_message(snap, msg, self.instance)
         self.latency.observe("track", time.perf_counter() - started)
@@ -116,6 +123,22 @@ class TrackerService:
         self._pub.put(payload, attachment=attachment)
         self.counters.inc("tracks.published")
         self.counters.inc("frames.tracked")
+
+    def _reserve_ids(self) -> None:
+        if self.ids is None:
+            return
+        try:
+            self.ids.reserve(self.tracker.next_id)
+        except OSError as exc:  # keep tracking; the write is retried on the next frame
+            self.counters.inc("tracker.id_ledger_errors")
+            if not self._ledger_failing:
+                log.error("cannot write the track id ledger %s: %s (a restart now could reuse ids)",
+                          self.ids.path, exc)
+            self._ledger_failing = True
+        else:
+            if self._ledger_failing:
+                log.info("track id ledger %s written again", self.ids.path)
+            self._ledger_failing = False
 
     def _extra_stats(self) -> dict:
         alive = self._alive

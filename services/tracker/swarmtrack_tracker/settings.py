@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -22,5 +24,7 @@ class TrackerSettings(BaseSettings):
     reorder_timeout_s: float = Field(0.25, ge=0, description="longest wait for a missing frame")
     restart_after_s: float = Field(2.0, gt=0, description="capture time going back more than this "
                                    "means the camera restarted: tracks start over")
+    state_dir: Path | None = Field(None, description="where the track id ledger lives, so that ids go on "
+                                   "after a restart instead of being reused; unset: ids start at 1 each run")
     inbox_size: int = Field(256, ge=1)
     stats_interval_s: float = Field(10.0, ge=0)
