@@ -44,7 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
     run.add_argument("--out", type=Path, default=Path("results"))
     run.add_argument("--frames", type=int, default=None, help="frames per scenario (default 200, quick 100)")
-    run.add_argument("--speed", type=float, default=1.0, help="camera speed, 1 = real time (25 fps)")
+    run.add_argument("--speed", type=float, default=0.0,
+                     help="camera speed: 0 (default) sends every frame as fast as the pipeline takes it (lossless, "
+                          "so the scores do not depend on the machine's load); 1 = real time, dropping frames "
+                          "that find the detector busy")
     run.add_argument("--gate", type=float, default=DEFAULT_GATE_M, help="match gate in metres")
     run.add_argument("--warmup", type=int, default=DEFAULT_WARMUP_FRAMES, help="first tracked frames not scored")
     run.add_argument("--peers", nargs="+", choices=PEER_NAMES, default=list(PEER_NAMES))

@@ -56,7 +56,7 @@ def selected_points(experiments: list[str], quick: bool) -> dict[str, tuple[Poin
     return chosen
 
 
-def run_experiments(experiments: list[str], *, quick: bool = False, frames: int = 200, speed: float = 1.0,
+def run_experiments(experiments: list[str], *, quick: bool = False, frames: int = 200, speed: float = 0.0,
                     peers: tuple[str, ...] = PEER_NAMES, gate_m: float = DEFAULT_GATE_M,
                     warmup_frames: int = DEFAULT_WARMUP_FRAMES, workdir: Path | None = None,
                     progress: bool = True) -> dict:

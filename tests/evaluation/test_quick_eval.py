@@ -2,9 +2,9 @@
 
 `python -m swarmtrack_eval run --quick`: 100 frames of 10 flocking drones and of the crisscross
 hard case (20 drones), each through router, detector, triangulator, tracker and camera
-processes; the peers then run on the same recorded points. The camera runs at half speed
-(12.5 fps) so that a CPU shared with other jobs still delivers most frames: this test guards
-accuracy, benchmarks/bench_pipeline.py measures throughput. The floors sit well under what the
+processes; the peers then run on the same recorded points. The camera runs lossless (speed 0,
+the default: it waits for the detector), so every frame is scored however busy the CPU is: this
+test guards accuracy, benchmarks/bench_pipeline.py measures throughput. The floors sit well under what the
 2-core box measures (10 drones: mean error ~4 cm, detection rate ~0.97, MOTA ~0.8, IDF1 ~0.9;
 crisscross: ~6 cm, 0.92, 0.5, 0.57), so they catch a broken stage, not noise.
 """
@@ -25,14 +25,14 @@ FLOORS = {  # scenario: (max mean 3D error m, min detection rate, min MOTA, min 
 
 
 def test_quick_evaluation_meets_its_floors(tmp_path):
-    assert main(["run", "--quick", "--speed", "0.5", "--out", str(tmp_path), "--workdir", str(tmp_path / "logs")]) == 0
+    assert main(["run", "--quick", "--out", str(tmp_path), "--workdir", str(tmp_path / "logs")]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results["runs"]) == set(FLOORS)
     for name, (max_error, min_rate, min_mota, min_idf1, min_hota) in FLOORS.items():
         run = results["runs"][name]
         bus, mot = run["bus"], run["bus"]["mot"]
         report = f"{name}: {json.dumps({k: v for k, v in mot.items()})} error {bus['mean_error_m']}"
-        assert run["frames_scored"] >= 0.5 * run["frames_sent"], f"{name}: most frames were lost on the way"
+        assert run["frames_detected"] == run["frames_sent"], f"{name}: lossless, yet frames were lost on the way"
         assert bus["mean_error_m"] <= max_error, report
         assert bus["detection_rate"] >= min_rate, report
         assert mot["mota"] >= min_mota, report
