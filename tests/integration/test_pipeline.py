@@ -15,17 +15,21 @@ import pytest
 from swarmtrack_camera.sim import load_scenario
 from swarmtrack_eval.metrics import score_tracking
 from swarmtrack_eval.pipeline import Pipeline
+from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.processes import ServiceProcess, service_env
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_triangulator.core import StereoMatchConfig
 
 pytestmark = pytest.mark.integration
-# Half real time: the tracker's clock is the capture timestamps, so tracking is unchanged, and a
-# busy 2-core machine still keeps up (the camera drops frames that find every detector busy).
+# Half real time: the tracker's clock is the capture timestamps, so tracking is unchanged.
 SPEED = 0.5
-# The routing tests check that no frame is lost or doubled by the routing itself, so the camera
-# runs lossless: it waits for a free detector and publishes reliably instead of dropping.
-LOSSLESS = dict(backend={"type": "classical"}, camera_extra={"lossless": True})
+# The camera runs lossless (it waits for a free detector and publishes reliably instead of
+# dropping): these tests check accuracy and routing, which must not depend on how busy the CI
+# machine is. Under load, live mode drops frames, and the tracker then coasts and may re-birth
+# a track (seen on a loaded 2-core box: 11 tracks held for 10 drones). Throughput and drops
+# under load are measured by benchmarks/bench_pipeline.py.
+LOSSLESS = {"camera_extra": {"lossless": True}}
+ROUTING = dict(backend={"type": "classical"}, **LOSSLESS)
 
 
 def report(name: str, score, rig: StereoRig) -> None:
@@ -40,7 +44,8 @@ def report(name: str, score, rig: StereoRig) -> None:
 @pytest.mark.parametrize("backend", ["onnx", "classical"])
 def test_ten_drones_end_to_end_through_the_api(tmp_path, backend):
     """The paper's first scenario with the shipped model (the default) and the classical detector."""
-    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED, backend={"type": backend}) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED, backend={"type": backend},
+                  **LOSSLESS) as run:
         run.wait_for_camera()
         tracks = httpx.get(f"{run.api_url}/api/v1/tracks", timeout=10).json()
         history = httpx.get(f"{run.api_url}/api/v1/history", params={"limit": 50}, timeout=10).json()
@@ -62,7 +67,7 @@ def test_ten_drones_end_to_end_through_the_api(tmp_path, backend):
 
 
 def test_two_detectors_share_one_stream_exactly_once(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2, speed=SPEED, **LOSSLESS) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=120, detectors=2, speed=SPEED, **ROUTING) as run:
         run.wait_for_camera()
         detections = dict(run.recorder.detections)
         truth = dict(run.recorder.truth)
@@ -77,7 +82,7 @@ def test_two_detectors_share_one_stream_exactly_once(tmp_path):
 
 def test_detectors_join_and_leave_without_losing_frames(tmp_path):
     """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost."""
-    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, **LOSSLESS) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, **ROUTING) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
         time.sleep(4.0)
         joiner = ServiceProcess("detector-late", "swarmtrack_detector",
@@ -114,8 +119,11 @@ with client_session(sys.argv[1]) as session:
 
 
 def test_malformed_messages_are_counted_and_dropped(tmp_path):
-    with Pipeline("paper_10", tmp_path, max_frames=175, with_api=True, speed=SPEED) as run:
+    with Pipeline("paper_10", tmp_path, max_frames=175, with_api=True, speed=SPEED, **LOSSLESS) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
+        # Tracks flowing means every stage has subscribed; before that (a slow start on a loaded
+        # machine) the bad messages could reach a service that is not listening yet.
+        assert wait_for(lambda: len(run.recorder.tracks) > 0, 90.0), run.logs()
         # The bad producer is a process of its own, as it would be in a deployment.
         vandal = subprocess.run([sys.executable, "-c", VANDAL, endpoint], capture_output=True, text=True, timeout=60)
         assert vandal.returncode == 0, vandal.stderr
