@@ -494,18 +494,22 @@ class _LiveWorkers:
             elif sample.kind == zenoh.SampleKind.DELETE and worker in workers:
                 workers.remove(worker)
 
-    def every_rig_has_one(self) -> bool:
+    def next_worker(self, rig: str, ready: Callable[[str], bool] = lambda worker: True,
+                    advance: bool = True) -> str | None:
+        """The next live worker in turn that is ``ready`` (its frame subscriber is seen: a token
+        can arrive before the subscription, and a frame put in between would vanish); ``advance``
+        False only looks."""
         with self._lock:
-            return all(self._workers.values())
-
-    def next_worker(self, rig: str) -> str | None:
-        with self._lock:
-            workers = self._workers.get(rig) or []
-            if not workers:
-                return None
-            worker = workers[self._turn[rig] % len(workers)]
-            self._turn[rig] += 1
-            return worker
+            workers = list(self._workers.get(rig) or [])
+            turn = self._turn[rig]
+        for offset in range(len(workers)):
+            worker = workers[(turn + offset) % len(workers)]
+            if ready(worker):
+                if advance:
+                    with self._lock:
+                        self._turn[rig] = turn + offset + 1
+                return worker
+        return None
 
     def close(self) -> None:
         for subscriber in self._subscribers:
@@ -538,6 +542,19 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
     publishers: dict[str, zenoh.Publisher] = {}
     queryables: list[zenoh.Queryable] = []
     live: _LiveWorkers | None = None
+
+    def publisher_for(key: str) -> zenoh.Publisher:
+        if key not in publishers:
+            publishers[key] = declare_publisher(session, key)
+        return publishers[key]
+
+    def subscribed(rig: str) -> Callable[[str], bool]:
+        """Whether this session sees a worker's frame subscriber (only then is it routed to)."""
+        return lambda worker: publisher_for(keys.frames(rig, worker)).matching_status.matching
+
+    def routable_everywhere() -> bool:
+        return all(live.next_worker(rig, subscribed(rig), advance=False) is not None for rig in frame_rigs)
+
     try:
         if serve_rig and replays_frames:
             for rig_id, rig_json in reader.rigs.items():
@@ -545,7 +562,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
                     keys.rig(rig_id), lambda query, rig_id=rig_id, rig_json=rig_json: query.reply(keys.rig(rig_id), rig_json)))
         if frames_to_live and replays_frames:
             live = _LiveWorkers(session, frame_rigs)
-        if live is not None and not wait_for(lambda: live.every_rig_has_one() or stop.is_set(), wait_for_detectors_s):
+        if live is not None and not wait_for(lambda: routable_everywhere() or stop.is_set(), wait_for_detectors_s):
             log.warning("no live detector for rig(s) %s after %.1fs; frames are dropped until one joins",
                         ",".join(frame_rigs), wait_for_detectors_s)
         start_mono, first_ns = time.monotonic(), None
@@ -561,17 +578,23 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
             key = message.key
             if message.topic == "frames" and (frames_to is not None or live is not None):
                 rig = rig_of_frames_key(key)
-                worker = frames_to if frames_to is not None else live.next_worker(rig)
+                if frames_to is not None:
+                    worker = frames_to
+                    if keys.frames(rig, worker) not in publishers:  # first frame: let the route settle
+                        route = publisher_for(keys.frames(rig, worker))
+                        if not wait_for(lambda: route.matching_status.matching or stop.is_set(), 5.0):
+                            log.warning("no subscriber seen for %s; sending anyway", keys.frames(rig, worker))
+                else:
+                    worker = live.next_worker(rig, subscribed(rig))
                 if worker is None:
                     stats.frames_dropped_no_worker += 1
                     continue
                 key = keys.frames(rig, worker)
-            if key not in publishers:
-                publishers[key] = declare_publisher(session, key)
+            publisher = publisher_for(key)
             if message.attachment is None:
-                publishers[key].put(message.payload)
+                publisher.put(message.payload)
             else:
-                publishers[key].put(message.payload, attachment=message.attachment)
+                publisher.put(message.payload, attachment=message.attachment)
             stats.published[message.topic] += 1
         stats.duration_s = time.monotonic() - start_mono
     finally:

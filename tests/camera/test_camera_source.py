@@ -104,8 +104,14 @@ def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_
         truth_sub = worker_session.declare_subscriber(keys.truth(RIG), truth.append)
         service = CameraService(settings)
         try:
-            served = [StereoRig.model_validate_json(r.ok.payload.to_bytes())
-                      for r in worker_session.get(keys.rig(RIG), timeout=2.0) if r.ok is not None]
+            served: list[StereoRig] = []
+
+            def ask_rig() -> bool:  # the queryable may not have reached the router yet: ask again
+                served.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
+                              for r in worker_session.get(keys.rig(RIG), timeout=2.0) if r.ok is not None)
+                return bool(served)
+
+            assert wait_for(ask_rig, 10.0)
             stop = threading.Event()
             runner = threading.Thread(target=service.run, args=(stop,))
             runner.start()

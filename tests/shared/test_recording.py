@@ -190,10 +190,13 @@ def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_pa
         player_thread = threading.Thread(target=lambda: recording.replay(
             player, reader, rate=0.5, frames_to_live=True, wait_for_detectors_s=5.0))
         player_thread.start()
-        time.sleep(0.3)
-        for reply in listener.get(keys.rig(RIG), timeout=2.0):
-            if reply.ok is not None:
-                served.append(StereoRig.model_validate_json(reply.ok.payload.to_bytes()))
+
+        def ask_rig() -> bool:  # the queryable may not have reached the router yet: ask again
+            served.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
+                          for r in listener.get(keys.rig(RIG), timeout=2.0) if r.ok is not None)
+            return bool(served)
+
+        assert wait_for(ask_rig, 10.0)
         player_thread.join(30)
         wait_for(lambda: sum(c.count() for c in live.values()) >= 4, 5.0)
         for token in tokens:
@@ -204,6 +207,26 @@ def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_pa
     assert [c.count() for c in live.values()] == [2, 2]
     got = sorted(p for c in live.values() for _, p, _ in c.items)
     assert got == sorted(p for _, p, _ in messages)
+
+
+def test_live_workers_without_a_seen_subscriber_get_no_frames(router_endpoint, tmp_path):
+    """A token alone does not make a worker routable (token and subscription travel separately;
+    a frame put in between would vanish): with det-ghost's token but no subscriber, every frame
+    goes to det-x, none is lost."""
+    path = tmp_path / "frames.mcap"
+    messages = [m for m in scripted_messages(4) if recording.topic_of_key(m[0]) == "frames"]
+    record(router_endpoint, path, messages, topics=("frames",), gap_s=0.05)
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-ghost", "det-x")]
+        collector = Collector(listener, keys.frames(RIG, "det-x"))
+        stats = recording.replay(player, recording.RecordingReader(path), rate=0, frames_to_live=True,
+                                 wait_for_detectors_s=5.0)
+        wait_for(lambda: collector.count() >= 4, 5.0)
+        for token in tokens:
+            token.undeclare()
+        collector.close()
+    assert stats.frames_dropped_no_worker == 0 and stats.published["frames"] == 4
+    assert collector.count() == 4
 
 
 def test_rate_paces_the_replay(router_endpoint, tmp_path):
