@@ -33,7 +33,8 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     plan = [
         ServiceProcess("api", "swarmtrack_api",
                        service_env("API", router, host=args.api_host, port=args.api_port, db_path=args.db)),
-        ServiceProcess("tracker", "swarmtrack_tracker", service_env("TRACKER", router, state_dir=os.path.abspath(args.state_dir))),
+        ServiceProcess("tracker", "swarmtrack_tracker",
+                       service_env("TRACKER", router, state_dir=os.path.abspath(args.state_dir))),
         ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router)),
     ]
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
@@ -129,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--db", default="swarmtrack-history.sqlite3", help="SQLite history file")
     p_up.add_argument("--state-dir", default="swarmtrack-state",
                       help="the tracker's id ledger: track ids go on across runs, as the history does")
-    p_up.add_argument("--speed", type=float, default=1.0, help="simulation speed (1 = real time)")
+    p_up.add_argument("--speed", type=float, default=1.0,
+                      help="simulation speed: 1 = real time; 0 = as fast as the detectors go, no frame dropped")
     p_up.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: run until Ctrl-C)")
     p_router = sub.add_parser("router", help="run a zenoh router alone")
     p_router.add_argument("--listen", action="append", default=None)
