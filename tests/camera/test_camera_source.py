@@ -164,13 +164,14 @@ def test_a_detector_is_routed_to_only_once_its_frame_subscriber_is_seen(router_e
 
 def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path):
     """``python -m swarmtrack_camera`` with SWARMTRACK_CAMERA_SOURCE (JSON) and a rig file sends
-    the video pairs, paced at the video's 25 fps, and exits 0 when the files end."""
+    the video pairs, paced at the video's 25 fps, and exits 0 when the files end. Lossless, so
+    that a frame dropped by a loaded machine cannot fail a test of pacing and settings."""
     left, right = videos
     rig = StereoRig(rig_id=RIG, width=SIZE[0], height=SIZE[1], fx=50, fy=50, cx=32, cy=24, baseline_m=0.1)
     rig.to_file(tmp_path / "rig.json")
     source = {"type": "video_pair", "left": str(left), "right": str(right)}
     env = {**os.environ, **service_env("CAMERA", router_endpoint, source=source, rig_file=str(tmp_path / "rig.json"),
-                                       max_in_flight=N_FRAMES, wait_for_detectors_s=20, stats_interval_s=0)}
+                                       lossless=True, wait_for_detectors_s=20, stats_interval_s=0)}
     with client_session(router_endpoint) as worker_session:
         detector = FakeDetector(worker_session)
         started = time.monotonic()
