@@ -494,20 +494,21 @@ class _LiveWorkers:
             elif sample.kind == zenoh.SampleKind.DELETE and worker in workers:
                 workers.remove(worker)
 
-    def next_worker(self, rig: str, ready: Callable[[str], bool] = lambda worker: True,
-                    advance: bool = True) -> str | None:
-        """The next live worker in turn that is ``ready`` (its frame subscriber is seen: a token
-        can arrive before the subscription, and a frame put in between would vanish); ``advance``
-        False only looks."""
+    def workers(self, rig: str) -> list[str]:
         with self._lock:
-            workers = list(self._workers.get(rig) or [])
+            return list(self._workers.get(rig) or [])
+
+    def next_worker(self, rig: str, ready: Callable[[str], bool]) -> str | None:
+        """The next live worker in turn that is ``ready`` (its frame subscriber is seen: a token
+        can arrive before the subscription, and a frame put in between would vanish)."""
+        workers = self.workers(rig)
+        with self._lock:
             turn = self._turn[rig]
         for offset in range(len(workers)):
             worker = workers[(turn + offset) % len(workers)]
             if ready(worker):
-                if advance:
-                    with self._lock:
-                        self._turn[rig] = turn + offset + 1
+                with self._lock:
+                    self._turn[rig] = turn + offset + 1
                 return worker
         return None
 
@@ -553,7 +554,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
         return lambda worker: publisher_for(keys.frames(rig, worker)).matching_status.matching
 
     def routable_everywhere() -> bool:
-        return all(live.next_worker(rig, subscribed(rig), advance=False) is not None for rig in frame_rigs)
+        return all(any(map(subscribed(rig), live.workers(rig))) for rig in frame_rigs)
 
     try:
         if serve_rig and replays_frames:
@@ -565,6 +566,10 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
         if live is not None and not wait_for(lambda: routable_everywhere() or stop.is_set(), wait_for_detectors_s):
             log.warning("no live detector for rig(s) %s after %.1fs; frames are dropped until one joins",
                         ",".join(frame_rigs), wait_for_detectors_s)
+        if frames_to is not None and replays_frames:  # let the named worker's route settle first
+            routes = [publisher_for(keys.frames(rig, frames_to)) for rig in frame_rigs]
+            if not wait_for(lambda: all(r.matching_status.matching for r in routes) or stop.is_set(), 5.0):
+                log.warning("no subscriber seen for worker %s; sending anyway", frames_to)
         start_mono, first_ns = time.monotonic(), None
         for message in reader.messages(wanted):
             if stop.is_set():
@@ -578,14 +583,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
             key = message.key
             if message.topic == "frames" and (frames_to is not None or live is not None):
                 rig = rig_of_frames_key(key)
-                if frames_to is not None:
-                    worker = frames_to
-                    if keys.frames(rig, worker) not in publishers:  # first frame: let the route settle
-                        route = publisher_for(keys.frames(rig, worker))
-                        if not wait_for(lambda: route.matching_status.matching or stop.is_set(), 5.0):
-                            log.warning("no subscriber seen for %s; sending anyway", keys.frames(rig, worker))
-                else:
-                    worker = live.next_worker(rig, subscribed(rig))
+                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig))
                 if worker is None:
                     stats.frames_dropped_no_worker += 1
                     continue

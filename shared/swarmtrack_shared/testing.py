@@ -6,7 +6,9 @@ import contextlib
 import socket
 from collections.abc import Iterator
 
-from .bus import BusSettings, open_router, open_session
+from . import keys
+from .bus import BusSettings, open_router, open_session, wait_for
+from .rig import StereoRig
 
 
 def free_port() -> int:
@@ -38,3 +40,17 @@ def client_session(endpoint: str):
         yield session
     finally:
         session.close()
+
+
+def rig_replies(session, rig_id: str, timeout_s: float = 10.0) -> list[StereoRig]:
+    """Every rig description one query for ``rig_id`` gets, asking again until one answers (a
+    queryable just declared may not have reached the router yet); [] after ``timeout_s``."""
+    replies: list[StereoRig] = []
+
+    def ask() -> bool:
+        replies.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
+                       for r in session.get(keys.rig(rig_id), timeout=2.0) if r.ok is not None)
+        return bool(replies)
+
+    wait_for(ask, timeout_s)
+    return replies

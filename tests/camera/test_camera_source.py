@@ -27,7 +27,7 @@ from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.processes import service_env
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
-from swarmtrack_shared.testing import client_session, client_settings
+from swarmtrack_shared.testing import client_session, client_settings, rig_replies
 
 RIG = "rig0"
 WORKER = "det-fake"
@@ -104,14 +104,7 @@ def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_
         truth_sub = worker_session.declare_subscriber(keys.truth(RIG), truth.append)
         service = CameraService(settings)
         try:
-            served: list[StereoRig] = []
-
-            def ask_rig() -> bool:  # the queryable may not have reached the router yet: ask again
-                served.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
-                              for r in worker_session.get(keys.rig(RIG), timeout=2.0) if r.ok is not None)
-                return bool(served)
-
-            assert wait_for(ask_rig, 10.0)
+            served = rig_replies(worker_session, RIG)
             stop = threading.Event()
             runner = threading.Thread(target=service.run, args=(stop,))
             runner.start()

@@ -17,7 +17,7 @@ from mcap.writer import Writer
 from swarmtrack_shared import keys, recording, schemas
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.rig import StereoRig
-from swarmtrack_shared.testing import client_session
+from swarmtrack_shared.testing import client_session, rig_replies
 
 RIG = "rig0"
 
@@ -186,17 +186,10 @@ def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_pa
 
         tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-x", "det-y")]
         live = {w: Collector(listener, keys.frames(RIG, w)) for w in ("det-x", "det-y")}
-        served: list[StereoRig] = []
         player_thread = threading.Thread(target=lambda: recording.replay(
             player, reader, rate=0.5, frames_to_live=True, wait_for_detectors_s=5.0))
         player_thread.start()
-
-        def ask_rig() -> bool:  # the queryable may not have reached the router yet: ask again
-            served.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
-                          for r in listener.get(keys.rig(RIG), timeout=2.0) if r.ok is not None)
-            return bool(served)
-
-        assert wait_for(ask_rig, 10.0)
+        served = rig_replies(listener, RIG)
         player_thread.join(30)
         wait_for(lambda: sum(c.count() for c in live.values()) >= 4, 5.0)
         for token in tokens:
