@@ -17,8 +17,8 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from swarmtrack_camera.monocular import make_backend, run_monocular
-from swarmtrack_camera.sources import load_halmstad_labels
+from swarmtrack_eval.halmstad import load_halmstad_labels
+from swarmtrack_eval.monocular import make_backend, run_monocular
 
 HALMSTAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "halmstad-drone"
 

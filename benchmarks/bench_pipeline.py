@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
 
-Per stage: each numerical core timed in this process on the same simulated frames (one core
-each, as each service is one process). End to end: the real services as separate processes over
+Per stage: each numerical core timed in this process on the same simulated frames (one process,
+no thread pinning; ONNX Runtime picks its own thread count). End to end: the real services as separate processes over
 a real zenoh router, the camera running as fast as it can (frames that find every detector busy
 are dropped, so the figure is what the pipeline sustains), plus the latency from capture to
 tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
@@ -23,15 +23,15 @@ import numpy as np
 
 from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
-from swarmtrack_detector.service import to_detections
+from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.settings import DetectorSettings
 from swarmtrack_detector.stereo import stereo_disparities
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
-from swarmtrack_tracker.service import measurement_arrays, tracks_message
+from swarmtrack_tracker.core.messages import measurement_arrays, tracks_message
 from swarmtrack_triangulator.core import StereoMatchConfig
-from swarmtrack_triangulator.service import points_message
+from swarmtrack_triangulator.core import points_message
 
 SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
 
@@ -71,7 +71,7 @@ def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
     return {"sim": ms(t_sim), "detect": ms(t_det), "triangulate": ms(t_tri), "track": ms(t_trk)}
 
 
-def end_to_end(scenario: str, frames: int, backend: dict | None, speed: float) -> tuple[float, float, float, int]:
+def end_to_end(scenario: str, frames: int, backend: dict, speed: float) -> tuple[float, float, float, int]:
     """(tracked frames per second in steady state, latency p50 ms, p95 ms, frames dropped) over the bus."""
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=frames, backend=backend,
                                                         speed=speed) as run:
@@ -89,12 +89,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 30], choices=sorted(SCENARIOS))
-    parser.add_argument("--model", default=None, help="ONNX model (default: the classical backend)")
+    parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
+                        help="detector backend (default: the shipped ONNX model, what the services run)")
+    parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
     args = parser.parse_args()
-    backend_cfg = OnnxConfig(model_path=args.model) if args.model else ClassicalConfig()
-    backend_env = {"type": "onnx", "model_path": args.model} if args.model else None
+    if args.backend == "classical":
+        backend_cfg = ClassicalConfig()
+    else:
+        backend_cfg = OnnxConfig(model_path=args.model) if args.model else OnnxConfig()
+    # The services get the very config the stage timing uses, so both rows describe one detector.
+    backend_env = backend_cfg.model_dump(mode="json", exclude_defaults=True) | {"type": backend_cfg.type}
+    model = f", model {backend_cfg.model_path}" if backend_cfg.type == "onnx" else ""
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"backend: {backend_cfg.type}, {args.frames} frames per run")
+          f"backend: {backend_cfg.type}{model}, ONNX Runtime threads: its default (no pinning), "
+          f"{args.frames} frames per run")
     header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
               "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import re
 
+from .schemas import ID_PATTERN
+
 ROOT = "swarmtrack"
 VERSION = "v1"
-_CHUNK = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_CHUNK = re.compile(ID_PATTERN)
 
 
 def _chunk(value: str, what: str) -> str:

@@ -17,13 +17,15 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from .schemas import Id
+
 
 class StereoRig(BaseModel):
     """A rectified, calibrated stereo pair and its pose in the world."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    rig_id: Id = "rig0"
     width: int = Field(800, gt=0, le=16384)
     height: int = Field(800, gt=0, le=16384)
     fx: float = Field(600.0, gt=0)
@@ -101,6 +103,26 @@ class StereoRig(BaseModel):
         v = self.fy * pc[:, 1] / safe_z + self.cy
         u_right = self.fx * (pc[:, 0] - self.baseline_m) / safe_z + self.cx
         return np.stack([u_left, v], axis=1), np.stack([u_right, v], axis=1), z
+
+    def triangulate(self, uv_left: np.ndarray, u_right: np.ndarray) -> np.ndarray:
+        """The paper's eqs. 1-3 on rectified pixels -> points (N, 3) in the left camera frame.
+
+        uv_left (N, 2) left-image pixels, u_right (N,) the partner's column in the right image.
+        D = xL - xR, Z = fx B / D, X = (xL - cx) B / D, Y = (yL - cy) fx B / (fy D) (separate
+        focal lengths; with fx = fy the paper's form). The project's one implementation: the
+        triangulator and the calibration checks both call it. Zero or negative disparities give
+        inf / negative Z; callers mask or refuse them.
+        """
+        uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (N, 2)
+        u_right = np.asarray(u_right, dtype=np.float64).reshape(-1)  # (N,)
+        if uv_left.shape[0] != u_right.shape[0]:
+            raise ValueError(f"{uv_left.shape[0]} left points but {u_right.shape[0]} right abscissae")
+        disparity = uv_left[:, 0] - u_right  # (N,)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = self.fx * self.baseline_m / disparity  # (N,)
+        x = (uv_left[:, 0] - self.cx) * z / self.fx
+        y = (uv_left[:, 1] - self.cy) * z / self.fy
+        return np.stack([x, y, z], axis=1)
 
     def depth_sigma(self, depth_m: float | np.ndarray, disparity_sigma_px: float | None = None):
         """Stereo noise floor: sigma_Z = Z^2 / (f B) * sigma_d."""

@@ -24,7 +24,10 @@ SCHEMA_VERSION = 1
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 BoxXYXY = tuple[float, float, float, float]
-Id = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+# Rig, service instance and worker ids: each becomes one chunk of a zenoh key (keys.py), so no
+# separators, wildcards or '@'. The project's one id pattern.
+ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+Id = Annotated[str, Field(pattern=ID_PATTERN)]
 
 
 class DecodeError(ValueError):
@@ -44,6 +47,17 @@ class Message(_Strict):
     seq: int = Field(ge=0)
     capture_time_s: float = Field(description="capture time of the frame, seconds (epoch or sim clock)")
     producer: str = Field("", max_length=128, description="service instance that published this")
+
+
+def carried_header(source: Message, producer: str) -> dict:
+    """The header fields a stage's message takes over from the message it was made from.
+
+    Every message of one frame keeps the frame's rig, seq and capture time, so latency and
+    ordering can be followed downstream; only the producer changes. Use as
+    ``DetectionsMsg(**carried_header(frame_header, instance), left=..., ...)``.
+    """
+    return {"rig_id": source.rig_id, "seq": source.seq, "capture_time_s": source.capture_time_s,
+            "producer": producer}
 
 
 # ---- frames ---------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ from swarmtrack_camera.calibration import (
     image_pairs_from_list,
     read_image_pairs,
 )
-from swarmtrack_camera.rectify import Rectifier, triangulate_calibrated, triangulate_rectified
+from swarmtrack_camera.rectify import Rectifier, triangulate_calibrated
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 OPENCV_STEREO = REPO_ROOT.parent / "shared" / "data" / "opencv-stereo"
@@ -190,7 +190,7 @@ def test_rectified_corners_share_rows_and_give_the_square_size(sample_calibratio
         if c_left is None or c_right is None:
             continue
         row_errors.append(np.abs(c_left[:, 1] - c_right[:, 1]))
-        grid = triangulate_rectified(rig, c_left, c_right).reshape(6, 9, 3)  # (rows, columns, 3)
+        grid = rig.triangulate(c_left, c_right[:, 0]).reshape(6, 9, 3)  # (rows, columns, 3)
         spacings.append(np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel())
         spacings.append(np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel())
     assert len(row_errors) >= 10
@@ -207,8 +207,8 @@ def test_general_triangulation_agrees_with_rectified_path(sample_calibration, sa
     for _, left, right in sample_pairs[:5]:
         c_left, c_right = find_chessboard_corners(left, BOARD), find_chessboard_corners(right, BOARD)
         general = triangulate_calibrated(cal, c_left, c_right)  # (54, 3)
-        rectified = triangulate_rectified(
-            rig, rectifier.rectify_points(c_left, "left"), rectifier.rectify_points(c_right, "right")
+        rectified = rig.triangulate(
+            rectifier.rectify_points(c_left, "left"), rectifier.rectify_points(c_right, "right")[:, 0]
         )
         in_left_frame = rectified @ cal.R1  # row-vector form of R1.T @ p
         error = np.linalg.norm(general - in_left_frame, axis=1)
@@ -312,9 +312,9 @@ def test_synthetic_rig_is_recovered():
     # Triangulated depth of the first view's corners matches the rendered pose.
     rectifier = Rectifier(cal)
     _, left, right = pairs[0]
-    points = triangulate_rectified(
-        rig, rectifier.rectify_points(find_chessboard_corners(left, board), "left"),
-        rectifier.rectify_points(find_chessboard_corners(right, board), "right"),
+    points = rig.triangulate(
+        rectifier.rectify_points(find_chessboard_corners(left, board), "left"),
+        rectifier.rectify_points(find_chessboard_corners(right, board), "right")[:, 0],
     ) @ cal.R1
     rotation = cv2.Rodrigues(poses[0][0])[0]
     true_points = board.object_points() @ rotation.T + poses[0][1]

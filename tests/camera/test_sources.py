@@ -1,5 +1,5 @@
 """Frame-pair sources: videos, side-by-side video, image folders, live cameras; pairing, errors,
-pacing, reconnection; the monocular VideoSource and the Halmstad label loader.
+pacing, reconnection.
 
 Clips are written to tmp_path with cv2.VideoWriter (MJPG .avi). Each frame is a flat grey whose
 level encodes its index (MJPG keeps a flat level within a few units).
@@ -29,8 +29,6 @@ from swarmtrack_camera.sources import (
     SourceOpenError,
     TimestampPairer,
     VideoPairConfig,
-    VideoSource,
-    load_halmstad_labels,
     open_source,
     parse_source_config,
     retry_with_backoff,
@@ -403,52 +401,3 @@ def test_config_is_discriminated_by_type_and_strict():
         parse_source_config({"type": "webcam", "left": 0})
     with pytest.raises(ValidationError):
         ImageFoldersConfig(left_dir="a", right_dir="b", timestamp_regex="(")
-
-
-# ---- monocular video and Halmstad labels ------------------------------------------------
-def test_mono_video_source(tmp_path):
-    """VideoSource yields each frame once with its index and media time, and refuses a missing file."""
-    path = write_video(tmp_path / "m.avi", [LEVEL_STEP * i for i in range(5)], fps=25)
-    with VideoSource(path) as video:
-        assert video.fps == pytest.approx(25) and video.size == (64, 48)
-        frames = list(video)
-    assert [f.index for f in frames] == list(range(5))
-    assert [level_index(f.image) for f in frames] == list(range(5))
-    assert frames[2].t_s == pytest.approx(2 / 25)
-    with pytest.raises(SourceOpenError, match="not found"):
-        VideoSource(tmp_path / "none.mp4")
-
-
-def test_halmstad_label_parsing(tmp_path):
-    """Frames count from 1 in the file and from 0 in the dict; empty boxes are None; boxes
-    become corners; malformed rows are refused."""
-    path = tmp_path / "V.csv"
-    path.write_text("frame,x,y,w,h\n1,,,,\n2,10.5,20,30,40\n3,1,2,3,4\n")
-    assert load_halmstad_labels(path) == {0: None, 1: (10.5, 20.0, 40.5, 60.0), 2: (1.0, 2.0, 4.0, 6.0)}
-    path.write_text("frame,x,y,w,h\n1,1,2,,\n")
-    with pytest.raises(ValueError, match="incomplete box"):
-        load_halmstad_labels(path)
-    path.write_text("frame,x,y,w,h\n1,,,,\n1,,,,\n")
-    with pytest.raises(ValueError, match="repeated frame"):
-        load_halmstad_labels(path)
-
-
-def test_halmstad_real_video_and_labels():
-    """A real Halmstad drone video has one frame fewer than its label rows, and every labelled
-    box lies inside the 640x512 frame."""
-    video_path = HALMSTAD / "V_DRONE_001.mp4"
-    if not video_path.is_file():
-        pytest.skip(f"Halmstad drone data not found at {HALMSTAD} (../shared/data/halmstad-drone)")
-    labels = load_halmstad_labels(video_path.with_suffix(".csv"))
-    shapes, count = set(), 0
-    with VideoSource(video_path) as video:
-        width, height = video.size
-        for frame in video:
-            shapes.add(frame.image.shape)
-            count += 1
-    assert shapes == {(height, width, 3)} and (width, height) == (640, 512)
-    assert len(labels) == count + 1
-    boxes = [box for box in labels.values() if box is not None]
-    assert len(boxes) > count // 2
-    for x1, y1, x2, y2 in boxes:
-        assert 0 <= x1 < x2 <= width and 0 <= y1 < y2 <= height

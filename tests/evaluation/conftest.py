@@ -7,9 +7,9 @@ from swarmtrack_eval.evaluate import Recording
 from swarmtrack_shared import schemas
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
-from swarmtrack_tracker.service import measurement_arrays, tracks_message
+from swarmtrack_tracker.core.messages import measurement_arrays, tracks_message
 from swarmtrack_triangulator.core import StereoMatchConfig
-from swarmtrack_triangulator.service import points_message
+from swarmtrack_triangulator.core import points_message
 
 FPS = 25.0
 DRONE_HALF_M = 0.15

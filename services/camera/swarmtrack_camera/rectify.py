@@ -5,8 +5,8 @@ right camera at +baseline along x. :class:`Rectifier` builds the undistort+recti
 the rig file (cv2.initUndistortRectifyMap) and remaps every frame (cv2.remap).
 
 Two triangulations, used to check each other:
-- :func:`triangulate_rectified`: the paper's eqs. 1-3 on rectified pixels, in the rectified left
-  camera frame.
+- :meth:`swarmtrack_shared.rig.StereoRig.triangulate`: the paper's eqs. 1-3 on rectified pixels,
+  in the rectified left camera frame (the triangulator's own equations).
 - :func:`triangulate_calibrated`: raw (distorted, unrectified) pixels through undistortPoints and
   cv2.triangulatePoints with the calibrated [I|0], [R|T], in the physical left camera frame.
 A rectified-frame point p_rect maps to the physical left frame by p_left = R1.T @ p_rect.
@@ -73,23 +73,6 @@ class Rectifier:
     def rig(self, **pose) -> StereoRig:
         """The rectified StereoRig (see StereoCalibration.rectified_rig for the pose arguments)."""
         return self.calibration.rectified_rig(**pose)
-
-
-def triangulate_rectified(rig: StereoRig, uv_left: np.ndarray, uv_right: np.ndarray) -> np.ndarray:
-    """Paper eqs. 1-3 on rectified pixels (N, 2) -> points (N, 3) in the rectified left camera frame.
-
-    D = xL - xR, Z = fx B / D, X = (xL - cx) Z / fx, Y = (yL - cy) Z / fy (with fx = fy this is
-    X = (xL - cx) B / D, Y = (yL - cy) B / D). Zero or negative disparities give inf / negative Z;
-    callers mask them.
-    """
-    uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (N, 2)
-    uv_right = np.asarray(uv_right, dtype=np.float64).reshape(-1, 2)  # (N, 2)
-    disparity = uv_left[:, 0] - uv_right[:, 0]  # (N,)
-    with np.errstate(divide="ignore"):
-        z = rig.fx * rig.baseline_m / disparity  # (N,)
-    x = (uv_left[:, 0] - rig.cx) * z / rig.fx
-    y = (uv_left[:, 1] - rig.cy) * z / rig.fy
-    return np.stack([x, y, z], axis=1)
 
 
 def triangulate_calibrated(

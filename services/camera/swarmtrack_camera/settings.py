@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.schemas import Id
 
 from .sources import LiveStereoConfig, SourceConfig
 
@@ -17,7 +18,7 @@ class CameraSettings(BaseSettings):
                                       extra="forbid")
 
     bus: BusSettings = Field(default_factory=BusSettings)
-    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    instance_id: Id | None = None
     scenario: str = Field("paper_10", description="a bundled scenario name or a path to a scenario YAML")
     # A real source replaces the simulator, e.g. SWARMTRACK_CAMERA_SOURCE='{"type": "video_pair",
     # "left": "l.mp4", "right": "r.mp4", "calibration": "rig.yaml"}' (see swarmtrack_camera.sources).

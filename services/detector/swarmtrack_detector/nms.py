@@ -24,14 +24,24 @@ def box_area(boxes: np.ndarray) -> np.ndarray:
     return widths * heights
 
 
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU: boxes (N, 4) and (M, 4) xyxy -> (N, M) float64.
+
+    The project's one box IoU (detector NMS, evaluation, training metrics all use it). Degenerate
+    boxes have zero area; a zero union (two empty boxes) gives IoU 0, so they never match.
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)  # (M, 4)
+    inter_w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0.0, None)
+    inter_h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0.0, None)
+    intersection = inter_w * inter_h  # (N, M)
+    union = box_area(a)[:, None] + box_area(b)[None, :] - intersection
+    return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
+
+
 def iou_one_to_many(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """IoU of one box (4,) against (N, 4) boxes -> (N,)."""
-    inter_w = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0.0, None)
-    inter_h = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0.0, None)
-    intersection = inter_w * inter_h
-    union = box_area(box[None, :])[0] + box_area(boxes) - intersection
-    # A zero union only happens for two empty boxes; they do not suppress each other.
-    return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
+    return box_iou(box, boxes)[0]
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np.ndarray:

@@ -19,21 +19,11 @@ from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_sessi
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .backends import create_backend
+from .core import detections_message
 from .stereo import stereo_disparities
 from .settings import DetectorSettings
 
 log = logging.getLogger("swarmtrack.detector")
-
-
-def to_detections(rows, disparities=None) -> list[schemas.Detection]:
-    """(K, 6) x1, y1, x2, y2, score, class_id [+ (K,) disparity, NaN = none] -> message detections."""
-    return [
-        schemas.Detection(box=(float(r[0]), float(r[1]), float(r[2]), float(r[3])),
-                          score=min(max(float(r[4]), 0.0), 1.0), class_id=int(r[5]),
-                          disparity_px=None if disparities is None or not np.isfinite(disparities[i])
-                          else float(disparities[i]))
-        for i, r in enumerate(rows)
-    ]
 
 
 class DetectorService:
@@ -96,20 +86,14 @@ class DetectorService:
             disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
         elapsed = time.perf_counter() - started
         self.latency.observe("detect", elapsed)
-        msg = schemas.DetectionsMsg(
-            rig_id=header.rig_id, seq=header.seq, capture_time_s=header.capture_time_s, producer=self.instance,
-            width=header.width, height=header.height, left=to_detections(left_rows, disparities),
-            right=to_detections(right_rows), detect_ms=elapsed * 1e3,
-        )
+        msg = detections_message(header, left_rows, right_rows, disparities, self.instance, elapsed * 1e3)
         payload, attachment = schemas.encode(msg)
         self._pub.put(payload, attachment=attachment)
         self.counters.inc("frames.detected")
         now = time.monotonic()
         if self.settings.preview_interval_s > 0 and now - self._last_preview >= self.settings.preview_interval_s:
             self._last_preview = now
-            fields = {"rig_id": header.rig_id, "seq": header.seq, "capture_time_s": header.capture_time_s,
-                      "producer": self.instance}
-            jpeg, meta = schemas.encode_preview(fields, left, msg.left)
+            jpeg, meta = schemas.encode_preview(schemas.carried_header(header, self.instance), left, msg.left)
             self._preview_pub.put(jpeg, attachment=meta)
 
     def close(self) -> None:

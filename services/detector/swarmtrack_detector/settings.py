@@ -6,6 +6,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.schemas import Id
 
 from .backends import DetectorConfig, OnnxConfig
 
@@ -15,9 +16,8 @@ class DetectorSettings(BaseSettings):
                                       extra="forbid")
 
     bus: BusSettings = Field(default_factory=BusSettings)
-    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
-    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$",
-                                    description="worker id on the bus; default: detector-<host>-<pid>")
+    rig_id: Id = "rig0"
+    instance_id: Id | None = Field(None, description="worker id on the bus; default: detector-<host>-<pid>")
     # Default: swarmtrack's own trained model (see training/README.md); {"type": "classical"} is the
     # OpenCV contour detector of the paper's first experiment.
     backend: DetectorConfig = Field(default_factory=OnnxConfig)

@@ -15,42 +15,15 @@ import numpy as np
 
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
-from swarmtrack_shared.reorder import ReorderBuffer
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
-from .core import Tracker3D, TrackSnapshot, TrackStatus
+from .core import Tracker3D, TrackStatus
+from .core.messages import measurement_arrays, tracks_message
 from .ids import IdLedger
+from .reorder import ReorderBuffer
 from .settings import TrackerSettings
 
 log = logging.getLogger("swarmtrack.tracker")
-STATUS_NAMES = {int(TrackStatus.TENTATIVE): "tentative", int(TrackStatus.CONFIRMED): "confirmed",
-                int(TrackStatus.LOST): "lost"}
-
-
-def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PointsMsg -> positions (M, 3), covariances (M, 3, 3), scores (M,)."""
-    m = len(msg.points)
-    positions = np.array([p.position for p in msg.points], dtype=float).reshape(m, 3)
-    covariances = np.array([p.covariance for p in msg.points], dtype=float).reshape(m, 3, 3)
-    scores = np.array([p.score for p in msg.points], dtype=float).reshape(m)
-    return positions, covariances, scores
-
-
-def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -> schemas.TracksMsg:
-    tracks = [
-        schemas.Track(
-            id=int(snap.ids[i]), status=STATUS_NAMES[int(snap.status[i])], predicted=bool(snap.predicted[i]),
-            position=tuple(map(float, snap.positions[i])), velocity=tuple(map(float, snap.velocities[i])),
-            covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
-            age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
-            box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
-        )
-        for i in range(len(snap.ids))
-    ]
-    return schemas.TracksMsg(rig_id=msg.rig_id, seq=msg.seq, capture_time_s=msg.capture_time_s,
-                             producer=producer, tracks=tracks)
-
-
 class TrackerService:
     def __init__(self, settings: TrackerSettings) -> None:
         self.settings = settings

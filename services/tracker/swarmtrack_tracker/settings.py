@@ -8,6 +8,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.schemas import Id
 
 from .core import TrackerConfig
 
@@ -17,8 +18,8 @@ class TrackerSettings(BaseSettings):
                                       extra="forbid")
 
     bus: BusSettings = Field(default_factory=BusSettings)
-    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
-    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    rig_id: Id = "rig0"
+    instance_id: Id | None = None
     tracker: TrackerConfig = Field(default_factory=TrackerConfig)
     reorder_window: int = Field(8, ge=1, description="frames held to restore seq order")
     reorder_timeout_s: float = Field(0.25, ge=0, description="longest wait for a missing frame")

@@ -10,6 +10,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.optimize import linear_sum_assignment
 
+from swarmtrack_shared import schemas
 from swarmtrack_shared.rig import StereoRig
 
 # Cost given to gated-out pairs. Large enough that the assignment first maximises the number
@@ -151,8 +152,7 @@ def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
                 disparity_sigma_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rectified stereo triangulation -> (xyz_cam (P, 3), cov_cam (P, 3, 3)) in the left camera frame.
 
-    Paper eqs. 1-3 with separate focal lengths: D = xL - xR, Z = fx B / D,
-    X = (xL - cx) B / D, Y = (yL - cy) fx B / (fy D). The covariance is first order, J S J^T with
+    The position is the paper's eqs. 1-3 (:meth:`StereoRig.triangulate`). The covariance is first order, J S J^T with
     J the Jacobian with respect to (xL, yL, D). By default xL, yL and xR carry independent
     errors of ``rig.centre_sigma_px`` (so D = xL - xR shares xL's error); where
     ``disparity_sigma_px`` (P,) is finite, D was measured on its own with that error.
@@ -162,17 +162,16 @@ def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
     u_right = np.asarray(u_right, dtype=np.float64).reshape(-1)  # (P,)
     if uv_left.shape[0] != u_right.shape[0]:
         raise ValueError(f"{uv_left.shape[0]} left points but {u_right.shape[0]} right abscissae")
-    x_left, y_left = uv_left[:, 0], uv_left[:, 1]
-    disparity = x_left - u_right  # (P,)
+    disparity = uv_left[:, 0] - u_right  # (P,)
     if np.any(~(disparity > 0)):
         raise ValueError("disparity xL - xR must be positive for every point")
+    xyz = rig.triangulate(uv_left, u_right)  # (P, 3)
 
     baseline, fx, fy = rig.baseline_m, rig.fx, rig.fy
-    dx = x_left - rig.cx  # (P,)
-    dy = y_left - rig.cy  # (P,)
+    dx = uv_left[:, 0] - rig.cx  # (P,)
+    dy = uv_left[:, 1] - rig.cy  # (P,)
     inv_d = 1.0 / disparity
     aspect = fx / fy  # converts a row offset into the column-pixel units of the disparity
-    xyz = np.stack([dx * baseline * inv_d, dy * aspect * baseline * inv_d, fx * baseline * inv_d], axis=1)  # (P, 3)
 
     # Jacobian (P, 3, 3) of (X, Y, Z) with respect to (xL, yL, D).
     b_over_d = baseline * inv_d
@@ -193,3 +192,44 @@ def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
         inputs[measured, 2, 2] = sigma_d[measured] ** 2
     cov = jac @ inputs @ jac.transpose(0, 2, 1)  # (P, 3, 3)
     return xyz, cov
+
+
+# ---- messages ---------------------------------------------------------------------------
+def detections_array(dets: list[schemas.Detection]) -> tuple[np.ndarray, np.ndarray]:
+    """Message detections -> rows (K, 6) float x1, y1, x2, y2, score, class_id, and the
+    measured disparities (K,) (NaN where the detector measured none)."""
+    rows = np.zeros((len(dets), 6), dtype=np.float64)
+    disparities = np.full(len(dets), np.nan)
+    for i, det in enumerate(dets):
+        rows[i, :4], rows[i, 4], rows[i, 5] = det.box, det.score, det.class_id
+        if det.disparity_px is not None:
+            disparities[i] = det.disparity_px
+    return rows, disparities
+
+
+def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchConfig,
+                   producer: str) -> schemas.PointsMsg:
+    """One frame's detections -> its PointsMsg in world coordinates (the service's whole work, no I/O)."""
+    (left, measured), (right, _) = detections_array(msg.left), detections_array(msg.right)
+    pairs = match_stereo(left, right, rig, cfg, measured)  # (P, 2)
+    points: list[schemas.Point3D] = []
+    if len(pairs):
+        pl, pr, pm = left[pairs[:, 0]], right[pairs[:, 1]], measured[pairs[:, 0]]
+        uv_left = np.stack([(pl[:, 0] + pl[:, 2]) / 2, (pl[:, 1] + pl[:, 3]) / 2], axis=1)  # (P, 2)
+        has = np.isfinite(pm)
+        # Depth from the measured disparity where there is one (sub-pixel), else from box centres.
+        u_right = np.where(has, uv_left[:, 0] - np.where(has, pm, 0.0), (pr[:, 0] + pr[:, 2]) / 2)  # (P,)
+        sigma_d = np.where(has, cfg.measured_disparity_sigma_px, np.nan)
+        xyz_cam, cov_cam = triangulate(uv_left, u_right, rig, sigma_d)
+        xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
+        cov = cov + cfg.position_sigma_floor_m**2 * np.eye(3)
+        scores = np.minimum(pl[:, 4], pr[:, 4])  # a point is as sure as its weaker view
+        for i in range(len(pairs)):
+            points.append(schemas.Point3D(
+                position=tuple(map(float, xyz[i])), covariance=tuple(tuple(map(float, r)) for r in cov[i]),
+                score=float(scores[i]), disparity_px=float(uv_left[i, 0] - u_right[i]),
+                left_box=tuple(map(float, pl[i, :4])), right_box=tuple(map(float, pr[i, :4])),
+            ))
+    return schemas.PointsMsg(
+        **schemas.carried_header(msg, producer), points=points, unmatched_left=len(left) - len(pairs), unmatched_right=len(right) - len(pairs),
+    )

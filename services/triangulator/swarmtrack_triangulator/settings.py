@@ -8,6 +8,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.schemas import Id
 
 from .core import StereoMatchConfig
 
@@ -17,8 +18,8 @@ class TriangulatorSettings(BaseSettings):
                                       extra="forbid")
 
     bus: BusSettings = Field(default_factory=BusSettings)
-    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
-    instance_id: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    rig_id: Id = "rig0"
+    instance_id: Id | None = None
     rig_file: Path | None = Field(None, description="StereoRig JSON/YAML; default: ask the camera")
     rig_query_timeout_s: float = Field(30.0, gt=0)
     matching: StereoMatchConfig = Field(default_factory=StereoMatchConfig)

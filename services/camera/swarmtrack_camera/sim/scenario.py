@@ -31,6 +31,7 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from swarmtrack_shared.rig import StereoRig
+from swarmtrack_shared.schemas import Id
 
 Vec3 = tuple[float, float, float]
 Channel = Annotated[int, Field(ge=0, le=255)]
@@ -223,7 +224,7 @@ class Scenario(_Section):
 
     name: str = Field("default", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
     seed: int = Field(0, ge=0)
-    rig_id: str = Field("rig0", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    rig_id: Id = "rig0"
     n_drones: int = Field(10, ge=1, le=250)
     fps: float = Field(25.0, gt=0, le=1000)
     duration_s: float = Field(60.0, gt=0)

@@ -1,11 +1,11 @@
 """Monocular mode on real footage: our detector and a 2D view of our tracker on one video.
 
-    python -m swarmtrack_camera.monocular VIDEO.mp4 [--labels V.csv] [--backend classical|onnx \\
+    python -m swarmtrack_eval.monocular VIDEO.mp4 [--labels V.csv] [--backend classical|onnx \\
         --model PATH] [--max-frames N] [--out annotated.mp4] [--json report.json]
 
 Runs a detector backend of swarmtrack_detector on every frame (``DetectorBackend.detect``, one
 image) and feeds the boxes to swarmtrack_tracker's ``Tracker3D`` in pixels. With labels (the
-Halmstad drone-dataset CSV beside the video by default, see ``sources.load_halmstad_labels``) it
+Halmstad drone-dataset CSV beside the video by default, see :mod:`swarmtrack_eval.halmstad`) it
 reports detection precision and recall at IoU 0.3 and 0.5 and how well the tracks cover the
 labelled target; without, detections and tracks per frame (the bird videos: every detection of
 a drone detector there is a false alarm).
@@ -16,9 +16,8 @@ so the z axis carries nothing but that same noise; the tracker's motion paramete
 pixels (``PixelTrackingConfig``), its thresholds (ByteTrack stages, 25 lost frames) are the paper's.
 A track's box is its filtered centre with the size of the last detection it was matched to.
 
-The camera package does not depend on the detector or tracker packages: they are imported when
-this tool runs, so ``swarmtrack-detector`` (with onnxruntime for ``--backend onnx``) and
-``swarmtrack-tracker`` must be installed to use it.
+It lives in the evaluation package, which uses the detector and the tracker as libraries; the
+services themselves never import each other.
 """
 
 from __future__ import annotations
@@ -34,27 +33,18 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .sources import Box, SourceError, VideoSource, load_halmstad_labels
+from swarmtrack_camera.sources import SourceError
+from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
+from swarmtrack_detector.nms import box_iou
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
+
+from .halmstad import load_halmstad_labels
+from .mono_video import VideoSource
 
 IOU_THRESHOLDS = (0.3, 0.5)
 
 
 # ---- numerical core -------------------------------------------------------------------------
-def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Boxes (N, 4) and (M, 4) as x1, y1, x2, y2 -> IoU (N, M)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
-    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)  # (N, M)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
-
-
 def greedy_match(iou: np.ndarray, threshold: float) -> list[tuple[int, int]]:
     """Pairs (row, col) taken in falling IoU order, each row and column once, IoU >= threshold."""
     pairs: list[tuple[int, int]] = []
@@ -103,7 +93,7 @@ class DetectionEvaluator:
 
     def add(self, boxes: np.ndarray, labels: np.ndarray) -> None:
         """Detections (K, 4) and labelled boxes (L, 4) of one frame."""
-        iou = iou_matrix(boxes, labels)  # (K, L)
+        iou = box_iou(boxes, labels)  # (K, L)
         for threshold, counts in self.counts.items():
             matched = len(greedy_match(iou, threshold))
             counts.true_positives += matched
@@ -152,8 +142,6 @@ class PixelTracker:
     """``Tracker3D`` on box centres in pixels (see the module docstring)."""
 
     def __init__(self, config: PixelTrackingConfig | None = None, tracker_config=None) -> None:
-        from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
-
         self.config = config or PixelTrackingConfig()
         base = tracker_config or TrackerConfig()
         update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px}
@@ -205,7 +193,7 @@ class TrackEvaluator:
         self.ids.update(ids.tolist())
         if labels is None:
             return
-        pairs = greedy_match(iou_matrix(boxes, labels), self.iou)
+        pairs = greedy_match(box_iou(boxes, labels), self.iou)
         self.false_tracks += len(ids) - len(pairs)
         self.labelled += len(labels)
         self.covered += len(pairs)
@@ -254,15 +242,15 @@ class MonocularReport:
         return "\n".join(lines)
 
 
-def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, label: Box | None) -> np.ndarray:
+def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, labels: np.ndarray) -> np.ndarray:
     out = image.copy()
 
     def rect(box, colour, thickness):
         x1, y1, x2, y2 = (int(round(v)) for v in box)
         cv2.rectangle(out, (x1, y1), (x2, y2), colour, thickness)
 
-    if label is not None:
-        rect(label, (0, 200, 0), 1)  # green: label
+    for label in labels:
+        rect(label, (0, 200, 0), 1)  # green: labels
     for det in detections:
         rect(det[:4], (0, 220, 255), 1)  # yellow: detections
     for track_id, box, confirmed in zip(tracks.ids, tracks.boxes, tracks.confirmed):
@@ -273,11 +261,12 @@ def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, label: 
     return out
 
 
-def run_monocular(video: str | Path, backend, labels: dict[int, Box | None] | None = None,
+def run_monocular(video: str | Path, backend, labels: list[np.ndarray] | None = None,
                   max_frames: int = 0, annotated_out: str | Path | None = None,
                   tracking: PixelTrackingConfig | None = None, backend_name: str = "") -> MonocularReport:
     """Detect and track every frame of ``video`` (up to ``max_frames``, 0: all) with ``backend``
-    (a swarmtrack_detector DetectorBackend); score against ``labels`` when given."""
+    (a swarmtrack_detector DetectorBackend); score against ``labels`` when given (per frame from 0,
+    boxes (L, 4), as :func:`swarmtrack_eval.halmstad.load_halmstad_labels` reads them)."""
     detection_eval = DetectionEvaluator()
     track_eval = TrackEvaluator()
     tracker = PixelTracker(tracking)
@@ -300,17 +289,17 @@ def run_monocular(video: str | Path, backend, labels: dict[int, Box | None] | No
                 # Frame index / fps, not the container's timestamp: the tracker needs strictly
                 # increasing times and some files repeat or omit them.
                 tracks = tracker.update(frame.index / fps, detections)
-                label = labels.get(frame.index) if labels is not None else None
                 label_boxes = None  # (L, 4) with labels, L = 0 on a frame without a target
                 if labels is not None:
-                    label_boxes = np.asarray([label] if label is not None else [], dtype=float).reshape(-1, 4)
+                    label_boxes = labels[frame.index] if frame.index < len(labels) else np.zeros((0, 4))
                     detection_eval.add(detections[:, :4], label_boxes)
-                    labelled += len(label_boxes)
+                    labelled += bool(len(label_boxes))
                 track_eval.add(tracks, label_boxes)
                 total_detections += len(detections)
                 frames += 1
                 if writer is not None:
-                    writer.write(_draw(frame.image, detections, tracks, label))
+                    writer.write(_draw(frame.image, detections, tracks,
+                                       label_boxes if label_boxes is not None else np.zeros((0, 4))))
         finally:
             if writer is not None:
                 writer.release()
@@ -334,9 +323,7 @@ def run_monocular(video: str | Path, backend, labels: dict[int, Box | None] | No
 
 
 def make_backend(kind: str, model: Path | None = None, score_threshold: float | None = None):
-    """A swarmtrack_detector backend; imported here so the camera package does not need it."""
-    from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
-
+    """A swarmtrack_detector backend: the classical one, the shipped model, or another ONNX model."""
     extra = {} if score_threshold is None else {"score_threshold": score_threshold}
     if kind == "classical":
         return create_backend(ClassicalConfig(**extra))
@@ -346,7 +333,7 @@ def make_backend(kind: str, model: Path | None = None, score_threshold: float | 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmtrack_camera.monocular", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m swarmtrack_eval.monocular", description=__doc__.split("\n\n")[0])
     parser.add_argument("video", type=Path)
     parser.add_argument("--labels", type=Path, help="Halmstad CSV (default: the video's .csv if present)")
     parser.add_argument("--no-labels", action="store_true", help="ignore any label file")

@@ -9,18 +9,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from swarmtrack_camera.monocular import (
+from swarmtrack_detector.nms import box_iou
+from swarmtrack_eval.halmstad import load_halmstad_labels
+from swarmtrack_eval.monocular import (
     DetectionEvaluator,
     PixelTracker,
     PixelTrackingConfig,
     box_measurements,
     greedy_match,
-    iou_matrix,
     main,
     make_backend,
     run_monocular,
 )
-from swarmtrack_camera.sources import load_halmstad_labels
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 HALMSTAD = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
@@ -31,11 +31,11 @@ def test_iou_and_greedy_matching():
     first and uses each box once."""
     a = np.array([[0, 0, 10, 10], [20, 20, 30, 30]], float)
     b = np.array([[0, 0, 10, 10], [5, 0, 15, 10], [100, 100, 110, 110]], float)
-    iou = iou_matrix(a, b)
+    iou = box_iou(a, b)
     assert iou.shape == (2, 3)
     assert iou[0, 0] == pytest.approx(1.0) and iou[0, 1] == pytest.approx(50 / 150) and iou[1].max() == 0
     assert greedy_match(iou, 0.3) == [(0, 0)]
-    assert greedy_match(iou_matrix(b[:2], a[:1]), 0.3) == [(0, 0)]
+    assert greedy_match(box_iou(b[:2], a[:1]), 0.3) == [(0, 0)]
     assert greedy_match(np.zeros((0, 2)), 0.5) == []
 
 
@@ -83,12 +83,12 @@ def test_pixel_tracker_keeps_ids_of_two_moving_boxes():
 
 
 def write_moving_square(path: Path, labels_path: Path, frames: int = 40) -> list[tuple[float, float, float, float]]:
-    """A dark 20x20 square moving right at 3 px/frame over a noisy bright sky, with a Halmstad
-    style label file (frame 1 empty, one label row more than frames)."""
+    """A dark 20x20 square moving right at 3 px/frame over a noisy bright sky (absent from the
+    first frame), with a Halmstad-style label file: one row per frame, frame 1 empty."""
     rng = np.random.default_rng(1)
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 240))
     boxes = []
-    rows = ["frame,x,y,w,h", "1,,,,"]
+    rows = ["frame,x,y,w,h"]
     for k in range(frames):
         image = np.clip(220 + rng.normal(0, 2, (240, 320, 3)), 0, 255).astype(np.uint8)
         x, y = 40 + 3 * k, 100
@@ -96,9 +96,10 @@ def write_moving_square(path: Path, labels_path: Path, frames: int = 40) -> list
             image[y:y + 20, x:x + 20] = 40
             boxes.append((x, y, x + 20, y + 20))
             rows.append(f"{k + 1},{x},{y},20,20")
+        else:
+            rows.append(f"{k + 1},,,,")
         writer.write(image)
     writer.release()
-    rows.append(f"{frames + 1},,,,")
     labels_path.write_text("\n".join(rows) + "\n")
     return boxes
 
@@ -158,11 +159,12 @@ def test_real_halmstad_drone_video(tmp_path, capsys):
     printed = capsys.readouterr().out
     report = json.loads((tmp_path / "r.json").read_text())
     labels = load_halmstad_labels(video.with_suffix(".csv"))
-    labelled = sum(1 for k in range(120) if labels[k] is not None)
-    assert report["frames"] == 120 and report["labelled_frames"] == labelled
+    labelled_frames = sum(1 for k in range(120) if len(labels[k]))
+    labelled_boxes = sum(len(labels[k]) for k in range(120))
+    assert report["frames"] == 120 and report["labelled_frames"] == labelled_frames
     loose, strict = report["detection"]["iou=0.3"], report["detection"]["iou=0.5"]
     for row in (loose, strict):
-        assert row["true_positives"] + row["false_negatives"] == labelled
+        assert row["true_positives"] + row["false_negatives"] == labelled_boxes
         assert row["true_positives"] + row["false_positives"] == report["detections"]
     assert loose["recall"] >= strict["recall"]
     assert report["detections"] > 0 and "V_DRONE_001.mp4" in printed and "recall" in printed

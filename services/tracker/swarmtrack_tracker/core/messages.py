@@ -1,0 +1,35 @@
+"""Between the bus's messages and the filter's arrays: PointsMsg in, TracksMsg out (pure, no I/O)."""
+
+from __future__ import annotations
+
+import numpy as np
+from swarmtrack_shared import schemas
+
+from .tracker import TrackSnapshot, TrackStatus
+
+STATUS_NAMES = {int(TrackStatus.TENTATIVE): "tentative", int(TrackStatus.CONFIRMED): "confirmed",
+                int(TrackStatus.LOST): "lost"}
+
+
+def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PointsMsg -> positions (M, 3), covariances (M, 3, 3), scores (M,)."""
+    m = len(msg.points)
+    positions = np.array([p.position for p in msg.points], dtype=float).reshape(m, 3)
+    covariances = np.array([p.covariance for p in msg.points], dtype=float).reshape(m, 3, 3)
+    scores = np.array([p.score for p in msg.points], dtype=float).reshape(m)
+    return positions, covariances, scores
+
+
+def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -> schemas.TracksMsg:
+    """The tracker's state after ``msg`` -> its TracksMsg (a track's box is its matched point's left box)."""
+    tracks = [
+        schemas.Track(
+            id=int(snap.ids[i]), status=STATUS_NAMES[int(snap.status[i])], predicted=bool(snap.predicted[i]),
+            position=tuple(map(float, snap.positions[i])), velocity=tuple(map(float, snap.velocities[i])),
+            covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
+            age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
+            box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
+        )
+        for i in range(len(snap.ids))
+    ]
+    return schemas.TracksMsg(**schemas.carried_header(msg, producer), tracks=tracks)
