@@ -14,8 +14,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from swarmtrack_cli.processes import ServiceProcess, service_env, stop_all
 from swarmtrack_shared.bus import wait_for
-from swarmtrack_shared.processes import ServiceProcess, service_env, stop_all
 from swarmtrack_shared.testing import client_session, free_port, local_router
 
 from .recorder import Recorder

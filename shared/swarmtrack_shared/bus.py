@@ -23,6 +23,8 @@ from typing import Any, Generic, Literal, TypeVar
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from . import keys
+from .rig import StereoRig
 from .schemas import DecodeError
 
 log = logging.getLogger("swarmtrack.bus")
@@ -100,6 +102,20 @@ def declare_publisher(session: zenoh.Session, key: str, *, lossy: bool = False) 
     return session.declare_publisher(
         key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
     )
+
+
+def declare_rig_queryable(session: zenoh.Session, rig: StereoRig | str) -> zenoh.Queryable:
+    """Serve a rig's description on ``keys.rig(rig_id)``: every query gets the ``StereoRig`` JSON.
+
+    ``rig`` is a ``StereoRig`` (a camera's own) or its JSON text, served exactly as given (a
+    recorded one, so a replay answers what the camera answered then). Undeclare it when done.
+    """
+    if isinstance(rig, StereoRig):
+        rig_id, rig_json = rig.rig_id, rig.model_dump_json()
+    else:
+        rig_id, rig_json = str(json.loads(rig)["rig_id"]), rig
+    key = keys.rig(rig_id)
+    return session.declare_queryable(key, lambda query: query.reply(key, rig_json))
 
 
 # ---- counting -------------------------------------------------------------------------------

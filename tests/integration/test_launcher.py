@@ -18,7 +18,7 @@ pytestmark = pytest.mark.integration
 
 def launch(tmp_path, *extra: str) -> tuple[subprocess.Popen, int]:
     api_port = free_port()
-    cmd = [sys.executable, "-m", "swarmtrack_shared.launcher", "up", "--router", f"tcp/127.0.0.1:{free_port()}",
+    cmd = [sys.executable, "-m", "swarmtrack_cli.launcher", "up", "--router", f"tcp/127.0.0.1:{free_port()}",
            "--api-port", str(api_port), "--db", str(tmp_path / "history.sqlite3"), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     return proc, api_port

@@ -13,10 +13,10 @@ import httpx
 import pytest
 
 from swarmtrack_camera.sim import load_scenario
+from swarmtrack_cli.processes import ServiceProcess, service_env
 from swarmtrack_eval.metrics import score_tracking
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared.bus import wait_for
-from swarmtrack_shared.processes import ServiceProcess, service_env
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_triangulator.core import StereoMatchConfig
 

@@ -1,12 +1,16 @@
 """Key expressions, settings errors, bus endpoint safety."""
 
+import re
+
 import pytest
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared import keys
-from swarmtrack_shared.bus import BusSettings, zenoh_config
+from swarmtrack_shared.bus import BusSettings, declare_rig_queryable, zenoh_config
+from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
+from swarmtrack_shared.testing import client_session, rig_replies
 
 
 def test_keys_are_versioned_and_planes_apart():
@@ -40,6 +44,31 @@ def test_settings_from_env_and_errors_name_the_field():
         build_settings(DemoSettings, {"DEMO_BUS__MODE": "satellite"})
 
 
+@pytest.mark.parametrize("var, message", [
+    ("DEMO_PORT__X", "'port' of DemoSettings is a single value and has no field 'x'"),
+    ("DEMO_BUS__CONECT", "unknown setting 'bus.conect'"),
+    ("DEMO_BUS__CONNECT__X", "'bus.connect' of DemoSettings is a single value"),
+])
+def test_settings_refuse_unknown_nested_names(var, message):
+    """A nested name is checked to its end: SWARMTRACK_API_PORT__X=1 was accepted silently."""
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        build_settings(DemoSettings, {var: "1"})
+
+
+def test_settings_nested_names_of_real_services_are_checked():
+    """Through a discriminated union (the detector's backend) and into a model (the tracker's filter)."""
+    from swarmtrack_detector.settings import DetectorSettings
+    from swarmtrack_tracker.settings import TrackerSettings
+
+    ok = build_settings(DetectorSettings, {"SWARMTRACK_DETECTOR_BACKEND__TYPE": "classical"})
+    assert ok.backend.type == "classical"
+    with pytest.raises(ConfigError, match="unknown setting 'backend.tpye'"):
+        build_settings(DetectorSettings, {"SWARMTRACK_DETECTOR_BACKEND__TPYE": "classical"})
+    assert build_settings(TrackerSettings, {"SWARMTRACK_TRACKER_TRACKER__MAX_LOST_FRAMES": "30"}).tracker.max_lost_frames == 30
+    with pytest.raises(ConfigError, match="unknown setting 'tracker.max_lots_frames'"):
+        build_settings(TrackerSettings, {"SWARMTRACK_TRACKER_TRACKER__MAX_LOTS_FRAMES": "30"})
+
+
 def test_bus_defaults_are_loopback_without_multicast():
     settings = BusSettings()
     assert settings.connect == ["tcp/127.0.0.1:7447"]
@@ -58,3 +87,17 @@ def test_bus_refuses_non_loopback_unless_allowed(endpoint):
 def test_bus_refuses_malformed_endpoint():
     with pytest.raises(ValueError, match="not an endpoint"):
         BusSettings(connect=["127.0.0.1:7447"])
+
+
+def test_rig_queryable_serves_a_rig_or_its_json_text_as_given(router_endpoint):
+    """The one rig queryable (camera and replay): a StereoRig is served as its JSON; JSON text (a
+    recorded rig) is served byte for byte on the key of the rig id it names."""
+    rig = StereoRig(rig_id="rig7", width=16, height=12, cx=8, cy=6)
+    recorded = '{"rig_id": "rig8", "width": 16, "height": 12, "cx": 8, "cy": 6}'
+    with client_session(router_endpoint) as server, client_session(router_endpoint) as asker:
+        queryables = [declare_rig_queryable(server, rig), declare_rig_queryable(server, recorded)]
+        assert rig_replies(asker, "rig7") == [rig]
+        raw = [r.ok.payload.to_bytes().decode() for r in asker.get(keys.rig("rig8"), timeout=2.0) if r.ok is not None]
+        for queryable in queryables:
+            queryable.undeclare()
+    assert raw == [recorded]

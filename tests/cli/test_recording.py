@@ -14,7 +14,10 @@ import time
 import numpy as np
 import pytest
 from mcap.writer import Writer
-from swarmtrack_shared import keys, recording, schemas
+from swarmtrack_cli import mcap_io
+from swarmtrack_cli.record import Recorder, RecordingStats
+from swarmtrack_cli.replay import replay
+from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.testing import client_session, rig_replies
@@ -80,17 +83,17 @@ def publish_all(session, messages, gap_s: float = 0.005) -> None:
         publisher.undeclare()
 
 
-def record(endpoint: str, path, messages, topics=recording.TOPICS, gap_s: float = 0.005,
-           serve_rig: StereoRig | None = None) -> recording.RecordingStats:
+def record(endpoint: str, path, messages, topics=mcap_io.TOPICS, gap_s: float = 0.005,
+           serve_rig: StereoRig | None = None) -> RecordingStats:
     with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
         queryable = None
         if serve_rig is not None:
             rig_json = serve_rig.model_dump_json()
             queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig_json))
-        recorder = recording.Recorder(rec_session, path, topics, rig=RIG).start()
+        recorder = Recorder(rec_session, path, topics, rig=RIG).start()
         time.sleep(0.3)  # subscriptions reach the router
         publish_all(producer, messages, gap_s)
-        expected = sum(1 for key, *_ in messages if recording.topic_of_key(key) in topics)
+        expected = sum(1 for key, *_ in messages if mcap_io.topic_of_key(key) in topics)
         wait_for(lambda: sum(recorder.counters.snapshot().values()) >= expected, 5.0)
         stats = recorder.stop()
         if queryable is not None:
@@ -101,22 +104,22 @@ def record(endpoint: str, path, messages, topics=recording.TOPICS, gap_s: float 
 def test_pack_keeps_none_and_empty_attachments_apart():
     """The on-file framing round-trips payload and attachment, and None differs from b''."""
     for payload, attachment in [(b"abc", b'{"t":1}'), (b"", b""), (b"xyz", None), (b"\x00" * 9, b"\xff" * 3)]:
-        assert recording.unpack(recording.pack(payload, attachment)) == (payload, attachment)
-    with pytest.raises(recording.RecordingError, match="runs past"):
-        recording.unpack(b"\x10\x00\x00\x00abc")
+        assert mcap_io.unpack(mcap_io.pack(payload, attachment)) == (payload, attachment)
+    with pytest.raises(mcap_io.RecordingError, match="runs past"):
+        mcap_io.unpack(b"\x10\x00\x00\x00abc")
 
 
 def test_topics_and_keys():
     """Topic names are validated; concrete keys map back to their topic; '*' records every rig."""
-    assert recording.parse_topics("tracks, points,tracks") == ("tracks", "points")
+    assert mcap_io.parse_topics("tracks, points,tracks") == ("tracks", "points")
     with pytest.raises(ValueError, match="unknown or no topics"):
-        recording.parse_topics("tracks,bogus")
-    assert recording.topic_of_key(keys.frames("r1", "w9")) == "frames"
-    assert recording.topic_of_key(keys.truth("r1")) == "truth"
-    assert recording.topic_key("points", "*") == keys.any_rig(keys.points)
-    assert recording.rig_of_frames_key(keys.frames("r1", "w9")) == "r1"
+        mcap_io.parse_topics("tracks,bogus")
+    assert mcap_io.topic_of_key(keys.frames("r1", "w9")) == "frames"
+    assert mcap_io.topic_of_key(keys.truth("r1")) == "truth"
+    assert mcap_io.topic_key("points", "*") == keys.any_rig(keys.points)
+    assert mcap_io.rig_of_frames_key(keys.frames("r1", "w9")) == "r1"
     with pytest.raises(ValueError):
-        recording.topic_of_key(keys.rig("r1"))
+        mcap_io.topic_of_key(keys.rig("r1"))
 
 
 def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
@@ -128,7 +131,7 @@ def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
     assert stats.dropped == 0
     assert stats.messages == {"frames": 4, "detections": 4, "points": 4, "tracks": 5, "truth": 4}
 
-    reader = recording.RecordingReader(path)
+    reader = mcap_io.RecordingReader(path)
     stored = list(reader.messages())
     assert [(m.key, m.payload, m.attachment) for m in stored] == messages
     receive = [m.receive_time_ns for m in stored]
@@ -141,7 +144,7 @@ def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
     with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
         collector = Collector(listener, f"{keys.ROOT}/{keys.VERSION}/data/**")
         time.sleep(0.3)
-        replay_stats = recording.replay(player, reader, rate=0)
+        replay_stats = replay(player, reader, rate=0)
         wait_for(lambda: collector.count() >= len(messages), 5.0)
         collector.close()
     assert replay_stats.published == stats.messages
@@ -153,12 +156,12 @@ def test_topic_selection_on_record_and_replay(router_endpoint, tmp_path):
     path = tmp_path / "some.mcap"
     messages = scripted_messages(2)
     record(router_endpoint, path, messages, topics=("tracks", "truth"))
-    reader = recording.RecordingReader(path)
+    reader = mcap_io.RecordingReader(path)
     assert {c.topic for c in reader.channels} == {"tracks", "truth"}
     with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
         collector = Collector(listener, f"{keys.ROOT}/{keys.VERSION}/data/**")
         time.sleep(0.3)
-        recording.replay(player, reader, rate=0, topics="truth")
+        replay(player, reader, rate=0, topics="truth")
         wait_for(lambda: collector.count() >= 2, 5.0)
         time.sleep(0.2)
         collector.close()
@@ -169,24 +172,24 @@ def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_pa
     """Frames recorded for worker det-a go to --frames-to's worker, or round-robin to the live
     detectors (liveliness tokens); their bytes are unchanged and the recorded rig is served."""
     path = tmp_path / "frames.mcap"
-    messages = [m for m in scripted_messages(4) if recording.topic_of_key(m[0]) == "frames"]
+    messages = [m for m in scripted_messages(4) if mcap_io.topic_of_key(m[0]) == "frames"]
     rig = StereoRig(rig_id=RIG, width=16, height=12, cx=8, cy=6)
     record(router_endpoint, path, messages, topics=("frames",), serve_rig=rig, gap_s=0.15)
-    reader = recording.RecordingReader(path)
+    reader = mcap_io.RecordingReader(path)
     assert StereoRig.model_validate_json(reader.rigs[RIG]) == rig
 
     with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
         old = Collector(listener, keys.frames(RIG, "det-a"))
         new = Collector(listener, keys.frames(RIG, "det-new"))
         time.sleep(0.3)
-        recording.replay(player, reader, rate=0, frames_to="det-new")
+        replay(player, reader, rate=0, frames_to="det-new")
         wait_for(lambda: new.count() >= 4, 5.0)
         assert [(p, a) for _, p, a in new.items] == [(p, a) for _, p, a in messages]
         assert old.count() == 0
 
         tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-x", "det-y")]
         live = {w: Collector(listener, keys.frames(RIG, w)) for w in ("det-x", "det-y")}
-        player_thread = threading.Thread(target=lambda: recording.replay(
+        player_thread = threading.Thread(target=lambda: replay(
             player, reader, rate=0.5, frames_to_live=True, wait_for_detectors_s=5.0))
         player_thread.start()
         served = rig_replies(listener, RIG)
@@ -207,12 +210,12 @@ def test_live_workers_without_a_seen_subscriber_get_no_frames(router_endpoint, t
     a frame put in between would vanish): with det-ghost's token but no subscriber, every frame
     goes to det-x, none is lost."""
     path = tmp_path / "frames.mcap"
-    messages = [m for m in scripted_messages(4) if recording.topic_of_key(m[0]) == "frames"]
+    messages = [m for m in scripted_messages(4) if mcap_io.topic_of_key(m[0]) == "frames"]
     record(router_endpoint, path, messages, topics=("frames",), gap_s=0.05)
     with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
         tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-ghost", "det-x")]
         collector = Collector(listener, keys.frames(RIG, "det-x"))
-        stats = recording.replay(player, recording.RecordingReader(path), rate=0, frames_to_live=True,
+        stats = replay(player, mcap_io.RecordingReader(path), rate=0, frames_to_live=True,
                                  wait_for_detectors_s=5.0)
         wait_for(lambda: collector.count() >= 4, 5.0)
         for token in tokens:
@@ -228,13 +231,13 @@ def test_rate_paces_the_replay(router_endpoint, tmp_path):
     messages = [(keys.tracks(RIG), *schemas.encode(schemas.TracksMsg(rig_id=RIG, seq=i, capture_time_s=float(i), tracks=[])))
                 for i in range(6)]
     record(router_endpoint, path, messages, topics=("tracks",), gap_s=0.1)
-    reader = recording.RecordingReader(path)
+    reader = mcap_io.RecordingReader(path)
     span_s = reader.duration_s
     assert 0.4 < span_s < 1.5
     with client_session(router_endpoint) as player:
-        real = recording.replay(player, reader, rate=1.0).duration_s
-        fast = recording.replay(player, reader, rate=4.0).duration_s
-        unpaced = recording.replay(player, reader, rate=0).duration_s
+        real = replay(player, reader, rate=1.0).duration_s
+        fast = replay(player, reader, rate=4.0).duration_s
+        unpaced = replay(player, reader, rate=0).duration_s
     assert span_s * 0.9 < real < span_s + 1.0
     assert span_s / 4 * 0.9 < fast < real
     assert unpaced < fast
@@ -246,33 +249,33 @@ def test_bad_files_are_refused_clearly(tmp_path):
     good = tmp_path / "good.mcap"
     with open(good, "wb") as handle:
         writer = Writer(handle)
-        writer.start(profile=recording.PROFILE, library="test")
+        writer.start(profile=mcap_io.PROFILE, library="test")
         schema = writer.register_schema("tracks", "jsonschema", b"{}")
-        channel = writer.register_channel(keys.tracks(RIG), recording.MESSAGE_ENCODING, schema, {"topic": "tracks"})
+        channel = writer.register_channel(keys.tracks(RIG), mcap_io.MESSAGE_ENCODING, schema, {"topic": "tracks"})
         rng = np.random.default_rng(0)
         for i in range(200):  # incompressible, so the middle of the file lies inside a chunk
             payload = rng.integers(0, 256, 500, dtype=np.uint8).tobytes()
-            writer.add_message(channel, log_time=i, data=recording.pack(payload, b"{}"), publish_time=i)
+            writer.add_message(channel, log_time=i, data=mcap_io.pack(payload, b"{}"), publish_time=i)
         writer.finish()
     data = good.read_bytes()
-    assert len(list(recording.RecordingReader(good).messages())) == 200
+    assert len(list(mcap_io.RecordingReader(good).messages())) == 200
 
-    with pytest.raises(recording.RecordingError, match="not found"):
-        recording.RecordingReader(tmp_path / "missing.mcap")
+    with pytest.raises(mcap_io.RecordingError, match="not found"):
+        mcap_io.RecordingReader(tmp_path / "missing.mcap")
     (tmp_path / "text.mcap").write_text("hello, I am not a recording")
-    with pytest.raises(recording.RecordingError, match="not an MCAP file"):
-        recording.RecordingReader(tmp_path / "text.mcap")
+    with pytest.raises(mcap_io.RecordingError, match="not an MCAP file"):
+        mcap_io.RecordingReader(tmp_path / "text.mcap")
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])
-    with pytest.raises(recording.RecordingError, match="truncated"):
-        recording.RecordingReader(tmp_path / "cut.mcap")
+    with pytest.raises(mcap_io.RecordingError, match="truncated"):
+        mcap_io.RecordingReader(tmp_path / "cut.mcap")
     flipped = bytearray(data)
     middle = len(data) // 2
     flipped[middle:middle + 64] = bytes(b ^ 0x5A for b in flipped[middle:middle + 64])
     (tmp_path / "flipped.mcap").write_bytes(bytes(flipped))
-    with pytest.raises(recording.RecordingError, match="corrupt"):
-        list(recording.RecordingReader(tmp_path / "flipped.mcap").messages())
+    with pytest.raises(mcap_io.RecordingError, match="corrupt"):
+        list(mcap_io.RecordingReader(tmp_path / "flipped.mcap").messages())
 
-    result = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "replay", str(tmp_path / "cut.mcap")],
+    result = subprocess.run([sys.executable, "-m", "swarmtrack_cli.recording", "replay", str(tmp_path / "cut.mcap")],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "truncated" in result.stderr
@@ -284,7 +287,7 @@ def test_cli_record_info_replay(router_endpoint, tmp_path):
     path = tmp_path / "cli.mcap"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "swarmtrack_shared.recording", "record", "--out", str(path), "--topics", "tracks",
+        [sys.executable, "-m", "swarmtrack_cli.recording", "record", "--out", str(path), "--topics", "tracks",
          "--rig", RIG, "--duration", "4", "--router", router_endpoint],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -302,19 +305,19 @@ def test_cli_record_info_replay(router_endpoint, tmp_path):
         if recorder.poll() is None:
             recorder.kill()
     assert recorder.returncode == 0, output
-    stored = list(recording.RecordingReader(path).messages())
+    stored = list(mcap_io.RecordingReader(path).messages())
     assert len(stored) > 10, output
     seqs = [schemas.decode(schemas.TracksMsg, m.payload, m.attachment).seq for m in stored]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing lost in between
 
-    info = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "info", str(path)],
+    info = subprocess.run([sys.executable, "-m", "swarmtrack_cli.recording", "info", str(path)],
                           capture_output=True, text=True, timeout=60)
     assert info.returncode == 0 and keys.tracks(RIG) in info.stdout and f"{len(stored)}" in info.stdout
 
     with client_session(router_endpoint) as listener:
         collector = Collector(listener, keys.tracks(RIG))
         time.sleep(0.3)
-        replayed = subprocess.run([sys.executable, "-m", "swarmtrack_shared.recording", "replay", str(path),
+        replayed = subprocess.run([sys.executable, "-m", "swarmtrack_cli.recording", "replay", str(path),
                                    "--rate", "0", "--router", router_endpoint],
                                   capture_output=True, text=True, timeout=60)
         wait_for(lambda: collector.count() >= len(stored), 5.0)
@@ -326,6 +329,6 @@ def test_cli_record_info_replay(router_endpoint, tmp_path):
 def test_unwritable_output_is_refused(router_endpoint, tmp_path):
     """A recording into a folder that does not exist fails at start, naming the path."""
     with client_session(router_endpoint) as session:
-        recorder = recording.Recorder(session, tmp_path / "absent" / "run.mcap", ["tracks"])
-        with pytest.raises(recording.RecordingError, match="cannot write recording"):
+        recorder = Recorder(session, tmp_path / "absent" / "run.mcap", ["tracks"])
+        with pytest.raises(mcap_io.RecordingError, match="cannot write recording"):
             recorder.start()

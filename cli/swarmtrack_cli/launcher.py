@@ -2,7 +2,7 @@
 
     swarmtrack up [--detectors N] [--scenario paper_10] [--api-port 8000] ...
     swarmtrack router [--listen tcp/127.0.0.1:7447]
-    swarmtrack record|replay|info ...   (see swarmtrack_shared.recording)
+    swarmtrack record|replay|info ...   (see swarmtrack_cli.recording)
 
 ``up`` runs a zenoh router inside the launcher, starts every service as its own process (each
 opens its own session: never fork after zenoh is in use), prints where the API is, and stops
@@ -20,9 +20,10 @@ import threading
 import time
 import urllib.request
 
-from .bus import DEFAULT_ROUTER, open_router
+from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router
+from swarmtrack_shared.settings import load_mapping
+
 from .processes import ServiceProcess, service_env, stop_all
-from .settings import load_mapping
 
 log = logging.getLogger("swarmtrack.launcher")
 

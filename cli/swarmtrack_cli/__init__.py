@@ -1,0 +1,1 @@
+"""The operator's ``swarmtrack`` command: ``up``, ``router``, ``record``, ``replay``, ``info``."""

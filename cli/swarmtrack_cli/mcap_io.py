@@ -1,0 +1,312 @@
+"""The swarmtrack recording file: an MCAP file (https://mcap.dev) of bus samples; write and read it.
+
+File format (profile ``swarmtrack``):
+- one channel per zenoh key: the channel's topic is the exact key, its metadata holds
+  ``{"key": <key>, "topic": <topic name>}``; its schema's name is the message kind
+  (``frame``, ``detections``, ``points``, ``tracks``, ``truth``), the schema encoding is
+  ``jsonschema`` and its data the pydantic JSON schema of the body (of the ``FrameHeader``
+  attachment for frames, whose body is raw image bytes);
+- the message encoding is ``swarmtrack.zenoh.v1``: each message's data is
+  ``u32 little-endian attachment length`` (0xFFFFFFFF: no attachment), the attachment bytes,
+  then the payload bytes, both exactly as received;
+- ``log_time``: the receive time (ns since the epoch, monotonic within one recording: the wall
+  clock at the start plus monotonic time since), so file order is receive order;
+  ``publish_time``: the message's capture time (``t`` of a JSON message's attachment,
+  ``capture_time_s`` of a FrameHeader; the receive time when the attachment has none);
+  ``sequence``: the message's number on its channel;
+- metadata ``swarmtrack.recording`` (rig selector, topics, start time, zenoh version) and
+  ``swarmtrack.rigs`` (rig id -> the StereoRig JSON its camera served when its first frame was
+  recorded), written when the recording is finished.
+
+Topics are named ``frames`` (every worker's frames, ``keys.frames_any``), ``detections``,
+``points``, ``tracks`` and ``truth``; the rig selector ``'*'`` means every rig.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import struct
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import zenoh
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from swarmtrack_shared import keys, schemas
+
+PROFILE = "swarmtrack"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+MESSAGE_ENCODING = "swarmtrack.zenoh.v1"
+NO_ATTACHMENT = 0xFFFFFFFF
+_PREFIX = struct.Struct("<I")
+RECORDING_METADATA = "swarmtrack.recording"
+RIGS_METADATA = "swarmtrack.rigs"
+
+# topic name -> (key of a rig, message model whose JSON schema describes the recorded JSON part)
+_TOPICS: dict[str, tuple[Callable[[str], str], type]] = {
+    "frames": (keys.frames_any, schemas.FrameHeader),
+    "detections": (keys.detections, schemas.DetectionsMsg),
+    "points": (keys.points, schemas.PointsMsg),
+    "tracks": (keys.tracks, schemas.TracksMsg),
+    "truth": (keys.truth, schemas.TruthMsg),
+}
+TOPICS: tuple[str, ...] = tuple(_TOPICS)
+ANY_RIG = "*"
+COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+class RecordingError(RuntimeError):
+    """A recording that cannot be written or read (missing, truncated, corrupt, foreign)."""
+
+
+def parse_topics(text: str | Iterable[str]) -> tuple[str, ...]:
+    """``"tracks,points"`` or a list -> validated topic names, in the given order, no repeats."""
+    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text) if t.strip()]
+    unknown = [t for t in names if t not in _TOPICS]
+    if unknown or not names:
+        raise ValueError(f"unknown or no topics {unknown or names!r}; choose from {', '.join(TOPICS)}")
+    return tuple(dict.fromkeys(names))
+
+
+def topic_key(topic: str, rig: str) -> str:
+    """The key expression a topic is recorded from: one rig, or every rig with ``rig='*'``."""
+    key_of_rig = _TOPICS[topic][0]
+    return keys.any_rig(key_of_rig) if rig == ANY_RIG else key_of_rig(rig)
+
+
+def topic_of_key(key: str) -> str:
+    """The topic name of a concrete data key (``swarmtrack/v1/data/rig0/points`` -> ``points``)."""
+    expr = zenoh.KeyExpr(key)
+    for topic in TOPICS:
+        if zenoh.KeyExpr(topic_key(topic, ANY_RIG)).includes(expr):
+            return topic
+    raise ValueError(f"{key!r} is not a recordable data key")
+
+
+def rig_of_frames_key(key: str) -> str:
+    """The rig id in a frames key; checked by rebuilding the key with ``keys.frames``."""
+    parts = key.split("/")
+    rig, worker = parts[3], parts[-1]  # swarmtrack/v1/data/<rig>/frames/<worker>
+    if keys.frames(rig, worker) != key:
+        raise ValueError(f"{key!r} is not a frames key")
+    return rig
+
+
+def pack(payload: bytes, attachment: bytes | None) -> bytes:
+    """(payload, attachment) -> the MCAP message data of this format."""
+    if attachment is None:
+        return _PREFIX.pack(NO_ATTACHMENT) + payload
+    if len(attachment) >= NO_ATTACHMENT:
+        raise ValueError("attachment too large to record")
+    return _PREFIX.pack(len(attachment)) + attachment + payload
+
+
+def unpack(data: bytes) -> tuple[bytes, bytes | None]:
+    """MCAP message data -> (payload, attachment); RecordingError when it is malformed."""
+    if len(data) < _PREFIX.size:
+        raise RecordingError(f"message of {len(data)} bytes is shorter than its length prefix")
+    (length,) = _PREFIX.unpack_from(data)
+    if length == NO_ATTACHMENT:
+        return data[_PREFIX.size:], None
+    end = _PREFIX.size + length
+    if end > len(data):
+        raise RecordingError(f"attachment length {length} runs past the message's {len(data)} bytes")
+    return data[end:], data[_PREFIX.size:end]
+
+
+def capture_time_s(attachment: bytes | None) -> float | None:
+    """Capture time from an attachment: ``t`` (JSON messages) or ``capture_time_s`` (frames)."""
+    if not attachment:
+        return None
+    try:
+        meta = json.loads(attachment)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(meta, dict):
+        return None
+    value = meta.get("t", meta.get("capture_time_s"))
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    key: str
+    topic: str
+    kind: str  # schema name: the message kind
+    receive_time_ns: int
+    capture_time_ns: int
+    sequence: int  # number of the message on its channel (key), from 0
+    payload: bytes
+    attachment: bytes | None
+
+
+# ---- writing --------------------------------------------------------------------------------
+class RecordingWriter:
+    """Writes one recording file: ``open``, ``add`` each sample in receive order, ``finish``.
+
+    Not thread-safe: one thread writes (the recorder's writer thread).
+    """
+
+    def __init__(self, path: str | Path, compression: str = "zstd") -> None:
+        if compression not in COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(COMPRESSION)}")
+        self.path, self._compression = Path(path), COMPRESSION[compression]
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}  # key -> channel id
+        self._schema_ids: dict[str, int] = {}  # topic -> schema id
+        self._sequences: dict[int, itertools.count] = {}
+
+    @property
+    def is_open(self) -> bool:
+        return self._writer is not None
+
+    def open(self, metadata: dict[str, str]) -> None:
+        """Create the file and write the header and the ``swarmtrack.recording`` metadata."""
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as exc:
+            raise RecordingError(f"cannot write recording {self.path}: {exc}") from None
+        self._writer = Writer(self._file, compression=self._compression)
+        self._writer.start(profile=PROFILE, library="swarmtrack")
+        self._writer.add_metadata(RECORDING_METADATA, metadata)
+
+    def has_channel(self, key: str) -> bool:
+        return key in self._channels
+
+    def add(self, topic: str, key: str, receive_ns: int, payload: bytes, attachment: bytes | None) -> None:
+        """One sample; its key's channel (and its topic's schema) is registered at its first."""
+        if key not in self._channels:
+            model = _TOPICS[topic][1]
+            if topic not in self._schema_ids:
+                self._schema_ids[topic] = self._writer.register_schema(
+                    model.kind, "jsonschema", json.dumps(model.model_json_schema()).encode())
+            self._channels[key] = self._writer.register_channel(
+                key, MESSAGE_ENCODING, self._schema_ids[topic], {"key": key, "topic": topic})
+            self._sequences[self._channels[key]] = itertools.count()
+        channel = self._channels[key]
+        t = capture_time_s(attachment)
+        capture_ns = receive_ns if t is None else int(round(t * 1e9))
+        self._writer.add_message(channel, log_time=receive_ns, data=pack(payload, attachment),
+                                 publish_time=max(capture_ns, 0), sequence=next(self._sequences[channel]))
+
+    def finish(self, rigs: dict[str, str]) -> None:
+        """Write the ``swarmtrack.rigs`` metadata and the summary (indexes); close the file."""
+        try:
+            self._writer.add_metadata(RIGS_METADATA, rigs)
+            self._writer.finish()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Close the file without finishing it (after a failure: readers will call it truncated)."""
+        if self._file is not None:
+            self._file.close()
+        self._file, self._writer = None, None
+
+
+# ---- reading --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChannelInfo:
+    key: str
+    topic: str
+    kind: str
+    messages: int
+
+
+class RecordingReader:
+    """Opens a recording and checks that it is a complete swarmtrack MCAP file.
+
+    Opening reads the header and the summary at the end of the file: a file cut short (a
+    recorder killed before it finished) has no summary and is refused here with a clear error;
+    corruption inside the data is found while reading messages (chunk CRCs are checked).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise RecordingError(f"recording not found: {self.path}")
+        self._check_magic()
+        try:
+            with self.path.open("rb") as handle:
+                reader = SeekingReader(handle, validate_crcs=True)
+                header = reader.get_header()
+                summary = reader.get_summary()
+                metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except RecordingError:
+            raise
+        except Exception as exc:  # any failure to parse the frame of the file means a bad file
+            raise RecordingError(f"{self.path} is not a complete MCAP recording (truncated or corrupt?): "
+                                 f"{type(exc).__name__}: {exc}") from None
+        if header.profile != PROFILE:
+            raise RecordingError(f"{self.path} is an MCAP file of profile {header.profile!r}, "
+                                 f"not a swarmtrack recording")
+        if summary is None:
+            raise RecordingError(f"{self.path} has no summary: the recording was not finished (truncated?)")
+        self.metadata: dict[str, dict[str, str]] = metadata
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        self.channels: list[ChannelInfo] = []
+        for channel_id, channel in sorted(summary.channels.items()):
+            if channel.message_encoding != MESSAGE_ENCODING:
+                raise RecordingError(f"{self.path}: channel {channel.topic!r} has message encoding "
+                                     f"{channel.message_encoding!r}, expected {MESSAGE_ENCODING!r}")
+            schema = summary.schemas.get(channel.schema_id)
+            self.channels.append(ChannelInfo(channel.topic, channel.metadata.get("topic", ""),
+                                             schema.name if schema else "", counts.get(channel_id, 0)))
+        self.message_count = summary.statistics.message_count if summary.statistics else 0
+        stats = summary.statistics
+        self.duration_s = (stats.message_end_time - stats.message_start_time) / 1e9 if stats and stats.message_count else 0.0
+
+    def _check_magic(self) -> None:
+        size = self.path.stat().st_size
+        with self.path.open("rb") as handle:
+            head = handle.read(len(MCAP_MAGIC))
+            handle.seek(max(0, size - len(MCAP_MAGIC)))
+            tail = handle.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise RecordingError(f"{self.path} is not an MCAP file (it does not start with the MCAP magic)")
+        if tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC):
+            raise RecordingError(f"{self.path} is truncated: it does not end with the MCAP magic "
+                                 f"(the recorder did not finish the file, or it was cut short)")
+
+    @property
+    def rigs(self) -> dict[str, str]:
+        """Rig id -> StereoRig JSON as served by the camera when recording started."""
+        return self.metadata.get(RIGS_METADATA, {})
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """Every message in file (= receive) order, optionally only some topics."""
+        wanted = None if topics is None else set(parse_topics(topics))
+        schemas_by_id: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        try:
+            with self.path.open("rb") as handle:
+                for record in StreamReader(handle, validate_crcs=True).records:
+                    if isinstance(record, Schema):
+                        schemas_by_id[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        if channel is None:
+                            raise RecordingError(f"message on unknown channel {record.channel_id}")
+                        topic = channel.metadata.get("topic", "")
+                        if wanted is not None and topic not in wanted:
+                            continue
+                        payload, attachment = unpack(record.data)
+                        schema = schemas_by_id.get(channel.schema_id)
+                        yield RecordedMessage(channel.topic, topic, schema.name if schema else "", record.log_time,
+                                              record.publish_time, record.sequence, payload, attachment)
+        except RecordingError as exc:
+            raise RecordingError(f"{self.path}: {exc}") from None
+        except Exception as exc:  # a chunk that fails its CRC or does not decompress: a corrupt file
+            raise RecordingError(f"{self.path} is corrupt: {type(exc).__name__}: {exc}") from None

@@ -1,0 +1,178 @@
+"""``swarmtrack record``: subscribe to data-plane topics and write every sample to an MCAP file.
+
+    swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
+        [--router tcp/127.0.0.1:7447]
+
+``--rig '*'`` records every rig. The file format is described in ``mcap_io``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import zenoh
+
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, RateLimitedLog, sample_bytes
+
+from .mcap_io import ANY_RIG, RecordingError, RecordingWriter, parse_topics, rig_of_frames_key, topic_key
+
+log = logging.getLogger("swarmtrack.recording")
+
+
+def _zenoh_version() -> str:
+    from importlib.metadata import version
+
+    return version("eclipse-zenoh")
+
+
+@dataclass
+class RecordingStats:
+    path: Path
+    messages: dict[str, int] = field(default_factory=dict)  # topic -> messages written
+    dropped: int = 0  # messages the writer could not keep up with
+    bytes_written: int = 0
+    duration_s: float = 0.0
+
+
+class Recorder:
+    """Subscribes to topics and writes every sample to an MCAP file from a writer thread.
+
+    Zenoh callbacks run on the session's receiving thread, so samples of all topics are queued in
+    the order they arrived; they only timestamp and queue (that thread must not wait on
+    compression or the disk); when more than ``max_queue_bytes`` are waiting, new samples
+    are dropped and counted (``stats.dropped``, logged), never silently.
+    """
+
+    def __init__(self, session: zenoh.Session, out: str | Path, topics: Sequence[str], rig: str = "rig0",
+                 compression: str = "zstd", max_queue_bytes: int = 512 * 2**20,
+                 rig_query_timeout_s: float = 1.0) -> None:
+        self.topics = parse_topics(topics)
+        if rig != ANY_RIG:
+            keys.rig(rig)  # validates the id
+        self._writer = RecordingWriter(out, compression)  # validates the compression
+        if max_queue_bytes <= 0:
+            raise ValueError("max_queue_bytes must be > 0")
+        self.session, self.rig, self.path = session, rig, Path(out)
+        self._max_queue_bytes = max_queue_bytes
+        self._rig_query_timeout_s = rig_query_timeout_s
+        self._queue: collections.deque = collections.deque()
+        self._queued_bytes = 0
+        self._cond = threading.Condition()
+        self._closing = False
+        self._wall0_ns, self._mono0_ns = time.time_ns(), time.monotonic_ns()
+        self.counters = Counters()
+        self._subscribers: list[zenoh.Subscriber] = []
+        self._thread = threading.Thread(target=self._write_loop, name="recorder", daemon=True)
+        self._rigs: dict[str, str] = {}
+        self._write_error: BaseException | None = None
+        self._warn = RateLimitedLog(log)
+
+    def __enter__(self) -> "Recorder":
+        return self.start()
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+    def start(self) -> "Recorder":
+        self._writer.open({
+            "rig": self.rig, "topics": ",".join(self.topics), "schema_version": str(schemas.SCHEMA_VERSION),
+            "started_at": datetime.now(timezone.utc).isoformat(), "zenoh": _zenoh_version(),
+        })
+        self._thread.start()
+        for topic in self.topics:
+            # indirect=False runs the callback on zenoh's receiving thread. The default hands each
+            # subscriber's samples to its own Python thread, which loses the order between topics.
+            callback = zenoh.handlers.Callback(lambda sample, topic=topic: self._on_sample(topic, sample), indirect=False)
+            self._subscribers.append(self.session.declare_subscriber(topic_key(topic, self.rig), callback))
+        log.info("recording %s of rig %s to %s", ",".join(self.topics), self.rig, self.path)
+        return self
+
+    def _query_rig(self, rig_id: str) -> None:
+        """Ask the camera of ``rig_id`` for its rig (from the writer thread, at its first frame:
+        the camera is surely up then), so that a replay of the frames can serve it."""
+        for reply in self.session.get(keys.rig(rig_id), timeout=self._rig_query_timeout_s):
+            if reply.ok is None:
+                continue
+            text = reply.ok.payload.to_bytes().decode()
+            try:
+                self._rigs[str(json.loads(text)["rig_id"])] = text
+            except (ValueError, KeyError, TypeError):
+                log.warning("ignored a malformed rig description from %s", reply.ok.key_expr)
+        if rig_id not in self._rigs:
+            log.warning("no camera described rig %s; a replay of its frames cannot serve the rig", rig_id)
+
+    def _receive_time_ns(self) -> int:
+        return self._wall0_ns + (time.monotonic_ns() - self._mono0_ns)
+
+    def _on_sample(self, topic: str, sample: zenoh.Sample) -> None:
+        payload, attachment = sample_bytes(sample)
+        size = len(payload) + len(attachment or b"")
+        with self._cond:  # timestamps taken under the lock, so queue order is time order
+            if self._closing:
+                return
+            if self._queued_bytes + size > self._max_queue_bytes:
+                self.counters.inc("dropped")
+                self._warn.warning("recorder falls behind: %d message(s) dropped so far", self.counters.get("dropped"))
+                return
+            self._queue.append((topic, str(sample.key_expr), self._receive_time_ns(), payload, attachment))
+            self._queued_bytes += size
+            self._cond.notify()
+
+    def _write_loop(self) -> None:
+        try:
+            self._write_queued()
+        except Exception as exc:  # the disk, the writer: stop queueing and report it from stop()
+            log.exception("recording to %s failed", self.path)
+            with self._cond:
+                self._write_error, self._closing = exc, True
+                self._queue.clear()
+
+    def _write_queued(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue and not self._closing:
+                    self._cond.wait()
+                if not self._queue:
+                    return
+                topic, key, receive_ns, payload, attachment = self._queue.popleft()
+                self._queued_bytes -= len(payload) + len(attachment or b"")
+            if topic == "frames" and not self._writer.has_channel(key):
+                rig_id = rig_of_frames_key(key)
+                if rig_id not in self._rigs and self._rig_query_timeout_s > 0:
+                    self._query_rig(rig_id)
+            self._writer.add(topic, key, receive_ns, payload, attachment)
+            self.counters.inc(f"messages.{topic}")
+
+    def stop(self) -> RecordingStats:
+        """Stop listening, write what is queued, finish the file (summary, indexes)."""
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self._subscribers.clear()
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        if self._thread.is_alive():
+            self._thread.join()
+        if self._writer.is_open:
+            if self._write_error is None:
+                self._writer.finish(self._rigs)
+            else:
+                self._writer.close()
+        if self._write_error is not None:
+            raise RecordingError(f"recording to {self.path} failed: {self._write_error}") from self._write_error
+        snapshot = self.counters.snapshot()
+        return RecordingStats(
+            path=self.path, dropped=snapshot.get("dropped", 0),
+            messages={t: snapshot.get(f"messages.{t}", 0) for t in self.topics},
+            bytes_written=self.path.stat().st_size if self.path.exists() else 0,
+            duration_s=(time.monotonic_ns() - self._mono0_ns) / 1e9,
+        )

@@ -1,0 +1,117 @@
+"""The ``record``, ``replay`` and ``info`` commands (``swarmtrack record|replay|info ...``).
+
+    swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
+        [--router tcp/127.0.0.1:7447]
+    swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
+        [--router ...]
+    swarmtrack info run.mcap
+
+(also ``python -m swarmtrack_cli.recording ...``). The file format is in ``mcap_io``, recording in
+``record``, replaying in ``replay``, the summary in ``info``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+from swarmtrack_shared.bus import DEFAULT_ROUTER, BusSettings, open_session
+from swarmtrack_shared.service import stop_on_signals
+
+from .info import describe
+from .mcap_io import COMPRESSION, TOPICS, RecordingError, RecordingReader, parse_topics
+from .record import Recorder
+from .replay import replay
+
+
+def _bus(router: str) -> BusSettings:
+    return BusSettings(mode="client", connect=[router])
+
+
+def _stop_event() -> threading.Event:
+    if threading.current_thread() is threading.main_thread():
+        return stop_on_signals()
+    return threading.Event()
+
+
+def _record(args: argparse.Namespace) -> int:
+    stop = _stop_event()
+    session = open_session(_bus(args.router))
+    try:
+        recorder = Recorder(session, args.out, args.topics, rig=args.rig, compression=args.compression).start()
+        try:
+            stop.wait(args.duration or None)  # None: until a signal
+        finally:
+            stats = recorder.stop()
+    finally:
+        session.close()
+    counts = ", ".join(f"{topic} {n}" for topic, n in stats.messages.items())
+    print(f"recorded {counts} message(s) in {stats.duration_s:.1f}s to {stats.path} "
+          f"({stats.bytes_written / 2**20:.1f} MiB, {stats.dropped} dropped)", flush=True)
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    reader = RecordingReader(args.recording)  # a bad file fails before the bus is touched
+    stop = _stop_event()
+    session = open_session(_bus(args.router))
+    try:
+        stats = replay(session, reader, rate=args.rate, topics=args.topics, frames_to=args.frames_to,
+                       frames_to_live=args.frames_to_live, serve_rig=not args.no_rig,
+                       wait_for_detectors_s=args.wait_detectors, stop=stop)
+    finally:
+        session.close()
+    counts = ", ".join(f"{topic} {n}" for topic, n in stats.published.items())
+    dropped = f", {stats.frames_dropped_no_worker} frame(s) with no live detector" if stats.frames_dropped_no_worker else ""
+    print(f"replayed {counts} message(s) in {stats.duration_s:.1f}s{dropped}", flush=True)
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    print(describe(args.recording))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarmtrack", description="Record bus topics to MCAP and replay them.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("record", help="record topics from the bus to a file")
+    rec.add_argument("--out", type=Path, required=True, help="MCAP file to write")
+    rec.add_argument("--topics", type=parse_topics, default=TOPICS, help=f"comma list of {','.join(TOPICS)} (default all)")
+    rec.add_argument("--rig", default="rig0", help="rig id, or '*' for every rig")
+    rec.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until Ctrl-C)")
+    rec.add_argument("--compression", choices=sorted(COMPRESSION), default="zstd")
+    rec.add_argument("--router", default=DEFAULT_ROUTER)
+    rep = sub.add_parser("replay", help="publish a recording onto the bus")
+    rep.add_argument("recording", type=Path)
+    rep.add_argument("--rate", type=float, default=1.0, help="1 = recorded pace, 2 = twice as fast, 0 = max")
+    rep.add_argument("--topics", type=parse_topics, default=None, help="replay only these topics (default all)")
+    frames = rep.add_mutually_exclusive_group()
+    frames.add_argument("--frames-to", metavar="WORKER", help="send every frame to this detector worker")
+    frames.add_argument("--frames-to-live", action="store_true", help="spread frames over live detector workers")
+    rep.add_argument("--wait-detectors", type=float, default=10.0, help="with --frames-to-live: seconds to wait")
+    rep.add_argument("--no-rig", action="store_true", help="do not serve the recorded rig on keys.rig")
+    rep.add_argument("--router", default=DEFAULT_ROUTER)
+    inf = sub.add_parser("info", help="print what a recording holds")
+    inf.add_argument("recording", type=Path)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Exit status 0 on success, 2 on a bad command line, file or setting."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level="INFO", format="%(asctime)s %(levelname)s recording: %(message)s")
+    try:
+        return {"record": _record, "replay": _replay, "info": _info}[args.command](args)
+    except (RecordingError, ValueError) as exc:
+        print(f"{parser.prog} {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

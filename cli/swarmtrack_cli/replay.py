@@ -1,0 +1,191 @@
+"""``swarmtrack replay``: publish a recording's messages onto the bus, in recorded order.
+
+    swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
+        [--router tcp/127.0.0.1:7447]
+
+Replay publishes in file order, paced on ``log_time``: ``rate`` 1 is the recorded rate, 2 twice as
+fast, 0 as fast as possible. Every replayed message is published reliably (congestion control
+BLOCK, frames too), because a replay exists to reproduce a run. Frames were recorded on the key
+of the detector worker they were routed to; replaying them there reaches only a worker of the same
+id, so ``--frames-to WORKER`` republishes them to one named worker and ``--frames-to-live``
+spreads them over the detector workers alive on the bus (their liveliness tokens), routed by the
+camera's ``Dispatcher``. When frames are replayed, the recorded rig is served on ``keys.rig`` so
+that a triangulator started against the replay finds its geometry (``--no-rig`` turns that off).
+Detectors keep only the newest frame when they fall behind, as they do live: replay frames at
+``--rate 1`` or slower to have every frame detected.
+Replay onto a fresh pipeline: the capture times are the recorded ones, and a tracker refuses time
+going backwards.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from swarmtrack_camera.dispatch import Dispatcher
+from swarmtrack_shared import keys
+from swarmtrack_shared.bus import declare_publisher, declare_rig_queryable, wait_for
+
+from .mcap_io import TOPICS, RecordingReader, parse_topics, rig_of_frames_key
+
+log = logging.getLogger("swarmtrack.recording")
+
+
+@dataclass
+class ReplayStats:
+    published: dict[str, int] = field(default_factory=dict)  # topic -> messages published
+    frames_dropped_no_worker: int = 0
+    duration_s: float = 0.0
+
+
+class LiveDetectors:
+    """The detector workers alive on the bus for some rigs, each rig's frames routed by a
+    ``Dispatcher`` as the camera routes them.
+
+    A worker's liveliness token makes it pending; it is routed to once ``ready`` says this
+    session sees its frame subscriber (token and subscription travel separately, and a frame put
+    in between would vanish). A replay publishes reliably and waits for no result, so a frame is
+    done once put: none stays in flight, and the Dispatcher's choice (fewest in flight, then the
+    longest since its last frame) takes the live workers in turn.
+    """
+
+    def __init__(self, session: zenoh.Session, rigs: Iterable[str]) -> None:
+        self._lock = threading.Lock()
+        self._dispatchers = {rig: Dispatcher() for rig in rigs}
+        self._pending: dict[str, set[str]] = {rig: set() for rig in self._dispatchers}
+        self._numbers = itertools.count()  # frame numbers for the Dispatcher's bookkeeping
+        self._subscribers = [
+            session.liveliness().declare_subscriber(keys.detectors_alive(rig),
+                                                    lambda s, rig=rig: self._on_token(rig, s), history=True)
+            for rig in self._dispatchers
+        ]
+
+    def _on_token(self, rig: str, sample: zenoh.Sample) -> None:  # a zenoh thread
+        worker = keys.worker_of_detector_key(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._pending[rig].add(worker)
+            else:
+                self._pending[rig].discard(worker)
+                self._dispatchers[rig].worker_left(worker)
+
+    def admit(self, rig: str, ready: Callable[[str], bool]) -> bool:
+        """Route to the pending workers of ``rig`` that are ``ready``; -> whether any is routable.
+        Runs on the replay's thread (``ready`` may declare publishers)."""
+        with self._lock:
+            pending = sorted(self._pending[rig])
+        for worker in pending:
+            if ready(worker):
+                with self._lock:
+                    if worker in self._pending[rig]:  # it may have left meanwhile
+                        self._pending[rig].discard(worker)
+                        self._dispatchers[rig].worker_joined(worker)
+        with self._lock:
+            return bool(self._dispatchers[rig].workers)
+
+    def next_worker(self, rig: str, ready: Callable[[str], bool]) -> str | None:
+        """The worker for the next frame of ``rig``; None when no worker is routable."""
+        self.admit(rig, ready)
+        number = next(self._numbers)
+        with self._lock:
+            dispatcher = self._dispatchers[rig]
+            worker = dispatcher.choose(number, time.monotonic())
+            if worker is not None:
+                dispatcher.acknowledged(worker, number)  # published reliably: nothing to wait for
+            return worker
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+
+
+def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate: float = 1.0,
+           topics: Iterable[str] | None = None, frames_to: str | None = None, frames_to_live: bool = False,
+           serve_rig: bool = True, wait_for_detectors_s: float = 10.0,
+           stop: threading.Event | None = None) -> ReplayStats:
+    """Publish a recording's messages onto the bus in recorded order, paced by ``rate``.
+
+    ``rate`` 1: the recorded pace; 2: twice as fast; 0: as fast as possible. ``frames_to``
+    sends every frame to that detector worker; ``frames_to_live`` to the live ones in turn
+    (waiting up to ``wait_for_detectors_s`` for the first; later frames with none alive are
+    dropped and counted). Otherwise frames go to the keys they were recorded on.
+    """
+    if not rate >= 0 or math.isinf(rate):
+        raise ValueError(f"rate must be a finite number >= 0, got {rate}")
+    if frames_to is not None and frames_to_live:
+        raise ValueError("frames_to and frames_to_live exclude each other")
+    if frames_to is not None:
+        keys.frames("rig0", frames_to)  # validates the worker id
+    reader = recording if isinstance(recording, RecordingReader) else RecordingReader(recording)
+    wanted = parse_topics(topics) if topics is not None else TOPICS
+    replays_frames = "frames" in wanted and any(c.topic == "frames" for c in reader.channels)
+    frame_rigs = sorted({rig_of_frames_key(c.key) for c in reader.channels if c.topic == "frames"})
+    stop = stop or threading.Event()
+    stats = ReplayStats(published={t: 0 for t in wanted})
+    publishers: dict[str, zenoh.Publisher] = {}
+    queryables: list[zenoh.Queryable] = []
+    live: LiveDetectors | None = None
+
+    def publisher_for(key: str) -> zenoh.Publisher:
+        if key not in publishers:
+            publishers[key] = declare_publisher(session, key)
+        return publishers[key]
+
+    def subscribed(rig: str) -> Callable[[str], bool]:
+        """Whether this session sees a worker's frame subscriber (only then is it routed to)."""
+        return lambda worker: publisher_for(keys.frames(rig, worker)).matching_status.matching
+
+    def routable_everywhere() -> bool:
+        return all(live.admit(rig, subscribed(rig)) for rig in frame_rigs)
+
+    try:
+        if serve_rig and replays_frames:
+            queryables.extend(declare_rig_queryable(session, rig_json) for rig_json in reader.rigs.values())
+        if frames_to_live and replays_frames:
+            live = LiveDetectors(session, frame_rigs)
+        if live is not None and not wait_for(lambda: routable_everywhere() or stop.is_set(), wait_for_detectors_s):
+            log.warning("no live detector for rig(s) %s after %.1fs; frames are dropped until one joins",
+                        ",".join(frame_rigs), wait_for_detectors_s)
+        if frames_to is not None and replays_frames:  # let the named worker's route settle first
+            routes = [publisher_for(keys.frames(rig, frames_to)) for rig in frame_rigs]
+            if not wait_for(lambda: all(r.matching_status.matching for r in routes) or stop.is_set(), 5.0):
+                log.warning("no subscriber seen for worker %s; sending anyway", frames_to)
+        start_mono, first_ns = time.monotonic(), None
+        for message in reader.messages(wanted):
+            if stop.is_set():
+                break
+            if first_ns is None:
+                first_ns = message.receive_time_ns
+            if rate > 0:
+                delay = start_mono + (message.receive_time_ns - first_ns) / 1e9 / rate - time.monotonic()
+                if delay > 0 and stop.wait(delay):
+                    break
+            key = message.key
+            if message.topic == "frames" and (frames_to is not None or live is not None):
+                rig = rig_of_frames_key(key)
+                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig))
+                if worker is None:
+                    stats.frames_dropped_no_worker += 1
+                    continue
+                key = keys.frames(rig, worker)
+            publisher = publisher_for(key)
+            if message.attachment is None:
+                publisher.put(message.payload)
+            else:
+                publisher.put(message.payload, attachment=message.attachment)
+            stats.published[message.topic] += 1
+        stats.duration_s = time.monotonic() - start_mono
+    finally:
+        if live is not None:
+            live.close()
+        for entity in (*queryables, *publishers.values()):
+            entity.undeclare()
+    return stats
