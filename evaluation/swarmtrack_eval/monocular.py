@@ -144,7 +144,9 @@ class PixelTracker:
     def __init__(self, config: PixelTrackingConfig | None = None, tracker_config=None) -> None:
         self.config = config or PixelTrackingConfig()
         base = tracker_config or TrackerConfig()
-        update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px}
+        # The core's length unit becomes the pixel: its metric coasting bound does not apply.
+        update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px,
+                  "max_coast_distance_m": None}
         if self.config.score_thresholds is not None:
             high, low, new = self.config.score_thresholds
             update.update(high_score=high, low_score=low, new_track_score=new)

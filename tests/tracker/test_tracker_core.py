@@ -77,13 +77,13 @@ def test_crossing_targets_keep_their_ids(seed):
     assert set.union(*ids_seen.values()) == {1, 2, 3}
 
 
-def run_occlusion(gap, hidden_from=20, frames=70, seed=3):
+def run_occlusion(gap, hidden_from=20, frames=70, seed=3, config=None):
     """Four targets 1 m apart at constant velocity; target 0 has no detections for `gap`
     frames starting at frame `hidden_from`. Returns the per-frame snapshots, truths and
     target->id maps."""
     rng = np.random.default_rng(seed)
     starts, velocities = constant_velocity_targets(rng, 4, spacing=1.0, speed=0.8)
-    tracker = Tracker3D()
+    tracker = Tracker3D(config)
     history = []
     for frame in range(frames):
         t = frame * FRAME_DT
@@ -101,9 +101,12 @@ def run_occlusion(gap, hidden_from=20, frames=70, seed=3):
 def test_occluded_target_is_coasted_and_recovered_with_the_same_id(gap):
     """While hidden (up to max_lost_frames = 25 frames) the track is LOST, predicted, within
     one drone size (0.3 m) of the truth and inside its own 99.9% covariance ellipsoid; when
-    seen again it is CONFIRMED with the same id."""
+    seen again it is CONFIRMED with the same id. The defaults damp a lost track's velocity
+    (half-life 0.5 s), so a target that flies on at 0.8 m/s outruns its prediction beyond
+    about 12 frames; the longer gaps check plain constant-velocity coasting."""
     hidden_from = 20
-    history = run_occlusion(gap, hidden_from)
+    config = TrackerConfig() if gap <= 12 else TrackerConfig(coast_velocity_half_life_s=None)
+    history = run_occlusion(gap, hidden_from, config=config)
     original_id = history[hidden_from - 1][2][0]
     for frame in range(hidden_from, hidden_from + gap):
         snapshot, truth, _ = history[frame]
@@ -372,3 +375,77 @@ def test_malformed_detections_raise(positions, covariances, scores, message):
     """Wrong shapes, non-finite values and invalid covariances raise ValueError."""
     with pytest.raises(ValueError, match=message):
         Tracker3D().update(0.0, positions, covariances, scores)
+
+
+# ---- bounded coasting (issue 12) ------------------------------------------------------------
+def fast_target_then_gone(config, speed=2.9, seen_frames=30, frames=60):
+    """One target flying straight at ``speed`` m/s, seen for ``seen_frames`` frames, then never
+    again; returns the snapshots and its last true position."""
+    tracker = Tracker3D(config)
+    rng = np.random.default_rng(3)
+    snapshots, last_truth = [], None
+    for frame in range(frames):
+        t = frame * FRAME_DT
+        if frame < seen_frames:
+            last_truth = np.array([[speed * t - 1.0, 0.0, 0.5]])
+            positions, covs, scores, _ = detections(rng, last_truth)
+        else:
+            positions, covs, scores = np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0)
+        snapshots.append(tracker.update(t, positions, covs, scores))
+    return snapshots, last_truth[0]
+
+
+def test_a_lost_track_never_coasts_far_from_its_last_measurement():
+    """Regression: a lost track's constant-velocity prediction flew on for max_lost_frames
+    (8.7 m away from the swarm at 2.9 m/s was seen). Every published lost track now stays
+    within max_coast_distance_m of where it was last measured, and one that would stray
+    farther ends before max_lost_frames."""
+    config = TrackerConfig(max_coast_distance_m=1.0)
+    snapshots, last_truth = fast_target_then_gone(config)
+    lost = [s for s in snapshots[30:] if len(s)]
+    assert lost, "the track is coasted for a while"
+    for snapshot in lost:
+        assert np.all(snapshot.status == TrackStatus.LOST)
+        assert np.linalg.norm(snapshot.positions[0] - last_truth) < config.max_coast_distance_m + 0.1
+    undamped = TrackerConfig(coast_velocity_half_life_s=None, max_coast_distance_m=1.0)
+    snapshots, _ = fast_target_then_gone(undamped)
+    alive = [len(s) for s in snapshots[30:]]
+    assert 0 in alive[:config.max_lost_frames], "strayed 1 m in 9 frames: ended early"
+
+
+def test_default_coasting_is_bounded_in_space():
+    """Regression for the 8.7 m excursion: with the defaults (velocity half-life 0.5 s) a track
+    lost at 2.9 m/s coasts at most 2.9 * 0.5 / ln 2 = 2.1 m, not 25 frames * 0.116 m = 2.9 m."""
+    snapshots, last_truth = fast_target_then_gone(TrackerConfig())
+    farthest = max(np.linalg.norm(s.positions[0] - last_truth) for s in snapshots[30:] if len(s))
+    assert farthest < 2.9 * 0.5 / np.log(2)
+
+
+def test_a_lost_tracks_velocity_halves_every_half_life():
+    """While lost, the velocity decays by 0.5 ** (dt / coast_velocity_half_life_s) a frame, so
+    the coasted path is bounded (speed * half_life / ln 2 at most)."""
+    config = TrackerConfig(max_coast_distance_m=None, coast_velocity_half_life_s=0.48)
+    snapshots, _ = fast_target_then_gone(config, speed=1.0)
+    speed_at_loss = np.linalg.norm(snapshots[30].velocities[0])
+    half_life_frames = round(config.coast_velocity_half_life_s / FRAME_DT)
+    later = np.linalg.norm(snapshots[30 + half_life_frames].velocities[0])
+    assert later == pytest.approx(speed_at_loss / 2, rel=0.01)
+    path = np.linalg.norm(snapshots[29 + config.max_lost_frames].positions[0]
+                          - snapshots[30].positions[0])
+    assert path < speed_at_loss * config.coast_velocity_half_life_s / np.log(2)
+
+
+def test_a_lost_track_leaving_the_coast_volume_ends():
+    """With coast_volume set, a lost track whose prediction leaves the box ends at once."""
+    config = TrackerConfig(coast_volume=((-1.0, -1.0, -1.0), (0.2, 1.0, 1.0)),
+                           coast_velocity_half_life_s=None, max_coast_distance_m=None)
+    snapshots, _ = fast_target_then_gone(config, speed=1.0, seen_frames=25)
+    # Last measured near x = -0.04; the prediction crosses x = 0.2 after about 6 frames.
+    alive = [len(s) for s in snapshots[25:]]
+    assert alive[:3] == [1, 1, 1] and 0 in alive[:10]
+    assert all(np.all(s.positions[:, 0] <= 0.2) for s in snapshots)
+
+
+def test_coast_volume_must_be_ordered():
+    with pytest.raises(pydantic.ValidationError, match="coast_volume"):
+        TrackerConfig(coast_volume=((1.0, 0.0, 0.0), (0.0, 1.0, 1.0)))

@@ -18,6 +18,8 @@ same problem in one dense matrix and is the reference it is tested against.
 from __future__ import annotations
 
 import itertools
+import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -30,17 +32,23 @@ from .kalman import mahalanobis_sq
 _EMPTY = np.empty(0, dtype=np.intp)
 
 
-def _solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray):
+def _solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray,
+                 max_cardinality: bool = True):
     """Max-cardinality, then min-cost matching over the given admissible pairs (K,) each.
 
     Inadmissible cells get a cost C larger than any gain from reshuffling admissible ones
     (C > k * spread with k = min(rows, cols)), so the solver never trades an admissible pair
     for a cheaper arrangement with fewer pairs; assignments landing on C cells are dropped.
+    With ``max_cardinality=False`` the costs are taken as they are (negative: worth matching)
+    and inadmissible cells cost 0, so the solver minimises the total cost alone.
     """
     rows, row_of_pair = np.unique(track_idx, return_inverse=True)
     cols, col_of_pair = np.unique(det_idx, return_inverse=True)
-    shifted = costs - costs.min()  # (K,) >= 0; a common shift does not change the optimum
-    forbidden_cost = min(rows.size, cols.size) * (shifted.max() + 1.0) + 1.0
+    if max_cardinality:
+        shifted = costs - costs.min()  # (K,) >= 0; a common shift does not change the optimum
+        forbidden_cost = min(rows.size, cols.size) * (shifted.max() + 1.0) + 1.0
+    else:
+        shifted, forbidden_cost = np.minimum(costs, 0.0), 0.0
     matrix = np.full((rows.size, cols.size), forbidden_cost)  # (R, C)
     matrix[row_of_pair, col_of_pair] = shifted
     admissible = np.zeros(matrix.shape, dtype=bool)
@@ -50,16 +58,52 @@ def _solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray):
     return rows[assigned_rows[keep]], cols[assigned_cols[keep]]
 
 
-def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx, gate):
-    """Cost d2 + ln|S| of the given pairs and whether each lies inside the gate."""
+@dataclass(frozen=True)
+class GateOptions:
+    """How pairs are gated and costed (the defaults are the classical chi-square gate).
+
+    - ``log_det``: add ln|S| to the cost d2 (the Gaussian negative log-likelihood);
+    - ``min_gate_m``: a pair this close in metres is admissible whatever d2 (a metric floor:
+      an over-confident covariance cannot reject a detection within one drone's reach);
+    - ``max_gate_m``: a pair farther than this in metres is never admissible (a metric ceiling:
+      a track with a grown covariance cannot reach across the swarm);
+    - ``max_cardinality``: first the most pairs, then the least cost; False: the least total
+      of d2 - gate over the matched pairs (no ln|S|; a pair admitted by the metric floor beyond
+      the gate counts as at the gate), as a plain cost-thresholded assignment does.
+    """
+
+    log_det: bool = True
+    min_gate_m: float = 0.0
+    max_gate_m: float = math.inf
+    max_cardinality: bool = True
+
+
+DEFAULT_GATE_OPTIONS = GateOptions()
+
+
+def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx, gate,
+                options: GateOptions = DEFAULT_GATE_OPTIONS):
+    """Cost of the given pairs and whether each is admissible (see GateOptions)."""
     residuals = det_positions[det_idx] - track_positions[track_idx]  # (K, 3)
     innovation_covs = track_covs[track_idx] + det_covs[det_idx]  # (K, 3, 3)
     distances_sq, log_dets = mahalanobis_sq(residuals, innovation_covs)
-    return distances_sq + log_dets, distances_sq <= gate
+    inside = distances_sq <= gate
+    if options.min_gate_m > 0.0 or options.max_gate_m < math.inf:
+        metric_sq = np.einsum("ki,ki->k", residuals, residuals)  # (K,)
+        inside |= metric_sq <= options.min_gate_m**2
+        inside &= metric_sq <= options.max_gate_m**2
+    return _costs(distances_sq, log_dets, gate, options), inside
+
+
+def _costs(distances_sq, log_dets, gate, options: GateOptions):
+    if not options.max_cardinality:
+        return np.minimum(distances_sq, gate) - gate - 1e-9  # < 0: every admissible pair pays
+    return distances_sq + log_dets if options.log_det else distances_sq
 
 
 def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
-                    det_positions: np.ndarray, det_covs: np.ndarray, gate: float):
+                    det_positions: np.ndarray, det_covs: np.ndarray, gate: float,
+                    min_radius_m: float = 0.0):
     """All pairs that could pass the gate, found by a KD-tree radius search.
 
     d2 >= |y|^2 / lambda_max(S) and lambda_max(S) <= trace(P_i) + max_j trace(R_j), so
@@ -70,6 +114,7 @@ def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
         return _EMPTY, _EMPTY
     max_det_trace = np.trace(det_covs, axis1=1, axis2=2).max()
     radii = np.sqrt(gate * (np.trace(track_covs, axis1=1, axis2=2) + max_det_trace))  # (N,)
+    radii = np.maximum(radii, min_radius_m)
     neighbours = cKDTree(det_positions).query_ball_point(track_positions, radii)
     counts = np.fromiter(map(len, neighbours), dtype=np.intp, count=len(neighbours))  # (N,)
     det_idx = np.fromiter(itertools.chain.from_iterable(neighbours), dtype=np.intp,
@@ -79,18 +124,19 @@ def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
 
 
 def associate(track_positions: np.ndarray, track_covs: np.ndarray,
-              det_positions: np.ndarray, det_covs: np.ndarray, gate: float):
+              det_positions: np.ndarray, det_covs: np.ndarray, gate: float,
+              options: GateOptions = DEFAULT_GATE_OPTIONS):
     """Match N predicted tracks to M detections; returns matched (track, detection) indices.
 
     track_positions (N, 3), track_covs (N, 3, 3) position block of P, det_positions (M, 3),
     det_covs (M, 3, 3). Each track and each detection appears at most once in the result.
     """
     track_idx, det_idx = candidate_pairs(track_positions, track_covs, det_positions, det_covs,
-                                         gate)
+                                         gate, options.min_gate_m)
     if track_idx.size == 0:
         return _EMPTY, _EMPTY
     costs, inside = _pair_costs(track_positions, track_covs, det_positions, det_covs,
-                                track_idx, det_idx, gate)
+                                track_idx, det_idx, gate, options)
     track_idx, det_idx, costs = track_idx[inside], det_idx[inside], costs[inside]
     if track_idx.size == 0:
         return _EMPTY, _EMPTY
@@ -112,14 +158,16 @@ def associate(track_positions: np.ndarray, track_covs: np.ndarray,
         shared = shared[np.argsort(pair_labels[shared], kind="stable")]
         boundaries = np.flatnonzero(np.diff(pair_labels[shared])) + 1
         for group in np.split(shared, boundaries):
-            rows, cols = _solve_pairs(track_idx[group], det_idx[group], costs[group])
+            rows, cols = _solve_pairs(track_idx[group], det_idx[group], costs[group],
+                                      options.max_cardinality)
             matched_tracks.append(rows)
             matched_dets.append(cols)
     return np.concatenate(matched_tracks), np.concatenate(matched_dets)
 
 
 def associate_dense(track_positions: np.ndarray, track_covs: np.ndarray,
-                    det_positions: np.ndarray, det_covs: np.ndarray, gate: float):
+                    det_positions: np.ndarray, det_covs: np.ndarray, gate: float,
+                    options: GateOptions = DEFAULT_GATE_OPTIONS):
     """Reference for ``associate``: every pair evaluated with np.linalg, one dense solve."""
     num_tracks, num_dets = track_positions.shape[0], det_positions.shape[0]
     if num_tracks == 0 or num_dets == 0:
@@ -129,8 +177,11 @@ def associate_dense(track_positions: np.ndarray, track_covs: np.ndarray,
     solved = np.linalg.solve(innovation_covs, residuals[..., None])[..., 0]  # (N, M, 3)
     distances_sq = np.sum(residuals * solved, axis=-1)  # (N, M)
     _, log_dets = np.linalg.slogdet(innovation_covs)  # (N, M)
-    track_idx, det_idx = np.nonzero(distances_sq <= gate)
+    metric_sq = np.sum(residuals**2, axis=-1)  # (N, M)
+    inside = ((distances_sq <= gate) | (metric_sq <= options.min_gate_m**2)) \
+        & (metric_sq <= options.max_gate_m**2)
+    track_idx, det_idx = np.nonzero(inside)
     if track_idx.size == 0:
         return _EMPTY, _EMPTY
-    costs = distances_sq[track_idx, det_idx] + log_dets[track_idx, det_idx]
-    return _solve_pairs(track_idx, det_idx, costs)
+    costs = _costs(distances_sq[track_idx, det_idx], log_dets[track_idx, det_idx], gate, options)
+    return _solve_pairs(track_idx, det_idx, costs, options.max_cardinality)

@@ -30,6 +30,7 @@ class _Track:
         self.hits = 1
         self.misses = 0
         self.last_seen = t
+        self.last_measured = np.array(position, dtype=float)
         self.det_index = -1
 
 
@@ -50,7 +51,7 @@ class FilterpyTracker3D:
         track_covs = np.array([track.filter.P[:3, :3] for track in tracks])
         hit_tracks, hit_dets = associate_dense(track_positions, track_covs,
                                                positions[det_rows], covariances[det_rows],
-                                               self.config.gate)
+                                               self.config.gate, self.config.gate_options)
         for track_pos, det_pos in zip(hit_tracks, hit_dets):
             tracks[track_pos].det_index = det_rows[det_pos]
         matched_rows = {det_rows[det_pos] for det_pos in hit_dets}
@@ -63,6 +64,10 @@ class FilterpyTracker3D:
             self._tracks = []
         for track in self._tracks:
             dt = t - self._last_t
+            if track.status == TrackStatus.LOST and cfg.coast_velocity_half_life_s is not None:
+                decay = np.diag([1.0, 1.0, 1.0] + [0.5 ** (dt / cfg.coast_velocity_half_life_s)] * 3)
+                track.filter.x = decay @ track.filter.x
+                track.filter.P = decay @ track.filter.P @ decay
             track.filter.F = kalman.constant_velocity_transition(dt)
             track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=cfg.accel_std**2,
                                                     block_size=3, order_by_dim=False)
@@ -88,6 +93,7 @@ class FilterpyTracker3D:
                 track.hits += 1
                 track.misses = 0
                 track.last_seen = t
+                track.last_measured = track.filter.x[:3].copy()
                 if track.status == TrackStatus.LOST or track.hits >= cfg.min_hits:
                     track.status = TrackStatus.CONFIRMED
                 survivors.append(track)
@@ -95,7 +101,8 @@ class FilterpyTracker3D:
             track.misses += 1
             if track.status == TrackStatus.CONFIRMED:
                 track.status = TrackStatus.LOST
-            if track.status == TrackStatus.LOST and track.misses <= cfg.max_lost_frames:
+            if (track.status == TrackStatus.LOST and track.misses <= cfg.max_lost_frames
+                    and self._in_bounds(track)):
                 survivors.append(track)
         self._tracks = survivors
 
@@ -106,6 +113,16 @@ class FilterpyTracker3D:
                 self._next_id += 1
                 self._tracks.append(track)
         return self._snapshot(t)
+
+    def _in_bounds(self, track: _Track) -> bool:
+        cfg, position = self.config, track.filter.x[:3]
+        if (cfg.max_coast_distance_m is not None
+                and np.linalg.norm(position - track.last_measured) > cfg.max_coast_distance_m):
+            return False
+        if cfg.coast_volume is not None:
+            low, high = cfg.coast_volume
+            return bool(np.all(position >= low) and np.all(position <= high))
+        return True
 
     def _snapshot(self, t: float) -> TrackSnapshot:
         tracks = self._tracks

@@ -9,6 +9,9 @@ Per frame (``Tracker3D.update``):
 5. the remaining high-score detections with score >= new_track_score start tentative tracks;
 6. unmatched confirmed tracks become lost and are coasted; a lost track matched again is
    confirmed with its old id; a track lost for more than max_lost_frames frames is deleted.
+Coasting is bounded: a lost track's velocity decays (coast_velocity_half_life_s), and a lost
+track ends early when its prediction strays more than max_coast_distance_m from its last
+measurement or leaves coast_volume.
 Detections below low_score are ignored.
 """
 
@@ -22,7 +25,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import kalman
-from .association import associate
+from .association import GateOptions, associate
 
 
 class TrackStatus(enum.IntEnum):
@@ -53,6 +56,28 @@ class TrackerConfig(BaseModel):
                                      "track, m/s per axis")
     max_dt: float = Field(1.0, gt=0.0, description="a longer gap between frames (s) ends all "
                           "tracks: the prediction would be meaningless")
+    # Bounded coasting (issue 12): a lost track's constant-velocity prediction otherwise flies
+    # on at its last speed for max_lost_frames (8.7 m away from the swarm at 2.9 m/s was seen).
+    coast_velocity_half_life_s: float | None = Field(
+        0.5, gt=0.0, description="a lost track's velocity (and its covariance) halves every this "
+        "many seconds; None: coast at constant velocity")
+    # In the tracker's length unit: metres (the evaluation's PixelTracker, which runs this core
+    # in pixels, turns it off). With the damping above it cut ID switches in dense crisscross
+    # swarms from 28 to 19.5 (benchmarks/identity_study.py, "bounded" variant).
+    max_coast_distance_m: float | None = Field(
+        1.0, gt=0.0, description="a lost track whose prediction is farther than this from its "
+        "last measurement ends; None: no limit")
+    coast_volume: tuple[tuple[float, float, float], tuple[float, float, float]] | None = Field(
+        None, description="world box ((xmin, ymin, zmin), (xmax, ymax, zmax)), m: a lost track "
+        "whose prediction leaves it ends; None: no box")
+    # Association cost and gate (see association.GateOptions).
+    log_det_cost: bool = Field(True, description="add ln|S| to the Mahalanobis cost")
+    min_gate_m: float = Field(0.0, ge=0.0, description="pairs this close (m) pass the gate "
+                              "whatever their Mahalanobis distance")
+    max_gate_m: float | None = Field(None, gt=0.0, description="pairs farther than this (m) "
+                                     "never pass the gate; None: no limit")
+    max_cardinality: bool = Field(True, description="assignment: the most pairs first, then the "
+                                  "least cost; False: the least total of d2 - gate")
 
     @model_validator(mode="after")
     def _thresholds_ordered(self) -> TrackerConfig:
@@ -62,7 +87,16 @@ class TrackerConfig(BaseModel):
                 f"low_score={self.low_score}, high_score={self.high_score}, "
                 f"new_track_score={self.new_track_score}"
             )
+        if self.coast_volume is not None and not all(
+                low < high for low, high in zip(*self.coast_volume)):
+            raise ValueError(f"coast_volume must be (min corner, max corner), got {self.coast_volume}")
         return self
+
+    @property
+    def gate_options(self) -> GateOptions:
+        return GateOptions(log_det=self.log_det_cost, min_gate_m=self.min_gate_m,
+                           max_gate_m=math.inf if self.max_gate_m is None else self.max_gate_m,
+                           max_cardinality=self.max_cardinality)
 
 
 @dataclass(frozen=True)
@@ -142,6 +176,7 @@ class Tracker3D:
         self._hits = np.empty(0, dtype=np.int64)
         self._misses = np.empty(0, dtype=np.int64)  # consecutive frames without a measurement
         self._last_seen = np.empty(0)
+        self._last_measured = np.empty((0, 3))  # (N, 3) filtered position at the last measurement
 
     def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
         """Advance to capture time t (s) with detections positions (M, 3), covariances
@@ -159,6 +194,7 @@ class Tracker3D:
             if dt > cfg.max_dt:
                 self._drop_all_tracks()
             else:
+                self._damp_lost_velocities(dt)
                 self._states, self._state_covs = kalman.predict(
                     self._states, self._state_covs, kalman.constant_velocity_transition(dt),
                     kalman.white_acceleration_noise(dt, cfg.accel_std))
@@ -182,18 +218,30 @@ class Tracker3D:
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
 
+    def _damp_lost_velocities(self, dt: float) -> None:
+        """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
+        half_life = self.config.coast_velocity_half_life_s
+        lost = np.flatnonzero(self._status == TrackStatus.LOST)
+        if half_life is None or lost.size == 0:
+            return
+        decay = 0.5 ** (dt / half_life)
+        self._states[lost, 3:] *= decay
+        self._state_covs[lost, 3:, :] *= decay
+        self._state_covs[lost, :, 3:] *= decay
+
     def _associate(self, positions, covariances, scores) -> np.ndarray:
         """The three association stages; returns the detection row per track, -1 if none."""
         cfg = self.config
         track_positions = self._states[:, :3]  # (N, 3)
         track_covs = self._state_covs[:, :3, :3]  # (N, 3, 3)
         det_of_track = np.full(self._ids.shape[0], -1, dtype=np.intp)  # (N,)
+        gate_options = cfg.gate_options
 
         def match(track_rows: np.ndarray, det_rows: np.ndarray) -> np.ndarray:
             """Match the given tracks and detections; returns the unmatched detection rows."""
             hit_tracks, hit_dets = associate(
                 track_positions[track_rows], track_covs[track_rows],
-                positions[det_rows], covariances[det_rows], cfg.gate)
+                positions[det_rows], covariances[det_rows], cfg.gate, gate_options)
             det_of_track[track_rows[hit_tracks]] = det_rows[hit_dets]
             return np.delete(det_rows, hit_dets)
 
@@ -211,20 +259,38 @@ class Tracker3D:
         self._misses[matched] = 0
         self._misses[~matched] += 1
         self._last_seen[matched] = t
+        self._last_measured[matched] = self._states[matched, :3]
         confirm = matched & (
             (status == TrackStatus.LOST)
             | ((status == TrackStatus.TENTATIVE) & (self._hits >= self.config.min_hits)))
         status[confirm] = TrackStatus.CONFIRMED
         status[~matched & (status == TrackStatus.CONFIRMED)] = TrackStatus.LOST
 
+    def _coast_in_bounds(self) -> np.ndarray:
+        """(N,) bool: the prediction is within reach of the last measurement and in the volume."""
+        cfg = self.config
+        positions = self._states[:, :3]
+        ok = np.ones(positions.shape[0], dtype=bool)
+        if cfg.max_coast_distance_m is not None:
+            strayed = np.einsum("ki,ki->k", positions - self._last_measured,
+                                positions - self._last_measured)
+            ok &= strayed <= cfg.max_coast_distance_m**2
+        if cfg.coast_volume is not None:
+            low, high = np.asarray(cfg.coast_volume[0]), np.asarray(cfg.coast_volume[1])
+            ok &= np.all((positions >= low) & (positions <= high), axis=1)
+        return ok
+
     def _keep_live_tracks(self, matched: np.ndarray) -> np.ndarray:
-        """Delete unmatched tentative tracks and tracks lost too long; returns the kept mask."""
+        """Delete unmatched tentative tracks and lost tracks coasted too long or too far;
+        returns the kept mask."""
         keep = matched | ((self._status == TrackStatus.LOST)
-                          & (self._misses <= self.config.max_lost_frames))
+                          & (self._misses <= self.config.max_lost_frames)
+                          & self._coast_in_bounds())
         self._states, self._state_covs = self._states[keep], self._state_covs[keep]
         self._ids, self._status = self._ids[keep], self._status[keep]
         self._ages, self._hits = self._ages[keep], self._hits[keep]
         self._misses, self._last_seen = self._misses[keep], self._last_seen[keep]
+        self._last_measured = self._last_measured[keep]
         return keep
 
     def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> None:
@@ -240,6 +306,7 @@ class Tracker3D:
         self._hits = np.concatenate([self._hits, np.ones(count, dtype=np.int64)])
         self._misses = np.concatenate([self._misses, np.zeros(count, dtype=np.int64)])
         self._last_seen = np.concatenate([self._last_seen, np.full(count, t)])
+        self._last_measured = np.concatenate([self._last_measured, positions])
 
     def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
         return TrackSnapshot(
