@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-SERVICES := shared services/camera services/detector services/triangulator services/tracker services/api
+SERVICES := shared services/camera services/detector services/triangulator services/tracker services/api cli
 # Evaluation peers whose declared requirements would break the environment (see the file).
 NODEPS := evaluation/requirements-nodeps.txt
 RUNTIME_STAMP := $(VENV)/.installed-runtime
@@ -11,7 +11,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 TRAIN_VENV ?= .venv-train
 TRAIN_STAMP := $(TRAIN_VENV)/.installed
 
-.PHONY: setup setup-dev setup-train demo test test-fast test-training lint bench clean
+.PHONY: setup setup-dev setup-train browser demo test test-fast test-training lint bench clean
 
 $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
@@ -20,18 +20,34 @@ $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	$(BIN)/python -m pip install -q $(addprefix -e ,$(SERVICES))
 	touch $@
 
-# Tests also need the evaluation package, its peers and the test tools.
+# Tests also need the evaluation package, its peers and the test tools, and the dashboard's
+# browser tests Debian's Chromium (never a browser a tool downloads): installed here when it is
+# missing and we are root; otherwise those tests skip and say so.
 $(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(NODEPS)
 	$(BIN)/python -m pip install -q -e 'evaluation[peers]' -r requirements-dev.txt
 	$(BIN)/python -m pip install -q --no-deps -r $(NODEPS)
+	@$(MAKE) --no-print-directory browser
 	touch $@
 
+browser:
+	@if command -v chromium >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing Debian's chromium for the dashboard's browser tests"; \
+		export DEBIAN_FRONTEND=noninteractive; \
+		{ apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null; } \
+			|| echo "could not install chromium: the browser tests will skip"; \
+	else \
+		echo "chromium is missing and this is not root: the browser tests will skip (apt-get install -y chromium)"; \
+	fi
+
 # Training only (PyTorch, pinned to the CPU wheel on this machine's disk); no service needs it.
-$(TRAIN_STAMP): training/pyproject.toml shared/pyproject.toml services/camera/pyproject.toml
+# It uses the detector (decode, NMS) and the evaluation (the Halmstad label reader), and the
+# evaluation runs every service, so all of them are installed here too.
+$(TRAIN_STAMP): training/pyproject.toml evaluation/pyproject.toml $(addsuffix /pyproject.toml,$(SERVICES))
 	$(PYTHON) -m venv $(TRAIN_VENV)
 	$(TRAIN_VENV)/bin/python -m pip install -q --upgrade pip setuptools wheel
-	$(TRAIN_VENV)/bin/python -m pip install -q -e shared -e services/camera -e 'training[synthetic]' \
-		pytest pytest-timeout
+	$(TRAIN_VENV)/bin/python -m pip install -q $(addprefix -e ,$(SERVICES)) -e evaluation \
+		-e 'training[synthetic]' pytest pytest-timeout
 	touch $@
 
 setup: $(RUNTIME_STAMP)
@@ -44,6 +60,7 @@ demo: setup
 	$(BIN)/swarmtrack up
 
 test: setup-dev
+	@$(MAKE) --no-print-directory browser  # in case chromium went away after set-up
 	$(BIN)/python -m pytest --ignore=tests/training  # those need torch: make test-training
 
 # The training pipeline's tests, in its own environment (they need torch).

@@ -1,4 +1,7 @@
-"""Halmstad converter: csv parsing, box normalisation, frame alignment and the split by video."""
+"""Halmstad converter: the shared label reader, several boxes per frame, frame alignment (frame 1 =
+the video's first frame) and the split by video."""
+
+from pathlib import Path
 
 import pytest
 
@@ -7,29 +10,47 @@ pytest.importorskip("torch")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from swarmtrack_train import halmstad  # noqa: E402
 from swarmtrack_train.datasets import read_yolo_labels  # noqa: E402
-from swarmtrack_train.halmstad import convert_halmstad, read_halmstad_boxes, split_videos  # noqa: E402
+from swarmtrack_train.halmstad import KNOWN_BAD_LABELS, convert_halmstad, convert_video, main, split_videos  # noqa: E402
 
 WIDTH, HEIGHT = 64, 48
+HALMSTAD = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "halmstad-drone"
 
 
-def _write_video(folder, name, n_frames, rows):
-    """A tiny mp4 whose frame k has grey level 20 * k, and its csv (rows: frame -> 'x,y,w,h' or '')."""
+def _write_video(folder, name, n_frames, rows, n_label_frames=None):
+    """A tiny mp4 whose frame k (from 0) has grey level 20 * k, and its csv in the corrected format:
+    ``rows`` maps a csv frame number (1 = first frame) to 'x,y,w,h' or a list of them (one row per
+    object); other frames get one empty row. ``n_label_frames`` (default n_frames) csv frames."""
     writer = cv2.VideoWriter(str(folder / f"{name}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 10, (WIDTH, HEIGHT))
     for k in range(n_frames):
         writer.write(np.full((HEIGHT, WIDTH, 3), 20 * k, np.uint8))
     writer.release()
-    lines = ["frame,x,y,w,h"] + [f"{f},{rows.get(f, ',,,')}" for f in range(1, n_frames + 2)]  # one extra row
+    lines = ["frame,x,y,w,h"]
+    for frame in range(1, (n_frames if n_label_frames is None else n_label_frames) + 1):
+        boxes = rows.get(frame, [])
+        boxes = [boxes] if isinstance(boxes, str) else boxes
+        lines += [f"{frame},{box}" for box in boxes] or [f"{frame},,,,"]
     (folder / f"{name}.csv").write_text("\n".join(lines) + "\n")
 
 
-def test_csv_rows_become_corner_boxes_and_empty_rows_mean_no_target(tmp_path):
-    """x, y is the top-left corner, frames count from 1, empty fields are skipped."""
-    path = tmp_path / "V_DRONE_001.csv"
-    path.write_text("frame,x,y,w,h\n1,,,,\n2,10.5,20,30,40\n3,1,2,3,4\n")
-    boxes = read_halmstad_boxes(path)
-    assert sorted(boxes) == [2, 3]
-    np.testing.assert_allclose(boxes[2], [10.5, 20, 40.5, 60])
+def _xywhn(x, y, w, h):
+    return [(x + w / 2) / WIDTH, (y + h / 2) / HEIGHT, w / WIDTH, h / HEIGHT]
+
+
+def _split_dirs(out):
+    for split in ("train", "val", "val_birds"):
+        for sub in ("images", "labels", "distractors"):
+            (out / split / sub).mkdir(parents=True, exist_ok=True)
+    return out / "train"
+
+
+def test_the_converter_uses_the_shared_reader_only():
+    """One Halmstad label reader in the project: swarmtrack_eval's; the old one is gone."""
+    from swarmtrack_eval.halmstad import load_halmstad_labels
+
+    assert halmstad.load_halmstad_labels is load_halmstad_labels
+    assert not hasattr(halmstad, "read_halmstad_boxes")
 
 
 def test_split_is_by_whole_video_and_holds_both_kinds():
@@ -45,12 +66,12 @@ def test_split_is_by_whole_video_and_holds_both_kinds():
 
 
 def test_convert_normalises_boxes_aligns_frames_and_keeps_videos_apart(tmp_path):
-    """Label of frame 2 is the csv row of frame 2 in YOLO xywhn; bird boxes go to distractors only;
-    every frame of a video lands in the same split."""
+    """Label of csv frame n is in image <video>_n, which is the n-th decoded frame (frame 1 = the
+    first: no offset); bird boxes go to distractors only; every frame of a video lands in one split."""
     src, out = tmp_path / "src", tmp_path / "out"
     src.mkdir()
     for i in range(5):
-        _write_video(src, f"V_DRONE_{i:03d}", 4, {2: "8,12,16,24"})
+        _write_video(src, f"V_DRONE_{i:03d}", 4, {1: "2,4,6,8", 3: "8,12,16,24"})
     for i in range(3):
         _write_video(src, f"V_BIRD_{i:03d}", 4, {1: "0,0,8,8"})
     summary = convert_halmstad(src, out, frame_step=1, val_fraction=0.4, seed=0)
@@ -62,21 +83,75 @@ def test_convert_normalises_boxes_aligns_frames_and_keeps_videos_apart(tmp_path)
             assert seen.setdefault(video, split) == split
     assert len(seen) == 8
     assert set(summary["videos"]["val_birds"]) == {v for v, s in seen.items() if s == "val_birds"}
+    assert summary["excluded"] == {}
 
     drone = summary["videos"]["train"][0] if "DRONE" in summary["videos"]["train"][0] else summary["videos"]["val"][0]
     split = seen[drone]
-    classes, boxes = read_yolo_labels(out / split / "labels" / f"{drone}_00002.txt")
+    labels = out / split / "labels"
+    classes, boxes = read_yolo_labels(labels / f"{drone}_00001.txt")
     assert classes.tolist() == [0]
-    np.testing.assert_allclose(boxes[0], [(8 + 8) / WIDTH, (12 + 12) / HEIGHT, 16 / WIDTH, 24 / HEIGHT], atol=1e-6)
-    assert read_yolo_labels(out / split / "labels" / f"{drone}_00001.txt")[1].shape == (0, 4)
-    # Frame numbers follow decoding order: frame 3 is the third frame (grey 40).
-    assert abs(float(cv2.imread(str(out / split / "images" / f"{drone}_00003.jpg")).mean()) - 40) < 4
-    assert len(list((out / split / "images").glob(f"{drone}_*.jpg"))) == 4  # the extra csv row is ignored
+    np.testing.assert_allclose(boxes[0], _xywhn(2, 4, 6, 8), atol=1e-6)
+    np.testing.assert_allclose(read_yolo_labels(labels / f"{drone}_00003.txt")[1], [_xywhn(8, 12, 16, 24)], atol=1e-6)
+    assert read_yolo_labels(labels / f"{drone}_00002.txt")[1].shape == (0, 4)
+    assert read_yolo_labels(labels / f"{drone}_00004.txt")[1].shape == (0, 4)
+    # Image n is the n-th decoded frame: image 1 is grey 0, image 3 grey 40.
+    images = out / split / "images"
+    assert float(cv2.imread(str(images / f"{drone}_00001.jpg")).mean()) < 4
+    assert abs(float(cv2.imread(str(images / f"{drone}_00003.jpg")).mean()) - 40) < 4
+    assert len(list(images.glob(f"{drone}_*.jpg"))) == 4
 
     bird = next(v for v in seen if "BIRD" in v)
     bird_split = seen[bird]
     assert read_yolo_labels(out / bird_split / "labels" / f"{bird}_00001.txt")[1].shape == (0, 4)
     assert read_yolo_labels(out / bird_split / "distractors" / f"{bird}_00001.txt")[1].shape == (1, 4)
+    assert read_yolo_labels(out / bird_split / "distractors" / f"{bird}_00002.txt")[1].shape == (0, 4)
+    # 5 drone videos with 2 labelled frames each, 3 bird videos with 1 bird box each.
+    assert sum(c["boxes"] for c in summary["counts"].values()) == 10
+    assert sum(c["distractors"] for c in summary["counts"].values()) == 3
+
+
+def test_two_drones_in_a_frame_give_two_label_rows(tmp_path):
+    """A frame with two csv rows gets both boxes as labels, in csv order; one and none stay one and none."""
+    _write_video(tmp_path, "V_DRONE_106", 3, {1: ["2,4,6,8", "30,20,10,12"], 2: "30,20,10,12"})
+    split = _split_dirs(tmp_path / "out")
+    assert convert_video(tmp_path / "V_DRONE_106.mp4", split, frame_step=1, is_drone_video=True) == (3, 3, 0)
+    classes, boxes = read_yolo_labels(split / "labels" / "V_DRONE_106_00001.txt")
+    assert classes.tolist() == [0, 0]
+    np.testing.assert_allclose(boxes, [_xywhn(2, 4, 6, 8), _xywhn(30, 20, 10, 12)], atol=1e-6)
+    assert len((split / "labels" / "V_DRONE_106_00001.txt").read_text().splitlines()) == 2
+    assert read_yolo_labels(split / "labels" / "V_DRONE_106_00002.txt")[1].shape == (1, 4)
+    assert read_yolo_labels(split / "labels" / "V_DRONE_106_00003.txt")[1].shape == (0, 4)
+    for k in (1, 2, 3):
+        assert read_yolo_labels(split / "distractors" / f"V_DRONE_106_{k:05d}.txt")[1].shape == (0, 4)
+
+
+def test_several_birds_in_a_frame_all_become_distractors(tmp_path):
+    _write_video(tmp_path, "V_BIRD_001", 2, {2: ["0,0,8,8", "20,20,4,4", "40,10,6,6"]})
+    split = _split_dirs(tmp_path / "out")
+    assert convert_video(tmp_path / "V_BIRD_001.mp4", split, frame_step=1, is_drone_video=False) == (2, 0, 3)
+    assert read_yolo_labels(split / "labels" / "V_BIRD_001_00002.txt")[1].shape == (0, 4)
+    np.testing.assert_allclose(
+        read_yolo_labels(split / "distractors" / "V_BIRD_001_00002.txt")[1],
+        [_xywhn(0, 0, 8, 8), _xywhn(20, 20, 4, 4), _xywhn(40, 10, 6, 6)], atol=1e-6,
+    )
+
+
+def test_frame_step_keeps_csv_frame_numbers(tmp_path):
+    """Every 2nd frame: images 1, 3, 5 with the labels of csv frames 1, 3, 5."""
+    _write_video(tmp_path, "V_DRONE_001", 5, {3: "8,12,16,24", 4: "1,1,2,2"})
+    split = _split_dirs(tmp_path / "out")
+    assert convert_video(tmp_path / "V_DRONE_001.mp4", split, frame_step=2, is_drone_video=True) == (3, 1, 0)
+    assert sorted(p.stem for p in (split / "images").glob("*.jpg")) == [f"V_DRONE_001_{k:05d}" for k in (1, 3, 5)]
+    assert read_yolo_labels(split / "labels" / "V_DRONE_001_00003.txt")[1].shape == (1, 4)
+
+
+@pytest.mark.parametrize("n_label_frames", [3, 5])
+def test_a_csv_that_does_not_cover_the_video_is_refused(tmp_path, n_label_frames):
+    """The corrected csv files cover exactly the video's frames; anything else is an error, not a shift."""
+    _write_video(tmp_path, "V_DRONE_001", 4, {1: "8,12,16,24"}, n_label_frames=n_label_frames)
+    split = _split_dirs(tmp_path / "out")
+    with pytest.raises(ValueError, match="frames"):
+        convert_video(tmp_path / "V_DRONE_001.mp4", split, frame_step=1, is_drone_video=True)
 
 
 def test_excluded_videos_are_dropped_after_the_split_and_listed(tmp_path):
@@ -97,21 +172,33 @@ def test_excluded_videos_are_dropped_after_the_split_and_listed(tmp_path):
     assert cut["counts"]["val"]["videos"] == full["counts"]["val"]["videos"] - 1
 
 
-def test_the_known_mislabelled_videos_are_excluded_unless_kept(tmp_path):
-    """V_DRONE_106-108 (flyers in view, never or hardly labelled) are left out by default; the CLI
-    keeps the ones named in --keep-bad-labels and refuses names it does not know."""
-    from swarmtrack_train.halmstad import main
-
+def test_the_two_drone_videos_are_converted_by_default(tmp_path):
+    """V_DRONE_106-108 were excluded for faults of the old decoding; now they are converted like any
+    other video, and the CLI has no --keep-bad-labels any more."""
+    assert not set(KNOWN_BAD_LABELS) & {"V_DRONE_106", "V_DRONE_107", "V_DRONE_108"}
     src = tmp_path / "src"
     src.mkdir()
     for name in ("V_DRONE_001", "V_DRONE_002", "V_DRONE_106", "V_DRONE_107", "V_DRONE_108", "V_BIRD_001", "V_BIRD_002"):
-        _write_video(src, name, 2, {1: "8,12,16,24"})
-    summary = convert_halmstad(src, tmp_path / "out", frame_step=1, val_fraction=0.4, seed=0)
-    assert sorted(summary["excluded"]) == ["V_DRONE_106", "V_DRONE_107", "V_DRONE_108"]
-    assert not list((tmp_path / "out").rglob("V_DRONE_10[678]_*"))
-
-    main(["--src", str(src), "--out", str(tmp_path / "kept"), "--frame-step", "1", "--keep-bad-labels", "V_DRONE_106"])
-    written = {p.name.rsplit("_", 1)[0] for p in (tmp_path / "kept").rglob("images/*.jpg")}
-    assert "V_DRONE_106" in written and not written & {"V_DRONE_107", "V_DRONE_108"}
+        _write_video(src, name, 2, {1: ["8,12,16,24", "40,10,8,8"] if "10" in name else "8,12,16,24"})
+    main(["--src", str(src), "--out", str(tmp_path / "out"), "--frame-step", "1", "--val-fraction", "0.4"])
+    written = {p.name.rsplit("_", 1)[0] for p in (tmp_path / "out").rglob("images/*.jpg")}
+    assert {"V_DRONE_106", "V_DRONE_107", "V_DRONE_108"} <= written
+    label = next((tmp_path / "out").rglob("labels/V_DRONE_107_00001.txt"))
+    assert read_yolo_labels(label)[1].shape == (2, 4)
     with pytest.raises(SystemExit):
-        main(["--src", str(src), "--out", str(tmp_path / "x"), "--keep-bad-labels", "V_DRONE_001"])
+        main(["--src", str(src), "--out", str(tmp_path / "x"), "--keep-bad-labels", "V_DRONE_106"])
+
+
+def test_the_real_two_drone_video_gives_two_labels_per_frame(tmp_path):
+    """On the corrected V_DRONE_106 (two drones in every frame): every written frame has 2 label
+    rows, none are distractors, and the labels line up with all 304 decoded frames."""
+    video = HALMSTAD / "V_DRONE_106.mp4"
+    if not video.is_file() or not video.with_suffix(".csv").is_file():
+        pytest.skip(f"Halmstad data not found at {HALMSTAD} (../shared/data/halmstad-drone)")
+    split = _split_dirs(tmp_path / "out")
+    frames, n_boxes, n_distractors = convert_video(video, split, frame_step=50, is_drone_video=True)
+    assert frames == 7 and n_boxes == 14 and n_distractors == 0  # frames 1, 51, ..., 301 of 304
+    for label in (split / "labels").glob("*.txt"):
+        classes, boxes = read_yolo_labels(label)
+        assert classes.tolist() == [0, 0]
+        assert ((boxes[:, 2:] > 0) & (boxes[:, 2:] < 1)).all()

@@ -59,3 +59,72 @@ def test_postprocess_decodes_centre_size_and_suppresses_duplicates():
     out = postprocess(rows, score_threshold=0.1, iou_threshold=0.45)
     np.testing.assert_allclose(out.boxes_xyxy, [[6, 6, 14, 14], [45, 45, 55, 55]])
     np.testing.assert_allclose(out.scores, [0.9, 0.7])
+
+
+def test_postprocess_is_class_aware_clips_to_the_image_and_matches_the_detector():
+    """Overlapping boxes of two classes both stay; boxes are clipped to (height, width); the result
+    equals the detector service's own decode + selection on the same rows."""
+    from swarmtrack_detector.nms import select_detections
+    from swarmtrack_detector.yolo import decode_dense
+
+    rows = np.array(
+        [[10, 10, 8, 8, 1, 0.9, 0.1], [11, 10, 8, 8, 1, 0.1, 0.8], [98, 50, 10, 10, 1, 0.7, 0.0],
+         [11, 11, 8, 8, 1, 0.85, 0.0]],
+        dtype=np.float32,
+    )
+    out = postprocess(rows, score_threshold=0.1, iou_threshold=0.45, image_size=(80, 100))
+    np.testing.assert_allclose(out.boxes_xyxy, [[6, 6, 14, 14], [7, 6, 15, 14], [93, 45, 100, 55]])
+    np.testing.assert_allclose(out.scores, [0.9, 0.8, 0.7])
+    assert out.classes.tolist() == [0, 1, 0] and out.classes.dtype == np.int64
+    unclipped = postprocess(rows, score_threshold=0.1, iou_threshold=0.45)
+    candidates = decode_dense(rows, "yolov6", 0.1)
+    expected = select_detections(candidates.boxes, candidates.scores, candidates.class_ids,
+                                 score_threshold=0.1, iou_threshold=0.45, max_detections=300)
+    np.testing.assert_array_equal(unclipped.boxes_xyxy, expected[:, :4])
+    np.testing.assert_array_equal(unclipped.scores, expected[:, 4])
+
+
+def test_postprocess_caps_candidates_and_detections():
+    """Only the best ``max_candidates`` rows enter NMS, at most ``max_detections`` come out; no rows, no detections."""
+    rows = np.zeros((20, 6), np.float32)
+    rows[:, 0] = np.arange(20) * 20 + 10  # disjoint boxes along x
+    rows[:, 1:4] = [10, 8, 8]
+    rows[:, 4] = 1
+    rows[:, 5] = np.linspace(0.2, 0.9, 20)
+    capped = postprocess(rows, score_threshold=0.1, max_candidates=5)
+    np.testing.assert_allclose(capped.scores, rows[::-1, 5][:5])
+    assert len(postprocess(rows, score_threshold=0.1, max_detections=3).scores) == 3
+    none = postprocess(rows, score_threshold=0.95)
+    assert none.boxes_xyxy.shape == (0, 4) and none.scores.shape == (0,) and none.classes.shape == (0,)
+
+
+def test_match_detections_uses_the_detector_box_iou():
+    """Matching at IoU 0.5 follows swarmtrack_detector.nms.box_iou exactly (a box of IoU 0.5 counts)."""
+    from swarmtrack_detector.nms import box_iou
+
+    truth, det = [[0, 0, 20, 10]], [[0, 0, 10, 10]]  # IoU exactly 0.5
+    assert box_iou(np.asarray(det, float), np.asarray(truth, float))[0, 0] == pytest.approx(0.5)
+    _, tp, _ = match_detections([_dets(det, [0.9])], [_truth(truth)], 0.5)
+    assert tp.tolist() == [True]
+
+
+def test_evaluate_and_train_do_not_import_each_other(tmp_path):
+    """Checkpoints live in their own module: evaluate (and export) need no train, and a saved
+    checkpoint loads back into the same weights."""
+    import subprocess
+    import sys
+
+    import torch
+
+    from swarmtrack_train.checkpoint import load_checkpoint, save_checkpoint
+    from swarmtrack_train.model import DetectorConfig, DroneYolo
+
+    code = ("import sys, swarmtrack_train.evaluate, swarmtrack_train.export, swarmtrack_train.audit; "
+            "assert 'swarmtrack_train.train' not in sys.modules, 'train imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    model = DroneYolo(DetectorConfig(num_classes=2)).eval()
+    save_checkpoint(tmp_path / "m.pt", model, {"epoch": 3})
+    loaded, extra = load_checkpoint(tmp_path / "m.pt")
+    assert extra == {"epoch": 3} and loaded.config == model.config and not loaded.training
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, loaded.state_dict()[name]), name

@@ -27,9 +27,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
+from swarmtrack_detector.nms import box_iou
 
-from .assigner import pairwise_iou
 from .datasets import YoloFolder
 from .evaluate import MATCH_IOU, OnnxPredictor, coco_average_precision, match_detections, precision_recall_at, predict_folder
 from .postprocess import Detections
@@ -88,7 +87,7 @@ def size_ratios(dets: Detections, truth: np.ndarray, threshold: float) -> list[t
     boxes = dets.boxes_xyxy[dets.scores >= threshold]
     if not len(boxes) or not len(truth):
         return []
-    ious = pairwise_iou(torch.from_numpy(boxes), torch.from_numpy(truth.astype(np.float32))).numpy()  # (D, M)
+    ious = box_iou(boxes, truth)  # (D, M)
     out = []
     for j, label in enumerate(truth):
         best = int(ious[:, j].argmax())

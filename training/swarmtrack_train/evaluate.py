@@ -22,8 +22,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from swarmtrack_detector.nms import box_iou
 from tqdm import tqdm
 
+from .checkpoint import load_checkpoint
 from .datasets import YoloFolder, to_model_input
 from .model import INPUT_MULTIPLE, DroneYolo, ExportModel
 from .postprocess import Detections, postprocess
@@ -145,15 +147,13 @@ def match_detections(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Greedy by descending score per image (as COCO). -> (scores (D,), true positive (D,), #gt).
     Because higher scores match first, the flags hold for every score threshold."""
-    from .assigner import pairwise_iou
-
     all_scores, all_tp, n_truth = [], [], 0
     for dets, gt in zip(detections, truths):
         n_truth += len(gt.boxes_xyxy)
         order = np.argsort(-dets.scores, kind="stable")
         tp = np.zeros(len(order), dtype=bool)
         if len(gt.boxes_xyxy) and len(order):
-            ious = pairwise_iou(torch.from_numpy(dets.boxes_xyxy[order]), torch.from_numpy(gt.boxes_xyxy)).numpy()
+            ious = box_iou(dets.boxes_xyxy[order], gt.boxes_xyxy)  # (D, M)
             same_class = dets.classes[order][:, None] == gt.classes[None, :]
             ious = np.where(same_class, ious, 0.0)
             taken = np.zeros(len(gt.boxes_xyxy), dtype=bool)
@@ -265,8 +265,6 @@ def main(argv: list[str] | None = None) -> None:
         if args.threshold is None and manifest.is_file():
             args.threshold = json.loads(manifest.read_text())["score_threshold"]
     else:
-        from .train import load_checkpoint
-
         predictor = TorchPredictor(load_checkpoint(args.model)[0])
     folders = {str(p): YoloFolder(p) for p in [*args.data, *args.negatives]}
     results = evaluate_model(

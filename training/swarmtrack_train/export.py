@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .checkpoint import load_checkpoint
 from .datasets import PAD_VALUE, YoloFolder
 from .evaluate import MATCH_IOU, OnnxPredictor, evaluate_model
 from .model import INPUT_MULTIPLE, STRIDE, DroneYolo, ExportModel, count_parameters
-from .train import load_checkpoint
 
 OPSET = 13
 SCORE_SEMANTICS = {

@@ -1,15 +1,19 @@
 """Halmstad drone-vs-bird videos -> YOLO-format folders, split by video.
 
 Source layout (read in place, never copied into the repo): ``V_DRONE_NNN.mp4`` with
-``V_DRONE_NNN.csv`` rows ``frame,x,y,w,h`` (frame numbers from 1, x/y the box's top-left corner in
-pixels, empty fields = no target; the csv has one row more than the video has frames), and
-``V_BIRD_NNN.mp4/.csv`` with bird boxes: bird videos contain no drone, so their frames get empty
-label files and the bird boxes go to ``distractors/`` (crop hints for hard negatives).
+``V_DRONE_NNN.csv`` and ``V_BIRD_NNN.mp4/.csv``, labels in the corrected format of
+``../shared/data/README.md`` (header ``frame,x,y,w,h``, one row per object, frame 1 = the video's
+first frame, an empty box = no object), read by the project's one reader,
+:func:`swarmtrack_eval.halmstad.load_halmstad_labels` (its element k = decoded frame k's boxes).
+Every drone box of a drone video is a label (V_DRONE_106-108 have two drones in most frames). Bird
+videos contain no drone: their frames get empty label files and all their bird boxes go to
+``distractors/`` (crop hints for hard negatives).
 
 Output (``out``): ``train/`` (drone and bird videos), ``val/`` (drone videos), ``val_birds/``
 (bird videos), each with ``images/``, ``labels/`` and ``distractors/``, plus ``split.json`` listing
-the videos of each split and ``data.yaml`` for YOLO tools. Frames of one video never appear in two
-splits: consecutive frames are near-duplicates, so a frame-level split would leak.
+the videos of each split and ``data.yaml`` for YOLO tools. Images are named
+``<video>_<NNNNN>`` with NNNNN the csv's frame number (1 = first frame). Frames of one video never
+appear in two splits: consecutive frames are near-duplicates, so a frame-level split would leak.
 
 CLI: ``python -m swarmtrack_train.halmstad --src ../shared/data/halmstad-drone --out /tmp/halmstad_yolo``
 """
@@ -23,41 +27,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
+from swarmtrack_eval.halmstad import load_halmstad_labels
 from tqdm import tqdm
 
 from .datasets import write_yolo_labels, xyxy_to_xywhn
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-# Videos whose labels are wrong in a way that would teach or score the wrong thing. They are left
-# out after the split (so every other video keeps its side) and listed in split.json.
-# V_DRONE_106-108 are one scene: flying objects in view throughout, boxes in 88 of 915 frames.
-KNOWN_BAD_LABELS = {
-    "V_DRONE_106": "no box in any frame although flying objects are in view (the scene of V_DRONE_108)",
-    "V_DRONE_107": "no box in any frame although flying objects are in view (the scene of V_DRONE_108)",
-    "V_DRONE_108": "a second flying object, never labelled, in almost every frame; the labelled drone "
-    "appears only in the last ~90 frames",
-}
+# Videos whose labels are wrong in a way that would teach or score the wrong thing: left out after
+# the split (so every other video keeps its side) and listed in split.json. None at present: the
+# entries for V_DRONE_106-108 ("no box although flyers are in view", "a second flyer never
+# labelled") described the old, wrongly decoded csv files; the corrected files label both drones.
+KNOWN_BAD_LABELS: dict[str, str] = {}
 DEFAULT_SOURCE = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
-
-
-def read_halmstad_boxes(csv_path: Path) -> dict[int, np.ndarray]:
-    """csv -> {frame number (from 1): (4,) x1, y1, x2, y2 pixels}; frames without a box are absent."""
-    boxes: dict[int, np.ndarray] = {}
-    lines = csv_path.read_text().splitlines()
-    if not lines or not lines[0].lower().startswith("frame"):
-        raise ValueError(f"{csv_path}: expected a 'frame,x,y,w,h' header")
-    for line in lines[1:]:
-        fields = [f.strip() for f in line.split(",")]
-        if not fields or not fields[0]:
-            continue
-        if len(fields) != 5:
-            raise ValueError(f"{csv_path}: bad row {line!r}")
-        if any(f == "" for f in fields[1:]):
-            continue
-        x, y, w, h = (float(f) for f in fields[1:])
-        if w > 0 and h > 0:
-            boxes[int(fields[0])] = np.array([x, y, x + w, y + h])
-    return boxes
 
 
 def split_videos(names: list[str], val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
@@ -81,35 +62,41 @@ def split_videos(names: list[str], val_fraction: float, seed: int) -> tuple[list
 
 def convert_video(
     video_path: Path, out_split: Path, frame_step: int, is_drone_video: bool
-) -> tuple[int, int]:
-    """Write every ``frame_step``-th frame of one video; -> (frames written, boxes written)."""
-    boxes = read_halmstad_boxes(video_path.with_suffix(".csv"))
+) -> tuple[int, int, int]:
+    """Write every ``frame_step``-th frame of one video; -> (frames, label boxes, distractor boxes)
+    written. Drone videos: every box of a frame is a label; bird videos: every box a distractor."""
+    csv_path = video_path.with_suffix(".csv")
+    labels = load_halmstad_labels(csv_path)  # labels[k]: (K, 4) xyxy of decoded frame k
     capture = cv2.VideoCapture(str(video_path))
     if not capture.isOpened():
         raise OSError(f"cannot open {video_path}")
-    written = n_boxes = 0
-    frame_number = 0
+    written = n_boxes = n_distractors = 0
+    index = -1  # decoded frame index, from 0
     try:
         while True:
             ok, frame = capture.read()
             if not ok:
                 break
-            frame_number += 1  # csv frames count from 1
-            if (frame_number - 1) % frame_step:
+            index += 1
+            if index >= len(labels):
+                raise ValueError(f"{video_path} has more frames than {csv_path} has ({len(labels)})")
+            if index % frame_step:
                 continue
             height, width = frame.shape[:2]
-            stem = f"{video_path.stem}_{frame_number:05d}"
+            stem = f"{video_path.stem}_{index + 1:05d}"  # the csv's frame number
             cv2.imwrite(str(out_split / "images" / f"{stem}.jpg"), frame, [cv2.IMWRITE_JPEG_QUALITY, 95])
-            box = boxes.get(frame_number)
-            boxes_xywhn = np.zeros((0, 4)) if box is None else xyxy_to_xywhn(box[None], width, height)
+            boxes_xywhn = xyxy_to_xywhn(labels[index], width, height)  # (K, 4), K = 0 without objects
             target, distractor = (boxes_xywhn, np.zeros((0, 4))) if is_drone_video else (np.zeros((0, 4)), boxes_xywhn)
             write_yolo_labels(out_split / "labels" / f"{stem}.txt", np.zeros(len(target)), target)
             write_yolo_labels(out_split / "distractors" / f"{stem}.txt", np.zeros(len(distractor)), distractor)
             written += 1
             n_boxes += len(target)
+            n_distractors += len(distractor)
     finally:
         capture.release()
-    return written, n_boxes
+    if index + 1 != len(labels):
+        raise ValueError(f"{video_path} has {index + 1} frames, {csv_path} labels {len(labels)}")
+    return written, n_boxes, n_distractors
 
 
 def convert_halmstad(
@@ -135,13 +122,14 @@ def convert_halmstad(
     for split in ("train", "val", "val_birds"):
         for sub in ("images", "labels", "distractors"):
             (out / split / sub).mkdir(parents=True, exist_ok=True)
-    counts = {split: {"videos": 0, "frames": 0, "boxes": 0} for split in ("train", "val", "val_birds")}
+    counts = {split: {"videos": 0, "frames": 0, "boxes": 0, "distractors": 0} for split in ("train", "val", "val_birds")}
     for video in tqdm([v for v in videos if v.stem in assignment], desc="halmstad", unit="video"):
         split = assignment[video.stem]
-        frames, n_boxes = convert_video(video, out / split, frame_step, is_drone_video="DRONE" in video.stem)
+        frames, n_boxes, n_distractors = convert_video(video, out / split, frame_step, is_drone_video="DRONE" in video.stem)
         counts[split]["videos"] += 1
         counts[split]["frames"] += frames
         counts[split]["boxes"] += n_boxes
+        counts[split]["distractors"] += n_distractors
     summary = {
         "source": str(source),
         "frame_step": frame_step,
@@ -165,14 +153,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frame-step", type=int, default=3, help="keep every n-th frame")
     parser.add_argument("--val-fraction", type=float, default=0.2)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--keep-bad-labels", nargs="*", default=None, metavar="VIDEO",
-                        help=f"convert these known mislabelled videos too (no names: all of {', '.join(KNOWN_BAD_LABELS)})")
     args = parser.parse_args(argv)
-    keep = set(KNOWN_BAD_LABELS) if args.keep_bad_labels == [] else set(args.keep_bad_labels or ())
-    if unknown := keep - set(KNOWN_BAD_LABELS):
-        parser.error(f"--keep-bad-labels: not a known mislabelled video: {', '.join(sorted(unknown))}")
-    exclude = {name: why for name, why in KNOWN_BAD_LABELS.items() if name not in keep}
-    summary = convert_halmstad(args.src, args.out, args.frame_step, args.val_fraction, args.seed, exclude)
+    summary = convert_halmstad(args.src, args.out, args.frame_step, args.val_fraction, args.seed)
     print(json.dumps(summary["counts"], indent=1))
 
 

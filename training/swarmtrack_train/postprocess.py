@@ -1,10 +1,15 @@
-"""Decoding of the YOLOv6 output layout and NMS, in numpy (what any onnxruntime user does)."""
+"""Post-processing of the YOLOv6 output layout ``(N, 5 + C)``, in numpy (what any onnxruntime user
+does): the detector service's own decode (``swarmtrack_detector.yolo.decode_dense``) and selection
+(``swarmtrack_detector.nms.select_detections``: threshold, class-aware NMS, cap), so training
+scores a model exactly as the detector will run it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from swarmtrack_detector.nms import select_detections
+from swarmtrack_detector.yolo import decode_dense
 
 
 @dataclass(frozen=True)
@@ -12,23 +17,6 @@ class Detections:
     boxes_xyxy: np.ndarray  # (K, 4) float32 input pixels
     scores: np.ndarray  # (K,) float32
     classes: np.ndarray  # (K,) int64
-
-
-def nms(boxes_xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Greedy NMS -> indices kept, by descending score."""
-    order = np.argsort(-scores, kind="stable")
-    x1, y1, x2, y2 = boxes_xyxy.T
-    areas = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    keep = []
-    while order.size:
-        best, rest = order[0], order[1:]
-        keep.append(best)
-        inter = np.clip(np.minimum(x2[best], x2[rest]) - np.maximum(x1[best], x1[rest]), 0, None) * np.clip(
-            np.minimum(y2[best], y2[rest]) - np.maximum(y1[best], y1[rest]), 0, None
-        )
-        iou = inter / (areas[best] + areas[rest] - inter + 1e-9)
-        order = rest[iou <= iou_threshold]
-    return np.asarray(keep, dtype=np.int64)
 
 
 def postprocess(
@@ -39,20 +27,18 @@ def postprocess(
     max_detections: int = 300,
     image_size: tuple[int, int] | None = None,  # (height, width): clip boxes to the real image
 ) -> Detections:
-    """YOLOv6 layout -> class-aware NMS'ed detections with score = obj * class score."""
-    class_scores = output[:, 5:] * output[:, 4:5]
-    classes = class_scores.argmax(1)
-    scores = class_scores[np.arange(len(output)), classes]
-    candidates = np.flatnonzero(scores >= score_threshold)
-    if candidates.size > max_candidates:
-        candidates = candidates[np.argsort(-scores[candidates])[:max_candidates]]
-    cx, cy, w, h = output[candidates, :4].T
-    boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+    """YOLOv6 layout -> class-aware NMS'ed detections with score = obj * class score, best first.
+    Only the ``max_candidates`` best-scored boxes go into NMS."""
+    candidates = decode_dense(output, "yolov6", score_threshold)
+    boxes, scores, classes = candidates.boxes, candidates.scores, candidates.class_ids
+    if scores.size > max_candidates:
+        best = np.argsort(-scores, kind="stable")[:max_candidates]
+        boxes, scores, classes = boxes[best], scores[best], classes[best]
     if image_size is not None:
         boxes[:, [0, 2]] = boxes[:, [0, 2]].clip(0, image_size[1])
         boxes[:, [1, 3]] = boxes[:, [1, 3]].clip(0, image_size[0])
-    scores, classes = scores[candidates], classes[candidates]
-    # Offsetting boxes by class keeps NMS from suppressing across classes in one pass.
-    offset = classes[:, None] * (float(boxes.max(initial=0)) + 1.0)
-    keep = nms(boxes + offset, scores, iou_threshold)[:max_detections]
-    return Detections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), classes[keep].astype(np.int64))
+    rows = select_detections(
+        boxes, scores, classes, score_threshold=score_threshold, iou_threshold=iou_threshold,
+        max_detections=max_detections,
+    )  # (K, 6): x1, y1, x2, y2, score, class
+    return Detections(rows[:, :4].copy(), rows[:, 4].copy(), np.rint(rows[:, 5]).astype(np.int64))

@@ -31,6 +31,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import AugmentConfig, TrainCrops, YoloFolder, collate_crops
 from .evaluate import TorchPredictor, evaluate_model
 from .loss import DetectionLoss, LossConfig
@@ -87,18 +88,6 @@ def learning_rate(step: int, progress: float, warmup_steps: int, lr: float, fina
     if step < warmup_steps:
         return lr * (step + 1) / warmup_steps
     return lr * (final_fraction + (1 - final_fraction) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0))))
-
-
-def save_checkpoint(path: Path, model: DroneYolo, extra: dict) -> None:
-    torch.save({"config": model.config.model_dump(), "model": model.state_dict(), **extra}, path)
-
-
-def load_checkpoint(path: str | Path) -> tuple[DroneYolo, dict]:
-    """-> (model in eval mode, the checkpoint's other fields)."""
-    checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    model = DroneYolo(DetectorConfig(**checkpoint.pop("config")))
-    model.load_state_dict(checkpoint.pop("model"))
-    return model.eval(), checkpoint
 
 
 def _short_name(path: str | Path) -> str:
