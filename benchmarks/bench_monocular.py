@@ -1,10 +1,13 @@
 """Monocular mode on real Halmstad footage: detection precision/recall and tracks per video.
 
-Usage: .venv/bin/python benchmarks/bench_monocular.py [--backend classical|onnx --model PATH]
-       [--drones V_DRONE_001,V_DRONE_002] [--birds V_BIRD_001] [--max-frames 0]
+Usage: .venv/bin/python benchmarks/bench_monocular.py [--backend onnx|classical --model PATH]
+       [--score-threshold S] [--track-scores HIGH LOW NEW] [--drones V_DRONE_007,...]
+       [--birds V_BIRD_006,...] [--max-frames 0]
 
-Drone videos are scored against their labels (IoU 0.3 and 0.5); on bird videos every detection
-of a drone detector is a false alarm, so the number that matters is detections per frame.
+Drone videos are scored against their labels (the corrected Halmstad CSVs, every labelled
+object; IoU 0.3 and 0.5); on bird videos every detection of a drone detector is a false alarm, so
+the numbers that matter are detections and confirmed tracks per frame. Prints a Markdown table
+(the README's monocular figures are this script's output with the README's settings).
 Reads ../shared/data/halmstad-drone (relative to the repo root).
 """
 
@@ -12,46 +15,60 @@ from __future__ import annotations
 
 import argparse
 import os
+import platform
 import sys
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from swarmtrack_eval.halmstad import load_halmstad_labels
-from swarmtrack_eval.monocular import make_backend, run_monocular
+from swarmtrack_eval.monocular import PixelTrackingConfig, make_backend, run_monocular
 
 HALMSTAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "halmstad-drone"
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--backend", choices=("classical", "onnx"), default="classical")
-    parser.add_argument("--model", type=Path)
-    parser.add_argument("--drones", default="V_DRONE_001,V_DRONE_002,V_DRONE_003")
-    parser.add_argument("--birds", default="V_BIRD_001,V_BIRD_002")
+    parser.add_argument("--backend", choices=("classical", "onnx"), default="onnx")
+    parser.add_argument("--model", type=Path, help="another ONNX model (default: the shipped one)")
+    parser.add_argument("--score-threshold", type=float, help="detector score threshold (default: the backend's)")
+    parser.add_argument("--track-scores", type=float, nargs=3, metavar=("HIGH", "LOW", "NEW"),
+                        help="tracker score thresholds (default: the paper's 0.6 0.1 0.7)")
+    parser.add_argument("--drones", default="V_DRONE_007,V_DRONE_011,V_DRONE_012")
+    parser.add_argument("--birds", default="V_BIRD_006,V_BIRD_013")
     parser.add_argument("--max-frames", type=int, default=0, help="frames per video (0: all)")
     args = parser.parse_args()
     if not HALMSTAD.is_dir():
         print(f"Halmstad data not found at {HALMSTAD}", file=sys.stderr)
         return 2
-    backend = make_backend(args.backend, args.model)
-    header = (f"{'video':<13} {'frames':>6} {'det/frame':>9} {'P@0.3':>6} {'R@0.3':>6} {'P@0.5':>6} {'R@0.5':>6} "
-              f"{'ids':>4} {'covered':>7} {'switches':>8} {'ms/frame':>8}")
-    print(f"backend {args.backend}; P/R: detection precision/recall; covered: labelled frames with a "
-          "confirmed track at IoU >= 0.3")
-    print(header)
+    backend = make_backend(args.backend, args.model, args.score_threshold)
+    tracking = PixelTrackingConfig(score_thresholds=tuple(args.track_scores) if args.track_scores else None)
+    threshold = args.score_threshold if args.score_threshold is not None else backend.config.score_threshold
+    model = f" {backend.config.model_path.name}" if args.backend == "onnx" else ""
+    print(f"machine: {platform.machine()}, backend {args.backend}{model}, detector score threshold {threshold}, "
+          f"tracker thresholds {args.track_scores or 'paper 0.6 0.1 0.7'}; P/R: detection precision/recall; "
+          "covered: labelled objects with a confirmed track at IoU >= 0.3")
+    header = ("video", "frames", "objects", "det/frame", "P@0.3", "R@0.3", "P@0.5", "R@0.5", "ids", "covered",
+              "switches", "false tracks/frame", "confirmed/frame")
+    print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     for name in [n for n in args.drones.split(",") if n] + [n for n in args.birds.split(",") if n]:
         video = HALMSTAD / f"{name}.mp4"
         is_drone = name.startswith("V_DRONE")
         labels = load_halmstad_labels(video.with_suffix(".csv")) if is_drone else None
-        r = run_monocular(video, backend, labels, args.max_frames, backend_name=args.backend)
+        r = run_monocular(video, backend, labels, args.max_frames, tracking=tracking, backend_name=args.backend)
+        t = r.tracks
         if is_drone:
-            d3, d5, t = r.detection["iou=0.3"], r.detection["iou=0.5"], r.tracks
-            scores = (f"{d3['precision']:6.3f} {d3['recall']:6.3f} {d5['precision']:6.3f} {d5['recall']:6.3f} "
-                      f"{t['distinct_confirmed_ids']:4.0f} {t['coverage']:7.3f} {t['id_switches']:8.0f}")
+            d3, d5 = r.detection["iou=0.3"], r.detection["iou=0.5"]
+            objects = int(d3["true_positives"] + d3["false_negatives"])
+            row = (name, r.frames, objects, f"{r.detections_per_frame:.2f}", f"{d3['precision']:.3f}",
+                   f"{d3['recall']:.3f}", f"{d5['precision']:.3f}", f"{d5['recall']:.3f}",
+                   f"{t['distinct_confirmed_ids']:.0f}", f"{t['coverage']:.3f}", f"{t['id_switches']:.0f}",
+                   f"{t['false_tracks_per_frame']:.3f}", f"{t['confirmed_per_frame']:.3f}")
         else:
-            scores = f"{'-':>6} {'-':>6} {'-':>6} {'-':>6} {r.tracks['distinct_confirmed_ids']:4.0f} {'-':>7} {'-':>8}"
-        print(f"{name:<13} {r.frames:6d} {r.detections_per_frame:9.2f} {scores} {r.detect_ms_mean:8.1f}", flush=True)
+            row = (name, r.frames, 0, f"{r.detections_per_frame:.2f}", "-", "-", "-", "-",
+                   f"{t['distinct_confirmed_ids']:.0f}", "-", "-", f"{t['confirmed_per_frame']:.3f}",
+                   f"{t['confirmed_per_frame']:.3f}")
+        print("| " + " | ".join(str(v) for v in row) + " |", flush=True)
     backend.close()
     return 0
 

@@ -23,6 +23,7 @@ services themselves never import each other.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -173,19 +174,33 @@ class PixelTracker:
 
 
 class TrackEvaluator:
-    """How confirmed tracks cover the labelled target(s), and how stable their ids are.
+    """How confirmed tracks cover the labelled objects, and how stable their ids are.
 
-    A labelled box is covered when a confirmed track's box overlaps it by IoU >= ``iou``; an id
-    switch is a covered frame whose covering id differs from the previous covered frame's (one
-    target per video, as in the Halmstad set). A confirmed track covering no label is a false track.
+    A labelled box is covered when a confirmed track's box overlaps it by IoU >= ``iou``. The
+    labels carry no identity, so each label is linked to the previous frame's label it overlaps
+    most (IoU >= ``link_iou``; the objects move little in 1/30 s), which follows each object
+    through the video; an id switch is a covered frame whose covering id differs from the one
+    that last covered the same object. A confirmed track covering no label is a false track.
     """
 
-    def __init__(self, iou: float = 0.3) -> None:
-        self.iou = iou
+    def __init__(self, iou: float = 0.3, link_iou: float = 0.1) -> None:
+        self.iou, self.link_iou = iou, link_iou
         self.frames = self.labelled = self.covered = self.id_switches = 0
         self.confirmed_tracks = self.false_tracks = 0
         self.ids: set[int] = set()
-        self._last_cover_id: int | None = None
+        self._objects = itertools.count()
+        self._previous: tuple[np.ndarray, list[int]] = (np.zeros((0, 4)), [])  # last labels, their objects
+        self._last_cover_id: dict[int, int] = {}  # object -> id of the track that last covered it
+
+    def _link(self, labels: np.ndarray) -> list[int]:
+        """The object each label of this frame shows (new objects get new numbers)."""
+        previous_boxes, previous_objects = self._previous
+        objects = [-1] * len(labels)
+        for row, col in greedy_match(box_iou(labels, previous_boxes), self.link_iou):
+            objects[row] = previous_objects[col]
+        objects = [next(self._objects) if o < 0 else o for o in objects]
+        self._previous = (labels, objects)
+        return objects
 
     def add(self, tracks: TrackBoxes, labels: np.ndarray | None) -> None:
         """One frame's tracks and its labelled boxes (L, 4), or None for an unlabelled video."""
@@ -195,15 +210,16 @@ class TrackEvaluator:
         self.ids.update(ids.tolist())
         if labels is None:
             return
+        objects = self._link(labels)
         pairs = greedy_match(box_iou(boxes, labels), self.iou)
         self.false_tracks += len(ids) - len(pairs)
         self.labelled += len(labels)
         self.covered += len(pairs)
-        if pairs:
-            cover_id = int(ids[pairs[0][0]])
-            if self._last_cover_id is not None and cover_id != self._last_cover_id:
+        for track_row, label_row in pairs:
+            cover_id, obj = int(ids[track_row]), objects[label_row]
+            if self._last_cover_id.get(obj, cover_id) != cover_id:
                 self.id_switches += 1
-            self._last_cover_id = cover_id
+            self._last_cover_id[obj] = cover_id
 
 
 # ---- running on a video ---------------------------------------------------------------------

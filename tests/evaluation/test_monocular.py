@@ -12,6 +12,8 @@ import pytest
 from swarmtrack_detector.nms import box_iou
 from swarmtrack_eval.halmstad import load_halmstad_labels
 from swarmtrack_eval.monocular import (
+    TrackBoxes,
+    TrackEvaluator,
     DetectionEvaluator,
     PixelTracker,
     PixelTrackingConfig,
@@ -168,3 +170,24 @@ def test_real_halmstad_drone_video(tmp_path, capsys):
         assert row["true_positives"] + row["false_positives"] == report["detections"]
     assert loose["recall"] >= strict["recall"]
     assert report["detections"] > 0 and "V_DRONE_001.mp4" in printed and "recall" in printed
+
+
+def _tracks(ids, boxes):
+    ids = np.asarray(ids)
+    return TrackBoxes(ids, np.ones(len(ids), bool), np.zeros(len(ids), bool), np.asarray(boxes, float).reshape(-1, 4))
+
+
+def test_track_evaluator_follows_each_of_two_objects():
+    """Two labelled drones (the two-drone videos): each keeps its own covering id, so listing the
+    tracks in another order is no switch, and two ids trading drones are two switches."""
+    evaluator = TrackEvaluator()
+    for k in range(6):
+        a, b = [10 + k, 10, 30 + k, 30], [200 - k, 50, 220 - k, 70]
+        labels = np.array([a, b], float) if k % 2 == 0 else np.array([b, a], float)  # rows in any order
+        if k < 4:
+            tracks = _tracks([1, 2], [a, b]) if k % 2 == 0 else _tracks([2, 1], [b, a])
+        else:  # from frame 4 the two ids trade drones
+            tracks = _tracks([2, 1], [a, b])
+        evaluator.add(tracks, labels)
+    assert evaluator.covered == evaluator.labelled == 12
+    assert evaluator.id_switches == 2 and evaluator.false_tracks == 0
