@@ -157,3 +157,35 @@ def serve(settings: ApiSettings) -> Iterator[str]:
 @pytest.fixture(name="serve", scope="session")
 def _serve():
     return serve
+
+
+@contextlib.contextmanager
+def feed_tracks(publisher: TracksPublisher, rig_id: str = "rig0", tracks: int = 3,
+                period_s: float = 0.02) -> Iterator[None]:
+    """Publishes a frame of ``tracks`` confirmed tracks of ``rig_id`` every ``period_s`` (seq 0..,
+    capture time seq * period_s) from a thread while the block runs: live data for stream readers."""
+    stop = threading.Event()
+
+    def run() -> None:
+        seq = 0
+        while not stop.is_set():
+            t = seq * period_s
+            publisher.publish(make_tracks_msg(rig_id, seq, t, [
+                make_track(i + 1, position=(0.01 * seq, 0.5 * i, 2.0), velocity=(0.25, 0.0, 0.0), t=t)
+                for i in range(tracks)]))
+            seq += 1
+            stop.wait(period_s)
+
+    publisher.wait_matched(rig_id)
+    thread = threading.Thread(target=run, name=f"feed-{rig_id}", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(5.0)
+
+
+@pytest.fixture(name="feed_tracks", scope="session")
+def _feed_tracks():
+    return feed_tracks

@@ -32,7 +32,8 @@ def test_history_by_rig_and_region(api_settings, publisher):
     assert {r["rig_id"] for r in box["data"]} == {"rig1"}
     assert sorted((r["seq"], r["track_id"]) for r in box["data"]) == [(s, i) for s in (3, 4, 5) for i in (2, 3)]
     assert open_box["count"] == 20 and {r["track_id"] for r in open_box["data"]} == {1}
-    assert inverted.status_code == 422
+    # min above max holds nothing: an empty answer, not a 422 the schema could not announce
+    assert inverted.status_code == 200 and inverted.json()["count"] == 0
 
 
 def test_export_csv_and_jsonl(api_settings, publisher):

@@ -119,14 +119,19 @@ def test_history_time_range_and_cursor_pagination(api_settings, publisher):
                 break
         over_cap = client.get("/api/v1/history", params={"limit": 10_001})
         reversed_range = client.get("/api/v1/history", params={"start": 5, "end": 1})
-        bad_cursor = client.get("/api/v1/history", params={"cursor": "not-a-cursor"})
+        malformed_cursor = client.get("/api/v1/history", params={"cursor": "not a cursor!"})
+        unknown_cursor = client.get("/api/v1/history", params={"cursor": "not-a-cursor"})
     times = [row["t"] for row in everything["data"]]
     assert everything["count"] == 60 and everything["next"] is None and times == sorted(times)
     assert [r["seq"] for r in in_range["data"]] == [seq for seq in range(5, 11) for _ in range(3)]
     paged = [(r["t"], r["track_id"]) for p in pages for r in p["data"]]
     assert paged == [(r["t"], r["track_id"]) for r in everything["data"]]
     assert [p["count"] for p in pages] == [7] * 8 + [4]
-    assert over_cap.status_code == 422 and reversed_range.status_code == 422 and bad_cursor.status_code == 422
+    assert over_cap.status_code == 422
+    # start after end is an empty range, not an error (no schema can relate two parameters)
+    assert reversed_range.status_code == 200 and reversed_range.json()["count"] == 0
+    # Off the documented pattern: 422; of its form but no page's token: 404 (as the schema says).
+    assert malformed_cursor.status_code == 422 and unknown_cursor.status_code == 404
 
 
 def test_track_history_by_id_and_rig(api_settings, publisher):

@@ -32,13 +32,16 @@ KEY = "schema-" + "k" * 25  # the documented X-API-Key security is enforced, as 
 EXAMPLES = {GenerationMode.POSITIVE: 50, GenerationMode.NEGATIVE: 30}
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_headers_conformance,
           response_schema_conformance]
-# The schema is the app's own; building the app opens nothing, so the operations are known at collection.
+# The schema is the app's own (keyed, as the server below); building the app opens nothing, so the
+# operations are known at collection.
 # Negative mode needs something to break: a parameter or the documented key.
 OPERATIONS = [(path, method.upper(), mode)
-              for path, item in sorted(create_app(ApiSettings()).openapi()["paths"].items())
+              for path, item in sorted(create_app(ApiSettings(api_key=KEY)).openapi()["paths"].items())
               for method, operation in item.items()
               for mode in GenerationMode
-              if mode is GenerationMode.POSITIVE or operation.get("parameters") or operation.get("security")]
+              if mode is GenerationMode.POSITIVE or operation.get("parameters") or operation.get("security")
+              # An event stream never ends and no data flows here: test_api_contract runs it with a live feed.
+              if "text/event-stream" not in operation["responses"].get("200", {}).get("content", {})]
 
 
 @pytest.fixture(scope="module")

@@ -83,8 +83,8 @@ def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg)
     assert [(r["rig_id"], r["track_id"]) for r in lost] == [("rig1", 3)]
     # x is the frame number (1..3) and y the track index (1..2), on rig0 only (rig1 has y=0 or x>3)
     assert sorted((r["x"], r["y"]) for r in box) == [(x, y) for x in (1.0, 2.0, 3.0) for y in (1.0, 2.0)]
-    with pytest.raises(ValueError, match="exceeds"):
-        Region((0.0, 2.0, 0.0), (1.0, 1.0, 1.0))
+    empty, _ = db.page(HistoryQuery(region=Region((0.0, 2.0, -1.0), (5.0, 1.0, 1.0))), limit=100)
+    assert empty == []  # min above max on an axis: a box that holds nothing
 
 
 def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):

@@ -12,6 +12,7 @@ from fastapi import FastAPI
 from prometheus_client import CollectorRegistry
 
 from .metrics import HttpMetrics, RuntimeCollector, ServiceStatsCollector
+from .openapi import install_openapi
 from .routers import analytics, dashboard, health, history, metrics, rigs, services, stream, tracks
 from .runtime import ApiRuntime
 from .settings import ApiSettings
@@ -28,14 +29,16 @@ the latest frame of each rig in memory and every track state in SQLite.
 * ``/api/v1/rigs``: rigs seen; ``/api/v1/rigs/{rig}/preview`` and ``preview.jpg``: the newest left
   camera image with its detections and the tracks of that same frame.
 * ``/api/v1/services``: every pipeline service instance from its stats reports (up, rates, latency).
-* WebSocket ``/api/v1/stream?rig=..&status=..``: one JSON ``TracksUpdate`` per frame as it arrives.
+* WebSocket ``/api/v1/stream?rig=..&status=..``: one JSON ``TracksUpdate`` per frame as it arrives;
+  ``/api/v1/stream/sse`` (same filters): the same updates as server-sent events, one ``data:`` each.
 * ``/health``, ``/live``, ``/ready`` (never need a key), ``/metrics`` (Prometheus: this service and
   every service that reports stats).
 * ``/`` (also ``/dashboard``): the live web dashboard.
 
 A query parameter a route does not declare is refused with 422 (a typo never widens a filter).
-When the service has an ``api_key``, send it as the ``X-API-Key`` header (the WebSocket also takes
-``?key=``; open the dashboard once as ``/?key=...``).
+When the service has an ``api_key``, send it as the ``X-API-Key`` header (the WebSocket and the
+event stream also take ``?key=``; open the dashboard once as ``/?key=...``); without one, this
+document declares no security and no route asks for a key.
 """
 
 _KEY_IN_URL = re.compile(r"([?&]key=)[^&\s\"]*")
@@ -102,6 +105,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.include_router(metrics.router)
     app.include_router(dashboard.router)
     app.mount("/static", dashboard.static_files(), name="static")
+    install_openapi(app, keyed=settings.api_key is not None)
     redact_keys_in_server_logs()
     registry = CollectorRegistry()
     get_runtime = lambda: getattr(app.state, "runtime", None)  # noqa: E731  (None until start-up is done)

@@ -26,8 +26,7 @@ class ValidationIssuePublic(BaseModel):
 
 
 class InvalidRequestPublic(_Public):
-    """422: the request's parameters are invalid, each problem listed, or one message for a
-    problem across parameters (e.g. start after end)."""
+    """422: the request's parameters are invalid (each problem listed), or one message."""
 
     detail: str | list[ValidationIssuePublic]
 

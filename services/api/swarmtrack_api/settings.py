@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
-from typing import Annotated
-
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.schemas import Id
 
-RIG_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
-RigId = Annotated[str, Field(pattern=RIG_ID_PATTERN)]
+#: A rig id as the messages spell it (swarmtrack_shared.schemas.Id: the pattern is written there once).
+RigId = Id
 #: Largest id or seq a client may ask for: SQLite's INTEGER is 64-bit signed.
 INT64_MAX = 2**63 - 1
 

@@ -122,6 +122,11 @@ def rows_of(message: TracksMsg) -> list[tuple]:
     return rows
 
 
+#: What a cursor token looks like: unpadded url-safe base64 (``Cursor.encode``). A token of this
+#: form that does not decode to a position is unknown to the API (404), not malformed (422).
+CURSOR_PATTERN = r"^[A-Za-z0-9_-]{1,200}$"
+
+
 @dataclass(frozen=True)
 class Cursor:
     """Position in the (t, row_id) order of history; travels as an opaque url-safe token."""
@@ -148,14 +153,12 @@ class Cursor:
 
 @dataclass(frozen=True)
 class Region:
-    """Axis-aligned world box in metres; a state is inside when min <= position <= max."""
+    """Axis-aligned world box in metres; a state is inside when min <= position <= max. A box
+    whose min exceeds its max on an axis holds nothing (the query's answer is empty, not an
+    error: the OpenAPI document cannot say that one parameter must not exceed another)."""
 
     minimum: tuple[float, float, float]
     maximum: tuple[float, float, float]
-
-    def __post_init__(self) -> None:
-        if any(lo > hi for lo, hi in zip(self.minimum, self.maximum)):
-            raise ValueError(f"region min {self.minimum} exceeds max {self.maximum} on some axis")
 
 
 @dataclass(frozen=True)

@@ -8,18 +8,20 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, Security, WebSocket, WebSocketException, status
 from fastapi.dependencies.models import Dependant
 from fastapi.exceptions import RequestValidationError
-from fastapi.security import APIKeyHeader
+from fastapi.security import APIKeyHeader, APIKeyQuery
 from starlette.requests import HTTPConnection
 
 from ..models import ErrorPublic, InvalidRequestPublic
 from ..runtime import ApiRuntime
 
 API_KEY_HEADER = "X-API-Key"
-#: Browsers cannot set headers on a WebSocket, so the stream also takes the key as ``?key=``
-#: (the app redacts it from uvicorn's log lines).
+#: Browsers cannot set headers on a WebSocket or an EventSource, so the streams also take the key
+#: as ``?key=`` (the app redacts it from uvicorn's log lines).
 API_KEY_QUERY = "key"
 _api_key_header = APIKeyHeader(name=API_KEY_HEADER, auto_error=False,
                                description="required when the service is configured with api_key")
+_api_key_query = APIKeyQuery(name=API_KEY_QUERY, auto_error=False,
+                             description="the same key, for clients that cannot set headers (EventSource)")
 
 
 #: Documented on every route that checks its query (422) and on those behind the key (401).
@@ -49,6 +51,19 @@ def require_api_key(runtime: Runtime, supplied: Annotated[str | None, Security(_
                             headers={"WWW-Authenticate": "APIKey"})
 
 
+def require_api_key_or_query(
+    runtime: Runtime,
+    header: Annotated[str | None, Security(_api_key_header)] = None,
+    query: Annotated[str | None, Security(_api_key_query)] = None,
+) -> None:
+    """The key as the header or, for a browser's EventSource, as ``?key=`` (either one is enough,
+    as the document's two security alternatives say)."""
+    if not _key_matches(runtime, header if header is not None else query):
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED,
+                            detail=f"missing or wrong {API_KEY_HEADER} header or ?{API_KEY_QUERY}=",
+                            headers={"WWW-Authenticate": "APIKey"})
+
+
 def require_api_key_ws(websocket: WebSocket, runtime: Runtime) -> None:
     supplied = websocket.headers.get(API_KEY_HEADER)
     if supplied is None:
@@ -62,6 +77,8 @@ def _query_names(dependant: Dependant) -> set[str]:
     """Every query parameter a route declares, its dependencies' included (by wire name). A walk of
     a few nodes per request: routes and dependants are unhashable, so there is nothing to cache on."""
     names = {field.alias for field in dependant.query_params}
+    if isinstance(dependant.call, APIKeyQuery):  # a key in the query is a security scheme, not a parameter
+        names.add(dependant.call.model.name)
     for sub in dependant.dependencies:
         names |= _query_names(sub)
     return names
@@ -83,3 +100,7 @@ def reject_unknown_query(request: Request) -> None:
 
 #: The dependencies of every data route: the key, and no parameter the route does not know.
 GUARDED = [Depends(require_api_key), Depends(reject_unknown_query)]
+#: The same for the event stream, which also takes the key as ``?key=``.
+GUARDED_STREAM = [Depends(require_api_key_or_query), Depends(reject_unknown_query)]
+STREAM_RESPONSES = {401: {"model": ErrorPublic, "description": f"missing or wrong {API_KEY_HEADER} header "
+                                                               f"or ?{API_KEY_QUERY}="}, **INVALID}

@@ -16,15 +16,18 @@ from swarmtrack_shared.schemas import TrackStatusName
 
 from ..models import ErrorPublic, HistoryPage, InvalidRequestPublic, TrackStatePublic, state_fields
 from ..settings import HISTORY_LIMIT_MAX, INT64_MAX, RigId
-from ..store import COLUMNS, Cursor, HistoryQuery, Region
+from ..store import COLUMNS, CURSOR_PATTERN, Cursor, HistoryQuery, Region
 from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
 router = APIRouter(prefix="/api/v1", tags=["history"], dependencies=GUARDED,
                    responses=GUARDED_RESPONSES)
 
-_ERRORS = {404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": InvalidRequestPublic}}
+_ERRORS = {404: {"model": ErrorPublic, "description": "unknown track or rig, or a cursor no page returned"},
+           409: {"model": ErrorPublic}, 422: {"model": InvalidRequestPublic}}
 Limit = Annotated[int, Query(ge=1, le=HISTORY_LIMIT_MAX, description=f"states per page, at most {HISTORY_LIMIT_MAX}")]
-CursorToken = Annotated[str | None, Query(max_length=200, description="the 'next' token of the previous page")]
+CursorToken = Annotated[str | None, Query(pattern=CURSOR_PATTERN, description="the 'next' token of the previous "
+                                                                            "page; a token of this form that no "
+                                                                            "page returned is a 404")]
 Bound = Annotated[float | None, Query()]
 
 
@@ -35,25 +38,23 @@ class TimeRange:
 
 
 def time_range(
-    start: Annotated[float | None, Query(description="first capture time (inclusive)")] = None,
+    start: Annotated[float | None, Query(description="first capture time (inclusive); after end: no states")] = None,
     end: Annotated[float | None, Query(description="last capture time (inclusive)")] = None,
 ) -> TimeRange:
-    if start is not None and end is not None and start > end:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=f"start {start} is after end {end}")
+    # start > end is an empty range (an empty answer), not a 422: a schema cannot relate two
+    # parameters, and a client generated from it must not meet refusals it could not foresee.
     return TimeRange(start, end)
 
 
 def region(min_x: Bound = None, min_y: Bound = None, min_z: Bound = None,
            max_x: Bound = None, max_y: Bound = None, max_z: Bound = None) -> Region | None:
-    """World box in metres; a missing bound is open. ``None`` when no bound is given."""
+    """World box in metres; a missing bound is open, a min above its max holds nothing. ``None``
+    when no bound is given."""
     lows, highs = (min_x, min_y, min_z), (max_x, max_y, max_z)
     if all(v is None for v in (*lows, *highs)):
         return None
-    try:
-        return Region(tuple(-math.inf if v is None else v for v in lows),
-                      tuple(math.inf if v is None else v for v in highs))
-    except ValueError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+    return Region(tuple(-math.inf if v is None else v for v in lows),
+                  tuple(math.inf if v is None else v for v in highs))
 
 
 def parse_cursor(cursor: CursorToken = None) -> Cursor | None:
@@ -62,7 +63,8 @@ def parse_cursor(cursor: CursorToken = None) -> Cursor | None:
     try:
         return Cursor.decode(cursor)
     except ValueError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+        # Well-formed by the schema's pattern (a malformed one is a 422 before this), but no position.
+        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=str(exc)) from None
 
 
 # Repeatable parameters are plain arrays (a query parameter cannot be null), empty when omitted.

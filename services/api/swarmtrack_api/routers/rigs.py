@@ -10,13 +10,13 @@ from swarmtrack_shared.schemas import BoxXYXY
 
 from ..live import Preview
 from ..models import ErrorPublic, PreviewBoxPublic, PreviewPublic, PreviewTrackPublic, RigPublic, RigsPublic
-from ..settings import INT64_MAX, RIG_ID_PATTERN
+from ..settings import INT64_MAX, RigId
 from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
 router = APIRouter(prefix="/api/v1", tags=["rigs"], dependencies=GUARDED,
                    responses=GUARDED_RESPONSES)
 
-RigPath = Annotated[str, Path(pattern=RIG_ID_PATTERN, description="rig id")]
+RigPath = Annotated[RigId, Path(description="rig id")]
 SeqQuery = Annotated[int | None, Query(ge=0, le=INT64_MAX, description="a kept preview's frame; the newest "
                                                                        "when omitted")]
 _NOT_FOUND = {404: {"model": ErrorPublic}}

@@ -1,23 +1,28 @@
-"""WebSocket push of track updates as TracksMsg arrive on the bus."""
+"""Push of track updates as TracksMsg arrive on the bus: a WebSocket, and the same updates as
+server-sent events for clients that only speak HTTP (curl -N, a browser's EventSource)."""
 
 from __future__ import annotations
 
 import asyncio
+from collections.abc import AsyncIterable, AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, WebSocket, status
+from fastapi import APIRouter, Depends, HTTPException, Query, WebSocket, status
+from fastapi.sse import EventSourceResponse
 from pydantic import Field
 from swarmtrack_shared.schemas import TrackStatusName, TracksMsg
 
-from ..models import TrackPublic, TracksPublic
+from ..broadcast import StreamClient
+from ..models import ErrorPublic, TrackPublic, TracksPublic
 from ..settings import RigId
-from .deps import Runtime, require_api_key_ws
+from .deps import GUARDED_STREAM, STREAM_RESPONSES, Runtime, require_api_key_ws
 
 router = APIRouter(prefix="/api/v1", tags=["stream"])
 
 
 class TracksUpdate(TracksPublic):
-    """One frame of one rig, as sent on /api/v1/stream (after the client's status filter)."""
+    """One frame of one rig, as sent on /api/v1/stream and /api/v1/stream/sse (after the client's
+    status filter)."""
 
     rig_id: str
     seq: int
@@ -70,3 +75,36 @@ async def stream(
 async def _until_disconnect(websocket: WebSocket) -> None:
     while (await websocket.receive())["type"] != "websocket.disconnect":
         pass
+
+
+RigsQuery = Annotated[tuple[RigId, ...], Query(description="only these rigs (repeatable); every rig when omitted")]
+StatusesQuery = Annotated[tuple[TrackStatusName, ...],
+                          Query(alias="status", description="only tracks of these statuses (repeatable); every "
+                                                            "status when omitted")]
+
+
+async def sse_client(runtime: Runtime, rig: RigsQuery = ()) -> AsyncIterator[StreamClient]:
+    """A broadcast client for the length of the response (the stream's end unsubscribes it); 503
+    before any event when max_clients are connected."""
+    client = runtime.broadcast.subscribe(frozenset(rig) if rig else None)
+    if client is None:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail="too many stream clients")
+    try:
+        yield client
+    finally:
+        runtime.broadcast.unsubscribe(client)
+
+
+@router.get("/stream/sse", response_class=EventSourceResponse, dependencies=GUARDED_STREAM,
+            responses={**STREAM_RESPONSES, 503: {"model": ErrorPublic, "description": "max_clients are connected"}})
+async def stream_sse(
+    client: Annotated[StreamClient, Depends(sse_client)],
+    status_: StatusesQuery = (),
+) -> AsyncIterable[TracksUpdate]:
+    """Server-sent events: one ``data:`` event holding a ``TracksUpdate`` (the JSON the WebSocket
+    sends) for every TracksMsg of the chosen rigs, with only tracks of the chosen statuses; a
+    ``: ping`` comment keeps an idle connection open. A client that reads too slowly skips the
+    oldest updates. The key, when configured, as ``X-API-Key`` or ``?key=``."""
+    statuses = frozenset(status_) if status_ else None
+    while True:
+        yield update_of(await client.queue.get(), statuses)
