@@ -1,18 +1,23 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
+        [--stereo-mode left_only|both] [--threads N]
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime picks its own thread count). End to end: the real services as separate processes over
 a real zenoh router, the camera running as fast as it can (frames that find every detector busy
 are dropped, so the figure is what the pipeline sustains), plus the latency from capture to
 tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
-camera's clock) to the arrival of the frame's tracks.
+camera's clock) to the arrival of the frame's tracks, and per hop (p50 of each frame's own
+times): capture -> detector (routing, transport, waiting in flight: the detections' arrival less
+the detector's own detect_ms), detect, -> points (transport + triangulation), -> tracks
+(transport, the tracker's reorder wait, tracking).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import tempfile
@@ -25,7 +30,7 @@ from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.settings import DetectorSettings
-from swarmtrack_detector.stereo import stereo_disparities
+from swarmtrack_detector.stereo import right_boxes_from_disparities, stereo_disparities
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
@@ -40,7 +45,7 @@ def ms(samples: list[float]) -> float:
     return statistics.median(samples) * 1e3
 
 
-def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
+def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str) -> dict[str, float]:
     sc = load_scenario(scenario)
     rig = sc.build_rig()
     sim, backend = Simulator(sc, rig), create_backend(backend_cfg)
@@ -52,8 +57,15 @@ def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
         t0 = time.perf_counter()
         f = sim.step()
         t1 = time.perf_counter()
-        left, right = backend.detect_pair(f.left, f.right)
-        disparities = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px)
+        if stereo_mode == "left_only":  # what the detector service does (DetectorService._detect)
+            left = backend.detect(f.left)
+            disparities, residuals = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px,
+                                                        return_residuals=True)
+            right = right_boxes_from_disparities(
+                left, np.where(residuals <= settings.max_match_residual, disparities, np.nan))
+        else:
+            left, right = backend.detect_pair(f.left, f.right)
+            disparities = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px)
         t2 = time.perf_counter()
         det_msg = schemas.DetectionsMsg(rig_id=rig.rig_id, seq=f.seq, capture_time_s=f.t, width=rig.width,
                                         height=rig.height, left=to_detections(left, disparities),
@@ -71,18 +83,30 @@ def stage_times(scenario: str, frames: int, backend_cfg) -> dict[str, float]:
     return {"sim": ms(t_sim), "detect": ms(t_det), "triangulate": ms(t_tri), "track": ms(t_trk)}
 
 
-def end_to_end(scenario: str, frames: int, backend: dict, speed: float) -> tuple[float, float, float, int]:
-    """(tracked frames per second in steady state, latency p50 ms, p95 ms, frames dropped) over the bus."""
+def end_to_end(scenario: str, frames: int, backend: dict, speed: float,
+               detector_extra: dict) -> tuple[float, float, float, int, dict[str, float]]:
+    """(tracked frames per second in steady state, latency p50 ms, p95 ms, frames dropped, per-hop p50 ms)
+    over the bus."""
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=frames, backend=backend,
-                                                        speed=speed) as run:
+                                                        speed=speed, detector_extra=detector_extra) as run:
         run.wait_for_camera(timeout_s=600)
-        arrivals = sorted(run.recorder.arrivals.values())
-        latencies = [run.recorder.arrivals[s] - m.capture_time_s for s, m in run.recorder.tracks.items()]
-        dropped = frames - len(run.recorder.tracks)
+        rec = run.recorder
+        arrivals = sorted(rec.arrivals.values())
+        latencies = [rec.arrivals[s] - m.capture_time_s for s, m in rec.tracks.items()]
+        dropped = frames - len(rec.tracks)
+        hops: dict[str, list[float]] = {"to detector": [], "detect": [], "to points": [], "to tracks": []}
+        for seq, msg in rec.tracks.items():
+            if seq in rec.detection_arrivals and seq in rec.points_arrivals and rec.detections.get(seq):
+                detect_s = rec.detections[seq][0].detect_ms / 1e3
+                hops["to detector"].append(rec.detection_arrivals[seq] - msg.capture_time_s - detect_s)
+                hops["detect"].append(detect_s)
+                hops["to points"].append(rec.points_arrivals[seq] - rec.detection_arrivals[seq])
+                hops["to tracks"].append(rec.arrivals[seq] - rec.points_arrivals[seq])
     # From the first to the last tracks message: start-up and the camera's own pace do not count.
     fps = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan")
     lat = np.array(latencies) * 1e3
-    return fps, float(np.percentile(lat, 50)), float(np.percentile(lat, 95)), dropped
+    hop_p50 = {name: ms(v) if v else float("nan") for name, v in hops.items()}
+    return fps, float(np.percentile(lat, 50)), float(np.percentile(lat, 95)), dropped, hop_p50
 
 
 def main() -> None:
@@ -92,26 +116,34 @@ def main() -> None:
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                         help="detector backend (default: the shipped ONNX model, what the services run)")
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
+    parser.add_argument("--stereo-mode", choices=("left_only", "both"), default=DetectorSettings().stereo_mode,
+                        help="the detector's stereo mode (default: the service's default)")
+    parser.add_argument("--threads", type=int, help="ONNX Runtime intra-op threads (default: the backend's)")
     args = parser.parse_args()
     if args.backend == "classical":
         backend_cfg = ClassicalConfig()
     else:
-        backend_cfg = OnnxConfig(model_path=args.model) if args.model else OnnxConfig()
+        onnx_args = ({"model_path": args.model} if args.model else {}) | (
+            {"intra_op_threads": args.threads} if args.threads is not None else {})
+        backend_cfg = OnnxConfig(**onnx_args)
+    detector_extra = {"stereo_mode": args.stereo_mode}
     # The services get the very config the stage timing uses, so both rows describe one detector.
     backend_env = backend_cfg.model_dump(mode="json", exclude_defaults=True) | {"type": backend_cfg.type}
     model = f", model {backend_cfg.model_path}" if backend_cfg.type == "onnx" else ""
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"backend: {backend_cfg.type}{model}, ONNX Runtime threads: its default (no pinning), "
-          f"{args.frames} frames per run")
+    threads = getattr(backend_cfg, "intra_op_threads", None)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
+          f"{platform.python_version()}, backend: {backend_cfg.type}{model}, stereo mode {args.stereo_mode}, "
+          f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.frames} frames per run")
     header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
-              "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms")
+              "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms",
+              "p50 hops at 25: to detector / detect / to points / to tracks ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     for n in args.drones:
-        stages = stage_times(SCENARIOS[n], args.frames, backend_cfg)
-        fps_max, _, _, _ = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=0.0)
-        fps_rt, p50, p95, dropped = end_to_end(SCENARIOS[n], args.frames, backend_env, speed=1.0)
+        stages = stage_times(SCENARIOS[n], args.frames, backend_cfg, args.stereo_mode)
+        fps_max, *_ = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra)
+        fps_rt, p50, p95, dropped, hops = end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra)
         row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, dropped,
-               p50, p95)
+               p50, p95, " / ".join(f"{v:.1f}" for v in hops.values()))
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
 
 

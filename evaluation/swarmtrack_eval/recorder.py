@@ -24,11 +24,14 @@ class Recorder:
         self.detections: dict[int, list[schemas.DetectionsMsg]] = {}  # every copy: exactly-once checks
         self.arrivals: dict[int, float] = {}  # wall-clock arrival of each frame's tracks (latency)
         self.truth_arrivals: dict[int, float] = {}  # wall-clock arrival of each frame's truth (camera pace)
+        # Wall-clock arrival of each frame's first detections and its points (per-hop latency).
+        self.detection_arrivals: dict[int, float] = {}
+        self.points_arrivals: dict[int, float] = {}
         self._subs = [
             subscribe_decoded(session, keys.truth(rig_id), lambda p, a: schemas.decode(schemas.TruthMsg, p, a),
                               self._keep_truth, self.counters, log, "truth"),
             subscribe_decoded(session, keys.points(rig_id), lambda p, a: schemas.decode(schemas.PointsMsg, p, a),
-                              self._keep(self.points), self.counters, log, "points"),
+                              self._keep_points, self.counters, log, "points"),
             subscribe_decoded(session, keys.tracks(rig_id), lambda p, a: schemas.decode(schemas.TracksMsg, p, a),
                               self._keep_tracks, self.counters, log, "tracks"),
             subscribe_decoded(session, keys.detections(rig_id),
@@ -41,6 +44,11 @@ class Recorder:
             with self._lock:
                 store[msg.seq] = msg
         return keep
+
+    def _keep_points(self, msg: schemas.PointsMsg) -> None:
+        with self._lock:
+            self.points[msg.seq] = msg
+            self.points_arrivals[msg.seq] = time.time()
 
     def _keep_truth(self, msg: schemas.TruthMsg) -> None:
         with self._lock:
@@ -55,6 +63,7 @@ class Recorder:
     def _keep_all(self, msg: schemas.DetectionsMsg) -> None:
         with self._lock:
             self.detections.setdefault(msg.seq, []).append(msg)
+            self.detection_arrivals.setdefault(msg.seq, time.time())
 
     def close(self) -> None:
         for sub in self._subs:

@@ -45,6 +45,15 @@ def frames_any(rig_id: str) -> str:
     return f"{_data(rig_id)}/frames/*"
 
 
+def dropped(rig_id: str) -> str:
+    """Frames the camera captured but sent to no detector (``FrameDroppedMsg``, one per frame).
+
+    Published by the camera when every detector is busy; consumed by the tracker, whose reorder
+    stage then goes past that seq at once instead of waiting for a frame that never comes.
+    """
+    return f"{_data(rig_id)}/dropped"
+
+
 def detections(rig_id: str) -> str:
     """Detections of both views of one frame (``DetectionsMsg``). Detector -> triangulator, camera (acks)."""
     return f"{_data(rig_id)}/detections"

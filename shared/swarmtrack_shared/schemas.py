@@ -119,6 +119,13 @@ def decode_frame(payload: bytes, attachment: bytes | None) -> tuple[FrameHeader,
     return header, left, right
 
 
+class FrameDroppedMsg(Message):
+    """Frame ``seq`` was captured but sent to no detector: no detections, points or tracks follow."""
+
+    kind: ClassVar[str] = "dropped"
+    reason: Literal["no_detector"] = Field(description="no_detector: every detector was busy (or none was there)")
+
+
 # ---- detections -----------------------------------------------------------------------------
 class Detection(_Strict):
     """One box in image pixels (x1, y1, x2, y2), after NMS."""
@@ -267,7 +274,8 @@ class ServiceStats(Message):
 # ---- one encode, one decode -----------------------------------------------------------------
 M = TypeVar("M", bound=Message)
 JSON_MESSAGES: dict[str, type[Message]] = {
-    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg, ServiceStats, SwarmAnalyticsMsg)
+    cls.kind: cls for cls in (DetectionsMsg, PointsMsg, TracksMsg, TruthMsg, ServiceStats, SwarmAnalyticsMsg,
+                              FrameDroppedMsg)
 }
 
 

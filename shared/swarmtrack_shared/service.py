@@ -63,6 +63,14 @@ class LatencyRecorder:
             entry[1] += 1
             entry[2] += value_ms
 
+    def observe_since_capture(self, hop: str, capture_time_s: float) -> None:
+        """Age of a frame's message at ``hop`` (e.g. ``detector_in``): wall time now minus its
+        capture time, as stage ``since_capture.<hop>``. Along the hops (camera_out, detector_in,
+        detector_out, triangulator_in, ..., api_in) the differences are the per-hop latencies.
+        Meaningful when capture times are wall-clock times (a live or paced source); an unpaced
+        simulator runs ahead of the clock, and negative ages count as 0."""
+        self.observe(f"since_capture.{hop}", max(0.0, time.time() - capture_time_s))
+
     def snapshot(self) -> dict[str, schemas.LatencyHistogram]:
         with self._lock:
             return {
@@ -109,6 +117,9 @@ class PeriodicStats:
         values = self._counters.snapshot()
         if self._extra:
             values.update(self._extra())
+        restarts = os.environ.get("SWARMTRACK_RESTARTS")  # set by a supervisor (swarmtrack up) that restarted us
+        if restarts and restarts.isdigit():
+            values["restarts"] = int(restarts)
         return values
 
     def _run(self) -> None:
@@ -166,17 +177,38 @@ class Heartbeat:
 
     The file is named by ``SWARMTRACK_HEARTBEAT_FILE`` (unset: does nothing); a container's
     healthcheck runs ``python -m swarmtrack_shared.healthcheck FILE`` to see that the loop turns.
+    With ``SWARMTRACK_WATCHDOG_S`` set, a loop that stops beating for that long (wedged) ends the
+    process with status 70, so a supervisor's restart policy (compose, ``swarmtrack up``) acts:
+    compose alone only marks an unhealthy container, it never restarts it.
     """
 
-    def __init__(self, path: str | None) -> None:
+    WEDGED_STATUS = 70
+
+    def __init__(self, path: str | None, watchdog_s: float | None = None) -> None:
         self._path, self._last = path, 0.0
+        self._watchdog_s, self._beaten, self._watchdog = watchdog_s, time.monotonic(), None
 
     @classmethod
     def from_env(cls) -> "Heartbeat":
-        return cls(os.environ.get("SWARMTRACK_HEARTBEAT_FILE") or None)
+        watchdog = os.environ.get("SWARMTRACK_WATCHDOG_S")
+        return cls(os.environ.get("SWARMTRACK_HEARTBEAT_FILE") or None, float(watchdog) if watchdog else None)
+
+    def _watch(self) -> None:
+        while True:
+            time.sleep(min(1.0, self._watchdog_s / 4))
+            silent = time.monotonic() - self._beaten
+            if silent > self._watchdog_s:
+                logging.getLogger("swarmtrack.watchdog").error(
+                    "work loop silent for %.1f s (SWARMTRACK_WATCHDOG_S=%g): exiting so it is restarted",
+                    silent, self._watchdog_s)
+                os._exit(self.WEDGED_STATUS)
 
     def beat(self) -> None:
         now = time.monotonic()
+        self._beaten = now
+        if self._watchdog_s and self._watchdog is None:  # armed by the first beat (after warm-up)
+            self._watchdog = threading.Thread(target=self._watch, name="watchdog", daemon=True)
+            self._watchdog.start()
         if self._path and now - self._last >= 1.0:
             self._last = now
             with open(self._path, "a"):

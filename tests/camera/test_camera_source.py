@@ -22,9 +22,9 @@ from swarmtrack_camera.providers import SourceProvider
 from swarmtrack_camera.service import CameraService
 from swarmtrack_camera.settings import CameraSettings
 from swarmtrack_camera.sources import VideoPairConfig
+from swarmtrack_cli.processes import service_env
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
-from swarmtrack_shared.processes import service_env
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
 from swarmtrack_shared.testing import client_session, client_settings, rig_replies
@@ -63,6 +63,7 @@ class FakeDetector:
     def __init__(self, session, work_s: float = 0.0) -> None:
         self.work_s = work_s  # time "spent detecting" each frame before acknowledging it
         self.frames: list[tuple[schemas.FrameHeader, np.ndarray, np.ndarray]] = []
+        self.arrivals_wall: list[float] = []  # time.time() at each frame's arrival
         self._lock = threading.Lock()
         self._pub = session.declare_publisher(keys.detections(RIG))
         self._sub = session.declare_subscriber(keys.frames(RIG, WORKER), self._on_frame)
@@ -72,6 +73,7 @@ class FakeDetector:
         header, left, right = schemas.decode_frame(sample.payload.to_bytes(), sample.attachment.to_bytes())
         with self._lock:
             self.frames.append((header, left, right))
+            self.arrivals_wall.append(time.time())
         time.sleep(self.work_s)
         ack = schemas.DetectionsMsg(rig_id=RIG, seq=header.seq, capture_time_s=header.capture_time_s,
                                     producer=WORKER, width=header.width, height=header.height, left=[], right=[])
@@ -167,7 +169,6 @@ def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path
                                        lossless=True, wait_for_detectors_s=20, stats_interval_s=0)}
     with client_session(router_endpoint) as worker_session:
         detector = FakeDetector(worker_session)
-        started = time.monotonic()
         result = subprocess.run([sys.executable, "-m", "swarmtrack_camera"], env=env, capture_output=True,
                                 text=True, timeout=60)
         wait_for(lambda: detector.count() >= N_FRAMES, 5.0)
@@ -175,7 +176,17 @@ def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path
     assert result.returncode == 0, result.stderr
     assert [h.seq for h, _, _ in detector.frames] == list(range(N_FRAMES))
     assert [frame_index(img, 20) for _, img, _ in detector.frames] == list(range(N_FRAMES))
-    assert detector.frames[0][0].width == SIZE[0] and time.monotonic() - started > (N_FRAMES - 1) / 25
+    assert detector.frames[0][0].width == SIZE[0]
+    # Paced at 25 fps on the frame clock, which starts with the first frame: no frame leaves
+    # before its capture time (frame k at the first's + k / 25 s), so the last arrives at least
+    # (N - 1) / 25 s after the first frame's capture. Unpaced, all would arrive within a few ms;
+    # process start-up does not count (the old check, elapsed > 0.28 s, counted it).
+    headers = [h for h, _, _ in detector.frames]
+    early = [round(h.capture_time_s - wall, 4) for h, wall in zip(headers, detector.arrivals_wall) if wall < h.capture_time_s]
+    assert not early, f"frames arrived before their capture time by {early} s"
+    assert [h.capture_time_s - headers[0].capture_time_s for h in headers] == pytest.approx(
+        [k / 25 for k in range(N_FRAMES)], abs=1e-6)
+    assert detector.arrivals_wall[-1] - headers[0].capture_time_s >= (N_FRAMES - 1) / 25
 
 
 def test_source_settings_are_validated(videos, tmp_path):

@@ -41,18 +41,29 @@ def report(name: str, score, rig: StereoRig) -> None:
           f"false tracks/frame={score.false_tracks_per_frame:.2f}, confirmed ids={score.distinct_ids}{floor}")
 
 
-@pytest.mark.parametrize("backend", ["onnx", "classical"])
-def test_ten_drones_end_to_end_through_the_api(tmp_path, backend):
-    """The paper's first scenario with the shipped model (the default) and the classical detector."""
+@pytest.mark.parametrize(("backend", "stereo_mode"), [("onnx", "left_only"), ("classical", "left_only"),
+                                                     ("onnx", "both")])
+def test_ten_drones_end_to_end_through_the_api(tmp_path, backend, stereo_mode):
+    """The paper's first scenario with the shipped model (the default) and the classical detector,
+    detecting in the left image only (the default) and in both views (the paper's); /metrics
+    carries the per-hop latency breakdown."""
     with Pipeline("paper_10", tmp_path, max_frames=150, with_api=True, speed=SPEED, backend={"type": backend},
-                  **LOSSLESS) as run:
+                  detector_extra={"stereo_mode": stereo_mode}, **LOSSLESS) as run:
         run.wait_for_camera()
+        # Services report their stats every 2 s: wait for the tracker's last hop to be in.
+        assert wait_for(lambda: "since_capture.tracker_out" in httpx.get(f"{run.api_url}/metrics", timeout=10).text,
+                        10.0)
+        metrics = httpx.get(f"{run.api_url}/metrics", timeout=10).text
         tracks = httpx.get(f"{run.api_url}/api/v1/tracks", timeout=10).json()
         history = httpx.get(f"{run.api_url}/api/v1/history", params={"limit": 50}, timeout=10).json()
         health = httpx.get(f"{run.api_url}/health", timeout=10).json()
         score = score_tracking(run.recorder.truth, run.recorder.tracks, warmup_frames=15)
         assert all(p.running() for p in run.processes[:-1]), run.logs()
-    report(f"{backend}, 10 drones", score, load_scenario("paper_10").build_rig())
+    report(f"{backend}, {stereo_mode}, 10 drones", score, load_scenario("paper_10").build_rig())
+    for hop in ("camera_out", "detector_in", "detector_out", "triangulator_in", "triangulator_out", "tracker_in",
+                "tracker_out"):
+        assert f'stage="since_capture.{hop}"' in metrics, hop
+    assert 'swarmtrack_api_stage_latency_ms_count{stage="since_capture.api_in"}' in metrics
     # Every drone has one track; at any instant one may be coasting (lost) through a missed detection.
     held = [t for t in tracks["data"] if t["status"] in ("confirmed", "lost")]
     assert len(held) == 10 and len({t["id"] for t in held}) == 10, tracks

@@ -24,6 +24,7 @@ def sample_messages():
         schemas.PointsMsg(points=[point], unmatched_left=1, **common),
         schemas.TracksMsg(tracks=[track], **common),
         schemas.TruthMsg(drones=[drone], **common),
+        schemas.FrameDroppedMsg(reason="no_detector", **common),
     ]
 
 

@@ -19,3 +19,26 @@ def test_reorder_window_bounds_the_wait():
     buf.push(0, 0, 0.0)
     assert buf.push(2, 2, 0.0) == [] and buf.push(3, 3, 0.0) == []
     assert buf.push(4, 4, 0.0) == [2, 3, 4]  # window overflow releases despite the gap at 1
+
+
+def test_a_seq_announced_gone_is_passed_at_once():
+    """Guards the latency of dropped frames: the camera says seq 1 was never sent, so 2 must not
+    wait the timeout for it (the old buffer held it for timeout_s)."""
+    buf = ReorderBuffer(window=4, timeout_s=100.0)
+    assert buf.push(0, "a", 0.0) == ["a"]
+    assert buf.gone(1, 0.01) == []
+    assert buf.push(2, "c", 0.02) == ["c"]
+    assert buf.gone_skipped == 1 and buf.skipped == 0
+    assert buf.push(4, "e", 0.03) == []  # 3 may still come: hold
+    assert buf.gone(3, 0.04) == ["e"]  # announced after 4 arrived: released then
+    assert buf.gone(2, 0.05) == [] and buf.gone(0, 0.05) == []  # already past: ignored
+    assert buf.gone(6, 0.06) == [] and buf.gone(7, 0.06) == []  # ahead of time: remembered
+    assert buf.push(5, "f", 0.07) == ["f"] and buf.push(8, "i", 0.08) == ["i"]
+    assert buf.gone_skipped == 4 and buf.skipped == 0 and buf.late == 0
+
+
+def test_announcements_stay_bounded():
+    buf = ReorderBuffer(window=2, timeout_s=1.0)
+    for seq in range(1000):
+        buf.gone(seq + 10, 0.0)
+    assert len(buf._gone) <= 128

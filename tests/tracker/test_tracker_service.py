@@ -98,3 +98,49 @@ def test_track_ids_go_on_after_a_tracker_restart_with_a_state_dir(router_endpoin
     assert first and second and min(second) > max(first)
     fresh = {t.id for m in run_tracker_over(router_endpoint, None, frames) for t in m.tracks}
     assert fresh == {1}
+
+
+def test_a_frame_the_camera_dropped_is_not_waited_for(router_endpoint):
+    """Guards the capture-to-tracks latency: seq 1 was announced dropped (keys.dropped), so seq 2
+    is tracked at once although the reorder timeout is 5 s; a malformed announcement is counted
+    and dropped."""
+    settings = build_settings(TrackerSettings, {}, bus={"connect": [router_endpoint]}, stats_interval_s=0,
+                              reorder_timeout_s=5.0)
+    service = TrackerService(settings)
+    stop = threading.Event()
+    thread = threading.Thread(target=service.run, args=(stop,), daemon=True)
+    thread.start()
+    received: list[schemas.TracksMsg] = []
+    try:
+        with client_session(router_endpoint) as session:
+            sub = subscribe_decoded(session, keys.tracks("rig0"),
+                                    lambda p, a: schemas.decode(schemas.TracksMsg, p, a), received.append,
+                                    Counters(), logging.getLogger("test"), "tracks")
+            pub = declare_publisher(session, keys.points("rig0"))
+            dropped_pub = declare_publisher(session, keys.dropped("rig0"))
+            time.sleep(0.5)
+            _put(pub, points(0, 1000.0, 0.0))
+            assert wait_for(lambda: len(received) == 1, 5.0)
+            dropped_pub.put(b"{not json", attachment=b'{"v":1,"type":"dropped","seq":1}')
+            dropped = schemas.FrameDroppedMsg(rig_id="rig0", seq=1, capture_time_s=1000.04, reason="no_detector")
+            _put(dropped_pub, dropped)
+            sent = time.monotonic()
+            _put(pub, points(2, 1000.08, 0.02))
+            assert wait_for(lambda: len(received) == 2, 4.0)
+            assert time.monotonic() - sent < 1.0
+            assert [m.seq for m in received] == [0, 2]
+            assert wait_for(lambda: service.counters.get("dropped.malformed") == 1, 2.0)
+            assert service.counters.get("dropped.received") == 2
+            assert service.reorder.gone_skipped == 1 and service.reorder.skipped == 0
+            sub.undeclare()
+            pub.undeclare()
+            dropped_pub.undeclare()
+    finally:
+        stop.set()
+        thread.join(5)
+        service.close()
+
+
+def _put(publisher, msg) -> None:
+    payload, attachment = schemas.encode(msg)
+    publisher.put(payload, attachment=attachment)

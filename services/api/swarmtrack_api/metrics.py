@@ -41,7 +41,7 @@ class RuntimeCollector(Collector):
                                 value=runtime.writer.queued)
         yield GaugeMetricFamily("swarmtrack_api_bus_connected", "1 while the zenoh session reaches the network",
                                 value=int(runtime.bus_connected()))
-        yield GaugeMetricFamily("swarmtrack_api_stream_clients", "connected WebSocket stream clients",
+        yield GaugeMetricFamily("swarmtrack_api_stream_clients", "connected stream clients (WebSocket and server-sent events)",
                                 value=runtime.broadcast.clients)
         current = GaugeMetricFamily("swarmtrack_api_current_tracks", "current tracks of fresh rigs",
                                     labels=["rig", "status"])
@@ -49,6 +49,14 @@ class RuntimeCollector(Collector):
             for track_status, n in sorted(Counter(t.status for t in snapshot.message.tracks).items()):
                 current.add_metric([rig_id, track_status], n)
         yield current
+        # The API's own hop of the per-hop latency breakdown (the other hops arrive as ServiceStats).
+        latency = HistogramMetricFamily("swarmtrack_api_stage_latency_ms", "milliseconds from a frame's capture "
+                                        "to its tracks' arrival at the API (stage since_capture.api_in)",
+                                        labels=["stage"])
+        for stage, histogram in sorted(runtime.latency.snapshot().items()):
+            buckets = [(floatToGoString(b), c) for b, c in zip(histogram.bounds_ms, histogram.counts)]
+            latency.add_metric([stage], [*buckets, ("+Inf", histogram.count)], sum_value=histogram.sum_ms)
+        yield latency
 
 
 INSTANCE_LABELS = ["rig", "service", "instance"]
@@ -84,7 +92,9 @@ class ServiceStatsCollector(Collector):
         gauges = GaugeMetricFamily("swarmtrack_service_gauge", "levels reported by a service: tracks.alive, "
                                    "tracks.confirmed, detectors", labels=[*INSTANCE_LABELS, "gauge"])
         latency = HistogramMetricFamily("swarmtrack_stage_latency_ms", "processing time of a pipeline stage "
-                                        "(detect, triangulate, track), milliseconds",
+                                        "(detect, triangulate, track), milliseconds; since_capture.<hop>: age of "
+                                        "a frame's message at that hop (camera_out, detector_in, detector_out, "
+                                        "triangulator_in/out, tracker_in/out)",
                                         labels=[*INSTANCE_LABELS, "stage"])
         for state in store.instances():
             labels = list(state.key)

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import zenoh
 from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.bus import Counters
+from swarmtrack_shared.service import LatencyRecorder
 
 from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
@@ -36,6 +37,7 @@ class ApiRuntime:
     def __init__(self, settings: ApiSettings) -> None:
         self.settings = settings
         self.counters = Counters()
+        self.latency = LatencyRecorder()  # since_capture.api_in: the last hop of /metrics' latency breakdown
         self.current = CurrentTracks(settings.stale_after_s)
         self.db = HistoryDb(settings.db_path)
         self.writer = HistoryWriter(self.db, settings.writer, settings.retention, self.counters)
@@ -83,6 +85,7 @@ class ApiRuntime:
 
     def _on_tracks(self, message: schemas.TracksMsg) -> None:
         # zenoh thread: each step only takes a lock or schedules work elsewhere.
+        self.latency.observe_since_capture("api_in", message.capture_time_s)
         self.current.update(message)
         self.live.add_tracks(message)
         self.writer.submit(message)

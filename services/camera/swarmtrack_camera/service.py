@@ -19,7 +19,14 @@ import time
 import zenoh
 
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import Counters, declare_publisher, open_session, subscribe_decoded, wait_for
+from swarmtrack_shared.bus import (
+    Counters,
+    declare_publisher,
+    declare_rig_queryable,
+    open_session,
+    subscribe_decoded,
+    wait_for,
+)
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .dispatch import Dispatcher
@@ -78,10 +85,8 @@ class CameraService:
         self.session = open_session(settings.bus)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._truth_pub = declare_publisher(self.session, keys.truth(self.rig_id))
-        rig_json = self.rig.model_dump_json()
-        self._rig_queryable = self.session.declare_queryable(
-            keys.rig(self.rig_id), lambda query: query.reply(keys.rig(self.rig_id), rig_json)
-        )
+        self._dropped_pub = declare_publisher(self.session, keys.dropped(self.rig_id))
+        self._rig_queryable = declare_rig_queryable(self.session, self.rig)
         self._acks = subscribe_decoded(
             self.session, keys.detections(self.rig_id),
             lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self._on_detections,
@@ -144,7 +149,10 @@ class CameraService:
                               extra=lambda: {"detectors": len(self.dispatcher.workers)}, session=self.session,
                               rig_id=self.rig_id, service="camera", instance=self.instance,
                               latency=self.latency).start()
-        epoch, start = time.time(), time.monotonic()
+        # The frame clock: (wall, monotonic) time at which the first frame went out. It starts
+        # then, not at start-up, so a first frame that waits for a route (lossless) does not
+        # make the frames due meanwhile burst out unpaced. Frame k is due k / fps / speed later.
+        anchor: tuple[float, float] | None = None
         provider = self.provider
         log.info("rig %s: %s, speed %s", self.rig_id, provider.describe(), settings.speed)
         try:
@@ -158,13 +166,20 @@ class CameraService:
                     log.info("source ended after %d frame(s)", generated)
                     break
                 first_t = frame.t_s if first_t is None else first_t
-                capture_time = provider.capture_time(frame, epoch)  # sim/media clock anchored at start
-                self._publish(frame, capture_time, stop)
+                paced = settings.speed > 0 and provider.relative_time
+                if paced and anchor is not None:  # wait for the frame's time on the frame clock
+                    delay = anchor[1] + (frame.t_s - first_t) / settings.speed - time.monotonic()
+                    if delay > 0 and stop.wait(delay):
+                        break
+                self.counters.inc("frames.generated")
+                worker = self._choose_worker(frame.seq, stop)
+                if anchor is None:
+                    anchor = (time.time(), time.monotonic())
+                # Sim/media clock anchored at the first frame: the capture time is when the frame
+                # is due, and a paced frame never leaves before it.
+                capture_time = provider.capture_time(frame, anchor[0])
+                self._publish(frame, capture_time, worker)
                 generated += 1
-                if settings.speed > 0 and provider.relative_time:  # pace on the frame clock
-                    delay = start + (frame.t_s - first_t) / settings.speed - time.monotonic()
-                    if delay > 0:
-                        stop.wait(delay)
         finally:
             stats.stop()
 
@@ -186,23 +201,27 @@ class CameraService:
                 # never acknowledged expire after ack_timeout_s.
                 self._slot_freed.wait(0.05)
 
-    def _publish(self, frame: ProvidedFrame, capture_time: float, stop: threading.Event) -> None:
-        self.counters.inc("frames.generated")
+    def _publish(self, frame: ProvidedFrame, capture_time: float, worker: str | None) -> None:
+        """Truth (simulator), then the frame to ``worker``; None: the frame is dropped, and said so."""
         fields = {"rig_id": self.rig_id, "seq": frame.seq, "capture_time_s": capture_time, "producer": self.instance}
         if self.settings.publish_truth and frame.truth is not None:
             truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance))
             self._truth_pub.put(truth, attachment=truth_meta)
-        worker = self._choose_worker(frame.seq, stop)
         if worker is None:
             self.counters.inc("frames.dropped_no_worker")
+            # Say so, so the tracker does not hold later frames back waiting for this one.
+            dropped, dropped_meta = schemas.encode(schemas.FrameDroppedMsg(**fields, reason="no_detector"))
+            self._dropped_pub.put(dropped, attachment=dropped_meta)
             return
         payload, attachment = schemas.encode_frame(fields, frame.left, frame.right, self.settings.encoding,
                                                    self.settings.jpeg_quality)
         self._publisher_for(worker).put(payload, attachment=attachment)
+        self.latency.observe_since_capture("camera_out", capture_time)
         self.counters.inc("frames.sent")
 
     def close(self) -> None:
-        for entity in (self._alive, self._acks, self._rig_queryable, self._truth_pub, *self._publishers.values()):
+        for entity in (self._alive, self._acks, self._rig_queryable, self._truth_pub, self._dropped_pub,
+                       *self._publishers.values()):
             entity.undeclare()
         self.session.close()
         self.provider.close()

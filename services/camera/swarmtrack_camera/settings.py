@@ -34,7 +34,9 @@ class CameraSettings(BaseSettings):
     max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
-    max_in_flight: int = Field(3, ge=1, description="frames a detector may hold unacknowledged")
+    # 2: one frame detected while the next waits, so the detector never idles on a round trip;
+    # more only adds frames that wait in flight (latency) when the detector falls behind.
+    max_in_flight: int = Field(2, ge=1, description="frames a detector may hold unacknowledged")
     ack_timeout_s: float = Field(2.0, gt=0)
     wait_for_detectors_s: float = Field(10.0, ge=0, description="how long to wait for a first detector")
     publish_truth: bool = Field(True, description="simulator only: real sources have no truth")

@@ -20,7 +20,7 @@ from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats,
 
 from .backends import create_backend
 from .core import detections_message
-from .stereo import stereo_disparities
+from .stereo import right_boxes_from_disparities, stereo_disparities
 from .settings import DetectorSettings
 
 log = logging.getLogger("swarmtrack.detector")
@@ -36,6 +36,8 @@ class DetectorService:
         self._last_preview = 0.0
         self.backend = create_backend(settings.backend)
         self.backend.warmup()  # the first inference is slow: do it before announcing ourselves
+        if settings.stereo_mode == "left_only":  # a batch of one is another shape to warm up
+            self.backend.detect(np.full((800, 800, 3), 200, np.uint8))
         self._warm_up_stereo()
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "frames")
         self.session = open_session(settings.bus)
@@ -79,16 +81,27 @@ class DetectorService:
             stats.stop()
 
     def _detect(self, header: schemas.FrameHeader, left, right) -> None:
+        self.latency.observe_since_capture("detector_in", header.capture_time_s)
         started = time.perf_counter()
-        left_rows, right_rows = self.backend.detect_pair(left, right)
         disparities = None
-        if self.settings.measure_disparity:
-            disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
+        if self.settings.stereo_mode == "left_only":
+            left_rows = self.backend.detect(left)
+            disparities, residuals = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px,
+                                                        return_residuals=True)
+            # A poor best match (the object looks different in the right view: occluded, or two
+            # drones merged in one view only) gets no partner, as the right view's detector would give none.
+            partnered = np.where(residuals <= self.settings.max_match_residual, disparities, np.nan)
+            right_rows = right_boxes_from_disparities(left_rows, partnered)
+        else:
+            left_rows, right_rows = self.backend.detect_pair(left, right)
+            if self.settings.measure_disparity:
+                disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
         elapsed = time.perf_counter() - started
         self.latency.observe("detect", elapsed)
         msg = detections_message(header, left_rows, right_rows, disparities, self.instance, elapsed * 1e3)
         payload, attachment = schemas.encode(msg)
         self._pub.put(payload, attachment=attachment)
+        self.latency.observe_since_capture("detector_out", header.capture_time_s)
         self.counters.inc("frames.detected")
         now = time.monotonic()
         if self.settings.preview_interval_s > 0 and now - self._last_preview >= self.settings.preview_interval_s:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from typing import Literal
+
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
@@ -23,8 +25,25 @@ class DetectorSettings(BaseSettings):
     backend: DetectorConfig = Field(default_factory=OnnxConfig)
     measure_disparity: bool = Field(True, description="measure each left box's sub-pixel disparity by matching "
                                 "its object pixels in the right image (the triangulator's depth)")
+    # left_only: the CNN (or classical) pass runs on the left image alone; each left box's partner
+    # in the right image is found along its epipolar rows by the disparity measurement (half
+    # the detector's work). both: the paper's two-view detection, both images through the backend.
+    stereo_mode: Literal["left_only", "both"] = Field(
+        "left_only", description="left_only: detect in the left image and find each box's right partner by "
+        "its measured disparity; both: detect in both views (the paper's)")
+    max_match_residual: float = Field(0.35, gt=0, description="left_only: a box whose best match in the right "
+                                      "image leaves an RMS residual above this fraction of the object's darkness "
+                                      "gets no right partner (on the simulator, 99 % of true matches stay below 0.4; 0.35 cost no drone "
+                                      "and halved the crisscross ID switches)")
     disparity_search_px: tuple[float, float] = Field((2.0, 200.0), description="disparities searched (px)")
     preview_interval_s: float = Field(0.5, ge=0, description="publish a JPEG preview this often (0: never)")
     inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
     drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")
     stats_interval_s: float = Field(10.0, ge=0)
+
+    @model_validator(mode="after")
+    def _left_only_needs_disparities(self) -> "DetectorSettings":
+        if self.stereo_mode == "left_only" and not self.measure_disparity:
+            raise ValueError("stereo_mode left_only finds right boxes by measuring disparities: "
+                             "it needs measure_disparity")
+        return self

@@ -13,9 +13,14 @@ import cv2
 import numpy as np
 
 
+def _gray(bgr: np.ndarray) -> np.ndarray:
+    """(h, w, 3) uint8 BGR crop -> (h, w) float32 grey levels."""
+    return cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2GRAY).astype(np.float32)
+
+
 def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarray, min_disparity_px: float,
                        max_disparity_px: float, margin_px: int = 2, min_darkness: float = 12.0,
-                       row_slack_px: int = 1) -> np.ndarray:
+                       row_slack_px: int = 1, return_residuals: bool = False):
     """Sub-pixel disparity of each left box, by matching its object pixels along the right image's rows.
 
     left, right (H, W, 3) uint8 BGR rectified; left_dets (K, >=4) xyxy -> (K,) disparity px, NaN where
@@ -24,21 +29,25 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
     differences are minimised over the disparity range (and ``row_slack_px`` rows for imperfect
     rectification) and the minimum is refined with a parabola. Measured on the simulated rig:
     median error 0.06 px, 0.1% of boxes over 1 px (box centres alone: 0.5 px median).
+
+    ``return_residuals``: also return (K,) the match's RMS grey-level residual over the object
+    pixels divided by the object's mean darkness (0: a perfect match; NaN where no match), which
+    tells a true partner from the best of bad ones (an object seen differently by the two views).
     """
     out = np.full(len(left_dets), np.nan)
+    residuals = np.full(len(left_dets), np.nan)
     if len(left_dets) == 0:
-        return out
-    gray_l = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY).astype(np.float32)  # (H, W)
-    gray_r = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    height, width = gray_l.shape
+        return (out, residuals) if return_residuals else out
+    height, width = left.shape[:2]
     for i, det in enumerate(left_dets):
         x1, y1, x2, y2 = (float(v) for v in det[:4])
         left_x, right_x = max(0, int(np.floor(x1)) - margin_px), min(width, int(np.ceil(x2)) + margin_px + 1)
         top = max(row_slack_px, int(np.floor(y1)) - margin_px)
         bottom = min(height - row_slack_px, int(np.ceil(y2)) + margin_px + 1)
-        patch = gray_l[top:bottom, left_x:right_x]  # (h, w)
-        if patch.shape[0] < 4 or patch.shape[1] < 4:
+        if bottom - top < 4 or right_x - left_x < 4:
             continue
+        # Grey levels of just the patch and its strip: converting whole images cost more than the matching.
+        patch = _gray(left[top:bottom, left_x:right_x])  # (h, w)
         border = np.concatenate([patch[0], patch[-1], patch[1:-1, 0], patch[1:-1, -1]])
         mask = ((np.median(border) - patch) > min_darkness).astype(np.float32)  # (h, w) object pixels
         if mask.sum() < 6:
@@ -48,7 +57,7 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
         stop = min(width, right_x - int(np.floor(min_disparity_px)))
         if stop - start < patch.shape[1] + 3:
             continue
-        strip = gray_r[top - row_slack_px:bottom + row_slack_px, start:stop]
+        strip = _gray(right[top - row_slack_px:bottom + row_slack_px, start:stop])
         cost = cv2.matchTemplate(strip, patch, cv2.TM_SQDIFF, mask=mask)  # (2 slack + 1, n)
         row, col = np.unravel_index(int(np.argmin(cost)), cost.shape)
         offset = 0.0
@@ -58,4 +67,50 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
             if curvature > 0:
                 offset = 0.5 * (before - after) / curvature
         out[i] = left_x - (start + col + offset)
-    return out
+        if return_residuals:
+            area = float(mask.sum())
+            darkness = float(((np.median(border) - patch) * mask).sum()) / area
+            residuals[i] = np.sqrt(max(float(cost[row, col]), 0.0) / area) / max(darkness, 1e-6)
+    return (out, residuals) if return_residuals else out
+
+
+def right_boxes_from_disparities(left_dets: np.ndarray, disparities: np.ndarray, max_overlap: float = 0.2,
+                                 same_disparity_px: float = 2.0) -> np.ndarray:
+    """Each left box's partner in the right image: the box shifted left by its measured disparity.
+
+    left_dets (K, 6) x1, y1, x2, y2, score, class_id; disparities (K,) px, NaN where none was
+    measured -> right rows (J, 6) float32, J <= K, in left order, with the left box's rows, size,
+    score and class. Rectified views put a point's partner on the same rows, and the disparity was
+    measured on the object's own pixels, so the shifted box is where the object lies in the right
+    image. No partner (the box stays unmatched in the triangulator, as it would when the right
+    view had no box for it):
+    - a box without a measured disparity, rather than a guessed partner;
+    - a box lying mostly (``max_overlap`` of the smaller box's area) inside a higher-scoring box of
+      the same disparity (within ``same_disparity_px``): a second box on the same drone, which a
+      detection in the right view would not have repeated, and which would become a second point.
+    """
+    rows = np.asarray(left_dets, dtype=np.float32).reshape(-1, 6)  # (K, 6)
+    disp = np.asarray(disparities, dtype=np.float64).reshape(-1)  # (K,)
+    if len(disp) != len(rows):
+        raise ValueError(f"{len(rows)} left boxes but {len(disp)} disparities")
+    kept: list[int] = []
+    for i in np.argsort(-rows[:, 4], kind="stable"):
+        if not np.isfinite(disp[i]):
+            continue
+        if kept:
+            others = rows[kept]  # (k, 6)
+            iw = np.clip(np.minimum(rows[i, 2], others[:, 2]) - np.maximum(rows[i, 0], others[:, 0]), 0, None)
+            ih = np.clip(np.minimum(rows[i, 3], others[:, 3]) - np.maximum(rows[i, 1], others[:, 1]), 0, None)
+            area_i = (rows[i, 2] - rows[i, 0]) * (rows[i, 3] - rows[i, 1])
+            area_o = (others[:, 2] - others[:, 0]) * (others[:, 3] - others[:, 1])
+            contained = iw * ih / np.clip(np.minimum(area_i, area_o), 1e-6, None)
+            same_depth = np.abs(disp[kept] - disp[i]) <= same_disparity_px
+            if np.any((contained > max_overlap) & same_depth):
+                continue
+        kept.append(int(i))
+    kept.sort()
+    right = rows[kept].copy()  # (J, 6)
+    shift = disp[kept].astype(np.float32)
+    right[:, 0] -= shift
+    right[:, 2] -= shift
+    return right

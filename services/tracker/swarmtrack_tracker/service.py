@@ -2,7 +2,8 @@
 
 Points may arrive out of order (several detectors share a stream): they are put back in order
 within a bounded window before the filter sees them, since the filter's time step comes from
-capture timestamps and must not run backwards.
+capture timestamps and must not run backwards. Frames the camera announces as dropped
+(``keys.dropped``) are gone past at once: the window never waits for a frame that was never sent.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ class TrackerService:
             self.session, keys.points(settings.rig_id), lambda p, a: schemas.decode(schemas.PointsMsg, p, a),
             self.inbox.put, self.counters, log, "points",
         )
+        # Same inbox as the points, so an announcement and the points around it keep their order.
+        self._dropped_sub = subscribe_decoded(
+            self.session, keys.dropped(settings.rig_id), lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a),
+            self.inbox.put, self.counters, log, "dropped",
+        )
 
     def run(self, stop: threading.Event) -> None:
         stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats,
@@ -57,10 +63,15 @@ class TrackerService:
             while not stop.is_set():
                 self.heartbeat.beat()
                 msg = self.inbox.get(timeout=0.02)
-                if msg is not None:
-                    self._restart_if_clock_went_back(msg)
                 now = time.monotonic()
-                ready = self.reorder.push(msg.seq, msg, now) if msg is not None else self.reorder.poll(now)
+                if isinstance(msg, schemas.FrameDroppedMsg):
+                    ready = self.reorder.gone(msg.seq, now)
+                elif msg is not None:
+                    self._restart_if_clock_went_back(msg)
+                    self.latency.observe_since_capture("tracker_in", msg.capture_time_s)
+                    ready = self.reorder.push(msg.seq, msg, now)
+                else:
+                    ready = self.reorder.poll(now)
                 for frame in ready:
                     self._track(frame)
         finally:
@@ -94,6 +105,7 @@ class TrackerService:
         self.latency.observe("track", time.perf_counter() - started)
         payload, attachment = schemas.encode(out)
         self._pub.put(payload, attachment=attachment)
+        self.latency.observe_since_capture("tracker_out", msg.capture_time_s)
         self.counters.inc("tracks.published")
         self.counters.inc("frames.tracked")
 
@@ -116,9 +128,11 @@ class TrackerService:
     def _extra_stats(self) -> dict:
         alive = self._alive
         return {"reorder.late": self.reorder.late, "reorder.skipped": self.reorder.skipped,
+                "reorder.gone_skipped": self.reorder.gone_skipped,
                 "tracks.alive": alive[0], "tracks.confirmed": alive[1]}
 
     def close(self) -> None:
+        self._dropped_sub.undeclare()
         self._sub.undeclare()
         self._pub.undeclare()
         self.session.close()

@@ -69,11 +69,13 @@ class TriangulatorService:
                 msg = self.inbox.get(timeout=0.1)
                 if msg is None:
                     continue
+                self.latency.observe_since_capture("triangulator_in", msg.capture_time_s)
                 started = time.perf_counter()
                 out = points_message(msg, self.rig, self.settings.matching, self.instance)
                 self.latency.observe("triangulate", time.perf_counter() - started)
                 payload, attachment = schemas.encode(out)
                 self._pub.put(payload, attachment=attachment)
+                self.latency.observe_since_capture("triangulator_out", msg.capture_time_s)
                 self.counters.inc("points.published", len(out.points))
                 self.counters.inc("detections.unmatched", out.unmatched_left + out.unmatched_right)
         finally:

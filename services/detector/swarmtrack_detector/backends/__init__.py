@@ -100,7 +100,10 @@ class OnnxConfig(BackendConfigBase):
     layout: Layout | None = None
     # auto: CUDA when onnxruntime-gpu offers it, else CPU.
     execution_provider: Literal["auto", "cpu", "cuda"] = "auto"
-    intra_op_threads: int = Field(0, ge=0)  # 0 lets ONNX Runtime choose
+    intra_op_threads: int = Field(0, ge=0)  # 0 lets ONNX Runtime choose (one per physical core)
+    # Pool threads that spin between operators answer a few microseconds sooner, but burn the
+    # cores that the other stages on the same machine (camera, triangulator, tracker) need.
+    allow_spinning: bool = False
     # auto: the manifest's "resize" (native resolution for swarmtrack's model, letterbox otherwise).
     resize: Literal["auto", "letterbox", "native"] = "auto"
 

@@ -61,6 +61,7 @@ class OnnxBackend(DetectorBackend):
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = config.intra_op_threads
+        options.add_session_config_entry("session.intra_op.allow_spinning", "1" if config.allow_spinning else "0")
         # One graph at a time: inter-op parallelism only adds thread contention here.
         options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
