@@ -1,11 +1,15 @@
 # swarmtrack on Docker: the zenoh router image plus one container per stage.
 #   SWARMTRACK_API_KEY=change-me docker compose up --build
 #   docker compose up --scale detector=3      # several detectors share the frame stream
+#   docker compose --profile gpu up --scale detector=0 --scale detector-gpu=2   # detectors on NVIDIA GPUs
 # Containers talk over the compose network (hence allow_remote); the API is published on the
 # host's loopback only.
 x-bus: &bus
   SWARMTRACK_LOG_LEVEL: INFO
-# Services without HTTP report liveness from their work loop (a heartbeat file).
+  # A work loop silent this long (wedged) exits the process, so `restart: unless-stopped` acts
+  # (Docker marks a container unhealthy but never restarts it for that alone).
+  SWARMTRACK_WATCHDOG_S: "30"
+# Services without HTTP report liveness from their work loop (a heartbeat file, at most 15 s old).
 x-heartbeat: &heartbeat
   test: ["CMD", "python", "-m", "swarmtrack_shared.healthcheck", "/tmp/heartbeat", "15"]
   interval: 10s
@@ -15,6 +19,7 @@ x-heartbeat: &heartbeat
 
 services:
   router:
+    restart: unless-stopped
     image: eclipse/zenoh:1.10.2
     # Listens inside the compose network only (no port is published); multicast scouting off.
     command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--rest-http-port", "8000"]
@@ -25,6 +30,7 @@ services:
       retries: 10
 
   camera:
+    restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: camera } }
     healthcheck: *heartbeat
     environment:
@@ -39,6 +45,7 @@ services:
       router: { condition: service_healthy }
 
   detector:
+    restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: detector } }
     healthcheck: *heartbeat
     environment:
@@ -49,7 +56,28 @@ services:
     depends_on:
       router: { condition: service_healthy }
 
+  # The GPU profile: the detector image with onnxruntime-gpu and one GPU reserved per container.
+  detector-gpu:
+    restart: unless-stopped
+    profiles: [gpu]
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: detector, ONNXRUNTIME: onnxruntime-gpu } }
+    healthcheck: *heartbeat
+    environment:
+      <<: *bus
+      SWARMTRACK_DETECTOR_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_DETECTOR_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_DETECTOR_BUS__CONNECT_TIMEOUT_MS: "-1"
+      SWARMTRACK_DETECTOR_BACKEND: '{"type": "onnx", "execution_provider": "cuda"}'
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - { driver: nvidia, count: 1, capabilities: [gpu] }
+    depends_on:
+      router: { condition: service_healthy }
+
   triangulator:
+    restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: triangulator } }
     healthcheck: *heartbeat
     environment:
@@ -61,6 +89,7 @@ services:
       router: { condition: service_healthy }
 
   tracker:
+    restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: tracker } }
     healthcheck: *heartbeat
     environment:
@@ -76,6 +105,7 @@ services:
       router: { condition: service_healthy }
 
   api:
+    restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: api } }
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=2)"]

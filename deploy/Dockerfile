@@ -1,14 +1,19 @@
 # One image recipe for every swarmtrack service. Build from the repository root:
 #   docker build -f deploy/Dockerfile --build-arg SERVICE=tracker -t swarmtrack-tracker .
 # (docker-compose.yml does this for each service.)
+# GPU detectors: --build-arg ONNXRUNTIME=onnxruntime-gpu swaps the CPU runtime for the CUDA one
+# (its wheels bring the CUDA libraries; the host needs the NVIDIA driver and container toolkit).
 FROM python:3.11-slim
 ARG SERVICE
+ARG ONNXRUNTIME=""
 # OpenCV's wheels (camera, detector) need glib; it is small enough to keep the recipe single.
 RUN apt-get update && apt-get install -y --no-install-recommends libglib2.0-0 && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY shared /app/shared
 COPY services/${SERVICE} /app/services/${SERVICE}
 RUN test -n "${SERVICE}" && pip install --no-cache-dir /app/shared /app/services/${SERVICE}
+RUN if [ -n "${ONNXRUNTIME}" ]; then pip uninstall -y onnxruntime \
+    && pip install --no-cache-dir "${ONNXRUNTIME}[cuda,cudnn]>=1.17"; fi
 # The work loops touch this file; compose's healthchecks read its age.
 ENV SWARMTRACK_HEARTBEAT_FILE=/tmp/heartbeat SERVICE_MODULE=swarmtrack_${SERVICE}
 RUN mkdir -p /data && chown 1000 /data

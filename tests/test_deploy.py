@@ -16,6 +16,8 @@ from swarmtrack_shared.settings import build_settings
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 SERVICES = {"camera", "detector", "triangulator", "tracker", "api"}
+# compose service -> the swarmtrack service it runs (the GPU profile's detector is a detector).
+CONTAINERS = {**{s: s for s in SERVICES}, "detector-gpu": "detector"}
 
 
 def settings_class(service: str):
@@ -29,16 +31,16 @@ def settings_class(service: str):
 
 
 def test_compose_names_router_and_every_service():
-    assert set(COMPOSE["services"]) == SERVICES | {"router"}
+    assert set(COMPOSE["services"]) == set(CONTAINERS) | {"router"}
     assert COMPOSE["services"]["router"]["image"].startswith("eclipse/zenoh:1.10")
     command = COMPOSE["services"]["router"]["command"]
     assert "--no-multicast-scouting" in command
     assert "ports" not in COMPOSE["services"]["router"]  # reachable from the compose network only
 
 
-@pytest.mark.parametrize("service", sorted(SERVICES))
-def test_service_builds_from_existing_dockerfile_and_runs_existing_module(service):
-    spec = COMPOSE["services"][service]
+@pytest.mark.parametrize("container", sorted(CONTAINERS))
+def test_service_builds_from_existing_dockerfile_and_runs_existing_module(container):
+    spec, service = COMPOSE["services"][container], CONTAINERS[container]
     dockerfile = ROOT / spec["build"]["context"] / spec["build"]["dockerfile"]
     text = dockerfile.read_text()
     service_arg = spec["build"]["args"]["SERVICE"]
@@ -47,16 +49,44 @@ def test_service_builds_from_existing_dockerfile_and_runs_existing_module(servic
         assert (ROOT / src).exists(), f"{dockerfile} copies missing {src}"
     module = re.search(r"SERVICE_MODULE=(\S+)", text).group(1).replace("${SERVICE}", service_arg)
     assert importlib.util.find_spec(module) is not None
-    assert (ROOT / "services" / service_arg / "pyproject.toml").exists()
+    assert service_arg == service and (ROOT / "services" / service_arg / "pyproject.toml").exists()
+    for arg in spec["build"]["args"]:
+        assert re.search(rf"^ARG {arg}\b", text, re.M), f"{dockerfile} declares no ARG {arg}"
     check = spec["healthcheck"]["test"]
     assert check[0] == "CMD" and importlib.util.find_spec(check[3] if check[2] == "-m" else "urllib") is not None
     assert spec["depends_on"]["router"]["condition"] == "service_healthy"
 
 
-@pytest.mark.parametrize("service", sorted(SERVICES))
-def test_service_environment_is_accepted_by_its_settings(service):
-    env = {k: str(v) for k, v in COMPOSE["services"][service]["environment"].items()}
+@pytest.mark.parametrize("container", sorted(CONTAINERS))
+def test_service_environment_is_accepted_by_its_settings(container):
+    service = CONTAINERS[container]
+    env = {k: str(v) for k, v in COMPOSE["services"][container]["environment"].items()}
     env = {k: re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", v) for k, v in env.items()}  # compose defaults
     env = {k: re.sub(r"\$\{[A-Z_]+:\?[^}]*\}", "compose-required-secret-value", v) for k, v in env.items()}
     settings = build_settings(settings_class(service), env)
     assert settings.bus.connect == ["tcp/router:7447"] and settings.bus.allow_remote
+
+
+@pytest.mark.parametrize("container", sorted(COMPOSE["services"]))
+def test_every_container_is_restarted_when_it_exits(container):
+    assert COMPOSE["services"][container]["restart"] == "unless-stopped"
+
+
+@pytest.mark.parametrize("container", sorted(c for c in CONTAINERS if CONTAINERS[c] != "api"))
+def test_a_wedged_work_loop_is_noticed_and_ends_the_process(container):
+    """The heartbeat healthcheck marks a stalled loop unhealthy; the watchdog, set longer than the
+    healthcheck's limit, then ends the process so that the restart policy replaces it."""
+    spec = COMPOSE["services"][container]
+    check = spec["healthcheck"]["test"]
+    assert check[2:4] == ["-m", "swarmtrack_shared.healthcheck"]
+    max_age = float(check[5])
+    assert float(spec["environment"]["SWARMTRACK_WATCHDOG_S"]) > max_age
+
+
+def test_gpu_profile_reserves_a_gpu_and_installs_onnxruntime_gpu():
+    spec = COMPOSE["services"]["detector-gpu"]
+    assert spec["profiles"] == ["gpu"]
+    assert spec["build"]["args"]["ONNXRUNTIME"] == "onnxruntime-gpu"
+    (device,) = spec["deploy"]["resources"]["reservations"]["devices"]
+    assert device["driver"] == "nvidia" and "gpu" in device["capabilities"]
+    assert "profiles" not in COMPOSE["services"]["detector"]  # the CPU detector stays the default

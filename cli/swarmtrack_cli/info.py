@@ -14,5 +14,9 @@ def describe(path: str | Path) -> str:
     lines = [f"{reader.path}: {reader.message_count} message(s) over {reader.duration_s:.2f}s, "
              f"rig {meta.get('rig', '?')}, started {meta.get('started_at', '?')}, rigs served: "
              f"{', '.join(reader.rigs) or 'none'}"]
-    lines.extend(f"  {channel.messages:8d}  {channel.kind:<10s} {channel.key}" for channel in reader.channels)
+    lines.extend(f"  {channel.messages:8d}  {channel.kind:<10s} {channel.key}"
+                 f"{'' if channel.role == 'data' else f' ({channel.role})'}" for channel in reader.channels)
+    if reader.views:
+        lines.append("  views (Foxglove):")
+        lines.extend(f"  {view.messages:8d}  {view.kind:<28s} {view.key}" for view in reader.views)
     return "\n".join(lines)

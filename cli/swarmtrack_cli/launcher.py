@@ -1,12 +1,16 @@
 """``swarmtrack``: run the whole system on one machine as separate local processes.
 
     swarmtrack up [--detectors N] [--scenario paper_10] [--api-port 8000] ...
-    swarmtrack router [--listen tcp/127.0.0.1:7447]
+    swarmtrack router [--listen tcp/127.0.0.1:7447] | swarmtrack router --host-file deploy/hosts/cpu.yaml
+    swarmtrack host deploy/hosts/cpu.yaml [--set tracker.state_dir=/data]   (see swarmtrack_cli.hosts)
     swarmtrack record|replay|info ...   (see swarmtrack_cli.recording)
 
 ``up`` runs a zenoh router inside the launcher, starts every service as its own process (each
 opens its own session: never fork after zenoh is in use), prints where the API is, and stops
 them all on Ctrl-C or SIGTERM: SIGTERM to each child by PID, SIGKILL after a grace period.
+A stage that exits is restarted (``supervision.Supervisor``: backoff from 0.5 s doubling to 30 s;
+one that exits 5 times within 60 s stays stopped while the others go on); the children's PIDs
+and restart counts are in ``<state-dir>/launcher.json``.
 """
 
 from __future__ import annotations
@@ -20,10 +24,11 @@ import threading
 import time
 import urllib.request
 
-from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router
+from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router, open_session
 from swarmtrack_shared.settings import load_mapping
 
 from .processes import ServiceProcess, service_env, stop_all
+from .supervision import Supervisor
 
 log = logging.getLogger("swarmtrack.launcher")
 
@@ -49,16 +54,12 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     return plan
 
 
-def wait_http(url: str, timeout_s: float, alive: callable) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and alive():
-        try:
-            with urllib.request.urlopen(url, timeout=1.0) as response:
-                if response.status == 200:
-                    return True
-        except OSError:
-            time.sleep(0.2)
-    return False
+def http_ok(url: str, timeout_s: float = 0.5) -> bool:
+    try:
+        with urllib.request.urlopen(url, timeout=timeout_s) as response:
+            return response.status == 200
+    except OSError:
+        return False
 
 
 def up(args: argparse.Namespace) -> int:
@@ -67,27 +68,26 @@ def up(args: argparse.Namespace) -> int:
         signal.signal(signum, lambda *_: stop.set())
     router = open_router([args.router])
     children = service_plan(args)
+    os.makedirs(args.state_dir, exist_ok=True)
+    supervisor = Supervisor(children, log, state_file=os.path.join(args.state_dir, "launcher.json"))
+    api_url = f"http://{args.api_host}:{args.api_port}"
+    announced, started = False, time.monotonic()
     status = 0
     try:
-        for child in children:
-            child.start()
-        api_url = f"http://{args.api_host}:{args.api_port}"
-        if wait_http(f"{api_url}/health", 60.0, children[0].running):
-            print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
-                  "Ctrl-C stops everything.", flush=True)
-        while not stop.wait(0.5):
-            exited = [c for c in children if not c.running()]
-            if not exited:
-                continue
-            camera_done = all(c.name == "camera" and c.returncode == 0 for c in exited)
-            if camera_done and args.max_frames:
-                log.info("camera finished its %d frames; stopping", args.max_frames)
+        supervisor.start_all()
+        while not stop.wait(0.25):
+            outcome = supervisor.poll()
+            if outcome == "finished":
+                log.info("camera finished its frames; stopping")
                 time.sleep(2.0)  # let the last frames drain through the pipeline
-            else:
-                for c in exited:
-                    log.error("%s exited with status %s; stopping everything", c.name, c.returncode)
+                break
+            if outcome is not None:
                 status = 1
-            break
+                break
+            if not announced and time.monotonic() - started < 120 and http_ok(f"{api_url}/health"):
+                announced = True
+                print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
+                      "Ctrl-C stops everything.", flush=True)
     finally:
         stop_all(children)
         router.close()
@@ -98,7 +98,14 @@ def router_main(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    router = open_router(args.listen, allow_remote=args.allow_remote)
+    if args.host_file:
+        from .hosts import load_host
+
+        settings = load_host(args.host_file).router_settings()
+        router = open_session(settings)
+        args.listen = settings.listen
+    else:
+        router = open_router(args.listen, allow_remote=args.allow_remote)
     print(f"zenoh router listening on {', '.join(args.listen)}", flush=True)
     stop.wait()
     router.close()
@@ -111,10 +118,15 @@ def main(argv: list[str] | None = None) -> int:
         from . import recording
 
         return recording.main(argv)
+    if argv and argv[0] in {"foxglove", "rerun", "ros2-bridge"}:
+        from . import viewers
+
+        return viewers.main(argv)
     parser = argparse.ArgumentParser(prog="swarmtrack", description="Run swarmtrack on this machine.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, text in (("record", "record bus topics to an MCAP file"), ("replay", "replay an MCAP recording"),
-                       ("info", "summarise an MCAP recording")):
+                       ("info", "summarise an MCAP recording"), ("foxglove", "live bridge to Foxglove"),
+                       ("rerun", "log to Rerun (.rrd or viewer)"), ("ros2-bridge", "tracks as ROS 2 topics (rmw_zenoh)")):
         sub.add_parser(name, help=f"{text} (see 'swarmtrack {name} --help')")
     p_up = sub.add_parser("up", help="run router and every service on this machine")
     p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
@@ -137,6 +149,14 @@ def main(argv: list[str] | None = None) -> int:
     p_router = sub.add_parser("router", help="run a zenoh router alone")
     p_router.add_argument("--listen", action="append", default=None)
     p_router.add_argument("--allow-remote", action="store_true", help="allow listening beyond loopback")
+    p_router.add_argument("--host-file", default=None,
+                          help="a host file (deploy/hosts/*.yaml): its router's endpoints and link settings")
+    p_host = sub.add_parser("host", help="run one host of a multi-host deployment: its router and services")
+    p_host.add_argument("host_file", help="the host file, e.g. deploy/hosts/cpu.yaml")
+    p_host.add_argument("--set", action="append", default=[], metavar="SERVICE.KEY=VALUE",
+                        help="override a service's setting (VALUE as JSON where it parses)")
+    p_host.add_argument("--state-file", default=None,
+                        help="where the PIDs and restart counts go (default swarmtrack-host-<host>.json)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=os.environ.get("SWARMTRACK_LOG_LEVEL", "INFO").upper(),
                         format="%(asctime)s %(levelname)s launcher: %(message)s")
@@ -144,6 +164,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.detectors < 1:
             parser.error("--detectors must be >= 1")
         return up(args)
+    if args.command == "host":
+        from .hosts import run_host
+
+        try:
+            return run_host(args.host_file, args.set, args.state_file, log)
+        except (OSError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
+            print(f"swarmtrack host: {args.host_file}: {exc}", file=sys.stderr)
+            return 2
     args.listen = args.listen or [DEFAULT_ROUTER]
     return router_main(args)
 

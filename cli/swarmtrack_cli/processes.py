@@ -36,20 +36,26 @@ def service_env(prefix: str, router: str, **values) -> dict[str, str]:
 
 
 class ServiceProcess:
-    """One ``python -m <module>`` child. ``stop`` ends it by its PID: SIGTERM, then SIGKILL."""
+    """One ``python -m <module>`` child. ``stop`` ends it by its PID: SIGTERM, then SIGKILL.
 
-    def __init__(self, name: str, module: str, env: dict[str, str], log_path: Path | None = None) -> None:
+    ``start`` again after it exited runs a fresh process (the supervisor's restarts); ``argv``
+    replaces ``-m <module>`` for a child that is not a service module (a router).
+    """
+
+    def __init__(self, name: str, module: str, env: dict[str, str], log_path: Path | None = None,
+                 argv: list[str] | None = None) -> None:
         self.name, self.module, self.env, self.log_path = name, module, env, log_path
+        self.argv = argv if argv is not None else ["-m", module]
         self.process: subprocess.Popen | None = None
         self._log_file: IO | None = None
 
     def start(self) -> "ServiceProcess":
         env = {**os.environ, **self.env, "PYTHONUNBUFFERED": "1"}
         out = None
-        if self.log_path is not None:
-            self._log_file = open(self.log_path, "wb")
+        if self.log_path is not None:  # a restart appends to what the earlier runs printed
+            self._log_file = open(self.log_path, "ab" if self.process is not None else "wb")
             out = self._log_file
-        self.process = subprocess.Popen([sys.executable, "-m", self.module], env=env, stdout=out,
+        self.process = subprocess.Popen([sys.executable, *self.argv], env=env, stdout=out,
                                         stderr=subprocess.STDOUT if out else None)
         log.info("started %s (pid %d)", self.name, self.process.pid)
         return self

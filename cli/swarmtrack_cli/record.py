@@ -3,7 +3,9 @@
     swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
         [--router tcp/127.0.0.1:7447]
 
-``--rig '*'`` records every rig. The file format is described in ``mcap_io``.
+``--rig '*'`` records every rig. The file format is described in ``mcap_io``; beside the samples
+the file holds Foxglove's pictures of them (``views``: images, boxes, the 3D scene of the tracks,
+the rig's pose), unless ``--no-views``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ import zenoh
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, RateLimitedLog, sample_bytes
 
+from swarmtrack_shared.rig import StereoRig
+
 from .mcap_io import ANY_RIG, RecordingError, RecordingWriter, parse_topics, rig_of_frames_key, topic_key
+from .views import ViewBuilder
 
 log = logging.getLogger("swarmtrack.recording")
 
@@ -54,7 +59,7 @@ class Recorder:
 
     def __init__(self, session: zenoh.Session, out: str | Path, topics: Sequence[str], rig: str = "rig0",
                  compression: str = "zstd", max_queue_bytes: int = 512 * 2**20,
-                 rig_query_timeout_s: float = 1.0) -> None:
+                 rig_query_timeout_s: float = 1.0, views: bool = True) -> None:
         self.topics = parse_topics(topics)
         if rig != ANY_RIG:
             keys.rig(rig)  # validates the id
@@ -75,6 +80,7 @@ class Recorder:
         self._rigs: dict[str, str] = {}
         self._write_error: BaseException | None = None
         self._warn = RateLimitedLog(log)
+        self._views = ViewBuilder() if views else None
 
     def __enter__(self) -> "Recorder":
         return self.start()
@@ -105,6 +111,8 @@ class Recorder:
             text = reply.ok.payload.to_bytes().decode()
             try:
                 self._rigs[str(json.loads(text)["rig_id"])] = text
+                if self._views is not None:
+                    self._views.set_rig(StereoRig.model_validate_json(text))
             except (ValueError, KeyError, TypeError):
                 log.warning("ignored a malformed rig description from %s", reply.ok.key_expr)
         if rig_id not in self._rigs:
@@ -151,6 +159,18 @@ class Recorder:
                     self._query_rig(rig_id)
             self._writer.add(topic, key, receive_ns, payload, attachment)
             self.counters.inc(f"messages.{topic}")
+            if self._views is not None:
+                self._write_views(topic, receive_ns, payload, attachment)
+
+    def _write_views(self, topic: str, receive_ns: int, payload: bytes, attachment: bytes | None) -> None:
+        try:
+            views = self._views.views(topic, payload, attachment)
+        except Exception:  # a view is a picture: its failure never costs the sample
+            self.counters.inc("views_failed")
+            self._warn.warning("could not build the viewer messages of a %s sample", topic)
+            return
+        for view in views:
+            self._writer.add_view(view, receive_ns)
 
     def stop(self) -> RecordingStats:
         """Stop listening, write what is queued, finish the file (summary, indexes)."""

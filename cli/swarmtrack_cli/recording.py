@@ -1,7 +1,7 @@
 """The ``record``, ``replay`` and ``info`` commands (``swarmtrack record|replay|info ...``).
 
     swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
-        [--router tcp/127.0.0.1:7447]
+        [--no-views] [--router tcp/127.0.0.1:7447]
     swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
         [--router ...]
     swarmtrack info run.mcap
@@ -42,7 +42,8 @@ def _record(args: argparse.Namespace) -> int:
     stop = _stop_event()
     session = open_session(_bus(args.router))
     try:
-        recorder = Recorder(session, args.out, args.topics, rig=args.rig, compression=args.compression).start()
+        recorder = Recorder(session, args.out, args.topics, rig=args.rig, compression=args.compression,
+                            views=not args.no_views).start()
         try:
             stop.wait(args.duration or None)  # None: until a signal
         finally:
@@ -85,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--rig", default="rig0", help="rig id, or '*' for every rig")
     rec.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until Ctrl-C)")
     rec.add_argument("--compression", choices=sorted(COMPRESSION), default="zstd")
+    rec.add_argument("--no-views", action="store_true",
+                     help="store the samples only, without the Foxglove images, boxes and 3D scene")
     rec.add_argument("--router", default=DEFAULT_ROUTER)
     rep = sub.add_parser("replay", help="publish a recording onto the bus")
     rep.add_argument("recording", type=Path)

@@ -32,8 +32,23 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
+class ConnectRetry(BaseModel):
+    """How often a session retries an endpoint it lost (zenoh's ``connect/retry``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    period_init_ms: int = Field(200, ge=10)
+    period_max_ms: int = Field(1000, ge=10)
+    period_increase_factor: float = Field(1.5, ge=1.0)
+
+
 class BusSettings(BaseModel):
-    """How a service reaches the zenoh network."""
+    """How a service reaches the zenoh network.
+
+    Across hosts set ``lease_ms`` / ``keep_alive`` / ``retry`` on every session, routers too
+    (ZENOH.md, "Several hosts": a lease of 1000 ms with 4 keep-alives sees a dead host in about
+    1 s instead of 10; the retry brings a returning link back in 0.6 s instead of 4.5).
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -42,6 +57,9 @@ class BusSettings(BaseModel):
     listen: list[str] = Field(default_factory=list)
     allow_remote: bool = Field(False, description="allow endpoints beyond loopback (deployments)")
     connect_timeout_ms: int = Field(10_000, ge=-1, description="-1: wait for the router forever")
+    lease_ms: int | None = Field(None, ge=100, description="a link silent this long is closed (zenoh: 10000)")
+    keep_alive: int | None = Field(None, ge=1, description="keep-alive messages per lease (zenoh: 4)")
+    retry: ConnectRetry | None = Field(None, description="reconnect period of lost connect endpoints")
 
     @field_validator("connect", "listen")
     @classmethod
@@ -81,6 +99,12 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
     if settings.mode == "client":
         conf.insert_json5("connect/timeout_ms", json.dumps(settings.connect_timeout_ms))
+    if settings.lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", json.dumps(settings.lease_ms))
+    if settings.keep_alive is not None:
+        conf.insert_json5("transport/link/tx/keep_alive", json.dumps(settings.keep_alive))
+    if settings.retry is not None:
+        conf.insert_json5("connect/retry", settings.retry.model_dump_json())
     return conf
 
 
@@ -89,9 +113,12 @@ def open_session(settings: BusSettings) -> zenoh.Session:
     return zenoh.open(zenoh_config(settings))
 
 
-def open_router(listen: list[str], allow_remote: bool = False) -> zenoh.Session:
-    """Run a zenoh router inside this process, listening on ``listen``."""
-    settings = BusSettings(mode="router", connect=[], listen=listen, allow_remote=allow_remote)
+def open_router(listen: list[str], allow_remote: bool = False, connect: list[str] | None = None,
+                **options: Any) -> zenoh.Session:
+    """Run a zenoh router inside this process, listening on ``listen`` and connecting to the
+    routers of other hosts at ``connect``; ``options``: further BusSettings (``lease_ms``, ...)."""
+    settings = BusSettings(mode="router", connect=connect or [], listen=listen, allow_remote=allow_remote,
+                           **options)
     return open_session(settings)
 
 

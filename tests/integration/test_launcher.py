@@ -36,6 +36,25 @@ def read_until(proc: subprocess.Popen, pattern: str, timeout_s: float) -> str:
     raise AssertionError(f"{pattern!r} not printed:\n{''.join(seen)[-3000:]}")
 
 
+def shutdown(proc: subprocess.Popen, state_dir) -> None:
+    """After a failure: SIGTERM the launcher (it stops its children), then kill what is left by PID.
+    A SIGKILLed launcher cannot stop its children, so never kill it first."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    try:
+        children = json.loads((state_dir / "launcher.json").read_text())["children"].values()
+    except (OSError, ValueError):
+        return
+    for child in children:
+        if child["pid"] and alive(child["pid"]):
+            os.kill(child["pid"], signal.SIGKILL)
+
+
 def alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -66,9 +85,7 @@ def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
         ledger = json.loads((tmp_path / "swarmtrack-state" / "tracker-ids-rig0.json").read_text())
         assert ledger["next_free_id"] > max(t["id"] for t in tracks)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        shutdown(proc, tmp_path / "swarmtrack-state")
 
 
 def test_up_with_max_frames_finishes_by_itself(tmp_path):
@@ -76,6 +93,82 @@ def test_up_with_max_frames_finishes_by_itself(tmp_path):
     try:
         assert proc.wait(timeout=120) == 0, proc.stdout.read()[-3000:]
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        shutdown(proc, tmp_path / "swarmtrack-state")
+
+
+class Output:
+    """Drains a process's stdout in a thread (children log there too: an unread pipe would block them)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        import threading
+
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._drain, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _drain(self, proc) -> None:
+        for line in proc.stdout:
+            self.lines.append(line)
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def wait_for(self, pattern: str, timeout_s: float) -> re.Match:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            match = re.search(pattern, self.text())
+            if match:
+                return match
+            time.sleep(0.1)
+        raise AssertionError(f"{pattern!r} not printed:\n{self.text()[-4000:]}")
+
+
+def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
+    """Guards the supervision: kill -9 of one stage used to stop the whole system."""
+    proc, api_port = launch(tmp_path, "--speed", "0.5", "--backend", "classical")
+    out = Output(proc)
+    try:
+        out.wait_for(r"swarmtrack is up", 90)
+        state = json.loads((tmp_path / "swarmtrack-state" / "launcher.json").read_text())
+        pids = {name: child["pid"] for name, child in state["children"].items()}
+        assert set(pids) == {"api", "tracker", "triangulator", "detector-0", "camera"}
+        api = f"http://127.0.0.1:{api_port}"
+
+        def confirmed_ids() -> list[int]:
+            return [t["id"] for t in httpx.get(f"{api}/api/v1/tracks", timeout=5).json()["data"]
+                    if t["status"] == "confirmed"]
+
+        deadline = time.monotonic() + 60
+        while len(confirmed_ids()) < 8:
+            assert time.monotonic() < deadline, "no confirmed swarm before the kill"
+            time.sleep(0.5)
+        before = max(confirmed_ids())
+        os.kill(pids["tracker"], signal.SIGKILL)
+        killed_at = time.monotonic()
+        new_pid = int(out.wait_for(r"restarted tracker \(pid (\d+), restart 1\)", 15).group(1))
+        assert new_pid != pids["tracker"]
+        assert "tracker exited with status -9; restarting it in 0.5 s" in out.text()
+        # Tracks of the new tracker (its ids go on after the ledger's) reach the API.
+        deadline = time.monotonic() + 45
+        while not [i for i in confirmed_ids() if i > before]:
+            assert time.monotonic() < deadline, "no new confirmed tracks after the restart"
+            time.sleep(0.25)
+        print(f"tracks of the restarted tracker at the API {time.monotonic() - killed_at:.1f} s after kill -9")
+        services = httpx.get(f"{api}/api/v1/services", timeout=5).json()["data"]
+        deadline = time.monotonic() + 15
+        while not [s for s in services if s["service"] == "tracker" and s["up"] and s["counters"].get("restarts") == 1]:
+            assert time.monotonic() < deadline, f"no tracker reporting restarts=1: {services}"
+            time.sleep(0.5)
+            services = httpx.get(f"{api}/api/v1/services", timeout=5).json()["data"]
+        metrics = httpx.get(f"{api}/metrics", timeout=5).text
+        assert re.search(r'swarmtrack_service_events_total\{counter="restarts",[^}]*service="tracker"\} 1(\.0)?$', metrics, re.M)
+        for name, pid in pids.items():  # the others untouched
+            if name != "tracker":
+                assert alive(pid), f"{name} (pid {pid}) did not survive the tracker's restart"
+        state = json.loads((tmp_path / "swarmtrack-state" / "launcher.json").read_text())
+        assert state["children"]["tracker"] == {"pid": new_pid, "restarts": 1, "state": "running"}
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+        assert not [pid for pid in [*pids.values(), new_pid] if alive(pid)], "a child outlived the launcher"
+    finally:
+        shutdown(proc, tmp_path / "swarmtrack-state")

@@ -13,6 +13,7 @@ order is not found at all. The graph writes its predictions in any of the layout
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import cv2
@@ -20,6 +21,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
+from swarmtrack_detector.backends import DetectorBackend
 from swarmtrack_detector.yolo import Layout
 
 DARK_LEVEL = 0.35  # a pixel is "dark" when its red and green are below this (0..1 input)
@@ -279,3 +281,23 @@ def drone_scene(
         boxes.append(draw_quadcopter(image, (float(centre[0]), float(centre[1])), span, int(rng.integers(*grey_range))))
     noisy = image.astype(np.float32) + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
     return np.clip(noisy, 0, 255).astype(np.uint8), np.stack(boxes)
+
+
+
+class FixedLatencyBackend(DetectorBackend):
+    """A stand-in for a remote GPU: every call takes ``latency_s`` (sleeping, so it costs no CPU) and
+    finds nothing. For scale-out benchmarks (benchmarks/bench_scaleout.py), which put it in the
+    backend registry in place of a real backend inside their detector processes."""
+
+    latency_s = 0.080
+
+    @property
+    def class_names(self) -> list[str]:
+        return ["drone"]
+
+    def detect_batch(self, images) -> list[np.ndarray]:
+        time.sleep(self.latency_s)  # one batched call per stereo pair (or left image)
+        return [np.zeros((0, 6), np.float32) for _ in images]
+
+    def warmup(self, image_hw: tuple[int, int] = (800, 800)) -> None:
+        """Nothing to warm up."""

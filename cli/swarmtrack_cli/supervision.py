@@ -1,0 +1,145 @@
+"""When to restart a stage that exited: exponential backoff with a crash-loop limit.
+
+A pure policy (no processes, no clock of its own), so it is tested with a fake clock:
+
+* the first restart waits ``initial_s`` (0.5 s), each further one twice as long, up to ``max_s`` (30 s);
+* a stage that ran healthy for ``reset_after_s`` (60 s) before it exited starts again at ``initial_s``;
+* a stage that exits ``max_crashes`` (5) times within ``window_s`` (60 s) is given up on: it stays
+  stopped, with a message saying so, and the other stages go on.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What to do about one exit: restart after ``delay_s``, or give up (``restart`` False)."""
+
+    restart: bool
+    delay_s: float
+    restarts: int  # restarts so far, this one included when ``restart``
+    reason: str
+
+
+@dataclass
+class RestartPolicy:
+    initial_s: float = 0.5
+    max_s: float = 30.0
+    factor: float = 2.0
+    reset_after_s: float = 60.0
+    max_crashes: int = 5
+    window_s: float = 60.0
+    restarts: int = 0
+    _next_delay: float = field(default=0.0, init=False)
+    _exits: collections.deque = field(default_factory=collections.deque, init=False)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.initial_s <= self.max_s or self.factor < 1 or self.max_crashes < 1:
+            raise ValueError("need 0 < initial_s <= max_s, factor >= 1, max_crashes >= 1")
+        self._next_delay = self.initial_s
+
+    def on_exit(self, now: float, started_at: float) -> Decision:
+        """The stage started at ``started_at`` exited at ``now`` (seconds on any monotonic clock)."""
+        if now - started_at >= self.reset_after_s:
+            self._next_delay = self.initial_s  # it had been healthy long enough: a fresh failure
+        self._exits.append(now)
+        while self._exits and now - self._exits[0] > self.window_s:
+            self._exits.popleft()
+        if len(self._exits) >= self.max_crashes:
+            return Decision(False, 0.0, self.restarts,
+                            f"exited {len(self._exits)} times within {self.window_s:.0f} s")
+        delay = self._next_delay
+        self._next_delay = min(self.max_s, delay * self.factor)
+        self.restarts += 1
+        return Decision(True, delay, self.restarts, "restarting")
+
+
+RESTARTS_ENV = "SWARMTRACK_RESTARTS"  # the restart count, read by every service's stats (restarts counter)
+
+
+class Supervisor:
+    """Keeps a set of children running: restarts those that exit, per a ``RestartPolicy`` each.
+
+    Children are ``ServiceProcess``-like (``name``, ``env``, ``start()``, ``running()``,
+    ``returncode``, ``wait(timeout_s)``, ``pid``). Call :meth:`poll` a few times a second; it
+    returns why everything should stop (``"finished"``: a child listed in ``finish_ok`` exited
+    with status 0, such as a camera at the end of its frames; ``"config"``: a child exited with
+    status 2, a configuration error that no restart mends), or None to go on.
+    """
+
+    def __init__(self, children, logger, *, clock=None, policy=RestartPolicy, finish_ok=("camera",),
+                 state_file=None) -> None:
+        self.children = list(children)
+        self._log, self._clock = logger, clock or time.monotonic
+        self._policy = {c.name: policy() for c in self.children}
+        self._started: dict[str, float] = {}
+        self._restart_at: dict[str, float] = {}
+        self.given_up: set[str] = set()
+        self._finish_ok, self._state_file = set(finish_ok), state_file
+
+    def restarts(self, name: str) -> int:
+        return self._policy[name].restarts
+
+    def start_all(self) -> None:
+        for child in self.children:
+            self._start(child)
+
+    def _start(self, child) -> None:
+        child.env[RESTARTS_ENV] = str(self.restarts(child.name))
+        child.start()
+        self._started[child.name] = self._clock()
+        self._write_state()
+
+    def poll(self) -> str | None:
+        now = self._clock()
+        for child in self.children:
+            name = child.name
+            if name in self.given_up:
+                continue
+            if name in self._restart_at:
+                if now >= self._restart_at[name]:
+                    del self._restart_at[name]
+                    self._start(child)
+                    self._log.warning("restarted %s (pid %d, restart %d)", name, child.pid, self.restarts(name))
+                continue
+            if child.running():
+                continue
+            status = child.returncode
+            child.wait(0.0)  # reap it and close its log
+            if status == 0 and name in self._finish_ok:
+                return "finished"
+            if status == 2:
+                self._log.error("%s exited with a configuration error (status 2); stopping everything", name)
+                return "config"
+            decision = self._policy[name].on_exit(now, self._started[name])
+            if decision.restart:
+                self._log.warning("%s exited with status %s; restarting it in %.1f s (restart %d)",
+                                  name, status, decision.delay_s, decision.restarts)
+                self._restart_at[name] = now + decision.delay_s
+            else:
+                self.given_up.add(name)
+                self._log.error("%s exited with status %s and %s: not restarting it again "
+                                "(the other stages go on; fix it and run again)", name, status, decision.reason)
+            self._write_state()
+        return None
+
+    def _write_state(self) -> None:
+        """``{"launcher": pid, "children": {name: {"pid", "restarts", "state"}}}`` for operators and tests."""
+        if self._state_file is None:
+            return
+        children = {}
+        for c in self.children:
+            state = ("given_up" if c.name in self.given_up else "restarting" if c.name in self._restart_at
+                     else "running" if c.running() else "exited")
+            children[c.name] = {"pid": c.pid if getattr(c, "process", True) is not None else None,
+                                "restarts": self.restarts(c.name), "state": state}
+        tmp = f"{self._state_file}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({"launcher": os.getpid(), "children": children}, f, indent=1)
+        os.replace(tmp, self._state_file)

@@ -1,0 +1,17 @@
+# The API host: the gateway and its history. It binds 127.0.0.1; to serve other machines set
+# host: 0.0.0.0 and an api_key (16+ characters), or put a reverse proxy in front.
+host: api
+# Every session on this host (router and services): a lost host is seen in about 1 s, a returning
+# link is back in under 1 s (ZENOH.md, "Several hosts"; zenoh defaults: 10 s and 4.5 s).
+bus:
+  lease_ms: 1000
+  keep_alive: 4
+  retry: {period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 1.5}
+router:
+  listen: [tcp/127.0.0.1:7447, tcp/10.213.0.3:7447]
+  connect: [tcp/10.213.0.1:7447, tcp/10.213.0.2:7447]
+  allow_remote: true
+services:
+  api:
+    port: 8000
+    db_path: swarmtrack-history.sqlite3

@@ -1,0 +1,16 @@
+# The CPU host: triangulator and tracker.
+host: cpu
+# Every session on this host (router and services): a lost host is seen in about 1 s, a returning
+# link is back in under 1 s (ZENOH.md, "Several hosts"; zenoh defaults: 10 s and 4.5 s).
+bus:
+  lease_ms: 1000
+  keep_alive: 4
+  retry: {period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 1.5}
+router:
+  listen: [tcp/127.0.0.1:7447, tcp/10.213.0.2:7447]
+  connect: [tcp/10.213.0.1:7447]
+  allow_remote: true
+services:
+  triangulator: {}
+  tracker:
+    state_dir: swarmtrack-state   # the id ledger: ids go on after a restart

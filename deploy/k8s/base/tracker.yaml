@@ -1,0 +1,51 @@
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: tracker
+spec:
+  replicas: 1
+  strategy: { type: Recreate }   # one tracker owns the id ledger: never two at once
+  selector:
+    matchLabels: { app.kubernetes.io/name: tracker }
+  template:
+    metadata:
+      labels: { app.kubernetes.io/name: tracker }
+    spec:
+      containers:
+        - name: tracker
+          image: swarmtrack-tracker
+          env:
+            - { name: SWARMTRACK_TRACKER_BUS__CONNECT, value: '["tcp/router:7447"]' }
+            - { name: SWARMTRACK_TRACKER_BUS__ALLOW_REMOTE, value: "true" }
+            - { name: SWARMTRACK_TRACKER_BUS__CONNECT_TIMEOUT_MS, value: "-1" }
+            - { name: SWARMTRACK_TRACKER_BUS__LEASE_MS, value: "1000" }
+            - { name: SWARMTRACK_TRACKER_BUS__KEEP_ALIVE, value: "4" }
+            - { name: SWARMTRACK_TRACKER_BUS__RETRY, value: '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5}' }
+            - { name: SWARMTRACK_WATCHDOG_S, value: "30" }   # a wedged loop exits; the kubelet restarts it
+            - { name: SWARMTRACK_TRACKER_STATE_DIR, value: /data }   # the id ledger
+          # The work loop touches /tmp/heartbeat (SWARMTRACK_HEARTBEAT_FILE in the image).
+          livenessProbe:
+            exec: { command: [python, -m, swarmtrack_shared.healthcheck, /tmp/heartbeat, "15"] }
+            initialDelaySeconds: 30
+            periodSeconds: 10
+            failureThreshold: 3
+          readinessProbe:
+            exec: { command: [python, -m, swarmtrack_shared.healthcheck, /tmp/heartbeat, "5"] }
+            periodSeconds: 5
+          resources:
+            requests: { cpu: 250m, memory: 256Mi }
+            limits: { memory: 1Gi }
+          volumeMounts:
+            - { name: state, mountPath: /data }
+      volumes:
+        - name: state
+          persistentVolumeClaim: { claimName: tracker-state }
+---
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: tracker-state
+spec:
+  accessModes: [ReadWriteOnce]
+  resources:
+    requests: { storage: 64Mi }

@@ -1,0 +1,327 @@
+"""Viewers at the edge: recordings Foxglove decodes, the live Foxglove bridge, Rerun, ROS 2 (rmw_zenoh).
+
+Recordings are read back with the ``mcap`` reader and every channel decoded with its own schema
+(jsonschema for JSON, protobuf from the channel's FileDescriptorSet); the bridges run over a
+real zenoh router on loopback.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import struct
+import time
+
+import cv2
+import jsonschema
+import numpy as np
+import pytest
+import zenoh
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from swarmtrack_cli import mcap_io
+from swarmtrack_cli.record import Recorder
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import wait_for
+from swarmtrack_shared.rig import StereoRig
+from swarmtrack_shared.testing import client_session
+
+RIG = "rig0"
+
+
+def stereo_frame(seq: int) -> tuple[bytes, bytes]:
+    left = np.full((48, 64, 3), 200, np.uint8)
+    cv2.circle(left, (20 + seq, 24), 5, (30, 30, 30), -1)
+    right = np.roll(left, -4, axis=1)
+    return schemas.encode_frame({"rig_id": RIG, "seq": seq, "capture_time_s": 10.0 + seq * 0.04}, left, right)
+
+
+def tracks_msg(seq: int, n: int = 3) -> schemas.TracksMsg:
+    t = 10.0 + seq * 0.04
+    cov = ((0.01, 0.002, 0.0), (0.002, 0.02, 0.0), (0.0, 0.0, 0.04))
+    tracks = [schemas.Track(id=i + 1, status=("confirmed", "tentative", "lost")[i % 3], predicted=i % 3 == 2,
+                            position=(0.1 * i + 0.01 * seq, 0.2, 1.0), velocity=(0.5, 0.0, 0.1 * i),
+                            covariance=cov, age=seq, hits=seq, last_seen_s=t,
+                            box_left=(10.0, 12.0, 20.0, 22.0) if i == 0 else None) for i in range(n)]
+    return schemas.TracksMsg(rig_id=RIG, seq=seq, capture_time_s=t, tracks=tracks)
+
+
+def pipeline_messages(n: int = 3) -> list[tuple[str, bytes, bytes | None]]:
+    out = []
+    for seq in range(n):
+        t = 10.0 + seq * 0.04
+        det = schemas.Detection(box=(15.0, 19.0, 25.0, 29.0), score=0.9, disparity_px=4.0)
+        out.append((keys.frames(RIG, "det-a"), *stereo_frame(seq)))
+        out.append((keys.detections(RIG), *schemas.encode(schemas.DetectionsMsg(
+            rig_id=RIG, seq=seq, capture_time_s=t, width=64, height=48, left=[det], right=[det]))))
+        out.append((keys.points(RIG), *schemas.encode(schemas.PointsMsg(rig_id=RIG, seq=seq, capture_time_s=t, points=[]))))
+        out.append((keys.tracks(RIG), *schemas.encode(tracks_msg(seq, n=3 - seq))))  # a track ends each frame
+        out.append((keys.truth(RIG), *schemas.encode(schemas.TruthMsg(rig_id=RIG, seq=seq, capture_time_s=t, drones=[]))))
+    out.append((keys.tracks(RIG), b"not json at all", None))  # kept raw, byte-exact
+    points, _ = schemas.encode(schemas.PointsMsg(rig_id=RIG, seq=9, capture_time_s=1.0, points=[]))
+    # decodes, but its attachment is not the one replay would derive (another producer): kept raw
+    out.append((keys.points(RIG), points, b'{"v":1,"type":"points","seq":9,"t":1.0,"producer":"x"}'))
+    return out
+
+
+def protobuf_class(schema):
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for proto in files.file:
+        pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+def record_pipeline(endpoint, path, messages):
+    rig = StereoRig(rig_id=RIG, width=64, height=48, fx=60.0, fy=60.0, cx=32.0, cy=24.0)
+    with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
+        queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig.model_dump_json()))
+        recorder = Recorder(rec_session, path, mcap_io.TOPICS, rig=RIG).start()
+        time.sleep(0.3)
+        publishers = {}
+        for key, payload, attachment in messages:
+            publisher = publishers.setdefault(key, producer.declare_publisher(key))
+            publisher.put(payload, attachment=attachment) if attachment is not None else publisher.put(payload)
+            time.sleep(0.005)
+        wait_for(lambda: sum(v for k, v in recorder.counters.snapshot().items() if k.startswith("messages.")) >= len(messages), 5.0)
+        recorder.stop()
+        queryable.undeclare()
+        for publisher in publishers.values():
+            publisher.undeclare()
+    return rig
+
+
+def test_every_channel_of_a_recording_decodes_with_its_schema(router_endpoint, tmp_path):
+    path = tmp_path / "run.mcap"
+    messages = pipeline_messages()
+    record_pipeline(router_endpoint, path, messages)
+    decoded: dict[str, list] = {}
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding in {"json", "protobuf"}, channel.topic
+            if channel.message_encoding == "json":
+                assert schema.encoding == "jsonschema"
+                body = json.loads(message.data)
+                jsonschema.validate(body, json.loads(schema.data))
+                decoded.setdefault(channel.topic, []).append(body)
+            else:
+                assert schema.encoding == "protobuf"
+                decoded.setdefault(channel.topic, []).append((schema.name, protobuf_class(schema).FromString(message.data)))
+    view = lambda name: f"/swarmtrack/{RIG}/{name}"  # noqa: E731
+    for name in ("left/image", "right/image"):
+        images = decoded[view(name)]
+        assert len(images) == 3 and all(s == "foxglove.CompressedImage" and m.format == "jpeg" for s, m in images)
+        picture = cv2.imdecode(np.frombuffer(images[0][1].data, np.uint8), cv2.IMREAD_COLOR)
+        assert picture.shape == (48, 64, 3)
+        assert images[0][1].frame_id == f"{RIG}/{name.split('/')[0]}"
+    scenes = decoded[view("tracks/scene")]
+    assert [s for s, _ in scenes] == ["foxglove.SceneUpdate"] * 3
+    first, second = scenes[0][1], scenes[1][1]
+    assert [e.id for e in first.entities] == ["track-1", "track-2", "track-3"]
+    assert all(e.frame_id == "world" and len(e.spheres) == 1 and len(e.texts) == 1 for e in first.entities)
+    assert first.entities[0].texts[0].text.startswith("#1 confirmed") and len(first.entities[0].arrows) == 1
+    assert [d.id for d in second.deletions] == ["track-3"]  # the track that ended
+    assert len(second.entities[0].lines[0].points) == 2  # the trail grows
+    boxes = decoded[view("left/detections")]
+    assert boxes[0][0] == "foxglove.ImageAnnotations" and len(boxes[0][1].points[0].points) == 4
+    tf = decoded["/tf"]
+    assert {(m.parent_frame_id, m.child_frame_id) for _, m in tf} == {("world", f"{RIG}/left"), (f"{RIG}/left", f"{RIG}/right")}
+    assert decoded[view("left/calibration")][0][1].K[0] == 60.0
+    assert len(decoded[keys.tracks(RIG)]) == 3 and len(decoded[keys.points(RIG)]) == 3  # plain JSON channels
+    assert len(decoded[keys.frames(RIG, "det-a")]) == 3  # raw frames: the envelope decodes too
+    assert len(decoded[keys.tracks(RIG) + "/raw"]) == 1 and len(decoded[keys.points(RIG) + "/raw"]) == 1
+
+    # and replay reads back every sample byte for byte, in order, without the views
+    stored = list(mcap_io.RecordingReader(path).messages())
+    assert [(m.key, m.payload, m.attachment) for m in stored] == messages
+    info = mcap_io.RecordingReader(path)
+    assert {c.key: c.messages for c in info.channels}[keys.tracks(RIG)] == 4
+    assert any(v.kind == "foxglove.SceneUpdate" for v in info.views)
+
+
+def test_format_1_recordings_are_still_read(tmp_path):
+    path = tmp_path / "old.mcap"
+    messages = pipeline_messages(2)
+    with open(path, "wb") as handle:
+        writer = Writer(handle)
+        writer.start(profile=mcap_io.PROFILE, library="swarmtrack")
+        schema = writer.register_schema("tracks", "jsonschema", b"{}")
+        channels = {}
+        for i, (key, payload, attachment) in enumerate(messages):
+            topic = mcap_io.topic_of_key(key)
+            if key not in channels:
+                channels[key] = writer.register_channel(key, mcap_io.MESSAGE_ENCODING, schema, {"key": key, "topic": topic})
+            writer.add_message(channels[key], log_time=1000 + i, data=mcap_io.pack(payload, attachment), publish_time=0)
+        writer.add_metadata(mcap_io.RIGS_METADATA, {})
+        writer.finish()
+    reader = mcap_io.RecordingReader(path)
+    assert [(m.key, m.payload, m.attachment) for m in reader.messages()] == messages
+    assert not reader.views
+
+
+def test_views_are_skipped_by_no_views(router_endpoint, tmp_path):
+    path = tmp_path / "plain.mcap"
+    with client_session(router_endpoint) as producer, client_session(router_endpoint) as session:
+        recorder = Recorder(session, path, ["tracks"], rig=RIG, views=False).start()
+        time.sleep(0.3)
+        producer.put(keys.tracks(RIG), *schemas.encode(tracks_msg(0))[:1], attachment=schemas.encode(tracks_msg(0))[1])
+        wait_for(lambda: recorder.counters.get("messages.tracks") >= 1, 5.0)
+        recorder.stop()
+    assert mcap_io.RecordingReader(path).views == []
+
+
+# ---- live Foxglove bridge --------------------------------------------------------------------
+def test_foxglove_bridge_serves_a_scene_update_from_bus_tracks(router_endpoint):
+    import websockets
+    from swarmtrack_cli.foxglove_bridge import FoxgloveBridge
+
+    with pytest.raises(ValueError, match="allow_remote"):
+        FoxgloveBridge(None, host="0.0.0.0")
+    with client_session(router_endpoint) as producer, client_session(router_endpoint) as session:
+        bridge = FoxgloveBridge(session, rig=RIG, port=0).start()
+        try:
+            time.sleep(0.3)
+            publisher = producer.declare_publisher(keys.tracks(RIG))
+
+            async def receive_scene():
+                url = f"ws://127.0.0.1:{bridge.port}"
+                async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+                    channels, seq, deadline = {}, 0, time.monotonic() + 10.0
+                    while time.monotonic() < deadline:
+                        publisher.put(*schemas.encode(tracks_msg(seq))[:1], attachment=schemas.encode(tracks_msg(seq))[1])
+                        seq += 1
+                        try:
+                            raw = await asyncio.wait_for(ws.recv(), 0.2)
+                        except asyncio.TimeoutError:
+                            continue
+                        if isinstance(raw, str):
+                            msg = json.loads(raw)
+                            if msg.get("op") == "advertise":
+                                for channel in msg["channels"]:
+                                    channels[channel["id"]] = channel
+                                    if channel["topic"] == f"/swarmtrack/{RIG}/tracks/scene":
+                                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                                            {"id": 7, "channelId": channel["id"]}]}))
+                            continue
+                        opcode, subscription = raw[0], struct.unpack_from("<I", raw, 1)[0]
+                        if opcode == 1 and subscription == 7:
+                            scene = next(c for c in channels.values() if c["topic"].endswith("tracks/scene"))
+                            return scene, raw[13:]
+                    raise AssertionError("no scene update arrived")
+
+            channel, payload = asyncio.run(receive_scene())
+            assert channel["schemaName"] == "foxglove.SceneUpdate" and channel["encoding"] == "protobuf"
+            schema = type("S", (), {"name": channel["schemaName"], "data": base64.b64decode(channel["schema"])})
+            scene = protobuf_class(schema).FromString(payload)
+            assert [e.id for e in scene.entities] == ["track-1", "track-2", "track-3"]
+            assert scene.entities[0].frame_id == "world" and scene.entities[0].texts[0].text.startswith("#1")
+            publisher.undeclare()
+        finally:
+            bridge.stop()
+
+
+# ---- Rerun ---------------------------------------------------------------------------------
+def test_rerun_writes_an_rrd_that_reads_back(tmp_path):
+    rr = pytest.importorskip("rerun")
+    from swarmtrack_cli.rerun_log import RerunLogger, open_stream
+
+    path = tmp_path / "run.rrd"
+    stream = open_stream(out=path)
+    logger = RerunLogger(stream)
+    logger.set_rig(StereoRig(rig_id=RIG, width=64, height=48, fx=60.0, fy=60.0, cx=32.0, cy=24.0))
+    for key, payload, attachment in pipeline_messages():
+        logger.handle(mcap_io.topic_of_key(key), key, 0, payload, attachment)
+    stream.flush()
+    stream.disconnect()
+    assert logger.undecodable == 1
+    chunks = rr.chunk.RrdReader(path).stream().to_chunks()
+    paths = {c.entity_path for c in chunks}
+    for entity in ("/world/tracks", "/world/tracks/trails", "/world/tracks/covariance", "/world/tracks/velocity",
+                   f"/world/{RIG}/left", f"/world/{RIG}/left/image", f"/world/{RIG}/right/image",
+                   f"/world/{RIG}/left/image/detections"):
+        assert entity in paths, (entity, sorted(paths))
+    columns = " ".join(str(c.to_record_batch().schema) for c in chunks if c.entity_path == "/world/tracks")
+    assert "Points3D" in columns and "capture_time" in columns
+    with pytest.raises(ValueError, match="loopback"):
+        open_stream(connect="rerun+http://192.0.2.1:9876/proxy")
+
+
+# ---- ROS 2 over zenoh -------------------------------------------------------------------------
+def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
+    from swarmtrack_cli import ros2_bridge as ros
+
+    hash_markers = ros.TYPESTORE.hash_rihs01("visualization_msgs/msg/MarkerArray")
+    assert ros.TYPESTORE.hash_rihs01("std_msgs/msg/String") == (
+        "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18")  # as rmw_zenoh's docs show
+    with client_session(router_endpoint) as producer, client_session(router_endpoint) as ros_side:
+        received = []
+        sub = ros_side.declare_subscriber("0/swarmtrack/rig0/tracks/**", lambda s: received.append(
+            (str(s.key_expr), s.payload.to_bytes(), s.attachment.to_bytes())))
+        with client_session(router_endpoint) as bridge_session, ros.Ros2Bridge(bridge_session, rig=RIG) as bridge:
+            zid = str(bridge_session.info.zid())
+            tokens: list[str] = []
+            wait_for(lambda: bool(tokens.extend(str(r.ok.key_expr) for r in ros_side.liveliness().get("@ros2_lv/0/**")
+                                                if r.ok is not None) or len(set(tokens)) >= 3), 5.0)
+            assert f"@ros2_lv/0/{zid}/0/0/NN/%/%/swarmtrack_bridge" in tokens
+            assert (f"@ros2_lv/0/{zid}/0/1/MP/%/%/swarmtrack_bridge/%swarmtrack%rig0%tracks%markers/"
+                    f"visualization_msgs::msg::dds_::MarkerArray_/{hash_markers}/::,:,:,:,,") in tokens
+            assert any("/MP/%/%/swarmtrack_bridge/%swarmtrack%rig0%tracks%poses/geometry_msgs::msg::dds_::PoseArray_/"
+                       "RIHS01_" in t for t in tokens)
+            time.sleep(0.3)
+            payload, attachment = schemas.encode(tracks_msg(0))
+            producer.put(keys.tracks(RIG), payload, attachment=attachment)
+            producer.put(keys.tracks(RIG), b"junk", attachment=b"{}")
+            payload, attachment = schemas.encode(tracks_msg(1, n=2))
+            producer.put(keys.tracks(RIG), payload, attachment=attachment)
+            assert wait_for(lambda: len(received) >= 4, 5.0)
+            assert bridge.undecodable == 1
+        sub.undeclare()
+    by_key: dict[str, list] = {}
+    for key, data, extra in received:
+        by_key.setdefault(key, []).append((data, extra))
+    markers_key = f"0/swarmtrack/rig0/tracks/markers/visualization_msgs::msg::dds_::MarkerArray_/{hash_markers}"
+    assert set(by_key) == {markers_key, "0/swarmtrack/rig0/tracks/poses/geometry_msgs::msg::dds_::PoseArray_/"
+                           + ros.TYPESTORE.hash_rihs01("geometry_msgs/msg/PoseArray")}
+    gids = set()
+    for samples in by_key.values():
+        for n, (data, extra) in enumerate(samples, start=1):
+            assert data[:4] == b"\x00\x01\x00\x00"  # CDR little-endian
+            seq, stamp, gid = ros.parse_attachment(extra)
+            assert seq == n and abs(stamp - time.time_ns()) < 60e9
+            assert extra == zenoh.ext.z_serialize((zenoh.ext.Int64(seq), zenoh.ext.Int64(stamp), gid)).to_bytes()
+            gids.add(gid)
+    assert len(gids) == 2  # one per publisher
+    markers = ros.TYPESTORE.deserialize_cdr(by_key[markers_key][0][0], "visualization_msgs/msg/MarkerArray").markers
+    assert markers[0].action == 3  # DELETEALL, then the tracks
+    spheres = [m for m in markers if m.ns == "tracks"]
+    assert [m.id for m in spheres] == [1, 2, 3] and spheres[0].header.frame_id == "world"
+    assert spheres[0].header.stamp.sec == 10 and spheres[0].scale.z > spheres[0].scale.x  # 2-sigma along z
+    assert [m.text for m in markers if m.ns == "labels"] == ["#1", "#2", "#3"]
+    poses_key = next(k for k in by_key if "PoseArray" in k)
+    poses = ros.TYPESTORE.deserialize_cdr(by_key[poses_key][1][0], "geometry_msgs/msg/PoseArray")
+    assert poses.header.frame_id == "world" and len(poses.poses) == 2
+    assert poses.poses[0].position.x == pytest.approx(0.01)
+
+
+# ---- the commands ----------------------------------------------------------------------------
+def test_viewer_commands(router_endpoint, tmp_path, capsys):
+    from swarmtrack_cli.launcher import main
+
+    path = tmp_path / "run.mcap"
+    record_pipeline(router_endpoint, path, pipeline_messages(2))
+    assert main(["foxglove", "--host", "0.0.0.0", "--router", router_endpoint]) == 2
+    assert "--allow-remote" in capsys.readouterr().err
+    assert main(["foxglove", "--port", "0", "--duration", "0.3", "--router", router_endpoint]) == 0
+    assert "ws://127.0.0.1:" in capsys.readouterr().out
+    assert main(["ros2-bridge", "--duration", "0.2", "--router", router_endpoint]) == 0
+    assert "/swarmtrack/rig0/tracks/markers" in capsys.readouterr().out
+    assert main(["ros2-bridge", "--domain", "999", "--router", router_endpoint]) == 2
+    pytest.importorskip("rerun")
+    out = tmp_path / "run.rrd"
+    assert main(["rerun", "--out", str(out), "--recording", str(path)]) == 0
+    assert out.stat().st_size > 0 and "logged 7 message(s)" in capsys.readouterr().out  # 2 of each, 1 junk
+    assert main(["info", str(path)]) == 0
+    assert "foxglove.SceneUpdate" in capsys.readouterr().out

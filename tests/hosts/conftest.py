@@ -1,0 +1,164 @@
+"""A multi-host deployment inside Linux network namespaces of its own (root only).
+
+One namespace per host (camera, cpu, api, detector-a, detector-b) and one holding a bridge; each
+host's ``eth0`` is one end of a veth pair whose other end is a port of that bridge. Addresses are
+the host files' (10.213.0.0/24) and exist only inside these namespaces; the root namespace gets
+none. Each host runs ``swarmtrack host deploy/hosts/<host>.yaml`` (its router and services) via
+``ip netns exec``. Teardown (also after a failure) stops every process by PID and deletes the
+namespaces, which takes their veths and the bridge with them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+OBSERVER = Path(__file__).with_name("observe.py")
+HOSTS = {"camera": 1, "cpu": 2, "api": 3, "detector-a": 11, "detector-b": 12}
+# The classical detector is far cheaper on CPU than the ONNX model; a slow simulated clock keeps
+# the 2-core CI machine (five routers, six services) from dropping most frames.
+OVERRIDES = {"camera": ["camera.speed=0.4"], "detector-a": ['detector.backend={"type": "classical"}'],
+             "detector-b": ['detector.backend={"type": "classical"}']}
+
+
+def sh(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, check=check, capture_output=True, text=True, timeout=20)
+
+
+def namespaces_usable() -> str | None:
+    """Why namespace tests cannot run here, or None when they can."""
+    if sys.platform != "linux" or os.geteuid() != 0:
+        return "needs root on Linux (creates network namespaces)"
+    if shutil.which("ip") is None:
+        return "needs iproute2's ip"
+    probe = f"stprobe{os.getpid()}"
+    try:
+        sh("ip", "netns", "add", probe)
+    except (subprocess.CalledProcessError, OSError) as exc:
+        return f"'ip netns add' failed: {getattr(exc, 'stderr', exc)}"
+    sh("ip", "netns", "del", probe, check=False)
+    return None
+
+
+class Cluster:
+    def __init__(self, tmp: Path) -> None:
+        self.tmp, self.prefix = tmp, f"st{os.getpid() % 100000}"
+        self.bridge_ns = f"{self.prefix}-br"
+        self.namespaces: list[str] = []
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def ns(self, host: str) -> str:
+        return f"{self.prefix}-{host}"
+
+    def port(self, host: str) -> str:
+        return f"vh-{host}"[:15]  # the bridge's port for that host
+
+    def exec(self, host: str, *cmd: str, check: bool = True) -> subprocess.CompletedProcess:
+        return sh("ip", "netns", "exec", self.ns(host), *cmd, check=check)
+
+    def build_network(self) -> None:
+        sh("ip", "netns", "add", self.bridge_ns)
+        self.namespaces.append(self.bridge_ns)
+        br = ["ip", "netns", "exec", self.bridge_ns]
+        sh(*br, "ip", "link", "set", "lo", "up")
+        sh(*br, "ip", "link", "add", "br0", "type", "bridge")
+        sh(*br, "ip", "link", "set", "br0", "up")
+        for host, last in HOSTS.items():
+            ns = self.ns(host)
+            sh("ip", "netns", "add", ns)
+            self.namespaces.append(ns)
+            # Both ends are created inside namespaces of ours: nothing appears in the root namespace.
+            sh("ip", "link", "add", "eth0", "netns", ns, "type", "veth", "peer", "name", self.port(host),
+               "netns", self.bridge_ns)
+            sh(*br, "ip", "link", "set", self.port(host), "master", "br0")
+            sh(*br, "ip", "link", "set", self.port(host), "up")
+            self.exec(host, "ip", "addr", "add", f"10.213.0.{last}/24", "dev", "eth0")
+            self.exec(host, "ip", "link", "set", "lo", "up")
+            self.exec(host, "ip", "link", "set", "eth0", "up")
+
+    def link(self, host: str, up: bool) -> float:
+        """Cut or restore a host's only link (its port on the bridge); returns the wall time it happened."""
+        sh("ip", "netns", "exec", self.bridge_ns, "ip", "link", "set", self.port(host), "up" if up else "down")
+        return time.time()
+
+    def _spawn(self, name: str, host: str, cmd: list[str]) -> subprocess.Popen:
+        workdir = self.tmp / host
+        workdir.mkdir(exist_ok=True)
+        log = open(self.tmp / f"{name}.log", "ab")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT / "tests" / "hosts")}
+        proc = subprocess.Popen(["ip", "netns", "exec", self.ns(host), *cmd], cwd=workdir, env=env,
+                                stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def start_host(self, host: str) -> None:
+        self._spawn(host, host, [sys.executable, "-m", "swarmtrack_cli.launcher", "host",
+                                 str(ROOT / "deploy" / "hosts" / f"{host}.yaml"),
+                                 *[a for o in OVERRIDES.get(host, []) for a in ("--set", o)],
+                                 "--state-file", str(self.state_file(host))])
+
+    def observe(self, host: str, *kinds: str) -> Path:
+        out = self.tmp / f"observed-{host}.jsonl"
+        self._spawn(f"observer-{host}", host, [sys.executable, str(OBSERVER), str(out), *kinds])
+        return out
+
+    def state_file(self, host: str) -> Path:
+        return self.tmp / f"state-{host}.json"
+
+    def children(self, host: str) -> dict[str, int]:
+        try:
+            state = json.loads(self.state_file(host).read_text())
+        except (OSError, ValueError):
+            return {}
+        return {name: child["pid"] for name, child in state["children"].items() if child["pid"]}
+
+    def log(self, name: str) -> str:
+        path = self.tmp / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def teardown(self) -> None:
+        children = {host: list(self.children(host).values()) for host in HOSTS}
+        orphans: list[int] = []
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 20
+        for name, proc in self.procs.items():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                orphans += children.get(name, [])
+        for pid in orphans:  # a host runner killed before it could stop its children
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        for ns in reversed(self.namespaces):
+            sh("ip", "netns", "del", ns, check=False)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    reason = namespaces_usable()
+    if reason:
+        pytest.skip(f"multi-host tests skipped: {reason}")
+    cluster = Cluster(tmp_path_factory.mktemp("hosts"))
+    try:
+        cluster.build_network()
+        for host in HOSTS:
+            cluster.start_host(host)
+        yield cluster
+    finally:
+        cluster.teardown()

@@ -1,0 +1,98 @@
+"""deploy/k8s: the kustomize overlays render, and every container's environment is accepted by its
+service's settings class (as tests/test_deploy.py checks compose). Needs ``kubectl`` (its built-in
+kustomize); skipped where it is absent.
+"""
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from swarmtrack_shared.settings import build_settings
+from test_deploy import settings_class
+
+ROOT = Path(__file__).resolve().parents[1]
+OVERLAYS = ("cpu", "gpu")
+STAGES = {"camera", "detector", "triangulator", "tracker", "api"}
+KUBECTL = shutil.which("kubectl")
+pytestmark = pytest.mark.skipif(KUBECTL is None, reason="kubectl not installed: cannot render deploy/k8s")
+
+
+def render(overlay: str) -> list[dict]:
+    out = subprocess.run([KUBECTL, "kustomize", str(ROOT / "deploy" / "k8s" / "overlays" / overlay)],
+                         check=True, capture_output=True, text=True, timeout=60).stdout
+    return [doc for doc in yaml.safe_load_all(out) if doc]
+
+
+RENDERED = {overlay: render(overlay) for overlay in OVERLAYS} if KUBECTL else {}
+
+
+def objects(overlay: str, kind: str) -> dict[str, dict]:
+    return {o["metadata"]["name"]: o for o in RENDERED[overlay] if o["kind"] == kind}
+
+
+def container(workload: dict) -> dict:
+    (only,) = workload["spec"]["template"]["spec"]["containers"]
+    return only
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS)
+def test_one_deployment_per_stage_and_a_router_statefulset(overlay):
+    assert set(objects(overlay, "Deployment")) == STAGES
+    (router,) = objects(overlay, "StatefulSet").values()
+    args = container(router)["args"]
+    assert container(router)["image"].startswith("eclipse/zenoh:1.10") and "--no-multicast-scouting" in args
+    assert "--cfg=transport/link/tx/lease:1000" in args
+    services = objects(overlay, "Service")
+    assert services["router"]["spec"]["ports"][0]["port"] == 7447 and router["spec"]["serviceName"] in services
+    assert all(o["metadata"]["namespace"] == "swarmtrack" for o in RENDERED[overlay])
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS)
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_stage_environment_is_accepted_by_its_settings(overlay, stage):
+    spec = container(objects(overlay, "Deployment")[stage])
+    env = {}
+    for item in spec["env"]:
+        env[item["name"]] = item.get("value", "k8s-secret-value-of-16-plus-chars")  # valueFrom: a Secret
+    settings = build_settings(settings_class(stage), env)
+    assert settings.bus.connect == ["tcp/router:7447"] and settings.bus.allow_remote
+    assert settings.bus.lease_ms == 1000 and settings.bus.keep_alive == 4 and settings.bus.retry is not None
+    assert not any(re.match(rf"SWARMTRACK_(?!{stage.upper()}_|WATCHDOG_S$)", name) for name in env), env
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS)
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_probes_and_resource_requests(overlay, stage):
+    spec = container(objects(overlay, "Deployment")[stage])
+    assert {"cpu", "memory"} <= set(spec["resources"]["requests"])
+    if stage == "api":
+        assert spec["livenessProbe"]["httpGet"]["path"] == "/live"
+        assert spec["readinessProbe"]["httpGet"]["path"] == "/ready"
+    else:
+        command = spec["livenessProbe"]["exec"]["command"]
+        assert command[:3] == ["python", "-m", "swarmtrack_shared.healthcheck"]
+        watchdog = {e["name"]: e.get("value") for e in spec["env"]}["SWARMTRACK_WATCHDOG_S"]
+        assert float(watchdog) > float(command[4])  # the probe notices first; the watchdog then ends it
+
+
+def test_detectors_scale_with_a_horizontal_pod_autoscaler():
+    for overlay in OVERLAYS:
+        (hpa,) = objects(overlay, "HorizontalPodAutoscaler").values()
+        assert hpa["spec"]["scaleTargetRef"] == {"apiVersion": "apps/v1", "kind": "Deployment", "name": "detector"}
+        assert hpa["spec"]["minReplicas"] >= 1 and hpa["spec"]["maxReplicas"] > hpa["spec"]["minReplicas"]
+
+
+def test_gpu_overlay_gives_detectors_a_gpu_and_the_onnxruntime_gpu_image():
+    gpu = container(objects("gpu", "Deployment")["detector"])
+    cpu = container(objects("cpu", "Deployment")["detector"])
+    assert gpu["resources"]["limits"]["nvidia.com/gpu"] == 1 and "nvidia.com/gpu" not in cpu["resources"]["limits"]
+    assert gpu["image"].split(":")[0].endswith("swarmtrack-detector-gpu")
+    assert not cpu["image"].split(":")[0].endswith("-gpu")
+    env = {e["name"]: e.get("value") for e in gpu["env"]}
+    assert '"execution_provider": "cuda"' in env["SWARMTRACK_DETECTOR_BACKEND"]
+    for stage in STAGES - {"detector"}:  # only the detectors get GPUs
+        assert "nvidia.com/gpu" not in container(objects("gpu", "Deployment")[stage])["resources"].get("limits", {})
