@@ -39,6 +39,8 @@ services:
       SWARMTRACK_CAMERA_BUS__ALLOW_REMOTE: "true"
       SWARMTRACK_CAMERA_BUS__CONNECT_TIMEOUT_MS: "-1"
       SWARMTRACK_CAMERA_SCENARIO: ${SWARMTRACK_SCENARIO:-paper_10}
+      # A restarted camera goes on with seqs above those already in the history.
+      SWARMTRACK_CAMERA_SEQ_ORIGIN: clock
       # Between containers frames travel over TCP, not shared memory: JPEG keeps them small.
       SWARMTRACK_CAMERA_ENCODING: jpeg
     depends_on:

@@ -47,7 +47,8 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
-    camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames}
+    # seq_origin clock: a camera the supervisor restarts goes on above the seqs in the history.
+    camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
         camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
     plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera)))

@@ -13,3 +13,4 @@ router:
 services:
   camera:
     scenario: paper_10
+    seq_origin: clock   # a restarted camera goes on above the seqs already in the history

@@ -131,6 +131,24 @@ def declare_publisher(session: zenoh.Session, key: str, *, lossy: bool = False) 
     )
 
 
+def declare_cached_publisher(session: zenoh.Session, key: str, cache_samples: int,
+                             heartbeat_s: float = 0.5):
+    """A reliable, blocking publisher (as ``declare_publisher``) that also keeps its last
+    ``cache_samples`` samples for subscribers that missed them: a zenoh ``AdvancedPublisher``
+    with a cache, sequence numbers and a heartbeat every ``heartbeat_s`` (so a subscriber sees a
+    lost last sample too), and a liveliness token (so a subscriber finds a publisher that starts
+    after it). Consumers use ``subscribe_decoded(..., history=n)``; plain subscribers receive the
+    same samples as from ``declare_publisher``. ``key`` must have no ``@`` chunk (``keys`` makes none).
+    """
+    import zenoh.ext as zext  # zenoh's "unstable" extension (ZENOH.md: works in 1.10)
+
+    return zext.declare_advanced_publisher(
+        session, key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+        cache=zext.CacheConfig(cache_samples),
+        sample_miss_detection=zext.MissDetectionConfig(heartbeat=heartbeat_s, sporadic_heartbeat=None),
+        publisher_detection=True)
+
+
 def declare_rig_queryable(session: zenoh.Session, rig: StereoRig | str) -> zenoh.Queryable:
     """Serve a rig's description on ``keys.rig(rig_id)``: every query gets the ``StereoRig`` JSON.
 
@@ -242,11 +260,19 @@ def subscribe_decoded(
     counters: Counters,
     logger: logging.Logger,
     name: str,
+    history: int | None = None,
 ) -> zenoh.Subscriber:
     """Subscribe to ``key``; decode each sample; hand good ones to ``deliver``.
 
     A malformed sample is logged (rate-limited), counted under ``<name>.malformed`` and dropped;
     the subscription goes on. ``deliver`` should be quick (e.g. ``Inbox.put``).
+
+    ``history=n``: a zenoh ``AdvancedSubscriber`` that, at start and whenever a publisher of
+    ``declare_cached_publisher`` appears, fetches up to ``n`` samples of that publisher's cache,
+    and recovers samples it missed (a gap in the sequence numbers, seen on the next sample or
+    heartbeat) from it. So a subscriber that was down gets what was published meanwhile, as far
+    back as the publisher's cache reaches; samples it already had may come again (consumers must
+    be idempotent).
     """
     warn = RateLimitedLog(logger)
 
@@ -265,7 +291,13 @@ def subscribe_decoded(
             counters.inc(f"{name}.handler_errors")
             logger.exception("handler failed for a message on %s", sample.key_expr)
 
-    return session.declare_subscriber(key, on_sample)
+    if history is None:
+        return session.declare_subscriber(key, on_sample)
+    import zenoh.ext as zext
+
+    return zext.declare_advanced_subscriber(
+        session, key, on_sample, history=zext.HistoryConfig(detect_late_publishers=True, max_samples=history),
+        recovery=zext.RecoveryConfig(heartbeat=True, periodic_queries=None))
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:

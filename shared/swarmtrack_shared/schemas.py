@@ -120,10 +120,14 @@ def decode_frame(payload: bytes, attachment: bytes | None) -> tuple[FrameHeader,
 
 
 class FrameDroppedMsg(Message):
-    """Frame ``seq`` was captured but sent to no detector: no detections, points or tracks follow."""
+    """Frame ``seq`` was captured but will not be detected: no detections, points or tracks follow
+    (a late result of a frame announced ``worker_lost`` or ``ack_timeout`` is dropped as late)."""
 
     kind: ClassVar[str] = "dropped"
-    reason: Literal["no_detector"] = Field(description="no_detector: every detector was busy (or none was there)")
+    reason: Literal["no_detector", "worker_lost", "ack_timeout"] = Field(
+        description="no_detector: every detector was busy (or none was there); worker_lost: the detector it "
+        "was sent to died (its liveliness token went) without answering; ack_timeout: never answered within "
+        "the camera's ack_timeout_s")
 
 
 # ---- detections -----------------------------------------------------------------------------

@@ -28,7 +28,7 @@ def test_db_uses_wal_and_both_indexes(tmp_path):
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     indexes = {name: [c[2] for c in conn.execute(f"PRAGMA index_info({name})")]
                for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type='index' AND sql IS NOT NULL")}
-    assert sorted(indexes.values()) == [["rig_id", "track_id", "t"], ["t"]]
+    assert sorted(indexes.values()) == [["rig_id", "track_id", "seq"], ["rig_id", "track_id", "t"], ["t"]]
 
 
 def test_newer_schema_is_refused(tmp_path):

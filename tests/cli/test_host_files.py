@@ -55,7 +55,7 @@ def test_routers_form_a_mesh_with_one_connecting_side_per_link():
 
 def test_overrides_and_errors_name_the_setting(tmp_path):
     config = load_host(HOST_FILES[0].with_name("camera.yaml"), ["camera.speed=0.5", "camera.scenario=paper_20"])
-    assert config.services["camera"] == {"scenario": "paper_20", "speed": 0.5}
+    assert config.services["camera"] == {"scenario": "paper_20", "speed": 0.5, "seq_origin": "clock"}
     with pytest.raises(ValueError, match="runs no service 'tracker'"):
         load_host(HOST_FILES[0].with_name("camera.yaml"), ["tracker.reorder_window=3"])
     bad = tmp_path / "bad.yaml"

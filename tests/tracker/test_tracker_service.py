@@ -61,10 +61,10 @@ def test_out_of_order_points_are_tracked_in_order_and_a_restart_starts_over(rout
     assert tracker_service.counters.get("tracker.restarts") == 1
 
 
-def run_tracker_over(router_endpoint, state_dir, frames: list[schemas.PointsMsg]) -> list[schemas.TracksMsg]:
+def run_tracker_over(router_endpoint, state_dir, frames: list[schemas.PointsMsg], **extra) -> list[schemas.TracksMsg]:
     """One tracker process's life: start, track ``frames``, stop."""
     settings = build_settings(TrackerSettings, {}, bus={"connect": [router_endpoint]}, stats_interval_s=0,
-                              reorder_timeout_s=0.1, state_dir=state_dir)
+                              reorder_timeout_s=0.1, state_dir=state_dir, **extra)
     service = TrackerService(settings)
     stop = threading.Event()
     thread = threading.Thread(target=service.run, args=(stop,), daemon=True)
@@ -93,8 +93,10 @@ def test_track_ids_go_on_after_a_tracker_restart_with_a_state_dir(router_endpoin
     """The history is keyed by track id: a restarted tracker must not hand out the old ids again.
     Without a state dir each run starts at 1 (the documented default)."""
     frames = [points(seq, 1000.0 + seq * 0.04, 0.01 * seq) for seq in range(6)]
-    first = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames) for t in m.tracks}
-    second = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames) for t in m.tracks}
+    # snapshot_max_age_s=0: no tracks are taken over (test_tracker_snapshot.py covers that), only the ledger acts.
+    first = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames, snapshot_max_age_s=0) for t in m.tracks}
+    second = {t.id for m in run_tracker_over(router_endpoint, tmp_path, frames, snapshot_max_age_s=0)
+              for t in m.tracks}
     assert first and second and min(second) > max(first)
     fresh = {t.id for m in run_tracker_over(router_endpoint, None, frames) for t in m.tracks}
     assert fresh == {1}

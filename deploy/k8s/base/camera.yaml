@@ -23,6 +23,7 @@ spec:
             - { name: SWARMTRACK_CAMERA_BUS__RETRY, value: '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5}' }
             - { name: SWARMTRACK_WATCHDOG_S, value: "30" }   # a wedged loop exits; the kubelet restarts it
             - { name: SWARMTRACK_CAMERA_ENCODING, value: jpeg }   # frames cross pods over TCP
+            - { name: SWARMTRACK_CAMERA_SEQ_ORIGIN, value: clock }   # restarts never reuse a seq
           # The work loop touches /tmp/heartbeat (SWARMTRACK_HEARTBEAT_FILE in the image).
           livenessProbe:
             exec: { command: [python, -m, swarmtrack_shared.healthcheck, /tmp/heartbeat, "15"] }

@@ -54,14 +54,18 @@ class ApiRuntime:
             return [keys.any_rig(key_of_rig)]
         return [key_of_rig(rig) for rig in self.settings.rigs]
 
-    def _subscriptions(self) -> list[tuple[str, Callable, Callable, str]]:
-        """(key, decode, deliver, counter prefix) of every subscription."""
+    def _subscriptions(self) -> list[tuple[str, Callable, Callable, str, int | None]]:
+        """(key, decode, deliver, counter prefix, history) of every subscription. Tracks come with
+        history: what the tracker's cache holds that this API missed (down, restarting, cut off) is
+        fetched at start and after any gap, and replayed messages already stored add no rows."""
+        history = self.settings.history_samples
         return [
-            *((key, _decode_tracks, self._on_tracks, COUNTER_PREFIX) for key in self._rig_keys(keys.tracks)),
-            *((key, schemas.decode_preview, self._on_preview, PREVIEW_PREFIX) for key in self._rig_keys(keys.preview)),
+            *((key, _decode_tracks, self._on_tracks, COUNTER_PREFIX, history) for key in self._rig_keys(keys.tracks)),
+            *((key, schemas.decode_preview, self._on_preview, PREVIEW_PREFIX, None)
+              for key in self._rig_keys(keys.preview)),
             # Stats keys cannot be narrowed per rig (keys.stats wants concrete chunks): the store
             # ignores reports of rigs not followed.
-            (keys.stats_any(), decode_stats, self.services.update, STATS_PREFIX),
+            (keys.stats_any(), decode_stats, self.services.update, STATS_PREFIX, None),
         ]
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -70,10 +74,10 @@ class ApiRuntime:
         self.broadcast.bind(loop)
         try:
             self.session = bus.open_session(self.settings.bus)
-            for key, decode, deliver, prefix in self._subscriptions():
+            for key, decode, deliver, prefix, history in self._subscriptions():
                 self._subscribers.append(bus.subscribe_decoded(
                     self.session, key, decode=decode, deliver=deliver, counters=self.counters, logger=log,
-                    name=prefix))
+                    name=prefix, history=history))
         except Exception:
             log.error("could not open the bus (%s, connect=%s)", self.settings.bus.mode, self.settings.bus.connect)
             self.close()

@@ -113,6 +113,10 @@ class ApiSettings(BaseSettings):
     stale_after_s: float | None = Field(
         5.0, gt=0.0, description="a rig whose last TracksMsg arrived longer ago (receive clock) is left out "
                                  "of the current tracks; None keeps its last tracks forever")
+    # Up to the tracker's cache (tracker history_samples, 750 = 30 s at 25 fps): after an outage
+    # (the API down, restarting, or cut off) the history gets every TracksMsg of the last that many.
+    history_samples: int | None = Field(750, ge=1, description="TracksMsg fetched from the tracker's cache at "
+                                        "start and after a gap, so the history has none missing; None: live only")
     writer: WriterSettings = WriterSettings()
     retention: RetentionSettings = RetentionSettings()
     stream: StreamSettings = StreamSettings()

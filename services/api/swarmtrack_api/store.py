@@ -39,6 +39,9 @@ class RigSnapshot:
     received_monotonic: float
 
 
+_REPLAY_WINDOW_S = 2.0  # an older message within this of the newest is a replay, not a restarted clock
+
+
 class CurrentTracks:
     """Latest TracksMsg per rig. The newest arrival wins (zenoh delivers a publisher in order)."""
 
@@ -49,8 +52,15 @@ class CurrentTracks:
         self._by_rig: dict[str, RigSnapshot] = {}
 
     def update(self, message: TracksMsg) -> None:
+        """Keep ``message`` unless it is older (capture time) than the rig's current, fresh one: history
+        replayed after an outage comes before or among the live messages. A stale current one is
+        always replaced (a camera restarted with an earlier clock)."""
         snapshot = RigSnapshot(message, self._clock())
         with self._lock:
+            current = self._by_rig.get(message.rig_id)
+            if (current is not None and message.capture_time_s < current.message.capture_time_s
+                    and self._clock() - current.received_monotonic < _REPLAY_WINDOW_S):
+                return
             self._by_rig[message.rig_id] = snapshot
 
     def rigs(self, include_stale: bool = False) -> dict[str, RigSnapshot]:
@@ -101,13 +111,21 @@ CREATE TABLE IF NOT EXISTS track_states (
     last_seen_s REAL NOT NULL
 );
 CREATE INDEX IF NOT EXISTS track_states_rig_track_t ON track_states (rig_id, track_id, t);
+-- One state per track and frame: a TracksMsg that comes twice (history replayed by the tracker's
+-- cache after an outage, see runtime.py) adds no rows.
+CREATE UNIQUE INDEX IF NOT EXISTS track_states_key ON track_states (rig_id, track_id, seq);
 CREATE INDEX IF NOT EXISTS track_states_t ON track_states (t);
 CREATE TABLE IF NOT EXISTS rigs (
     rig_id TEXT PRIMARY KEY,
     newest_t REAL NOT NULL
 );
 """
-_SCHEMA_VERSION = 1
+_SCHEMA_VERSION = 2  # 2: (rig_id, track_id, seq) unique
+# Version 1 files may hold the same state twice: keep the first copy, so the unique index can be built.
+_MIGRATE_FROM_1 = """
+DELETE FROM track_states WHERE row_id NOT IN
+    (SELECT min(row_id) FROM track_states GROUP BY rig_id, track_id, seq);
+"""
 
 
 def rows_of(message: TracksMsg) -> list[tuple]:
@@ -206,10 +224,14 @@ class HistoryDb:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with closing(self._connect()) as conn:
             version = conn.execute("PRAGMA user_version").fetchone()[0]
-            if version not in (0, _SCHEMA_VERSION):
+            if version not in (0, 1, _SCHEMA_VERSION):
                 raise RuntimeError(f"{self.path} has history schema version {version}; this build reads "
                                    f"{_SCHEMA_VERSION}")
             conn.execute("PRAGMA journal_mode=WAL")  # persistent: readers run beside the writer
+            if version == 1:
+                removed = conn.execute(_MIGRATE_FROM_1).rowcount
+                log.info("history %s: schema 1 -> %d (%d duplicate state(s) removed)", self.path,
+                         _SCHEMA_VERSION, removed)
             conn.executescript(_SCHEMA)
             conn.execute(f"PRAGMA user_version={_SCHEMA_VERSION}")
 
@@ -229,17 +251,21 @@ class HistoryDb:
 
     # ---- writes (writer thread only) ----
     @staticmethod
-    def insert(conn: sqlite3.Connection, rows: list[tuple]) -> None:
-        """Insert ``rows`` and refresh each rig's newest capture time, in one transaction."""
+    def insert(conn: sqlite3.Connection, rows: list[tuple]) -> int:
+        """Insert ``rows`` and refresh each rig's newest capture time, in one transaction. A row whose
+        (rig, track, seq) is stored already is skipped (idempotent). Returns the rows added."""
         newest: dict[str, float] = {}
         for row in rows:
             rig, t = row[0], row[3]
             newest[rig] = max(t, newest.get(rig, t))
         with _transaction(conn):
-            conn.executemany(f"INSERT INTO track_states ({','.join(COLUMNS)}) "
+            before = conn.total_changes
+            conn.executemany(f"INSERT OR IGNORE INTO track_states ({','.join(COLUMNS)}) "
                              f"VALUES ({','.join('?' * len(COLUMNS))})", rows)
+            added = conn.total_changes - before
             conn.executemany("INSERT INTO rigs (rig_id, newest_t) VALUES (?, ?) ON CONFLICT (rig_id) "
                              "DO UPDATE SET newest_t = max(newest_t, excluded.newest_t)", newest.items())
+        return added
 
     @staticmethod
     def apply_retention(conn: sqlite3.Connection, max_age_s: float | None, max_rows: int | None) -> int:
@@ -411,14 +437,16 @@ class HistoryWriter:
 
     def _flush(self, conn: sqlite3.Connection, rows: list[tuple]) -> None:
         try:
-            self._db.insert(conn, rows)
+            added = self._db.insert(conn, rows)
         except sqlite3.Error:
             # The batch is lost but the writer goes on: a full disk may clear, a crash never does.
             self._counters.inc("writer.failed_rows", len(rows))
             log.exception("could not write %d history rows to %s", len(rows), self._db.path)
             return
-        self._add_rows(len(rows))
-        self._counters.inc("writer.rows", len(rows))
+        self._add_rows(added)
+        self._counters.inc("writer.rows", added)
+        if added < len(rows):
+            self._counters.inc("writer.duplicates", len(rows) - added)
 
     def _retain(self, conn: sqlite3.Connection) -> None:
         if self._retention.max_age_s is None and self._retention.max_rows is None:

@@ -36,7 +36,7 @@ from .settings import CameraSettings
 log = logging.getLogger("swarmtrack.camera")
 
 
-def truth_message(frame, rig_id: str, capture_time_s: float, producer: str) -> schemas.TruthMsg:
+def truth_message(frame, rig_id: str, capture_time_s: float, producer: str, seq: int | None = None) -> schemas.TruthMsg:
     def box(row):
         return None if any(v != v for v in row) else tuple(float(v) for v in row)  # NaN: out of view
 
@@ -49,7 +49,7 @@ def truth_message(frame, rig_id: str, capture_time_s: float, producer: str) -> s
         )
         for i in range(len(frame.ids))
     ]
-    return schemas.TruthMsg(rig_id=rig_id, seq=frame.seq, capture_time_s=capture_time_s,
+    return schemas.TruthMsg(rig_id=rig_id, seq=frame.seq if seq is None else seq, capture_time_s=capture_time_s,
                             producer=producer, drones=drones)
 
 
@@ -72,7 +72,10 @@ class CameraService:
         self.counters = Counters()
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
-        self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s)
+        self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s, settings.leave_grace_s)
+        # Added to the provider's frame numbers (see CameraSettings.seq_origin).
+        self.seq_offset = int(time.time() * 1000) if settings.seq_origin == "clock" else 0
+        self._capture_of: dict[int, float] = {}  # seq -> capture time of frames sent, not yet answered
         self._lock = threading.Lock()  # dispatcher state: frame loop vs zenoh callbacks
         self._slot_freed = threading.Condition(self._lock)  # an acknowledgement or a leave
         # Unpaced file or simulator frames are work to finish, not a live feed to keep up with:
@@ -104,14 +107,16 @@ class CameraService:
                 self._pending.add(worker)
             else:
                 self._pending.discard(worker)
-                lost = self.dispatcher.worker_left(worker)
+                lost = self.dispatcher.worker_left(worker, time.monotonic())
                 self.counters.inc("frames.unacknowledged_at_leave", len(lost))
                 self._slot_freed.notify_all()
                 log.info("detector %s left with %d frame(s) in flight", worker, len(lost))
 
     def _on_detections(self, msg: schemas.DetectionsMsg) -> None:
         with self._lock:
-            if not self.dispatcher.acknowledged(msg.producer, msg.seq):
+            if self.dispatcher.acknowledged(msg.producer, msg.seq):
+                self._capture_of.pop(msg.seq, None)
+            else:
                 self.counters.inc("detections.unexpected")
             self._slot_freed.notify_all()
 
@@ -172,16 +177,34 @@ class CameraService:
                     if delay > 0 and stop.wait(delay):
                         break
                 self.counters.inc("frames.generated")
-                worker = self._choose_worker(frame.seq, stop)
+                seq = frame.seq + self.seq_offset
+                worker = self._choose_worker(seq, stop)
                 if anchor is None:
                     anchor = (time.time(), time.monotonic())
                 # Sim/media clock anchored at the first frame: the capture time is when the frame
                 # is due, and a paced frame never leaves before it.
                 capture_time = provider.capture_time(frame, anchor[0])
-                self._publish(frame, capture_time, worker)
+                self._publish(frame, seq, capture_time, worker)
+                self._announce_lost()
                 generated += 1
         finally:
             stats.stop()
+
+    def _announce_lost(self) -> None:
+        """Frames sent to a detector that died, or never answered: counted and announced as dropped
+        (once each), so the tracker goes past them and no frame vanishes unaccounted."""
+        with self._lock:
+            lost = [(seq, reason, self._capture_of.pop(seq, None))
+                    for seq, reason in self.dispatcher.take_lost(time.monotonic())]
+        for seq, reason, capture_time in lost:
+            self.counters.inc("frames.lost_with_worker" if reason == "worker_lost" else "frames.ack_expired")
+            msg = schemas.FrameDroppedMsg(rig_id=self.rig_id, seq=seq, producer=self.instance, reason=reason,
+                                          capture_time_s=time.time() if capture_time is None else capture_time)
+            payload, attachment = schemas.encode(msg)
+            self._dropped_pub.put(payload, attachment=attachment)
+        if lost:
+            log.info("%d frame(s) lost with their detector or unanswered, announced as dropped: %s",
+                     len(lost), [(seq, reason) for seq, reason, _ in lost])
 
     def _choose_worker(self, seq: int, stop: threading.Event) -> str | None:
         """The detector for frame ``seq``; None drops the frame. Live: None when every detector is
@@ -190,6 +213,7 @@ class CameraService:
         while True:
             self.heartbeat.beat()  # waiting on detectors is not hanging
             self._admit_ready_workers()
+            self._announce_lost()
             with self._lock:
                 worker = self.dispatcher.choose(seq, time.monotonic())
                 if worker is not None or not self.lossless or stop.is_set():
@@ -201,11 +225,12 @@ class CameraService:
                 # never acknowledged expire after ack_timeout_s.
                 self._slot_freed.wait(0.05)
 
-    def _publish(self, frame: ProvidedFrame, capture_time: float, worker: str | None) -> None:
-        """Truth (simulator), then the frame to ``worker``; None: the frame is dropped, and said so."""
-        fields = {"rig_id": self.rig_id, "seq": frame.seq, "capture_time_s": capture_time, "producer": self.instance}
+    def _publish(self, frame: ProvidedFrame, seq: int, capture_time: float, worker: str | None) -> None:
+        """Truth (simulator), then frame ``seq`` to ``worker``; None: the frame is dropped, and said so."""
+        fields = {"rig_id": self.rig_id, "seq": seq, "capture_time_s": capture_time, "producer": self.instance}
         if self.settings.publish_truth and frame.truth is not None:
-            truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance))
+            truth, truth_meta = schemas.encode(truth_message(frame.truth, self.rig_id, capture_time, self.instance,
+                                                             seq))
             self._truth_pub.put(truth, attachment=truth_meta)
         if worker is None:
             self.counters.inc("frames.dropped_no_worker")
@@ -215,6 +240,8 @@ class CameraService:
             return
         payload, attachment = schemas.encode_frame(fields, frame.left, frame.right, self.settings.encoding,
                                                    self.settings.jpeg_quality)
+        with self._lock:  # popped when answered or handed out as lost (only this thread hands out)
+            self._capture_of[seq] = capture_time
         self._publisher_for(worker).put(payload, attachment=attachment)
         self.latency.observe_since_capture("camera_out", capture_time)
         self.counters.inc("frames.sent")

@@ -37,7 +37,17 @@ class CameraSettings(BaseSettings):
     # 2: one frame detected while the next waits, so the detector never idles on a round trip;
     # more only adds frames that wait in flight (latency) when the detector falls behind.
     max_in_flight: int = Field(2, ge=1, description="frames a detector may hold unacknowledged")
-    ack_timeout_s: float = Field(2.0, gt=0)
+    ack_timeout_s: float = Field(2.0, gt=0, description="a frame unanswered this long is counted lost "
+                                 "(frames.ack_expired) and announced as dropped")
+    leave_grace_s: float = Field(0.5, ge=0, description="a detector whose token went may still answer the "
+                                 "frames it held this long (a clean leave finishes them); then they are "
+                                 "counted (frames.lost_with_worker) and announced as dropped")
+    # "clock": seq of the first frame = wall-clock milliseconds since the Unix epoch at start, then
+    # +1 a frame. Below 1,000 frames/s a run never catches up with the clock, so a restarted camera's
+    # seqs lie above every seq of its earlier runs (the history is keyed by rig, track and seq),
+    # with no state file to keep. "zero": 0, 1, 2 ... each run (tests, evaluation, recordings).
+    seq_origin: Literal["zero", "clock"] = Field("zero", description="where frame seqs start: 0, or the "
+                                                 "wall clock in ms (never repeats across restarts)")
     wait_for_detectors_s: float = Field(10.0, ge=0, description="how long to wait for a first detector")
     publish_truth: bool = Field(True, description="simulator only: real sources have no truth")
     stats_interval_s: float = Field(10.0, ge=0)

@@ -4,6 +4,12 @@ Points may arrive out of order (several detectors share a stream): they are put 
 within a bounded window before the filter sees them, since the filter's time step comes from
 capture timestamps and must not run backwards. Frames the camera announces as dropped
 (``keys.dropped``) are gone past at once: the window never waits for a frame that was never sent.
+
+Restarts: with ``state_dir`` the live tracks are written to a snapshot every
+``snapshot_interval_s`` (``snapshot.py``) and restored at start when at most
+``snapshot_max_age_s`` old, so a restarted tracker keeps the ids of the drones it was tracking.
+Tracks are published with a cache of ``history_samples`` messages (``bus.declare_cached_publisher``),
+so a subscriber that was down (the API) gets what it missed.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ import time
 import numpy as np
 
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
+from swarmtrack_shared.bus import Counters, Inbox, declare_cached_publisher, open_session, subscribe_decoded
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
 from .core import Tracker3D, TrackStatus
@@ -23,8 +29,11 @@ from .core.messages import measurement_arrays, tracks_message
 from .ids import IdLedger
 from .reorder import ReorderBuffer
 from .settings import TrackerSettings
+from .snapshot import SnapshotStore
 
 log = logging.getLogger("swarmtrack.tracker")
+
+
 class TrackerService:
     def __init__(self, settings: TrackerSettings) -> None:
         self.settings = settings
@@ -40,11 +49,17 @@ class TrackerService:
         if self.ids:
             log.info("track ids of rig %s start at %d (ledger %s)", settings.rig_id, self.tracker.next_id,
                      self.ids.path)
+        self.snapshots = SnapshotStore.in_dir(settings.state_dir, settings.rig_id) if settings.state_dir else None
+        self._last_seq: int | None = None  # the last frame tracked
+        self._snapshot_due = time.monotonic() + settings.snapshot_interval_s
+        self._snapshot_failing = False
+        self.restored_ids: list[int] = []  # ids of the tracks taken over from the snapshot at start
+        self._restore()
         self.reorder: ReorderBuffer[schemas.PointsMsg] = ReorderBuffer(settings.reorder_window,
                                                                        settings.reorder_timeout_s)
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "points")
         self.session = open_session(settings.bus)
-        self._pub = declare_publisher(self.session, keys.tracks(settings.rig_id))
+        self._pub = declare_cached_publisher(self.session, keys.tracks(settings.rig_id), settings.history_samples)
         self._sub = subscribe_decoded(
             self.session, keys.points(settings.rig_id), lambda p, a: schemas.decode(schemas.PointsMsg, p, a),
             self.inbox.put, self.counters, log, "points",
@@ -54,6 +69,34 @@ class TrackerService:
             self.session, keys.dropped(settings.rig_id), lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a),
             self.inbox.put, self.counters, log, "dropped",
         )
+
+    def _restore(self) -> None:
+        """Take over the tracks of a fresh snapshot (ids kept); a stale or bad one is ignored."""
+        if self.snapshots is None:
+            return
+        snap = self.snapshots.load(self.settings.snapshot_max_age_s)
+        if snap is None:
+            return
+        self.tracker.restore_state(snap.state)
+        self._last_capture_s = snap.state.last_t
+        self.restored_ids = [int(i) for i in snap.state.ids]
+        self.counters.inc("tracker.restored_tracks", len(self.restored_ids))
+        log.info("restored %d track(s) from %s (written %.1f s ago, after frame %s): ids %s",
+                 len(snap.state), self.snapshots.path, time.time() - snap.written_at, snap.seq, self.restored_ids)
+
+    def _write_snapshot(self, now: float, force: bool = False) -> None:
+        if self.snapshots is None or (not force and now < self._snapshot_due):
+            return
+        self._snapshot_due = now + self.settings.snapshot_interval_s
+        try:
+            self.snapshots.write(self.tracker.export_state(), self._last_seq)
+        except OSError as exc:  # keep tracking; a restart then starts with no tracks (ids still fresh)
+            self.counters.inc("tracker.snapshot_errors")
+            if not self._snapshot_failing:
+                log.error("cannot write the tracker snapshot %s: %s", self.snapshots.path, exc)
+            self._snapshot_failing = True
+        else:
+            self._snapshot_failing = False
 
     def run(self, stop: threading.Event) -> None:
         stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, extra=self._extra_stats,
@@ -74,7 +117,9 @@ class TrackerService:
                     ready = self.reorder.poll(now)
                 for frame in ready:
                     self._track(frame)
+                self._write_snapshot(time.monotonic())
         finally:
+            self._write_snapshot(time.monotonic(), force=True)  # a clean stop hands over the newest state
             stats.stop()
 
     def _restart_if_clock_went_back(self, msg: schemas.PointsMsg) -> None:
@@ -82,6 +127,8 @@ class TrackerService:
         reorder stage would drop every frame as late and the filter would refuse them forever.
         Tracks start over, with ids that continue after the old ones (ids are never reused)."""
         last, now_t = self._last_capture_s, msg.capture_time_s
+        if self._camera_seq_went_back(msg):
+            return
         if last is not None and now_t < last - self.settings.restart_after_s:
             log.warning("capture clock went back %.1fs (a camera restart?): tracks start over", last - now_t)
             self.counters.inc("tracker.restarts")
@@ -89,6 +136,22 @@ class TrackerService:
             self.reorder = ReorderBuffer(self.settings.reorder_window, self.settings.reorder_timeout_s)
             last = None
         self._last_capture_s = now_t if last is None else max(now_t, last)
+
+    def _camera_seq_went_back(self, msg: schemas.PointsMsg) -> bool:
+        """A camera restarted with seqs from 0 again but its capture clock going on (wall time):
+        the reorder stage would drop every frame as late. Its order starts over; the tracks
+        go on (time still runs forward)."""
+        last_seq = self._last_seq
+        if last_seq is None or msg.seq >= last_seq - 4 * self.settings.reorder_window:
+            return False
+        if self._last_capture_s is not None and msg.capture_time_s < self._last_capture_s - self.settings.restart_after_s:
+            return False  # the capture clock went back too: the restart below handles it
+        log.warning("frame seq went back from %d to %d (a camera restart?): seq order starts over", last_seq, msg.seq)
+        self.counters.inc("tracker.seq_restarts")
+        self.reorder = ReorderBuffer(self.settings.reorder_window, self.settings.reorder_timeout_s)
+        self._last_seq = None
+        self._last_capture_s = max(msg.capture_time_s, self._last_capture_s or msg.capture_time_s)
+        return True
 
     def _track(self, msg: schemas.PointsMsg) -> None:
         positions, covariances, scores = measurement_arrays(msg)
@@ -100,6 +163,7 @@ class TrackerService:
             log.warning("frame %d rejected by the tracker: %s", msg.seq, exc)
             return
         self._reserve_ids()  # before any new id is published
+        self._last_seq = msg.seq
         self._alive = (len(snap.ids), int(np.count_nonzero(snap.status == TrackStatus.CONFIRMED)))
         out = tracks_message(snap, msg, self.instance)
         self.latency.observe("track", time.perf_counter() - started)

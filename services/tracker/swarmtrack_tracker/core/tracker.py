@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import kalman
 from .association import GateOptions, associate
+from .state import TrackerState
 
 
 class TrackStatus(enum.IntEnum):
@@ -160,12 +161,42 @@ class Tracker3D:
         self.config = TrackerConfig() if config is None else config
         self._next_id = first_id
         self._last_t: float | None = None
+        self._resuming = False  # restored from a state: the next update may follow a long gap
         self._drop_all_tracks()
 
     @property
     def next_id(self) -> int:
         """The id the next new track will get (ids are never reused by this tracker)."""
         return self._next_id
+
+    def export_state(self) -> TrackerState:
+        """Every live track's state (copies), for a restarted tracker to ``restore_state``."""
+        return TrackerState(
+            last_t=self._last_t, next_id=self._next_id, ids=self._ids.copy(), status=self._status.copy(),
+            states=self._states.copy(), state_covs=self._state_covs.copy(), ages=self._ages.copy(),
+            hits=self._hits.copy(), misses=self._misses.copy(), last_seen=self._last_seen.copy(),
+            last_measured=self._last_measured.copy())
+
+    def restore_state(self, state: TrackerState) -> None:
+        """Go on with the tracks of ``state`` (an earlier run's), keeping their ids.
+
+        Nothing was measured while the old tracker was gone, so every confirmed track becomes
+        lost: it coasts (velocity damped as for any lost track) and is confirmed again, with its
+        id, by the first detection it matches. The first update after a restore is allowed a
+        gap longer than ``max_dt`` (the restart's), since the lost tracks' damped prediction
+        stays near their last measurement instead of flying off. New ids continue above both
+        this tracker's ``next_id`` and the state's.
+        """
+        state.validate()
+        self._states, self._state_covs = state.states.copy(), state.state_covs.copy()
+        self._ids, self._status = state.ids.copy(), state.status.copy()
+        self._status[self._status == TrackStatus.CONFIRMED] = TrackStatus.LOST
+        self._ages, self._hits = state.ages.copy(), state.hits.copy()
+        self._misses, self._last_seen = state.misses.copy(), state.last_seen.copy()
+        self._last_measured = state.last_measured.copy()
+        self._last_t = state.last_t
+        self._next_id = max(self._next_id, state.next_id)
+        self._resuming = True
 
     def _drop_all_tracks(self) -> None:
         self._states = np.empty((0, kalman.STATE_DIM))  # (N, 6)
@@ -191,7 +222,7 @@ class Tracker3D:
 
         if self._last_t is not None:
             dt = t - self._last_t
-            if dt > cfg.max_dt:
+            if dt > cfg.max_dt and not self._resuming:
                 self._drop_all_tracks()
             else:
                 self._damp_lost_velocities(dt)
@@ -199,6 +230,7 @@ class Tracker3D:
                     self._states, self._state_covs, kalman.constant_velocity_transition(dt),
                     kalman.white_acceleration_noise(dt, cfg.accel_std))
         self._last_t = t
+        self._resuming = False
         self._ages += 1
 
         det_of_track = self._associate(positions, covariances, scores)  # (N,)
