@@ -23,7 +23,8 @@ def test_config_union_picks_the_backend_by_type():
     assert isinstance(adapter.validate_python({"type": "classical", "min_contrast": 20}), ClassicalConfig)
     onnx_cfg = parse_detector_config({"type": "onnx", "model_path": "m.onnx", "intra_op_threads": 2})
     assert isinstance(onnx_cfg, OnnxConfig) and onnx_cfg.intra_op_threads == 2
-    assert onnx_cfg.iou_threshold == 0.5 and onnx_cfg.score_threshold <= 0.1
+    # NMS overlap left to the model's manifest (nms_iou), else 0.5; the score floor stays low for ByteTrack.
+    assert onnx_cfg.iou_threshold is None and onnx_cfg.score_threshold <= 0.1
 
 
 def test_the_shipped_model_is_the_onnx_default_and_loads():
@@ -77,3 +78,29 @@ def test_classical_process_never_imports_onnxruntime():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_shipped_manifest_matches_the_model_and_the_committed_scores():
+    """Guards issue 16: the manifest's sha256, NMS overlap, operating threshold and metrics are the
+    ones ``python -m swarmtrack_train.score`` wrote to results/detector.json for this very file, and
+    the service runs the NMS the numbers were scored with."""
+    import hashlib
+    import json
+
+    from swarmtrack_detector.backends import SHIPPED_MODEL, OnnxConfig, create_backend
+
+    manifest = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
+    results = json.loads((SHIPPED_MODEL.parents[4] / "results" / "detector.json").read_text())
+    sha = hashlib.sha256(SHIPPED_MODEL.read_bytes()).hexdigest()
+    assert manifest["sha256"] == sha == results["environment"]["model_sha256"]
+    assert manifest["nms_iou"] == results["config"]["nms_iou"] == 0.5
+    assert create_backend(OnnxConfig(execution_provider="cpu")).nms_iou == 0.5
+    assert manifest["score_threshold"] == results["threshold"]
+    assert set(results["splits"]["calibration"]).isdisjoint(results["splits"]["test"])
+    real = manifest["training"]["data"]["real"]
+    assert set(manifest["score_threshold_rule"]["videos"]) == set(results["splits"]["calibration"])
+    assert set(results["splits"]["calibration"]) | set(results["splits"]["test"]) == (
+        set(real["val_videos"]) | set(real["val_bird_videos"]) | {"V_DRONE_108"})
+    for split in ("test", "calibration"):
+        for key in ("ap30", "ap50", "precision_iou30", "recall_iou30", "false_drones_per_bird_frame"):
+            assert manifest["metrics"][f"real_{split}"][key] == results["splits_metrics"][split][key], (split, key)

@@ -199,3 +199,22 @@ def test_native_resize_needs_a_graph_with_dynamic_size(tmp_path):
     path = save_model(build_blob_detector("yolov6", INPUT_HW), tmp_path / "m.onnx")
     with pytest.raises(ValueError, match="dynamic height and width"):
         create_backend(OnnxConfig(model_path=path, execution_provider="cpu", resize="native"))
+
+
+def test_nms_overlap_comes_from_the_manifest_unless_the_config_sets_it(tmp_path):
+    """Guards issue 16: the service once ignored the manifest's nms_iou (ran 0.5 while the metrics
+    were scored at 0.45). Manifest value wins over the default, the config over both; no manifest: 0.5."""
+    graph = build_blob_detector("yolov6", INPUT_HW)
+    bare = create_backend(OnnxConfig(model_path=save_model(graph, tmp_path / "bare.onnx"), execution_provider="cpu"))
+    assert bare.nms_iou == 0.5
+    path = save_model(graph, tmp_path / "m.onnx", {**MANIFEST, "nms_iou": 0.7, "score_threshold": 0.6})
+    from_manifest = create_backend(OnnxConfig(model_path=path, execution_provider="cpu"))
+    assert from_manifest.nms_iou == 0.7 and from_manifest.manifest.score_threshold == 0.6
+    forced = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", iou_threshold=0.3))
+    assert forced.nms_iou == 0.3
+    # Two boxes overlapping by IoU 0.6: one survives NMS at 0.3, both at the manifest's 0.7; the
+    # score floor is the config's (0.1), not the manifest's operating point 0.6.
+    boxes = np.array([[0, 0, 10, 10], [0, 0, 10, 6], [50, 50, 60, 60]], np.float32)
+    scores, classes = np.array([0.9, 0.8, 0.2], np.float32), np.zeros(3, np.int64)
+    assert len(forced._select(boxes, scores, classes)) == 2
+    assert len(from_manifest._select(boxes, scores, classes)) == 3

@@ -17,9 +17,18 @@ def test_forward_gives_one_row_per_stride_8_cell():
     assert cls_logits.shape == (3, 240, 2) and reg.shape == (3, 240, 4)
 
 
-def test_default_model_is_small():
-    """The shipped architecture stays within a few hundred thousand parameters."""
-    assert 50_000 < count_parameters(DroneYolo()) < 400_000
+def test_default_model_is_the_shipped_architecture():
+    """The default config builds exactly the shipped model: 176,557 parameters in training, 160,813
+    after folding (the manifest's architecture.parameters); any change to the architecture fails here."""
+    import json
+
+    from swarmtrack_detector.backends import SHIPPED_MODEL
+
+    model = DroneYolo()
+    assert count_parameters(model) == 176_557
+    architecture = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())["architecture"]
+    assert model.config.model_dump(mode="json") == architecture["config"]
+    assert count_parameters(model.reparameterize()) == architecture["parameters"] == 160_813
 
 
 def test_reparameterisation_keeps_the_output():

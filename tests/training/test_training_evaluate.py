@@ -46,7 +46,7 @@ def test_precision_recall_and_threshold_picking():
     assert n_truth == 1 and int(tp.sum()) == 1 and len(scores) == 3
     assert precision_recall_at(scores, tp, n_truth, 0.1) == pytest.approx((1 / 3, 1.0))
     threshold = pick_threshold(scores, tp, n_truth, min_precision=0.9)
-    assert 0.5 < threshold <= 0.9
+    assert threshold == pytest.approx(0.9)  # the lowest score at which precision is still >= 0.9
     assert precision_recall_at(scores, tp, n_truth, threshold) == pytest.approx((1.0, 1.0))
 
 
@@ -128,3 +128,51 @@ def test_evaluate_and_train_do_not_import_each_other(tmp_path):
     assert extra == {"epoch": 3} and loaded.config == model.config and not loaded.training
     for name, value in model.state_dict().items():
         assert torch.equal(value, loaded.state_dict()[name]), name
+
+
+def test_threshold_rule_takes_the_lowest_score_still_precise_enough():
+    """Highest recall at precision >= 0.75: with hits at 0.9, 0.8, 0.6 and misses at 0.7, 0.5 the
+    precision is 1, 1, 2/3, 3/4, 3/5 going down, so 0.6 is picked (not 0.8, where it first dips)."""
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.5])
+    tp = np.array([True, True, False, True, False])
+    assert pick_threshold(scores, tp, 4, 0.75) == pytest.approx(0.6)
+    assert precision_recall_at(scores, tp, 4, 0.6) == pytest.approx((0.75, 0.75))
+    assert pick_threshold(scores, tp, 4, 0.99) == pytest.approx(0.8)
+
+
+def test_the_onnx_model_is_scored_through_the_service_backend():
+    """Guards issue 16: the scorer's detections are the detector service's own (same backend,
+    manifest NMS 0.5, floor 0.1), and a torch model goes through the same selection at 0.5."""
+    from swarmtrack_detector.backends import SHIPPED_MODEL, OnnxConfig, create_backend
+
+    from swarmtrack_train.evaluate import SERVICE_SCORE_FLOOR, ServiceDetector, TorchPredictor
+    from swarmtrack_train.model import DroneYolo
+
+    rng = np.random.default_rng(1)
+    image = np.clip(rng.normal(170, 25, (128, 160, 3)), 0, 255).astype(np.uint8)
+    image[50:62, 70:90] = 20
+    detector = ServiceDetector(SHIPPED_MODEL, threads=1)
+    assert detector.nms_iou == 0.5 and SERVICE_SCORE_FLOOR == OnnxConfig().score_threshold == 0.1
+    service = create_backend(OnnxConfig(execution_provider="cpu", intra_op_threads=1)).detect(image)
+    found = detector.detect(image)
+    np.testing.assert_array_equal(found.boxes_xyxy, service[:, :4])
+    np.testing.assert_array_equal(found.scores, service[:, 4])
+    assert ServiceDetector(SHIPPED_MODEL, threads=1, nms_iou=0.3).nms_iou == 0.3
+    torch_predictor = TorchPredictor(DroneYolo().eval())
+    assert torch_predictor.nms_iou == 0.5 and torch_predictor.score_floor == 0.1
+    assert (torch_predictor.detect(image).scores >= 0.1).all()
+
+
+def test_calibration_and_test_halves_split_whole_videos_of_both_kinds():
+    """Seeded, disjoint, every video once, drone and bird videos in both halves."""
+    from swarmtrack_train.score import split_calibration_test
+
+    drones = [f"V_DRONE_{i:03d}" for i in range(18)]
+    birds = [f"V_BIRD_{i:03d}" for i in range(8)]
+    halves = split_calibration_test(drones, birds, seed=0)
+    assert halves == split_calibration_test(list(reversed(drones)), birds, seed=0)
+    cal, test = set(halves["calibration"]), set(halves["test"])
+    assert not cal & test and cal | test == set(drones) | set(birds)
+    for half in (cal, test):
+        assert sum("DRONE" in v for v in half) == 9 and sum("BIRD" in v for v in half) == 4
+    assert halves != split_calibration_test(drones, birds, seed=1)

@@ -30,7 +30,14 @@ import numpy as np
 from swarmtrack_detector.nms import box_iou
 
 from .datasets import YoloFolder
-from .evaluate import MATCH_IOU, OnnxPredictor, coco_average_precision, match_detections, precision_recall_at, predict_folder
+from .evaluate import (
+    MATCH_IOU,
+    ServiceDetector,
+    coco_average_precision,
+    match_detections,
+    precision_recall_at,
+    predict_folder,
+)
 from .postprocess import Detections
 
 VIDEO_FRAME = re.compile(r"^(?P<video>.+)_(?P<frame>\d+)$")
@@ -180,17 +187,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--montage", type=Path, default=None, help="write label/detection crops here (.jpg/.png)")
     parser.add_argument("--montage-videos", nargs="+", default=[])
     args = parser.parse_args(argv)
-    if args.threshold is None:
-        manifest = args.model.with_suffix(".json")
-        if not manifest.is_file():
-            parser.error("--threshold is needed: the model has no manifest beside it")
-        args.threshold = json.loads(manifest.read_text())["score_threshold"]
     if args.montage and not args.montage_videos:
         parser.error("--montage needs --montage-videos")
+    detector = ServiceDetector(args.model, args.threads)  # the service's backend, NMS and score floor
+    if args.threshold is None:
+        if detector.manifest.score_threshold is None:
+            parser.error("--threshold is needed: the model has no manifest with a score_threshold beside it")
+        args.threshold = detector.manifest.score_threshold
     folder = YoloFolder(args.data)
-    detections, truths = predict_folder(OnnxPredictor(args.model, args.threads), folder)
+    detections, truths = predict_folder(detector, folder)
     rows = audit_videos(folder, detections, truths, args.threshold)
-    print(f"{args.model.name} at score threshold {args.threshold}, IoU {MATCH_IOU}, {args.data}")
+    print(f"{args.model.name} at score threshold {args.threshold}, IoU {MATCH_IOU}, NMS {detector.nms_iou}, {args.data}")
     print(markdown_table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

@@ -1,9 +1,12 @@
 """Evaluation on YOLO folders: COCO AP (pycocotools) at chosen IoUs, precision/recall at a score
 threshold, and detections per frame on frames without targets (hard negatives such as birds).
 
-Runs either the ONNX model through onnxruntime (what the detector service ships) or a torch model
-through the same output layout and the same numpy post-processing. Frames run at their native
-resolution, padded to a multiple of 16.
+An ONNX model is scored through the detector service's own backend (:class:`ServiceDetector`:
+``swarmtrack_detector.backends.create_backend(OnnxConfig(...))`` and its ``detect``), so its
+preprocessing, decode, NMS (the manifest's ``nms_iou``) and score floor (the service's 0.1) are the
+ones the service runs; a torch model (validation during training) goes through the same decode and
+selection functions at the same NMS. Frames run at their native resolution, padded to a multiple
+of 16, unless ``--resize letterbox`` asks for the service's letterbox mode.
 
 CLI:
 ``python -m swarmtrack_train.evaluate --model services/detector/swarmtrack_detector/models/drone_yolo6s.onnx --data /tmp/halmstad_yolo/val
@@ -19,9 +22,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
+from swarmtrack_detector.backends import DEFAULT_NMS_IOU, OnnxConfig, create_backend
 from swarmtrack_detector.nms import box_iou
 from tqdm import tqdm
 
@@ -31,19 +34,47 @@ from .model import INPUT_MULTIPLE, DroneYolo, ExportModel
 from .postprocess import Detections, postprocess
 
 MATCH_IOU = 0.3  # the paper's mAP threshold; also the IoU at which precision/recall are quoted
+# The detector service's score floor (OnnxConfig's default): nothing below it leaves the service,
+# so AP is integrated over what it publishes; the ByteTrack low-score stage feeds on 0.1-0.5.
+SERVICE_SCORE_FLOOR = OnnxConfig().score_threshold
+
+
+def rows_to_detections(rows: np.ndarray) -> Detections:
+    """The service's (K, 6) rows ``x1, y1, x2, y2, score, class`` -> :class:`Detections`."""
+    return Detections(rows[:, :4].astype(np.float32, copy=True), rows[:, 4].astype(np.float32, copy=True),
+                      np.rint(rows[:, 5]).astype(np.int64))
+
+
+class ServiceDetector:
+    """An ONNX model exactly as the detector service runs it: its backend, built from an
+    ``OnnxConfig`` (CPU), with the service's score floor and the NMS overlap of the model's
+    manifest unless ``nms_iou`` is given. ``detect(image_bgr) -> Detections``."""
+
+    def __init__(self, path: str | Path, threads: int = 2, nms_iou: float | None = None,
+                 resize: str = "auto", manifest_path: str | Path | None = None,
+                 score_floor: float = SERVICE_SCORE_FLOOR):
+        self.backend = create_backend(OnnxConfig(
+            model_path=Path(path), manifest_path=Path(manifest_path) if manifest_path else None,
+            execution_provider="cpu", intra_op_threads=threads, iou_threshold=nms_iou, resize=resize,
+            score_threshold=score_floor,
+        ))
+        self.nms_iou = self.backend.nms_iou
+        self.score_floor = score_floor
+        self.manifest = self.backend.manifest
+
+    def detect(self, image_bgr: np.ndarray) -> Detections:
+        return rows_to_detections(self.backend.detect(image_bgr))
+
+    def close(self) -> None:
+        self.backend.close()
 
 
 class OnnxPredictor:
-    """BGR frames -> (B, N, 5 + C) through onnxruntime on the CPU. ``scale`` resizes the frames
-    first (boxes come back in the original pixels), e.g. 1.25 to see what letterboxing a 640 x 512
-    video to 800 x 800 would do; the detector runs our model unscaled (manifest "resize": "native")."""
+    """BGR frames -> raw (B, N, 5 + C) through onnxruntime on the CPU, no post-processing (speed
+    checks and the torch-vs-onnx comparison; scoring goes through :class:`ServiceDetector`)."""
 
-    def __init__(self, path: str | Path, threads: int = 2, scale: float = 1.0):
+    def __init__(self, path: str | Path, threads: int = 2):
         import onnxruntime as ort
-
-        if scale <= 0:
-            raise ValueError("scale must be > 0")
-        self.scale = scale
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
@@ -52,25 +83,24 @@ class OnnxPredictor:
         self.input_name = self.session.get_inputs()[0].name
 
     def __call__(self, images_bgr: list[np.ndarray]) -> np.ndarray:
-        if self.scale != 1.0:
-            interpolation = cv2.INTER_LINEAR if self.scale > 1 else cv2.INTER_AREA
-            images_bgr = [cv2.resize(im, None, fx=self.scale, fy=self.scale, interpolation=interpolation) for im in images_bgr]
-        output = self.session.run(None, {self.input_name: to_model_input(images_bgr, INPUT_MULTIPLE)})[0]
-        if self.scale != 1.0:
-            output = output.copy()
-            output[..., :4] /= self.scale  # cx, cy, w, h back to the original frame's pixels
-        return output
+        return self.session.run(None, {self.input_name: to_model_input(images_bgr, INPUT_MULTIPLE)})[0]
 
 
 class TorchPredictor:
-    """Same contract as OnnxPredictor for a torch model (used for validation during training)."""
+    """A torch model (validation during training) with the service's decode and selection
+    (``postprocess``) at the service's NMS overlap and score floor: ``detect(image) -> Detections``."""
 
-    def __init__(self, model: DroneYolo):
+    def __init__(self, model: DroneYolo, nms_iou: float = DEFAULT_NMS_IOU, score_floor: float = SERVICE_SCORE_FLOOR):
         self.model = ExportModel(model).eval()
+        self.nms_iou = nms_iou
+        self.score_floor = score_floor
 
     @torch.no_grad()
     def __call__(self, images_bgr: list[np.ndarray]) -> np.ndarray:
         return self.model(torch.from_numpy(to_model_input(images_bgr, INPUT_MULTIPLE))).numpy()
+
+    def detect(self, image_bgr: np.ndarray) -> Detections:
+        return postprocess(self([image_bgr])[0], self.score_floor, self.nms_iou, image_size=image_bgr.shape[:2])
 
 
 @dataclass(frozen=True)
@@ -82,18 +112,14 @@ class GroundTruth:
 def predict_folder(
     predictor,
     folder: YoloFolder,
-    score_floor: float = 0.001,
-    nms_iou: float = 0.45,
     indices: list[int] | None = None,
     progress: bool = True,
 ) -> tuple[list[Detections], list[GroundTruth]]:
-    """Run every (or the chosen) image one at a time; keep everything above ``score_floor``."""
+    """Run ``predictor.detect`` on every (or the chosen) image, one at a time."""
     detections, truths = [], []
     indices = range(len(folder)) if indices is None else indices
     for index in tqdm(indices, desc="eval", unit="img", disable=not progress, mininterval=5):
-        image = folder.load(index)
-        output = predictor([image])[0]
-        detections.append(postprocess(output, score_floor, nms_iou, image_size=image.shape[:2]))
+        detections.append(predictor.detect(folder.load(index)))
         item = folder.items[index]
         truths.append(GroundTruth(item.boxes_xyxy, item.classes))
     return detections, truths
@@ -253,23 +279,26 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--negatives", type=Path, nargs="*", default=[], help="folders of target-free frames")
     parser.add_argument("--threshold", type=float, default=None, help="score threshold; default: read from the model's manifest, else picked on all folders together")
     parser.add_argument("--min-precision", type=float, default=0.9)
+    parser.add_argument("--nms-iou", type=float, default=None, help="NMS overlap; default: the manifest's nms_iou, else 0.5 (the service's rule)")
     parser.add_argument("--max-images", type=int, default=None)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--scale", type=float, default=1.0, help="resize frames by this factor first (ONNX models only)")
+    parser.add_argument("--resize", choices=["auto", "native", "letterbox"], default="auto",
+                        help="the service's resize mode (ONNX only); letterbox fits frames into the manifest's 800 x 800")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.model.suffix == ".onnx":
-        predictor = OnnxPredictor(args.model, args.threads, args.scale)
-        manifest = args.model.with_suffix(".json")
-        if args.threshold is None and manifest.is_file():
-            args.threshold = json.loads(manifest.read_text())["score_threshold"]
+        predictor = ServiceDetector(args.model, args.threads, args.nms_iou, args.resize)
+        if args.threshold is None:
+            args.threshold = predictor.manifest.score_threshold
     else:
-        predictor = TorchPredictor(load_checkpoint(args.model)[0])
+        predictor = TorchPredictor(load_checkpoint(args.model)[0], DEFAULT_NMS_IOU if args.nms_iou is None else args.nms_iou)
     folders = {str(p): YoloFolder(p) for p in [*args.data, *args.negatives]}
     results = evaluate_model(
         predictor, folders, args.threshold, args.min_precision, pick_on=list(folders), max_images=args.max_images
     )
+    for metrics in results.values():
+        metrics["nms_iou"] = predictor.nms_iou
     text = json.dumps(results, indent=1)
     print(text)
     if args.json:

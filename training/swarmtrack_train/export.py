@@ -27,7 +27,7 @@ import torch
 
 from .checkpoint import load_checkpoint
 from .datasets import PAD_VALUE, YoloFolder
-from .evaluate import MATCH_IOU, OnnxPredictor, evaluate_model
+from .evaluate import MATCH_IOU, SERVICE_SCORE_FLOOR, OnnxPredictor, ServiceDetector, evaluate_model
 from .model import INPUT_MULTIPLE, STRIDE, DroneYolo, ExportModel, count_parameters
 
 OPSET = 13
@@ -39,9 +39,15 @@ SCORE_SEMANTICS = {
     "aligned": (
         "confidence (varifocal loss, task-aligned targets whose best cell per object is 1): a score says how "
         "sure the model is that a drone is there, comparable across videos however loose their labels; "
-        "score_threshold is the highest-recall threshold at the stated precision on real val + bird videos (IoU 0.3)"
+        "score_threshold is the highest-recall threshold at the stated precision (score_threshold_rule)"
     ),
 }
+SCORE_THRESHOLD_USE = (
+    "the operating point that the published precision / recall are quoted at. The detector service does not filter "
+    "at it: it publishes every box scoring >= its config's score_threshold floor (0.1), because the tracker's "
+    "ByteTrack second stage feeds on low-score boxes; a consumer that wants the quoted precision keeps boxes "
+    "scoring >= this value"
+)
 INPUT_NAME, OUTPUT_NAME = "images", "outputs"
 
 
@@ -156,6 +162,7 @@ def build_manifest(
             "nms": "not in the graph: score = objectness * class score, then class-wise NMS",
         },
         "score_threshold": round(threshold, 4),
+        "score_threshold_use": SCORE_THRESHOLD_USE,
         "score_threshold_rule": threshold_rule,
         "score_target": score_target,
         "score_semantics": SCORE_SEMANTICS[score_target],
@@ -185,7 +192,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--pick-on", nargs="*", default=[], metavar="NAME", help="--eval names whose union picks the threshold")
     parser.add_argument("--threshold", type=float, default=None, help="fixed score threshold instead of picking")
     parser.add_argument("--min-precision", type=float, default=0.9)
-    parser.add_argument("--nms-iou", type=float, default=0.45)
+    parser.add_argument("--nms-iou", type=float, default=0.5,
+                        help="NMS overlap: scores the --eval folders through the detector's backend at it and goes into the manifest, which the detector then runs")
     parser.add_argument("--class-names", nargs="+", default=["drone"])
     parser.add_argument("--training-data", type=Path, default=None, help="json describing the training data, stored in the manifest")
     parser.add_argument("--reproduce", nargs="*", default=[], help="shell commands that rebuild this file, stored in the manifest")
@@ -199,13 +207,20 @@ def main(argv: list[str] | None = None) -> None:
     error = export_onnx(model, args.out)
     print(json.dumps({"exported": str(args.out), "max_abs_error_vs_torch": error}), flush=True)
 
+    manifest_path = args.out.with_suffix(".json")
+    training_data = json.loads(args.training_data.read_text()) if args.training_data else {}
     metrics: dict = {}
     threshold = args.threshold
     if args.eval:
+        # The service's own backend reads the manifest beside the model: write its input contract
+        # first (no metrics yet), so the folders are scored exactly as the detector will run the file.
+        provisional = build_manifest(args.out, model, checkpoint, threshold or 0.0, args.nms_iou, {}, None,
+                                     args.reproduce, args.class_names, training_data)
+        manifest_path.write_text(json.dumps(json_safe(provisional), indent=1, allow_nan=False) + "\n")
         folders = {name: YoloFolder(folder) for name, folder in (item.split("=", 1) for item in args.eval)}
+        detector = ServiceDetector(args.out, args.threads, nms_iou=args.nms_iou, manifest_path=manifest_path)
         metrics = evaluate_model(
-            OnnxPredictor(args.out, args.threads), folders, threshold, args.min_precision,
-            pick_on=args.pick_on or list(folders),
+            detector, folders, threshold, args.min_precision, pick_on=args.pick_on or list(folders),
         )
         threshold = next(iter(metrics.values()))["threshold"]
         metrics = {name: {k: (round(v, 4) if isinstance(v, float) else v) for k, v in m.items()} for name, m in metrics.items()}
@@ -215,18 +230,19 @@ def main(argv: list[str] | None = None) -> None:
         raise ValueError("give --threshold or --eval folders to pick it on")
     speed = {"stereo_pair_800": time_onnx(args.out, 2, (800, 800), args.threads),
              "single_800": time_onnx(args.out, 1, (800, 800), args.threads)}
-    training_data = json.loads(args.training_data.read_text()) if args.training_data else {}
     rule = (
         {"fixed": threshold} if args.threshold is not None
         else {"picked_on": args.pick_on or list(metrics), "min_precision": args.min_precision, "match_iou": MATCH_IOU,
               "rule": "lowest threshold (highest recall) whose precision is still >= min_precision"}
     )
+    rule["scored_with"] = {"path": "swarmtrack_detector backend (OnnxBackend.detect), native resolution",
+                           "nms_iou": args.nms_iou, "score_floor": SERVICE_SCORE_FLOOR}
     manifest = build_manifest(
         args.out, model, checkpoint, threshold, args.nms_iou, metrics, speed, args.reproduce, args.class_names,
         training_data, rule,
     )
-    args.out.with_suffix(".json").write_text(json.dumps(json_safe(manifest), indent=1, allow_nan=False) + "\n")
-    print(json.dumps({"manifest": str(args.out.with_suffix(".json")), "threshold": threshold, "speed": speed, "metrics": metrics}, indent=1))
+    manifest_path.write_text(json.dumps(json_safe(manifest), indent=1, allow_nan=False) + "\n")
+    print(json.dumps({"manifest": str(manifest_path), "threshold": threshold, "speed": speed, "metrics": metrics}, indent=1))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from swarmtrack_detector.backends import DEFAULT_NMS_IOU
 from swarmtrack_detector.nms import select_detections
 from swarmtrack_detector.yolo import decode_dense
 
@@ -22,16 +23,16 @@ class Detections:
 def postprocess(
     output: np.ndarray,  # (N, 5 + C) one image: cx, cy, w, h, obj, class scores
     score_threshold: float,
-    iou_threshold: float = 0.45,
-    max_candidates: int = 1000,
+    iou_threshold: float = DEFAULT_NMS_IOU,
+    max_candidates: int | None = None,  # the service has no such cap; a speed-up for huge floors
     max_detections: int = 300,
     image_size: tuple[int, int] | None = None,  # (height, width): clip boxes to the real image
 ) -> Detections:
     """YOLOv6 layout -> class-aware NMS'ed detections with score = obj * class score, best first.
-    Only the ``max_candidates`` best-scored boxes go into NMS."""
+    With ``max_candidates`` only that many best-scored boxes go into NMS."""
     candidates = decode_dense(output, "yolov6", score_threshold)
     boxes, scores, classes = candidates.boxes, candidates.scores, candidates.class_ids
-    if scores.size > max_candidates:
+    if max_candidates is not None and scores.size > max_candidates:
         best = np.argsort(-scores, kind="stable")[:max_candidates]
         boxes, scores, classes = boxes[best], scores[best], classes[best]
     if image_size is not None:

@@ -68,6 +68,14 @@ class ModelManifest(BaseModel):
     # changes the drones' apparent size and costs precision).
     resize: Literal["letterbox", "native"] = "letterbox"
     size_multiple: int = Field(32, gt=0, le=256)
+    # The NMS overlap the model was scored with; the ONNX backend runs it unless its config sets
+    # ``iou_threshold``. None (no manifest, or a manifest without it): the paper's 0.5.
+    nms_iou: float | None = Field(None, ge=0.0, le=1.0)
+    # The operating point that the published precision / recall were measured at. The detector
+    # does NOT filter at it: the service keeps its config's low floor (0.1) because the tracker's
+    # ByteTrack second stage feeds on the low-score boxes; consumers that want the reported
+    # precision drop detections scoring below it.
+    score_threshold: float | None = Field(None, ge=0.0, le=1.0)
 
     @classmethod
     def load(cls, path: str | Path) -> "ModelManifest":

@@ -84,7 +84,9 @@ def preview_meta(runtime: Runtime, rig: RigPath, seq: SeqQuery = None) -> Previe
 
 
 @router.get("/rigs/{rig}/preview.jpg", response_class=Response,
-            responses={200: {"content": {"image/jpeg": {}}, "description": "the left image, downscaled"},
+            # OpenAPI 3.1 writes binary bodies as contentMediaType, without a string format.
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "contentMediaType": "image/jpeg"}}},
+                             "description": "the left image, downscaled"},
                        **_NOT_FOUND})
 def preview_image(runtime: Runtime, rig: RigPath, seq: SeqQuery = None) -> Response:
     """The preview JPEG (newest, or of ``?seq=`` while kept); its frame is in ``X-Preview-Seq``."""

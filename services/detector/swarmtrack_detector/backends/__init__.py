@@ -21,6 +21,9 @@ from swarmtrack_detector.nms import select_detections
 from swarmtrack_detector.yolo import Layout
 
 
+DEFAULT_NMS_IOU = 0.5  # the paper's NMS overlap
+
+
 class BackendConfigBase(BaseModel):
     """Selection settings shared by every backend."""
 
@@ -28,7 +31,7 @@ class BackendConfigBase(BaseModel):
 
     # Low by default: the tracker's second association stage feeds on low-score boxes.
     score_threshold: float = Field(0.1, ge=0.0, le=1.0)
-    iou_threshold: float = Field(0.5, ge=0.0, le=1.0)  # the paper's NMS overlap
+    iou_threshold: float | None = Field(DEFAULT_NMS_IOU, ge=0.0, le=1.0)  # NMS overlap
     class_filter: tuple[int, ...] | None = None  # keep only these class ids; None keeps all
     max_detections: int = Field(300, gt=0)
     class_agnostic_nms: bool = False
@@ -106,6 +109,10 @@ class OnnxConfig(BackendConfigBase):
     allow_spinning: bool = False
     # auto: the manifest's "resize" (native resolution for swarmtrack's model, letterbox otherwise).
     resize: Literal["auto", "letterbox", "native"] = "auto"
+    # NMS overlap. None: the manifest's ``nms_iou`` (what the model's metrics were scored with),
+    # else DEFAULT_NMS_IOU (the paper's 0.5). score_threshold stays the service's low floor, not
+    # the manifest's operating point (see ModelManifest.score_threshold).
+    iou_threshold: float | None = Field(None, ge=0.0, le=1.0)
 
 
 DetectorConfig = Annotated[Union[ClassicalConfig, OnnxConfig], Field(discriminator="type")]
@@ -153,6 +160,11 @@ class DetectorBackend(abc.ABC):
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op for backends that hold nothing
         """Release resources (sessions, threads); the default has none."""
 
+    @property
+    def nms_iou(self) -> float:
+        """The NMS overlap this backend runs (a backend may take it from its model's manifest)."""
+        return DEFAULT_NMS_IOU if self.config.iou_threshold is None else self.config.iou_threshold
+
     def _select(
         self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True
     ) -> np.ndarray:
@@ -162,7 +174,7 @@ class DetectorBackend(abc.ABC):
             scores,
             class_ids,
             score_threshold=cfg.score_threshold,
-            iou_threshold=cfg.iou_threshold,
+            iou_threshold=self.nms_iou,
             class_filter=cfg.class_filter,
             max_detections=cfg.max_detections,
             class_agnostic=cfg.class_agnostic_nms,
@@ -188,6 +200,7 @@ def create_backend(config: BackendConfigBase | Mapping[str, Any]) -> DetectorBac
 
 
 __all__ = [
+    "DEFAULT_NMS_IOU",
     "BackendConfigBase",
     "ClassicalConfig",
     "DetectorBackend",

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmtrack_detector.backends import DetectorBackend, OnnxConfig
+from swarmtrack_detector.backends import DEFAULT_NMS_IOU, DetectorBackend, OnnxConfig
 from swarmtrack_detector.yolo import (
     END2END_OUTPUT_NAMES,
     Layout,
@@ -102,9 +102,17 @@ class OnnxBackend(DetectorBackend):
         self._num_classes = num_classes
         self._set_output_order()
         log.info(
-            "ONNX model %s: input %s (%s), layout %s, providers %s",
-            model_path, self.input_hw, self.resize, self.layout, self.providers,
+            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, score floor %s, providers %s",
+            model_path, self.input_hw, self.resize, self.layout, self.nms_iou, config.score_threshold, self.providers,
         )
+
+    @property
+    def nms_iou(self) -> float:
+        """The config's ``iou_threshold`` if set, else the manifest's ``nms_iou`` (what the model's
+        published metrics were scored with), else the paper's 0.5."""
+        if self.config.iou_threshold is not None:
+            return self.config.iou_threshold
+        return DEFAULT_NMS_IOU if self.manifest.nms_iou is None else self.manifest.nms_iou
 
     def _set_output_order(self) -> None:
         # End-to-end outputs are read by name where the export names them (order may differ).
