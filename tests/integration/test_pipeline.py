@@ -7,7 +7,6 @@ The simulated rig flies the paper's first scenario (10 drones, 2 m cube, rig 3 m
 import json
 import subprocess
 import sys
-import time
 
 import httpx
 import pytest
@@ -92,20 +91,29 @@ def test_two_detectors_share_one_stream_exactly_once(tmp_path):
 
 
 def test_detectors_join_and_leave_without_losing_frames(tmp_path):
-    """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost."""
-    with Pipeline("paper_10", tmp_path, max_frames=200, speed=SPEED, **ROUTING) as run:
+    """A detector joins mid-run and the first one leaves (SIGTERM): no frame is lost.
+
+    Each step waits for what it needs (the first detector working, the joiner working), not for
+    a fixed time: under CI load a detector's start-up alone took over 8 s, and the first one was
+    stopped before it had detected anything."""
+
+    def detected_by(worker: str) -> int:
+        return sum(1 for copies in list(run.recorder.detections.values()) if copies[0].producer == worker)
+
+    FRAMES = 300  # 24 s at half speed: room for a slow detector start-up before the camera is done
+    with Pipeline("paper_10", tmp_path, max_frames=FRAMES, speed=SPEED, **ROUTING) as run:
         endpoint = json.loads(run.camera.env["SWARMTRACK_CAMERA_BUS__CONNECT"])[0]
-        time.sleep(4.0)
+        assert wait_for(lambda: detected_by("detector-0") >= 10, 60.0), run.logs()
         joiner = ServiceProcess("detector-late", "swarmtrack_detector",
                                 service_env("DETECTOR", endpoint, instance_id="detector-late",
                                             backend={"type": "classical"}),
                                 tmp_path / "late.log").start()
         run.processes.insert(0, joiner)
-        time.sleep(4.0)
+        assert wait_for(lambda: detected_by("detector-late") >= 5, 60.0), run.logs()
         run.processes[1 + [p.name for p in run.processes[1:]].index("detector-0")].stop()
         run.wait_for_camera()
         detections = dict(run.recorder.detections)
-    assert set(detections) == set(range(200)), f"lost: {sorted(set(range(200)) - set(detections))}"
+    assert set(detections) == set(range(FRAMES)), f"lost: {sorted(set(range(FRAMES)) - set(detections))}"
     assert all(len(c) == 1 for c in detections.values())
     workers = {c[0].producer for c in detections.values()}
     assert workers == {"detector-0", "detector-late"}
