@@ -1,6 +1,7 @@
 """``python -m swarmtrack_eval``: run the paper's experiments, rebuild the report, write the scenarios.
 
-    python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--out results/]
+    python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--scenario FILE ...]
+        [--backend onnx|classical] [--model PATH] [--seeds N] [--out results/]
     python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
     python -m swarmtrack_eval scenarios [--check]
 """
@@ -16,8 +17,10 @@ from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES
 from .experiments import EXPERIMENTS, QUICK, SCENARIO_DIR, stale_scenarios, write_scenarios
 from .peers import PEER_NAMES
 
+DEFAULT_BACKEND = "onnx"  # = run.DEFAULT_BACKEND (imported lazily there: it loads the services)
 
-def _write_outputs(results: dict, out: Path, docs: Path | None) -> None:
+
+def _write_outputs(results: dict, out: Path, docs: Path | None, section: str = "") -> None:
     from . import plots, report
 
     out.mkdir(parents=True, exist_ok=True)
@@ -28,7 +31,7 @@ def _write_outputs(results: dict, out: Path, docs: Path | None) -> None:
     (out / "results.md").write_text(text)
     made = plots.all_plots(results, out)
     if docs is not None:
-        report.update_docs(docs, text)
+        report.update_docs(docs, text, section)
     print(text)
     print(f"wrote {out / 'results.json'}, results.csv, results.md and {len(made)} plots"
           + (f"; updated {docs}" if docs else ""))
@@ -41,7 +44,17 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run the experiments through the real services over the bus")
     run.add_argument("--quick", action="store_true",
                      help=f"the CI form: {', '.join(QUICK)} only, one scenario each, 100 frames")
-    run.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
+    run.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None,
+                     help="default: all of them, or none where --scenario is given")
+    run.add_argument("--scenario", nargs="+", type=Path, default=[], metavar="FILE",
+                     help="any scenario YAML, each scored as an experiment of its own, peers side by side")
+    run.add_argument("--backend", choices=("onnx", "classical"), default=DEFAULT_BACKEND,
+                     help="the detector: onnx (default, the shipped model: what the services run) or classical "
+                          "(the paper's contour detection)")
+    run.add_argument("--model", type=Path, default=None, help="another ONNX model (with --backend onnx)")
+    run.add_argument("--seeds", type=int, default=1,
+                     help="run every scenario with N seeds (its file's seed and the N-1 next ones); the tables "
+                          "show mean ± std over the seeds")
     run.add_argument("--out", type=Path, default=Path("results"))
     run.add_argument("--frames", type=int, default=None, help="frames per scenario (default 200, quick 100)")
     run.add_argument("--speed", type=float, default=0.0,
@@ -52,12 +65,16 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--warmup", type=int, default=DEFAULT_WARMUP_FRAMES, help="first tracked frames not scored")
     run.add_argument("--peers", nargs="+", choices=PEER_NAMES, default=list(PEER_NAMES))
     run.add_argument("--docs", type=Path, default=None, help="also update the results section of this Markdown file")
+    run.add_argument("--docs-section", default="", metavar="NAME",
+                     help="which results section of --docs: between <!-- results:NAME:begin/end --> "
+                          "(default: <!-- results:begin/end -->)")
     run.add_argument("--workdir", type=Path, default=None, help="service logs (default: a new temporary folder)")
 
     rep = sub.add_parser("report", help="rebuild tables and plots from a saved results.json")
     rep.add_argument("--results", type=Path, default=Path("results/results.json"))
     rep.add_argument("--out", type=Path, default=None, help="default: the folder of --results")
     rep.add_argument("--docs", type=Path, default=None)
+    rep.add_argument("--docs-section", default="", metavar="NAME")
 
     scen = sub.add_parser("scenarios", help=f"write the experiment scenario files into {SCENARIO_DIR}")
     scen.add_argument("--check", action="store_true", help="only check that the committed files are current")
@@ -76,15 +93,30 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "report":
         results = json.loads(args.results.read_text())
-        _write_outputs(results, args.out or args.results.parent, args.docs)
+        _write_outputs(results, args.out or args.results.parent, args.docs, args.docs_section)
         return 0
 
     from .run import run_experiments
 
-    experiments = args.experiments or (list(QUICK) if args.quick else list(EXPERIMENTS))
+    if args.model is not None and args.backend != "onnx":
+        parser.error("--model is an ONNX model: use it with --backend onnx")
+    if args.model is not None and not args.model.is_file():
+        parser.error(f"--model {args.model}: no such file")
+    if args.seeds < 1:
+        parser.error("--seeds must be at least 1")
+    for path in args.scenario:
+        if not path.is_file():
+            parser.error(f"--scenario {path}: no such file")
+    if args.experiments is not None:
+        experiments = args.experiments
+    elif args.scenario:
+        experiments = []
+    else:
+        experiments = list(QUICK) if args.quick else list(EXPERIMENTS)
     frames = args.frames or (100 if args.quick else 200)
     results = run_experiments(experiments, quick=args.quick, frames=frames, speed=args.speed,
                               peers=tuple(args.peers), gate_m=args.gate, warmup_frames=args.warmup,
-                              workdir=args.workdir)
-    _write_outputs(results, args.out, args.docs)
+                              workdir=args.workdir, scenarios=tuple(args.scenario), backend=args.backend,
+                              model=args.model, seeds=args.seeds)
+    _write_outputs(results, args.out, args.docs, args.docs_section)
     return 0

@@ -46,15 +46,19 @@ BASE: dict = {
 
 @dataclass(frozen=True)
 class Point:
-    """One point of an experiment: its x value, label and scenario name (file stem)."""
+    """One point of an experiment: its x value, label and scenario name (file stem).
+
+    ``file``: the scenario's YAML where it is not one of SCENARIO_DIR's (``run --scenario FILE``).
+    """
 
     value: float
     label: str
     scenario: str
+    file: Path | None = None
 
     @property
     def path(self) -> Path:
-        return SCENARIO_DIR / f"{self.scenario}.yaml"
+        return self.file or SCENARIO_DIR / f"{self.scenario}.yaml"
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,20 @@ PEER_SCENARIOS = ("tracking_10", "tracking_20", "tracking_30", "crisscross_20")
 # The CI form: a short run of the easy and the hard case.
 QUICK = ("tracking", "crisscross")
 QUICK_POINTS = {"tracking": ("tracking_10",), "crisscross": ("crisscross_20",)}
+
+
+def file_experiment(path: Path, taken: set[str] = frozenset()) -> Experiment:
+    """Any scenario YAML as an experiment of its own (one point), named after the file's stem
+    (with a number appended where that name is already taken)."""
+    path = Path(path)
+    doc = yaml.safe_load(path.read_text())
+    name, k = path.stem, 2
+    while name in taken or name in EXPERIMENTS:
+        name, k = f"{path.stem}_{k}", k + 1
+    drones = int(doc.get("n_drones", 0))
+    motion = (doc.get("motion") or {}).get("type", "")
+    label = f"{drones} drones" + (f" {motion}" if motion else "")
+    return Experiment(name, f"Scenario {path.name}", "scenario", (Point(float(drones), label, name, path.resolve()),))
 
 
 def scenario_documents() -> dict[str, dict]:

@@ -18,8 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .experiments import PEER_SCENARIOS  # noqa: E402
-from .report import BUS, scored_points, tracker_rows  # noqa: E402
+from .report import BUS, peer_runs, scored_points, tracker_rows  # noqa: E402
 
 DPI = 80  # keeps every PNG well under 200 KB
 SWEEPS = ("angle", "distance", "count", "density")
@@ -114,7 +113,7 @@ def peers(results: dict, out: Path, run_name: str = "tracking_10") -> Path | Non
 
 
 def peers_hota(results: dict, out: Path) -> Path | None:
-    runs = [r for r in PEER_SCENARIOS if r in results["runs"] and results["runs"][r]["trackers"]]
+    runs = peer_runs(results)
     if not runs:
         return None
     names = [name for name, _ in tracker_rows(results["runs"][runs[0]])]

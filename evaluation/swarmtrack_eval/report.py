@@ -2,6 +2,11 @@
 
 Everything here reads only that document, so tables and plots can be rebuilt from a saved
 results.json without running the pipeline again (``python -m swarmtrack_eval report``).
+
+A point lists its runs, one per seed (``runs``; documents from before ``--seeds`` name only its
+``run``). With several seeds a table cell is the mean over the seeds ± their standard deviation
+(sample std), e.g. ``0.95 ± 0.01``; with one it is that run's value. The plots show each point's
+first run (the scenario file's own seed).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import io
 import json
 import math
 import re
+import statistics
 from pathlib import Path
 
 from .experiments import PEER_SCENARIOS
@@ -20,17 +26,47 @@ PAPER_TRACKING = {10: (0.068, 0.025), 20: (0.097, 0.02), 30: (1.376, 0.659)}
 BUS = "ours (bus)"
 DOCS_BEGIN, DOCS_END = "<!-- results:begin -->", "<!-- results:end -->"
 
-CSV_FIELDS = ("experiment", "value", "label", "scenario", "run", "tracker", "frames_scored", "mean_error_m",
+CSV_FIELDS = ("experiment", "value", "label", "scenario", "run", "seed", "tracker", "frames_scored", "mean_error_m",
               "std_error_m", "detection_rate", "false_tracks_per_frame", "mota", "motp_m", "idf1", "hota", "deta",
               "assa", "id_switches", "fragmentations", "false_positives", "misses", "ms_per_frame",
               "ms_per_frame_p95", "depth_floor_m", "nominal_depth_floor_m", "disparity_sigma_px", "frames_sent",
               "frames_detected", "realtime_factor")
 
 
+def run_names(point: dict) -> list[str]:
+    """The runs of one point, one per seed (the first with the scenario file's own seed)."""
+    return list(point.get("runs") or [point["run"]])
+
+
+def scored_point_runs(results: dict, exp_name: str) -> list[tuple[dict, list[dict]]]:
+    """(point, its runs that did not fail) of an experiment, leaving out points with none."""
+    out = []
+    for point in results["experiments"][exp_name]["points"]:
+        runs = [results["runs"][name] for name in run_names(point) if name in results["runs"]]
+        if runs:
+            out.append((point, runs))
+    return out
+
+
 def scored_points(results: dict, exp_name: str) -> list[tuple[dict, dict]]:
-    """(point, run) of an experiment, leaving out points whose run failed."""
-    return [(p, results["runs"][p["run"]]) for p in results["experiments"][exp_name]["points"]
-            if p["run"] in results["runs"]]
+    """(point, first run) of an experiment, leaving out points whose runs all failed (the plots)."""
+    return [(point, runs[0]) for point, runs in scored_point_runs(results, exp_name)]
+
+
+def peer_runs(results: dict) -> list[str]:
+    """The runs whose peers are compared side by side (documents before ``--scenario``: PEER_SCENARIOS)."""
+    names = results["meta"].get("peer_scenarios", PEER_SCENARIOS)
+    return [r for r in names if r in results["runs"] and results["runs"][r]["trackers"]]
+
+
+def seed_runs(results: dict, run_name: str) -> list[dict]:
+    """Every seed's run of the scenario that ``run_name`` (its first run) belongs to."""
+    for exp in results["experiments"].values():
+        for point in exp["points"]:
+            names = run_names(point)
+            if names[0] == run_name:
+                return [results["runs"][n] for n in names if n in results["runs"]]
+    return [results["runs"][run_name]]
 
 
 def tracker_rows(run: dict) -> list[tuple[str, dict]]:
@@ -41,12 +77,13 @@ def tracker_rows(run: dict) -> list[tuple[str, dict]]:
 def csv_rows(results: dict) -> list[dict]:
     rows = []
     for exp_name in results["experiments"]:
-        for point, run in scored_points(results, exp_name):
+        for point, name, run in ((p, n, results["runs"][n]) for p, _ in scored_point_runs(results, exp_name)
+                                 for n in run_names(p) if n in results["runs"]):
             for tracker, score in tracker_rows(run):
                 mot = score["mot"]
                 rows.append({
                     "experiment": exp_name, "value": point["value"], "label": point["label"],
-                    "scenario": point["scenario"], "run": point["run"], "tracker": tracker,
+                    "scenario": point["scenario"], "run": name, "seed": run.get("seed"), "tracker": tracker,
                     "frames_scored": score["frames"], "mean_error_m": score["mean_error_m"],
                     "std_error_m": score["std_error_m"], "detection_rate": score["detection_rate"],
                     "false_tracks_per_frame": score["false_tracks_per_frame"], "mota": mot["mota"],
@@ -99,6 +136,21 @@ def _f(value, digits: int = 3) -> str:
     return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
+def _count(value) -> str:
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _pm(values: list, fmt=_f) -> str:
+    """One run's value, or the mean over several seeds ± their standard deviation."""
+    finite = [v for v in values if v is not None and v == v]
+    if not finite:
+        return "-"
+    if len(values) == 1:
+        return fmt(finite[0])
+    spread = statistics.stdev(finite) if len(finite) > 1 else 0.0
+    return f"{fmt(statistics.fmean(finite))} ± {fmt(spread)}"
+
+
 def _table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
@@ -109,45 +161,65 @@ def paper_table(results: dict) -> str | None:
     if "tracking" not in results["experiments"]:
         return None
     rows = []
-    for point, run in scored_points(results, "tracking"):
+    for point, runs in scored_point_runs(results, "tracking"):
         n = int(point["value"])
-        bus, floor = run["bus"], run["floor"]
         paper = PAPER_TRACKING.get(n, (None, None))
-        rows.append([str(n), _cm(paper[0]), _cm(paper[1]), _cm(bus["mean_error_m"]), _cm(bus["std_error_m"]),
-                     _f(bus["detection_rate"]), _f(bus["mot"]["mota"]), _f(bus["mot"]["idf1"]),
-                     _f(bus["mot"]["hota"]), _cm(floor["depth_sigma_m"])])
+        bus = [run["bus"] for run in runs]
+        rows.append([str(n), _cm(paper[0]), _cm(paper[1]), _pm([b["mean_error_m"] for b in bus], _cm),
+                     _pm([b["std_error_m"] for b in bus], _cm), _pm([b["detection_rate"] for b in bus]),
+                     _pm([b["mot"]["mota"] for b in bus]), _pm([b["mot"]["idf1"] for b in bus]),
+                     _pm([b["mot"]["hota"] for b in bus]), _pm([run["floor"]["depth_sigma_m"] for run in runs], _cm)])
     return _table(["drones", "paper mean (cm)", "paper sigma (cm)", "ours mean (cm)", "ours std (cm)",
                    "detection rate", "MOTA", "IDF1", "HOTA", "depth noise floor (cm)"], rows)
+
+
+def _score_cells(scores: list[dict]) -> list[str]:
+    """3D error mean and std, detection rate, MOTA, MOTP, IDF1, ID switches, fragmentations, HOTA."""
+    mots = [s["mot"] for s in scores]
+    return [_pm([s["mean_error_m"] for s in scores], _cm), _pm([s["std_error_m"] for s in scores], _cm),
+            _pm([s["detection_rate"] for s in scores]), _pm([m["mota"] for m in mots]),
+            _pm([m["motp"] for m in mots], _cm), _pm([m["idf1"] for m in mots]),
+            _pm([m["id_switches"] for m in mots], _count), _pm([m["fragmentations"] for m in mots], _count),
+            _pm([m["hota"] for m in mots])]
 
 
 def sweep_table(results: dict, exp_name: str) -> str:
     exp = results["experiments"][exp_name]
     rows = []
-    for point, run in scored_points(results, exp_name):
-        bus, mot, floor = run["bus"], run["bus"]["mot"], run["floor"]
-        dropped = run["frames_sent"] - run["frames_detected"]
-        rows.append([point["label"], f"{_cm(bus['mean_error_m'])} ± {_cm(bus['std_error_m'])}",
-                     _f(bus["detection_rate"]), _f(mot["mota"]), _cm(mot["motp"]), _f(mot["idf1"]),
-                     str(mot["id_switches"]), str(mot["fragmentations"]), _f(mot["hota"]),
-                     f"{_cm(floor['depth_sigma_m'])} ({_f(floor['disparity_sigma_px'], 2)} px)",
-                     _cm(floor["nominal_depth_sigma_m"]), str(dropped)])
-    return _table([exp["x_label"], "3D error mean ± std (cm)", "detection rate", "MOTA", "MOTP (cm)", "IDF1",
-                   "ID sw.", "frag.", "HOTA", "floor, measured sigma_d (cm)", "floor, nominal (cm)",
-                   "frames dropped"], rows)
+    for point, runs in scored_point_runs(results, exp_name):
+        floors = [run["floor"] for run in runs]
+        rows.append([point["label"], *_score_cells([run["bus"] for run in runs]),
+                     f"{_pm([f['depth_sigma_m'] for f in floors], _cm)} "
+                     f"({_pm([f['disparity_sigma_px'] for f in floors], lambda v: _f(v, 2))} px)",
+                     _pm([f["nominal_depth_sigma_m"] for f in floors], _cm),
+                     _pm([run["frames_sent"] - run["frames_detected"] for run in runs], _count)])
+    return _table([exp["x_label"], "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA",
+                   "MOTP (cm)", "IDF1", "ID sw.", "frag.", "HOTA", "floor, measured sigma_d (cm)",
+                   "floor, nominal (cm)", "frames dropped"], rows)
 
 
 def peers_table(results: dict, run_name: str) -> str:
-    run = results["runs"][run_name]
+    runs = seed_runs(results, run_name)
     rows = []
-    for tracker, score in tracker_rows(run):
-        mot = score["mot"]
-        cost = "-" if score["ms_per_frame"] is None else f"{score['ms_per_frame']:.2f}"
-        rows.append([tracker, f"{_cm(score['mean_error_m'])} ± {_cm(score['std_error_m'])}",
-                     _f(score["detection_rate"]), _f(mot["mota"]), _cm(mot["motp"]), _f(mot["idf1"]),
-                     str(mot["id_switches"]), str(mot["fragmentations"]), _f(mot["hota"]), _f(mot["deta"]),
-                     _f(mot["assa"]), cost])
-    return _table(["tracker", "3D error (cm)", "detection rate", "MOTA", "MOTP (cm)", "IDF1", "ID sw.", "frag.",
-                   "HOTA", "DetA", "AssA", "ms/frame"], rows)
+    for tracker, _ in tracker_rows(runs[0]):
+        scores = [dict(tracker_rows(run))[tracker] for run in runs if tracker in dict(tracker_rows(run))]
+        cells = _score_cells(scores)
+        mots = [s["mot"] for s in scores]
+        timed = [s["ms_per_frame"] for s in scores if s["ms_per_frame"] is not None]
+        cost = f"{statistics.fmean(timed):.2f}" if timed else "-"
+        rows.append([tracker, *cells, _pm([m["deta"] for m in mots]), _pm([m["assa"] for m in mots]), cost])
+    return _table(["tracker", "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA", "MOTP (cm)",
+                   "IDF1", "ID sw.", "frag.", "HOTA", "DetA", "AssA", "ms/frame"], rows)
+
+
+def detector_text(meta: dict) -> str:
+    """The detector a document's runs used. Documents from before ``--backend`` ran the classical one."""
+    backend = meta.get("backend", "classical")
+    if backend != "onnx":
+        return "classical detector"
+    model = meta.get("model") or {}
+    path = model.get("path", "the shipped model")
+    return f"ONNX detector ({path}{', shipped' if model.get('shipped') else ''})"
 
 
 def markdown(results: dict) -> str:
@@ -155,8 +227,11 @@ def markdown(results: dict) -> str:
     out = io.StringIO()
     out.write(f"Run {meta['created']} on {meta['machine']} (python {meta['python']}): {meta['frames_per_run']} "
               f"frames per scenario at speed {meta['speed']}, gate {meta['gate_m']} m, first "
-              f"{meta['warmup_frames']} tracked frames skipped, {meta['wall_s']:.0f} s in all"
+              f"{meta['warmup_frames']} tracked frames skipped, {detector_text(meta)}, {meta['wall_s']:.0f} s in all"
               f"{' (quick form)' if meta['quick'] else ''}.\n")
+    if meta.get("seeds", 1) > 1:
+        out.write(f"Every scenario ran with {meta['seeds']} seeds (its file's seed and the next ones): a cell is the "
+                  "mean over the seeds ± their standard deviation; the plots show the file's seed.\n")
     for name, why in results.get("failed", {}).items():
         out.write(f"Run {name} FAILED and is left out: {why.splitlines()[0][:300]}\n")
     if meta["skipped_peers"]:
@@ -166,19 +241,28 @@ def markdown(results: dict) -> str:
         out.write("\n### Paper vs ours: tracking 10, 20 and 30 drones\n\n" + paper + "\n")
     for exp_name, exp in results["experiments"].items():
         out.write(f"\n### {exp['title']}\n\n" + sweep_table(results, exp_name) + "\n")
-    peer_runs = [r for r in PEER_SCENARIOS if r in results["runs"] and results["runs"][r]["trackers"]]
-    for run_name in peer_runs:
+    for run_name in peer_runs(results):
         out.write(f"\n### Trackers side by side: {run_name}\n\n" + peers_table(results, run_name) + "\n")
     return out.getvalue()
 
 
-def update_docs(path: Path, text: str) -> None:
-    """Replace the text between the results markers of a Markdown file (appended if absent)."""
+def docs_markers(section: str = "") -> tuple[str, str]:
+    """``<!-- results:begin -->`` / ``end``, or ``<!-- results:NAME:begin -->`` for a named section."""
+    if not section:
+        return DOCS_BEGIN, DOCS_END
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", section):
+        raise ValueError(f"docs section {section!r}: letters, digits, - and _ only")
+    return f"<!-- results:{section}:begin -->", f"<!-- results:{section}:end -->"
+
+
+def update_docs(path: Path, text: str, section: str = "") -> None:
+    """Replace the text between one section's results markers of a Markdown file (appended if absent)."""
+    begin, end = docs_markers(section)
     doc = path.read_text() if path.exists() else ""
-    block = f"{DOCS_BEGIN}\n{text.rstrip()}\n{DOCS_END}"
-    if DOCS_BEGIN in doc and DOCS_END in doc:
-        head, rest = doc.split(DOCS_BEGIN, 1)
-        doc = head + block + rest.split(DOCS_END, 1)[1]
+    block = f"{begin}\n{text.rstrip()}\n{end}"
+    if begin in doc and end in doc:
+        head, rest = doc.split(begin, 1)
+        doc = head + block + rest.split(end, 1)[1]
     else:
         doc = doc + ("\n" if doc and not doc.endswith("\n") else "") + block + "\n"
     path.write_text(doc)

@@ -1,12 +1,13 @@
 """Runs the experiments: each scenario through the real services over the bus, then scores it.
 
-One ``Pipeline`` per distinct scenario (router, tracker, triangulator, detector and camera as
-separate processes); the Recorder's messages become a ``Recording``, scored by evaluate.py with
+One ``Pipeline`` per distinct scenario and seed (router, tracker, triangulator, detector and camera as
+separate processes; the detector runs the shipped ONNX model unless told otherwise); the Recorder's messages become a ``Recording``, scored by evaluate.py with
 our published tracks and every available peer tracker on the same recorded points.
 """
 
 from __future__ import annotations
 
+import hashlib
 import platform
 import tempfile
 import time
@@ -20,18 +21,35 @@ from tqdm import tqdm
 from swarmtrack_camera.sim import load_scenario
 
 from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, Recording, RunScore, score_run
-from .experiments import EXPERIMENTS, PEER_SCENARIOS, QUICK_POINTS, Point, run_key
+from .experiments import EXPERIMENTS, PEER_SCENARIOS, QUICK_POINTS, Point, file_experiment, run_key
 from .peers import PEER_NAMES, available_peers, make_tracker
 from .pipeline import Pipeline
 
 
-def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0) -> Recording:
-    """Run one scenario through the real pipeline and keep what it published."""
+DEFAULT_BACKEND = "onnx"  # what users run: the services' default, the shipped ONNX model
+
+
+def detector_backend(backend: str = DEFAULT_BACKEND, model: Path | None = None) -> dict:
+    """The detector service's backend setting: ``{"type": "onnx"}`` (shipped model), another
+    ONNX model, or ``{"type": "classical"}`` (the paper's contour detection)."""
+    if backend == "classical":
+        if model is not None:
+            raise ValueError("--model is an ONNX model: it needs --backend onnx")
+        return {"type": "classical"}
+    if backend != "onnx":
+        raise ValueError(f"unknown backend {backend!r}: onnx or classical")
+    return {"type": "onnx"} if model is None else {"type": "onnx", "model_path": str(Path(model).resolve())}
+
+
+def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
+           backend: dict | None = None) -> Recording:
+    """Run one scenario through the real pipeline and keep what it published.
+
+    ``backend`` is the detector's setting (see ``detector_backend``); default the shipped ONNX model.
+    """
     scenario = load_scenario(scenario_path)
-    # The classical backend, as in the published results (docs/evaluation.md); the shipped ONNX
-    # model is scored by the integration tests and benchmarks/bench_detector_model.py.
     with Pipeline(str(Path(scenario_path).resolve()), workdir, max_frames=frames, speed=speed,
-                  backend={"type": "classical"}) as run:
+                  backend=backend or detector_backend()) as run:
         run.wait_for_camera(timeout_s=120 + 4 * frames / scenario.fps)
         rec = run.recorder
         return Recording(
@@ -56,42 +74,80 @@ def selected_points(experiments: list[str], quick: bool) -> dict[str, tuple[Poin
     return chosen
 
 
+def seeded_scenario(path: Path, seed: int, name: str, directory: Path) -> Path:
+    """A copy of a scenario file with ``seed`` in place of its own (a different swarm flying the
+    same kind of scenario, as in benchmarks/identity_study.py), named ``name``."""
+    doc = yaml.safe_load(Path(path).read_text())
+    doc["seed"], doc["name"] = seed, name
+    directory.mkdir(parents=True, exist_ok=True)
+    target = directory / f"{name}.yaml"
+    target.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return target
+
+
 def run_experiments(experiments: list[str], *, quick: bool = False, frames: int = 200, speed: float = 0.0,
                     peers: tuple[str, ...] = PEER_NAMES, gate_m: float = DEFAULT_GATE_M,
                     warmup_frames: int = DEFAULT_WARMUP_FRAMES, workdir: Path | None = None,
-                    progress: bool = True) -> dict:
-    """Run and score every selected point; returns the results document (see report.py)."""
-    chosen = selected_points(experiments, quick)
+                    progress: bool = True, scenarios: tuple[Path, ...] = (), backend: str = DEFAULT_BACKEND,
+                    model: Path | None = None, seeds: int = 1) -> dict:
+    """Run and score every selected point; returns the results document (see report.py).
+
+    ``scenarios``: further scenario files, each scored as an experiment of its own (with the peers
+    side by side). ``seeds``: every scenario runs with its file's seed and the ``seeds - 1`` next
+    ones; a point's ``runs`` then lists one run per seed and the tables show mean ± std over them.
+    """
+    if seeds < 1:
+        raise ValueError("seeds must be at least 1")
+    detector = detector_backend(backend, model)
+    chosen = {name: (EXPERIMENTS[name].title, EXPERIMENTS[name].x_label, points)
+              for name, points in selected_points(experiments, quick).items()}
+    peer_scenarios = list(PEER_SCENARIOS)
+    for path in scenarios:
+        exp = file_experiment(path, set(chosen))
+        chosen[exp.name] = (exp.title, exp.x_label, exp.points)
+        peer_scenarios.append(exp.points[0].scenario)
     usable, skipped = available_peers(peers)
     by_key: dict[str, str] = {}  # run key -> scenario that ran it (identical scenarios run once)
     alias: dict[str, str] = {}
-    for points in chosen.values():
+    for _, _, points in chosen.values():
         for point in points:
             key = run_key(yaml.safe_load(point.path.read_text()))
             alias[point.scenario] = by_key.setdefault(key, point.scenario)
-    to_run = sorted(set(alias.values()), key=list(alias.values()).index)
     workdir = Path(workdir or tempfile.mkdtemp(prefix="swarmtrack-eval-"))
+    # run name -> (scenario it belongs to, seed, scenario file); the file's own seed keeps the plain name
+    plan: dict[str, tuple[str, int, Path]] = {}
+    seed_runs: dict[str, list[str]] = {}
+    for name in sorted(set(alias.values()), key=list(alias.values()).index):
+        path = next(p.path for _, _, pts in chosen.values() for p in pts if p.scenario == name)
+        base = int(yaml.safe_load(path.read_text()).get("seed", 0))
+        seed_runs[name] = []
+        for seed in range(base, base + seeds):
+            run_name = name if seed == base else f"{name}_s{seed}"
+            file = path if seed == base else seeded_scenario(path, seed, run_name, workdir / "scenarios")
+            plan[run_name] = (name, seed, file)
+            seed_runs[name].append(run_name)
     runs: dict[str, dict] = {}
     failed: dict[str, str] = {}
     started = time.monotonic()
-    bar = tqdm(to_run, desc="scenarios", unit="run", disable=not progress)
-    for name in bar:
-        bar.set_postfix_str(name)
-        path = next(p.path for pts in chosen.values() for p in pts if p.scenario == name)
+    bar = tqdm(list(plan), desc="runs", unit="run", disable=not progress)
+    for run_name in bar:
+        name, seed, path = plan[run_name]
+        bar.set_postfix_str(run_name)
         scenario = load_scenario(path)
         try:
-            rec = record(path, workdir / name, frames, speed)
+            rec = record(path, workdir / run_name, frames, speed, detector)
             trackers = {peer: make_tracker(peer, scenario.fps, scenario.drone.size_m) for peer in usable}
             score: RunScore = score_run(rec, trackers, skipped, gate_m=gate_m, warmup_frames=warmup_frames)
         except Exception as exc:  # noqa: BLE001 - one broken run is reported; the other scenarios still run
-            failed[name] = f"{type(exc).__name__}: {exc}"[:2000]
-            bar.write(f"{name} failed: {failed[name][:300]} (logs in {workdir / name})")
+            failed[run_name] = f"{type(exc).__name__}: {exc}"[:2000]
+            bar.write(f"{run_name} failed: {failed[run_name][:300]} (logs in {workdir / run_name})")
             continue
-        runs[name] = score.as_dict()
-        if name not in PEER_SCENARIOS:  # per-frame series of the peers only where the tables compare them
-            for tracker in runs[name]["trackers"].values():
+        runs[run_name] = {"scenario": name, "seed": seed, **score.as_dict()}
+        # per-frame series of the peers only where the tables compare them, and for the file's own seed
+        if name not in peer_scenarios or run_name != name:
+            for tracker in runs[run_name]["trackers"].values():
                 tracker.pop("per_frame")
-        bar.set_postfix_str(f"{name}: {score.bus.mean_error_m * 100:.1f} cm, MOTA {score.bus.mot.mota:.2f}")
+        bar.set_postfix_str(f"{run_name}: {score.bus.mean_error_m * 100:.1f} cm, MOTA {score.bus.mot.mota:.2f}")
     return {
         "meta": {
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -99,17 +155,31 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
             "python": platform.python_version(), "quick": quick, "frames_per_run": frames, "speed": speed,
             "gate_m": gate_m, "warmup_frames": warmup_frames, "wall_s": round(time.monotonic() - started, 1),
             "workdir": str(workdir), "peers": list(usable), "skipped_peers": skipped,
-            "versions": _versions(),
+            "backend": backend, "detector": detector, "model": _model_meta(detector), "seeds": seeds,
+            "peer_scenarios": peer_scenarios, "versions": _versions(),
         },
         "experiments": {
-            name: {"title": EXPERIMENTS[name].title, "x_label": EXPERIMENTS[name].x_label,
-                   "points": [{"value": p.value, "label": p.label, "scenario": p.scenario, "run": alias[p.scenario]}
-                              for p in points]}
-            for name, points in chosen.items()
+            name: {"title": title, "x_label": x_label,
+                   "points": [{"value": p.value, "label": p.label, "scenario": p.scenario, "run": alias[p.scenario],
+                               "runs": seed_runs[alias[p.scenario]]} for p in points]}
+            for name, (title, x_label, points) in chosen.items()
         },
         "runs": runs,
         "failed": failed,
     }
+
+
+def _model_meta(detector: dict) -> dict | None:
+    """The ONNX model that ran: its path (relative to the repository where it lies inside) and sha256."""
+    if detector["type"] != "onnx":
+        return None
+    from swarmtrack_detector.backends import SHIPPED_MODEL
+
+    path = Path(detector.get("model_path", SHIPPED_MODEL)).resolve()
+    root = Path(__file__).resolve().parents[2]
+    shown = str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    return {"path": shown, "shipped": path == SHIPPED_MODEL.resolve(), "sha256": digest}
 
 
 def _versions() -> dict[str, str]:

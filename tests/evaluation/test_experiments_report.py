@@ -150,3 +150,87 @@ def test_a_failed_run_is_reported_and_left_out(results, tmp_path):
     report.write_csv(broken, tmp_path / "results.csv")
     assert not any(r["scenario"] == "distance_9m" for r in csv.DictReader(open(tmp_path / "results.csv")))
     assert (plots.sweep(broken, "distance", tmp_path)).exists()
+
+
+def test_seeded_points_show_mean_and_spread_over_seeds(results, recording, tmp_path):
+    """A point with one run per seed: its cells are mean ± sample std over the seeds, the CSV has a
+    row per seed, and the header names the detector and the seeds."""
+    other = score_run(recording, {name: make_tracker(name, 25.0) for name in ("ours", "norfair")},
+                      warmup_frames=20).as_dict()
+    seeded = copy.deepcopy(results)
+    seeded["meta"].update(seeds=2, backend="onnx", model={"path": "models/x.onnx", "shipped": True})
+    seeded["runs"]["tracking_10"].update(scenario="tracking_10", seed=7)
+    seeded["runs"]["tracking_10_s8"] = {"scenario": "tracking_10", "seed": 8, **other}
+    for exp in seeded["experiments"].values():
+        for point in exp["points"]:
+            point["runs"] = ["tracking_10", "tracking_10_s8"]
+    report.write_json(seeded, tmp_path / "results.json")
+    saved = json.loads((tmp_path / "results.json").read_text())
+    text = report.markdown(saved)
+    motas = [saved["runs"][r]["bus"]["mot"]["mota"] for r in ("tracking_10", "tracking_10_s8")]
+    mean, spread = sum(motas) / 2, abs(motas[0] - motas[1]) / 2 ** 0.5
+    assert f"{mean:.3f} ± {spread:.3f}" in text
+    assert "ONNX detector (models/x.onnx, shipped)" in text and "with 2 seeds" in text
+    assert "Trackers side by side: tracking_10" in text
+    report.write_csv(saved, tmp_path / "results.csv")
+    rows = list(csv.DictReader(open(tmp_path / "results.csv")))
+    assert len(rows) == 3 * 2 * 3  # 3 points x 2 seeds x (bus, ours, norfair)
+    assert {r["seed"] for r in rows} == {"7", "8"}
+    assert plots.all_plots(saved, tmp_path)
+
+
+def test_documents_from_before_seeds_and_backends_still_report(results):
+    """No ``runs`` per point, no backend in meta: one run per point, the classical detector."""
+    assert "runs" not in results["experiments"]["tracking"]["points"][0]
+    text = report.markdown(results)
+    assert "classical detector" in text and " ± " not in text.split("### Paper")[1].split("###")[0]
+
+
+def test_update_docs_named_section(tmp_path):
+    doc = tmp_path / "evaluation.md"
+    begin, end = report.docs_markers("classical")
+    doc.write_text(f"a\n{report.DOCS_BEGIN}\nmain\n{report.DOCS_END}\nb\n{begin}\nold\n{end}\nc\n")
+    report.update_docs(doc, "new", "classical")
+    assert doc.read_text() == f"a\n{report.DOCS_BEGIN}\nmain\n{report.DOCS_END}\nb\n{begin}\nnew\n{end}\nc\n"
+    with pytest.raises(ValueError):
+        report.docs_markers("bad name")
+
+
+def test_scenario_files_seeds_and_backends(tmp_path):
+    """--scenario FILE is an experiment of its own; a seed replaces the file's; --backend/--model."""
+    from swarmtrack_eval.experiments import file_experiment
+    from swarmtrack_eval.run import detector_backend, seeded_scenario
+
+    path = EXPERIMENTS["crisscross"].points[0].path
+    exp = file_experiment(path)
+    assert (exp.name, exp.points[0].path, exp.points[0].label) == ("crisscross_20", path, "20 drones crisscross")
+    assert file_experiment(path, {"crisscross_20"}).name == "crisscross_20_2"
+    copy_path = tmp_path / "tracking.yaml"
+    copy_path.write_text(EXPERIMENTS["tracking"].points[0].path.read_text())
+    assert file_experiment(copy_path).name == "tracking_2"  # the name of an experiment is taken
+    seeded = seeded_scenario(path, 8, "crisscross_20_s8", tmp_path)
+    doc, original = yaml.safe_load(seeded.read_text()), yaml.safe_load(path.read_text())
+    assert (doc["seed"], doc["name"]) == (8, "crisscross_20_s8")
+    assert {k: v for k, v in doc.items() if k not in ("seed", "name")} == {
+        k: v for k, v in original.items() if k not in ("seed", "name")}
+    assert load_scenario(seeded).name == "crisscross_20_s8"
+    from swarmtrack_eval import cli, run
+
+    assert cli.DEFAULT_BACKEND == run.DEFAULT_BACKEND == "onnx"
+    assert detector_backend() == {"type": "onnx"}
+    assert detector_backend("classical") == {"type": "classical"}
+    assert detector_backend("onnx", tmp_path / "m.onnx") == {"type": "onnx", "model_path": str(tmp_path / "m.onnx")}
+    with pytest.raises(ValueError):
+        detector_backend("classical", tmp_path / "m.onnx")
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--backend", "classical", "--model", "x.onnx"],
+    ["run", "--model", "/nonexistent/model.onnx"],
+    ["run", "--seeds", "0"],
+    ["run", "--scenario", "/nonexistent/scenario.yaml"],
+])
+def test_run_rejects_bad_arguments_before_running(argv):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2

@@ -1,12 +1,17 @@
 """The quick form of the evaluation, through the real services over the bus (CI).
 
 `python -m swarmtrack_eval run --quick`: 100 frames of 10 flocking drones and of the crisscross
-hard case (20 drones), each through router, detector, triangulator, tracker and camera
-processes; the peers then run on the same recorded points. The camera runs lossless (speed 0,
-the default: it waits for the detector), so every frame is scored however busy the CPU is: this
-test guards accuracy, benchmarks/bench_pipeline.py measures throughput. The floors sit well under what the
-2-core box measures (10 drones: mean error ~4 cm, detection rate ~0.97, MOTA ~0.8, IDF1 ~0.9;
-crisscross: ~6 cm, 0.92, 0.5, 0.57), so they catch a broken stage, not noise.
+hard case (20 drones), each through router, detector (the default: the shipped ONNX model, what
+users run), triangulator, tracker and camera processes; the peers then run on the same recorded
+points. The camera runs lossless (speed 0, the default: it waits for the detector), so every frame
+is scored however busy the CPU is, and the scores repeat from run to run: this test guards
+accuracy, benchmarks/bench_pipeline.py measures throughput. It takes 1.5-2.5 minutes on the 2-core
+box under load (the classical detector is only a few seconds faster, so CI runs what users run).
+
+Measured here (repeated runs agree to 0.001: lossless and seeded): 10 drones mean error 2.1 cm, detection
+rate 1.00, MOTA 0.970, IDF1 0.975, HOTA 0.907; crisscross 2.8 cm, 0.984, MOTA 0.973, IDF1 0.956,
+HOTA 0.857. The floors sit a few points under that, so they catch a regression such as the old
+box-centre disparities (MOTA 0.67 on 10 drones), not only a broken stage.
 """
 
 import json
@@ -19,8 +24,8 @@ from swarmtrack_eval.peers import PEER_NAMES
 pytestmark = pytest.mark.integration
 
 FLOORS = {  # scenario: (max mean 3D error m, min detection rate, min MOTA, min IDF1, min HOTA)
-    "tracking_10": (0.06, 0.90, 0.60, 0.70, 0.55),
-    "crisscross_20": (0.10, 0.80, 0.20, 0.35, 0.25),
+    "tracking_10": (0.03, 0.97, 0.93, 0.93, 0.87),
+    "crisscross_20": (0.035, 0.95, 0.93, 0.91, 0.82),
 }
 
 
@@ -28,6 +33,7 @@ def test_quick_evaluation_meets_its_floors(tmp_path):
     assert main(["run", "--quick", "--out", str(tmp_path), "--workdir", str(tmp_path / "logs")]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results["runs"]) == set(FLOORS)
+    assert results["meta"]["backend"] == "onnx" and results["meta"]["model"]["shipped"]
     for name, (max_error, min_rate, min_mota, min_idf1, min_hota) in FLOORS.items():
         run = results["runs"][name]
         bus, mot = run["bus"], run["bus"]["mot"]
