@@ -2,18 +2,23 @@
 
 Usage: .venv/bin/python benchmarks/bench_monocular.py [--backend onnx|classical --model PATH]
        [--score-threshold S] [--track-scores HIGH LOW NEW] [--drones V_DRONE_007,...]
-       [--birds V_BIRD_006,...] [--max-frames 0]
+       [--birds V_BIRD_006,...] [--max-frames 0] [--json results/monocular.json --title TEXT]
 
 Drone videos are scored against their labels (the corrected Halmstad CSVs, every labelled
 object; IoU 0.3 and 0.5); on bird videos every detection of a drone detector is a false alarm, so
 the numbers that matter are detections and confirmed tracks per frame. Prints a Markdown table
 (the README's monocular figures are this script's output with the README's settings).
-Reads ../shared/data/halmstad-drone (relative to the repo root).
+Reads ../shared/data/halmstad-drone (relative to the repo root). ``--json OUT`` also stores the
+table's rows, with the date, machine, versions and command, as the entry ``--title`` of OUT (other
+entries are kept): ``python -m swarmtrack_eval doctables`` renders the README's and
+results/monocular.md's tables from results/monocular.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import os
 import platform
 import sys
@@ -37,6 +42,9 @@ def main() -> int:
     parser.add_argument("--drones", default="V_DRONE_007,V_DRONE_011,V_DRONE_012")
     parser.add_argument("--birds", default="V_BIRD_006,V_BIRD_013")
     parser.add_argument("--max-frames", type=int, default=0, help="frames per video (0: all)")
+    parser.add_argument("--json", type=Path, default=None, metavar="OUT",
+                        help="also store the rows as entry --title of this JSON file (other entries kept)")
+    parser.add_argument("--title", default=None, help="the entry's heading (default: the command line's options)")
     args = parser.parse_args()
     if not HALMSTAD.is_dir():
         print(f"Halmstad data not found at {HALMSTAD}", file=sys.stderr)
@@ -51,6 +59,7 @@ def main() -> int:
     header = ("video", "frames", "objects", "det/frame", "P@0.3", "R@0.3", "P@0.5", "R@0.5", "ids", "covered",
               "switches", "false tracks/frame", "confirmed/frame")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    rows = []
     for name in [n for n in args.drones.split(",") if n] + [n for n in args.birds.split(",") if n]:
         video = HALMSTAD / f"{name}.mp4"
         is_drone = name.startswith("V_DRONE")
@@ -68,9 +77,38 @@ def main() -> int:
             row = (name, r.frames, 0, f"{r.detections_per_frame:.2f}", "-", "-", "-", "-",
                    f"{t['distinct_confirmed_ids']:.0f}", "-", "-", f"{t['confirmed_per_frame']:.3f}",
                    f"{t['confirmed_per_frame']:.3f}")
+        rows.append([str(v) for v in row])
         print("| " + " | ".join(str(v) for v in row) + " |", flush=True)
     backend.close()
+    if args.json is not None:
+        write_json(args.json, args, threshold, list(header), rows)
     return 0
+
+
+def write_json(path: Path, args: argparse.Namespace, threshold: float, header: list[str], rows: list) -> None:
+    import cv2
+    import numpy
+    import onnxruntime
+
+    options = " ".join(sys.argv[1:])
+    entry = {
+        "title": args.title or options,
+        "command": "benchmarks/bench_monocular.py " + options,
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()} {platform.release()}",
+        "versions": {"python": platform.python_version(), "onnxruntime": onnxruntime.__version__,
+                     "numpy": numpy.__version__, "opencv": cv2.__version__},
+        "backend": args.backend, "model": str(args.model) if args.model else None,
+        "score_threshold": threshold, "track_scores": args.track_scores,
+        "header": header, "rows": rows,
+    }
+    doc = json.loads(path.read_text()) if path.exists() else {"runs": []}
+    titles = [r["title"] for r in doc["runs"]]
+    if entry["title"] in titles:
+        doc["runs"][titles.index(entry["title"])] = entry
+    else:
+        doc["runs"].append(entry)
+    path.write_text(json.dumps(doc, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
         [--backend onnx|classical] [--model PATH] [--seeds N] [--out results/]
     python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
     python -m swarmtrack_eval scenarios [--check]
+    python -m swarmtrack_eval doctables [--check] [--section NAME ...]
 """
 
 from __future__ import annotations
@@ -79,7 +80,17 @@ def main(argv: list[str] | None = None) -> int:
     scen = sub.add_parser("scenarios", help=f"write the experiment scenario files into {SCENARIO_DIR}")
     scen.add_argument("--check", action="store_true", help="only check that the committed files are current")
 
+    tables = sub.add_parser("doctables", help="write the documents' tables from the committed results files")
+    tables.add_argument("--check", action="store_true",
+                        help="write nothing; fail, naming each section, where a document differs")
+    tables.add_argument("--section", nargs="+", default=None, metavar="NAME",
+                        help="only these sections (default: all; names as --check prints them)")
+
     args = parser.parse_args(argv)
+    if args.command == "doctables":
+        from . import doctables
+
+        return doctables.main(args.check, args.section)
     if args.command == "scenarios":
         if args.check:
             stale = stale_scenarios()
