@@ -44,6 +44,12 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
         ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router)),
     ]
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
+    if backend["type"] == "onnx":
+        # Every stage shares this machine's cores: half of them for the detectors' inference.
+        # Measured on 2 cores (bench_pipeline --threads 1 vs ONNX Runtime's default of 2, one
+        # sitting): the same pairs/s flat out, fewer frames dropped at 25 fps (21 vs 26 of 100)
+        # and p95 latency 126 vs 157 ms, as the stages no longer fight for both cores.
+        backend["intra_op_threads"] = max(1, (os.cpu_count() or 2) // 2 // args.detectors)
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
