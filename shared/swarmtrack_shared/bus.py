@@ -131,22 +131,57 @@ def declare_publisher(session: zenoh.Session, key: str, *, lossy: bool = False) 
     )
 
 
-def declare_cached_publisher(session: zenoh.Session, key: str, cache_samples: int,
-                             heartbeat_s: float = 0.5):
+class CachedPublisher:
     """A reliable, blocking publisher (as ``declare_publisher``) that also keeps its last
-    ``cache_samples`` samples for subscribers that missed them: a zenoh ``AdvancedPublisher``
-    with a cache, sequence numbers and a heartbeat every ``heartbeat_s`` (so a subscriber sees a
-    lost last sample too), and a liveliness token (so a subscriber finds a publisher that starts
-    after it). Consumers use ``subscribe_decoded(..., history=n)``; plain subscribers receive the
-    same samples as from ``declare_publisher``. ``key`` must have no ``@`` chunk (``keys`` makes none).
-    """
-    import zenoh.ext as zext  # zenoh's "unstable" extension (ZENOH.md: works in 1.10)
+    ``cache_samples`` samples for subscribers that missed them, in two ways:
 
-    return zext.declare_advanced_publisher(
-        session, key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
-        cache=zext.CacheConfig(cache_samples),
-        sample_miss_detection=zext.MissDetectionConfig(heartbeat=heartbeat_s, sporadic_heartbeat=None),
-        publisher_detection=True)
+    * a zenoh ``AdvancedPublisher`` with a cache, sequence numbers and a heartbeat every
+      ``heartbeat_s``, so a running ``subscribe_decoded(..., history=n)`` recovers a gap it sees;
+    * a queryable on ``keys.recent(key)`` answering with the same last samples, which such a
+      subscriber asks once right after it subscribes. This is what a subscriber that was down
+      relies on: zenoh's own start-up history query loses the race with live samples (a restarted
+      API that received a live sample first got none of the outage, measured in
+      tests/api/test_api_history_recovery.py), whereas subscribing live first and then asking
+      leaves no gap between the two (the overlap comes twice; consumers are idempotent).
+
+    Plain subscribers receive the same samples as from ``declare_publisher``. ``key`` must have no
+    ``@`` chunk (``keys`` makes none).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, cache_samples: int, heartbeat_s: float = 0.5) -> None:
+        import zenoh.ext as zext  # zenoh's "unstable" extension (ZENOH.md: works in 1.10)
+
+        self._advanced = zext.declare_advanced_publisher(
+            session, key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+            cache=zext.CacheConfig(cache_samples),
+            sample_miss_detection=zext.MissDetectionConfig(heartbeat=heartbeat_s, sporadic_heartbeat=None),
+            publisher_detection=True)
+        self._recent_key = keys.recent(key)
+        self._recent: collections.deque[tuple[bytes, bytes | None]] = collections.deque(maxlen=cache_samples)
+        self._lock = threading.Lock()
+        self._queryable = session.declare_queryable(self._recent_key, self._on_query)
+
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self._advanced.put(payload, attachment=attachment)
+        with self._lock:
+            self._recent.append((bytes(payload), None if attachment is None else bytes(attachment)))
+
+    def _on_query(self, query: zenoh.Query) -> None:  # a zenoh thread
+        with self._lock:
+            samples = list(self._recent)
+        for payload, attachment in samples:
+            query.reply(self._recent_key, payload, attachment=attachment)
+
+    def undeclare(self) -> None:
+        self._queryable.undeclare()
+        self._advanced.undeclare()
+
+
+def declare_cached_publisher(session: zenoh.Session, key: str, cache_samples: int,
+                             heartbeat_s: float = 0.5) -> CachedPublisher:
+    """A publisher that keeps its last ``cache_samples`` samples for late subscribers (see
+    :class:`CachedPublisher`); consumers use ``subscribe_decoded(..., history=n)``."""
+    return CachedPublisher(session, key, cache_samples, heartbeat_s)
 
 
 def declare_rig_queryable(session: zenoh.Session, rig: StereoRig | str) -> zenoh.Queryable:
@@ -295,9 +330,22 @@ def subscribe_decoded(
         return session.declare_subscriber(key, on_sample)
     import zenoh.ext as zext
 
-    return zext.declare_advanced_subscriber(
+    subscriber = zext.declare_advanced_subscriber(
         session, key, on_sample, history=zext.HistoryConfig(detect_late_publishers=True, max_samples=history),
         recovery=zext.RecoveryConfig(heartbeat=True, periodic_queries=None))
+
+    def ask_recent() -> None:
+        # Subscribed first, asked second: nothing published in between can be missed.
+        try:
+            for reply in session.get(keys.recent(key), timeout=10.0, consolidation=zenoh.ConsolidationMode.NONE):
+                if reply.ok is not None:
+                    counters.inc(f"{name}.recovered")
+                    on_sample(reply.ok)
+        except zenoh.ZError as exc:  # the session closed while asking
+            logger.warning("no recent %s from the cache: %s", name, exc)
+
+    threading.Thread(target=ask_recent, name=f"recent-{name}", daemon=True).start()
+    return subscriber
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:

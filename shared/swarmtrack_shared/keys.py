@@ -126,3 +126,11 @@ def stats_any() -> str:
 def worker_of_detector_key(key: str) -> str:
     """The worker id at the end of a ``detector_alive`` key."""
     return str(key).rsplit("/", 1)[-1]
+
+
+def recent(key: str) -> str:
+    """Queryable beside a cached publisher's ``key`` (``bus.declare_cached_publisher``): each query
+    gets the publisher's last samples, one reply each, payload and attachment as published.
+    ``key`` may hold wildcards on the querying side (``any_rig(tracks)``). Consumers: every
+    ``subscribe_decoded(..., history=n)``, once, right after subscribing."""
+    return f"{key}/recent"
