@@ -60,7 +60,7 @@ def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoin
         api = start_api(router_endpoint, db_path)
         try:
             publish(pub, range(130, 140))
-            assert wait_for(lambda: api.writer.rows == 280, 10.0), (api.writer.rows, dict(api.counters.snapshot()) if hasattr(api.counters, "snapshot") else vars(api.counters))
+            assert wait_for(lambda: api.writer.rows == 280, 10.0), (api.writer.rows, api.counters.get("tracks.recovered"))
             time.sleep(0.3)
             assert api.counters.get("writer.duplicates") > 0  # the cache replayed what was stored: no new rows
         finally:
