@@ -33,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from swarmtrack_eval.halmstad import load_halmstad_labels
+from swarmtrack_eval.mono_video import VideoSource
 
 from .datasets import YoloFolder
 from .evaluate import (
@@ -91,30 +92,22 @@ def score_video(detector: ServiceDetector, video: Path, frame_step: int) -> Vide
     labels = load_halmstad_labels(video.with_suffix(".csv"))  # labels[k]: (K, 4) xyxy of frame k
     kind = "drone" if "_DRONE_" in video.stem else "bird"
     out = VideoScore(video.stem, kind)
-    capture = cv2.VideoCapture(str(video))
-    if not capture.isOpened():
-        raise OSError(f"cannot open {video}")
     index = -1
-    try:
-        while True:
-            ok, frame = capture.read()
-            if not ok:
-                break
-            index += 1
+    with VideoSource(video) as source:  # the evaluation's one-video reader: frame k is label row k
+        for frame in source:
+            index = frame.index
             if index % frame_step:
                 continue
             if index >= len(labels):
                 raise ValueError(f"{video} has more frames than its csv labels ({len(labels)})")
             boxes = np.asarray(labels[index], np.float32).reshape(-1, 4)
             out.frames.append(index)
-            out.detections.append(detector.detect(frame))
+            out.detections.append(detector.detect(frame.image))
             if kind == "drone":
                 out.truths.append(GroundTruth(boxes, np.zeros(len(boxes), np.int64)))
             else:
                 out.truths.append(GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64)))
                 out.birds += len(boxes)
-    finally:
-        capture.release()
     if index + 1 != len(labels):
         raise ValueError(f"{video} has {index + 1} frames, its csv labels {len(labels)}")
     return out

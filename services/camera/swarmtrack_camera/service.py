@@ -29,7 +29,7 @@ from swarmtrack_shared.bus import (
 )
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
-from .dispatch import Dispatcher
+from .dispatch import WORKER_LOST, Dispatcher
 from .providers import FrameProvider, ProvidedFrame, SimulatedProvider, SourceProvider
 from .settings import CameraSettings
 
@@ -197,14 +197,18 @@ class CameraService:
             lost = [(seq, reason, self._capture_of.pop(seq, None))
                     for seq, reason in self.dispatcher.take_lost(time.monotonic())]
         for seq, reason, capture_time in lost:
-            self.counters.inc("frames.lost_with_worker" if reason == "worker_lost" else "frames.ack_expired")
-            msg = schemas.FrameDroppedMsg(rig_id=self.rig_id, seq=seq, producer=self.instance, reason=reason,
-                                          capture_time_s=time.time() if capture_time is None else capture_time)
-            payload, attachment = schemas.encode(msg)
-            self._dropped_pub.put(payload, attachment=attachment)
+            self.counters.inc("frames.lost_with_worker" if reason == WORKER_LOST else "frames.ack_expired")
+            self._announce_dropped(seq, time.time() if capture_time is None else capture_time, reason)
         if lost:
             log.info("%d frame(s) lost with their detector or unanswered, announced as dropped: %s",
                      len(lost), [(seq, reason) for seq, reason, _ in lost])
+
+    def _announce_dropped(self, seq: int, capture_time: float, reason: str) -> None:
+        """Tell the tracker that frame ``seq`` will bring no points, so it does not wait for it."""
+        msg = schemas.FrameDroppedMsg(rig_id=self.rig_id, seq=seq, capture_time_s=capture_time,
+                                      producer=self.instance, reason=reason)
+        payload, attachment = schemas.encode(msg)
+        self._dropped_pub.put(payload, attachment=attachment)
 
     def _choose_worker(self, seq: int, stop: threading.Event) -> str | None:
         """The detector for frame ``seq``; None drops the frame. Live: None when every detector is
@@ -234,9 +238,7 @@ class CameraService:
             self._truth_pub.put(truth, attachment=truth_meta)
         if worker is None:
             self.counters.inc("frames.dropped_no_worker")
-            # Say so, so the tracker does not hold later frames back waiting for this one.
-            dropped, dropped_meta = schemas.encode(schemas.FrameDroppedMsg(**fields, reason="no_detector"))
-            self._dropped_pub.put(dropped, attachment=dropped_meta)
+            self._announce_dropped(seq, capture_time, "no_detector")
             return
         payload, attachment = schemas.encode_frame(fields, frame.left, frame.right, self.settings.encoding,
                                                    self.settings.jpeg_quality)
