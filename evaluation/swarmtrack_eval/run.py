@@ -173,13 +173,15 @@ def _model_meta(detector: dict) -> dict | None:
     """The ONNX model that ran: its path (relative to the repository where it lies inside) and sha256."""
     if detector["type"] != "onnx":
         return None
-    from swarmtrack_detector.backends import SHIPPED_MODEL
+    from swarmtrack_detector.backends import SHIPPED_INT8_MODEL, SHIPPED_MODEL, parse_detector_config
+    from swarmtrack_detector.backends.onnx import resolve_model_path
 
-    path = Path(detector.get("model_path", SHIPPED_MODEL)).resolve()
+    path = resolve_model_path(parse_detector_config(detector)).resolve()
     root = Path(__file__).resolve().parents[2]
     shown = str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
-    return {"path": shown, "shipped": path == SHIPPED_MODEL.resolve(), "sha256": digest}
+    return {"path": shown, "shipped": path in (SHIPPED_MODEL.resolve(), SHIPPED_INT8_MODEL.resolve()),
+            "sha256": digest}
 
 
 def _versions() -> dict[str, str]:

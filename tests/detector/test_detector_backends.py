@@ -29,11 +29,14 @@ def test_config_union_picks_the_backend_by_type():
 
 def test_the_shipped_model_is_the_onnx_default_and_loads():
     """Guards the package: the trained model and its manifest ship inside swarmtrack_detector."""
-    from swarmtrack_detector.backends import SHIPPED_MODEL, OnnxConfig, create_backend
+    from swarmtrack_detector.backends import SHIPPED_INT8_MODEL, SHIPPED_MODEL, OnnxConfig, create_backend
 
     config = parse_detector_config({"type": "onnx"})
-    assert isinstance(config, OnnxConfig) and config.model_path == SHIPPED_MODEL and SHIPPED_MODEL.exists()
+    # No path: the shipped model in the precision of the provider (tests/detector/test_detector_int8.py).
+    assert isinstance(config, OnnxConfig) and config.model_path is None
+    assert SHIPPED_MODEL.exists() and SHIPPED_INT8_MODEL.exists()
     backend = create_backend(config)
+    assert backend.model_path in (SHIPPED_MODEL, SHIPPED_INT8_MODEL)
     left, right = backend.detect_pair(np.full((96, 160, 3), 200, np.uint8), np.full((96, 160, 3), 200, np.uint8))
     assert left.shape[1] == 6 and right.shape[1] == 6
 
@@ -42,7 +45,6 @@ def test_the_shipped_model_is_the_onnx_default_and_loads():
     "data",
     [
         {"type": "classical", "min_contrst": 20},  # misspelt key
-        {"type": "onnx", "model_path": None},  # no model
         {"type": "onnx", "model_path": "m.onnx", "min_contrast": 3},  # other backend's key
         {"type": "yolo", "model_path": "m.onnx"},  # unknown type
         {"type": "classical", "iou_threshold": 1.5},

@@ -1,10 +1,9 @@
 """NMS and detection selection."""
 
-import cv2
 import numpy as np
 import pytest
 
-from swarmtrack_detector.nms import batched_nms, nms, select_detections
+from swarmtrack_detector.nms import batched_nms, box_iou, nms, select_detections
 
 
 def random_boxes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -15,16 +14,27 @@ def random_boxes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarr
     return boxes, rng.uniform(0, 1, n)
 
 
+def greedy_nms_reference(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> list[int]:
+    """The textbook loop: keep the best, drop what overlaps it by IoU > threshold, repeat."""
+    order = np.argsort(-scores, kind="stable")
+    keep = []
+    while order.size:
+        best, order = order[0], order[1:]
+        keep.append(int(best))
+        order = order[box_iou(boxes[best], boxes[order])[0] <= iou_threshold]
+    return keep
+
+
 @pytest.mark.parametrize("iou_threshold", [0.3, 0.5, 0.7])
-def test_nms_matches_opencv_on_random_boxes(iou_threshold):
-    """Greedy NMS keeps exactly the boxes cv2.dnn.NMSBoxes keeps, in the same score order."""
+def test_nms_keeps_what_the_greedy_rule_keeps_on_random_boxes(iou_threshold):
+    """The same boxes, in the same score order, as the textbook greedy loop (ties included)."""
     rng = np.random.default_rng(int(iou_threshold * 10))
     for _ in range(20):
         boxes, scores = random_boxes(rng, 150)
+        scores[rng.integers(0, len(scores), 20)] = 0.5  # ties: input order decides
+        scores[:3] = 0.0  # zero scores are candidates too
         ours = nms(boxes, scores, iou_threshold)
-        xywh = np.concatenate([boxes[:, :2], boxes[:, 2:] - boxes[:, :2]], axis=1)
-        theirs = np.asarray(cv2.dnn.NMSBoxes(xywh.tolist(), scores.tolist(), 0.0, iou_threshold)).reshape(-1)
-        assert ours.tolist() == theirs.tolist()
+        assert ours.tolist() == greedy_nms_reference(boxes, scores, iou_threshold)
         assert np.all(np.diff(scores[ours]) <= 0)
 
 

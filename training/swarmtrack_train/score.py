@@ -305,7 +305,11 @@ def main(argv: list[str] | None = None) -> None:
                 metrics[name] = old | {"stale": old.get("stale") or "not re-scored: computed at export with NMS 0.45 on the "
                                        "old path (raw onnxruntime + postprocess, score floor 0.001)"}
         manifest["metrics"] = metrics
-        manifest["metrics_source"] = ("results/detector.json and results/detector.md, written by the same run of "
+        def shown(path: Path) -> str:
+            path = path.resolve()
+            return str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path)
+
+        manifest["metrics_source"] = (f"{shown(args.json)} and {shown(args.md)}, written by the same run of "
                                       "python -m swarmtrack_train.score, " + report["environment"]["date"])
         manifest_path.write_text(json.dumps(manifest, indent=1, allow_nan=False) + "\n")
         print(f"updated {manifest_path}")

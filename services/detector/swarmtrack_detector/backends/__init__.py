@@ -89,14 +89,25 @@ class ClassicalConfig(BackendConfigBase):
 
 
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "drone_yolo6s.onnx"
+# The same model quantized to int8 (training/swarmtrack_train/quantize.py): about twice as fast on
+# CPUs with VNNI, its own measured AP in its manifest. GPUs run the float model.
+SHIPPED_INT8_MODEL = SHIPPED_MODEL.with_name("drone_yolo6s_int8.onnx")
+
+
+def shipped_model(providers: Sequence[str]) -> Path:
+    """The shipped model for a session's execution providers: float on CUDA, int8 on the CPU."""
+    if "CUDAExecutionProvider" in providers or not SHIPPED_INT8_MODEL.is_file():
+        return SHIPPED_MODEL
+    return SHIPPED_INT8_MODEL
 
 
 class OnnxConfig(BackendConfigBase):
     """A YOLO-family ONNX model run by ONNX Runtime."""
 
     type: Literal["onnx"] = "onnx"
-    # Default: swarmtrack's own model, shipped in this package (see training/README.md).
-    model_path: Path = SHIPPED_MODEL
+    # None: swarmtrack's own model, shipped in this package (see training/README.md), in the
+    # precision that suits the execution provider (shipped_model: int8 on the CPU, float on CUDA).
+    model_path: Path | None = None
     # None: the manifest beside the model (model.json, else model.onnx.json) if there is one.
     manifest_path: Path | None = None
     # Forces the output layout instead of reading it from the manifest or the graph.

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmtrack_detector.backends import DEFAULT_NMS_IOU, DetectorBackend, OnnxConfig
+from swarmtrack_detector.backends import DEFAULT_NMS_IOU, DetectorBackend, OnnxConfig, shipped_model
 from swarmtrack_detector.yolo import (
     END2END_OUTPUT_NAMES,
     Layout,
@@ -44,6 +44,18 @@ def choose_providers(requested: str, available: Sequence[str]) -> list[str]:
     return ["CPUExecutionProvider"]
 
 
+def resolve_model_path(config: OnnxConfig, available: Sequence[str] | None = None) -> Path:
+    """The model file a config runs: its ``model_path``, else the shipped model in the precision
+    that suits the providers it gets (``available``: ONNX Runtime's, by default)."""
+    if config.model_path is not None:
+        return Path(config.model_path)
+    if available is None:
+        import onnxruntime as ort
+
+        available = ort.get_available_providers()
+    return shipped_model(choose_providers(config.execution_provider, available))
+
+
 class OnnxBackend(DetectorBackend):
     """Letterbox (or native size, padded) -> ONNX Runtime session -> layout decoding -> NMS -> original-image pixels."""
 
@@ -53,9 +65,11 @@ class OnnxBackend(DetectorBackend):
         super().__init__(config)
         import onnxruntime as ort
 
-        model_path = Path(config.model_path)
+        providers = choose_providers(config.execution_provider, ort.get_available_providers())
+        model_path = resolve_model_path(config, ort.get_available_providers())
         if not model_path.is_file():
             raise FileNotFoundError(f"ONNX model not found: {model_path}")
+        self.model_path = model_path
         manifest_path = config.manifest_path or find_manifest(model_path)
         self.manifest = ModelManifest.load(manifest_path) if manifest_path else ModelManifest()
 
@@ -65,7 +79,6 @@ class OnnxBackend(DetectorBackend):
         # One graph at a time: inter-op parallelism only adds thread contention here.
         options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        providers = choose_providers(config.execution_provider, ort.get_available_providers())
         self._session = ort.InferenceSession(str(model_path), options, providers=providers)
         self.providers: list[str] = self._session.get_providers()
         if config.execution_provider == "cuda" and "CUDAExecutionProvider" not in self.providers:
