@@ -449,3 +449,31 @@ def test_a_lost_track_leaving_the_coast_volume_ends():
 def test_coast_volume_must_be_ordered():
     with pytest.raises(pydantic.ValidationError, match="coast_volume"):
         TrackerConfig(coast_volume=((1.0, 0.0, 0.0), (0.0, 1.0, 1.0)))
+
+
+def circling_drones(tracker: Tracker3D, speed_mps: float, radius_m: float, frames: int = 150) -> set[int]:
+    """Two drones circling 1 m apart (centripetal acceleration speed^2 / radius), measured to
+    1 cm: the ids the tracker gave them."""
+    rng = np.random.default_rng(4)
+    ids: set[int] = set()
+    for frame in range(frames):
+        t = frame * FRAME_DT
+        angle = speed_mps / radius_m * t
+        centre = np.array([[0.0, 0.0, 3.0], [0.0, 1.0, 3.0]])
+        truth = centre + radius_m * np.array([np.cos(angle), np.sin(angle), 0.0])
+        positions = truth + rng.normal(0.0, 0.01, truth.shape)
+        snapshot = tracker.update(t, positions, np.broadcast_to(np.eye(3) * 1e-4, (2, 3, 3)), np.full(2, 0.9))
+        ids |= set(snapshot.ids[(snapshot.status == TrackStatus.CONFIRMED) & ~snapshot.predicted].tolist())
+    return ids
+
+
+def test_process_noise_adapts_to_drones_manoeuvring_harder_than_accel_std():
+    """2.8 m/s on a 1 m circle is 7.8 m/s^2, far above accel_std 3: with a fixed process noise the
+    confident filter lags the turn, loses the measurement and starts new tracks; the adaptive
+    one widens its own noise and keeps both drones on their first ids."""
+    fixed = circling_drones(Tracker3D(TrackerConfig(adaptive_accel_max_scale=None)), 2.8, 1.0)
+    adaptive = circling_drones(Tracker3D(TrackerConfig()), 2.8, 1.0)
+    assert len(fixed) > 2, fixed
+    assert adaptive == {1, 2}, adaptive
+    # Drones within accel_std keep the configured noise: the same tracks either way.
+    assert circling_drones(Tracker3D(TrackerConfig()), 0.5, 1.0) == {1, 2}

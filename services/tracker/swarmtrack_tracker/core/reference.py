@@ -13,7 +13,7 @@ from filterpy.kalman import KalmanFilter
 
 from . import kalman
 from .association import associate_dense
-from .tracker import TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
+from .tracker import NIS_GAIN, NIS_SMOOTHING, TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
 
 
 class _Track:
@@ -32,6 +32,8 @@ class _Track:
         self.last_seen = t
         self.last_measured = np.array(position, dtype=float)
         self.det_index = -1
+        self.nis = 3.0  # smoothed normalised innovation squared
+        self.accel_scale = 1.0  # factor on accel_std (adaptive process noise)
 
 
 class FilterpyTracker3D:
@@ -69,7 +71,7 @@ class FilterpyTracker3D:
                 track.filter.x = decay @ track.filter.x
                 track.filter.P = decay @ track.filter.P @ decay
             track.filter.F = kalman.constant_velocity_transition(dt)
-            track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=cfg.accel_std**2,
+            track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=(cfg.accel_std * track.accel_scale)**2,
                                                     block_size=3, order_by_dim=False)
             track.filter.predict()
             track.age += 1
@@ -89,6 +91,7 @@ class FilterpyTracker3D:
         survivors = []
         for track in self._tracks:
             if track.det_index >= 0:
+                self._adapt_process_noise(track, positions[track.det_index], covariances[track.det_index])
                 track.filter.update(positions[track.det_index], R=covariances[track.det_index])
                 track.hits += 1
                 track.misses = 0
@@ -113,6 +116,15 @@ class FilterpyTracker3D:
                 self._next_id += 1
                 self._tracks.append(track)
         return self._snapshot(t)
+
+    def _adapt_process_noise(self, track: _Track, position, covariance) -> None:
+        limit = self.config.adaptive_accel_max_scale
+        if limit is None or limit == 1.0:
+            return
+        residual = position - track.filter.x[:3]
+        nis = float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
+        track.nis = (1.0 - NIS_SMOOTHING) * track.nis + NIS_SMOOTHING * nis
+        track.accel_scale = float(np.clip(track.accel_scale * (track.nis / 3.0) ** NIS_GAIN, 1.0, limit))
 
     def _in_bounds(self, track: _Track) -> bool:
         cfg, position = self.config, track.filter.x[:3]

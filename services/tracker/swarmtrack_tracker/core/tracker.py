@@ -29,6 +29,11 @@ from .association import GateOptions, associate
 from .state import TrackerState
 
 
+# Adaptive process noise: the innovations' weight in their running mean, and how strongly its
+# ratio to the expected 3 moves a track's scale each frame.
+NIS_SMOOTHING, NIS_GAIN = 0.3, 0.25
+
+
 class TrackStatus(enum.IntEnum):
     TENTATIVE = 0
     CONFIRMED = 1
@@ -51,6 +56,13 @@ class TrackerConfig(BaseModel):
     # simulated drones' manoeuvres (up to 1.5-2 m/s^2); 2.0 let coasting tracks drift out of
     # the gate in benchmarks/bench_tracker.py, 3.0 keeps the innovations chi-square consistent.
     accel_std: float = Field(3.0, gt=0.0, description="white acceleration std, m/s^2")
+    # Drones that manoeuvre harder than accel_std leave the gate (the filter, confident from
+    # centimetre measurements, lags a sustained turn); each track scales its own process noise
+    # up while its innovations stay above what its covariance predicts (the normalised
+    # innovation squared above its mean of 3), and back down to accel_std when they calm.
+    adaptive_accel_max_scale: float | None = Field(
+        3.0, ge=1.0, description="largest factor on accel_std a track's process noise adapts to; "
+        "None: a fixed accel_std")
     # The simulated drones fly at up to 1 m/s; a wider prior only widens the gate of a new
     # track, letting it grab a neighbour's detection on its second frame in dense swarms.
     init_velocity_std: float = Field(1.0, gt=0.0, description="velocity prior std of a new "
@@ -194,6 +206,8 @@ class Tracker3D:
         self._ages, self._hits = state.ages.copy(), state.hits.copy()
         self._misses, self._last_seen = state.misses.copy(), state.last_seen.copy()
         self._last_measured = state.last_measured.copy()
+        # Not in the state: a restored track starts from the configured process noise.
+        self._nis, self._accel_scale = np.full(self._ids.shape[0], 3.0), np.ones(self._ids.shape[0])
         self._last_t = state.last_t
         self._next_id = max(self._next_id, state.next_id)
         self._resuming = True
@@ -208,6 +222,8 @@ class Tracker3D:
         self._misses = np.empty(0, dtype=np.int64)  # consecutive frames without a measurement
         self._last_seen = np.empty(0)
         self._last_measured = np.empty((0, 3))  # (N, 3) filtered position at the last measurement
+        self._nis = np.empty(0)  # (N,) smoothed normalised innovation squared
+        self._accel_scale = np.empty(0)  # (N,) factor on accel_std (adaptive process noise)
 
     def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
         """Advance to capture time t (s) with detections positions (M, 3), covariances
@@ -226,9 +242,10 @@ class Tracker3D:
                 self._drop_all_tracks()
             else:
                 self._damp_lost_velocities(dt)
+                noise = kalman.white_acceleration_noise(dt, cfg.accel_std)  # (6, 6)
                 self._states, self._state_covs = kalman.predict(
                     self._states, self._state_covs, kalman.constant_velocity_transition(dt),
-                    kalman.white_acceleration_noise(dt, cfg.accel_std))
+                    noise[None] * (self._accel_scale**2)[:, None, None])
         self._last_t = t
         self._resuming = False
         self._ages += 1
@@ -237,6 +254,7 @@ class Tracker3D:
         matched = det_of_track >= 0
         rows = np.flatnonzero(matched)
         if rows.size:
+            self._adapt_process_noise(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
             self._states[rows], self._state_covs[rows] = kalman.update(
                 self._states[rows], self._state_covs[rows],
                 positions[det_of_track[rows]], covariances[det_of_track[rows]])
@@ -249,6 +267,19 @@ class Tracker3D:
         self._start_tracks(positions[newborn], covariances[newborn], t)
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
+
+    def _adapt_process_noise(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> None:
+        """Scale matched tracks' process noise by how their innovations compare with the
+        covariance: the normalised innovation squared (3 dof, mean 3) smoothed over a few
+        frames, its ratio to 3 nudging the scale (in [1, adaptive_accel_max_scale])."""
+        limit = self.config.adaptive_accel_max_scale
+        if limit is None or limit == 1.0:
+            return
+        residuals = positions - self._states[rows, :3]  # (K, 3)
+        nis, _ = kalman.mahalanobis_sq(residuals, self._state_covs[rows, :3, :3] + covariances)  # (K,)
+        self._nis[rows] = (1.0 - NIS_SMOOTHING) * self._nis[rows] + NIS_SMOOTHING * nis
+        factor = (self._nis[rows] / 3.0) ** NIS_GAIN
+        self._accel_scale[rows] = np.clip(self._accel_scale[rows] * factor, 1.0, limit)
 
     def _damp_lost_velocities(self, dt: float) -> None:
         """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
@@ -323,6 +354,7 @@ class Tracker3D:
         self._ages, self._hits = self._ages[keep], self._hits[keep]
         self._misses, self._last_seen = self._misses[keep], self._last_seen[keep]
         self._last_measured = self._last_measured[keep]
+        self._nis, self._accel_scale = self._nis[keep], self._accel_scale[keep]
         return keep
 
     def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> None:
@@ -339,6 +371,8 @@ class Tracker3D:
         self._misses = np.concatenate([self._misses, np.zeros(count, dtype=np.int64)])
         self._last_seen = np.concatenate([self._last_seen, np.full(count, t)])
         self._last_measured = np.concatenate([self._last_measured, positions])
+        self._nis = np.concatenate([self._nis, np.full(count, 3.0)])
+        self._accel_scale = np.concatenate([self._accel_scale, np.ones(count)])
 
     def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
         return TrackSnapshot(
