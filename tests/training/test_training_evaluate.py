@@ -153,7 +153,8 @@ def test_the_onnx_model_is_scored_through_the_service_backend():
     image[50:62, 70:90] = 20
     detector = ServiceDetector(SHIPPED_MODEL, threads=1)
     assert detector.nms_iou == 0.5 and SERVICE_SCORE_FLOOR == OnnxConfig().score_threshold == 0.1
-    service = create_backend(OnnxConfig(execution_provider="cpu", intra_op_threads=1)).detect(image)
+    service = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu",
+                                        intra_op_threads=1)).detect(image)
     found = detector.detect(image)
     np.testing.assert_array_equal(found.boxes_xyxy, service[:, :4])
     np.testing.assert_array_equal(found.scores, service[:, 4])
@@ -176,3 +177,28 @@ def test_calibration_and_test_halves_split_whole_videos_of_both_kinds():
     for half in (cal, test):
         assert sum("DRONE" in v for v in half) == 9 and sum("BIRD" in v for v in half) == 4
     assert halves != split_calibration_test(drones, birds, seed=1)
+
+
+def test_each_split_reports_its_own_recall_at_the_minimum_precision():
+    """A split's own best operating point counts bird frames as negatives: 10 of 11 drones found
+    at scores 0.9 .. 0.45 would give precision 1 down to 0.45, but two bird frames with a false
+    drone at 0.6 each keep precision below 0.9 under 0.65 (6 / 7 ... 10 / 12): 6 drones, recall 6 / 11."""
+    from swarmtrack_train.postprocess import Detections
+    from swarmtrack_train.score import VideoScore, split_metrics
+
+    box = np.array([[10, 10, 30, 30]], np.float32)
+    drone = VideoScore("V_DRONE_001", "drone")
+    for i, score in enumerate([0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.55, 0.5, 0.47, 0.45, None]):
+        found = score is not None
+        drone.frames.append(i)
+        drone.detections.append(Detections(box if found else np.zeros((0, 4), np.float32),
+                                           np.array([score] if found else [], np.float32), np.zeros(int(found), np.int64)))
+        drone.truths.append(GroundTruth(box, np.zeros(1, np.int64)))
+    bird = VideoScore("V_BIRD_001", "bird", frames=[0, 1], birds=2,
+                      detections=[Detections(box, np.array([0.6], np.float32), np.zeros(1, np.int64))] * 2,
+                      truths=[GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64))] * 2)
+    m = split_metrics([drone, bird], threshold=0.5, min_precision=0.9)
+    assert m["own_threshold_at_min_precision"] == pytest.approx(0.65)
+    assert m["own_recall_iou30"] == pytest.approx(6 / 11, abs=1e-4) and m["own_precision_iou30_with_birds"] == 1.0
+    assert m["false_drones_per_bird_frame"] == 1.0 and m["recall_iou30"] == pytest.approx(8 / 11, abs=1e-4)
+    assert split_metrics([drone], threshold=0.5)["own_recall_iou30"] == pytest.approx(10 / 11, abs=1e-4)  # no birds

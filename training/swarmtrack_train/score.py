@@ -123,10 +123,13 @@ def _r(value, digits: int = 4):
     return value
 
 
-def split_metrics(videos: list[VideoScore], threshold: float) -> dict:
+def split_metrics(videos: list[VideoScore], threshold: float, min_precision: float = 0.9) -> dict:
     """Pooled numbers of one split at one threshold: drone videos (AP, P/R at IoU 0.3 and 0.5),
     precision with the bird frames as negatives (what the threshold rule uses) and false drones
-    per bird frame."""
+    per bird frame. Also the split's own best: the highest recall at precision >= min_precision
+    (IoU 0.3, bird frames as negatives) at a threshold picked on that split itself, the figure the
+    issue's "recall at precision >= 0.9" target names; on the test half it is an oracle, not the
+    operating point."""
     drones = [v for v in videos if v.kind == "drone"]
     birds = [v for v in videos if v.kind == "bird"]
     dets, truths = _pool(drones)
@@ -135,6 +138,8 @@ def split_metrics(videos: list[VideoScore], threshold: float) -> dict:
     scores, tp, n_truth = match_detections(dets + bird_dets, truths + bird_truths, MATCH_IOU)
     precision_with_birds, _ = precision_recall_at(scores, tp, n_truth, threshold)
     per_bird_frame = [int((d.scores >= threshold).sum()) for d in bird_dets]
+    own_threshold = pick_threshold(scores, tp, n_truth, min_precision)
+    own_precision, own_recall = precision_recall_at(scores, tp, n_truth, own_threshold)
     return {
         "drone_videos": len(drones),
         "bird_videos": len(birds),
@@ -144,6 +149,9 @@ def split_metrics(videos: list[VideoScore], threshold: float) -> dict:
         "bird_boxes": sum(v.birds for v in birds),
         "false_drones_per_bird_frame": _r(float(np.mean(per_bird_frame))) if per_bird_frame else None,
         "bird_frames_with_a_false_drone": int(sum(n > 0 for n in per_bird_frame)),
+        "own_threshold_at_min_precision": _r(own_threshold),
+        "own_precision_iou30_with_birds": _r(own_precision),
+        "own_recall_iou30": _r(own_recall),
     }
 
 
@@ -220,6 +228,12 @@ def markdown(report: dict) -> str:
             f"| {name} ({m['images']} images) | - / {m['images']} / {m['objects']} | {_f(m['ap30'])} | {_f(m['ap50'])} | "
             f"{_f(m['precision_iou30'])} / {_f(m['recall_iou30'])} | - | {_f(m['recall_iou50'])} | - | - |"
         )
+    own = [(name, report["splits_metrics"][name]) for name in ("test", "calibration")]
+    if all("own_recall_iou30" in m for _, m in own):
+        lines += ["", "Each half at its own threshold (highest recall with precision >= "
+                  f"{cfg['threshold_rule']['min_precision']}, IoU 0.3, bird frames as negatives; an oracle on the test half): "
+                  + "; ".join(f"{name} recall {_f(m['own_recall_iou30'])} at {_f(m['own_threshold_at_min_precision'], 4)}"
+                              for name, m in own)]
     lines += ["", "Per video (same threshold):", "",
               "| video | split | frames | drones | AP@0.3 | AP@0.5 | precision | recall | false drones / frame |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -274,7 +288,7 @@ def main(argv: list[str] | None = None) -> None:
         },
         "threshold": threshold,
         "splits": splits,
-        "splits_metrics": {split: split_metrics(videos, threshold) for split, videos in scored.items()},
+        "splits_metrics": {split: split_metrics(videos, threshold, args.min_precision) for split, videos in scored.items()},
         "videos": [video_row(v, split, threshold) for split, videos in scored.items() for v in videos],
     }
     synthetic = {}

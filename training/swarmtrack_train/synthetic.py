@@ -8,7 +8,14 @@ gain, optics blur, sensor noise, drone size and colour spread. A scene contribut
 Boxes of drones less than ``min_visible`` visible (occluded or cut by the border) are left out.
 
 ``layout="grid"`` cycles the drone count over (10, 20, 30) and the distance over (2.5, 5.5, 9 m)
-so that a validation set surely holds dense 30-drone scenes and far 9 m ones.
+so that a validation set surely holds dense 30-drone scenes and far 9 m ones (``--grid-drones``,
+``--grid-distances`` change them).
+
+Close range (``--distance-range 1 2``, or grid distances below 2 m): the rig must stand outside the
+swarm's volume (the scenario checks it), so the volume shrinks from the paper's 2 m cube to what a
+rig at that distance can see whole, and the drone count is capped at what starts apart in it
+(2 at 1 m, the requested count from about 1.5 m). At 1-2 m drones fill 50-300 px (training/README.md's 900-image
+close_train set: 35 % of its boxes 50-100 px wide, 64 % 100-200 px, under 1 % wider).
 
 Output: ``out/images/*.jpg``, ``out/labels/*.txt`` and ``out/scenes.jsonl`` (one line per scene:
 its parameters and image names), e.g. /tmp/synth/train; never inside the repo.
@@ -25,7 +32,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from pydantic import ValidationError
 from tqdm import tqdm
 
 from .datasets import write_yolo_labels, xyxy_to_xywhn
@@ -38,12 +44,32 @@ def _colour(rng: np.random.Generator, base: tuple[int, int, int], spread: float)
     return [int(v) for v in np.clip(np.asarray(base) + rng.uniform(-spread, spread, 3), 0, 255)]
 
 
+DRONE_SIZE_M, SIZE_JITTER, START_SEPARATION_M = 0.3, 0.15, 0.35  # the scenario's drone and spacing
+PAPER_VOLUME_M = 2.0
+
+
+def volume_for_distance(distance_m: float) -> float:
+    """Edge of the largest cube (at most the paper's 2 m) whose circumscribed sphere plus a drone
+    radius lies beyond a rig ``distance_m`` from its centre, with 3 cm to spare."""
+    radius = DRONE_SIZE_M * (1 + SIZE_JITTER) / 2
+    return round(min(PAPER_VOLUME_M, 2 * (distance_m - radius - 0.03) / math.sqrt(3)), 3)
+
+
+def drones_that_fit(volume_m: float) -> int:
+    """The scenario's crowding rule: drones whose start spheres fill at most 30 % of the inner cube."""
+    inner = volume_m - DRONE_SIZE_M * (1 + SIZE_JITTER)
+    return max(1, int(0.3 * inner**3 / (math.pi / 6 * START_SEPARATION_M**3)))
+
+
 def random_scenario_dict(
-    rng: np.random.Generator, scene_seed: int, n_drones: int | None = None, distance_m: float | None = None
+    rng: np.random.Generator, scene_seed: int, n_drones: int | None = None, distance_m: float | None = None,
+    drones_range: tuple[int, int] = (10, 30), distance_range: tuple[float, float] = (2.0, 9.0),
 ) -> dict:
     """One randomised scenario as a plain dict (validated by the caller)."""
-    n_drones = int(rng.integers(10, 31)) if n_drones is None else n_drones
-    distance_m = float(rng.uniform(2.0, 9.0)) if distance_m is None else distance_m
+    n_drones = int(rng.integers(drones_range[0], drones_range[1] + 1)) if n_drones is None else n_drones
+    distance_m = float(rng.uniform(*distance_range)) if distance_m is None else distance_m
+    volume_m = volume_for_distance(distance_m)
+    n_drones = min(n_drones, drones_that_fit(volume_m))
     background = str(rng.choice(["sky", "clouds", "ground", "buildings"], p=[0.15, 0.3, 0.25, 0.3]))
     sky = rng.choice(3)  # clear blue, overcast grey, low sun
     zenith, horizon = [((205, 160, 110), (238, 226, 214)), ((175, 172, 170), (215, 214, 212)),
@@ -61,9 +87,10 @@ def random_scenario_dict(
         "name": f"synth_{scene_seed}",
         "seed": scene_seed,
         "n_drones": n_drones,
+        "volume": {"size_m": volume_m},
         "motion": {"type": motion, "speed_mps": float(rng.uniform(0.4, 1.0))}
         | ({"min_speed_mps": 0.2, "max_speed_mps": 1.2} if motion == "flocking" else {}),
-        "drone": {"size_m": 0.3, "body_bgr": list(body), "arm_bgr": _colour(rng, (34, 34, 36), 20)},
+        "drone": {"size_m": DRONE_SIZE_M, "body_bgr": list(body), "arm_bgr": _colour(rng, (34, 34, 36), 20)},
         "camera": {"distance_m": distance_m, "azimuth_deg": float(rng.uniform(-180, 180)), "elevation_deg": elevation},
         "background": {
             "type": background,
@@ -78,7 +105,7 @@ def random_scenario_dict(
         "randomisation": {
             "lighting_gain": [0.6, 1.3],
             "blur_sigma_px": [0.0, 1.2],
-            "drone_size_jitter": 0.15,
+            "drone_size_jitter": SIZE_JITTER,
             "drone_colour_jitter": 25.0,
         },
     }
@@ -100,6 +127,8 @@ def frame_labels(
 def generate(
     out: Path, n_images: int, seed: int, frames_per_scene: int = 6, frame_gap: int = 12,
     min_visible: float = 0.3, layout: str = "random", jpeg_quality: int = 92,
+    drones_range: tuple[int, int] = (10, 30), distance_range: tuple[float, float] = (2.0, 9.0),
+    grid_drones: tuple[int, ...] = GRID_DRONES, grid_distances: tuple[float, ...] = GRID_DISTANCES_M,
 ) -> dict:
     """Render scenes until ``n_images`` images are written; -> summary counts."""
     from swarmtrack_camera.sim import Scenario, Simulator
@@ -117,14 +146,15 @@ def generate(
         while written < n_images:
             n_drones = distance = None
             if layout == "grid":
-                n_drones = GRID_DRONES[scene % len(GRID_DRONES)]
-                distance = GRID_DISTANCES_M[(scene // len(GRID_DRONES)) % len(GRID_DISTANCES_M)]
+                n_drones = grid_drones[scene % len(grid_drones)]
+                distance = grid_distances[(scene // len(grid_drones)) % len(grid_distances)]
             scene_seed = int(rng.integers(0, 2**31))
             try:
-                scenario = Scenario.model_validate(random_scenario_dict(rng, scene_seed, n_drones, distance))
-            except ValidationError:
-                continue  # a rare inconsistent draw (e.g. crowding); draw again
-            simulator = Simulator(scenario, scenario.build_rig())
+                scenario = Scenario.model_validate(
+                    random_scenario_dict(rng, scene_seed, n_drones, distance, drones_range, distance_range))
+                simulator = Simulator(scenario, scenario.build_rig())
+            except ValueError:  # pydantic's ValidationError too
+                continue  # an inconsistent draw (crowding; crisscross paths in a small volume); draw again
             for _ in range(int(rng.integers(0, 50))):  # desynchronise scenes from their start layout
                 simulator.step()
             names = []
@@ -162,8 +192,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frame-gap", type=int, default=12, help="simulator steps between kept frames")
     parser.add_argument("--min-visible", type=float, default=0.3, help="hide boxes less visible than this")
     parser.add_argument("--layout", choices=["random", "grid"], default="random")
+    parser.add_argument("--drones-range", type=int, nargs=2, default=(10, 30), help="random layout: drones per scene")
+    parser.add_argument("--distance-range", type=float, nargs=2, default=(2.0, 9.0),
+                        help="random layout: rig distance from the swarm's centre, m (below 2 the volume shrinks)")
+    parser.add_argument("--grid-drones", type=int, nargs="+", default=GRID_DRONES)
+    parser.add_argument("--grid-distances", type=float, nargs="+", default=GRID_DISTANCES_M)
     args = parser.parse_args(argv)
-    summary = generate(args.out, args.images, args.seed, args.frames_per_scene, args.frame_gap, args.min_visible, args.layout)
+    summary = generate(args.out, args.images, args.seed, args.frames_per_scene, args.frame_gap, args.min_visible,
+                       args.layout, drones_range=tuple(args.drones_range), distance_range=tuple(args.distance_range),
+                       grid_drones=tuple(args.grid_drones), grid_distances=tuple(args.grid_distances))
     print(json.dumps(summary))
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import itertools
 import json
 import math
 import time
@@ -36,6 +37,7 @@ from .datasets import AugmentConfig, TrainCrops, YoloFolder, collate_crops
 from .evaluate import TorchPredictor, evaluate_model
 from .loss import DetectionLoss, LossConfig
 from .model import DetectorConfig, DroneYolo, count_parameters
+from .onnx_init import calibrate_batchnorm, load_onnx_weights, max_difference_to_onnx
 
 
 class ModelEMA:
@@ -101,6 +103,22 @@ def _worker_init(_: int) -> None:
     torch.set_num_threads(1)
 
 
+def init_from_onnx(path: Path, loader: DataLoader, calibration_batches: int) -> DroneYolo:
+    """The exported model's weights in the training model (onnx_init.py), checked against
+    onnxruntime on training crops before and after its BatchNorm statistics are calibrated on them."""
+    model = load_onnx_weights(path)
+    batches = [images for images, _ in itertools.islice(iter(loader), max(calibration_batches, 1))]
+    probe = batches[0][:4].numpy()
+    before = max_difference_to_onnx(model, path, probe)
+    calibrate_batchnorm(model, batches)
+    after = max_difference_to_onnx(model, path, probe)
+    print(json.dumps({"init_onnx": str(path), "max_abs_difference_to_onnxruntime": [before, after],
+                      "bn_calibration_images": sum(len(b) for b in batches)}), flush=True)
+    if max(before, after) > 1e-2:
+        raise RuntimeError(f"the loaded weights differ from {path} by {max(before, after):.2e}")
+    return model.train()
+
+
 def train(args: argparse.Namespace) -> dict:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
@@ -123,9 +141,13 @@ def train(args: argparse.Namespace) -> dict:
     )
     val_folders = {_short_name(p): YoloFolder(p, single_class=args.single_class) for p in [*args.val, *args.val_negatives]}
 
+    if args.resume_weights and args.init_onnx:
+        raise ValueError("give --resume-weights or --init-onnx, not both")
     if args.resume_weights:
         model, _ = load_checkpoint(args.resume_weights)
         model.train()
+    elif args.init_onnx:
+        model = init_from_onnx(args.init_onnx, loader, args.bn_calibration_batches)
     else:
         model = DroneYolo(DetectorConfig(num_classes=num_classes, widths=tuple(args.widths), depths=tuple(args.depths), head_width=args.head_width))
     criterion = DetectionLoss(LossConfig(score_target=args.score_target))
@@ -222,6 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--score-target", choices=["iou", "aligned"], default="iou",
                         help="class target of a box's best cell: its IoU (YOLOv6) or 1 (scores comparable across loosely labelled videos)")
     parser.add_argument("--resume-weights", type=Path, default=None, help="start from a checkpoint's weights (fine-tune)")
+    parser.add_argument("--init-onnx", type=Path, default=None,
+                        help="start from an exported model's folded weights (fine-tune; architecture from its manifest)")
+    parser.add_argument("--bn-calibration-batches", type=int, default=8,
+                        help="--init-onnx: training batches that set the BatchNorm statistics before the first step")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--workers", type=int, default=0, help="loader processes; 0 is fastest on 2 cores (no thread oversubscription)")
     parser.add_argument("--seed", type=int, default=0)
