@@ -11,7 +11,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 TRAIN_VENV ?= .venv-train
 TRAIN_STAMP := $(TRAIN_VENV)/.installed
 
-.PHONY: setup setup-dev setup-train browser demo test test-fast test-training lint bench clean
+.PHONY: setup setup-dev setup-train browser demo test test-fast test-training lint bench results-speed clean
 
 $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
@@ -76,6 +76,13 @@ lint: setup-dev
 bench: setup-dev
 	$(BIN)/python benchmarks/bench_pipeline.py
 	$(BIN)/python benchmarks/bench_tracker.py
+
+# The documents' speed, scale-out, recovery, host and soak figures, measured again and written
+# (results/speed/*.json, results/{scaleout,recovery,hosts,soak}.json, then the tables): about
+# 27 min, on a quiet machine; the hosts part needs root. Parts: PARTS="tracker pipeline ...",
+# SKIP=soak; `$(BIN)/python benchmarks/run_results.py --list` names them with their commands.
+results-speed: setup-dev
+	$(BIN)/python benchmarks/run_results.py $(PARTS) $(if $(SKIP),--skip $(SKIP))
 
 clean:
 	rm -rf $(VENV) $(TRAIN_VENV) .pytest_cache

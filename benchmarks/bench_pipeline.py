@@ -1,7 +1,7 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
-        [--stereo-mode left_only|both] [--threads N]
+        [--stereo-mode left_only|both] [--threads N] [--json OUT]
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime picks its own thread count). End to end: the real services as separate processes over
@@ -11,7 +11,8 @@ tracks at the real 25 fps. Latency is measured in the recording process: capture
 camera's clock) to the arrival of the frame's tracks, and per hop (p50 of each frame's own
 times): capture -> detector (routing, transport, waiting in flight: the detections' arrival less
 the detector's own detect_ms), detect, -> points (transport + triangulation), -> tracks
-(transport, the tracker's reorder wait, tracking).
+(transport, the tracker's reorder wait, tracking). ``--json OUT`` also writes the rows and what ran
+(machine, versions, model and its sha256, threads, the command line) for ``swarmtrack_eval doctables``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ from swarmtrack_tracker.core import Tracker3D, TrackerConfig
 from swarmtrack_tracker.core.messages import measurement_arrays, tracks_message
 from swarmtrack_triangulator.core import StereoMatchConfig
 from swarmtrack_triangulator.core import points_message
+
+import provenance  # benchmarks/provenance.py
 
 SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
 
@@ -119,7 +122,9 @@ def main() -> None:
     parser.add_argument("--stereo-mode", choices=("left_only", "both"), default=DetectorSettings().stereo_mode,
                         help="the detector's stereo mode (default: the service's default)")
     parser.add_argument("--threads", type=int, help="ONNX Runtime intra-op threads (default: the backend's)")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
+    ran = provenance.start()
     if args.backend == "classical":
         backend_cfg = ClassicalConfig()
     else:
@@ -129,15 +134,17 @@ def main() -> None:
     detector_extra = {"stereo_mode": args.stereo_mode}
     # The services get the very config the stage timing uses, so both rows describe one detector.
     backend_env = backend_cfg.model_dump(mode="json", exclude_defaults=True) | {"type": backend_cfg.type}
-    model = f", model {backend_cfg.model_path}" if backend_cfg.type == "onnx" else ""
+    model = provenance.onnx_model(backend_cfg)  # the file the backend resolves, as the services do
     threads = getattr(backend_cfg, "intra_op_threads", None)
+    model_text = f", model {model['path']} (sha256 {model['sha256'][:12]})" if model else ""
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
-          f"{platform.python_version()}, backend: {backend_cfg.type}{model}, stereo mode {args.stereo_mode}, "
+          f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
           f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.frames} frames per run")
     header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
               "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms",
               "p50 hops at 25: to detector / detect / to points / to tracks ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    rows = []
     for n in args.drones:
         stages = stage_times(SCENARIOS[n], args.frames, backend_cfg, args.stereo_mode)
         fps_max, *_ = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra)
@@ -145,6 +152,14 @@ def main() -> None:
         row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, dropped,
                p50, p95, " / ".join(f"{v:.1f}" for v in hops.values()))
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
+        rows.append({"drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": fps_max,
+                     "fps_at_25": fps_rt, "dropped_at_25": dropped, "latency_p50_ms": p50, "latency_p95_ms": p95,
+                     "hops_p50_ms": hops})
+    if args.json:
+        provenance.write_json(args.json, {"what_ran": ran.finish(
+            backend=backend_cfg.type, model=model, stereo_mode=args.stereo_mode,
+            threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
+            pinning="none", frames=args.frames), "header": list(header), "rows": rows})
 
 
 if __name__ == "__main__":

@@ -1,12 +1,13 @@
 """Scale-out: frames/s with 1, 2 and 4 detectors, each standing for a remote GPU (80 ms a pair).
 
-    .venv/bin/python benchmarks/bench_scaleout.py [--detectors 1 2 4] [--latency-ms 80] [--seconds 8]
+    .venv/bin/python benchmarks/bench_scaleout.py [--detectors 1 2 4] [--latency-ms 80] [--seconds 8] [--json OUT]
 
 The real camera (simulator, unpaced and lossless: it sends a frame as soon as a detector has a
 free slot) and N real detector processes over a real zenoh router on loopback; each detector's
 backend is ``swarmtrack_detector.testing.FixedLatencyBackend`` (it sleeps, so the cores stay free
 for everything else). The rate is the detections messages per second seen on the bus once every
 detector has answered, over ``--seconds``. Target: N detectors give at least 0.8 N x one's rate.
+``--json OUT`` also writes the rows and what ran (machine, versions, the command line).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from pathlib import Path
 from swarmtrack_cli.processes import ServiceProcess, service_env, stop_all
 from swarmtrack_shared import keys
 from swarmtrack_shared.testing import client_session, local_router
+
+import provenance  # benchmarks/provenance.py
 
 # A detector process whose registry maps "classical" to the fixed-latency stand-in.
 DETECTOR = """
@@ -82,7 +85,9 @@ def main() -> int:
     parser.add_argument("--detectors", type=int, nargs="+", default=[1, 2, 4])
     parser.add_argument("--latency-ms", type=float, default=80.0)
     parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
+    ran = provenance.start()
     logs = Path(tempfile.mkdtemp(prefix="bench-scaleout-"))
     rates = {n: run(n, args.latency_ms / 1e3, args.seconds, logs) for n in args.detectors}
     base = rates[min(rates)] / min(rates)
@@ -91,12 +96,18 @@ def main() -> int:
           f"logs in {logs}\n")
     print("| detectors | frames/s | x one detector | target (0.8 N) | |")
     print("|---|---|---|---|---|")
-    ok = True
+    ok, rows = True, []
     for n, rate in rates.items():
         speedup = rate / base
         good = speedup >= 0.8 * n
         ok &= good
         print(f"| {n} | {rate:.1f} | {speedup:.2f} | {0.8 * n:.1f} | {'ok' if good else 'BELOW'} |")
+        rows.append({"detectors": n, "frames_per_s": rate, "speedup": speedup, "target": 0.8 * n, "ok": good})
+    if args.json:
+        provenance.write_json(args.json, {"what_ran": ran.finish(
+            backend=f"swarmtrack_detector.testing.FixedLatencyBackend ({args.latency_ms:g} ms a pair, sleeping)",
+            camera="simulator paper_10, unpaced, lossless", latency_ms=args.latency_ms, measured_s=args.seconds,
+            pinning="none"), "rows": rows})
     return 0 if ok else 1
 
 

@@ -1,6 +1,7 @@
 """The detector's two stereo modes side by side, in one process: cost and tracking accuracy.
 
     .venv/bin/python benchmarks/bench_stereo_mode.py [--frames 150] [--drones 10 30] [--backends onnx classical]
+        [--threads N] [--json OUT]
 
 left_only (the service's default) runs the backend on the left image and builds each right box
 from the left box and its measured disparity; both (the paper's) runs the backend on both images.
@@ -8,6 +9,7 @@ Each mode sees the same simulated frames; the detector's output goes through the
 and the tracker's cores (no bus, no timing effects: every frame is processed), and the tracks are
 scored against the simulator's truth as the evaluation does. Detect ms: median wall time and CPU
 time of the whole detector step (backend, disparity measurement, right boxes) per stereo pair.
+``--json OUT`` also writes the rows and what ran (machine, versions, the model's sha256, the command line).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 from swarmtrack_camera.service import truth_message
@@ -30,6 +33,8 @@ from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
 from swarmtrack_tracker.core.messages import measurement_arrays, tracks_message
 from swarmtrack_triangulator.core import StereoMatchConfig, points_message
+
+import provenance  # benchmarks/provenance.py
 
 SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
 
@@ -74,13 +79,16 @@ def main() -> None:
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 30], choices=sorted(SCENARIOS))
     parser.add_argument("--backends", nargs="+", choices=("onnx", "classical"), default=["onnx", "classical"])
     parser.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads (0: its default)")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
+    ran = provenance.start()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
           f"{platform.python_version()}, ONNX Runtime intra-op threads: {args.threads or 'its default'}, "
           f"{args.frames} frames per run, tracks scored as swarmtrack_eval does (warm-up 10 frames, gate 0.5 m)")
     header = ("backend", "drones", "stereo mode", "detect ms (wall)", "detect ms (CPU)", "left boxes / frame",
               "points / frame", "mean 3D error cm (std)", "drones tracked", "false tracks / frame", "track ids")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    rows = []
     for name in args.backends:
         backend = create_backend(OnnxConfig(intra_op_threads=args.threads) if name == "onnx" else ClassicalConfig())
         backend.warmup()
@@ -92,6 +100,16 @@ def main() -> None:
                 print(f"| {name} | {n} | {mode} | {r['wall']:.1f} | {r['cpu']:.1f} | {r['left']:.1f} | "
                       f"{r['points']:.1f} | {s.mean_error_m * 100:.1f} ({s.std_error_m * 100:.1f}) | "
                       f"{s.detection_rate:.1%} | {s.false_tracks_per_frame:.2f} | {s.distinct_ids} |", flush=True)
+                rows.append({"backend": name, "drones": n, "stereo_mode": mode, "wall_ms": r["wall"],
+                             "cpu_ms": r["cpu"], "left_per_frame": r["left"], "points_per_frame": r["points"],
+                             "mean_error_m": s.mean_error_m, "std_error_m": s.std_error_m,
+                             "tracked": s.detection_rate, "false_tracks_per_frame": s.false_tracks_per_frame,
+                             "track_ids": s.distinct_ids})
+    if args.json:
+        model = provenance.onnx_model(OnnxConfig(intra_op_threads=args.threads)) if "onnx" in args.backends else None
+        provenance.write_json(args.json, {"what_ran": ran.finish(
+            backend=" and ".join(args.backends), model=model, threads=args.threads or "ONNX Runtime's default",
+            pinning="none", frames=args.frames), "header": list(header), "rows": rows})
 
 
 if __name__ == "__main__":

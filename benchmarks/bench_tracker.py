@@ -10,7 +10,9 @@ association), run for 30 and 200 targets only. Also prints identity quality: id 
 (a target's detection feeding a different confirmed track than before) and the share of
 detected target-frames whose detection fed a confirmed track.
 
-    .venv/bin/python benchmarks/bench_tracker.py [--frames 200]
+    .venv/bin/python benchmarks/bench_tracker.py [--frames 200] [--json OUT]
+
+``--json OUT`` also writes the rows and what ran (machine, versions, pinning, the command line).
 """
 
 import os
@@ -20,12 +22,15 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmtrack_tracker.core import Tracker3D, TrackStatus
 from swarmtrack_tracker.core.reference import FilterpyTracker3D
+
+import provenance  # benchmarks/provenance.py
 
 FRAME_DT = 0.04
 NOISE_STD = np.array([0.005, 0.03, 0.005])  # m; the cameras look along +y
@@ -95,15 +100,21 @@ def run(tracker, num_targets, frames, warmup=10):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
+    ran = provenance.start()
+    pinning = "none"
     if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        pinning = f"this process on CPU {cpu}"
 
     print(f"{args.frames} frames per run, first 10 not timed; one thread, one core")
     header = (f"{'targets':>7}  {'tracker':<22} {'ms/update':>9} {'p95 ms':>7} {'Hz':>7} "
               f"{'id sw':>5} {'confirmed':>9}")
     print(header)
     print("-" * len(header))
+    rows = []
     for num_targets in (30, 200, 1000):
         candidates = [("Tracker3D (batched)", Tracker3D())]
         if num_targets <= 200:
@@ -112,6 +123,12 @@ def main():
             mean_ms, p95_ms, switches, confirmed = run(tracker, num_targets, args.frames)
             print(f"{num_targets:>7}  {name:<22} {mean_ms:>9.2f} {p95_ms:>7.2f} "
                   f"{1e3 / mean_ms:>7.0f} {switches:>5} {confirmed:>9.1%}")
+            rows.append({"targets": num_targets, "tracker": name, "mean_ms": mean_ms, "p95_ms": p95_ms,
+                         "hz": 1e3 / mean_ms, "id_switches": switches, "confirmed": confirmed})
+    if args.json:
+        provenance.write_json(args.json, {"what_ran": ran.finish(
+            frames=args.frames, warmup_frames=10, threads="1 (OMP, OpenBLAS and MKL threads 1)", pinning=pinning),
+            "rows": rows})
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Soak: the demo (`swarmtrack up`) for N minutes at 25 fps; memory growth and lost history rows.
 
-    .venv/bin/python benchmarks/soak.py [--minutes 10] [--warmup-s 60] [--backend onnx|classical]
+    .venv/bin/python benchmarks/soak.py [--minutes 10] [--warmup-s 60] [--backend onnx|classical] [--json OUT]
 
 Runs `swarmtrack up` on its own loopback router and API port, in a temporary folder (its state
 and history file there), and prints a table: each service's resident memory (VmRSS, from its PID
@@ -8,7 +8,8 @@ in the launcher's state file) at the end of the warm-up and at the end, with the
 between (the aim: under 5 %). Meanwhile it subscribes to the tracks topic itself, as any client
 would, and finally compares what the tracker published with the API's SQLite history: every
 TracksMsg with tracks must be in it, row for row (the aim: none lost). Bounded: it stops itself
-after --minutes and ends only the processes it started.
+after --minutes and ends only the processes it started. ``--json OUT`` also writes the table, the
+counts and what ran (machine, versions, the detector's backend as the launcher set it, the command line).
 """
 
 from __future__ import annotations
@@ -27,9 +28,12 @@ import time
 from pathlib import Path
 
 import httpx
+from swarmtrack_detector.backends import parse_detector_config
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
 from swarmtrack_shared.testing import client_session, free_port
+
+import provenance  # benchmarks/provenance.py
 
 log = logging.getLogger("soak")
 
@@ -49,12 +53,24 @@ def children(state_dir: Path) -> dict[str, dict]:
     return json.loads((state_dir / "launcher.json").read_text())["children"]
 
 
+def detector_backend(pid: int) -> dict | None:
+    """The backend setting a detector process runs with, read from its environment (what the launcher set)."""
+    try:
+        env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    value = next((v for k, _, v in (e.partition(b"=") for e in env) if k == b"SWARMTRACK_DETECTOR_BACKEND"), None)
+    return json.loads(value) if value else None
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--warmup-s", type=float, default=60.0)
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the table and what ran to this file")
     args = parser.parse_args()
+    ran = provenance.start()
     logging.basicConfig(level="INFO", format="%(asctime)s soak: %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per poll otherwise
     work = Path(tempfile.mkdtemp(prefix="swarmtrack-soak-"))
@@ -81,6 +97,8 @@ def main() -> int:
             log.info("warming up %.0f s", args.warmup_s)
             time.sleep(args.warmup_s)
             start = {name: rss_mb(c["pid"]) for name, c in children(state_dir).items() if c["pid"]}
+            backend = next((detector_backend(c["pid"]) for name, c in children(state_dir).items()
+                            if name.startswith("detector") and c["pid"]), None)
             started = time.monotonic()
             log.info("soaking %.1f min", args.minutes)
             time.sleep(args.minutes * 60)
@@ -104,11 +122,22 @@ def main() -> int:
     print(f"machine: {platform.machine()}, python {platform.python_version()}, backend {args.backend}, "
           f"{args.minutes:g} min after {args.warmup_s:g} s warm-up ({soaked_s:.0f} s measured), 25 fps, 10 drones")
     print("| service | RSS after warm-up MB | RSS at the end MB | growth | restarts |\n|---|---|---|---|---|")
+    services = []
     for name in sorted(start):
         growth = (end.get(name, 0.0) - start[name]) / start[name] * 100 if start[name] else float("nan")
         print(f"| {name} | {start[name]:.1f} | {end.get(name, 0.0):.1f} | {growth:+.1f} % | {restarts.get(name, 0)} |")
+        services.append({"service": name, "rss_start_mb": start[name], "rss_end_mb": end.get(name, 0.0),
+                         "growth_pct": growth, "restarts": restarts.get(name, 0)})
     print(f"\nTracksMsg with tracks seen by a client: {len(seen)}; in the history: {len(seen) - len(missing_msgs)}; "
           f"rows expected {sum(seen.values())}, missing {missing_rows}")
+    if args.json:
+        model = provenance.onnx_model(parse_detector_config(backend)) if backend else None
+        provenance.write_json(args.json, {"what_ran": ran.finish(
+            backend=args.backend, detector_backend_setting=backend, model=model,
+            minutes=args.minutes, warmup_s=args.warmup_s, measured_s=round(soaked_s, 1), fps=25, drones=10,
+            pinning="none"), "services": services, "messages_seen": len(seen),
+            "messages_in_history": len(seen) - len(missing_msgs), "rows_expected": sum(seen.values()),
+            "rows_missing": missing_rows})
     return 0 if not missing_msgs and not missing_rows else 1
 
 

@@ -1,7 +1,7 @@
 """``python -m swarmtrack_eval``: run the paper's experiments, rebuild the report, write the scenarios.
 
     python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--scenario FILE ...]
-        [--backend onnx|classical] [--model PATH] [--seeds N] [--out results/]
+        [--family N [--family-seed S]] [--backend onnx|classical] [--model PATH] [--seeds N] [--out results/]
     python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
     python -m swarmtrack_eval scenarios [--check]
     python -m swarmtrack_eval doctables [--check] [--section NAME ...]
@@ -46,9 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--quick", action="store_true",
                      help=f"the CI form: {', '.join(QUICK)} only, one scenario each, 100 frames")
     run.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None,
-                     help="default: all of them, or none where --scenario is given")
+                     help="default: all of them, or none where --scenario or --family is given")
     run.add_argument("--scenario", nargs="+", type=Path, default=[], metavar="FILE",
                      help="any scenario YAML, each scored as an experiment of its own, peers side by side")
+    run.add_argument("--family", type=int, default=0, metavar="N",
+                     help="also run N members of the randomised scenario family (family.py), their YAMLs written "
+                          "into OUT/family_scenarios/, peers side by side and summarised over the members")
+    run.add_argument("--family-seed", type=int, default=1, metavar="S", help="the family's seed (default 1)")
     run.add_argument("--backend", choices=("onnx", "classical"), default=DEFAULT_BACKEND,
                      help="the detector: onnx (default, the shipped model: what the services run) or classical "
                           "(the paper's contour detection)")
@@ -118,16 +122,24 @@ def main(argv: list[str] | None = None) -> int:
     for path in args.scenario:
         if not path.is_file():
             parser.error(f"--scenario {path}: no such file")
+    if args.family < 0 or args.family_seed < 0:
+        parser.error("--family and --family-seed must not be negative")
     if args.experiments is not None:
         experiments = args.experiments
-    elif args.scenario:
+    elif args.scenario or args.family:
         experiments = []
     else:
         experiments = list(QUICK) if args.quick else list(EXPERIMENTS)
     frames = args.frames or (100 if args.quick else 200)
+    families = ()
+    if args.family:
+        from .family import family_experiment, write_family
+
+        paths = write_family(args.family, args.family_seed, args.out / "family_scenarios")
+        families = (family_experiment(paths, args.family_seed),)
     results = run_experiments(experiments, quick=args.quick, frames=frames, speed=args.speed,
                               peers=tuple(args.peers), gate_m=args.gate, warmup_frames=args.warmup,
                               workdir=args.workdir, scenarios=tuple(args.scenario), backend=args.backend,
-                              model=args.model, seeds=args.seeds)
+                              model=args.model, seeds=args.seeds, families=families)
     _write_outputs(results, args.out, args.docs, args.docs_section)
     return 0

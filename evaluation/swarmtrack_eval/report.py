@@ -212,6 +212,43 @@ def peers_table(results: dict, run_name: str) -> str:
                    "IDF1", "ID sw.", "frag.", "HOTA", "DetA", "AssA", "ms/frame"], rows)
 
 
+OURS = ("ours", "ours-confirmed")  # our in-process trackers; every other tracker of a run is a peer
+FAMILY_METRICS = (("MOTA", "mota", 1), ("IDF1", "idf1", 1), ("HOTA", "hota", 1), ("ID sw.", "id_switches", -1))
+
+
+def family_table(results: dict, exp_name: str) -> str | None:
+    """Each tracker's mean ± std over a family's members of MOTA, IDF1, HOTA and ID switches (a member
+    with several seeds counts with its seeds' mean), and on how many members ours (the bus tracks)
+    is at least as good as the best peer: higher MOTA / IDF1 / HOTA, fewer ID switches."""
+    members = []  # per member: tracker -> metric -> value
+    for _, runs in scored_point_runs(results, exp_name):
+        by_tracker: dict[str, dict[str, float]] = {}
+        for tracker, _ in tracker_rows(runs[0]):
+            mots = [dict(tracker_rows(run))[tracker]["mot"] for run in runs if tracker in dict(tracker_rows(run))]
+            by_tracker[tracker] = {key: _mean([m[key] for m in mots]) for _, key, _ in FAMILY_METRICS}
+        members.append(by_tracker)
+    if not members:
+        return None
+    trackers = list(members[0])
+    rows = [[t] + [_pm([m[t][key] for m in members if t in m], _count if key == "id_switches" else _f)
+                   for _, key, _ in FAMILY_METRICS] for t in trackers]
+    wins = []
+    for _, key, sign in FAMILY_METRICS:
+        won = 0
+        for m in members:
+            peers = [sign * v[key] for t, v in m.items() if t != BUS and t not in OURS and v[key] is not None]
+            ours = m[BUS][key]
+            won += bool(peers) and ours is not None and sign * ours >= max(peers)
+        wins.append(f"{won} / {len(members)}")
+    rows.append(["members where ours >= the best peer"] + wins)
+    return _table(["tracker"] + [label for label, _, _ in FAMILY_METRICS], rows)
+
+
+def _mean(values: list) -> float | None:
+    finite = [v for v in values if v is not None and v == v]
+    return statistics.fmean(finite) if finite else None
+
+
 def detector_text(meta: dict) -> str:
     """The detector a document's runs used. Documents from before ``--backend`` ran the classical one."""
     backend = meta.get("backend", "classical")
@@ -241,6 +278,12 @@ def markdown(results: dict) -> str:
         out.write("\n### Paper vs ours: tracking 10, 20 and 30 drones\n\n" + paper + "\n")
     for exp_name, exp in results["experiments"].items():
         out.write(f"\n### {exp['title']}\n\n" + sweep_table(results, exp_name) + "\n")
+    for exp_name in meta.get("families", ()):
+        table = family_table(results, exp_name)
+        if table:
+            out.write(f"\n### Over the family: {results['experiments'][exp_name]['title']}\n\n"
+                      "Mean ± std over the members; the last row counts the members where ours (the bus "
+                      "tracks) is at least as good as the best peer (ID switches: no more).\n\n" + table + "\n")
     for run_name in peer_runs(results):
         out.write(f"\n### Trackers side by side: {run_name}\n\n" + peers_table(results, run_name) + "\n")
     return out.getvalue()

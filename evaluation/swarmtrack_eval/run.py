@@ -21,7 +21,7 @@ from tqdm import tqdm
 from swarmtrack_camera.sim import load_scenario
 
 from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, Recording, RunScore, score_run
-from .experiments import EXPERIMENTS, PEER_SCENARIOS, QUICK_POINTS, Point, file_experiment, run_key
+from .experiments import EXPERIMENTS, PEER_SCENARIOS, QUICK_POINTS, Experiment, Point, file_experiment, run_key
 from .peers import PEER_NAMES, available_peers, make_tracker
 from .pipeline import Pipeline
 
@@ -89,12 +89,14 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
                     peers: tuple[str, ...] = PEER_NAMES, gate_m: float = DEFAULT_GATE_M,
                     warmup_frames: int = DEFAULT_WARMUP_FRAMES, workdir: Path | None = None,
                     progress: bool = True, scenarios: tuple[Path, ...] = (), backend: str = DEFAULT_BACKEND,
-                    model: Path | None = None, seeds: int = 1) -> dict:
+                    model: Path | None = None, seeds: int = 1, families: tuple[Experiment, ...] = ()) -> dict:
     """Run and score every selected point; returns the results document (see report.py).
 
     ``scenarios``: further scenario files, each scored as an experiment of its own (with the peers
     side by side). ``seeds``: every scenario runs with its file's seed and the ``seeds - 1`` next
     ones; a point's ``runs`` then lists one run per seed and the tables show mean ± std over them.
+    ``families``: scenario families (family.py), each an experiment with a point per member, its
+    peers side by side per member and summarised over the members (report.family_table).
     """
     if seeds < 1:
         raise ValueError("seeds must be at least 1")
@@ -106,6 +108,9 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
         exp = file_experiment(path, set(chosen))
         chosen[exp.name] = (exp.title, exp.x_label, exp.points)
         peer_scenarios.append(exp.points[0].scenario)
+    for exp in families:
+        chosen[exp.name] = (exp.title, exp.x_label, exp.points)
+        peer_scenarios += [p.scenario for p in exp.points]
     usable, skipped = available_peers(peers)
     by_key: dict[str, str] = {}  # run key -> scenario that ran it (identical scenarios run once)
     alias: dict[str, str] = {}
@@ -156,7 +161,7 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
             "gate_m": gate_m, "warmup_frames": warmup_frames, "wall_s": round(time.monotonic() - started, 1),
             "workdir": str(workdir), "peers": list(usable), "skipped_peers": skipped,
             "backend": backend, "detector": detector, "model": _model_meta(detector), "seeds": seeds,
-            "peer_scenarios": peer_scenarios, "versions": _versions(),
+            "peer_scenarios": peer_scenarios, "families": [exp.name for exp in families], "versions": _versions(),
         },
         "experiments": {
             name: {"title": title, "x_label": x_label,
