@@ -9,8 +9,9 @@
 opens its own session: never fork after zenoh is in use), prints where the API is, and stops
 them all on Ctrl-C or SIGTERM: SIGTERM to each child by PID, SIGKILL after a grace period.
 A stage that exits is restarted (``supervision.Supervisor``: backoff from 0.5 s doubling to 30 s;
-one that exits 5 times within 60 s stays stopped while the others go on); the children's PIDs
-and restart counts are in ``<state-dir>/launcher.json``.
+one that exits 5 times within 60 s stays stopped while the others go on), at once by its warm
+standby where one waits (``--no-standby``: none); the children's PIDs and restart counts are in
+``<state-dir>/launcher.json``.
 """
 
 from __future__ import annotations
@@ -35,13 +36,15 @@ log = logging.getLogger("swarmtrack.launcher")
 
 def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     """The processes of one rig, in start order (consumers before producers)."""
-    router = args.router
+    router, standby = args.router, args.standby
     plan = [
         ServiceProcess("api", "swarmtrack_api",
-                       service_env("API", router, host=args.api_host, port=args.api_port, db_path=args.db)),
+                       service_env("API", router, host=args.api_host, port=args.api_port, db_path=args.db),
+                       standby=standby),
         ServiceProcess("tracker", "swarmtrack_tracker",
-                       service_env("TRACKER", router, state_dir=os.path.abspath(args.state_dir))),
-        ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router)),
+                       service_env("TRACKER", router, state_dir=os.path.abspath(args.state_dir)), standby=standby),
+        ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router),
+                       standby=standby),
     ]
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
     if backend["type"] == "onnx":
@@ -52,12 +55,14 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
         backend["intra_op_threads"] = max(1, (os.cpu_count() or 2) // 2 // args.detectors)
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
-                                   service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend)))
+                                   service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend),
+                                   standby=standby))
     # seq_origin clock: a camera the supervisor restarts goes on above the seqs in the history.
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
         camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
-    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera)))
+    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera),
+                               standby=standby))
     return plan
 
 
@@ -82,7 +87,7 @@ def up(args: argparse.Namespace) -> int:
     status = 0
     try:
         supervisor.start_all()
-        while not stop.wait(0.25):
+        while not stop.wait(0.1):  # each poll's wait adds to a stage's recovery
             outcome = supervisor.poll()
             if outcome == "finished":
                 log.info("camera finished its frames; stopping")
@@ -153,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--speed", type=float, default=1.0,
                       help="simulation speed: 1 = real time; 0 = as fast as the detectors go, no frame dropped")
     p_up.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: run until Ctrl-C)")
+    p_up.add_argument("--standby", action=argparse.BooleanOptionalAction, default=True,
+                      help="keep a warm spare process per stage that takes over at once when it exits "
+                           "(costs each stage's imports again in memory; see README, Recovery)")
     p_router = sub.add_parser("router", help="run a zenoh router alone")
     p_router.add_argument("--listen", action="append", default=None)
     p_router.add_argument("--allow-remote", action="store_true", help="allow listening beyond loopback")

@@ -6,6 +6,15 @@ A pure policy (no processes, no clock of its own), so it is tested with a fake c
 * a stage that ran healthy for ``reset_after_s`` (60 s) before it exited starts again at ``initial_s``;
 * a stage that exits ``max_crashes`` (5) times within ``window_s`` (60 s) is given up on: it stays
   stopped, with a message saying so, and the other stages go on.
+
+Warm standbys (``Supervisor``, children with ``standby``): a child that has run ``spare_after_s``
+(5 s) gets a spare, a process that has already imported and prepared everything and waits to be
+told to go (``ServiceProcess.start_spare``); one spare starts at a time, ``spare_stagger_s`` (2 s)
+apart, so their imports do not all land on the running stages at once. The first exit (the
+backoff's first step) is then replaced at once by the spare instead of a cold start after 0.5 s;
+a crash loop still waits its backoff (the spare, if one is ready by then, takes over after it),
+still stops after 5 exits in 60 s, and gets no new spare while its processes die within
+``spare_after_s``. Restarts are counted the same either way.
 """
 
 from __future__ import annotations
@@ -67,14 +76,18 @@ class Supervisor:
     """Keeps a set of children running: restarts those that exit, per a ``RestartPolicy`` each.
 
     Children are ``ServiceProcess``-like (``name``, ``env``, ``start()``, ``running()``,
-    ``returncode``, ``wait(timeout_s)``, ``pid``). Call :meth:`poll` a few times a second; it
+    ``returncode``, ``wait(timeout_s)``, ``pid``; for standbys ``standby``, ``spare``,
+    ``start_spare()``, ``spare_waiting()``, ``stop_spare()``, ``spare_failures``, ``from_spare``). Call
+    :meth:`poll` a few times a second (every 0.1 s: each poll's wait adds to a recovery); it
     returns why everything should stop (``"finished"``: a child listed in ``finish_ok`` exited
     with status 0, such as a camera at the end of its frames; ``"config"``: a child exited with
     status 2, a configuration error that no restart mends), or None to go on.
     """
 
+    MAX_SPARE_FAILURES = 3  # spares of one child that died unused: stop making them (its log says why)
+
     def __init__(self, children, logger, *, clock=None, policy=RestartPolicy, finish_ok=("camera",),
-                 state_file=None) -> None:
+                 state_file=None, spare_after_s: float = 5.0, spare_stagger_s: float = 2.0) -> None:
         self.children = list(children)
         self._log, self._clock = logger, clock or time.monotonic
         self._policy = {c.name: policy() for c in self.children}
@@ -82,6 +95,8 @@ class Supervisor:
         self._restart_at: dict[str, float] = {}
         self.given_up: set[str] = set()
         self._finish_ok, self._state_file = set(finish_ok), state_file
+        self._spare_after_s, self._spare_stagger_s = spare_after_s, spare_stagger_s
+        self._last_spare = float("-inf")
 
     def restarts(self, name: str) -> int:
         return self._policy[name].restarts
@@ -96,6 +111,21 @@ class Supervisor:
         self._started[child.name] = self._clock()
         self._write_state()
 
+    def _restart(self, child) -> None:
+        self._start(child)
+        self._log.warning("restarted %s (pid %d, restart %d)%s", child.name, child.pid, self.restarts(child.name),
+                          " from its warm standby" if child.from_spare else "")
+
+    def _keep_spare(self, child, now: float) -> None:
+        """Start the spare of a child that has run a while and has none (one spare at a time)."""
+        if (not child.standby or child.spare_failures >= self.MAX_SPARE_FAILURES or child.spare_waiting()
+                or now - self._started[child.name] < self._spare_after_s
+                or now - self._last_spare < self._spare_stagger_s):
+            return
+        child.start_spare()
+        self._last_spare = now
+        self._write_state()
+
     def poll(self) -> str | None:
         now = self._clock()
         for child in self.children:
@@ -105,24 +135,30 @@ class Supervisor:
             if name in self._restart_at:
                 if now >= self._restart_at[name]:
                     del self._restart_at[name]
-                    self._start(child)
-                    self._log.warning("restarted %s (pid %d, restart %d)", name, child.pid, self.restarts(name))
+                    self._restart(child)
                 continue
             if child.running():
+                self._keep_spare(child, now)
                 continue
             status = child.returncode
-            child.wait(0.0)  # reap it and close its log
+            child.wait(0.0)  # reap it
             if status == 0 and name in self._finish_ok:
                 return "finished"
             if status == 2:
                 self._log.error("%s exited with a configuration error (status 2); stopping everything", name)
                 return "config"
-            decision = self._policy[name].on_exit(now, self._started[name])
-            if decision.restart:
+            policy = self._policy[name]
+            decision = policy.on_exit(now, self._started[name])
+            if decision.restart and decision.delay_s <= policy.initial_s and child.spare_waiting():
+                self._log.warning("%s exited with status %s; its warm standby takes over now (restart %d)",
+                                  name, status, decision.restarts)
+                self._restart(child)
+            elif decision.restart:
                 self._log.warning("%s exited with status %s; restarting it in %.1f s (restart %d)",
                                   name, status, decision.delay_s, decision.restarts)
                 self._restart_at[name] = now + decision.delay_s
             else:
+                child.stop_spare()
                 self.given_up.add(name)
                 self._log.error("%s exited with status %s and %s: not restarting it again "
                                 "(the other stages go on; fix it and run again)", name, status, decision.reason)
@@ -130,7 +166,8 @@ class Supervisor:
         return None
 
     def _write_state(self) -> None:
-        """``{"launcher": pid, "children": {name: {"pid", "restarts", "state"}}}`` for operators and tests."""
+        """``{"launcher": pid, "children": {name: {"pid", "restarts", "state"}}, "standbys": {name:
+        pid}}`` for operators and tests."""
         if self._state_file is None:
             return
         children = {}
@@ -141,5 +178,6 @@ class Supervisor:
                                 "restarts": self.restarts(c.name), "state": state}
         tmp = f"{self._state_file}.tmp"
         with open(tmp, "w") as f:
-            json.dump({"launcher": os.getpid(), "children": children}, f, indent=1)
+            json.dump({"launcher": os.getpid(), "children": children,
+                       "standbys": {c.name: c.spare.pid for c in self.children if c.spare is not None}}, f, indent=1)
         os.replace(tmp, self._state_file)

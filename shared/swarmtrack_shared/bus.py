@@ -167,8 +167,9 @@ class CachedPublisher:
             self._recent.append((bytes(payload), None if attachment is None else bytes(attachment)))
 
     def _on_query(self, query: zenoh.Query) -> None:  # a zenoh thread
+        last = query.parameters.get("last")  # "?last=N": only the newest N
         with self._lock:
-            samples = list(self._recent)
+            samples = list(self._recent)[-int(last):] if last and last.isdigit() and int(last) > 0 else list(self._recent)
         for payload, attachment in samples:
             query.reply(self._recent_key, payload, attachment=attachment)
 
@@ -296,18 +297,18 @@ def subscribe_decoded(
     logger: logging.Logger,
     name: str,
     history: int | None = None,
-) -> zenoh.Subscriber:
+) -> zenoh.Subscriber | HistorySubscriber:
     """Subscribe to ``key``; decode each sample; hand good ones to ``deliver``.
 
     A malformed sample is logged (rate-limited), counted under ``<name>.malformed`` and dropped;
     the subscription goes on. ``deliver`` should be quick (e.g. ``Inbox.put``).
 
-    ``history=n``: a zenoh ``AdvancedSubscriber`` that, at start and whenever a publisher of
-    ``declare_cached_publisher`` appears, fetches up to ``n`` samples of that publisher's cache,
-    and recovers samples it missed (a gap in the sequence numbers, seen on the next sample or
-    heartbeat) from it. So a subscriber that was down gets what was published meanwhile, as far
-    back as the publisher's cache reaches; samples it already had may come again (consumers must
-    be idempotent).
+    ``history=n``: a :class:`HistorySubscriber`, a zenoh ``AdvancedSubscriber`` that, at start
+    and whenever a publisher of ``declare_cached_publisher`` appears, fetches up to ``n`` samples
+    of that publisher's cache, and recovers samples it missed (a gap in the sequence numbers, seen
+    on the next sample or heartbeat) from it. So a subscriber that was down gets what was
+    published meanwhile, as far back as the publisher's cache reaches; samples it already had may
+    come again (consumers must be idempotent).
     """
     warn = RateLimitedLog(logger)
 
@@ -328,24 +329,118 @@ def subscribe_decoded(
 
     if history is None:
         return session.declare_subscriber(key, on_sample)
-    import zenoh.ext as zext
+    return HistorySubscriber(session, key, on_sample, history, counters, logger, name)
 
-    subscriber = zext.declare_advanced_subscriber(
-        session, key, on_sample, history=zext.HistoryConfig(detect_late_publishers=True, max_samples=history),
-        recovery=zext.RecoveryConfig(heartbeat=True, periodic_queries=None))
 
-    def ask_recent() -> None:
-        # Subscribed first, asked second: nothing published in between can be missed.
+class HistorySubscriber:
+    """``subscribe_decoded(..., history=n)``: an AdvancedSubscriber that asks the publishers'
+    ``keys.recent`` queryable for their cache right after subscribing, and that keeps itself
+    routed.
+
+    Why the latter: after a partition heals, zenoh 1.10's routers can lose a subscriber's
+    declaration on its way to the publisher's router (tests/hosts, the API host cut off for 10 s
+    on a loaded 2-core machine: in a few runs the CPU host's router knew none of the API router's
+    subscribers afterwards, while the tracker's tokens and queryables still reached the API host;
+    zenoh issue #1886 reports such a reconnection race). Then no live sample and no heartbeat
+    ever arrives again, so the AdvancedSubscriber's own recovery never starts. So while no sample has arrived for
+    ``silence_s``, this asks the publishers for their newest sample (``?last=1``) every
+    ``silence_s / 2``; one still not received ``silence_s`` after it was told of (not in flight,
+    nor being recovered: right after a partition heals, routes can take seconds to return) means
+    it is cut off from a reachable publisher: it undeclares its subscriber and declares it anew
+    (the new declaration travels the routers' current graph), then fetches the cache (the gap).
+    Idle or absent publishers cost one small query per ``silence_s / 2``. Another subscriber to
+    the same key on the same router keeps the router's declaration alive, so it is not sent again.
+    """
+
+    SEEN = 4096  # digests of the last samples received, to tell a missed newest sample from an old one
+
+    def __init__(self, session: zenoh.Session, key: str, on_sample: Callable[[zenoh.Sample], None], history: int,
+                 counters: Counters, logger: logging.Logger, name: str, silence_s: float = 2.0) -> None:
+        self._session, self._key, self._history, self._on_sample = session, key, history, on_sample
+        self._counters, self._log, self._name, self._silence_s = counters, logger, name, silence_s
+        self._lock = threading.Lock()
+        self._seen: collections.OrderedDict[int, None] = collections.OrderedDict()
+        self._last_sample = time.monotonic()
+        self._suspects: dict[int, float] = {}  # newest samples not received: digest -> when first told of
+        self._stop = threading.Event()
+        self._declaring = threading.Lock()  # a re-declaration vs undeclare
+        self._subscriber = self._declare()
+        self._thread = threading.Thread(target=self._watch, name=f"history-{name}", daemon=True)
+        self._thread.start()
+
+    def _declare(self):
+        import zenoh.ext as zext
+
+        return zext.declare_advanced_subscriber(
+            self._session, self._key, self._received,
+            history=zext.HistoryConfig(detect_late_publishers=True, max_samples=self._history),
+            recovery=zext.RecoveryConfig(heartbeat=True, periodic_queries=None))
+
+    @staticmethod
+    def _digest(sample: zenoh.Sample) -> int:
+        return hash(sample_bytes(sample))
+
+    def _received(self, sample: zenoh.Sample) -> None:  # a zenoh thread
+        with self._lock:
+            self._last_sample = time.monotonic()
+            self._seen[self._digest(sample)] = None
+            while len(self._seen) > self.SEEN:
+                self._seen.popitem(last=False)
+        self._on_sample(sample)
+
+    def _recent(self, selector: str, timeout_s: float) -> list[zenoh.Sample]:
         try:
-            for reply in session.get(keys.recent(key), timeout=10.0, consolidation=zenoh.ConsolidationMode.NONE):
-                if reply.ok is not None:
-                    counters.inc(f"{name}.recovered")
-                    on_sample(reply.ok)
+            return [reply.ok for reply in self._session.get(selector, timeout=timeout_s,
+                                                            consolidation=zenoh.ConsolidationMode.NONE)
+                    if reply.ok is not None]
         except zenoh.ZError as exc:  # the session closed while asking
-            logger.warning("no recent %s from the cache: %s", name, exc)
+            self._log.warning("no recent %s from the cache: %s", self._name, exc)
+            return []
 
-    threading.Thread(target=ask_recent, name=f"recent-{name}", daemon=True).start()
-    return subscriber
+    def _ask_recent(self) -> None:
+        # Subscribed first, asked second: nothing published in between can be missed.
+        for sample in self._recent(keys.recent(self._key), 10.0):
+            self._counters.inc(f"{self._name}.recovered")
+            self._received(sample)
+
+    def _watch(self) -> None:
+        self._ask_recent()
+        while not self._stop.wait(self._silence_s / 2):
+            with self._lock:
+                silent = time.monotonic() - self._last_sample >= self._silence_s
+            if not silent:
+                self._suspects.clear()
+                continue
+            newest = self._recent(f"{keys.recent(self._key)}?last=1", self._silence_s)
+            now = time.monotonic()
+            with self._lock:  # told of silence_s ago and still not here: not in flight, nor being recovered
+                self._suspects = {d: t for d, t in self._suspects.items() if d not in self._seen}
+                for digest in map(self._digest, newest):
+                    if digest not in self._seen:
+                        self._suspects.setdefault(digest, now)
+                confirmed = any(now - t >= self._silence_s for t in self._suspects.values())
+            if confirmed and self._resubscribe():
+                self._suspects.clear()
+                self._ask_recent()
+
+    def _resubscribe(self) -> bool:
+        with self._declaring:
+            if self._stop.is_set():
+                return False
+            self._counters.inc(f"{self._name}.resubscribed")
+            self._log.warning("%s: a publisher's newest sample never arrived live, though it answers queries "
+                              "(its router lost our subscription); subscribing anew and fetching its cache", self._name)
+            # Undeclared first: the router then withdraws its own declaration of the key and sends
+            # it again for the new one (declared over the old, it would send nothing new, measured).
+            self._subscriber.undeclare()
+            self._subscriber = self._declare()
+            return True
+
+    def undeclare(self) -> None:
+        # The watch thread is not waited for: a query it has under way ends with the session.
+        with self._declaring:
+            self._stop.set()
+            self._subscriber.undeclare()
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:

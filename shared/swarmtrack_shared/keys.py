@@ -131,6 +131,7 @@ def worker_of_detector_key(key: str) -> str:
 def recent(key: str) -> str:
     """Queryable beside a cached publisher's ``key`` (``bus.declare_cached_publisher``): each query
     gets the publisher's last samples, one reply each, payload and attachment as published.
-    ``key`` may hold wildcards on the querying side (``any_rig(tracks)``). Consumers: every
-    ``subscribe_decoded(..., history=n)``, once, right after subscribing."""
+    ``key`` may hold wildcards on the querying side (``any_rig(tracks)``); ``?last=N`` asks for the
+    newest N only. Consumers: every ``subscribe_decoded(..., history=n)``, right after subscribing
+    and, while it hears nothing, for the newest sample (``bus.HistorySubscriber``)."""
     return f"{key}/recent"

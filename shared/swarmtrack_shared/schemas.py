@@ -124,10 +124,11 @@ class FrameDroppedMsg(Message):
     (a late result of a frame announced ``worker_lost`` or ``ack_timeout`` is dropped as late)."""
 
     kind: ClassVar[str] = "dropped"
-    reason: Literal["no_detector", "worker_lost", "ack_timeout"] = Field(
+    reason: Literal["no_detector", "worker_lost", "ack_timeout", "camera_behind"] = Field(
         description="no_detector: every detector was busy (or none was there); worker_lost: the detector it "
         "was sent to died (its liveliness token went) without answering; ack_timeout: never answered within "
-        "the camera's ack_timeout_s")
+        "the camera's ack_timeout_s; camera_behind: a simulated rig that fell a frame interval behind its "
+        "frame clock skipped it (not rendered), as a camera does not send the past late")
 
 
 # ---- detections -----------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -144,12 +145,42 @@ class PeriodicStats:
                 last_pub = now
 
 
-def run_service(name: str, settings_cls, make_service) -> int:
-    """The ``python -m`` entry of a service: settings, logging, signals, run, close.
+STANDBY_ENV = "SWARMTRACK_STANDBY"  # "1": a supervisor's warm standby (see await_go)
 
-    ``make_service(settings)`` returns an object with ``run(stop_event)`` and ``close()``.
-    A configuration error (also one ``make_service`` finds, such as an unreadable state file)
-    exits with status 2 and a message naming the field or file.
+
+def await_go(logger: logging.Logger) -> bool:
+    """In a warm standby (``SWARMTRACK_STANDBY=1``, started by ``swarmtrack up``'s supervisor):
+    block until the supervisor writes its go line, a JSON object of environment variables (the
+    restart count) to set before the service is built. Returns False when the pipe closes
+    instead (the spare was not needed, or its supervisor died): the process then just exits.
+    Without the variable it returns True at once, so ``python -m`` runs as before.
+
+    Everything before this call must leave the bus and shared state alone (no session, no
+    SQLite, no snapshot, no port): the live process still owns them.
+    """
+    if os.environ.pop(STANDBY_ENV, None) != "1":
+        return True
+    logger.info("warm standby ready (pid %d): waiting for the supervisor's go", os.getpid())
+    try:
+        line = sys.stdin.readline()
+    except KeyboardInterrupt:
+        return False
+    if not line.strip():
+        return False
+    os.environ.update(json.loads(line))
+    logger.info("warm standby taking over")
+    return True
+
+
+def run_service(name: str, settings_cls, make_service, prepare=None) -> int:
+    """The ``python -m`` entry of a service: settings, logging, prepare, signals, run, close.
+
+    ``prepare(settings)`` (optional) builds what needs neither the bus nor shared state (a warmed
+    detector backend) and returns it as keyword arguments of ``make_service(settings, **kw)``,
+    which returns an object with ``run(stop_event)`` and ``close()``; a warm standby waits
+    between the two (:func:`await_go`). A configuration error (also one ``prepare`` or
+    ``make_service`` finds, such as an unreadable state file) exits with status 2 and a message
+    naming the field or file.
     """
     from .settings import ConfigError, build_settings
 
@@ -158,10 +189,17 @@ def run_service(name: str, settings_cls, make_service) -> int:
     except ConfigError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2
-    setup_logging(name, getattr(settings, "instance_id", None) or str(os.getpid()))
+    logger = setup_logging(name, getattr(settings, "instance_id", None) or str(os.getpid()))
+    try:
+        prepared = prepare(settings) if prepare else {}
+    except ConfigError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    if not await_go(logger):
+        return 0
     stop = stop_on_signals()
     try:
-        service = make_service(settings)
+        service = make_service(settings, **prepared)
     except ConfigError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2

@@ -68,7 +68,8 @@ def test_a_detector_killed_with_frames_in_flight_has_them_announced_as_dropped(r
         sub.undeclare()
     sent = service.counters.get("frames.sent")
     assert sent == 2 and service.counters.get("frames.lost_with_worker") == sent
-    # Every frame is accounted for: sent and lost, or dropped for want of a detector.
+    # Every frame is accounted for: sent and lost, or dropped for want of a detector (or skipped
+    # unrendered, camera_behind, where the machine is too busy to render at 25 fps).
     assert len(dropped) == 40 and sorted(m.seq for m in dropped) == list(range(40))
 
 

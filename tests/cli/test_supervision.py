@@ -2,6 +2,7 @@
 
 import json
 import logging
+import time
 
 import pytest
 
@@ -60,19 +61,41 @@ class FakeClock:
         return self.now
 
 
+class FakeSpare:
+    def __init__(self, pid: int) -> None:
+        self.pid, self.alive = pid, True
+
+
 class FakeChild:
-    """A ServiceProcess stand-in: ``crash(status)`` makes it exit."""
+    """A ServiceProcess stand-in: ``crash(status)`` makes it exit; with ``standby`` it keeps
+    spares as ServiceProcess does (``spare.alive = False``: the spare died)."""
 
     _pids = iter(range(1000, 2000))
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, standby: bool = False) -> None:
         self.name, self.env, self.process, self.pid, self.returncode = name, {}, None, None, None
         self.starts: list[dict] = []
+        self.standby, self.spare, self.spare_failures, self.from_spare = standby, None, 0, False
+        self.spares_started = 0
 
     def start(self):
-        self.process, self.pid, self.returncode = object(), next(self._pids), None
+        spare, self.spare = self.spare, None
+        self.from_spare = spare is not None and spare.alive
+        self.process, self.pid, self.returncode = object(), spare.pid if self.from_spare else next(self._pids), None
         self.starts.append(dict(self.env))
         return self
+
+    def start_spare(self) -> None:
+        self.spare = FakeSpare(next(self._pids))
+        self.spares_started += 1
+
+    def spare_waiting(self) -> bool:
+        if self.spare is not None and not self.spare.alive:
+            self.spare, self.spare_failures = None, self.spare_failures + 1
+        return self.spare is not None
+
+    def stop_spare(self) -> None:
+        self.spare = None
 
     def running(self) -> bool:
         return self.process is not None and self.returncode is None
@@ -84,8 +107,8 @@ class FakeChild:
         return self.returncode
 
 
-def make(tmp_path, *names):
-    clock, children = FakeClock(), [FakeChild(n) for n in names]
+def make(tmp_path, *names, standby=False):
+    clock, children = FakeClock(), [FakeChild(n, standby) for n in names]
     sup = Supervisor(children, logging.getLogger("test"), clock=clock, state_file=tmp_path / "launcher.json")
     sup.start_all()
     return clock, children, sup
@@ -129,6 +152,76 @@ def test_supervisor_gives_up_on_a_crash_loop_and_the_others_go_on(tmp_path, capl
     assert json.loads((tmp_path / "launcher.json").read_text())["children"]["detector-0"]["state"] == "given_up"
 
 
+def test_a_warm_standby_replaces_the_first_exit_at_once_and_a_new_one_follows(tmp_path, caplog):
+    clock, (tracker, api), sup = make(tmp_path, "tracker", "api", standby=True)
+    sup.poll()
+    assert tracker.spare is None  # not before the stage has run spare_after_s (5 s)
+    clock.now += 5.0
+    sup.poll()
+    assert tracker.spare is not None and api.spare is None  # one at a time, 2 s apart
+    clock.now += 2.0
+    sup.poll()
+    assert api.spare is not None
+    state = json.loads((tmp_path / "launcher.json").read_text())
+    assert state["standbys"] == {"tracker": tracker.spare.pid, "api": api.spare.pid}
+    spare_pid = tracker.spare.pid
+    tracker.crash(-9)
+    sup.poll()  # no backoff wait: the spare takes over in the same poll
+    assert tracker.running() and tracker.pid == spare_pid and tracker.from_spare
+    assert [s[RESTARTS_ENV] for s in tracker.starts] == ["0", "1"]
+    assert "tracker exited with status -9; its warm standby takes over now (restart 1)" in caplog.text
+    assert f"restarted tracker (pid {spare_pid}, restart 1) from its warm standby" in caplog.text
+    assert json.loads((tmp_path / "launcher.json").read_text())["children"]["tracker"] == {
+        "pid": spare_pid, "restarts": 1, "state": "running"}
+    clock.now += 4.9
+    sup.poll()
+    assert tracker.spare is None  # the new live process has not run 5 s yet
+    clock.now += 0.1
+    sup.poll()
+    assert tracker.spare is not None and tracker.spares_started == 2
+
+
+def test_a_crash_loop_with_standbys_still_backs_off_and_gives_up(tmp_path, caplog):
+    clock, (detector,), sup = make(tmp_path, "detector-0", standby=True)
+    clock.now += 5.0
+    sup.poll()
+    assert detector.spare is not None
+    detector.crash(1)
+    sup.poll()
+    assert detector.running() and detector.from_spare  # the first exit: at once
+    for delay in (1.0, 2.0, 4.0):  # the loop's later exits: backoff, no new spare (each dies within 5 s)
+        clock.now += 0.5
+        detector.crash(1)
+        sup.poll()
+        assert not detector.running()
+        assert f"restarting it in {delay:.1f} s" in caplog.text
+        clock.now += delay
+        sup.poll()
+        assert detector.running() and not detector.from_spare and detector.spare is None
+    clock.now += 0.5
+    detector.crash(1)
+    sup.poll()
+    assert sup.given_up == {"detector-0"} and detector.spares_started == 1
+
+
+def test_a_dead_spare_means_a_cold_restart_and_repeated_deaths_stop_the_spares(tmp_path):
+    clock, (camera,), sup = make(tmp_path, "camera", standby=True)
+    for _ in range(Supervisor.MAX_SPARE_FAILURES):
+        clock.now += 5.0
+        sup.poll()
+        assert camera.spare is not None
+        camera.spare.alive = False
+    camera.crash(-9)
+    sup.poll()
+    assert not camera.running() and camera.spare_failures == Supervisor.MAX_SPARE_FAILURES
+    clock.now += 0.5
+    sup.poll()
+    assert camera.running() and not camera.from_spare
+    clock.now += 60.0
+    sup.poll()
+    assert camera.spare is None and camera.spares_started == Supervisor.MAX_SPARE_FAILURES
+
+
 def test_supervisor_stops_when_the_camera_finishes_or_a_config_is_wrong(tmp_path):
     _, (camera, tracker), sup = make(tmp_path, "camera", "tracker")
     camera.crash(0)
@@ -149,3 +242,34 @@ def test_a_wedged_work_loop_ends_its_process_for_the_supervisor_to_restart():
     env = {"SWARMTRACK_WATCHDOG_S": "0.5", "PATH": "/usr/bin:/bin"}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=20)
     assert done.returncode == 70 and "work loop silent" in done.stderr
+
+
+def test_a_real_spare_waits_then_goes_with_the_current_environment(tmp_path):
+    """The standby protocol over a real pipe: the spare prepares, blocks until the go line, and
+    takes the environment the supervisor has then (the restart count); an unneeded one exits."""
+    from swarmtrack_cli.processes import ServiceProcess
+    from swarmtrack_shared.bus import wait_for
+
+    code = ("import logging, os\nfrom swarmtrack_shared.service import await_go\n"
+            "logging.basicConfig(level='INFO')\nprint('prepared', flush=True)\n"
+            "if await_go(logging.getLogger('t')):\n    print('live with restarts', os.environ['SWARMTRACK_RESTARTS'])\n")
+    child = ServiceProcess("svc", "", {RESTARTS_ENV: "0"}, tmp_path / "svc.log", argv=["-c", code], standby=True)
+    child.start_spare()
+    assert wait_for(lambda: "waiting for the supervisor's go" in child.output(), 30, 0.05), child.output()
+    time.sleep(0.3)
+    assert child.spare_waiting() and "live with" not in child.output()  # waits, does not run
+    spare_pid = child.spare.pid
+    child.env[RESTARTS_ENV] = "1"
+    child.start()
+    assert child.from_spare and child.pid == spare_pid and child.spare is None
+    assert child.wait(30) == 0 and "live with restarts 1" in child.output()
+    child.start_spare()
+    unneeded = child.spare
+    child.spare.stdin.close()  # as when its supervisor dies: the spare exits by itself, unused
+    assert unneeded.wait(30) == 0
+    assert not child.spare_waiting() and child.spare_failures == 1
+    assert child.output().count("live with") == 1
+    child.start_spare()
+    spare = child.spare
+    child.stop()  # stopping a child stops its spare too
+    assert child.spare is None and spare.poll() is not None

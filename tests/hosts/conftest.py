@@ -101,11 +101,20 @@ class Cluster:
         self.procs[name] = proc
         return proc
 
-    def start_host(self, host: str) -> None:
+    def start_host(self, host: str, overrides: list[str] | None = None) -> None:
+        overrides = OVERRIDES.get(host, []) if overrides is None else overrides
         self._spawn(host, host, [sys.executable, "-m", "swarmtrack_cli.launcher", "host",
                                  str(ROOT / "deploy" / "hosts" / f"{host}.yaml"),
-                                 *[a for o in OVERRIDES.get(host, []) for a in ("--set", o)],
+                                 *[a for o in overrides for a in ("--set", o)],
                                  "--state-file", str(self.state_file(host))])
+
+    def restart_host(self, host: str, overrides: list[str]) -> None:
+        """Stop a host's runner (SIGTERM: it stops its router and services) and start it again
+        with other settings."""
+        proc = self.procs[host]
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        self.start_host(host, overrides)
 
     def observe(self, host: str, *kinds: str) -> Path:
         out = self.tmp / f"observed-{host}.jsonl"

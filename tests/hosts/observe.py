@@ -2,7 +2,8 @@
 
     python observe.py OUT.jsonl [detections] [dropped] [tracks] [alive]
 
-Lines: ``{"kind", "t" (wall time received), "seq", "producer"}``; for ``alive`` (detector
+Lines: ``{"kind", "t" (wall time received), "seq", "producer"}`` (``tracks`` also ``"n"``, the
+number of tracks: a TracksMsg without any adds no history row); for ``alive`` (detector
 liveliness tokens) ``{"kind": "alive", "t", "worker", "put"}``. Stops on SIGTERM.
 """
 
@@ -48,7 +49,10 @@ def main(out_path: str, kinds: list[str]) -> None:
             def on_sample(sample, kind=kind, cls=cls):
                 attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
                 msg = schemas.decode(cls, sample.payload.to_bytes(), attachment)
-                write({"kind": kind, "t": time.time(), "seq": msg.seq, "producer": msg.producer})
+                record = {"kind": kind, "t": time.time(), "seq": msg.seq, "producer": msg.producer}
+                if kind == "tracks":
+                    record["n"] = len(msg.tracks)
+                write(record)
             subscribers.append(session.declare_subscriber(key("rig0"), on_sample))
         write({"kind": "ready", "t": time.time()})
         stop.wait()

@@ -18,6 +18,13 @@ from swarmtrack_shared.bus import wait_for
 pytestmark = pytest.mark.integration
 
 
+def save_measurements(name: str, figures: dict) -> None:
+    """With SWARMTRACK_MEASURE_OUT set (benchmarks/measure_tests.py), a passing test's figures go to
+    <dir>/<name>.json, which the README's hosts table is written from."""
+    if out := os.environ.get("SWARMTRACK_MEASURE_OUT"):
+        (Path(out) / f"{name}.json").write_text(json.dumps(figures, indent=1))
+
+
 def records(path: Path, kind: str | None = None) -> list[dict]:
     if not path.exists():
         return []
@@ -80,6 +87,9 @@ def test_detector_hosts_share_frames_once_and_a_cut_host_is_routed_around(runnin
     print(f"restored: detections from the rejoined host after {back:.2f} s")
     seqs = [r["seq"] for r in records(seen, "detections")]
     assert len(seqs) == len(set(seqs)), "a frame was detected twice"
+    save_measurements("hosts_link_cut", {"token_gone_s": gone, "last_frame_lost_s": last_routed_to_cut,
+                                         "frames_lost": len(lost_after_cut), "frames_by_other_host": len(during),
+                                         "rejoined_s": back})
 
 
 def test_cpu_host_router_restart_services_reconnect_and_tracks_resume(running):
@@ -107,9 +117,72 @@ def test_cpu_host_router_restart_services_reconnect_and_tracks_resume(running):
     status = cluster.exec("api", sys_python(), "-c", "import json, urllib.request; print(json.load(urllib.request."
                           "urlopen('http://127.0.0.1:8000/api/v1/tracks', timeout=5))['count'])")
     assert int(status.stdout) > 0
+    save_measurements("hosts_router_restart", {"router_back_s": back - killed, "tracks_after_listening_s":
+                                               resumed - back, "tracks_after_kill_s": resumed - killed})
 
 
 def sys_python() -> str:
     import sys
 
     return sys.executable
+
+
+def test_api_host_partitioned_for_ten_seconds_keeps_a_history_without_gap(running):
+    """Case (b): the API host cut off for 10 s while the camera runs at 25 fps. Once the link is
+    back, every TracksMsg the tracker published meanwhile (seen on the CPU host itself) is in the
+    API's history (the tracker's AdvancedPublisher cache, recovered by the API's
+    AdvancedSubscriber), and none twice."""
+    import sqlite3
+    from contextlib import closing
+
+    cluster, _, seen_at_api = running
+    cluster.restart_host("camera", ["camera.speed=1.0"])  # 25 fps from here on; the other cases run slower
+    restarted = time.time()
+    published = cluster.observe("cpu", "tracks")
+    assert wait_for(lambda: len([r for r in records(seen_at_api, "tracks") if r["t"] > restarted + 3]) > 25, 60, 0.5), \
+        "no tracks at the API host after the camera host's restart:\n" + cluster.log("camera")[-2000:]
+    db = cluster.tmp / "api" / "swarmtrack-history.sqlite3"
+
+    def stored(first: int, last: int) -> set[int]:
+        with closing(sqlite3.connect(db, timeout=5)) as conn:
+            return {s for (s,) in conn.execute("SELECT DISTINCT seq FROM track_states WHERE seq BETWEEN ? AND ?",
+                                               (first, last))}
+
+    cut = cluster.link("api", up=False)
+    time.sleep(10.0)
+    healed = cluster.link("api", up=True)
+    time.sleep(0.1)  # the observer's last lines
+
+    def window(last: float) -> list[int]:  # seqs of the messages with tracks from 1 s before the cut to `last`
+        return sorted({r["seq"] for r in records(published, "tracks") if cut - 1 <= r["t"] <= last and r["n"]})
+
+    def missing(seqs: list[int]) -> list[int]:
+        have = stored(seqs[0], seqs[-1])
+        return [s for s in seqs if s not in have]
+    during = [r for r in records(published, "tracks") if cut <= r["t"] <= healed]
+    reached_api = [r for r in records(seen_at_api, "tracks") if cut + 0.5 <= r["t"] <= healed]
+    assert len(during) > 50 and not reached_api, (len(during), len(reached_api))  # traffic went on; the cut held
+    outage = window(healed)
+    complete = wait_for(lambda: not missing(outage), 30.0, 0.1)
+    recovered = time.time() - healed
+    time.sleep(2.0)
+    outage_and_after = window(time.time() - 1.0)  # and no gap where the live samples took over
+    complete = complete and wait_for(lambda: not missing(outage_and_after), 10.0, 0.2)
+    with closing(sqlite3.connect(db, timeout=5)) as conn:
+        duplicates = conn.execute("SELECT count(*) FROM (SELECT 1 FROM track_states GROUP BY rig_id, track_id, seq "
+                                  "HAVING count(*) > 1)").fetchone()[0]
+    lost = missing(outage_and_after)
+    # bus.HistorySubscriber's repair, when the CPU host's router lost the API's subscription.
+    resubscribed = cluster.log("api").count("subscribing anew")
+    print(f"\nAPI host partitioned 10 s: the tracker published {len(during)} TracksMsg meanwhile "
+          f"({len(during) / (healed - cut):.1f}/s); {len(outage) - len(missing(outage))} of {len(outage)} with "
+          f"tracks in the history {recovered:.2f} s after the link returned; {len(outage_and_after) - len(lost)} of "
+          f"{len(outage_and_after)} up to 1 s ago; {duplicates} duplicate rows; the API resubscribed {resubscribed} "
+          "time(s)")
+    assert complete, f"{len(lost)} of {len(outage_and_after)} messages missing from the history: {lost[:20]}\n" + \
+        cluster.log("api")[-3000:]
+    assert duplicates == 0
+    save_measurements("hosts_api_partition", {"partition_s": healed - cut, "published": len(during),
+                                              "published_per_s": len(during) / (healed - cut),
+                                              "with_tracks": len(outage), "complete_after_heal_s": recovered,
+                                              "resubscribed": resubscribed})

@@ -147,7 +147,9 @@ def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
         killed_at = time.monotonic()
         new_pid = int(out.wait_for(r"restarted tracker \(pid (\d+), restart 1\)", 15).group(1))
         assert new_pid != pids["tracker"]
-        assert "tracker exited with status -9; restarting it in 0.5 s" in out.text()
+        # At once by its warm standby when one waits by then, else a cold start after the first backoff.
+        assert re.search(r"tracker exited with status -9; (its warm standby takes over now|restarting it in 0\.5 s) "
+                         r"\(restart 1\)", out.text())
         # Tracks of the new tracker (its ids go on after the ledger's) reach the API.
         deadline = time.monotonic() + 45
         while not [i for i in confirmed_ids() if i > before]:

@@ -4,8 +4,8 @@ import sys
 
 from swarmtrack_shared.service import run_service
 
-from .service import CameraService
+from .service import CameraService, prepare
 from .settings import CameraSettings
 
 if __name__ == "__main__":
-    sys.exit(run_service("camera", CameraSettings, CameraService))
+    sys.exit(run_service("camera", CameraSettings, CameraService, prepare))

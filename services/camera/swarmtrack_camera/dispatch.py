@@ -18,6 +18,7 @@ from __future__ import annotations
 
 
 WORKER_LOST, ACK_TIMEOUT = "worker_lost", "ack_timeout"  # FrameDroppedMsg reasons
+CAMERA_BEHIND = "camera_behind"  # the camera's own: a simulated rig behind its frame clock
 
 
 class Dispatcher:

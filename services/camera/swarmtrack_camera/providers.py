@@ -45,6 +45,20 @@ class FrameProvider(abc.ABC):
     def capture_time(self, frame: ProvidedFrame, epoch_s: float) -> float:
         return epoch_s + frame.t_s if self.relative_time else frame.t_s
 
+    # Sources that can pass over a frame without producing it (the simulator) say when their
+    # next frame is and how far apart frames are; files and cameras hand over what they have.
+    frame_interval_s: float | None = None
+
+    def next_t_s(self) -> float | None:
+        """The frame time of the frame :meth:`next_frame` would hand over next (None: unknown
+        before producing it)."""
+        return None
+
+    def skip(self) -> tuple[int, float]:
+        """Pass over the next frame without producing its images -> its (seq, t_s). Only a
+        provider whose :meth:`next_t_s` is not None can."""
+        raise NotImplementedError(f"{type(self).__name__} cannot skip frames")
+
     def close(self) -> None:
         """Release files and devices; the default has none."""
 
@@ -62,10 +76,19 @@ class SimulatedProvider(FrameProvider):
         self.scenario = load_scenario(scenario)
         self.rig = self.scenario.build_rig()
         self.sim = Simulator(self.scenario, self.rig)
+        self.frame_interval_s = 1.0 / self.scenario.fps
 
     def next_frame(self) -> ProvidedFrame:
         frame = self.sim.step()
         return ProvidedFrame(frame.seq, frame.t, frame.left, frame.right, truth=frame)
+
+    def next_t_s(self) -> float:
+        return self.sim.seq / self.scenario.fps
+
+    def skip(self) -> tuple[int, float]:
+        seq, t_s = self.sim.seq, self.next_t_s()
+        self.sim.skip()
+        return seq, t_s
 
     def describe(self) -> str:
         return f"scenario {self.scenario.name}, {self.scenario.n_drones} drones, {self.scenario.fps} fps"

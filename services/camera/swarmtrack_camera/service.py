@@ -29,7 +29,7 @@ from swarmtrack_shared.bus import (
 )
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
-from .dispatch import WORKER_LOST, Dispatcher
+from .dispatch import CAMERA_BEHIND, WORKER_LOST, Dispatcher
 from .providers import FrameProvider, ProvidedFrame, SimulatedProvider, SourceProvider
 from .settings import CameraSettings
 
@@ -60,13 +60,20 @@ def make_provider(settings: CameraSettings) -> FrameProvider:
     return SimulatedProvider(settings.scenario)  # a bundled name or a path: load_scenario resolves it
 
 
+def prepare(settings: CameraSettings) -> dict:
+    """The simulator, built before the bus is touched (a warm standby stops after this). A real
+    source is opened only by the live process: a standby must not take the live one's devices."""
+    return {} if settings.source is not None else {"provider": make_provider(settings)}
+
+
 class CameraService:
     """Owns the bus objects of one rig; ``run`` is the frame loop."""
 
-    def __init__(self, settings: CameraSettings) -> None:
+    def __init__(self, settings: CameraSettings, provider: FrameProvider | None = None) -> None:
+        """``provider``: one from :func:`prepare` (made here when None)."""
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("camera")
-        self.provider = make_provider(settings)
+        self.provider = provider if provider is not None else make_provider(settings)
         self.rig = self.provider.rig
         self.rig_id = self.rig.rig_id
         self.counters = Counters()
@@ -164,6 +171,13 @@ class CameraService:
             generated, first_t = 0, None
             while not stop.is_set() and (settings.max_frames == 0 or generated < settings.max_frames):
                 self.heartbeat.beat()
+                paced = settings.speed > 0 and provider.relative_time
+                if paced and anchor is not None and first_t is not None:
+                    # Skipped frames count as the source's frames: max_frames bounds the seqs.
+                    left = None if settings.max_frames == 0 else settings.max_frames - generated
+                    generated += self._skip_overdue(provider, anchor, first_t, left)
+                    if settings.max_frames and generated >= settings.max_frames:
+                        break
                 started = time.perf_counter()
                 frame = provider.next_frame()
                 self.latency.observe("capture", time.perf_counter() - started)
@@ -171,7 +185,6 @@ class CameraService:
                     log.info("source ended after %d frame(s)", generated)
                     break
                 first_t = frame.t_s if first_t is None else first_t
-                paced = settings.speed > 0 and provider.relative_time
                 if paced and anchor is not None:  # wait for the frame's time on the frame clock
                     delay = anchor[1] + (frame.t_s - first_t) / settings.speed - time.monotonic()
                     if delay > 0 and stop.wait(delay):
@@ -189,6 +202,31 @@ class CameraService:
                 generated += 1
         finally:
             stats.stop()
+
+    def _skip_overdue(self, provider: FrameProvider, anchor: tuple[float, float], first_t: float,
+                      limit: int | None) -> int:
+        """Skip, unrendered, every frame already a whole frame interval overdue on the frame clock.
+
+        A simulated rig that renders slower than its frame rate (a busy machine, many drones)
+        would otherwise send ever older frames, their capture times further and further in the
+        past: seconds of latency that no stage caused, and a queue a camera never builds. Each
+        skipped frame is counted and announced as dropped, so the tracker does not wait for it.
+        Sources that cannot skip (files, live cameras) hand over every frame as before. Returns
+        how many it skipped (at most ``limit``, None: no limit).
+        """
+        skipped = 0
+        if provider.frame_interval_s is None:
+            return skipped
+        speed = self.settings.speed
+        while (limit is None or skipped < limit) and (t_next := provider.next_t_s()) is not None:
+            due = anchor[1] + (t_next - first_t) / speed
+            if time.monotonic() - due < provider.frame_interval_s / speed:
+                break
+            seq, t_s = provider.skip()
+            skipped += 1
+            self.counters.inc("frames.skipped_behind")
+            self._announce_dropped(seq + self.seq_offset, anchor[0] + t_s, CAMERA_BEHIND)
+        return skipped
 
     def _announce_lost(self) -> None:
         """Frames sent to a detector that died, or never answered: counted and announced as dropped

@@ -31,7 +31,8 @@ class CameraSettings(BaseSettings):
                          "take frames")
     lossless: bool | None = Field(None, description="wait for a free detector and publish frames reliably instead "
                                   "of dropping them; unset: on when unpaced (speed 0); not for live cameras")
-    max_frames: int = Field(0, ge=0, description="stop after this many frames (0: run until stopped)")
+    max_frames: int = Field(0, ge=0, description="stop after this many frames of the source, frames skipped "
+                            "unrendered (camera_behind) included (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
     # 2: one frame detected while the next waits, so the detector never idles on a round trip;

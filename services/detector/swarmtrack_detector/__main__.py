@@ -4,8 +4,8 @@ import sys
 
 from swarmtrack_shared.service import run_service
 
-from .service import DetectorService
+from .service import DetectorService, prepare
 from .settings import DetectorSettings
 
 if __name__ == "__main__":
-    sys.exit(run_service("detector", DetectorSettings, DetectorService))
+    sys.exit(run_service("detector", DetectorSettings, DetectorService, prepare))

@@ -26,19 +26,29 @@ from .settings import DetectorSettings
 log = logging.getLogger("swarmtrack.detector")
 
 
+def prepare(settings: DetectorSettings) -> dict:
+    """The warmed backend, built before the bus is touched (a warm standby stops after this)."""
+    backend = create_backend(settings.backend)
+    backend.warmup()  # the first inference is slow: do it before announcing ourselves
+    if settings.stereo_mode == "left_only":  # a batch of one is another shape to warm up
+        backend.detect(np.full((800, 800, 3), 200, np.uint8))
+    # One measurement on a synthetic pair, so the first real frames are not the slow ones.
+    image = np.full((64, 128, 3), 200, np.uint8)
+    image[28:36, 60:70] = 40
+    stereo_disparities(image, image, np.array([[58.0, 26.0, 72.0, 38.0, 1.0, 0.0]]), *settings.disparity_search_px)
+    return {"backend": backend}
+
+
 class DetectorService:
-    def __init__(self, settings: DetectorSettings) -> None:
+    def __init__(self, settings: DetectorSettings, backend=None) -> None:
+        """``backend``: one from :func:`prepare` (built and warmed here when None)."""
         self.settings = settings
         self.instance = settings.instance_id or default_instance_id("detector")
         self.counters = Counters()
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
         self._last_preview = 0.0
-        self.backend = create_backend(settings.backend)
-        self.backend.warmup()  # the first inference is slow: do it before announcing ourselves
-        if settings.stereo_mode == "left_only":  # a batch of one is another shape to warm up
-            self.backend.detect(np.full((800, 800, 3), 200, np.uint8))
-        self._warm_up_stereo()
+        self.backend = backend if backend is not None else prepare(settings)["backend"]
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "frames")
         self.session = open_session(settings.bus)
         self._pub = declare_publisher(self.session, keys.detections(settings.rig_id))
@@ -48,13 +58,6 @@ class DetectorService:
         self._token = self.session.liveliness().declare_token(keys.detector_alive(settings.rig_id, self.instance))
         log.info("worker %s ready for rig %s with backend %s", self.instance, settings.rig_id,
                  settings.backend.type)
-
-    def _warm_up_stereo(self) -> None:
-        """One measurement on a synthetic pair, so the first real frames are not the slow ones."""
-        image = np.full((64, 128, 3), 200, np.uint8)
-        image[28:36, 60:70] = 40
-        stereo_disparities(image, image, np.array([[58.0, 26.0, 72.0, 38.0, 1.0, 0.0]]),
-                           *self.settings.disparity_search_px)
 
     def run(self, stop: threading.Event) -> None:
         stats = PeriodicStats(log, self.counters, self.settings.stats_interval_s, session=self.session,

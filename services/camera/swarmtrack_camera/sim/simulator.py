@@ -117,7 +117,13 @@ class Simulator:
             visible_left=visible_left,
             visible_right=visible_right,
         )
-        motion.step(self.dt)
-        self._attitude.update(motion.velocities, motion.accelerations, self.dt)
-        self.seq += 1
+        self.skip()
         return frame
+
+    def skip(self) -> None:
+        """Advance by 1 / fps without rendering (frame ``seq`` is never drawn): a rig that fell
+        behind its frame clock catches up. Motion stays the same; noise, drawn per rendered
+        frame, then differs from a run that rendered every frame."""
+        self._motion.step(self.dt)
+        self._attitude.update(self._motion.velocities, self._motion.accelerations, self.dt)
+        self.seq += 1
