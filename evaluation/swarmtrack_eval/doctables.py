@@ -225,7 +225,6 @@ PIPELINE_JSON, THREADS_JSONS = "results/speed/pipeline.json", ("results/speed/pi
 STEREO_JSON, TRACKER_JSON = "results/speed/stereo_mode.json", "results/speed/tracker.json"
 DETECTOR_MODEL_JSONS = ("results/speed/detector_model.json", "results/speed/detector_model_int8.json")
 SCALEOUT_JSON, PIPELINE_FLOAT_JSON = "results/scaleout.json", "results/speed/pipeline_float.json"
-PIPELINE_HEADER_FIRST = "drones"
 RECOVERY_JSON, HOSTS_JSON, SOAK_JSON = "results/recovery.json", "results/hosts.json", "results/soak.json"
 # what_ran's keys that every file has; the others are the script's own settings, printed in order.
 _GENERAL = {"command", "date", "duration_s", "machine", "python", "versions", "transcribed_from", "note"}
@@ -359,7 +358,8 @@ def readme_speed_precision(root: Path) -> str:
     rows = [[str(r["drones"]), Path(doc["what_ran"]["model"]["path"]).name, *_pipeline_cells(r)]
             for doc in docs.values() for r in doc["rows"]]
     rows.sort(key=lambda row: (int(row[0]), row[1]))
-    header = [PIPELINE_HEADER_FIRST, "model", *next(iter(docs.values()))["header"][1:]]
+    first, *rest = next(iter(docs.values()))["header"]
+    header = [first, "model", *rest]
     return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in docs.items()))
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import socket
 from collections.abc import Iterator
 
@@ -54,3 +55,12 @@ def rig_replies(session, rig_id: str, timeout_s: float = 10.0) -> list[StereoRig
 
     wait_for(ask, timeout_s)
     return replies
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this PID still exists (signal 0 checks without signalling)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True

@@ -14,24 +14,32 @@ from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
 from swarmtrack_shared.testing import client_session, client_settings
 
 
-def test_frames_no_detector_takes_are_announced_on_keys_dropped(router_endpoint):
-    """Guards the tracker's latency: with no detector, each of the 5 frames is counted as dropped
-    and announced once, by seq and capture time, as a strictly decoded FrameDroppedMsg."""
-    settings = CameraSettings(bus=client_settings(router_endpoint), speed=1.0, max_frames=5,
-                              wait_for_detectors_s=0, stats_interval_s=0, publish_truth=False)
+def run_without_detectors(router_endpoint, settings: CameraSettings, expected: int, provider=None):
+    """Run the camera to its max_frames with no detector -> the FrameDroppedMsgs announced (once
+    ``expected`` arrived), the subscriber's counters, the service and the time its run ended."""
     dropped: list[schemas.FrameDroppedMsg] = []
     with client_session(router_endpoint) as session:
         counters = Counters()
         sub = subscribe_decoded(session, keys.dropped("rig0"),
                                 lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a), dropped.append,
                                 counters, logging.getLogger("test"), "dropped")
-        service = CameraService(settings)
+        service = CameraService(settings, provider=provider)
         try:
             service.run(threading.Event())
-            assert wait_for(lambda: len(dropped) == 5, 5.0), dropped
+            ended = time.time()
+            assert wait_for(lambda: len(dropped) == expected, 5.0), dropped
         finally:
             service.close()
             sub.undeclare()
+    return dropped, counters, service, ended
+
+
+def test_frames_no_detector_takes_are_announced_on_keys_dropped(router_endpoint):
+    """Guards the tracker's latency: with no detector, each of the 5 frames is counted as dropped
+    and announced once, by seq and capture time, as a strictly decoded FrameDroppedMsg."""
+    settings = CameraSettings(bus=client_settings(router_endpoint), speed=1.0, max_frames=5,
+                              wait_for_detectors_s=0, stats_interval_s=0, publish_truth=False)
+    dropped, counters, service, _ = run_without_detectors(router_endpoint, settings, 5)
     assert [m.seq for m in dropped] == list(range(5))
     assert all(m.reason == "no_detector" and m.rig_id == "rig0" for m in dropped)
     assert all(b.capture_time_s > a.capture_time_s for a, b in zip(dropped, dropped[1:]))
@@ -56,20 +64,8 @@ def test_a_rig_behind_its_frame_clock_skips_frames_instead_of_sending_the_past(r
     overdue, announces each skipped seq once as camera_behind, and what it sends stays fresh."""
     settings = CameraSettings(bus=client_settings(router_endpoint), speed=1.0, max_frames=60,
                               wait_for_detectors_s=0, stats_interval_s=0, publish_truth=False)
-    received: list[schemas.FrameDroppedMsg] = []
-    with client_session(router_endpoint) as session:
-        counters = Counters()
-        sub = subscribe_decoded(session, keys.dropped("rig0"),
-                                lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a), received.append,
-                                counters, logging.getLogger("test"), "dropped")
-        service = CameraService(settings, provider=SlowRenderer(render_s=0.12))  # 25 fps: 3 intervals
-        try:
-            service.run(threading.Event())
-            ended = time.time()
-            assert wait_for(lambda: len(received) == 60, 5.0), received
-        finally:
-            service.close()
-            sub.undeclare()
+    received, _, service, ended = run_without_detectors(
+        router_endpoint, settings, 60, SlowRenderer(render_s=0.12))  # 25 fps: 3 intervals a frame
     rendered = [m for m in received if m.reason == "no_detector"]
     skipped = [m for m in received if m.reason == "camera_behind"]
     seqs = sorted(m.seq for m in received)

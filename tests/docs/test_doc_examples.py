@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 import yaml
 from docblocks import REPO, Block, all_blocks, blocks_of, marker_problems
-from swarmtrack_shared.testing import client_session, free_port, rig_replies
+from swarmtrack_shared.testing import client_session, free_port, pid_alive, rig_replies
 
 from swarmtrack_camera.sources.config import LiveStereoConfig, load_source_config
 
@@ -105,14 +105,6 @@ def read_until(log: Path, pattern: str, timeout_s: float, process: subprocess.Po
     raise AssertionError(f"{pattern!r} not printed in {timeout_s} s:\n{log.read_text(errors='replace')[-4000:]}")
 
 
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def stop_launcher(process: subprocess.Popen, state_dir: Path) -> None:
     """SIGTERM to the launcher by its PID (it stops its children, as on Ctrl-C); then SIGKILL to
     any child it left behind, by the PIDs it wrote. Before a launcher exists, the group this test
@@ -128,7 +120,7 @@ def stop_launcher(process: subprocess.Popen, state_dir: Path) -> None:
     if started is None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)
-    elif alive(started["launcher"]):
+    elif pid_alive(started["launcher"]):
         os.kill(started["launcher"], signal.SIGTERM)
     try:
         process.wait(30)
@@ -137,7 +129,7 @@ def stop_launcher(process: subprocess.Popen, state_dir: Path) -> None:
             os.killpg(process.pid, signal.SIGKILL)
         process.wait(10)
     for child in (state() or {}).get("children", {}).values():  # read again: restarts change PIDs
-        if child["pid"] and alive(child["pid"]):
+        if child["pid"] and pid_alive(child["pid"]):
             os.kill(child["pid"], signal.SIGKILL)
 
 

@@ -11,7 +11,7 @@ import time
 import httpx
 import pytest
 
-from swarmtrack_shared.testing import free_port
+from swarmtrack_shared.testing import free_port, pid_alive
 
 pytestmark = pytest.mark.integration
 
@@ -51,16 +51,8 @@ def shutdown(proc: subprocess.Popen, state_dir) -> None:
     except (OSError, ValueError):
         return
     for child in children:
-        if child["pid"] and alive(child["pid"]):
+        if child["pid"] and pid_alive(child["pid"]):
             os.kill(child["pid"], signal.SIGKILL)
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
@@ -80,7 +72,7 @@ def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
             raise AssertionError(f"no confirmed swarm at {url}")
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
-        assert not [pid for pid in children if alive(pid)], "a child outlived the launcher"
+        assert not [pid for pid in children if pid_alive(pid)], "a child outlived the launcher"
         # The tracker's id ledger (default --state-dir in the working directory) is above every id.
         ledger = json.loads((tmp_path / "swarmtrack-state" / "tracker-ids-rig0.json").read_text())
         assert ledger["next_free_id"] > max(t["id"] for t in tracks)
@@ -166,11 +158,11 @@ def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
         assert re.search(r'swarmtrack_service_events_total\{counter="restarts",[^}]*service="tracker"\} 1(\.0)?$', metrics, re.M)
         for name, pid in pids.items():  # the others untouched
             if name != "tracker":
-                assert alive(pid), f"{name} (pid {pid}) did not survive the tracker's restart"
+                assert pid_alive(pid), f"{name} (pid {pid}) did not survive the tracker's restart"
         state = json.loads((tmp_path / "swarmtrack-state" / "launcher.json").read_text())
         assert state["children"]["tracker"] == {"pid": new_pid, "restarts": 1, "state": "running"}
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
-        assert not [pid for pid in [*pids.values(), new_pid] if alive(pid)], "a child outlived the launcher"
+        assert not [pid for pid in [*pids.values(), new_pid] if pid_alive(pid)], "a child outlived the launcher"
     finally:
         shutdown(proc, tmp_path / "swarmtrack-state")
