@@ -1,13 +1,16 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
-        [--stereo-mode left_only|both] [--threads N] [--json OUT]
+        [--stereo-mode left_only|both] [--threads N] [--detectors N] [--serial-stereo] [--warmup 25]
+        [--json OUT]
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
-no thread pinning; ONNX Runtime picks its own thread count). End to end: the real services as separate processes over
-a real zenoh router, the camera running as fast as it can (frames that find every detector busy
-are dropped, so the figure is what the pipeline sustains), plus the latency from capture to
-tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
+no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
+machine unless --threads). End to end: the demo's services (``--detectors`` workers) as separate
+processes over a real zenoh router, ``--warmup`` frames first that are not measured, then the
+camera running as fast as it can (frames that find every detector busy are dropped, so the
+figure is what the pipeline sustains), plus the frames dropped (with the camera's reasons) and
+the latency from capture to tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
 camera's clock) to the arrival of the frame's tracks, and per hop (p50 of each frame's own
 times): capture -> detector (routing, transport, waiting in flight: the detections' arrival less
 the detector's own detect_ms), detect, -> points (transport + triangulation), -> tracks
@@ -18,6 +21,7 @@ the detector's own detect_ms), detect, -> points (transport + triangulation), ->
 from __future__ import annotations
 
 import argparse
+import collections
 import os
 import platform
 import statistics
@@ -28,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmtrack_camera.sim import Simulator, load_scenario
+from swarmtrack_cli.launcher import detector_threads
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.settings import DetectorSettings
@@ -86,30 +91,37 @@ def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str) -> di
     return {"sim": ms(t_sim), "detect": ms(t_det), "triangulate": ms(t_tri), "track": ms(t_trk)}
 
 
-def end_to_end(scenario: str, frames: int, backend: dict, speed: float,
-               detector_extra: dict) -> tuple[float, float, float, int, dict[str, float]]:
-    """(tracked frames per second in steady state, latency p50 ms, p95 ms, frames dropped, per-hop p50 ms)
-    over the bus."""
-    with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=frames, backend=backend,
-                                                        speed=speed, detector_extra=detector_extra) as run:
+def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector_extra: dict,
+               detectors: int = 1, warmup: int = 0, camera_extra: dict | None = None) -> dict:
+    """Over the bus, ``warmup`` frames then ``frames`` measured ones: tracked frames per second (from
+    the first to the last measured frame's tracks), latency p50 / p95 ms, frames dropped and why
+    (the camera's announcements), per-hop p50 ms. The warm-up frames count for nothing: a
+    deployment runs for hours, and its first second (sessions, shared memory and caches
+    warming up in every process) is not its pace."""
+    measured = range(warmup, warmup + frames)
+    with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=warmup + frames,
+                                                        backend=backend, speed=speed, detector_extra=detector_extra,
+                                                        detectors=detectors, camera_extra=camera_extra) as run:
         run.wait_for_camera(timeout_s=600)
         rec = run.recorder
-        arrivals = sorted(rec.arrivals.values())
-        latencies = [rec.arrivals[s] - m.capture_time_s for s, m in rec.tracks.items()]
-        dropped = frames - len(rec.tracks)
+        tracked = [seq for seq in measured if seq in rec.tracks]
+        arrivals = sorted(rec.arrivals[seq] for seq in tracked)
+        latencies = [rec.arrivals[seq] - rec.tracks[seq].capture_time_s for seq in tracked]
+        reasons = collections.Counter(rec.dropped[seq].reason for seq in measured if seq in rec.dropped)
         hops: dict[str, list[float]] = {"to detector": [], "detect": [], "to points": [], "to tracks": []}
-        for seq, msg in rec.tracks.items():
+        for seq in tracked:
+            msg = rec.tracks[seq]
             if seq in rec.detection_arrivals and seq in rec.points_arrivals and rec.detections.get(seq):
                 detect_s = rec.detections[seq][0].detect_ms / 1e3
                 hops["to detector"].append(rec.detection_arrivals[seq] - msg.capture_time_s - detect_s)
                 hops["detect"].append(detect_s)
                 hops["to points"].append(rec.points_arrivals[seq] - rec.detection_arrivals[seq])
                 hops["to tracks"].append(rec.arrivals[seq] - rec.points_arrivals[seq])
-    # From the first to the last tracks message: start-up and the camera's own pace do not count.
-    fps = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan")
     lat = np.array(latencies) * 1e3
-    hop_p50 = {name: ms(v) if v else float("nan") for name, v in hops.items()}
-    return fps, float(np.percentile(lat, 50)), float(np.percentile(lat, 95)), dropped, hop_p50
+    return {"fps": (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan"),
+            "p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
+            "dropped": frames - len(tracked), "reasons": dict(sorted(reasons.items())),
+            "hops": {name: ms(v) if v else float("nan") for name, v in hops.items()}}
 
 
 def main() -> None:
@@ -121,17 +133,22 @@ def main() -> None:
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
     parser.add_argument("--stereo-mode", choices=("left_only", "both"), default=DetectorSettings().stereo_mode,
                         help="the detector's stereo mode (default: the service's default)")
-    parser.add_argument("--threads", type=int, help="ONNX Runtime intra-op threads (default: the backend's)")
+    parser.add_argument("--threads", type=int, help="ONNX Runtime intra-op threads per detector (default: what "
+                        "swarmtrack up gives each worker on this machine, half the cores shared among them)")
+    parser.add_argument("--serial-stereo", action="store_true", help="the detector's stereo step after its CNN "
+                        "pass instead of overlapped with the next frame's (overlap_stereo off)")
+    parser.add_argument("--warmup", type=int, default=25, help="frames sent first and not measured (1 s at 25 fps)")
+    parser.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames (end to end)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
     ran = provenance.start()
     if args.backend == "classical":
         backend_cfg = ClassicalConfig()
     else:
-        onnx_args = ({"model_path": args.model} if args.model else {}) | (
-            {"intra_op_threads": args.threads} if args.threads is not None else {})
+        threads = detector_threads(args.detectors) if args.threads is None else args.threads
+        onnx_args = ({"model_path": args.model} if args.model else {}) | {"intra_op_threads": threads}
         backend_cfg = OnnxConfig(**onnx_args)
-    detector_extra = {"stereo_mode": args.stereo_mode}
+    detector_extra = {"stereo_mode": args.stereo_mode, "overlap_stereo": not args.serial_stereo}
     # The services get the very config the stage timing uses, so both rows describe one detector.
     backend_env = backend_cfg.model_dump(mode="json", exclude_defaults=True) | {"type": backend_cfg.type}
     model = provenance.onnx_model(backend_cfg)  # the file the backend resolves, as the services do
@@ -139,27 +156,32 @@ def main() -> None:
     model_text = f", model {model['path']} (sha256 {model['sha256'][:12]})" if model else ""
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
           f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
-          f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.frames} frames per run")
+          f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.detectors} detector worker(s), "
+          f"{args.frames} frames per run after {args.warmup} warm-up frames")
     header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
-              "e2e fps (camera at 25)", "dropped at 25", "latency p50 ms", "p95 ms",
+              "e2e fps (camera at 25)", "dropped at 25 (why)", "latency p50 ms", "p95 ms",
               "p50 hops at 25: to detector / detect / to points / to tracks ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     rows = []
     for n in args.drones:
         stages = stage_times(SCENARIOS[n], args.frames, backend_cfg, args.stereo_mode)
-        fps_max, *_ = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra)
-        fps_rt, p50, p95, dropped, hops = end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra)
-        row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], fps_max, fps_rt, dropped,
-               p50, p95, " / ".join(f"{v:.1f}" for v in hops.values()))
+        flat = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup)
+        live = end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
+        reasons = ", ".join(f"{k} {v}" for k, v in live["reasons"].items()) or "-"
+        row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], flat["fps"], live["fps"],
+               f"{live['dropped']} ({reasons})", live["p50"], live["p95"],
+               " / ".join(f"{v:.1f}" for v in live["hops"].values()))
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
-        rows.append({"drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": fps_max,
-                     "fps_at_25": fps_rt, "dropped_at_25": dropped, "latency_p50_ms": p50, "latency_p95_ms": p95,
-                     "hops_p50_ms": hops})
+        rows.append({"drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": flat["fps"],
+                     "fps_at_25": live["fps"], "dropped_at_25": live["dropped"], "dropped_reasons": live["reasons"],
+                     "latency_p50_ms": live["p50"], "latency_p95_ms": live["p95"], "hops_p50_ms": live["hops"]})
     if args.json:
         provenance.write_json(args.json, {"what_ran": ran.finish(
             backend=backend_cfg.type, model=model, stereo_mode=args.stereo_mode,
             threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
-            pinning="none", frames=args.frames), "header": list(header), "rows": rows})
+            pinning="none", frames=args.frames, warmup_frames=args.warmup, detectors=args.detectors,
+            overlap_stereo=not args.serial_stereo),
+            "header": list(header), "rows": rows})
 
 
 if __name__ == "__main__":

@@ -34,6 +34,17 @@ from .supervision import Supervisor
 log = logging.getLogger("swarmtrack.launcher")
 
 
+def detector_threads(detectors: int, cores: int | None = None) -> int:
+    """ONNX Runtime intra-op threads for each of ``detectors`` workers on one machine.
+
+    Every stage shares this machine's cores: half of them for the detectors' inference.
+    Measured on 2 cores (bench_pipeline --threads 1 vs ONNX Runtime's default of 2, one sitting):
+    the same pairs/s flat out, fewer frames dropped at 25 fps (21 vs 26 of 100) and p95 latency
+    126 vs 157 ms, as the stages no longer fight for both cores.
+    """
+    return max(1, (cores or os.cpu_count() or 2) // 2 // detectors)
+
+
 def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     """The processes of one rig, in start order (consumers before producers)."""
     router, standby = args.router, args.standby
@@ -48,11 +59,7 @@ def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
     ]
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
     if backend["type"] == "onnx":
-        # Every stage shares this machine's cores: half of them for the detectors' inference.
-        # Measured on 2 cores (bench_pipeline --threads 1 vs ONNX Runtime's default of 2, one
-        # sitting): the same pairs/s flat out, fewer frames dropped at 25 fps (21 vs 26 of 100)
-        # and p95 latency 126 vs 157 ms, as the stages no longer fight for both cores.
-        backend["intra_op_threads"] = max(1, (os.cpu_count() or 2) // 2 // args.detectors)
+        backend["intra_op_threads"] = detector_threads(args.detectors)
     for i in range(args.detectors):
         plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
                                    service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend),

@@ -136,7 +136,10 @@ def _detector_source(det: dict, rel: str = DETECTOR_JSON) -> str:
 def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
     """(label, metrics, real) of every scored set: the test half, the calibration half, the synthetic ones."""
     out = []
-    for split, name in (("test", "real, test half"), ("calibration", "real, calibration half")):
+    for split, name in (("test", "real, test half"), ("calibration", "real, calibration half"),
+                        ("all", "real, whole validation set (both halves)")):
+        if split not in det["splits_metrics"]:
+            continue
         m = det["splits_metrics"][split]
         label = (f"{name} ({m['drone_videos']} drone videos, {_thousands(m['images'])} frames, "
                  f"{_thousands(m['objects'])} drones; {m['bird_videos']} bird videos, {_thousands(m['bird_frames'])} "
@@ -286,8 +289,11 @@ def _f1(v) -> str:
 
 def _pipeline_cells(row: dict) -> list[str]:
     """A bench_pipeline row as the script prints it."""
+    dropped = str(row["dropped_at_25"])
+    if "dropped_reasons" in row:  # the camera's announcements (files written before did not keep them)
+        dropped += f" ({', '.join(f'{k} {v}' for k, v in row['dropped_reasons'].items()) or '-'})"
     values = (row["sim_ms"], row["detect_ms"], row["triangulate_ms"], row["track_ms"], row["fps_flat_out"],
-              row["fps_at_25"], row["dropped_at_25"], row["latency_p50_ms"], row["latency_p95_ms"])
+              row["fps_at_25"], dropped, row["latency_p50_ms"], row["latency_p95_ms"])
     return [_f1(v) for v in values] + [" / ".join(f"{v:.1f}" for v in row["hops_p50_ms"].values())]
 
 

@@ -1,4 +1,5 @@
-"""Collects what the pipeline publishes (truth, detections, points, tracks) by seq, from a zenoh session."""
+"""Collects what the pipeline publishes (truth, detections, points, tracks, dropped frames) by seq, from a
+zenoh session."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ log = logging.getLogger("swarmtrack.eval")
 
 
 class Recorder:
-    """Subscribes to one rig's truth, detections, points and tracks; keeps every message by seq."""
+    """Subscribes to one rig's truth, detections, points, tracks and dropped-frame notices; keeps every
+    message by seq."""
 
     def __init__(self, session, rig_id: str = "rig0") -> None:
         self.counters = Counters()
@@ -27,6 +29,7 @@ class Recorder:
         # Wall-clock arrival of each frame's first detections and its points (per-hop latency).
         self.detection_arrivals: dict[int, float] = {}
         self.points_arrivals: dict[int, float] = {}
+        self.dropped: dict[int, schemas.FrameDroppedMsg] = {}  # frames announced dropped, with the reason
         self._subs = [
             subscribe_decoded(session, keys.truth(rig_id), lambda p, a: schemas.decode(schemas.TruthMsg, p, a),
                               self._keep_truth, self.counters, log, "truth"),
@@ -37,6 +40,9 @@ class Recorder:
             subscribe_decoded(session, keys.detections(rig_id),
                               lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self._keep_all,
                               self.counters, log, "detections"),
+            subscribe_decoded(session, keys.dropped(rig_id),
+                              lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a), self._keep(self.dropped),
+                              self.counters, log, "dropped"),
         ]
 
     def _keep(self, store: dict):

@@ -215,10 +215,12 @@ def markdown(report: dict) -> str:
         "precision incl. bird frames | recall, IoU 0.5 | bird videos / frames | false drones per bird frame |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name in ("test", "calibration"):
+    for name in ("test", "calibration", "all"):
+        if name not in report["splits_metrics"]:
+            continue
         m = report["splits_metrics"][name]
         lines.append(
-            f"| real, {name} half | {m['drone_videos']} / {m['images']} / {m['objects']} | {_f(m['ap30'])} | "
+            f"| real, {'both halves' if name == 'all' else name + ' half'} | {m['drone_videos']} / {m['images']} / {m['objects']} | {_f(m['ap30'])} | "
             f"{_f(m['ap50'])} | {_f(m['precision_iou30'])} / {_f(m['recall_iou30'])} | "
             f"{_f(m['precision_iou30_with_birds'])} | {_f(m['recall_iou50'])} | {m['bird_videos']} / "
             f"{m['bird_frames']} | {_f(m['false_drones_per_bird_frame'], 3)} |"
@@ -288,7 +290,10 @@ def main(argv: list[str] | None = None) -> None:
         },
         "threshold": threshold,
         "splits": splits,
-        "splits_metrics": {split: split_metrics(videos, threshold, args.min_precision) for split, videos in scored.items()},
+        "splits_metrics": {split: split_metrics(videos, threshold, args.min_precision) for split, videos in scored.items()}
+        # The whole validation set too: AP needs no threshold, so both halves may be pooled for it
+        # (the threshold-bound figures of this row include the half the threshold was picked on).
+        | {"all": split_metrics([v for videos in scored.values() for v in videos], threshold, args.min_precision)},
         "videos": [video_row(v, split, threshold) for split, videos in scored.items() for v in videos],
     }
     synthetic = {}
@@ -311,7 +316,8 @@ def main(argv: list[str] | None = None) -> None:
             "scored_with": {"path": report["config"]["path"], "nms_iou": detector.nms_iou, "score_floor": detector.score_floor},
             "reproduce": report["config"]["command"],
         }
-        metrics = {f"real_{split}": {**{k: v for k, v in m.items()}, "threshold": threshold, "videos": splits[split]}
+        metrics = {f"real_{split}": {**{k: v for k, v in m.items()}, "threshold": threshold,
+                                     "videos": splits.get(split) or [n for names in splits.values() for n in names]}
                    for split, m in report["splits_metrics"].items()}
         metrics.update({name: m | {"threshold": threshold} for name, m in synthetic.items()})
         for name, old in (manifest.get("metrics") or {}).items():

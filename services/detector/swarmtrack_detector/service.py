@@ -4,6 +4,9 @@ Consumes the frames the camera routes to this worker (keys.frames(rig, worker));
 with a liveliness token only once it is ready, and withdraws the token before it stops, then
 finishes the frames it already holds, so a worker can leave without losing frames.
 Publishes one DetectionsMsg per frame (which also acknowledges the frame to the camera).
+Each frame goes through two steps: the backend's pass (the CNN), then the stereo step (each box's
+disparity and right partner) and the publish; with ``overlap_stereo`` the stereo step of one frame
+runs on a second thread while the backend takes the next, one frame at most in each, in order.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -50,6 +54,8 @@ class DetectorService:
         self._last_preview = 0.0
         self.backend = backend if backend is not None else prepare(settings)["backend"]
         self.inbox: Inbox = Inbox(settings.inbox_size, self.counters, "frames")
+        self._stereo_pool = ThreadPoolExecutor(1, "stereo") if settings.overlap_stereo else None
+        self._stereo_step: Future | None = None  # the previous frame's stereo step, when overlapped
         self.session = open_session(settings.bus)
         self._pub = declare_publisher(self.session, keys.detections(settings.rig_id))
         self._preview_pub = declare_publisher(self.session, keys.preview(settings.rig_id), lossy=True)
@@ -69,6 +75,8 @@ class DetectorService:
                 item = self.inbox.get(timeout=0.1)
                 if item is not None:
                     self._detect(*item)
+                elif self._stereo_step is not None:  # idle: let the last frame's result out now
+                    self._finish_stereo_step()
             # Leave cleanly: stop being chosen, then finish what was already routed here.
             self._token.undeclare()
             self._token = None
@@ -80,26 +88,46 @@ class DetectorService:
                 if item is not None:
                     self._detect(*item)
                     idle_since = time.monotonic()
+            self._finish_stereo_step()
         finally:
             stats.stop()
 
     def _detect(self, header: schemas.FrameHeader, left, right) -> None:
         self.latency.observe_since_capture("detector_in", header.capture_time_s)
         started = time.perf_counter()
+        if self.settings.stereo_mode == "left_only":
+            left_rows, right_rows = self.backend.detect(left), None
+        else:
+            left_rows, right_rows = self.backend.detect_pair(left, right)
+        backend_s = time.perf_counter() - started
+        self._finish_stereo_step()  # the previous frame's goes out first: results stay in order
+        if self._stereo_pool is None:
+            self._stereo_and_publish(header, left, right, left_rows, right_rows, backend_s)
+        else:
+            self._stereo_step = self._stereo_pool.submit(self._stereo_and_publish, header, left, right, left_rows,
+                                                         right_rows, backend_s)
+
+    def _finish_stereo_step(self) -> None:
+        """Wait for the overlapped stereo step of the previous frame (its error, if any, is raised here)."""
+        step, self._stereo_step = self._stereo_step, None
+        if step is not None:
+            step.result()
+
+    def _stereo_and_publish(self, header: schemas.FrameHeader, left, right, left_rows, right_rows,
+                            backend_s: float) -> None:
+        """Disparities and right partners of the backend's boxes, then the frame's DetectionsMsg."""
+        started = time.perf_counter()
         disparities = None
         if self.settings.stereo_mode == "left_only":
-            left_rows = self.backend.detect(left)
             disparities, residuals = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px,
                                                         return_residuals=True)
             # A poor best match (the object looks different in the right view: occluded, or two
             # drones merged in one view only) gets no partner, as the right view's detector would give none.
             partnered = np.where(residuals <= self.settings.max_match_residual, disparities, np.nan)
             right_rows = right_boxes_from_disparities(left_rows, partnered)
-        else:
-            left_rows, right_rows = self.backend.detect_pair(left, right)
-            if self.settings.measure_disparity:
-                disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
-        elapsed = time.perf_counter() - started
+        elif self.settings.measure_disparity:
+            disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
+        elapsed = backend_s + time.perf_counter() - started  # this pair's own work, not its wait between steps
         self.latency.observe("detect", elapsed)
         msg = detections_message(header, left_rows, right_rows, disparities, self.instance, elapsed * 1e3)
         payload, attachment = schemas.encode(msg)
@@ -113,6 +141,8 @@ class DetectorService:
             self._preview_pub.put(jpeg, attachment=meta)
 
     def close(self) -> None:
+        if self._stereo_pool is not None:
+            self._stereo_pool.shutdown(wait=True)
         if self._token is not None:
             self._token.undeclare()
         self._sub.undeclare()

@@ -36,6 +36,11 @@ class DetectorSettings(BaseSettings):
                                       "gets no right partner (on the simulator, 99 % of true matches stay below 0.4; 0.35 cost no drone "
                                       "and halved the crisscross ID switches)")
     disparity_search_px: tuple[float, float] = Field((2.0, 200.0), description="disparities searched (px)")
+    # The CNN pass (ONNX Runtime, which releases the GIL) and the stereo matching each take a core
+    # for a while; overlapping them lets a worker take a frame every max(model, matching) instead
+    # of every model + matching, on a machine whose other core the camera and the rest share.
+    overlap_stereo: bool = Field(True, description="match frame n's boxes in the right image (and publish) on a "
+                                 "second thread while the backend runs frame n+1; results stay in order")
     preview_interval_s: float = Field(0.5, ge=0, description="publish a JPEG preview this often (0: never)")
     inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
     drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")

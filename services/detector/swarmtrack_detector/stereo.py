@@ -13,11 +13,6 @@ import cv2
 import numpy as np
 
 
-def _gray(bgr: np.ndarray) -> np.ndarray:
-    """(h, w, 3) uint8 BGR crop -> (h, w) float32 grey levels."""
-    return cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2GRAY).astype(np.float32)
-
-
 def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarray, min_disparity_px: float,
                        max_disparity_px: float, margin_px: int = 2, min_darkness: float = 12.0,
                        row_slack_px: int = 1, return_residuals: bool = False):
@@ -34,31 +29,41 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
     pixels divided by the object's mean darkness (0: a perfect match; NaN where no match), which
     tells a true partner from the best of bad ones (an object seen differently by the two views).
     """
-    out = np.full(len(left_dets), np.nan)
-    residuals = np.full(len(left_dets), np.nan)
-    if len(left_dets) == 0:
+    count = len(left_dets)
+    out, residuals = np.full(count, np.nan), np.full(count, np.nan)
+    if count == 0:
         return (out, residuals) if return_residuals else out
     height, width = left.shape[:2]
-    for i, det in enumerate(left_dets):
-        x1, y1, x2, y2 = (float(v) for v in det[:4])
-        left_x, right_x = max(0, int(np.floor(x1)) - margin_px), min(width, int(np.ceil(x2)) + margin_px + 1)
-        top = max(row_slack_px, int(np.floor(y1)) - margin_px)
-        bottom = min(height - row_slack_px, int(np.ceil(y2)) + margin_px + 1)
-        if bottom - top < 4 or right_x - left_x < 4:
-            continue
-        # Grey levels of just the patch and its strip: converting whole images cost more than the matching.
-        patch = _gray(left[top:bottom, left_x:right_x])  # (h, w)
+    boxes = np.asarray(left_dets, dtype=np.float64).reshape(count, -1)[:, :4]  # (K, 4)
+    # Per box: the patch's columns [x0, x1) and rows [y0, y1) with a margin, and the right-image
+    # columns [s0, s1) where the patch's left edge may land (x0 - d for d in the range).
+    x0 = np.maximum(0, np.floor(boxes[:, 0]).astype(int) - margin_px)
+    x1 = np.minimum(width, np.ceil(boxes[:, 2]).astype(int) + margin_px + 1)
+    y0 = np.maximum(row_slack_px, np.floor(boxes[:, 1]).astype(int) - margin_px)
+    y1 = np.minimum(height - row_slack_px, np.ceil(boxes[:, 3]).astype(int) + margin_px + 1)
+    s0 = np.maximum(0, x0 - int(np.ceil(max_disparity_px)))
+    s1 = np.minimum(width, x1 - int(np.floor(min_disparity_px)))
+    searchable = (y1 - y0 >= 4) & (x1 - x0 >= 4) & (s1 - s0 >= x1 - x0 + 3)
+    if not searchable.any():
+        return (out, residuals) if return_residuals else out
+    # Grey levels once per image: converting a crop per box cost more than the whole frame.
+    left_grey = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)  # (H, W) uint8
+    right_grey = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
+    for i in np.flatnonzero(searchable):
+        patch = left_grey[y0[i]:y1[i], x0[i]:x1[i]].astype(np.float32)  # (h, w)
         border = np.concatenate([patch[0], patch[-1], patch[1:-1, 0], patch[1:-1, -1]])
-        mask = ((np.median(border) - patch) > min_darkness).astype(np.float32)  # (h, w) object pixels
-        if mask.sum() < 6:
+        darkness = float(np.median(border)) - patch  # (h, w) how much darker than the background
+        mask = (darkness > min_darkness).astype(np.float32)  # (h, w) object pixels
+        area = float(mask.sum())
+        if area < 6:
             continue
-        # Columns of the right image where the patch's left edge may land: x - d for d in range.
-        start = max(0, left_x - int(np.ceil(max_disparity_px)))
-        stop = min(width, right_x - int(np.floor(min_disparity_px)))
-        if stop - start < patch.shape[1] + 3:
-            continue
-        strip = _gray(right[top - row_slack_px:bottom + row_slack_px, start:stop])
-        cost = cv2.matchTemplate(strip, patch, cv2.TM_SQDIFF, mask=mask)  # (2 slack + 1, n)
+        strip = right_grey[y0[i] - row_slack_px:y1[i] + row_slack_px, s0[i]:s1[i]].astype(np.float32)
+        # Masked squared differences, sum m (s - p)^2 = sum m s^2 - 2 sum (m p) s + sum m p^2:
+        # two plain correlations cost less than OpenCV's masked TM_SQDIFF (which adds a third).
+        object_pixels = mask * patch
+        cost = cv2.matchTemplate(strip * strip, mask, cv2.TM_CCORR)  # (2 slack + 1, n)
+        cost -= 2.0 * cv2.matchTemplate(strip, object_pixels, cv2.TM_CCORR)
+        cost += float((object_pixels * patch).sum())
         row, col = np.unravel_index(int(np.argmin(cost)), cost.shape)
         offset = 0.0
         if 0 < col < cost.shape[1] - 1:
@@ -66,11 +71,10 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
             curvature = before - 2.0 * best + after
             if curvature > 0:
                 offset = 0.5 * (before - after) / curvature
-        out[i] = left_x - (start + col + offset)
+        out[i] = x0[i] - (s0[i] + col + offset)
         if return_residuals:
-            area = float(mask.sum())
-            darkness = float(((np.median(border) - patch) * mask).sum()) / area
-            residuals[i] = np.sqrt(max(float(cost[row, col]), 0.0) / area) / max(darkness, 1e-6)
+            mean_darkness = float((darkness * mask).sum()) / area
+            residuals[i] = np.sqrt(max(float(cost[row, col]), 0.0) / area) / max(mean_darkness, 1e-6)
     return (out, residuals) if return_residuals else out
 
 

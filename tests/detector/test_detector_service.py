@@ -1,0 +1,100 @@
+"""The detector service over a real zenoh router: frames in, one DetectionsMsg per frame out, in order."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import pytest
+
+from swarmtrack_camera.sim import Simulator, load_scenario
+from swarmtrack_detector.service import DetectorService
+from swarmtrack_detector.settings import DetectorSettings
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
+from swarmtrack_shared.testing import client_session, client_settings
+
+FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def frames():
+    scenario = load_scenario("paper_10")
+    sim = Simulator(scenario, scenario.build_rig())
+    return [sim.step() for _ in range(FRAMES)]
+
+
+def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[schemas.DetectionsMsg]:
+    """Every frame sent at once to one worker (an inbox that holds them all) -> its DetectionsMsgs in arrival order."""
+    settings = DetectorSettings(bus=client_settings(endpoint), instance_id="det-test", overlap_stereo=overlap_stereo,
+                                inbox_size=FRAMES, preview_interval_s=0, stats_interval_s=0)
+    received: list[schemas.DetectionsMsg] = []
+    service = DetectorService(settings)
+    stop = threading.Event()
+    runner = threading.Thread(target=service.run, args=(stop,))
+    with client_session(endpoint) as session:
+        sub = subscribe_decoded(session, keys.detections("rig0"),
+                                lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), received.append,
+                                Counters(), logging.getLogger("test"), "detections")
+        runner.start()
+        try:
+            for f in frames:
+                payload, attachment = schemas.encode_frame(
+                    {"rig_id": "rig0", "seq": f.seq, "capture_time_s": f.t, "producer": "test"}, f.left, f.right)
+                session.put(keys.frames("rig0", "det-test"), payload, attachment=attachment)
+            assert wait_for(lambda: len(received) == len(frames), 60.0), len(received)
+        finally:
+            stop.set()
+            runner.join(10.0)
+            service.close()
+            sub.undeclare()
+    return received
+
+
+def test_overlapped_stereo_step_keeps_the_order_and_the_results(router_endpoint, frames):
+    """Guards overlap_stereo: the stereo step of frame n runs beside the CNN pass of frame n+1, yet
+    results leave in frame order, one per frame, exactly what the serial worker publishes."""
+    overlapped = detect_over_the_bus(router_endpoint, frames, overlap_stereo=True)
+    serial = detect_over_the_bus(router_endpoint, frames, overlap_stereo=False)
+    assert [m.seq for m in overlapped] == [f.seq for f in frames] == [m.seq for m in serial]
+    for a, b in zip(overlapped, serial):
+        assert len(a.left) >= 5 and a.left == b.left and a.right == b.right
+        assert all(d.disparity_px is not None for d in a.left if d.score > 0.7)
+        assert a.detect_ms > 0
+
+
+def test_an_error_in_the_overlapped_step_stops_the_worker(router_endpoint, frames, monkeypatch):
+    """A failure on the stereo thread is not swallowed: the worker's run raises it (its supervisor
+    restarts it), as the serial worker would."""
+    import swarmtrack_detector.service as service_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("stereo step failed")
+
+    settings = DetectorSettings(bus=client_settings(router_endpoint), instance_id="det-test", preview_interval_s=0,
+                                stats_interval_s=0)
+    service = DetectorService(settings)  # warmed up with the real function
+    monkeypatch.setattr(service_module, "stereo_disparities", broken)
+    try:
+        with client_session(router_endpoint) as session:
+            f = frames[0]
+            payload, attachment = schemas.encode_frame(
+                {"rig_id": "rig0", "seq": f.seq, "capture_time_s": f.t, "producer": "test"}, f.left, f.right)
+            errors: list[BaseException] = []
+            stop = threading.Event()
+
+            def run() -> None:
+                try:
+                    service.run(stop)
+                except RuntimeError as exc:
+                    errors.append(exc)
+
+            runner = threading.Thread(target=run)
+            runner.start()
+            session.put(keys.frames("rig0", "det-test"), payload, attachment=attachment)
+            assert wait_for(lambda: bool(errors), 30.0)
+            runner.join(5.0)
+            assert "stereo step failed" in str(errors[0])
+    finally:
+        stop.set()
+        service.close()
