@@ -5,6 +5,10 @@
     .venv/bin/python benchmarks/identity_study.py record --out /tmp/idstudy --seeds 3 --frames 150 \
         evaluation/scenarios/dense_waypoints_15.yaml evaluation/scenarios/dense_crisscross_30.yaml \
         evaluation/scenarios/dense_flocking_40.yaml
+    #    or the members of a scenario family (family.py; seed 1 is the reporting split: tune on
+    #    2 and 3), with either detector:
+    .venv/bin/python benchmarks/identity_study.py record --out /tmp/id12/onnx --family 8 --family-seed 2 \
+        --backend onnx
     # 2. replay the recorded points through our tracker (variants of TrackerConfig) and the peers:
     .venv/bin/python benchmarks/identity_study.py score /tmp/idstudy --variants default legacy
     .venv/bin/python benchmarks/identity_study.py score /tmp/idstudy --peers norfair motpy \
@@ -35,6 +39,8 @@ VARIANTS: dict[str, dict] = {
     "legacy": {"coast_velocity_half_life_s": None, "max_coast_distance_m": None},
     # Damping alone, without the distance bound.
     "damped_only": {"max_coast_distance_m": None},
+    # Before the report policy and the scaled gate (issue 12, second round).
+    "unscaled": {"report_lost_max_std_m": None, "gate_cov_scale": 1.0},
 }
 
 
@@ -47,24 +53,42 @@ def _seeded(path: Path, seed: int, out: Path) -> Path:
     return target
 
 
+def _scenario_files(args, out: Path) -> list[Path]:
+    """The scenario files to record: each given file with ``--seeds`` seeds, then the first
+    ``--family`` members of the family of ``--family-seed`` (family.py; their own seeds)."""
+    from swarmtrack_eval.family import write_family
+
+    paths = []
+    for scenario in args.scenarios:
+        base = yaml.safe_load(Path(scenario).read_text())["seed"]
+        paths += [_seeded(Path(scenario), base + k, out / "yaml") for k in range(args.seeds)]
+    if args.family:
+        if args.family_seed == 1:
+            print("warning: family seed 1 is the reporting split (results/family): do not tune on it",
+                  file=sys.stderr)
+        paths += write_family(args.family, args.family_seed, out / "yaml")
+    return paths
+
+
 def cmd_record(args) -> None:
-    from swarmtrack_eval.run import record
+    from swarmtrack_eval.run import detector_backend, record
 
     out = Path(args.out)
     (out / "yaml").mkdir(parents=True, exist_ok=True)
-    for scenario in args.scenarios:
-        base = yaml.safe_load(Path(scenario).read_text())["seed"]
-        for k in range(args.seeds):
-            path = _seeded(Path(scenario), base + k, out / "yaml")
-            target = out / f"{path.stem}.pkl"
-            if target.exists() and not args.force:
-                print(f"{target.name}: kept", flush=True)
-                continue
-            started = time.monotonic()
-            with tempfile.TemporaryDirectory(prefix="idstudy-") as work:
-                rec = record(path, Path(work), args.frames, speed=0.0)
-            target.write_bytes(pickle.dumps(rec))
-            print(f"{target.name}: {len(rec.points)} frames in {time.monotonic() - started:.0f} s", flush=True)
+    backend = detector_backend(args.backend)
+    paths = _scenario_files(args, out)
+    if not paths:
+        sys.exit("nothing to record: give scenario files or --family N")
+    for path in paths:
+        target = out / f"{path.stem}.pkl"
+        if target.exists() and not args.force:
+            print(f"{target.name}: kept", flush=True)
+            continue
+        started = time.monotonic()
+        with tempfile.TemporaryDirectory(prefix="idstudy-") as work:
+            rec = record(path, Path(work), args.frames, speed=0.0, backend=backend)
+        target.write_bytes(pickle.dumps(rec))
+        print(f"{target.name}: {len(rec.points)} frames in {time.monotonic() - started:.0f} s", flush=True)
 
 
 def _variant(name_or_spec: str) -> tuple[str, dict]:
@@ -88,8 +112,12 @@ def _scored_on_every_points_frame(rec):
     return dataclasses.replace(rec, tracks=tracks)
 
 
+METRICS = ("mota", "idf1", "hota", "id_switches", "false_positives", "misses")
+
+
 def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: list[str]) -> dict:
-    """{recording stem: {tracker name: (MOTA, IDF1, ID switches, ms/frame)}}."""
+    """{recording stem: {tracker name: {metric: value, ..., "ms": ms/frame}}} (METRICS from the
+    MOT summary)."""
     from swarmtrack_eval.evaluate import score_run
     from swarmtrack_eval.peers import OursTracker, make_tracker
     from swarmtrack_tracker.core import TrackerConfig
@@ -100,28 +128,53 @@ def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: l
         trackers = {f"ours:{name}": OursTracker(TrackerConfig(**cfg)) for name, cfg in variants.items()}
         trackers.update({peer: make_tracker(peer, rec.fps) for peer in peers})
         score = score_run(rec, trackers)
-        table[path.stem] = {name: (s.mot.mota, s.mot.idf1, s.mot.id_switches, s.ms_per_frame)
+        table[path.stem] = {name: {**{k: getattr(s.mot, k) for k in METRICS}, "ms": s.ms_per_frame}
                             for name, s in score.trackers.items()}
+        print(f"  scored {path.stem}", file=sys.stderr, flush=True)
     return table
+
+
+def _group(stem: str) -> str:
+    """family_s2_04 -> family_s2; dense_flocking_40_s7 -> dense_flocking_40."""
+    head, _, tail = stem.rpartition("_")
+    return head if stem.startswith("family_") else stem.rsplit("_s", 1)[0]
 
 
 def print_table(table: dict) -> None:
     names = list(next(iter(table.values())))
     width = max(map(len, table)) + 2
-    print("MOTA / IDF1 / ID switches per recording (ms per frame in the summary)")
-    print(f"{'recording':<{width}}" + "".join(f"{n:>22}" for n in names))
+    cell = 30
+    print("MOTA / IDF1 / HOTA / ID switches / FP / FN per recording (ms per frame in the summary)")
+    print(f"{'recording':<{width}}" + "".join(f"{n:>{cell}}" for n in names))
     for stem, row in table.items():
-        print(f"{stem:<{width}}" + "".join(f"{m:>8.3f} {i:.3f} {s:>4d}" for m, i, s, _ in row.values()))
-    families = sorted({stem.rsplit("_s", 1)[0] for stem in table})
-    print("\nmean +- std over seeds")
-    for family in families:
-        rows = [row for stem, row in table.items() if stem.rsplit("_s", 1)[0] == family]
-        print(f"{family:<{width}}", end="")
+        print(f"{stem:<{width}}" + "".join(
+            f"{r['mota']:>7.3f} {r['idf1']:.3f} {r['hota']:.3f} {r['id_switches']:>4d} {r['false_positives']:>5d}"
+            f" {r['misses']:>5d}".rjust(cell) for r in row.values()))
+    peers = [n for n in names if not n.startswith("ours")]
+    groups = sorted({_group(stem) for stem in table})
+    for label, members in [(g, [s for s in table if _group(s) == g]) for g in groups] + [("ALL", list(table))]:
+        if len(members) < 2 and label != "ALL":
+            continue
+        print(f"\n{label}: mean over {len(members)} recordings"
+              + (f"; wins = recordings where it is >= the best of {', '.join(peers)}" if peers else ""))
+        print(f"{'tracker':<28}{'MOTA':>8}{'IDF1':>8}{'HOTA':>8}{'IDsw':>8}{'FP':>8}{'FN':>8}"
+              + ("   wins MOTA/IDF1/HOTA/IDsw" if peers else ""))
         for n in names:
-            mota, idf1, sw = (np.array([r[n][k] for r in rows], float) for k in range(3))
-            print(f"  {mota.mean():.3f}+-{mota.std():.3f} {idf1.mean():.3f} {sw.mean():5.1f}", end="")
-        print()
-    ms = {n: np.mean([row[n][3] for row in table.values()]) for n in names}
+            mean = {k: np.mean([table[s][n][k] for s in members]) for k in METRICS}
+            line = (f"{n:<28}{mean['mota']:>8.3f}{mean['idf1']:>8.3f}{mean['hota']:>8.3f}"
+                    f"{mean['id_switches']:>8.1f}{mean['false_positives']:>8.0f}{mean['misses']:>8.0f}")
+            if peers:
+                wins = []
+                for k, better in (("mota", max), ("idf1", max), ("hota", max), ("id_switches", min)):
+                    count = 0
+                    for s in members:
+                        best = better(table[s][p][k] for p in peers)
+                        mine = table[s][n][k]
+                        count += mine <= best if better is min else mine >= best
+                    wins.append(str(count))
+                line += "   " + "/".join(wins) + f" of {len(members)}"
+            print(line)
+    ms = {n: np.mean([row[n]["ms"] for row in table.values()]) for n in names}
     print("\nms/frame: " + ", ".join(f"{n} {v:.2f}" for n, v in ms.items()))
 
 
@@ -142,9 +195,13 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
     rec = sub.add_parser("record", help="run scenarios through the real services, keep the recordings")
-    rec.add_argument("scenarios", nargs="+")
+    rec.add_argument("scenarios", nargs="*")
     rec.add_argument("--out", required=True)
-    rec.add_argument("--seeds", type=int, default=3)
+    rec.add_argument("--seeds", type=int, default=3, help="seeds per scenario file")
+    rec.add_argument("--family", type=int, default=0, help="also record the first N members of a scenario family")
+    rec.add_argument("--family-seed", type=int, default=2, help="the family's seed (1 is the reporting split)")
+    rec.add_argument("--backend", choices=["onnx", "classical"], default="onnx",
+                     help="detector: the shipped int8 ONNX model or the classical contour detector")
     rec.add_argument("--frames", type=int, default=150)
     rec.add_argument("--force", action="store_true", help="re-record existing recordings")
     rec.set_defaults(func=cmd_record)

@@ -145,9 +145,11 @@ class PixelTracker:
     def __init__(self, config: PixelTrackingConfig | None = None, tracker_config=None) -> None:
         self.config = config or PixelTrackingConfig()
         base = tracker_config or TrackerConfig()
-        # The core's length unit becomes the pixel: its metric coasting bound does not apply.
+        # The core's length unit becomes the pixel: its metric bounds (coasting, the report
+        # policy's) do not apply, and the gate's scaling of the triangulated points'
+        # covariances was tuned in 3D, not for box centres.
         update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px,
-                  "max_coast_distance_m": None}
+                  "max_coast_distance_m": None, "report_lost_max_std_m": None, "gate_cov_scale": 1.0}
         if self.config.score_thresholds is not None:
             high, low, new = self.config.score_thresholds
             update.update(high_score=high, low_score=low, new_track_score=new)

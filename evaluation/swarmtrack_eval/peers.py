@@ -100,7 +100,7 @@ class OursTracker:
 
     def update(self, frame: PointsFrame) -> TrackedFrame:
         snap = self._tracker.update(frame.t, frame.positions, frame.covariances, frame.scores)
-        keep = np.isin(snap.status, self._statuses)
+        keep = np.isin(snap.status, self._statuses) & snap.reported  # what the service publishes
         return _tracked(snap.ids[keep], snap.positions[keep])
 
 

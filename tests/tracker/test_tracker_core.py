@@ -288,7 +288,7 @@ def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
     velocities = rng.normal(0.0, 0.5, (num_targets, 3))
     fast, reference = Tracker3D(), FilterpyTracker3D()
     t = 0.0
-    saw_lost = saw_low_match = False
+    saw_lost = saw_low_match = saw_held_back = False
     for frame in range(80):
         t += FRAME_DT * rng.uniform(0.8, 1.2)
         visible = rng.random(num_targets) > 0.1
@@ -301,15 +301,17 @@ def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
         positions, covs, scores, _ = detections(rng, np.concatenate([truth, clutter]), scores)
         got = fast.update(t, positions, covs, scores)
         expected = reference.update(t, positions, covs, scores)
-        for name in ("ids", "status", "ages", "hits", "last_seen", "predicted", "det_index"):
+        for name in ("ids", "status", "ages", "hits", "last_seen", "predicted", "det_index",
+                     "reported"):
             np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
         for name in ("positions", "velocities", "covariances"):
             np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=0,
                                        atol=1e-9, err_msg=name)
         saw_lost |= bool(np.any(got.status == TrackStatus.LOST))
+        saw_held_back |= bool(np.any(~got.reported))
         matched = got.det_index[got.det_index >= 0]
         saw_low_match |= bool(np.any(scores[matched] < 0.6))
-    assert saw_lost and saw_low_match
+    assert saw_lost and saw_low_match and saw_held_back
 
 
 def test_timestamps_must_increase():
@@ -467,13 +469,29 @@ def circling_drones(tracker: Tracker3D, speed_mps: float, radius_m: float, frame
     return ids
 
 
+# The detections' covariances as given in the gate (the default scales them), to test what the
+# filter's own covariance does.
+GATE_AS_GIVEN = {"gate_cov_scale": 1.0}
+
+
 def test_process_noise_adapts_to_drones_manoeuvring_harder_than_accel_std():
     """2.8 m/s on a 1 m circle is 7.8 m/s^2, far above accel_std 3: with a fixed process noise the
     confident filter lags the turn, loses the measurement and starts new tracks; the adaptive
     one widens its own noise and keeps both drones on their first ids."""
-    fixed = circling_drones(Tracker3D(TrackerConfig(adaptive_accel_max_scale=None)), 2.8, 1.0)
-    adaptive = circling_drones(Tracker3D(TrackerConfig()), 2.8, 1.0)
+    fixed = circling_drones(Tracker3D(TrackerConfig(adaptive_accel_max_scale=None, **GATE_AS_GIVEN)), 2.8, 1.0)
+    adaptive = circling_drones(Tracker3D(TrackerConfig(**GATE_AS_GIVEN)), 2.8, 1.0)
     assert len(fixed) > 2, fixed
     assert adaptive == {1, 2}, adaptive
     # Drones within accel_std keep the configured noise: the same tracks either way.
-    assert circling_drones(Tracker3D(TrackerConfig()), 0.5, 1.0) == {1, 2}
+    assert circling_drones(Tracker3D(TrackerConfig(**GATE_AS_GIVEN)), 0.5, 1.0) == {1, 2}
+
+
+def test_scaled_gate_keeps_drones_that_outrun_the_filters_covariance():
+    """Circling at 4 m/s (16 m/s^2), beyond what even the adapted process noise covers: with the
+    detections' covariances as given the gate rejects the lagging drone's measurements and ids
+    change; the default gate_cov_scale (4) keeps both drones on their first ids, also with a
+    fixed process noise at 2.8 m/s."""
+    assert len(circling_drones(Tracker3D(TrackerConfig(**GATE_AS_GIVEN)), 4.0, 1.0)) > 2
+    assert TrackerConfig().gate_cov_scale == 4.0
+    assert circling_drones(Tracker3D(TrackerConfig()), 4.0, 1.0) == {1, 2}
+    assert circling_drones(Tracker3D(TrackerConfig(adaptive_accel_max_scale=None)), 2.8, 1.0) == {1, 2}

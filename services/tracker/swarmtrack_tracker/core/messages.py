@@ -21,7 +21,13 @@ def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, 
 
 
 def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -> schemas.TracksMsg:
-    """The tracker's state after ``msg`` -> its TracksMsg (a track's box is its matched point's left box)."""
+    """The tracker's state after ``msg`` -> its TracksMsg (a track's box is its matched point's left box).
+
+    Only the snapshot's reported tracks are published: a lost track whose prediction is no
+    longer plausible (TrackerConfig.report_lost_max_std_m, report_lost_frames) stays live in
+    the tracker, and comes back with its id when it is matched again, but is left out of the
+    message, so the API and dashboard never show a prediction that has drifted off its drone.
+    """
     tracks = [
         schemas.Track(
             id=int(snap.ids[i]), status=STATUS_NAMES[int(snap.status[i])], predicted=bool(snap.predicted[i]),
@@ -30,6 +36,6 @@ def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -
             age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
             box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
         )
-        for i in range(len(snap.ids))
+        for i in np.flatnonzero(snap.reported)
     ]
     return schemas.TracksMsg(**schemas.carried_header(msg, producer), tracks=tracks)

@@ -51,8 +51,8 @@ class FilterpyTracker3D:
             return det_rows
         track_positions = np.array([track.filter.x[:3] for track in tracks])
         track_covs = np.array([track.filter.P[:3, :3] for track in tracks])
-        hit_tracks, hit_dets = associate_dense(track_positions, track_covs,
-                                               positions[det_rows], covariances[det_rows],
+        hit_tracks, hit_dets = associate_dense(track_positions, track_covs, positions[det_rows],
+                                               self.config.gate_cov_scale * covariances[det_rows],
                                                self.config.gate, self.config.gate_options)
         for track_pos, det_pos in zip(hit_tracks, hit_dets):
             tracks[track_pos].det_index = det_rows[det_pos]
@@ -150,4 +150,14 @@ class FilterpyTracker3D:
             last_seen=np.array([tr.last_seen for tr in tracks], dtype=float),
             predicted=np.array([tr.det_index < 0 for tr in tracks], dtype=bool),
             det_index=np.array([tr.det_index for tr in tracks], dtype=np.int64),
+            reported=np.array([self._reported(tr) for tr in tracks], dtype=bool),
         )
+
+    def _reported(self, track: _Track) -> bool:
+        cfg = self.config
+        if track.status != TrackStatus.LOST:
+            return True
+        if cfg.report_lost_frames is not None and track.misses > cfg.report_lost_frames:
+            return False
+        return cfg.report_lost_max_std_m is None or bool(
+            np.sqrt(np.trace(track.filter.P[:3, :3])) <= cfg.report_lost_max_std_m)

@@ -9,9 +9,13 @@ Per frame (``Tracker3D.update``):
 5. the remaining high-score detections with score >= new_track_score start tentative tracks;
 6. unmatched confirmed tracks become lost and are coasted; a lost track matched again is
    confirmed with its old id; a track lost for more than max_lost_frames frames is deleted.
+The gate and cost see the detections' covariances scaled by gate_cov_scale (the pipeline's
+are over-confident); the filter update uses them as given.
 Coasting is bounded: a lost track's velocity decays (coast_velocity_half_life_s), and a lost
 track ends early when its prediction strays more than max_coast_distance_m from its last
-measurement or leaves coast_volume.
+measurement or leaves coast_volume. A lost track is published (TrackSnapshot.reported) only while
+its prediction is plausible (report_lost_frames, report_lost_max_std_m); it is kept for
+re-association either way.
 Detections below low_score are ignored.
 """
 
@@ -83,6 +87,37 @@ class TrackerConfig(BaseModel):
     coast_volume: tuple[tuple[float, float, float], tuple[float, float, float]] | None = Field(
         None, description="world box ((xmin, ymin, zmin), (xmax, ymax, zmax)), m: a lost track "
         "whose prediction leaves it ends; None: no box")
+    # Report policy (issue 12): a lost track is kept for re-association for max_lost_frames,
+    # but published (TrackSnapshot.reported, the TracksMsg) only while its prediction is likely
+    # still on its drone. A coasted prediction that has drifted off its drone scores as a false
+    # track (and its drone as missed anyway), and in fast dense swarms coasting tracks made most
+    # of the false tracks. The covariance is the better test: on the tuning families (seeds 2
+    # and 3, benchmarks/identity_study.py) the share of lost-track reports within 0.3 m of a
+    # drone fell from 0.92 below 5 cm to 0.53 at 10-15 cm and 0.2 at 20-30 cm, and a bound of
+    # 0.13-0.16 m raised mean MOTA 0.727 -> 0.825 (int8 ONNX detector) and 0.582 -> 0.692
+    # (classical) with IDF1 and HOTA up too; a bound on missed frames alone did a little worse.
+    # With gate_cov_scale 4, 0.15 and 0.2 score the same on the families, but in the slow fixed
+    # scenarios (paper_30, crisscross_20, ...) coasting stays on its drone longer and 0.15 cost
+    # 0.01 MOTA there; 0.2 does not.
+    report_lost_frames: int | None = Field(
+        None, ge=0, description="a lost track is published only for its first this many missed "
+        "frames (it is still kept, and re-associated, up to max_lost_frames); None: always")
+    report_lost_max_std_m: float | None = Field(
+        0.2, gt=0.0, description="a lost track is published only while its predicted position's "
+        "1-sigma radius, sqrt(trace) of its position covariance, is at most this (tracker length "
+        "unit, m); None: no limit")
+    # The triangulated points' covariances are over-confident for the real pipeline's errors
+    # (the int8 and classical detectors' boxes, occlusions, stereo mismatches): with them as
+    # given, the chi-square gate rejected true pairs, tracks were lost and doubled by new ones.
+    # Scaling them in the gate and cost only (the filter update still weighs a point by its own
+    # covariance) keeps the gate anisotropic, unlike a metric floor: on the tuning families
+    # (benchmarks/identity_study.py) 4 raised MOTA 0.847 -> 0.858 and cut ID switches 12 %
+    # (int8 ONNX), 0.688 -> 0.729 and 20 % (classical), where a 0.25 m min_gate_m floor did
+    # less and, in benchmarks/bench_tracker.py, let tracks grab clutter (ID switches 4 -> 22
+    # at 30 targets; with this scale 3).
+    gate_cov_scale: float = Field(4.0, ge=1.0, description="factor on the detections' "
+                                  "covariances in the association gate and cost (not in the "
+                                  "filter update); 1: as given")
     # Association cost and gate (see association.GateOptions).
     log_det_cost: bool = Field(True, description="add ln|S| to the Mahalanobis cost")
     min_gate_m: float = Field(0.0, ge=0.0, description="pairs this close (m) pass the gate "
@@ -127,6 +162,9 @@ class TrackSnapshot:
     last_seen: np.ndarray  # (K,) time of the last measurement, s
     predicted: np.ndarray  # (K,) bool, no measurement this frame
     det_index: np.ndarray  # (K,) input row matched this frame, -1 if none
+    # (K,) bool: published; False for a lost track the report policy holds back (still live,
+    # still re-associated: see TrackerConfig.report_lost_frames / report_lost_max_std_m)
+    reported: np.ndarray
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -293,18 +331,21 @@ class Tracker3D:
         self._state_covs[lost, :, 3:] *= decay
 
     def _associate(self, positions, covariances, scores) -> np.ndarray:
-        """The three association stages; returns the detection row per track, -1 if none."""
+        """The three association stages; returns the detection row per track (N,), -1 if none."""
         cfg = self.config
         track_positions = self._states[:, :3]  # (N, 3)
         track_covs = self._state_covs[:, :3, :3]  # (N, 3, 3)
         det_of_track = np.full(self._ids.shape[0], -1, dtype=np.intp)  # (N,)
         gate_options = cfg.gate_options
 
+        # (M, 3, 3) the detections' covariances as the gate and cost see them (gate_cov_scale)
+        gate_covs = covariances * cfg.gate_cov_scale
+
         def match(track_rows: np.ndarray, det_rows: np.ndarray) -> np.ndarray:
             """Match the given tracks and detections; returns the unmatched detection rows."""
             hit_tracks, hit_dets = associate(
                 track_positions[track_rows], track_covs[track_rows],
-                positions[det_rows], covariances[det_rows], cfg.gate, gate_options)
+                positions[det_rows], gate_covs[det_rows], cfg.gate, gate_options)
             det_of_track[track_rows[hit_tracks]] = det_rows[hit_dets]
             return np.delete(det_rows, hit_dets)
 
@@ -374,6 +415,17 @@ class Tracker3D:
         self._nis = np.concatenate([self._nis, np.full(count, 3.0)])
         self._accel_scale = np.concatenate([self._accel_scale, np.ones(count)])
 
+    def _reported(self) -> np.ndarray:
+        """(N,) bool: the tracks to publish (every track but a lost one the policy holds back)."""
+        cfg = self.config
+        plausible = np.ones(self._ids.shape[0], dtype=bool)
+        if cfg.report_lost_frames is not None:
+            plausible &= self._misses <= cfg.report_lost_frames
+        if cfg.report_lost_max_std_m is not None:
+            variance = np.trace(self._state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
+            plausible &= variance <= cfg.report_lost_max_std_m**2
+        return plausible | (self._status != TrackStatus.LOST)
+
     def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
         return TrackSnapshot(
             t=t,
@@ -387,4 +439,5 @@ class Tracker3D:
             last_seen=self._last_seen.copy(),
             predicted=det_of_track < 0,
             det_index=det_of_track.astype(np.int64),
+            reported=self._reported(),
         )
