@@ -79,7 +79,7 @@ bench: setup-dev
 
 # The documents' speed, scale-out, recovery, host and soak figures, measured again and written
 # (results/speed/*.json, results/{scaleout,recovery,hosts,soak}.json, then the tables): about
-# 27 min, on a quiet machine; the hosts part needs root. Parts: PARTS="tracker pipeline ...",
+# 25 min, on a quiet machine; the hosts part needs root. Parts: PARTS="tracker pipeline ...",
 # SKIP=soak; `$(BIN)/python benchmarks/run_results.py --list` names them with their commands.
 results-speed: setup-dev
 	$(BIN)/python benchmarks/run_results.py $(PARTS) $(if $(SKIP),--skip $(SKIP))

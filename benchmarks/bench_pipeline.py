@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
         [--stereo-mode left_only|both] [--threads N] [--detectors N] [--serial-stereo] [--warmup 25]
-        [--json OUT]
+        [--rounds 3] [--json OUT]
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
@@ -10,7 +10,7 @@ machine unless --threads). End to end: the demo's services (``--detectors`` work
 processes over a real zenoh router, ``--warmup`` frames first that are not measured, then the
 camera running as fast as it can (frames that find every detector busy are dropped, so the
 figure is what the pipeline sustains), plus the frames dropped (with the camera's reasons) and
-the latency from capture to tracks at the real 25 fps. Latency is measured in the recording process: capture time (the
+the latency from capture to tracks at the real 25 fps (``--rounds`` runs, the median one shown). Latency is measured in the recording process: capture time (the
 camera's clock) to the arrival of the frame's tracks, and per hop (p50 of each frame's own
 times): capture -> detector (routing, transport, waiting in flight: the detections' arrival less
 the detector's own detect_ms), detect, -> points (transport + triangulation), -> tracks
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmtrack_camera.sim import Simulator, load_scenario
-from swarmtrack_cli.launcher import detector_threads
+from swarmtrack_cli.launcher import default_detectors, detector_threads
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.settings import DetectorSettings
@@ -137,8 +137,10 @@ def main() -> None:
                         "swarmtrack up gives each worker on this machine, half the cores shared among them)")
     parser.add_argument("--serial-stereo", action="store_true", help="the detector's stereo step after its CNN "
                         "pass instead of overlapped with the next frame's (overlap_stereo off)")
+    parser.add_argument("--rounds", type=int, default=3, help="runs at 25 fps per row (the median one is shown)")
     parser.add_argument("--warmup", type=int, default=25, help="frames sent first and not measured (1 s at 25 fps)")
-    parser.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames (end to end)")
+    parser.add_argument("--detectors", type=int, default=default_detectors(),
+                        help="detector workers sharing the frames, end to end (default: swarmtrack up's on this machine)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
     ran = provenance.start()
@@ -166,20 +168,28 @@ def main() -> None:
     for n in args.drones:
         stages = stage_times(SCENARIOS[n], args.frames, backend_cfg, args.stereo_mode)
         flat = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup)
-        live = end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
+        # This machine's pace varies from minute to minute (a round's detect hop was 32 ms, the next
+        # one's 54 ms): several rounds at 25 fps, the table shows the median one by frames dropped.
+        rounds = [end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
+                  for _ in range(args.rounds)]
+        live = sorted(rounds, key=lambda r: r["dropped"])[len(rounds) // 2]
         reasons = ", ".join(f"{k} {v}" for k, v in live["reasons"].items()) or "-"
+        dropped = f"{live['dropped']} ({reasons})" + (
+            f"; rounds {' / '.join(str(r['dropped']) for r in rounds)}" if len(rounds) > 1 else "")
         row = (n, stages["sim"], stages["detect"], stages["triangulate"], stages["track"], flat["fps"], live["fps"],
-               f"{live['dropped']} ({reasons})", live["p50"], live["p95"],
+               dropped, live["p50"], live["p95"],
                " / ".join(f"{v:.1f}" for v in live["hops"].values()))
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
         rows.append({"drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": flat["fps"],
                      "fps_at_25": live["fps"], "dropped_at_25": live["dropped"], "dropped_reasons": live["reasons"],
-                     "latency_p50_ms": live["p50"], "latency_p95_ms": live["p95"], "hops_p50_ms": live["hops"]})
+                     "latency_p50_ms": live["p50"], "latency_p95_ms": live["p95"], "hops_p50_ms": live["hops"],
+                     "rounds_at_25": [{k: r[k] for k in ("dropped", "reasons", "p50", "p95", "fps")} for r in rounds]})
     if args.json:
         provenance.write_json(args.json, {"what_ran": ran.finish(
             backend=backend_cfg.type, model=model, stereo_mode=args.stereo_mode,
             threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
-            pinning="none", frames=args.frames, warmup_frames=args.warmup, detectors=args.detectors,
+            pinning="none", frames=args.frames, warmup_frames=args.warmup, rounds_at_25=args.rounds,
+            detectors=args.detectors,
             overlap_stereo=not args.serial_stereo),
             "header": list(header), "rows": rows})
 

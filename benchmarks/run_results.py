@@ -6,7 +6,7 @@
 Runs the parts below one after the other (each writes its results file under results/), prints how
 long each took, and then, when every part succeeded, ``python -m swarmtrack_eval doctables``
 writes the documents' tables from them. Run it on a quiet machine: every figure is a timing. All
-parts: about 27 minutes expected on the 2-core development machine (the soak alone 12); the hosts
+parts: about 25 minutes expected on the 2-core development machine (the soak alone 12); the hosts
 part needs root (network namespaces).
 """
 
@@ -31,15 +31,17 @@ PARTS: dict[str, tuple[float, list[list[str]]]] = {
     "stereo-mode": (2.5, [["benchmarks/bench_stereo_mode.py", "--frames", "100", "--drones", "10", "30",
                            "--json", "results/speed/stereo_mode.json"]]),
     # The services' default (the int8 model on a CPU), then the float model in the same sitting.
-    "pipeline": (4.0, [["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "30",
+    "pipeline": (3.0, [["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "30",
                         "--json", "results/speed/pipeline.json"],
                        ["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "30", "--model",
                         f"{MODELS}/drone_yolo6s.onnx", "--json", "results/speed/pipeline_float.json"]]),
-    # One after the other, so the two thread counts meet the same machine.
-    "pipeline-threads": (2.0, [["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10",
-                                "--json", "results/speed/pipeline_threads_default.json"],
-                               ["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "--threads",
-                                "1", "--json", "results/speed/pipeline_threads_1.json"]]),
+    # What the demo's two workers with the overlapped stereo step replaced, right after "pipeline":
+    # one worker, its stereo step overlapped, then one worker done serially (before issue 11's last step).
+    "pipeline-workers": (3.0, [["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "30",
+                                "--detectors", "1", "--json", "results/speed/pipeline_1_worker.json"],
+                               ["benchmarks/bench_pipeline.py", "--frames", "100", "--drones", "10", "30",
+                                "--detectors", "1", "--serial-stereo", "--json",
+                                "results/speed/pipeline_1_worker_serial.json"]]),
     "scaleout": (1.0, [["benchmarks/bench_scaleout.py", "--json", "results/scaleout.json"]]),
     "recovery": (2.0, [["benchmarks/measure_tests.py", "tests/integration/test_recovery.py", "--out",
                         "results/recovery.json", "--expect", "recovery"]]),

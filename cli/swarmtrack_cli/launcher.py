@@ -1,6 +1,6 @@
 """``swarmtrack``: run the whole system on one machine as separate local processes.
 
-    swarmtrack up [--detectors N] [--scenario paper_10] [--api-port 8000] ...
+    swarmtrack up [--detectors N (default 2)] [--scenario paper_10] [--api-port 8000] ...
     swarmtrack router [--listen tcp/127.0.0.1:7447] | swarmtrack router --host-file deploy/hosts/cpu.yaml
     swarmtrack host deploy/hosts/cpu.yaml [--set tracker.state_dir=/data]   (see swarmtrack_cli.hosts)
     swarmtrack record|replay|info ...   (see swarmtrack_cli.recording)
@@ -32,6 +32,17 @@ from .processes import ServiceProcess, service_env, stop_all
 from .supervision import Supervisor
 
 log = logging.getLogger("swarmtrack.launcher")
+
+
+def default_detectors(cores: int | None = None) -> int:
+    """Detector workers ``up`` starts unless told: two wherever there are two cores to share.
+
+    Measured on 2 cores, 30 drones at 25 fps, the stereo step overlapped (bench_pipeline, 3
+    rounds of 100 frames after 25 warm-up frames each, one sitting): one worker dropped 18 / 3 / 7
+    frames (p95 latency 94-126 ms), two workers 0 / 0 / 1 (p95 115-198 ms): a frame that finds its
+    worker busy waits for the other instead of being dropped. At 10 drones both drop none.
+    """
+    return 2 if (cores or os.cpu_count() or 1) >= 2 else 1
 
 
 def detector_threads(detectors: int, cores: int | None = None) -> int:
@@ -148,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
                        ("rerun", "log to Rerun (.rrd or viewer)"), ("ros2-bridge", "tracks as ROS 2 topics (rmw_zenoh)")):
         sub.add_parser(name, help=f"{text} (see 'swarmtrack {name} --help')")
     p_up = sub.add_parser("up", help="run router and every service on this machine")
-    p_up.add_argument("--detectors", type=int, default=1, help="detector workers sharing the frames")
+    p_up.add_argument("--detectors", type=int, default=None,
+                      help="detector workers sharing the frames (default: 2 on a machine with 2 or more cores, else 1)")
     p_up.add_argument("--scenario", default="paper_10", help="bundled scenario name or YAML path")
     p_up.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                       help="detection backend: the shipped ONNX model (default) or the classical OpenCV one")
@@ -183,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=os.environ.get("SWARMTRACK_LOG_LEVEL", "INFO").upper(),
                         format="%(asctime)s %(levelname)s launcher: %(message)s")
     if args.command == "up":
+        args.detectors = default_detectors() if args.detectors is None else args.detectors
         if args.detectors < 1:
             parser.error("--detectors must be >= 1")
         return up(args)

@@ -223,8 +223,9 @@ def monocular_table(index: int) -> Callable[[Path], str]:
 # script's pasted output of before --json existed says so ("transcribed_from"); `make results-speed`
 # replaces it with the script's own.
 
-PIPELINE_JSON, THREADS_JSONS = "results/speed/pipeline.json", ("results/speed/pipeline_threads_default.json",
-                                                              "results/speed/pipeline_threads_1.json")
+PIPELINE_JSON = "results/speed/pipeline.json"
+# The demo's configuration and what it replaced, one after the other (make results-speed's pipeline parts).
+WORKERS_JSONS = (PIPELINE_JSON, "results/speed/pipeline_1_worker.json", "results/speed/pipeline_1_worker_serial.json")
 STEREO_JSON, TRACKER_JSON = "results/speed/stereo_mode.json", "results/speed/tracker.json"
 DETECTOR_MODEL_JSONS = ("results/speed/detector_model.json", "results/speed/detector_model_int8.json")
 SCALEOUT_JSON, PIPELINE_FLOAT_JSON = "results/scaleout.json", "results/speed/pipeline_float.json"
@@ -292,6 +293,8 @@ def _pipeline_cells(row: dict) -> list[str]:
     dropped = str(row["dropped_at_25"])
     if "dropped_reasons" in row:  # the camera's announcements (files written before did not keep them)
         dropped += f" ({', '.join(f'{k} {v}' for k, v in row['dropped_reasons'].items()) or '-'})"
+    if len(row.get("rounds_at_25", ())) > 1:
+        dropped += "; rounds " + " / ".join(str(r["dropped"]) for r in row["rounds_at_25"])
     values = (row["sim_ms"], row["detect_ms"], row["triangulate_ms"], row["track_ms"], row["fps_flat_out"],
               row["fps_at_25"], dropped, row["latency_p50_ms"], row["latency_p95_ms"])
     return [_f1(v) for v in values] + [" / ".join(f"{v:.1f}" for v in row["hops_p50_ms"].values())]
@@ -303,11 +306,17 @@ def readme_speed_pipeline(root: Path) -> str:
     return report._table(doc["header"], rows) + "\n\n" + _source_line(_ran(PIPELINE_JSON, doc))
 
 
-def readme_speed_threads(root: Path) -> str:
-    docs = [_load(root, rel) for rel in THREADS_JSONS]
-    rows = [[str(r["drones"]), str(doc["what_ran"]["threads"]), *_pipeline_cells(r)] for doc in docs for r in doc["rows"]]
-    header = [docs[0]["header"][0], "ONNX Runtime threads", *docs[0]["header"][1:]]
-    return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in zip(THREADS_JSONS, docs)))
+def readme_speed_workers(root: Path) -> str:
+    docs = [_load(root, rel) for rel in WORKERS_JSONS]
+
+    def workers(ran: dict) -> str:
+        stereo = "overlapped" if ran.get("overlap_stereo", False) else "serial"
+        return f"{ran.get('detectors', 1)}, stereo step {stereo}"
+
+    rows = [[str(r["drones"]), workers(doc["what_ran"]), *_pipeline_cells(r)]
+            for r_index in range(len(docs[0]["rows"])) for doc in docs for r in [doc["rows"][r_index]]]
+    header = [docs[0]["header"][0], "detector workers", *docs[0]["header"][1:]]
+    return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in zip(WORKERS_JSONS, docs)))
 
 
 def readme_speed_stereo_mode(root: Path) -> str:
@@ -499,7 +508,7 @@ SECTIONS = (
     _table_section("readme-accuracy", "README.md", readme_accuracy, SEEDS_JSON, CLASSICAL_JSON),
     _table_section("readme-accuracy-seed7", "README.md", readme_accuracy_seed7, FULL_JSON, CLASSICAL_JSON),
     _table_section("readme-speed-pipeline", "README.md", readme_speed_pipeline, PIPELINE_JSON),
-    _table_section("readme-speed-threads", "README.md", readme_speed_threads, *THREADS_JSONS),
+    _table_section("readme-speed-workers", "README.md", readme_speed_workers, *WORKERS_JSONS),
     _table_section("readme-speed-stereo-mode", "README.md", readme_speed_stereo_mode, STEREO_JSON),
     _table_section("readme-speed-tracker", "README.md", readme_speed_tracker, TRACKER_JSON),
     _table_section("readme-speed-precision", "README.md", readme_speed_precision, PIPELINE_JSON, PIPELINE_FLOAT_JSON),

@@ -78,19 +78,19 @@ def encode_frame(header_fields: dict, left: np.ndarray, right: np.ndarray, encod
     if left.shape != right.shape or left.ndim != 3 or left.shape[2] != 3 or left.dtype != np.uint8:
         raise ValueError(f"left/right must be equal (H, W, 3) uint8 images, got {left.shape} {right.shape}")
     height, width = left.shape[:2]
-    if encoding == "bgr8":
-        left_b, right_b = np.ascontiguousarray(left).tobytes(), np.ascontiguousarray(right).tobytes()
+    if encoding == "bgr8":  # memoryviews: the pair is copied once, into the payload, not once more per view
+        left_b, right_b = memoryview(np.ascontiguousarray(left)), memoryview(np.ascontiguousarray(right))
     elif encoding == "jpeg":
         import cv2
 
         params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
-        left_b = cv2.imencode(".jpg", left, params)[1].tobytes()
-        right_b = cv2.imencode(".jpg", right, params)[1].tobytes()
+        left_b = memoryview(cv2.imencode(".jpg", left, params)[1])
+        right_b = memoryview(cv2.imencode(".jpg", right, params)[1])
     else:
         raise ValueError(f"unknown frame encoding {encoding!r}")
-    header = FrameHeader(width=width, height=height, encoding=encoding, left_bytes=len(left_b),
-                         right_bytes=len(right_b), **header_fields)
-    return left_b + right_b, header.model_dump_json().encode()
+    header = FrameHeader(width=width, height=height, encoding=encoding, left_bytes=left_b.nbytes,
+                         right_bytes=right_b.nbytes, **header_fields)
+    return b"".join((left_b, right_b)), header.model_dump_json().encode()
 
 
 def decode_frame(payload: bytes, attachment: bytes | None) -> tuple[FrameHeader, np.ndarray, np.ndarray]:
@@ -101,7 +101,8 @@ def decode_frame(payload: bytes, attachment: bytes | None) -> tuple[FrameHeader,
     if len(payload) != header.left_bytes + header.right_bytes:
         raise DecodeError(f"frame payload is {len(payload)} bytes, header says "
                           f"{header.left_bytes} + {header.right_bytes}")
-    left_b, right_b = payload[: header.left_bytes], payload[header.left_bytes:]
+    view = memoryview(payload)  # slices of a view share the payload: no copy of the 1.9 MB images
+    left_b, right_b = view[: header.left_bytes], view[header.left_bytes:]
     shape = (header.height, header.width, 3)
     if header.encoding == "bgr8":
         expected = header.width * header.height * 3

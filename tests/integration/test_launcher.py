@@ -11,6 +11,7 @@ import time
 import httpx
 import pytest
 
+from swarmtrack_cli.launcher import default_detectors
 from swarmtrack_shared.testing import free_port, pid_alive
 
 pytestmark = pytest.mark.integration
@@ -123,7 +124,8 @@ def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
         out.wait_for(r"swarmtrack is up", 90)
         state = json.loads((tmp_path / "swarmtrack-state" / "launcher.json").read_text())
         pids = {name: child["pid"] for name, child in state["children"].items()}
-        assert set(pids) == {"api", "tracker", "triangulator", "detector-0", "camera"}
+        workers = {f"detector-{i}" for i in range(default_detectors())}  # two on a machine with two cores
+        assert set(pids) == {"api", "tracker", "triangulator", "camera"} | workers
         api = f"http://127.0.0.1:{api_port}"
 
         def confirmed_ids() -> list[int]:
