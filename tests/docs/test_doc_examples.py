@@ -404,8 +404,10 @@ def test_record_replay_info(live, tmp_path, request):
     recorded = dict(re.findall(r"(\w+) (\d+)", re.search(r"^recorded (.*?) message\(s\)", out, re.M)[1]))
     topics = re.search(r"--topics (\S+)", block.text)[1].split(",")
     assert sorted(recorded) == sorted(topics) and all(int(n) > 0 for n in recorded.values()), recorded
-    listed = {key.split("/")[4]: n for n, key in re.findall(r"^\s+(\d+)\s+\w+\s+(swarmtrack/v1/data/rig0/\S+)", out, re.M)}
-    assert listed == recorded, out
+    listed: dict[str, int] = {}  # frames come on one key per detector worker: summed per topic
+    for n, key in re.findall(r"^\s+(\d+)\s+\w+\s+(swarmtrack/v1/data/rig0/\S+)", out, re.M):
+        listed[key.split("/")[4]] = listed.get(key.split("/")[4], 0) + int(n)
+    assert listed == {topic: int(n) for topic, n in recorded.items()}, out
     assert "views (Foxglove):" in out and "foxglove.SceneUpdate" in out
     replayed_line = re.search(r"^replayed (.*?) message\(s\) in [\d.]+s(.*)$", out, re.M)
     assert dict(re.findall(r"(\w+) (\d+)", replayed_line[1])) == recorded

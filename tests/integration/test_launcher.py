@@ -61,7 +61,7 @@ def test_up_serves_tracks_and_stops_every_child_on_sigterm(tmp_path):
     try:
         out = read_until(proc, r"swarmtrack is up: API at http://127\.0\.0\.1:\d+", 90)
         children = [int(pid) for pid in re.findall(r"started \S+ \(pid (\d+)\)", out)]
-        assert len(children) == 5  # api, tracker, triangulator, detector, camera
+        assert len(children) == 4 + default_detectors()  # api, tracker, triangulator, camera, the detectors
         url = f"http://127.0.0.1:{api_port}/api/v1/tracks"
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
