@@ -10,8 +10,9 @@ machine unless --threads). End to end: the demo's services (``--detectors`` work
 processes over a real zenoh router, ``--warmup`` frames first that are not measured, then the
 camera running as fast as it can (frames that find every detector busy are dropped, so the
 figure is what the pipeline sustains), plus the frames dropped (with the camera's reasons) and
-the latency from capture to tracks at the real 25 fps (``--rounds`` runs, the median one shown). Latency is measured in the recording process: capture time (the
-camera's clock) to the arrival of the frame's tracks, and per hop (p50 of each frame's own
+the latency from capture to tracks at the real 25 fps (``--rounds`` runs, the median one shown).
+Latency is measured in the recording process: capture time (the camera's clock) to the arrival
+of the frame's tracks, and per hop (p50 of each frame's own
 times): capture -> detector (routing, transport, waiting in flight: the detections' arrival less
 the detector's own detect_ms), detect, -> points (transport + triangulation), -> tracks
 (transport, the tracker's reorder wait, tracking). ``--json OUT`` also writes the rows and what ran

@@ -313,8 +313,9 @@ def readme_speed_workers(root: Path) -> str:
         stereo = "overlapped" if ran.get("overlap_stereo", False) else "serial"
         return f"{ran.get('detectors', 1)}, stereo step {stereo}"
 
+    # By drone count, the configurations side by side.
     rows = [[str(r["drones"]), workers(doc["what_ran"]), *_pipeline_cells(r)]
-            for r_index in range(len(docs[0]["rows"])) for doc in docs for r in [doc["rows"][r_index]]]
+            for same_drones in zip(*(doc["rows"] for doc in docs)) for doc, r in zip(docs, same_drones)]
     header = [docs[0]["header"][0], "detector workers", *docs[0]["header"][1:]]
     return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in zip(WORKERS_JSONS, docs)))
 

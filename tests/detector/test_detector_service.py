@@ -11,7 +11,7 @@ from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_detector.service import DetectorService
 from swarmtrack_detector.settings import DetectorSettings
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
+from swarmtrack_shared.bus import Counters, declare_publisher, subscribe_decoded, wait_for
 from swarmtrack_shared.testing import client_session, client_settings
 
 FRAMES = 8
@@ -22,6 +22,20 @@ def frames():
     scenario = load_scenario("paper_10")
     sim = Simulator(scenario, scenario.build_rig())
     return [sim.step() for _ in range(FRAMES)]
+
+
+def frame_publisher(session):
+    """A blocking, reliable publisher to the worker's frames key, once the worker's subscriber is
+    routed to it: the test's frames must all arrive (the camera's own are lossy on purpose)."""
+    publisher = declare_publisher(session, keys.frames("rig0", "det-test"))
+    assert wait_for(lambda: publisher.matching_status.matching, 10.0)
+    return publisher
+
+
+def send_frame(publisher, frame) -> None:
+    payload, attachment = schemas.encode_frame(
+        {"rig_id": "rig0", "seq": frame.seq, "capture_time_s": frame.t, "producer": "test"}, frame.left, frame.right)
+    publisher.put(payload, attachment=attachment)
 
 
 def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[schemas.DetectionsMsg]:
@@ -38,10 +52,9 @@ def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[sch
                                 Counters(), logging.getLogger("test"), "detections")
         runner.start()
         try:
+            publisher = frame_publisher(session)
             for f in frames:
-                payload, attachment = schemas.encode_frame(
-                    {"rig_id": "rig0", "seq": f.seq, "capture_time_s": f.t, "producer": "test"}, f.left, f.right)
-                session.put(keys.frames("rig0", "det-test"), payload, attachment=attachment)
+                send_frame(publisher, f)
             assert wait_for(lambda: len(received) == len(frames), 60.0), len(received)
         finally:
             stop.set()
@@ -77,9 +90,6 @@ def test_an_error_in_the_overlapped_step_stops_the_worker(router_endpoint, frame
     monkeypatch.setattr(service_module, "stereo_disparities", broken)
     try:
         with client_session(router_endpoint) as session:
-            f = frames[0]
-            payload, attachment = schemas.encode_frame(
-                {"rig_id": "rig0", "seq": f.seq, "capture_time_s": f.t, "producer": "test"}, f.left, f.right)
             errors: list[BaseException] = []
             stop = threading.Event()
 
@@ -91,7 +101,7 @@ def test_an_error_in_the_overlapped_step_stops_the_worker(router_endpoint, frame
 
             runner = threading.Thread(target=run)
             runner.start()
-            session.put(keys.frames("rig0", "det-test"), payload, attachment=attachment)
+            send_frame(frame_publisher(session), frames[0])
             assert wait_for(lambda: bool(errors), 30.0)
             runner.join(5.0)
             assert "stereo step failed" in str(errors[0])

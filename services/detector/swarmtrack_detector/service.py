@@ -75,7 +75,7 @@ class DetectorService:
                 item = self.inbox.get(timeout=0.1)
                 if item is not None:
                     self._detect(*item)
-                elif self._stereo_step is not None:  # idle: let the last frame's result out now
+                elif self._stereo_step is not None:  # idle: collect the last step (it published itself), raise its error
                     self._finish_stereo_step()
             # Leave cleanly: stop being chosen, then finish what was already routed here.
             self._token.undeclare()
