@@ -1,10 +1,13 @@
 """Issue 12 (identities in dense swarms): record scenarios once, then compare trackers offline.
 
-    # 1. run each scenario through the real services (classical detector, lossless), a few seeds,
+    # 1. run each scenario through the real services (lossless; --backend onnx or classical), a few seeds,
     #    and keep the recordings (pickled swarmtrack_eval.evaluate.Recording):
     .venv/bin/python benchmarks/identity_study.py record --out /tmp/idstudy --seeds 3 --frames 150 \
         evaluation/scenarios/dense_waypoints_15.yaml evaluation/scenarios/dense_crisscross_30.yaml \
         evaluation/scenarios/dense_flocking_40.yaml
+    #    with seeds the evaluation never runs (it takes the file's seed and the next ones):
+    .venv/bin/python benchmarks/identity_study.py record --out /tmp/id13/onnx --seeds 3 --first-seed 60 \
+        evaluation/scenarios/crisscross_20.yaml evaluation/scenarios/tracking_30.yaml
     #    or the members of a scenario family (family.py; seed 1 is the reporting split: tune on
     #    2 and 3), with either detector:
     .venv/bin/python benchmarks/identity_study.py record --out /tmp/id12/onnx --family 8 --family-seed 2 \
@@ -41,6 +44,8 @@ VARIANTS: dict[str, dict] = {
     "damped_only": {"max_coast_distance_m": None},
     # Before the report policy and the scaled gate (issue 12, second round).
     "unscaled": {"report_lost_max_std_m": None, "gate_cov_scale": 1.0},
+    # Before the swarm's floor on process noise (issue 12, third round): never below accel_std.
+    "no_swarm_floor": {"adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None},
 }
 
 
@@ -60,7 +65,7 @@ def _scenario_files(args, out: Path) -> list[Path]:
 
     paths = []
     for scenario in args.scenarios:
-        base = yaml.safe_load(Path(scenario).read_text())["seed"]
+        base = yaml.safe_load(Path(scenario).read_text())["seed"] if args.first_seed is None else args.first_seed
         paths += [_seeded(Path(scenario), base + k, out / "yaml") for k in range(args.seeds)]
     if args.family:
         if args.family_seed == 1:
@@ -198,6 +203,8 @@ def main(argv=None) -> None:
     rec.add_argument("scenarios", nargs="*")
     rec.add_argument("--out", required=True)
     rec.add_argument("--seeds", type=int, default=3, help="seeds per scenario file")
+    rec.add_argument("--first-seed", type=int, help="seeds from this one on, instead of the file's own "
+                     "(the evaluation runs the file's seed and the next ones: tune on others)")
     rec.add_argument("--family", type=int, default=0, help="also record the first N members of a scenario family")
     rec.add_argument("--family-seed", type=int, default=2, help="the family's seed (1 is the reporting split)")
     rec.add_argument("--backend", choices=["onnx", "classical"], default="onnx",

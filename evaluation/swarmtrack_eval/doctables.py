@@ -75,6 +75,7 @@ SEEDS_JSON, CLASSICAL_JSON, FULL_JSON = ("results/seeds/results.json", "results/
                                          "results/results.json")
 INT8_JSON = "results/int8/results.json"
 FAMILY_JSON, FAMILY_CLASSICAL_JSON = "results/family/results.json", "results/family_classical/results.json"
+DENSE_JSON, DENSE_CLASSICAL_JSON = "results/dense/results.json", "results/dense_classical/results.json"
 
 
 def _accuracy_cells(runs: list[dict]) -> list[str]:
@@ -97,7 +98,8 @@ def readme_accuracy(root: Path) -> str:
         if n in ours:
             rows.append([str(n), f"ONNX, {len(ours[n])} seeds", *_accuracy_cells(ours[n])])
         if n in theirs:
-            rows.append([str(n), "classical", *_accuracy_cells(theirs[n][:1])])
+            rows.append([str(n), f"classical, {len(theirs[n])} seed{'s' if len(theirs[n]) > 1 else ''}",
+                         *_accuracy_cells(theirs[n])])
     table = report._table(["drones", "detector", "mean 3D error (std)", "drones tracked", "MOTA", "IDF1", "HOTA"],
                           rows)
     return table + "\n\n" + _source_line(_run_source(SEEDS_JSON, seeds["meta"]),
@@ -119,6 +121,38 @@ def readme_accuracy_seed7(root: Path) -> str:
                           rows)
     return table + "\n\n" + _source_line(_run_source(FULL_JSON, full["meta"]),
                                          _run_source(CLASSICAL_JSON, classical["meta"]))
+
+
+# The runs of the peers table: (results file, detector label).
+PEER_RUNS = ((SEEDS_JSON, "ONNX float"), (INT8_JSON, "ONNX int8"), (CLASSICAL_JSON, "classical"),
+             (DENSE_JSON, "ONNX int8"), (DENSE_CLASSICAL_JSON, "classical"))
+PEER_METRICS = (("mota", "MOTA", max), ("idf1", "IDF1", max), ("hota", "HOTA", max),
+                ("id_switches", "ID switches", min))
+
+
+def readme_peers(root: Path) -> str:
+    """Ours against the best peer on each metric, per scenario and detector, over every seed
+    (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
+    Every experiment of each run, in its order."""
+    rows = []
+    for rel, detector in PEER_RUNS:
+        doc = _load(root, rel)
+        for exp in doc["experiments"]:
+            for point, runs in report.scored_point_runs(doc, exp):
+                peers = sorted(set(runs[0]["trackers"]) - {"ours", "ours-confirmed"})
+                cells = []
+                for key, _, better in PEER_METRICS:
+                    ours = [run["trackers"]["ours"]["mot"][key] for run in runs]
+                    mean = {peer: statistics.fmean(run["trackers"][peer]["mot"][key] for run in runs)
+                            for peer in peers}
+                    best = better(mean, key=mean.get)
+                    fmt = report._f if key != "id_switches" else (lambda v: f"{v:.1f}")
+                    cells.append(f"{report._pm(ours, fmt)} ({best} {fmt(mean[best])})")
+                rows.append([point["label"] if exp in ("tracking", "crisscross") else exp, detector,
+                             str(len(runs)), *cells])
+    table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)],
+                          rows)
+    return table + "\n\n" + _source_line(*(_run_source(rel, _load(root, rel)["meta"]) for rel, _ in PEER_RUNS))
 
 
 # --- detector: README and training/README.md ----------------------------------------------------------------------
@@ -508,6 +542,7 @@ def _table_section(name: str, doc: str, render: Callable[[Path], str], *sources:
 SECTIONS = (
     _table_section("readme-accuracy", "README.md", readme_accuracy, SEEDS_JSON, CLASSICAL_JSON),
     _table_section("readme-accuracy-seed7", "README.md", readme_accuracy_seed7, FULL_JSON, CLASSICAL_JSON),
+    _table_section("readme-peers", "README.md", readme_peers, *(rel for rel, _ in PEER_RUNS)),
     _table_section("readme-speed-pipeline", "README.md", readme_speed_pipeline, PIPELINE_JSON),
     _table_section("readme-speed-workers", "README.md", readme_speed_workers, *WORKERS_JSONS),
     _table_section("readme-speed-stereo-mode", "README.md", readme_speed_stereo_mode, STEREO_JSON),
@@ -534,6 +569,10 @@ SECTIONS = (
             (FAMILY_JSON,)),
     Section("results:family_classical", "docs/evaluation.md", *report.docs_markers("family_classical"),
             results_section(FAMILY_CLASSICAL_JSON), (FAMILY_CLASSICAL_JSON,)),
+    Section("results:dense", "docs/evaluation.md", *report.docs_markers("dense"), results_section(DENSE_JSON),
+            (DENSE_JSON,)),
+    Section("results:dense_classical", "docs/evaluation.md", *report.docs_markers("dense_classical"),
+            results_section(DENSE_CLASSICAL_JSON), (DENSE_CLASSICAL_JSON,)),
     *(_table_section(f"monocular-{i}", "results/monocular.md", monocular_table(i), MONOCULAR_JSON) for i in range(3)),
     _table_section("soak", "results/soak.md", soak_table, SOAK_JSON),
 )

@@ -147,9 +147,11 @@ class PixelTracker:
         base = tracker_config or TrackerConfig()
         # The core's length unit becomes the pixel: its metric bounds (coasting, the report
         # policy's) do not apply, and the gate's scaling of the triangulated points'
-        # covariances was tuned in 3D, not for box centres.
+        # covariances and the swarm's floor on process noise were tuned in 3D, not for box
+        # centres (results/monocular.json was measured without them).
         update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px,
-                  "max_coast_distance_m": None, "report_lost_max_std_m": None, "gate_cov_scale": 1.0}
+                  "max_coast_distance_m": None, "report_lost_max_std_m": None, "gate_cov_scale": 1.0,
+                  "adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None}
         if self.config.score_thresholds is not None:
             high, low, new = self.config.score_thresholds
             update.update(high_score=high, low_score=low, new_track_score=new)

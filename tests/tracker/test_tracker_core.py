@@ -495,3 +495,50 @@ def test_scaled_gate_keeps_drones_that_outrun_the_filters_covariance():
     assert TrackerConfig().gate_cov_scale == 4.0
     assert circling_drones(Tracker3D(TrackerConfig()), 4.0, 1.0) == {1, 2}
     assert circling_drones(Tracker3D(TrackerConfig(adaptive_accel_max_scale=None)), 2.8, 1.0) == {1, 2}
+
+
+def swarm_position_variance(tracker: Tracker3D, circling: int, frames: int = 100) -> float:
+    """Eight drones 1 m apart, measured to 1 cm; the first ``circling`` fly 2 m/s circles of 1 m
+    radius (4 m/s^2), the others fly straight at 1 m/s. Returns the mean predicted position
+    variance (trace of P's position block, m^2) of the straight flyers' tracks after five frames coasted,
+    matched by nearest track."""
+    rng = np.random.default_rng(5)
+    starts = np.array([[x, y, 3.0] for x in (0.0, 1.0, 2.0, 3.0) for y in (0.0, 1.0)])  # (8, 3)
+    truth = starts
+    for frame in range(frames):
+        t = frame * FRAME_DT
+        truth = starts + np.array([t, 0.0, 0.0])
+        angle = 2.0 * t
+        truth[:circling] = starts[:circling] + np.array([np.cos(angle) - 1.0, np.sin(angle), 0.0])
+        positions = truth + rng.normal(0.0, 0.01, truth.shape)
+        snapshot = tracker.update(t, positions, np.broadcast_to(np.eye(3) * 1e-4, (8, 3, 3)), np.full(8, 0.9))
+    # Five frames without detections: every track's covariance is its coasted prediction's.
+    for frame in range(frames, frames + 5):
+        snapshot = tracker.update(frame * FRAME_DT, np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0))
+    rows = cKDTree(snapshot.positions).query(truth[circling:])[1]
+    return float(np.trace(snapshot.covariances[rows], axis1=1, axis2=2).mean())
+
+
+FIXED_NOISE = {"adaptive_accel_max_scale": None}
+
+
+def test_a_smoothly_flying_swarm_predicts_with_less_than_accel_std():
+    """Every drone flies straight: the tracks' process noise adapts below accel_std, so a lost
+    track's prediction (and its gate) stays as tight as its drone's flight allows."""
+    fixed = swarm_position_variance(Tracker3D(TrackerConfig(**FIXED_NOISE)), circling=0)
+    adaptive = swarm_position_variance(Tracker3D(TrackerConfig()), circling=0)
+    assert adaptive < 0.6 * fixed, (adaptive, fixed)
+    # With a floor of 1 (before issue 12's swarm floor) the noise never falls below accel_std.
+    floor_one = swarm_position_variance(Tracker3D(TrackerConfig(adaptive_accel_min_scale=1.0)), circling=0)
+    assert floor_one >= fixed * (1 - 1e-9), (floor_one, fixed)
+
+
+def test_a_manoeuvring_swarm_keeps_accel_std_for_its_straight_flyers():
+    """A quarter of the swarm circles at 4 m/s^2: the swarm's floor (swarm_accel_quantile 0.75)
+    keeps the straight flyers' process noise at accel_std or above, where each track on its own
+    would have lowered it."""
+    fixed = swarm_position_variance(Tracker3D(TrackerConfig(**FIXED_NOISE)), circling=3)
+    swarm = swarm_position_variance(Tracker3D(TrackerConfig()), circling=3)
+    alone = swarm_position_variance(Tracker3D(TrackerConfig(swarm_accel_quantile=None)), circling=3)
+    assert swarm >= fixed * (1 - 1e-6), (swarm, fixed)
+    assert alone < 0.6 * fixed, (alone, fixed)

@@ -13,7 +13,7 @@ from filterpy.kalman import KalmanFilter
 
 from . import kalman
 from .association import associate_dense
-from .tracker import NIS_GAIN, NIS_SMOOTHING, TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
+from .tracker import NIS_GAIN, NIS_SMOOTHING, SWARM_MIN_TRACKS, TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
 
 
 class _Track:
@@ -64,6 +64,7 @@ class FilterpyTracker3D:
         positions, covariances, scores = validate_detections(positions, covariances, scores)
         if self._last_t is not None and t - self._last_t > cfg.max_dt:
             self._tracks = []
+        floor = self._swarm_floor()
         for track in self._tracks:
             dt = t - self._last_t
             if track.status == TrackStatus.LOST and cfg.coast_velocity_half_life_s is not None:
@@ -71,7 +72,7 @@ class FilterpyTracker3D:
                 track.filter.x = decay @ track.filter.x
                 track.filter.P = decay @ track.filter.P @ decay
             track.filter.F = kalman.constant_velocity_transition(dt)
-            track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=(cfg.accel_std * track.accel_scale)**2,
+            track.filter.Q = Q_discrete_white_noise(dim=2, dt=dt, var=(cfg.accel_std * max(track.accel_scale, floor))**2,
                                                     block_size=3, order_by_dim=False)
             track.filter.predict()
             track.age += 1
@@ -124,7 +125,16 @@ class FilterpyTracker3D:
         residual = position - track.filter.x[:3]
         nis = float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
         track.nis = (1.0 - NIS_SMOOTHING) * track.nis + NIS_SMOOTHING * nis
-        track.accel_scale = float(np.clip(track.accel_scale * (track.nis / 3.0) ** NIS_GAIN, 1.0, limit))
+        track.accel_scale = float(np.clip(track.accel_scale * (track.nis / 3.0) ** NIS_GAIN,
+                                          self.config.adaptive_accel_min_scale, limit))
+
+    def _swarm_floor(self) -> float:
+        scales = [tr.accel_scale for tr in self._tracks if tr.status != TrackStatus.TENTATIVE]
+        if self.config.swarm_accel_quantile is None:
+            return 0.0
+        if len(scales) < SWARM_MIN_TRACKS:
+            return 1.0
+        return min(float(np.quantile(scales, self.config.swarm_accel_quantile)), 1.0)
 
     def _in_bounds(self, track: _Track) -> bool:
         cfg, position = self.config, track.filter.x[:3]

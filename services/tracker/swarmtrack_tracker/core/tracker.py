@@ -36,6 +36,19 @@ from .state import TrackerState
 # Adaptive process noise: the innovations' weight in their running mean, and how strongly its
 # ratio to the expected 3 moves a track's scale each frame.
 NIS_SMOOTHING, NIS_GAIN = 0.3, 0.25
+# Confirmed and lost tracks needed before the swarm's floor on process noise (swarm_accel_quantile) is
+# taken from them; with fewer, the floor is 1 (accel_std).
+SWARM_MIN_TRACKS = 3
+
+
+def _quantile(values: np.ndarray, q: float) -> float:
+    """np.quantile(values, q) (linear interpolation) of a non-empty (K,) array, by a partial
+    sort: np.quantile's own overhead (about 60 us) was a tenth of a 30-track update."""
+    position = q * (values.size - 1)
+    below = int(position)
+    above = min(below + 1, values.size - 1)
+    ordered = np.partition(values, (below, above))
+    return float(ordered[below] + (position - below) * (ordered[above] - ordered[below]))
 
 
 class TrackStatus(enum.IntEnum):
@@ -67,6 +80,26 @@ class TrackerConfig(BaseModel):
     adaptive_accel_max_scale: float | None = Field(
         3.0, ge=1.0, description="largest factor on accel_std a track's process noise adapts to; "
         "None: a fixed accel_std")
+    # ... and below accel_std for a drone that flies smoothly, whose covariance would otherwise
+    # overstate the drift of its prediction: its gate stays tight where swarms cross, and a lost
+    # track's prediction stays plausible (report_lost_max_std_m) for as long as it really is.
+    # Alone, a low floor hurt fast swarms whose drones fly straight for a while and then turn
+    # (often while lost); hence the swarm's floor: no track's factor goes below this quantile
+    # of the confirmed and lost tracks' own (capped at 1), so a swarm where a quarter of the drones
+    # manoeuvre keeps accel_std for all (a lost track counts with the factor it had when last
+    # measured). On the tuning recordings (benchmarks/identity_study.py:
+    # crisscross_20, tracking_30, dense_crisscross_30, dense_waypoints_15 with seeds 60-62, and
+    # the family seeds 2 and 3, both detectors) 0.5 and 0.75 raised mean MOTA / IDF1 / HOTA of
+    # the fixed scenarios 0.958 / 0.930 / 0.833 -> 0.972 / 0.948 / 0.848 (int8 ONNX) and
+    # 0.941 / 0.917 / 0.818 -> 0.950 / 0.934 / 0.831 (classical); on the families int8 fell by
+    # up to 0.005 and classical IDF1 rose 0.011. A floor of 0.25, or the quantile 0.9, did less
+    # overall; 0.5 for each track on its own (no swarm floor) cost the int8 families about 0.02.
+    adaptive_accel_min_scale: float = Field(
+        0.5, gt=0.0, le=1.0, description="smallest factor on accel_std a track's process noise "
+        "adapts to (with adaptive_accel_max_scale set)")
+    swarm_accel_quantile: float | None = Field(
+        0.75, gt=0.0, le=1.0, description="no track's factor on accel_std is below this quantile "
+        "of the confirmed and lost tracks' own factors (at most 1); None: every track adapts on its own")
     # The simulated drones fly at up to 1 m/s; a wider prior only widens the gate of a new
     # track, letting it grab a neighbour's detection on its second frame in dense swarms.
     init_velocity_std: float = Field(1.0, gt=0.0, description="velocity prior std of a new "
@@ -283,7 +316,7 @@ class Tracker3D:
                 noise = kalman.white_acceleration_noise(dt, cfg.accel_std)  # (6, 6)
                 self._states, self._state_covs = kalman.predict(
                     self._states, self._state_covs, kalman.constant_velocity_transition(dt),
-                    noise[None] * (self._accel_scale**2)[:, None, None])
+                    noise[None] * (self._process_noise_scales()**2)[:, None, None])
         self._last_t = t
         self._resuming = False
         self._ages += 1
@@ -306,10 +339,22 @@ class Tracker3D:
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
 
+    def _process_noise_scales(self) -> np.ndarray:
+        """(N,) factor on accel_std for this prediction: each track's adapted factor, at least
+        the swarm's floor (swarm_accel_quantile of the confirmed and lost tracks' factors, at
+        most 1; a lost track's is the one it had when last measured)."""
+        quantile = self.config.swarm_accel_quantile
+        if quantile is None:
+            return self._accel_scale
+        swarm = self._accel_scale[self._status != TrackStatus.TENTATIVE]
+        floor = min(_quantile(swarm, quantile), 1.0) if swarm.size >= SWARM_MIN_TRACKS else 1.0
+        return np.maximum(self._accel_scale, floor)
+
     def _adapt_process_noise(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> None:
         """Scale matched tracks' process noise by how their innovations compare with the
         covariance: the normalised innovation squared (3 dof, mean 3) smoothed over a few
-        frames, its ratio to 3 nudging the scale (in [1, adaptive_accel_max_scale])."""
+        frames, its ratio to 3 nudging the scale (in [adaptive_accel_min_scale,
+        adaptive_accel_max_scale])."""
         limit = self.config.adaptive_accel_max_scale
         if limit is None or limit == 1.0:
             return
@@ -317,7 +362,8 @@ class Tracker3D:
         nis, _ = kalman.mahalanobis_sq(residuals, self._state_covs[rows, :3, :3] + covariances)  # (K,)
         self._nis[rows] = (1.0 - NIS_SMOOTHING) * self._nis[rows] + NIS_SMOOTHING * nis
         factor = (self._nis[rows] / 3.0) ** NIS_GAIN
-        self._accel_scale[rows] = np.clip(self._accel_scale[rows] * factor, 1.0, limit)
+        self._accel_scale[rows] = np.clip(self._accel_scale[rows] * factor,
+                                          self.config.adaptive_accel_min_scale, limit)
 
     def _damp_lost_velocities(self, dt: float) -> None:
         """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
