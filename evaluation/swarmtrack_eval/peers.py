@@ -156,6 +156,41 @@ class MotpyTracker:
         return _tracked(ids, centres)
 
 
+class Ab3dmotTracker:
+    """AB3DMOT (Weng et al., IROS 2020: a 3D Kalman filter and Hungarian matching; the
+    ``pure-ab-3d-mot`` package) on drone-sized cubes around each point. Its filter steps once a
+    frame, so its noises are per frame; matched on the boxes' 3D centre distance (its 3D GIoU of
+    two 0.3 m cubes costs a convex hull per pair). The 0.3 m gate was its best HOTA and fewest
+    ID switches on the tuning recordings (0.2 m, norfair's, left its crude early velocity
+    estimates outside the gate: MOTA 0.67 against 0.76; 0.5 m: 0.79, but HOTA 0.70 against 0.71)."""
+
+    name = "ab3dmot"
+
+    def __init__(self, fps: float, drone_size_m: float = 0.3, gate_m: float = 0.3,
+                 score_threshold: float = 0.1) -> None:
+        from pure_ab_3d_mot.dist_metrics import MetricKind
+        from pure_ab_3d_mot.matching import MatchingAlgorithm
+        from pure_ab_3d_mot.tracker import Ab3DMot
+
+        tracker = Ab3DMot()
+        tracker.algorithm, tracker.metric, tracker.threshold = MatchingAlgorithm.HUNGARIAN, MetricKind.DIST_3D, -gate_m
+        tracker.min_hits, tracker.max_age = 2, LOST_FRAMES
+        dt = 1.0 / fps
+        tracker.measurement_std_dev = MEASUREMENT_SIGMA_M
+        # White acceleration over one frame: 0.5 a dt^2 on the position, a dt on the velocity (m/frame).
+        tracker.proc_std_dev, tracker.proc_vel_std_dev = 0.5 * ACCEL_STD_MPS2 * dt**2, ACCEL_STD_MPS2 * dt**2
+        self._tracker, self._size, self._score_threshold = tracker, drone_size_m, score_threshold
+
+    def update(self, frame: PointsFrame) -> TrackedFrame:
+        keep = frame.scores >= self._score_threshold
+        points = frame.positions[keep]
+        size = np.full((len(points), 3), self._size)
+        # KITTI order: h, w, l, x, y, z, heading
+        dets = np.hstack([size, points, np.zeros((len(points), 1))]) if len(points) else np.empty((0, 7))
+        (result,) = self._tracker.track({"dets": dets, "info": np.zeros((len(points), 1))})
+        return _tracked(result[:, 7].astype(np.int64), result[:, 3:6])
+
+
 class ImageBoxTracker:
     """A roboflow ``trackers`` tracker on the left boxes; positions are the tracked boxes' points."""
 
@@ -199,7 +234,7 @@ def _ocsort(fps: float):
     return OCSORTTracker(lost_track_buffer=LOST_FRAMES, frame_rate=fps)
 
 
-PEER_NAMES = ("ours", "ours-confirmed", "norfair", "motpy", "bytetrack", "sort", "ocsort")
+PEER_NAMES = ("ours", "ours-confirmed", "norfair", "motpy", "ab3dmot", "bytetrack", "sort", "ocsort")
 
 
 def make_tracker(name: str, fps: float, drone_size_m: float = 0.3) -> FrameTracker:
@@ -212,6 +247,8 @@ def make_tracker(name: str, fps: float, drone_size_m: float = 0.3) -> FrameTrack
         return NorfairTracker(fps)
     if name == "motpy":
         return MotpyTracker(fps, drone_size_m)
+    if name == "ab3dmot":
+        return Ab3dmotTracker(fps, drone_size_m)
     makers = {"bytetrack": _bytetrack, "sort": _sort, "ocsort": _ocsort}
     if name not in makers:
         raise ValueError(f"unknown tracker {name!r}; known: {', '.join(PEER_NAMES)}")
