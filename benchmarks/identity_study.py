@@ -141,8 +141,7 @@ def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: l
 
 def _group(stem: str) -> str:
     """family_s2_04 -> family_s2; dense_flocking_40_s7 -> dense_flocking_40."""
-    head, _, tail = stem.rpartition("_")
-    return head if stem.startswith("family_") else stem.rsplit("_s", 1)[0]
+    return stem.rpartition("_")[0] if stem.startswith("family_") else stem.rsplit("_s", 1)[0]
 
 
 def print_table(table: dict) -> None:

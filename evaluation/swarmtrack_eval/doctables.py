@@ -134,9 +134,9 @@ def readme_peers(root: Path) -> str:
     """Ours against the best peer on each metric, per scenario and detector, over every seed
     (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
     Every experiment of each run, in its order."""
+    docs = [(rel, detector, _load(root, rel)) for rel, detector in PEER_RUNS]
     rows = []
-    for rel, detector in PEER_RUNS:
-        doc = _load(root, rel)
+    for _, detector, doc in docs:
         for exp in doc["experiments"]:
             for point, runs in report.scored_point_runs(doc, exp):
                 peers = sorted(set(runs[0]["trackers"]) - {"ours", "ours-confirmed"})
@@ -152,7 +152,7 @@ def readme_peers(root: Path) -> str:
                              str(len(runs)), *cells])
     table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)],
                           rows)
-    return table + "\n\n" + _source_line(*(_run_source(rel, _load(root, rel)["meta"]) for rel, _ in PEER_RUNS))
+    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
 
 
 # --- detector: README and training/README.md ----------------------------------------------------------------------

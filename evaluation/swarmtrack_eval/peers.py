@@ -177,7 +177,8 @@ class Ab3dmotTracker:
         tracker.min_hits, tracker.max_age = 2, LOST_FRAMES
         dt = 1.0 / fps
         tracker.measurement_std_dev = MEASUREMENT_SIGMA_M
-        # White acceleration over one frame: 0.5 a dt^2 on the position, a dt on the velocity (m/frame).
+        # White acceleration a over one frame, in its per-frame units: 0.5 a dt^2 on the position
+        # (m), a dt on the velocity, which is a dt^2 in m/frame.
         tracker.proc_std_dev, tracker.proc_vel_std_dev = 0.5 * ACCEL_STD_MPS2 * dt**2, ACCEL_STD_MPS2 * dt**2
         self._tracker, self._size, self._score_threshold = tracker, drone_size_m, score_threshold
 

@@ -129,9 +129,10 @@ class FilterpyTracker3D:
                                           self.config.adaptive_accel_min_scale, limit))
 
     def _swarm_floor(self) -> float:
-        scales = [tr.accel_scale for tr in self._tracks if tr.status != TrackStatus.TENTATIVE]
+        """The floor on every track's accel_std factor (Tracker3D._process_noise_scales); 0: none."""
         if self.config.swarm_accel_quantile is None:
             return 0.0
+        scales = [tr.accel_scale for tr in self._tracks if tr.status != TrackStatus.TENTATIVE]
         if len(scales) < SWARM_MIN_TRACKS:
             return 1.0
         return min(float(np.quantile(scales, self.config.swarm_accel_quantile)), 1.0)
