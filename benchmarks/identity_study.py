@@ -16,6 +16,8 @@
     .venv/bin/python benchmarks/identity_study.py score /tmp/idstudy --variants default legacy
     .venv/bin/python benchmarks/identity_study.py score /tmp/idstudy --peers norfair motpy \
         --variant 'nogate={"log_det_cost": false}'
+    # or the triangulator's covariance settings, recomputed from the recorded boxes:
+    .venv/bin/python benchmarks/identity_study.py score /tmp/idstudy --triangulator '{"oversize_tolerance": null}'
 
 Scoring is ``evaluate.score_run`` (the evaluation's metrics, the same frames for every tracker);
 the peers are those of ``peers.py``. A seed replaces the scenario file's own seed, so every seed
@@ -25,6 +27,7 @@ is a different swarm flying the same kind of scenario.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pickle
 import sys
@@ -106,8 +109,6 @@ def _variant(name_or_spec: str) -> tuple[str, dict]:
 def _scored_on_every_points_frame(rec):
     """score_run scores the frames the tracker service published; replaying offline, every
     frame with points counts (a frame the service missed gets an empty TracksMsg)."""
-    import dataclasses
-
     from swarmtrack_shared import schemas
 
     tracks = dict(rec.tracks)
@@ -117,12 +118,44 @@ def _scored_on_every_points_frame(rec):
     return dataclasses.replace(rec, tracks=tracks)
 
 
+def _retriangulated(rec, overrides: dict):
+    """The recording with every point's covariance computed again from its boxes by the
+    triangulator's code with these StereoMatchConfig overrides (the positions come out the
+    same), so triangulator settings are compared on the same points."""
+    from swarmtrack_triangulator.core import StereoMatchConfig, triangulate_pairs
+
+    cfg = StereoMatchConfig(**overrides)
+    plain = StereoMatchConfig(**{**overrides, "oversize_tolerance": None})
+    points = {}
+    for seq, msg in rec.points.items():
+        if not msg.points:
+            points[seq] = msg
+            continue
+        left = np.array([p.left_box for p in msg.points])  # (P, 4)
+        right = np.array([p.right_box for p in msg.points])  # (P, 4)
+        disparity = np.array([p.disparity_px for p in msg.points])  # (P,)
+        recorded = np.array([p.covariance for p in msg.points])  # (P, 3, 3)
+        # A point does not say whether its disparity was the detector's measurement (the
+        # detectors place the right box by it): take whichever reproduces the recorded covariance.
+        _, as_measured, _ = triangulate_pairs(left, right, disparity, rec.rig, plain)
+        _, from_boxes, _ = triangulate_pairs(left, right, np.full(len(disparity), np.nan), rec.rig, plain)
+        measured = (np.linalg.norm(as_measured - recorded, axis=(1, 2))
+                    < np.linalg.norm(from_boxes - recorded, axis=(1, 2)))  # (P,)
+        _, cov, _ = triangulate_pairs(left, right, np.where(measured, disparity, np.nan), rec.rig, cfg)
+        points[seq] = msg.model_copy(update={"points": [
+            p.model_copy(update={"covariance": tuple(tuple(map(float, row)) for row in cov[i])})
+            for i, p in enumerate(msg.points)]})
+    return dataclasses.replace(rec, points=points)
+
+
 METRICS = ("mota", "idf1", "hota", "id_switches", "false_positives", "misses")
 
 
-def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: list[str]) -> dict:
+def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: list[str],
+                     triangulator: dict | None = None) -> dict:
     """{recording stem: {tracker name: {metric: value, ..., "ms": ms/frame}}} (METRICS from the
-    MOT summary)."""
+    MOT summary). ``triangulator``: StereoMatchConfig overrides to recompute the points'
+    covariances with (None: as recorded)."""
     from swarmtrack_eval.evaluate import score_run
     from swarmtrack_eval.peers import OursTracker, make_tracker
     from swarmtrack_tracker.core import TrackerConfig
@@ -130,6 +163,8 @@ def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: l
     table = {}
     for path in recordings:
         rec = _scored_on_every_points_frame(pickle.loads(path.read_bytes()))
+        if triangulator is not None:
+            rec = _retriangulated(rec, triangulator)
         trackers = {f"ours:{name}": OursTracker(TrackerConfig(**cfg)) for name, cfg in variants.items()}
         trackers.update({peer: make_tracker(peer, rec.fps) for peer in peers})
         score = score_run(rec, trackers)
@@ -189,7 +224,8 @@ def cmd_score(args) -> None:
     if not recordings:
         sys.exit(f"no recordings (*.pkl) in {args.dir}")
     variants = dict(_variant(v) for v in (args.variants + args.variant))
-    table = score_recordings(recordings, variants, args.peers)
+    triangulator = json.loads(args.triangulator) if args.triangulator else None
+    table = score_recordings(recordings, variants, args.peers, triangulator)
     print_table(table)
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1))
@@ -217,6 +253,8 @@ def main(argv=None) -> None:
     sc.add_argument("--variant", action="append", default=[], help="NAME=JSON TrackerConfig overrides")
     sc.add_argument("--peers", nargs="*", default=["norfair", "motpy"])
     sc.add_argument("--only", nargs="*", help="recordings whose name contains one of these")
+    sc.add_argument("--triangulator", help="JSON StereoMatchConfig overrides: recompute the recorded "
+                    "points' covariances with them first (e.g. '{\"oversize_tolerance\": null}')")
     sc.add_argument("--json", help="also write the table here")
     sc.set_defaults(func=cmd_score)
     args = parser.parse_args(argv)

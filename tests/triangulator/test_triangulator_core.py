@@ -167,11 +167,13 @@ def test_gates_reject_size_class_and_depth():
 
 
 def test_config_validation():
-    """Configs forbid unknown keys and an inverted depth range."""
+    """Configs forbid unknown keys, an inverted depth range and an oversize factor below 1."""
     with pytest.raises(ValidationError):
         StereoMatchConfig(max_row_px=3)
     with pytest.raises(ValidationError):
         StereoMatchConfig(min_depth_m=5.0, max_depth_m=4.0)
+    with pytest.raises(ValidationError, match="oversize_tolerance"):
+        StereoMatchConfig(oversize_tolerance=(1.25, 0.8))
 
 
 def test_measured_disparities_pick_the_right_partner_among_lookalikes():
@@ -206,3 +208,78 @@ def test_covariance_with_a_measured_disparity_matches_monte_carlo():
     # Depth is far sharper than with box centres (sigma_d = sqrt(2) * 0.5 px there).
     _, cov_boxes = triangulate(uv, uv[:, 0] - disparity, rig)
     assert cov[0, 2, 2] < cov_boxes[0, 2, 2] / 20
+
+
+def test_an_oversized_box_gets_half_its_excess_as_extra_centre_error():
+    """Boxes sized like the frame's others at their disparity get none; a box twice as wide as
+    its disparity predicts (two drones merged into one blob) gets half the excess over 1.25x,
+    and one 1.4x as tall (within the height's 1.5x) none."""
+    from swarmtrack_triangulator.core import oversize_sigma_px
+
+    rng = np.random.default_rng(4)
+    points = random_points(rng, 8)
+    left, right = boxes_for(points)
+    disparity = (left[:, 0] + left[:, 2] - right[:, 0] - right[:, 2]) / 2  # (8,)
+    np.testing.assert_allclose(oversize_sigma_px(left, right, disparity, (1.25, 1.5), 4), 0.0)
+    width = left[0, 2] - left[0, 0]
+    merged_l, merged_r = left.copy(), right.copy()
+    merged_l[0, 2] += width
+    merged_r[0, 2] += width
+    extra = oversize_sigma_px(merged_l, merged_r, disparity, (1.25, 1.5), 4)
+    assert extra[0] == pytest.approx(0.5 * (2.0 - 1.25) * width)
+    np.testing.assert_allclose(extra[1:], 0.0)
+    taller_l, taller_r = left.copy(), right.copy()
+    taller_l[1, 3] += 0.4 * (left[1, 3] - left[1, 1])
+    taller_r[1, 3] += 0.4 * (right[1, 3] - right[1, 1])
+    np.testing.assert_allclose(oversize_sigma_px(taller_l, taller_r, disparity, (1.25, 1.5), 4), 0.0)
+    # Too few points to tell a typical size from an odd one: nothing added.
+    np.testing.assert_allclose(oversize_sigma_px(merged_l[:3], merged_r[:3], disparity[:3], (1.25, 1.5), 4), 0.0)
+
+
+def test_extra_centre_error_acts_like_more_pixel_noise_on_each_box():
+    """The extra error acts on xL, yL and xR independently (as centre_sigma_px does, which
+    test_covariance_matches_monte_carlo checks), so it widens depth too."""
+    rng = np.random.default_rng(5)
+    points = random_points(rng, 5)
+    uv_l, uv_r, _ = RIG.project(RIG.camera_to_world(points))
+    extra = rng.uniform(0.0, 4.0, 5)  # px
+    _, cov = triangulate(uv_l, uv_r[:, 0], RIG, None, extra)
+    for i in range(5):
+        noisier = RIG.model_copy(update={"centre_sigma_px": float(np.hypot(RIG.centre_sigma_px, extra[i]))})
+        _, expected = triangulate(uv_l[i:i + 1], uv_r[i:i + 1, 0], noisier)
+        np.testing.assert_allclose(cov[i], expected[0], rtol=1e-12, atol=1e-15)
+    # With a measured disparity the extra error still reaches D (the detector's match of a
+    # merged blob is no better than its box centres) but not through xL.
+    sigma_d = np.full(5, 0.1)
+    _, measured = triangulate(uv_l, uv_r[:, 0], RIG, sigma_d, extra)
+    _, measured_plain = triangulate(uv_l, uv_r[:, 0], RIG, sigma_d)
+    assert np.all(measured[:, 2, 2] > measured_plain[:, 2, 2])
+
+
+def test_a_merged_blob_is_published_with_a_wider_covariance():
+    """points_message: the point from two drones' boxes merged into one gets more covariance
+    than the clean points of its frame, which keep theirs (oversize_tolerance None: all alike)."""
+    from swarmtrack_shared import schemas
+    from swarmtrack_triangulator.core import points_message
+
+    rng = np.random.default_rng(6)
+    points = random_points(rng, 8)
+    left, right = boxes_for(points)
+    width = left[0, 2] - left[0, 0]
+    left[0, 2] += width
+    right[0, 2] += width
+
+    def dets(rows):
+        return [schemas.Detection(box=tuple(r[:4]), score=float(r[4]), class_id=int(r[5])) for r in rows]
+
+    msg = schemas.DetectionsMsg(rig_id="rig0", seq=1, capture_time_s=0.0, producer="test", width=800, height=800,
+                                left=dets(left), right=dets(right))
+
+    def sigmas(cfg):
+        out = points_message(msg, RIG, cfg, "test")
+        by_left_x = {round(p.left_box[0], 6): np.sqrt(np.trace(np.array(p.covariance))) for p in out.points}
+        return np.array([by_left_x[round(x, 6)] for x in left[:, 0]])
+
+    on, off = sigmas(StereoMatchConfig()), sigmas(StereoMatchConfig(oversize_tolerance=None))
+    assert on[0] > 2 * off[0]
+    np.testing.assert_allclose(on[1:], off[1:])

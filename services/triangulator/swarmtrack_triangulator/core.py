@@ -6,6 +6,8 @@ swarmtrack_shared.rig for the conventions). Nothing here does I/O.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.optimize import linear_sum_assignment
@@ -52,6 +54,25 @@ class StereoMatchConfig(BaseModel):
     # centre (legs, tilt, yaw and partial views move it by a few percent of the drone's size),
     # an error pixel noise does not describe and that would make the tracker over-confident.
     position_sigma_floor_m: float = Field(0.02, ge=0)
+    # A box larger than its frame's typical box at its disparity (a drone's size in px grows
+    # with disparity as both go with 1 / depth) most often holds two drones merged into one
+    # blob where they cross: its centre lies between them, up to half the excess from either.
+    # Such a point's box centres get that much more error (1 sigma: half the excess over these
+    # factors times the typical width and height), so the tracker neither trusts it like a
+    # clean point nor lets it drag a track off its drone; the depth takes most of it. Heights
+    # get more room: a drone's small height changes with its attitude, its width hardly. Of the
+    # classical detector's points in the tuning recordings (benchmarks/identity_study.py, seeds
+    # 60-62) 8% of the boxes within 1.25x of the typical size were more than 5 cm off their
+    # drone, 29% of those 1.25-1.5x as wide, 20% of those 1.25-1.5x as tall and 65-93% of those
+    # taller still. Replayed there (identity_study.py score --triangulator), the tracker's mean
+    # IDF1 on those points rose 0.934 -> 0.945 on the fixed scenarios (MOTA 0.950 -> 0.948) and
+    # 0.571 -> 0.587 on the families (ID switches 137 -> 102); 1.25 for both did about as well
+    # (0.947, 0.583), 1.5 for both less (0.938, 0.578). With the int8 model's points: 0.948 ->
+    # 0.950 and 0.685 -> 0.688.
+    oversize_tolerance: tuple[Annotated[float, Field(ge=1.0)], Annotated[float, Field(ge=1.0)]] | None = Field(
+        (1.25, 1.5), description="factors on the typical (width, height) a box may reach "
+        "before its centre errs more; None: off")
+    oversize_min_points: int = Field(4, ge=2)
 
     @model_validator(mode="after")
     def _depth_range_ordered(self) -> "StereoMatchConfig":
@@ -148,14 +169,37 @@ def unmatched(pairs: np.ndarray, n_left: int, n_right: int) -> tuple[np.ndarray,
     return left_free, right_free
 
 
+def oversize_sigma_px(left_boxes: np.ndarray, right_boxes: np.ndarray, disparity: np.ndarray,
+                      tolerance: tuple[float, float], min_points: int) -> np.ndarray:
+    """Extra 1-sigma error (P,) px of each pair's box centres: half the larger excess of its
+    width or height over ``tolerance`` (width, height factors) times the frame's typical size at
+    its disparity (see StereoMatchConfig.oversize_tolerance); 0 for every pair in a frame of
+    fewer than ``min_points``.
+
+    ``left_boxes``, ``right_boxes`` (P, >=4) xyxy rows of the pairs; ``disparity`` (P,) px > 0.
+    """
+    left = np.atleast_2d(np.asarray(left_boxes, dtype=np.float64))  # (P, >=4)
+    right = np.atleast_2d(np.asarray(right_boxes, dtype=np.float64))  # (P, >=4)
+    disparity = np.asarray(disparity, dtype=np.float64).reshape(-1)  # (P,)
+    if left.shape[0] < min_points:
+        return np.zeros(left.shape[0])
+    size = 0.5 * ((left[:, 2:4] - left[:, 0:2]) + (right[:, 2:4] - right[:, 0:2]))  # (P, 2) w, h
+    typical_per_px = np.median(size / disparity[:, None], axis=0)  # (2,) size per px of disparity
+    excess = size - np.asarray(tolerance)[None, :] * typical_per_px[None, :] * disparity[:, None]  # (P, 2)
+    return 0.5 * np.clip(excess.max(axis=1), 0.0, None)
+
+
 def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
-                disparity_sigma_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                disparity_sigma_px: np.ndarray | None = None,
+                centre_extra_sigma_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rectified stereo triangulation -> (xyz_cam (P, 3), cov_cam (P, 3, 3)) in the left camera frame.
 
     The position is the paper's eqs. 1-3 (:meth:`StereoRig.triangulate`). The covariance is first order, J S J^T with
     J the Jacobian with respect to (xL, yL, D). By default xL, yL and xR carry independent
     errors of ``rig.centre_sigma_px`` (so D = xL - xR shares xL's error); where
     ``disparity_sigma_px`` (P,) is finite, D was measured on its own with that error.
+    ``centre_extra_sigma_px`` (P, 2): more error on (xL, yL) shared by both views' boxes (a
+    merged blob shifts both alike), so it leaves D alone.
     Raises ValueError for non-positive disparities (points at or beyond infinity).
     """
     uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (P, 2)
@@ -190,6 +234,16 @@ def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
         measured = np.isfinite(sigma_d)
         inputs[measured, 0, 2] = inputs[measured, 2, 0] = 0.0
         inputs[measured, 2, 2] = sigma_d[measured] ** 2
+    if centre_extra_sigma_px is not None:
+        # Like centre_sigma_px: xL, yL and xR each err on their own, so D errs too; a measured
+        # D as much (the detector matched a merged blob's pixels), on its own.
+        e2 = np.asarray(centre_extra_sigma_px, dtype=np.float64).reshape(-1) ** 2  # (P,)
+        from_boxes = ~measured if disparity_sigma_px is not None else np.ones_like(e2, dtype=bool)
+        inputs[:, 0, 0] += e2
+        inputs[:, 1, 1] += e2
+        inputs[:, 2, 2] += 2.0 * e2
+        inputs[from_boxes, 0, 2] += e2[from_boxes]
+        inputs[from_boxes, 2, 0] += e2[from_boxes]
     cov = jac @ inputs @ jac.transpose(0, 2, 1)  # (P, 3, 3)
     return xyz, cov
 
@@ -207,6 +261,29 @@ def detections_array(dets: list[schemas.Detection]) -> tuple[np.ndarray, np.ndar
     return rows, disparities
 
 
+def triangulate_pairs(left_boxes: np.ndarray, right_boxes: np.ndarray, measured_disparity: np.ndarray,
+                      rig: StereoRig, cfg: StereoMatchConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matched boxes -> (world positions (P, 3), world covariances (P, 3, 3), disparities (P,)).
+
+    ``left_boxes``, ``right_boxes`` (P, >=4) xyxy rows of the pairs; ``measured_disparity`` (P,)
+    the detector's measurement for the left box, NaN where none.
+    """
+    pl, pr = np.atleast_2d(left_boxes), np.atleast_2d(right_boxes)
+    pm = np.asarray(measured_disparity, dtype=np.float64).reshape(-1)  # (P,)
+    uv_left = np.stack([(pl[:, 0] + pl[:, 2]) / 2, (pl[:, 1] + pl[:, 3]) / 2], axis=1)  # (P, 2)
+    has = np.isfinite(pm)
+    # Depth from the measured disparity where there is one (sub-pixel), else from box centres.
+    u_right = np.where(has, uv_left[:, 0] - np.where(has, pm, 0.0), (pr[:, 0] + pr[:, 2]) / 2)  # (P,)
+    sigma_d = np.where(has, cfg.measured_disparity_sigma_px, np.nan)
+    disparity = uv_left[:, 0] - u_right  # (P,)
+    extra = None
+    if cfg.oversize_tolerance is not None:
+        extra = oversize_sigma_px(pl, pr, disparity, cfg.oversize_tolerance, cfg.oversize_min_points)  # (P,)
+    xyz_cam, cov_cam = triangulate(uv_left, u_right, rig, sigma_d, extra)
+    xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
+    return xyz, cov + cfg.position_sigma_floor_m**2 * np.eye(3), disparity
+
+
 def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchConfig,
                    producer: str) -> schemas.PointsMsg:
     """One frame's detections -> its PointsMsg in world coordinates (the service's whole work, no I/O)."""
@@ -214,20 +291,13 @@ def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchC
     pairs = match_stereo(left, right, rig, cfg, measured)  # (P, 2)
     points: list[schemas.Point3D] = []
     if len(pairs):
-        pl, pr, pm = left[pairs[:, 0]], right[pairs[:, 1]], measured[pairs[:, 0]]
-        uv_left = np.stack([(pl[:, 0] + pl[:, 2]) / 2, (pl[:, 1] + pl[:, 3]) / 2], axis=1)  # (P, 2)
-        has = np.isfinite(pm)
-        # Depth from the measured disparity where there is one (sub-pixel), else from box centres.
-        u_right = np.where(has, uv_left[:, 0] - np.where(has, pm, 0.0), (pr[:, 0] + pr[:, 2]) / 2)  # (P,)
-        sigma_d = np.where(has, cfg.measured_disparity_sigma_px, np.nan)
-        xyz_cam, cov_cam = triangulate(uv_left, u_right, rig, sigma_d)
-        xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
-        cov = cov + cfg.position_sigma_floor_m**2 * np.eye(3)
+        pl, pr = left[pairs[:, 0]], right[pairs[:, 1]]
+        xyz, cov, disparity = triangulate_pairs(pl, pr, measured[pairs[:, 0]], rig, cfg)
         scores = np.minimum(pl[:, 4], pr[:, 4])  # a point is as sure as its weaker view
         for i in range(len(pairs)):
             points.append(schemas.Point3D(
                 position=tuple(map(float, xyz[i])), covariance=tuple(tuple(map(float, r)) for r in cov[i]),
-                score=float(scores[i]), disparity_px=float(uv_left[i, 0] - u_right[i]),
+                score=float(scores[i]), disparity_px=float(disparity[i]),
                 left_box=tuple(map(float, pl[i, :4])), right_box=tuple(map(float, pr[i, :4])),
             ))
     return schemas.PointsMsg(
