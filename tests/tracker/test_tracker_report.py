@@ -88,3 +88,48 @@ def test_report_policy_matches_the_reference(offset, hidden):
             np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
         np.testing.assert_allclose(got.positions, expected.positions, rtol=0, atol=1e-9)
     assert any(not s.reported.all() for s in fast)
+
+
+def frames_reported_after_refinds(refind_offset_m: float | None, config: TrackerConfig) -> int:
+    """Six hovering drones 1 m apart; each is hidden for 4 frames and measured again
+    ``refind_offset_m`` from where it was (twice over), so the swarm learns how far its lost
+    tracks are found from their predictions. Then drone 0 is hidden for good: the number of
+    frames its lost track is still published."""
+    tracker = Tracker3D(config)
+    home = np.array([[x, 0.0, 3.0] for x in range(6)], dtype=float)  # (6, 3)
+    truth, frame = home.copy(), 0
+
+    def step(visible):
+        nonlocal frame
+        frame += 1
+        return measure(tracker, frame * FRAME_DT, truth[visible])
+
+    for _ in range(20):
+        step(np.ones(6, bool))
+    for drone in list(range(6)) * 2:
+        hidden = np.arange(6) != drone
+        for _ in range(4):
+            step(hidden)
+        truth[drone, 0] += refind_offset_m or 0.0
+        for _ in range(6):
+            step(np.ones(6, bool))
+    assert len(tracker.update(frame * FRAME_DT + 1e-3, truth, np.broadcast_to(MEAS_VAR * np.eye(3), (6, 3, 3)),
+                              np.full(6, 0.9)).ids) == 6  # no re-find started a new track
+    frame += 1
+    reported = 0
+    for _ in range(25):
+        snapshot = step(np.arange(6) != 0)
+        reported += int(snapshot.reported[snapshot.ids == 1].any())
+    return reported
+
+
+def test_the_report_bound_follows_how_far_the_swarm_s_lost_tracks_were_found():
+    """Lost tracks found again right where predicted let the next lost track be published for
+    longer than with no calibration; found 6 cm off (about four times their predicted spread),
+    for fewer frames. CALM's fixed process noise keeps the offsets from changing the spread."""
+    config = {**CALM, "report_lost_max_std_m": 0.03}
+    uncalibrated = frames_reported_after_refinds(None, TrackerConfig(**config, report_calibration_weight=None))
+    on_target = frames_reported_after_refinds(0.0, TrackerConfig(**config))
+    off_target = frames_reported_after_refinds(0.06, TrackerConfig(**config))
+    assert off_target < uncalibrated < on_target < 25
+    assert frames_reported_after_refinds(0.06, TrackerConfig(**config, report_calibration_weight=None)) == uncalibrated

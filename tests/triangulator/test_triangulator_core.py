@@ -211,29 +211,37 @@ def test_covariance_with_a_measured_disparity_matches_monte_carlo():
 
 
 def test_an_oversized_box_gets_half_its_excess_as_extra_centre_error():
-    """Boxes sized like the frame's others at their disparity get none; a box twice as wide as
-    its disparity predicts (two drones merged into one blob) gets half the excess over 1.25x,
-    and one 1.4x as tall (within the height's 1.5x) none."""
+    """Boxes of a drone's size at their disparity get none; a box twice as wide (two drones
+    merged into one blob) gets half the excess over 1.25x a drone's width; one 1.4x as tall
+    (within the height's 1.5x of the frame's median aspect) none, 2x as tall half its excess."""
     from swarmtrack_triangulator.core import oversize_sigma_px
 
     rng = np.random.default_rng(4)
-    points = random_points(rng, 8)
-    left, right = boxes_for(points)
+    left, right = boxes_for(random_points(rng, 8))
     disparity = (left[:, 0] + left[:, 2] - right[:, 0] - right[:, 2]) / 2  # (8,)
-    np.testing.assert_allclose(oversize_sigma_px(left, right, disparity, (1.25, 1.5), 4), 0.0)
-    width = left[0, 2] - left[0, 0]
-    merged_l, merged_r = left.copy(), right.copy()
-    merged_l[0, 2] += width
-    merged_r[0, 2] += width
-    extra = oversize_sigma_px(merged_l, merged_r, disparity, (1.25, 1.5), 4)
-    assert extra[0] == pytest.approx(0.5 * (2.0 - 1.25) * width)
-    np.testing.assert_allclose(extra[1:], 0.0)
-    taller_l, taller_r = left.copy(), right.copy()
-    taller_l[1, 3] += 0.4 * (left[1, 3] - left[1, 1])
-    taller_r[1, 3] += 0.4 * (right[1, 3] - right[1, 1])
-    np.testing.assert_allclose(oversize_sigma_px(taller_l, taller_r, disparity, (1.25, 1.5), 4), 0.0)
-    # Too few points to tell a typical size from an odd one: nothing added.
-    np.testing.assert_allclose(oversize_sigma_px(merged_l[:3], merged_r[:3], disparity[:3], (1.25, 1.5), 4), 0.0)
+    per_disparity = DRONE_M / RIG.baseline_m
+
+    def extra(l_boxes, r_boxes, d=disparity):
+        return oversize_sigma_px(l_boxes, r_boxes, d, per_disparity, (1.25, 1.5), 4)
+
+    np.testing.assert_allclose(extra(left, right), 0.0, atol=1e-9)
+    width, height = left[:, 2] - left[:, 0], left[:, 3] - left[:, 1]  # (8,) px
+    grown_l, grown_r = left.copy(), right.copy()
+    grown_l[0, 2] += width[0]
+    grown_r[0, 2] += width[0]
+    grown_l[1, 3] += 0.4 * height[1]
+    grown_r[1, 3] += 0.4 * height[1]
+    grown_l[2, 3] += height[2]
+    grown_r[2, 3] += height[2]
+    out = extra(grown_l, grown_r)
+    assert out[0] == pytest.approx(0.5 * (2.0 - 1.25) * width[0])
+    assert out[1] == pytest.approx(0.0, abs=1e-9)
+    assert out[2] == pytest.approx(0.5 * (2.0 - 1.5) * height[2])
+    np.testing.assert_allclose(out[3:], 0.0, atol=1e-9)
+    # Too few boxes for a median aspect: only the width is judged.
+    few = extra(grown_l[:3], grown_r[:3], disparity[:3])
+    assert few[0] == pytest.approx(out[0])
+    np.testing.assert_allclose(few[1:], 0.0, atol=1e-9)
 
 
 def test_extra_centre_error_acts_like_more_pixel_noise_on_each_box():

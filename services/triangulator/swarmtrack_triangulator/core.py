@@ -54,24 +54,30 @@ class StereoMatchConfig(BaseModel):
     # centre (legs, tilt, yaw and partial views move it by a few percent of the drone's size),
     # an error pixel noise does not describe and that would make the tracker over-confident.
     position_sigma_floor_m: float = Field(0.02, ge=0)
-    # A box larger than its frame's typical box at its disparity (a drone's size in px grows
-    # with disparity as both go with 1 / depth) most often holds two drones merged into one
-    # blob where they cross: its centre lies between them, up to half the excess from either.
-    # Such a point's box centres get that much more error (1 sigma: half the excess over these
-    # factors times the typical width and height), so the tracker neither trusts it like a
-    # clean point nor lets it drag a track off its drone; the depth takes most of it. Heights
-    # get more room: a drone's small height changes with its attitude, its width hardly. Of the
-    # classical detector's points in the tuning recordings (benchmarks/identity_study.py, seeds
-    # 60-62) 8% of the boxes within 1.25x of the typical size were more than 5 cm off their
-    # drone, 29% of those 1.25-1.5x as wide, 20% of those 1.25-1.5x as tall and 65-93% of those
-    # taller still. Replayed there (identity_study.py score --triangulator), the tracker's mean
-    # IDF1 on those points rose 0.934 -> 0.945 on the fixed scenarios (MOTA 0.950 -> 0.948) and
-    # 0.571 -> 0.587 on the families (ID switches 137 -> 102); 1.25 for both did about as well
-    # (0.947, 0.583), 1.5 for both less (0.938, 0.578). With the int8 model's points: 0.948 ->
-    # 0.950 and 0.685 -> 0.688.
+    # A box larger than a drone of object_size_m at its disparity (both its size in px and its
+    # disparity go with 1 / depth) most often holds two drones merged into one blob where they
+    # cross: its centre lies between them, up to half the excess from either, and so does its
+    # depth. Such a pair's box centres get that much more error (1 sigma: half the excess over
+    # these factors times a drone's width and height at its disparity, the height from the
+    # frame's median aspect), so the tracker neither trusts its point like a clean one nor lets it
+    # drag a track off its drone; the depth takes most of it. Heights get more room: a drone's
+    # small height changes with its attitude, its width hardly. Of the classical detector's
+    # points in the tuning recordings (benchmarks/identity_study.py: the fixed scenarios with
+    # seeds 60-62) 2-16% of the boxes up to 1.1x a drone's width were more than 5 cm off their
+    # drone, 66% of those 1.1-1.25x as wide and 96-98% of those wider; 5-12% of those up to
+    # 1.25x a drone's height, 42% of those 1.25-1.5x and 93% of those taller. Replayed there
+    # (identity_study.py score --triangulator) mean MOTA / IDF1 / HOTA / ID switches went
+    # 0.950 / 0.934 / 0.831 / 5.2 -> 0.950 / 0.943 / 0.843 / 4.7 (classical) and 0.972 / 0.948 /
+    # 0.848 / 5.3 -> 0.972 / 0.953 / 0.852 / 5.0 (int8 model); on the families of seeds 2 and 3
+    # IDF1 0.571 -> 0.579 (switches 137 -> 104) and 0.685 -> 0.692 (88 -> 81), MOTA down
+    # 0.002-0.003.
+    # A frame's median box instead of object_size_m misjudged cluttered scenes (dense_flocking_40
+    # against buildings, where most boxes are small fragments); (1.25, 1.5) and (1.1, 1.25) did
+    # a little less overall. Needs object_size_m; None switches it off.
     oversize_tolerance: tuple[Annotated[float, Field(ge=1.0)], Annotated[float, Field(ge=1.0)]] | None = Field(
-        (1.25, 1.5), description="factors on the typical (width, height) a box may reach "
-        "before its centre errs more; None: off")
+        (1.1, 1.5), description="factors on a drone's (width, height) at its disparity that a box "
+        "may reach before its centre errs more; None: off")
+    # The frame's median aspect needs a few boxes; with fewer only the width is judged.
     oversize_min_points: int = Field(4, ge=2)
 
     @model_validator(mode="after")
@@ -170,23 +176,26 @@ def unmatched(pairs: np.ndarray, n_left: int, n_right: int) -> tuple[np.ndarray,
 
 
 def oversize_sigma_px(left_boxes: np.ndarray, right_boxes: np.ndarray, disparity: np.ndarray,
-                      tolerance: tuple[float, float], min_points: int) -> np.ndarray:
+                      width_per_disparity: float, tolerance: tuple[float, float], min_points: int) -> np.ndarray:
     """Extra 1-sigma error (P,) px of each pair's box centres: half the larger excess of its
-    width or height over ``tolerance`` (width, height factors) times the frame's typical size at
-    its disparity (see StereoMatchConfig.oversize_tolerance); 0 for every pair in a frame of
-    fewer than ``min_points``.
+    width or height over ``tolerance`` (width, height factors) times a drone's at its disparity
+    (see StereoMatchConfig.oversize_tolerance).
 
-    ``left_boxes``, ``right_boxes`` (P, >=4) xyxy rows of the pairs; ``disparity`` (P,) px > 0.
+    ``left_boxes``, ``right_boxes`` (P, >=4) xyxy rows of the pairs; ``disparity`` (P,) px > 0;
+    ``width_per_disparity``: a drone's width in px per px of disparity (object size / baseline).
+    A drone's height is its width times the median aspect of the pairs, judged only with at
+    least ``min_points`` of them.
     """
     left = np.atleast_2d(np.asarray(left_boxes, dtype=np.float64))  # (P, >=4)
     right = np.atleast_2d(np.asarray(right_boxes, dtype=np.float64))  # (P, >=4)
     disparity = np.asarray(disparity, dtype=np.float64).reshape(-1)  # (P,)
-    if left.shape[0] < min_points:
-        return np.zeros(left.shape[0])
     size = 0.5 * ((left[:, 2:4] - left[:, 0:2]) + (right[:, 2:4] - right[:, 0:2]))  # (P, 2) w, h
-    typical_per_px = np.median(size / disparity[:, None], axis=0)  # (2,) size per px of disparity
-    excess = size - np.asarray(tolerance)[None, :] * typical_per_px[None, :] * disparity[:, None]  # (P, 2)
-    return 0.5 * np.clip(excess.max(axis=1), 0.0, None)
+    drone_width = width_per_disparity * disparity  # (P,)
+    excess = size[:, 0] - tolerance[0] * drone_width  # (P,)
+    if size.shape[0] >= min_points:
+        aspect = float(np.median(size[:, 1] / np.maximum(size[:, 0], 1e-6)))
+        excess = np.maximum(excess, size[:, 1] - tolerance[1] * aspect * drone_width)
+    return 0.5 * np.clip(excess, 0.0, None)
 
 
 def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
@@ -277,8 +286,9 @@ def triangulate_pairs(left_boxes: np.ndarray, right_boxes: np.ndarray, measured_
     sigma_d = np.where(has, cfg.measured_disparity_sigma_px, np.nan)
     disparity = uv_left[:, 0] - u_right  # (P,)
     extra = None
-    if cfg.oversize_tolerance is not None:
-        extra = oversize_sigma_px(pl, pr, disparity, cfg.oversize_tolerance, cfg.oversize_min_points)  # (P,)
+    if cfg.oversize_tolerance is not None and cfg.object_size_m is not None:
+        extra = oversize_sigma_px(pl, pr, disparity, cfg.object_size_m / rig.baseline_m,
+                                  cfg.oversize_tolerance, cfg.oversize_min_points)  # (P,)
     xyz_cam, cov_cam = triangulate(uv_left, u_right, rig, sigma_d, extra)
     xyz, cov = rig.camera_to_world(xyz_cam), rig.covariance_to_world(cov_cam)  # (P, 3), (P, 3, 3)
     return xyz, cov + cfg.position_sigma_floor_m**2 * np.eye(3), disparity

@@ -13,7 +13,7 @@ from filterpy.kalman import KalmanFilter
 
 from . import kalman
 from .association import associate_dense
-from .tracker import NIS_GAIN, NIS_SMOOTHING, SWARM_MIN_TRACKS, TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
+from .tracker import COAST_CALIBRATION_MIN, NIS_GAIN, NIS_SMOOTHING, SWARM_MIN_TRACKS, TrackerConfig, TrackSnapshot, TrackStatus, validate_detections
 
 
 class _Track:
@@ -44,6 +44,7 @@ class FilterpyTracker3D:
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._last_t: float | None = None
+        self._coast_calibration = 1.0  # Tracker3D._coast_calibration
 
     def _match(self, tracks: list[_Track], det_rows: list[int], positions, covariances):
         """Dense association of tracks with the given detection rows; returns unmatched rows."""
@@ -92,6 +93,7 @@ class FilterpyTracker3D:
         survivors = []
         for track in self._tracks:
             if track.det_index >= 0:
+                self._calibrate_coasting(track, positions[track.det_index], covariances[track.det_index])
                 self._adapt_process_noise(track, positions[track.det_index], covariances[track.det_index])
                 track.filter.update(positions[track.det_index], R=covariances[track.det_index])
                 track.hits += 1
@@ -117,6 +119,15 @@ class FilterpyTracker3D:
                 self._next_id += 1
                 self._tracks.append(track)
         return self._snapshot(t)
+
+    def _calibrate_coasting(self, track: _Track, position, covariance) -> None:
+        cfg = self.config
+        if (cfg.report_calibration_weight is None or track.status != TrackStatus.LOST
+                or track.misses < cfg.report_calibration_min_misses):
+            return
+        residual = position - track.filter.x[:3]
+        ratio = float(residual @ residual) / float(np.trace(track.filter.P[:3, :3] + covariance))
+        self._coast_calibration += cfg.report_calibration_weight * (ratio - self._coast_calibration)
 
     def _adapt_process_noise(self, track: _Track, position, covariance) -> None:
         limit = self.config.adaptive_accel_max_scale
@@ -171,4 +182,5 @@ class FilterpyTracker3D:
         if cfg.report_lost_frames is not None and track.misses > cfg.report_lost_frames:
             return False
         return cfg.report_lost_max_std_m is None or bool(
-            np.sqrt(np.trace(track.filter.P[:3, :3])) <= cfg.report_lost_max_std_m)
+            np.sqrt(np.trace(track.filter.P[:3, :3]) * max(self._coast_calibration, COAST_CALIBRATION_MIN))
+            <= cfg.report_lost_max_std_m)

@@ -14,8 +14,9 @@ are over-confident); the filter update uses them as given.
 Coasting is bounded: a lost track's velocity decays (coast_velocity_half_life_s), and a lost
 track ends early when its prediction strays more than max_coast_distance_m from its last
 measurement or leaves coast_volume. A lost track is published (TrackSnapshot.reported) only while
-its prediction is plausible (report_lost_frames, report_lost_max_std_m); it is kept for
-re-association either way.
+its prediction is plausible (report_lost_frames, report_lost_max_std_m, calibrated by how far
+the swarm's lost tracks were found from their predictions); it is kept for re-association
+either way.
 Detections below low_score are ignored.
 """
 
@@ -39,6 +40,9 @@ NIS_SMOOTHING, NIS_GAIN = 0.3, 0.25
 # Confirmed and lost tracks needed before the swarm's floor on process noise (swarm_accel_quantile) is
 # taken from them; with fewer, the floor is 1 (accel_std).
 SWARM_MIN_TRACKS = 3
+# The swarm's coasting calibration (TrackerConfig.report_calibration_weight) comes from a few
+# gated re-finds: it may loosen the report bound on the variance by at most this factor.
+COAST_CALIBRATION_MIN = 0.5
 
 
 def _quantile(values: np.ndarray, q: float) -> float:
@@ -132,13 +136,32 @@ class TrackerConfig(BaseModel):
     # With gate_cov_scale 4, 0.15 and 0.2 score the same on the families, but in the slow fixed
     # scenarios (paper_30, crisscross_20, ...) coasting stays on its drone longer and 0.15 cost
     # 0.01 MOTA there; 0.2 does not.
+    # How far a coasted prediction really is from its drone depends on the swarm: replayed with
+    # truth, lost tracks whose predicted 1-sigma radius was 0.1-0.15 m were a median 0.09 m
+    # from their drone in the crisscross_20 recordings and 0.25 m in the fast families (classical
+    # detector). The tracker measures it (report_calibration_weight): each lost track found again
+    # after report_calibration_min_misses frames or more adds its squared innovation over the
+    # trace of its predicted innovation covariance (1 when the covariance is right) to a running
+    # mean for the swarm, and the bound applies to the variance times that ratio. It settled
+    # near 0.7-0.9 in crisscross_20, 1.0 in tracking_30 and 1.5-2.7 in the families. With it, a
+    # bound of 0.25 moved mean MOTA / IDF1 / HOTA by -0.001 to +0.003 against 0.2 without it
+    # on the tuning sets (the fixed scenarios and the families of seeds 2 and 3, both detectors,
+    # and dense_flocking_40 with seeds 60-62, classical) and cut the misses of crisscross_20
+    # (classical) from 37 to 29; 0.25 without it cost the families 0.008-0.011 MOTA.
     report_lost_frames: int | None = Field(
         None, ge=0, description="a lost track is published only for its first this many missed "
         "frames (it is still kept, and re-associated, up to max_lost_frames); None: always")
     report_lost_max_std_m: float | None = Field(
-        0.2, gt=0.0, description="a lost track is published only while its predicted position's "
-        "1-sigma radius, sqrt(trace) of its position covariance, is at most this (tracker length "
-        "unit, m); None: no limit")
+        0.25, gt=0.0, description="a lost track is published only while its predicted position's "
+        "1-sigma radius, sqrt(trace) of its position covariance (times the swarm's calibration, "
+        "report_calibration_weight), is at most this (tracker length unit, m); None: no limit")
+    report_calibration_weight: float | None = Field(
+        0.05, gt=0.0, le=1.0, description="weight of each lost track found again in the swarm's "
+        "running ratio of squared innovation to predicted innovation variance, which scales the "
+        "variance report_lost_max_std_m bounds; None: ratio 1")
+    report_calibration_min_misses: int = Field(
+        3, ge=1, description="a lost track found again after at least this many missed frames "
+        "counts in that ratio (after fewer, the innovation is mostly measurement noise)")
     # The triangulated points' covariances are over-confident for the real pipeline's errors
     # (the int8 and classical detectors' boxes, occlusions, stereo mismatches): with them as
     # given, the chi-square gate rejected true pairs, tracks were lost and doubled by new ones.
@@ -245,6 +268,10 @@ class Tracker3D:
         self._next_id = first_id
         self._last_t: float | None = None
         self._resuming = False  # restored from a state: the next update may follow a long gap
+        # The swarm's running ratio of coasted tracks' squared innovations to their predicted
+        # innovation variance (report_calibration_weight); a property of the swarm, not of a
+        # track, so it outlives the tracks (it is not part of TrackerState).
+        self._coast_calibration = 1.0
         self._drop_all_tracks()
 
     @property
@@ -325,6 +352,7 @@ class Tracker3D:
         matched = det_of_track >= 0
         rows = np.flatnonzero(matched)
         if rows.size:
+            self._calibrate_coasting(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
             self._adapt_process_noise(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
             self._states[rows], self._state_covs[rows] = kalman.update(
                 self._states[rows], self._state_covs[rows],
@@ -364,6 +392,20 @@ class Tracker3D:
         factor = (self._nis[rows] / 3.0) ** NIS_GAIN
         self._accel_scale[rows] = np.clip(self._accel_scale[rows] * factor,
                                           self.config.adaptive_accel_min_scale, limit)
+
+    def _calibrate_coasting(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> None:
+        """Fold the lost tracks among the matched ``rows`` (K,) that coasted long enough into the
+        swarm's ratio of squared innovation to predicted innovation variance (before the update)."""
+        weight = self.config.report_calibration_weight
+        if weight is None:
+            return
+        back = (self._status[rows] == TrackStatus.LOST) & (self._misses[rows] >= self.config.report_calibration_min_misses)
+        if not back.any():
+            return
+        residuals = positions[back] - self._states[rows[back], :3]  # (B, 3)
+        predicted = np.trace(self._state_covs[rows[back], :3, :3] + covariances[back], axis1=1, axis2=2)  # (B,)
+        for ratio in np.einsum("bi,bi->b", residuals, residuals) / predicted:
+            self._coast_calibration += weight * (float(ratio) - self._coast_calibration)
 
     def _damp_lost_velocities(self, dt: float) -> None:
         """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
@@ -469,7 +511,8 @@ class Tracker3D:
             plausible &= self._misses <= cfg.report_lost_frames
         if cfg.report_lost_max_std_m is not None:
             variance = np.trace(self._state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
-            plausible &= variance <= cfg.report_lost_max_std_m**2
+            calibration = max(self._coast_calibration, COAST_CALIBRATION_MIN)
+            plausible &= variance * calibration <= cfg.report_lost_max_std_m**2
         return plausible | (self._status != TrackStatus.LOST)
 
     def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
