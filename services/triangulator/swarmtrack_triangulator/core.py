@@ -64,7 +64,7 @@ class StereoMatchConfig(BaseModel):
     # small height changes with its attitude, its width hardly. Of the classical detector's
     # points in the tuning recordings (benchmarks/identity_study.py: the fixed scenarios with
     # seeds 60-62) 2-16% of the boxes up to 1.1x a drone's width were more than 5 cm off their
-    # drone, 66% of those 1.1-1.25x as wide and 96-98% of those wider; 5-12% of those up to
+    # drone, 66% of those 1.1-1.25x as wide and 96-98% of those wider; 3-12% of those up to
     # 1.25x a drone's height, 42% of those 1.25-1.5x and 93% of those taller. Replayed there
     # (identity_study.py score --triangulator) mean MOTA / IDF1 / HOTA / ID switches went
     # 0.950 / 0.934 / 0.831 / 5.2 -> 0.950 / 0.943 / 0.843 / 4.7 (classical) and 0.972 / 0.948 /
@@ -207,8 +207,8 @@ def triangulate(uv_left: np.ndarray, u_right: np.ndarray, rig: StereoRig,
     J the Jacobian with respect to (xL, yL, D). By default xL, yL and xR carry independent
     errors of ``rig.centre_sigma_px`` (so D = xL - xR shares xL's error); where
     ``disparity_sigma_px`` (P,) is finite, D was measured on its own with that error.
-    ``centre_extra_sigma_px`` (P, 2): more error on (xL, yL) shared by both views' boxes (a
-    merged blob shifts both alike), so it leaves D alone.
+    ``centre_extra_sigma_px`` (P,): more error on each of xL, yL and xR (as with
+    ``centre_sigma_px``), so D errs too; a measured D gets that (twice the variance) on its own.
     Raises ValueError for non-positive disparities (points at or beyond infinity).
     """
     uv_left = np.asarray(uv_left, dtype=np.float64).reshape(-1, 2)  # (P, 2)
