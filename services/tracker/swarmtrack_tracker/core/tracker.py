@@ -352,11 +352,14 @@ class Tracker3D:
         matched = det_of_track >= 0
         rows = np.flatnonzero(matched)
         if rows.size:
-            self._calibrate_coasting(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
-            self._adapt_process_noise(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
+            measured, measured_covs = positions[det_of_track[rows]], covariances[det_of_track[rows]]  # (K, 3), (K, 3, 3)
+            # The innovations before the update, which both adaptive rules read.
+            residuals = measured - self._states[rows, :3]  # (K, 3)
+            innovation_covs = self._state_covs[rows, :3, :3] + measured_covs  # (K, 3, 3)
+            self._calibrate_coasting(rows, residuals, innovation_covs)
+            self._adapt_process_noise(rows, residuals, innovation_covs)
             self._states[rows], self._state_covs[rows] = kalman.update(
-                self._states[rows], self._state_covs[rows],
-                positions[det_of_track[rows]], covariances[det_of_track[rows]])
+                self._states[rows], self._state_covs[rows], measured, measured_covs)
         self._advance_lifecycle(matched, t)
         det_of_track = det_of_track[self._keep_live_tracks(matched)]
 
@@ -378,7 +381,7 @@ class Tracker3D:
         floor = min(_quantile(swarm, quantile), 1.0) if swarm.size >= SWARM_MIN_TRACKS else 1.0
         return np.maximum(self._accel_scale, floor)
 
-    def _adapt_process_noise(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> None:
+    def _adapt_process_noise(self, rows: np.ndarray, residuals: np.ndarray, innovation_covs: np.ndarray) -> None:
         """Scale matched tracks' process noise by how their innovations compare with the
         covariance: the normalised innovation squared (3 dof, mean 3) smoothed over a few
         frames, its ratio to 3 nudging the scale (in [adaptive_accel_min_scale,
@@ -386,25 +389,24 @@ class Tracker3D:
         limit = self.config.adaptive_accel_max_scale
         if limit is None or limit == 1.0:
             return
-        residuals = positions - self._states[rows, :3]  # (K, 3)
-        nis, _ = kalman.mahalanobis_sq(residuals, self._state_covs[rows, :3, :3] + covariances)  # (K,)
+        nis, _ = kalman.mahalanobis_sq(residuals, innovation_covs)  # (K,)
         self._nis[rows] = (1.0 - NIS_SMOOTHING) * self._nis[rows] + NIS_SMOOTHING * nis
         factor = (self._nis[rows] / 3.0) ** NIS_GAIN
         self._accel_scale[rows] = np.clip(self._accel_scale[rows] * factor,
                                           self.config.adaptive_accel_min_scale, limit)
 
-    def _calibrate_coasting(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> None:
+    def _calibrate_coasting(self, rows: np.ndarray, residuals: np.ndarray, innovation_covs: np.ndarray) -> None:
         """Fold the lost tracks among the matched ``rows`` (K,) that coasted long enough into the
-        swarm's ratio of squared innovation to predicted innovation variance (before the update)."""
+        swarm's ratio of squared innovation to predicted innovation variance; ``residuals``
+        (K, 3) and ``innovation_covs`` (K, 3, 3) are the rows' innovations before the update."""
         weight = self.config.report_calibration_weight
         if weight is None:
             return
         back = (self._status[rows] == TrackStatus.LOST) & (self._misses[rows] >= self.config.report_calibration_min_misses)
         if not back.any():
             return
-        residuals = positions[back] - self._states[rows[back], :3]  # (B, 3)
-        predicted = np.trace(self._state_covs[rows[back], :3, :3] + covariances[back], axis1=1, axis2=2)  # (B,)
-        for ratio in np.einsum("bi,bi->b", residuals, residuals) / predicted:
+        predicted = np.trace(innovation_covs[back], axis1=1, axis2=2)  # (B,)
+        for ratio in np.einsum("bi,bi->b", residuals[back], residuals[back]) / predicted:
             self._coast_calibration += weight * (float(ratio) - self._coast_calibration)
 
     def _damp_lost_velocities(self, dt: float) -> None:
