@@ -46,14 +46,18 @@ def test_recall_on_drawn_drone_scenes(backend):
 
 
 def test_faint_and_small_drones(backend):
-    """Low-contrast (grey 120-150 on a ~200-240 sky) and small (10-16 px) drones are still found."""
-    rng = np.random.default_rng(11)
-    hits = total = 0
-    for _ in range(4):
-        image, truth = drone_scene(rng, n_drones=8, span_range_px=(10.0, 16.0), grey_range=(120, 150))
-        h, _ = recall_and_false_positives(backend.detect(image), truth)
-        hits, total = hits + h, total + len(truth)
-    assert hits / total >= 0.9
+    """Low-contrast (grey 100-130 on a ~200-240 sky: Weber contrast about 0.5, against the 0.8 of
+    a dark drone) and small (10-16 px) drones are still found. Fainter ones (grey 120-150) are
+    found when the absolute contrast also scores (full_score_contrast)."""
+    absolute = create_backend(ClassicalConfig(full_score_contrast=100.0))
+    for grey_range, detector in (((100, 130), backend), ((120, 150), absolute)):
+        rng = np.random.default_rng(11)
+        hits = total = 0
+        for _ in range(4):
+            image, truth = drone_scene(rng, n_drones=8, span_range_px=(10.0, 16.0), grey_range=grey_range)
+            h, _ = recall_and_false_positives(detector.detect(image), truth)
+            hits, total = hits + h, total + len(truth)
+        assert hits / total >= 0.9, grey_range
 
 
 def test_empty_sky_gives_nothing(backend):
@@ -122,3 +126,51 @@ def test_sky_estimate_follows_a_ramp_to_the_border(backend):
     image = np.repeat(ramp[..., None], 3, axis=2)
     noisy = np.clip(image + np.random.default_rng(14).normal(0, 4, image.shape), 0, 255).astype(np.uint8)
     assert len(backend.detect(noisy)) == 0
+
+
+def test_score_follows_contrast_relative_to_the_background(backend):
+    """The same scene under half the light (sky ~110, drones half as dark in grey levels) scores
+    as it does in full light: a drone's score is its contrast over what is behind it."""
+    rng = np.random.default_rng(14)
+    image, _ = drone_scene(rng, n_drones=6)
+    dim = (image.astype(np.float32) * 0.5).round().astype(np.uint8)
+    bright_dets, dim_dets = backend.detect(image), backend.detect(dim)
+    assert len(bright_dets) == len(dim_dets) == 6
+    order = lambda dets: dets[np.lexsort((dets[:, 1], dets[:, 0]))]  # noqa: E731 - same drones, same order
+    np.testing.assert_allclose(order(dim_dets)[:, 4], order(bright_dets)[:, 4], atol=0.05)
+    assert np.all(dim_dets[:, 4] >= 0.7)
+
+
+def test_drones_against_the_ground_score_to_start_tracks(backend):
+    """Simulated drones seen from above against the ground (grey ~100, drones ~30-50): most fully
+    visible drones get a box scored >= 0.7, the tracker's score to start a track (absolute grey
+    levels scored them ~0.5), and boxes on no drone (the ground's dark texture) mostly stay below 0.6."""
+    from swarmtrack_camera.sim import Simulator
+    from swarmtrack_camera.sim.scenario import Scenario
+
+    found = seen = off_drone = off_drone_high = 0
+    for seed in (1, 2, 3):
+        scenario = Scenario.model_validate({
+            "name": "ground", "seed": seed, "n_drones": 15, "volume": {"size_m": 2.0},
+            "camera": {"distance_m": 3.5, "elevation_deg": 40.0},
+            "background": {"type": "ground", "ground_z_m": -1.5}, "motion": {"type": "flocking"}})
+        sim = Simulator(scenario, scenario.build_rig())
+        for step in range(40):
+            frame = sim.step()
+            if step % 4:
+                continue
+            dets = backend.detect(frame.left)
+            on_screen = np.all(np.isfinite(frame.boxes_left), axis=1)
+            cx, cy = (dets[:, 0] + dets[:, 2]) / 2, (dets[:, 1] + dets[:, 3]) / 2
+            boxes = frame.boxes_left[on_screen]
+            inside = ((boxes[:, None, 0] <= cx) & (cx <= boxes[:, None, 2])
+                      & (boxes[:, None, 1] <= cy) & (cy <= boxes[:, None, 3]))  # (drones, detections)
+            whole = frame.visible_left[on_screen] >= 0.8
+            found += int((inside[whole] & (dets[None, :, 4] >= 0.7)).any(axis=1).sum())
+            seen += int(whole.sum())
+            off = ~inside.any(axis=0)
+            off_drone += int(off.sum())
+            off_drone_high += int((off & (dets[:, 4] >= 0.6)).sum())
+    assert seen > 300
+    assert found / seen >= 0.8
+    assert off_drone_high <= 0.6 * max(off_drone, 1)

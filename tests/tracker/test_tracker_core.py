@@ -542,3 +542,52 @@ def test_a_manoeuvring_swarm_keeps_accel_std_for_its_straight_flyers():
     alone = swarm_position_variance(Tracker3D(TrackerConfig(swarm_accel_quantile=None)), circling=3)
     assert swarm >= fixed * (1 - 1e-6), (swarm, fixed)
     assert alone < 0.6 * fixed, (alone, fixed)
+
+
+def test_spaced_births_takes_the_surest_and_keeps_clear_of_measured_tracks():
+    """Candidates within min_separation of a measured track, or of a surer candidate taken before
+    them, start no track; ties go to the lower index."""
+    from swarmtrack_tracker.core.tracker import spaced_births
+
+    candidates = np.array([[0.0, 0, 0], [0.1, 0, 0], [1.0, 0, 0], [1.05, 0, 0], [2.0, 0, 0], [3.0, 0, 0], [3.1, 0, 0]])
+    scores = np.array([0.8, 0.9, 0.9, 0.9, 0.95, 0.7, 0.7])
+    occupied = np.array([[2.1, 0.0, 0.0]])
+    keep = spaced_births(candidates, scores, occupied, 0.2)
+    assert keep.tolist() == [False, True, True, False, False, True, False]
+    assert spaced_births(candidates, scores, np.empty((0, 3)), 0.05).all()
+
+
+def test_second_point_on_a_tracked_drone_starts_no_track():
+    """A second high-score point 0.1 m from a drone (another box on the same drone) starts no
+    track, every frame, while two drones 0.35 m apart get one track each from the first frame;
+    without the separation the second point makes a track of its own."""
+    rng = np.random.default_rng(5)
+    for separation, expected_tracks in ((0.2, 2), (None, 3)):
+        tracker = Tracker3D(TrackerConfig(min_birth_separation_m=separation))
+        for frame in range(10):
+            truth = np.array([[0.0, 0.0, 0.0], [0.35, 0.0, 0.0]]) + 0.02 * frame
+            duplicate = truth[:1] + [0.0, 0.1, 0.0]
+            positions, covs, scores, _ = detections(rng, np.concatenate([truth, duplicate]))
+            snapshot = tracker.update(frame * FRAME_DT, positions, covs, scores)
+            if frame == 0:
+                assert len(snapshot) == expected_tracks
+        assert len(snapshot) == expected_tracks
+
+
+def test_birth_separation_matches_the_reference():
+    """The filterpy reference starts (and withholds) exactly the tracks Tracker3D does when boxes
+    double up on drones."""
+    rng = np.random.default_rng(8)
+    starts = rng.uniform(-1.0, 1.0, (20, 3))
+    velocities = rng.normal(0.0, 0.4, (20, 3))
+    fast, reference = Tracker3D(), FilterpyTracker3D()
+    for frame in range(40):
+        t = frame * FRAME_DT
+        truth = starts + velocities * t
+        doubled = truth[rng.random(20) < 0.3] + rng.normal(0.0, 0.08, (1, 3))
+        positions, covs, scores, _ = detections(rng, np.concatenate([truth, doubled]),
+                                                rng.uniform(0.5, 1.0, 20 + len(doubled)))
+        got, expected = fast.update(t, positions, covs, scores), reference.update(t, positions, covs, scores)
+        for name in ("ids", "status", "det_index", "reported"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
+        np.testing.assert_allclose(got.positions, expected.positions, rtol=0, atol=1e-9)

@@ -59,8 +59,21 @@ class ClassicalConfig(BackendConfigBase):
     min_area_px: int = Field(9, ge=1)
     max_area_px: int = Field(250_000, ge=1)
     max_aspect_ratio: float = Field(8.0, ge=1.0)
-    # Contrast (grey levels, the blob's 90th percentile) that earns a score of 1.
-    full_score_contrast: float = Field(100.0, gt=0)
+    # A blob's score, times an area term, is its Weber contrast (its 90th-percentile darkness over
+    # the grey level of the background behind it), rising linearly from 0 to 1 over
+    # score_weber_contrast; where full_score_contrast is set, its contrast in grey levels over
+    # full_score_contrast too, whichever is higher. The grey levels alone (the score before,
+    # full_score_contrast 100) put drones against the ground (grey ~100, drones ~50) below the
+    # tracker's 0.7 to start a track, and scored the ground's dark texture and buildings'
+    # windows (which match wrongly from view to view) as high as drones against the sky.
+    # benchmarks/classical_scores.py on family members of seeds 2-4, ground or buildings behind:
+    # wholly visible drones with a box >= 0.7 0.76 -> 0.91 (ground) and 0.92 -> 0.98
+    # (buildings), boxes on no drone >= 0.6 15 / 246 -> 1 and 1253 / 3114 -> 3 ((0.2, 0.5):
+    # 31 and 124). On seeds 5 and 6: drones 0.86 -> 0.88 and 0.49 -> 0.60, boxes on no drone
+    # 66 / 124 -> 4 and 424 / 715 -> 44. The cost: a faint drone against the bright sky (grey
+    # ~130 on ~220, Weber 0.4) scores ~0.4 (0.9 before), and one fainter still is dropped.
+    full_score_contrast: float | None = Field(None, gt=0)
+    score_weber_contrast: tuple[float, float] | None = (0.3, 0.55)
     # Touching drones merge into one blob; it is split where thresholds at these fractions of
     # its contrast leave several dark cores of >= min_core_fraction of the largest one's area.
     split_merged: bool = True
@@ -83,6 +96,11 @@ class ClassicalConfig(BackendConfigBase):
         levels = self.core_levels
         if not levels or any(not 0.0 < lv < 1.0 for lv in levels) or list(levels) != sorted(set(levels)):
             raise ValueError("core_levels must be strictly increasing fractions in (0, 1)")
+        if self.score_weber_contrast is not None and not (
+                0.0 <= self.score_weber_contrast[0] < self.score_weber_contrast[1]):
+            raise ValueError("score_weber_contrast must be (zero, full) with 0 <= zero < full")
+        if self.score_weber_contrast is None and self.full_score_contrast is None:
+            raise ValueError("set score_weber_contrast or full_score_contrast (or both)")
         if self.min_area_px > self.max_area_px:
             raise ValueError("min_area_px must not exceed max_area_px")
         return self

@@ -4,7 +4,7 @@ Per image: grey levels -> sky estimate (a morphological closing, which erases da
 narrower than its kernel, at reduced resolution) -> darkness = sky - image -> seed threshold
 above the measured noise -> connected components -> size/shape gates -> blobs of touching
 drones split at their dark cores -> each part grown over nearby fainter pixels (edge-on rotor
-discs) -> boxes, centred on the darkness centroid, scored by contrast and area -> NMS.
+discs) -> boxes, centred on the darkness centroid, scored by contrast (absolute or relative) and area -> NMS.
 About 8 ms per 800x800 image on one core. Meant for sky backgrounds: on textured ground the
 rotor discs (about the ground's grey) are lost and boxes come out too small.
 """
@@ -91,6 +91,20 @@ def _grow_regions(
     return [core | (reachable & (nearest_owner == i + 1)) for i, core in enumerate(cores)]
 
 
+def blob_scores(contrast: np.ndarray, behind: np.ndarray, area_term: np.ndarray, config: ClassicalConfig) -> np.ndarray:
+    """Scores (K,) in [0, 1] of blobs of ``contrast`` grey levels against a background of grey
+    level ``behind`` (each (K,)): the surer of the relative (Weber) and the absolute contrast
+    (each where configured), times the area term."""
+    score = np.zeros(len(contrast))
+    if config.score_weber_contrast is not None:
+        zero, full = config.score_weber_contrast
+        weber = contrast / np.maximum(behind, 1.0)
+        score = np.clip((weber - zero) / (full - zero), 0.0, 1.0)
+    if config.full_score_contrast is not None:
+        score = np.maximum(score, np.clip(contrast / config.full_score_contrast, 0.0, 1.0))
+    return score * area_term
+
+
 class ClassicalBackend(DetectorBackend):
     config: ClassicalConfig
 
@@ -128,8 +142,9 @@ class ClassicalBackend(DetectorBackend):
         """(H, W, 3) uint8 BGR -> (H, W) uint8: how much darker than the sky each pixel is."""
         return self._darkness_and_sample(image)[0]
 
-    def _darkness_and_sample(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Darkness (H, W) uint8, and a signed float sample of it for the noise statistics."""
+    def _darkness_and_sample(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Darkness (H, W) uint8, a signed float sample of it for the noise statistics, and the
+        background estimate (H, W) uint8."""
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError(f"expected (H, W, 3) uint8 BGR, got {image.shape} {image.dtype}")
         grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
@@ -137,7 +152,7 @@ class ClassicalBackend(DetectorBackend):
         # Signed: the saturated (uint8) darkness clips the sky's noise at 0 and would hide it.
         step = _NOISE_SAMPLE_STEP
         sample = background[::step, ::step].astype(np.float32) - grey[::step, ::step]
-        return cv2.subtract(background, grey), sample  # saturates: brighter than sky -> 0
+        return cv2.subtract(background, grey), sample, background  # saturates: brighter than sky -> 0
 
     def _sky_level_and_thresholds(self, sample: np.ndarray) -> tuple[float, float, float]:
         """(sky level, seed threshold, edge threshold) in darkness grey levels."""
@@ -155,8 +170,19 @@ class ClassicalBackend(DetectorBackend):
         return sky_level, seed, edge
 
     def detect_image(self, image: np.ndarray) -> np.ndarray:
+        boxes, contrast, behind, area_term = self.blobs(image)
+        if len(boxes) == 0:
+            return empty_detections()
+        scores = blob_scores(contrast, behind, area_term, self.config)
+        class_ids = np.full(len(boxes), self.config.class_id)
+        return self._select(boxes, scores.astype(np.float32), class_ids)
+
+    def blobs(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(H, W, 3) uint8 BGR -> the candidate drones before scoring and NMS: boxes (K, 4) float32
+        xyxy, contrasts (K,) (grey levels darker than the background), the background's grey
+        level behind each (K,) and area terms (K,) in [0, 1]."""
         cfg = self.config
-        darkness, sample = self._darkness_and_sample(image)
+        darkness, sample, background = self._darkness_and_sample(image)
         sky_level, seed_threshold, edge_threshold = self._sky_level_and_thresholds(sample)
         _, mask = cv2.threshold(darkness, seed_threshold, 255, cv2.THRESH_BINARY)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._bridge_kernel)
@@ -167,7 +193,7 @@ class ClassicalBackend(DetectorBackend):
         good = (areas >= cfg.min_area_px) & (areas <= cfg.max_area_px) & (aspect <= cfg.max_aspect_ratio)
         labels_kept = np.flatnonzero(good) + 1
         if labels_kept.size == 0:
-            return empty_detections()
+            return np.zeros((0, 4), np.float32), np.zeros(0), np.zeros(0), np.zeros(0)
 
         # Most blobs are single drones: their median shape says what one drone looks like in
         # this view, which tells a real split of touching drones from a drone cut in pieces.
@@ -178,7 +204,8 @@ class ClassicalBackend(DetectorBackend):
         grow = cfg.edge_grow_px
         img_h, img_w = darkness.shape
         boxes: list[tuple[float, float, float, float]] = []
-        contrast: list[float] = []
+        contrasts: list[float] = []
+        behind: list[float] = []
         areas_out: list[int] = []
         for label in labels_kept:
             x, y, w, h, _ = stats[label - 1]
@@ -199,12 +226,12 @@ class ClassicalBackend(DetectorBackend):
                     left, right = centre - (right - left) / 2, centre + (right - left) / 2
                 boxes.append((left, y0 + ys.min(), right, y0 + ys.max() + 1))
                 # A high percentile, not the mean: thin parts blur towards the sky's level.
-                contrast.append(float(np.percentile(roi_dark[core], 90)) - sky_level)
+                contrasts.append(float(np.percentile(roi_dark[core], 90)) - sky_level)
+                # The closing sits sky_level above the background.
+                behind.append(float(np.median(background[y0:y1, x0:x1][core])) - sky_level)
                 areas_out.append(int(core.sum()))
         area_term = np.minimum(1.0, np.asarray(areas_out) / (_FULL_SCORE_AREAS * cfg.min_area_px))
-        scores = np.clip(np.asarray(contrast) / cfg.full_score_contrast, 0.0, 1.0) * area_term
-        class_ids = np.full(len(boxes), cfg.class_id)
-        return self._select(np.asarray(boxes, dtype=np.float32), scores.astype(np.float32), class_ids)
+        return np.asarray(boxes, dtype=np.float32).reshape(-1, 4), np.asarray(contrasts), np.asarray(behind), area_term
 
     def _split_regions(
         self, roi_dark: np.ndarray, roi_mask: np.ndarray, sky_level: float, typical_log_aspect: float | None

@@ -112,12 +112,21 @@ class FilterpyTracker3D:
                 survivors.append(track)
         self._tracks = survivors
 
-        for row in high:
-            if scores[row] >= cfg.new_track_score:
-                track = _Track(self._next_id, positions[row], covariances[row], t, cfg)
-                track.det_index = row
-                self._next_id += 1
-                self._tracks.append(track)
+        taken = [tr.filter.x[:3] for tr in self._tracks if tr.det_index >= 0]
+        births = []
+        for row in sorted(high, key=lambda r: -scores[r]):  # the surest first, then by index
+            if scores[row] < cfg.new_track_score:
+                continue
+            if cfg.min_birth_separation_m is not None and any(
+                    np.linalg.norm(positions[row] - p) < cfg.min_birth_separation_m for p in taken):
+                continue
+            taken.append(positions[row])
+            births.append(row)
+        for row in sorted(births):
+            track = _Track(self._next_id, positions[row], covariances[row], t, cfg)
+            track.det_index = row
+            self._next_id += 1
+            self._tracks.append(track)
         return self._snapshot(t)
 
     def _calibrate_coasting(self, track: _Track, position, covariance) -> None:

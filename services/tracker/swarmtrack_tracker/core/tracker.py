@@ -6,7 +6,9 @@ Per frame (``Tracker3D.update``):
 3. low-score detections (low_score <= s < high_score) to the still-unmatched confirmed tracks,
    so a weak detection keeps a confident track alive but never revives or starts one;
 4. the remaining high-score detections to tentative tracks; unmatched tentative tracks die;
-5. the remaining high-score detections with score >= new_track_score start tentative tracks;
+5. the remaining high-score detections with score >= new_track_score start tentative tracks,
+   the surest first, none within min_birth_separation_m of a track measured in this frame or of
+   another newborn (a second box on a drone);
 6. unmatched confirmed tracks become lost and are coasted; a lost track matched again is
    confirmed with its old id; a track lost for more than max_lost_frames frames is deleted.
 The gate and cost see the detections' covariances scaled by gate_cov_scale (the pipeline's
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy.spatial import cKDTree
 
 from . import kalman
 from .association import GateOptions, associate
@@ -59,6 +62,27 @@ class TrackStatus(enum.IntEnum):
     TENTATIVE = 0
     CONFIRMED = 1
     LOST = 2
+
+
+def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarray,
+                  min_separation: float) -> np.ndarray:
+    """(B,) bool: which candidate positions (B, 3) start tracks, taken by descending score
+    (B,), so that none is within min_separation of an ``occupied`` position (K, 3) or of a
+    candidate taken before it."""
+    keep = np.ones(candidates.shape[0], dtype=bool)
+    if occupied.shape[0]:
+        distance, _ = cKDTree(occupied).query(candidates, distance_upper_bound=min_separation)
+        keep &= ~np.isfinite(distance)  # inf: nothing within the bound
+    pairs = cKDTree(candidates).query_pairs(min_separation, output_type="ndarray")  # (P, 2)
+    if pairs.size:
+        order = np.argsort(-scores, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        pairs = np.where((rank[pairs[:, 0]] < rank[pairs[:, 1]])[:, None], pairs, pairs[:, ::-1])  # (better, worse)
+        for i in order:  # only candidates near another; few
+            if keep[i]:
+                keep[pairs[pairs[:, 0] == i, 1]] = False
+    return keep
 
 
 class TrackerConfig(BaseModel):
@@ -162,6 +186,21 @@ class TrackerConfig(BaseModel):
     report_calibration_min_misses: int = Field(
         3, ge=1, description="a lost track found again after at least this many missed frames "
         "counts in that ratio (after fewer, the innovation is mostly measurement noise)")
+    # Two drones' centres are never closer than about their size, so a second point that close
+    # to a drone measured in the same frame is another box on that drone: against the ground
+    # the classical detector sees a drone's body and motors apart (its rotor discs are the
+    # ground's grey), and a stereo mismatch can land beside its drone. Such a point starting a
+    # track made a false track and, when the two swapped, an ID switch. Replayed on the tuning
+    # recordings (benchmarks/identity_study.py, classical detector with its Weber-contrast
+    # score): 0.2 raised MOTA / IDF1 / HOTA from 0.861 / 0.839 / 0.714 to 0.904 / 0.879 / 0.747
+    # in dense_crisscross_30 (seeds 60-62, ground), from 0.767 / 0.819 / 0.696 to 0.915 / 0.912
+    # / 0.776 in dense_flocking_40 (buildings), and by 0.01-0.03 on the families of seeds 2 and
+    # 3; with the int8 ONNX detector (the fixed scenarios, seeds 60-62) HOTA fell 0.001, the
+    # rest did not move.
+    min_birth_separation_m: float | None = Field(
+        0.2, gt=0.0, description="a detection closer than this to a track measured in the same "
+        "frame, or to a higher-scored detection that starts a track, starts none (tracker length "
+        "unit, m); None: no limit")
     # The triangulated points' covariances are over-confident for the real pipeline's errors
     # (the int8 and classical detectors' boxes, occlusions, stereo mismatches): with them as
     # given, the chi-square gate rejected true pairs, tracks were lost and doubled by new ones.
@@ -366,6 +405,10 @@ class Tracker3D:
         used = np.zeros(scores.shape[0], dtype=bool)
         used[det_of_track[det_of_track >= 0]] = True
         newborn = np.flatnonzero(~used & (scores >= cfg.new_track_score))
+        if cfg.min_birth_separation_m is not None and newborn.size:
+            measured_now = self._states[det_of_track >= 0, :3]  # (K, 3)
+            newborn = newborn[spaced_births(positions[newborn], scores[newborn], measured_now,
+                                            cfg.min_birth_separation_m)]
         self._start_tracks(positions[newborn], covariances[newborn], t)
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
