@@ -65,7 +65,7 @@ class ClassicalConfig(BackendConfigBase):
     # full_score_contrast too, whichever is higher. The grey levels alone (the score before,
     # full_score_contrast 100) put drones against the ground (grey ~100, drones ~50) below the
     # tracker's 0.7 to start a track, and scored the ground's dark texture and buildings'
-    # windows (which match wrongly from view to view) as high as drones against the sky.
+    # windows as high as drones against the sky.
     # benchmarks/classical_scores.py on family members of seeds 2-4, ground or buildings behind:
     # wholly visible drones with a box >= 0.7 0.76 -> 0.91 (ground) and 0.92 -> 0.98
     # (buildings), boxes on no drone >= 0.6 15 / 246 -> 1 and 1253 / 3114 -> 3 ((0.2, 0.5):

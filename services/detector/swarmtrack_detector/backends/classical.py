@@ -4,9 +4,11 @@ Per image: grey levels -> sky estimate (a morphological closing, which erases da
 narrower than its kernel, at reduced resolution) -> darkness = sky - image -> seed threshold
 above the measured noise -> connected components -> size/shape gates -> blobs of touching
 drones split at their dark cores -> each part grown over nearby fainter pixels (edge-on rotor
-discs) -> boxes, centred on the darkness centroid, scored by contrast (absolute or relative) and area -> NMS.
+discs) -> boxes, centred on the darkness centroid, scored by their contrast relative to the
+background behind them (Weber) and their area -> NMS.
 About 8 ms per 800x800 image on one core. Meant for sky backgrounds: on textured ground the
-rotor discs (about the ground's grey) are lost and boxes come out too small.
+rotor discs (about the ground's grey) are lost and boxes come out too small, often one for the
+body and one for the motors.
 """
 
 from __future__ import annotations
