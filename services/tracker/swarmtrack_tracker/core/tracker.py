@@ -79,7 +79,7 @@ def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarr
         rank = np.empty_like(order)
         rank[order] = np.arange(order.size)
         pairs = np.where((rank[pairs[:, 0]] < rank[pairs[:, 1]])[:, None], pairs, pairs[:, ::-1])  # (better, worse)
-        for i in order:  # only candidates near another; few
+        for i in order[np.isin(order, pairs[:, 0])]:  # the few candidates near a worse one
             if keep[i]:
                 keep[pairs[pairs[:, 0] == i, 1]] = False
     return keep
