@@ -18,45 +18,39 @@ Tune on family seeds 2-4, report on others (seed 1 is the evaluation's reporting
 from __future__ import annotations
 
 import argparse
-import tempfile
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 
 def candidates(members: list[tuple[int, int]], frames: int, step: int) -> list[dict]:
     """One record per view and sampled frame: background type, candidates, visible drones."""
-    from swarmtrack_camera.sim.scenario import load_scenario
+    from swarmtrack_camera.sim.scenario import Scenario
     from swarmtrack_camera.sim.simulator import Simulator
     from swarmtrack_detector.backends import create_backend
     from swarmtrack_eval.family import member
 
     detector = create_backend({"type": "classical"})
     records = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for family_seed, index in members:
-            doc = member(family_seed, index)
-            path = Path(tmp) / f"{doc['name']}.yaml"
-            path.write_text(yaml.safe_dump(doc))
-            scenario = load_scenario(path)
-            sim = Simulator(scenario, scenario.build_rig())
-            for f in range(frames):
-                frame = sim.step()
-                if f % step:
-                    continue
-                for image, boxes, visible in ((frame.left, frame.boxes_left, frame.visible_left),
-                                              (frame.right, frame.boxes_right, frame.visible_right)):
-                    blob_boxes, contrast, behind, area_term = detector.blobs(image)
-                    on_screen = np.all(np.isfinite(boxes), axis=1)
-                    truth = boxes[on_screen]
-                    cx, cy = (blob_boxes[:, 0] + blob_boxes[:, 2]) / 2, (blob_boxes[:, 1] + blob_boxes[:, 3]) / 2
-                    inside = ((truth[:, None, 0] <= cx) & (cx <= truth[:, None, 2])
-                              & (truth[:, None, 1] <= cy) & (cy <= truth[:, None, 3]))  # (drones, candidates)
-                    records.append({"background": doc["background"]["type"], "contrast": contrast,
-                                    "behind": behind, "area_term": area_term, "inside": inside,
-                                    "whole": visible[on_screen] >= 0.8})
+    for family_seed, index in members:
+        doc = member(family_seed, index)
+        scenario = Scenario.model_validate(doc)
+        sim = Simulator(scenario, scenario.build_rig())
+        for f in range(frames):
+            frame = sim.step()
+            if f % step:
+                continue
+            for image, boxes, visible in ((frame.left, frame.boxes_left, frame.visible_left),
+                                          (frame.right, frame.boxes_right, frame.visible_right)):
+                blob_boxes, contrast, behind, area_term = detector.blobs(image)
+                on_screen = np.all(np.isfinite(boxes), axis=1)
+                truth = boxes[on_screen]
+                cx, cy = (blob_boxes[:, 0] + blob_boxes[:, 2]) / 2, (blob_boxes[:, 1] + blob_boxes[:, 3]) / 2
+                inside = ((truth[:, None, 0] <= cx) & (cx <= truth[:, None, 2])
+                          & (truth[:, None, 1] <= cy) & (cy <= truth[:, None, 3]))  # (drones, candidates)
+                records.append({"background": doc["background"]["type"], "contrast": contrast,
+                                "behind": behind, "area_term": area_term, "inside": inside,
+                                "whole": visible[on_screen] >= 0.8})
     return records
 
 
