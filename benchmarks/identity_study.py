@@ -83,7 +83,7 @@ def cmd_record(args) -> None:
 
     out = Path(args.out)
     (out / "yaml").mkdir(parents=True, exist_ok=True)
-    backend = detector_backend(args.backend)
+    backend = {**detector_backend(args.backend), **json.loads(args.detector)}
     paths = _scenario_files(args, out)
     if not paths:
         sys.exit("nothing to record: give scenario files or --family N")
@@ -244,6 +244,8 @@ def main(argv=None) -> None:
     rec.add_argument("--family-seed", type=int, default=2, help="the family's seed (1 is the reporting split)")
     rec.add_argument("--backend", choices=["onnx", "classical"], default="onnx",
                      help="detector: the shipped int8 ONNX model or the classical contour detector")
+    rec.add_argument("--detector", default="{}",
+                     help="JSON overrides of the backend's settings, e.g. '{\"split_rounds\": 1}'")
     rec.add_argument("--frames", type=int, default=150)
     rec.add_argument("--force", action="store_true", help="re-record existing recordings")
     rec.set_defaults(func=cmd_record)

@@ -174,3 +174,39 @@ def test_drones_against_the_ground_score_to_start_tracks(backend):
     assert seen > 300
     assert found / seen >= 0.8
     assert off_drone_high <= 0.6 * max(off_drone, 1)
+
+
+def test_clumps_of_touching_drones_are_split_drone_by_drone():
+    """A dense swarm against the sky (40 drones crisscrossing a 2.5 m cube seen from 5 m) merges
+    into blobs of several drones. Splitting each part again (split_rounds) finds far more of the
+    wholly visible drones at IoU 0.5 than one split of the whole blob does, with few false boxes."""
+    from swarmtrack_camera.sim import Simulator
+    from swarmtrack_camera.sim.scenario import Scenario
+
+    scenario = Scenario.model_validate({
+        "name": "clumps", "seed": 5, "n_drones": 40, "volume": {"size_m": 2.5},
+        "camera": {"distance_m": 5.0, "elevation_deg": 10.0},
+        "background": {"type": "sky"}, "motion": {"type": "crisscross", "speed_mps": 2.0}})
+    sim = Simulator(scenario, scenario.build_rig())
+    detectors = {"rounds": create_backend(ClassicalConfig()),
+                 "one split": create_backend(ClassicalConfig(split_rounds=1, min_region_fraction=0.2,
+                                                             split_min_area_ratio=0.0))}
+    hits, false_pos, seen = dict.fromkeys(detectors, 0), dict.fromkeys(detectors, 0), 0
+    for step in range(60):
+        frame = sim.step()
+        if step % 6:
+            continue
+        on_screen = np.all(np.isfinite(frame.boxes_left), axis=1)
+        whole = on_screen & (frame.visible_left >= 0.8)
+        seen += int(whole.sum())
+        for name, detector in detectors.items():
+            dets = detector.detect(frame.left)
+            dets = dets[dets[:, 4] >= 0.6]  # the tracker's first stage
+            hits[name] += recall_and_false_positives(dets, frame.boxes_left[whole])[0]
+            # a box on no drone at all: it overlaps none of them (even partly hidden ones)
+            false_pos[name] += sum(iou_one_to_many(box, frame.boxes_left[on_screen]).max() < 0.3
+                                   for box in dets[:, :4])
+    assert seen > 200
+    assert hits["rounds"] / seen >= 0.75, hits
+    assert hits["rounds"] - hits["one split"] >= 0.1 * seen, hits
+    assert false_pos["rounds"] <= max(false_pos["one split"], 0.02 * hits["rounds"]), false_pos

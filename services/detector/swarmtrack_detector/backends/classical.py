@@ -202,6 +202,7 @@ class ClassicalBackend(DetectorBackend):
         typical_log_aspect = (
             float(np.median(np.log(widths[good] / heights[good]))) if labels_kept.size >= _MIN_BLOBS_FOR_SHAPE else None
         )
+        typical_area = float(np.median(areas[good])) if labels_kept.size >= _MIN_BLOBS_FOR_SHAPE else 0.0
         edge_mask = darkness > edge_threshold
         grow = cfg.edge_grow_px
         img_h, img_w = darkness.shape
@@ -217,7 +218,7 @@ class ClassicalBackend(DetectorBackend):
             roi_labels = labels[y0:y1, x0:x1]
             roi_mask = roi_labels == label
             roi_dark = darkness[y0:y1, x0:x1]
-            cores = self._split_regions(roi_dark, roi_mask, sky_level, typical_log_aspect)
+            cores = self._split_regions(roi_dark, roi_mask, sky_level, typical_log_aspect, typical_area)
             regions = _grow_regions(cores, roi_labels != 0, edge_mask[y0:y1, x0:x1], grow)
             for core, region in zip(cores, regions):
                 ys, xs = np.nonzero(region)
@@ -236,7 +237,8 @@ class ClassicalBackend(DetectorBackend):
         return np.asarray(boxes, dtype=np.float32).reshape(-1, 4), np.asarray(contrasts), np.asarray(behind), area_term
 
     def _split_regions(
-        self, roi_dark: np.ndarray, roi_mask: np.ndarray, sky_level: float, typical_log_aspect: float | None
+        self, roi_dark: np.ndarray, roi_mask: np.ndarray, sky_level: float, typical_log_aspect: float | None,
+        typical_area: float = 0.0, rounds: int | None = None,
     ) -> list[np.ndarray]:
         """Split a blob holding several touching drones at their dark cores (bodies).
 
@@ -247,12 +249,13 @@ class ClassicalBackend(DetectorBackend):
         one drone than the whole blob does. Returns boolean masks.
         """
         cfg = self.config
-        if not cfg.split_merged:
+        rounds = cfg.split_rounds if rounds is None else rounds
+        if not cfg.split_merged or rounds < 1:
             return [roi_mask]
         total = int(roi_mask.sum())
         # Parts below the area that earns a full score would be doubtful drones anyway.
         min_part = max(cfg.min_region_fraction * total, _FULL_SCORE_AREAS * cfg.min_area_px)
-        if total < 2 * min_part:
+        if total < 2 * min_part or total < cfg.split_min_area_ratio * typical_area:
             return [roi_mask]
         peak = float(np.percentile(roi_dark[roi_mask], 90))
         level_masks = [
@@ -266,7 +269,9 @@ class ClassicalBackend(DetectorBackend):
                     break
                 regions = self._regions_of_cores(core, roi_mask, total, min_part, typical_log_aspect)
                 if regions is not None:
-                    return regions
+                    return [part for region in regions
+                            for part in self._split_regions(roi_dark, region, sky_level, typical_log_aspect,
+                                                                typical_area, rounds - 1)]
             level_masks = [cv2.erode(core, self._bridge_kernel) for core in level_masks]
         return [roi_mask]
 
