@@ -88,8 +88,8 @@ class ClassicalConfig(BackendConfigBase):
     # leaves most of them merged: each part is split again, up to split_rounds rounds. A blob
     # smaller than split_min_area_ratio times the frame's median blob area is not split: against
     # the ground or buildings a single drone's body and motors are separate dark cores.
-    # Measured on family members of seeds 2-4 (every 10th of 60 frames, left view; wholly
-    # visible drones found at IoU 0.5 with a box >= 0.6, and boxes >= 0.6 overlapping no drone):
+    # benchmarks/classical_recall.py on family members of seeds 2-4 (wholly visible drones found
+    # at IoU 0.5 by a box >= 0.6, and boxes >= 0.6 overlapping no drone):
     # one round with 0.2 found 0.635 / 0.722 / 0.723 / 0.768 of them against sky / clouds / ground
     # / buildings with 41 / 43 / 75 / 208 false boxes; 4 rounds with 0.05 and ratio 1.0 find
     # 0.833 / 0.932 / 0.741 / 0.821 with 7 / 8 / 92 / 179. Without the ratio (0) sky and clouds
@@ -97,7 +97,10 @@ class ClassicalConfig(BackendConfigBase):
     # false boxes); 1.2 keeps more false boxes off the buildings (125) but finds 0.757 against the
     # sky. Replayed through the tracker (benchmarks/identity_study.py, the families of seeds 2 and
     # 3) MOTA / IDF1 / HOTA / ID switches went 0.760 / 0.603 / 0.495 / 103.8 -> 0.858 / 0.703 /
-    # 0.582 / 82.5 (1.2: 0.844 / 0.689 / 0.568 / 92.4).
+    # 0.582 / 82.5 (1.2: 0.844 / 0.689 / 0.568 / 92.4). Reported on seeds 5 and 6: found 0.693 ->
+    # 0.814 (every background gained: sky 0.752 -> 0.950, ground 0.744 -> 0.836, buildings 0.470
+    # -> 0.503), false boxes 173 -> 132. The cost is time where drones clump: a median 26.9
+    # -> 32.6 ms per image over those members (one core, while other work ran).
     min_region_fraction: float = Field(0.05, gt=0, le=0.5)
     split_rounds: int = Field(4, ge=1, le=8)
     split_min_area_ratio: float = Field(1.0, ge=0.0)

@@ -3,10 +3,11 @@
 Per image: grey levels -> sky estimate (a morphological closing, which erases dark objects
 narrower than its kernel, at reduced resolution) -> darkness = sky - image -> seed threshold
 above the measured noise -> connected components -> size/shape gates -> blobs of touching
-drones split at their dark cores -> each part grown over nearby fainter pixels (edge-on rotor
-discs) -> boxes, centred on the darkness centroid, scored by their contrast relative to the
-background behind them (Weber) and their area -> NMS.
-About 8 ms per 800x800 image on one core. Meant for sky backgrounds: on textured ground the
+drones split at their dark cores, and the parts split again -> each part grown over nearby
+fainter pixels (edge-on rotor discs) -> boxes, centred on the darkness centroid, scored by their
+contrast relative to the background behind them (Weber) and their area -> NMS.
+About 25-35 ms per 800x800 image of 10-50 drones on one core of the 2-core development machine
+(benchmarks/classical_recall.py), more where many drones clump. Meant for sky backgrounds: on textured ground the
 rotor discs (about the ground's grey) are lost and boxes come out too small, often one for the
 body and one for the motors.
 """
