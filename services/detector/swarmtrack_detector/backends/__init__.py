@@ -90,12 +90,12 @@ class ClassicalConfig(BackendConfigBase):
     # the ground or buildings a single drone's body and motors are separate dark cores.
     # benchmarks/classical_recall.py on family members of seeds 2-4 (wholly visible drones found
     # at IoU 0.5 by a box >= 0.6, and boxes >= 0.6 overlapping no drone):
-    # one round with 0.2 found 0.635 / 0.722 / 0.723 / 0.768 of them against sky / clouds / ground
+    # one round with 0.2 found 0.649 / 0.735 / 0.725 / 0.768 of them against sky / clouds / ground
     # / buildings with 41 / 43 / 75 / 208 false boxes; 4 rounds with 0.05 and ratio 1.0 find
-    # 0.833 / 0.932 / 0.741 / 0.821 with 7 / 8 / 92 / 179. Without the ratio (0) sky and clouds
-    # gain a little more (0.891, 0.941) but ground and buildings lose (0.713, 0.745, twice the
-    # false boxes); 1.2 keeps more false boxes off the buildings (125) but finds 0.757 against the
-    # sky. Replayed through the tracker (benchmarks/identity_study.py, the families of seeds 2 and
+    # 0.839 / 0.934 / 0.741 / 0.820 with 7 / 8 / 92 / 179. Without the ratio (0) sky and clouds
+    # gain a little more (0.897, 0.943) but ground and buildings lose (0.714, 0.745; 540
+    # false boxes in all against 286); 1.2 keeps more false boxes off the buildings (125) but
+    # finds 0.762 against the sky. Replayed through the tracker (benchmarks/identity_study.py, the families of seeds 2 and
     # 3) MOTA / IDF1 / HOTA / ID switches went 0.760 / 0.603 / 0.495 / 103.8 -> 0.858 / 0.703 /
     # 0.582 / 82.5 (1.2: 0.844 / 0.689 / 0.568 / 92.4). Reported on seeds 5 and 6: found 0.693 ->
     # 0.814 (every background gained: sky 0.752 -> 0.950, ground 0.744 -> 0.836, buildings 0.470
