@@ -25,6 +25,8 @@ from collections import defaultdict
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from family_frames import member_frames, parse_members  # benchmarks/family_frames.py
+
 FOUND_IOU, FALSE_IOU, FIRST_STAGE_SCORE, WHOLE = 0.5, 0.3, 0.6, 0.8
 
 
@@ -38,55 +40,35 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / (area_a[:, None] + area_b[None, :] - inter)
 
 
-def parse_members(specs: list[str]) -> list[tuple[int, int]]:
-    """'2:0-7' or '2:3' -> [(family seed, member index), ...]."""
-    members = []
-    for spec in specs:
-        seed, indices = spec.split(":")
-        first, _, last = indices.partition("-")
-        members += [(int(seed), i) for i in range(int(first), int(last or first) + 1)]
-    return members
-
-
 def measure(members: list[tuple[int, int]], settings: list[dict], frames: int, step: int) -> dict:
     """{(background, setting index): {"found", "whole", "false", "ms": [...]}}"""
     import cv2
 
-    from swarmtrack_camera.sim.scenario import Scenario
-    from swarmtrack_camera.sim.simulator import Simulator
     from swarmtrack_detector.backends import create_backend
-    from swarmtrack_eval.family import member
 
     cv2.setNumThreads(1)
     detectors = [create_backend({"type": "classical", **s}) for s in settings]
     totals: dict = defaultdict(lambda: {"found": 0, "whole": 0, "false": 0, "ms": []})
-    for family_seed, index in members:
-        doc = member(family_seed, index)
-        scenario = Scenario.model_validate(doc)
-        sim = Simulator(scenario, scenario.build_rig())
-        for f in range(frames):
-            frame = sim.step()
-            if f % step:
-                continue
-            on_screen = np.all(np.isfinite(frame.boxes_left), axis=1)
-            truth = frame.boxes_left[on_screen]  # (N, 4)
-            whole = frame.visible_left[on_screen] >= WHOLE  # (N,)
-            for k, detector in enumerate(detectors):
-                started = time.perf_counter()
-                dets = detector.detect_image(frame.left)
-                elapsed_ms = (time.perf_counter() - started) * 1e3
-                boxes = dets[dets[:, 4] >= FIRST_STAGE_SCORE, :4]  # (M, 4)
-                found, false = np.zeros(len(truth), bool), len(boxes)
-                if len(truth) and len(boxes):
-                    overlap = iou_matrix(truth, boxes)  # (N, M)
-                    rows, cols = linear_sum_assignment(-overlap)
-                    found[rows[overlap[rows, cols] >= FOUND_IOU]] = True
-                    false = int((overlap.max(axis=0) < FALSE_IOU).sum())
-                cell = totals[(doc["background"]["type"], k)]
-                cell["found"] += int(found[whole].sum())
-                cell["whole"] += int(whole.sum())
-                cell["false"] += false
-                cell["ms"].append(elapsed_ms)
+    for doc, frame in member_frames(members, frames, step):
+        on_screen = np.all(np.isfinite(frame.boxes_left), axis=1)
+        truth = frame.boxes_left[on_screen]  # (N, 4)
+        whole = frame.visible_left[on_screen] >= WHOLE  # (N,)
+        for k, detector in enumerate(detectors):
+            started = time.perf_counter()
+            dets = detector.detect_image(frame.left)
+            elapsed_ms = (time.perf_counter() - started) * 1e3
+            boxes = dets[dets[:, 4] >= FIRST_STAGE_SCORE, :4]  # (M, 4)
+            found, false = np.zeros(len(truth), bool), len(boxes)
+            if len(truth) and len(boxes):
+                overlap = iou_matrix(truth, boxes)  # (N, M)
+                rows, cols = linear_sum_assignment(-overlap)
+                found[rows[overlap[rows, cols] >= FOUND_IOU]] = True
+                false = int((overlap.max(axis=0) < FALSE_IOU).sum())
+            cell = totals[(doc["background"]["type"], k)]
+            cell["found"] += int(found[whole].sum())
+            cell["whole"] += int(whole.sum())
+            cell["false"] += false
+            cell["ms"].append(elapsed_ms)
     return totals
 
 

@@ -22,35 +22,27 @@ from collections import defaultdict
 
 import numpy as np
 
+from family_frames import member_frames, parse_members  # benchmarks/family_frames.py
+
 
 def candidates(members: list[tuple[int, int]], frames: int, step: int) -> list[dict]:
     """One record per view and sampled frame: background type, candidates, visible drones."""
-    from swarmtrack_camera.sim.scenario import Scenario
-    from swarmtrack_camera.sim.simulator import Simulator
     from swarmtrack_detector.backends import create_backend
-    from swarmtrack_eval.family import member
 
     detector = create_backend({"type": "classical"})
     records = []
-    for family_seed, index in members:
-        doc = member(family_seed, index)
-        scenario = Scenario.model_validate(doc)
-        sim = Simulator(scenario, scenario.build_rig())
-        for f in range(frames):
-            frame = sim.step()
-            if f % step:
-                continue
-            for image, boxes, visible in ((frame.left, frame.boxes_left, frame.visible_left),
-                                          (frame.right, frame.boxes_right, frame.visible_right)):
-                blob_boxes, contrast, behind, area_term = detector.blobs(image)
-                on_screen = np.all(np.isfinite(boxes), axis=1)
-                truth = boxes[on_screen]
-                cx, cy = (blob_boxes[:, 0] + blob_boxes[:, 2]) / 2, (blob_boxes[:, 1] + blob_boxes[:, 3]) / 2
-                inside = ((truth[:, None, 0] <= cx) & (cx <= truth[:, None, 2])
-                          & (truth[:, None, 1] <= cy) & (cy <= truth[:, None, 3]))  # (drones, candidates)
-                records.append({"background": doc["background"]["type"], "contrast": contrast,
-                                "behind": behind, "area_term": area_term, "inside": inside,
-                                "whole": visible[on_screen] >= 0.8})
+    for doc, frame in member_frames(members, frames, step):
+        for image, boxes, visible in ((frame.left, frame.boxes_left, frame.visible_left),
+                                      (frame.right, frame.boxes_right, frame.visible_right)):
+            blob_boxes, contrast, behind, area_term = detector.blobs(image)
+            on_screen = np.all(np.isfinite(boxes), axis=1)
+            truth = boxes[on_screen]
+            cx, cy = (blob_boxes[:, 0] + blob_boxes[:, 2]) / 2, (blob_boxes[:, 1] + blob_boxes[:, 3]) / 2
+            inside = ((truth[:, None, 0] <= cx) & (cx <= truth[:, None, 2])
+                      & (truth[:, None, 1] <= cy) & (cy <= truth[:, None, 3]))  # (drones, candidates)
+            records.append({"background": doc["background"]["type"], "contrast": contrast,
+                            "behind": behind, "area_term": area_term, "inside": inside,
+                            "whole": visible[on_screen] >= 0.8})
     return records
 
 
@@ -82,16 +74,14 @@ def table(records: list[dict], ranges: list[tuple[float, float] | None], absolut
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--members", nargs="+", required=True, help="FAMILY_SEED:INDEX ...")
+    parser.add_argument("--members", nargs="+", required=True, help="FAMILY_SEED:INDEX or FAMILY_SEED:FIRST-LAST")
     parser.add_argument("--ranges", nargs="+", default=["none", "0.3,0.55"],
                         help="ZERO,FULL Weber contrasts, or none")
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--step", type=int, default=3, help="every n-th frame")
     args = parser.parse_args()
-    members = [tuple(int(v) for v in m.split(":")) for m in args.members]
+    members = parse_members(args.members)
     ranges = [None if r == "none" else tuple(float(v) for v in r.split(",")) for r in args.ranges]
-    if any(seed == 1 for seed, _ in members):
-        print("warning: family seed 1 is the evaluation's reporting split: do not tune on it")
     print(table(candidates(members, args.frames, args.step), ranges))
 
 
