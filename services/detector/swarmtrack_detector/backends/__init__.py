@@ -95,8 +95,8 @@ class ClassicalConfig(BackendConfigBase):
     # 0.839 / 0.934 / 0.741 / 0.820 with 7 / 8 / 92 / 179. Without the ratio (0) sky and clouds
     # gain a little more (0.897, 0.943) but ground and buildings lose (0.714, 0.745; 540
     # false boxes in all against 286); 1.2 keeps more false boxes off the buildings (125) but
-    # finds 0.762 against the sky. Replayed through the tracker (benchmarks/identity_study.py, the families of seeds 2 and
-    # 3) MOTA / IDF1 / HOTA / ID switches went 0.760 / 0.603 / 0.495 / 103.8 -> 0.858 / 0.703 /
+    # finds 0.762 against the sky. Replayed through the tracker (benchmarks/identity_study.py,
+    # the families of seeds 2 and 3) MOTA / IDF1 / HOTA / ID switches went 0.760 / 0.603 / 0.495 / 103.8 -> 0.858 / 0.703 /
     # 0.582 / 82.5 (1.2: 0.844 / 0.689 / 0.568 / 92.4). Reported on seeds 5 and 6: found 0.693 ->
     # 0.814 (every background gained: sky 0.752 -> 0.950, ground 0.744 -> 0.836, buildings 0.470
     # -> 0.503), false boxes 173 -> 132. The cost is time where drones clump: a median 26.9

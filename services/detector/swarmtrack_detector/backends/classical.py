@@ -7,9 +7,9 @@ drones split at their dark cores, and the parts split again -> each part grown o
 fainter pixels (edge-on rotor discs) -> boxes, centred on the darkness centroid, scored by their
 contrast relative to the background behind them (Weber) and their area -> NMS.
 About 25-35 ms per 800x800 image of 10-50 drones on one core of the 2-core development machine
-(benchmarks/classical_recall.py), more where many drones clump. Meant for sky backgrounds: on textured ground the
-rotor discs (about the ground's grey) are lost and boxes come out too small, often one for the
-body and one for the motors.
+(benchmarks/classical_recall.py), more where many drones clump. Meant for sky backgrounds: on
+textured ground the rotor discs (about the ground's grey) are lost and boxes come out too small,
+often one for the body and one for the motors.
 """
 
 from __future__ import annotations
@@ -219,7 +219,8 @@ class ClassicalBackend(DetectorBackend):
             roi_labels = labels[y0:y1, x0:x1]
             roi_mask = roi_labels == label
             roi_dark = darkness[y0:y1, x0:x1]
-            cores = self._split_regions(roi_dark, roi_mask, sky_level, typical_log_aspect, typical_area)
+            cores = self._split_regions(roi_dark, roi_mask, sky_level, typical_log_aspect, typical_area,
+                                        cfg.split_rounds)
             regions = _grow_regions(cores, roi_labels != 0, edge_mask[y0:y1, x0:x1], grow)
             for core, region in zip(cores, regions):
                 ys, xs = np.nonzero(region)
@@ -239,7 +240,7 @@ class ClassicalBackend(DetectorBackend):
 
     def _split_regions(
         self, roi_dark: np.ndarray, roi_mask: np.ndarray, sky_level: float, typical_log_aspect: float | None,
-        typical_area: float = 0.0, rounds: int | None = None,
+        typical_area: float, rounds: int,
     ) -> list[np.ndarray]:
         """Split a blob holding several touching drones at their dark cores (bodies).
 
@@ -247,10 +248,11 @@ class ClassicalBackend(DetectorBackend):
         breaks thin necks where drones touch); when at least two sizeable cores appear, every blob
         pixel goes to its nearest core. The split is kept if every part holds enough of the blob
         and, given the frame's typical blob aspect (log width/height), the parts look more like
-        one drone than the whole blob does. Returns boolean masks.
+        one drone than the whole blob does; each part is then split the same way, ``rounds`` in all.
+        A blob smaller than split_min_area_ratio times the frame's median blob area
+        (``typical_area``, 0 when unknown) stays whole. Returns boolean masks.
         """
         cfg = self.config
-        rounds = cfg.split_rounds if rounds is None else rounds
         if not cfg.split_merged or rounds < 1:
             return [roi_mask]
         total = int(roi_mask.sum())
