@@ -12,6 +12,7 @@ published, after ``warmup_frames``) against the drones in view of both cameras, 
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import time
 from dataclasses import asdict, dataclass, field
@@ -201,6 +202,7 @@ class Recording:
     tracks: dict[int, schemas.TracksMsg]
     detected_seqs: frozenset[int]  # frames that reached a detector (the others found every detector busy)
     truth_arrivals: dict[int, float]  # wall clock, s: the camera's real pace
+    dropped: dict[int, str] = field(default_factory=dict)  # seq -> reason, of frames announced dropped
 
 
 @dataclass(frozen=True)
@@ -208,6 +210,10 @@ class RunScore:
     scenario: str
     frames_sent: int
     frames_detected: int
+    # Frames the camera rendered that no detector answered (seqs), and the frames announced
+    # dropped, counted by reason: together they say where a lost frame went.
+    frames_undetected: list[int]
+    dropped_by_reason: dict[str, int]
     frames_tracked: int
     frames_scored: int
     realtime_factor: float  # simulated seconds per wall second while the camera ran (1.0: real time)
@@ -249,6 +255,8 @@ def score_run(rec: Recording, trackers: dict[str, FrameTracker] | None = None,
                                            ms_per_frame_p95=float(np.percentile(times, 95)))
     return RunScore(
         scenario=rec.scenario, frames_sent=rec.frames_sent, frames_detected=len(rec.detected_seqs),
+        frames_undetected=sorted(set(rec.truth) - rec.detected_seqs),
+        dropped_by_reason=dict(collections.Counter(rec.dropped.values())),
         frames_tracked=len(rec.tracks), frames_scored=len(seqs), realtime_factor=camera_pace(rec),
         floor=noise_floor(rec.truth, rec.points, rec.rig),
         bus=bus, trackers=scores, skipped_peers=dict(skipped_peers or {}),

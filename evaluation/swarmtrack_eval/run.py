@@ -56,6 +56,7 @@ def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
             scenario=scenario.name, rig=scenario.build_rig(), fps=scenario.fps, frames_sent=frames,
             truth=dict(rec.truth), points=dict(rec.points), tracks=dict(rec.tracks),
             detected_seqs=frozenset(rec.detections), truth_arrivals=dict(rec.truth_arrivals),
+            dropped={seq: msg.reason for seq, msg in rec.dropped.items()},
         )
 
 

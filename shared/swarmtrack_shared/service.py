@@ -107,9 +107,12 @@ class PeriodicStats:
         return self
 
     def stop(self) -> None:
+        """Stop the thread, and log the counters once more (also with ``interval_s`` 0): the
+        last line of a service's log says what became of everything it handled."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        self._logger.info("stats at stop, after %.0fs: %s", time.monotonic() - self._started, self._values())
         if self._publisher is not None:
             self._publisher.undeclare()
             self._publisher = None

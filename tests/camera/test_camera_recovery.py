@@ -9,7 +9,7 @@ import time
 
 from swarmtrack_camera.dispatch import ACK_TIMEOUT, WORKER_LOST, Dispatcher
 from swarmtrack_camera.service import CameraService
-from swarmtrack_camera.settings import CameraSettings
+from swarmtrack_camera.settings import LIVE_ACK_TIMEOUT_S, LOSSLESS_ACK_TIMEOUT_S, CameraSettings
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
 from swarmtrack_shared.testing import client_session, client_settings
@@ -95,3 +95,56 @@ def test_clock_origin_seqs_of_a_restarted_camera_lie_above_the_earlier_run(route
     first, second = runs
     assert first == list(range(first[0], first[0] + 3)) and first[0] > 1.7e12  # ms since the epoch
     assert min(second) > max(first)
+
+
+def test_the_ack_timeout_waits_longer_for_lossless_delivery():
+    assert CameraSettings(speed=1.0).ack_timeout == LIVE_ACK_TIMEOUT_S
+    assert CameraSettings(speed=0).ack_timeout == LOSSLESS_ACK_TIMEOUT_S > LIVE_ACK_TIMEOUT_S
+    assert CameraSettings(speed=0, ack_timeout_s=3).ack_timeout == 3
+
+
+def _run_to_its_end(service: CameraService) -> None:
+    thread = threading.Thread(target=service.run, args=(threading.Event(),), daemon=True)
+    thread.start()
+    thread.join(30)
+    assert not thread.is_alive(), "the camera did not end with its frames"
+
+
+def test_a_camera_at_its_last_frame_waits_for_the_answers_to_the_frames_in_flight(router_endpoint, fake_detector):
+    """The source ends while the detector still works on two frames: the camera returns only once
+    both are answered, so closing its session right after cuts off nothing and leaves nothing unsaid."""
+    settings = CameraSettings(bus=client_settings(router_endpoint), speed=0, max_frames=3, wait_for_detectors_s=10,
+                              stats_interval_s=0, publish_truth=False)
+    with client_session(router_endpoint) as worker:
+        detector = fake_detector(worker, work_s=0.3)
+        service = CameraService(settings)
+        try:
+            started = time.monotonic()
+            _run_to_its_end(service)
+            assert time.monotonic() - started >= 3 * 0.3  # it waited for the last answer
+            assert service.dispatcher.outstanding() == 0
+            assert detector.count() == 3 and service.counters.get("frames.ack_expired") == 0
+        finally:
+            service.close()
+            detector.close()
+
+
+def test_frames_unanswered_at_the_end_are_announced_dropped_before_the_camera_returns(router_endpoint,
+                                                                                     fake_detector):
+    settings = CameraSettings(bus=client_settings(router_endpoint), speed=0, max_frames=2, wait_for_detectors_s=10,
+                              stats_interval_s=0, publish_truth=False, ack_timeout_s=0.5)
+    dropped: list[schemas.FrameDroppedMsg] = []
+    with client_session(router_endpoint) as session, client_session(router_endpoint) as worker:
+        sub = subscribe_decoded(session, keys.dropped("rig0"), lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a),
+                                dropped.append, Counters(), logging.getLogger("test"), "dropped")
+        detector = fake_detector(worker, answer=False)
+        service = CameraService(settings)
+        try:
+            _run_to_its_end(service)
+            assert service.counters.get("frames.ack_expired") == 2 and service.dispatcher.outstanding() == 0
+            assert wait_for(lambda: len(dropped) == 2, 5.0)
+        finally:
+            service.close()
+            detector.close()
+            sub.undeclare()
+    assert sorted((m.seq, m.reason) for m in dropped) == [(0, ACK_TIMEOUT), (1, ACK_TIMEOUT)]

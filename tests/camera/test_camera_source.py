@@ -12,7 +12,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import cv2
@@ -23,14 +22,14 @@ from swarmtrack_camera.service import CameraService
 from swarmtrack_camera.settings import CameraSettings
 from swarmtrack_camera.sources import VideoPairConfig
 from swarmtrack_cli.processes import service_env
-from swarmtrack_shared import keys, schemas
+from swarmtrack_shared import keys
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
 from swarmtrack_shared.testing import client_session, client_settings, rig_replies
 
 RIG = "rig0"
-WORKER = "det-fake"
+WORKER = "det-fake"  # FakeDetector's (conftest.py)
 SIZE = (64, 48)  # (width, height)
 N_FRAMES = 8
 LEVEL_STEP = 20  # grey level per frame index: left 20 i + 20, right 20 i + 30
@@ -57,39 +56,8 @@ def videos(tmp_path) -> tuple[Path, Path]:
     return left, right
 
 
-class FakeDetector:
-    """A detector worker in name only: liveliness token, frames in, empty detections out."""
-
-    def __init__(self, session, work_s: float = 0.0) -> None:
-        self.work_s = work_s  # time "spent detecting" each frame before acknowledging it
-        self.frames: list[tuple[schemas.FrameHeader, np.ndarray, np.ndarray]] = []
-        self.arrivals_wall: list[float] = []  # time.time() at each frame's arrival
-        self._lock = threading.Lock()
-        self._pub = session.declare_publisher(keys.detections(RIG))
-        self._sub = session.declare_subscriber(keys.frames(RIG, WORKER), self._on_frame)
-        self._token = session.liveliness().declare_token(keys.detector_alive(RIG, WORKER))
-
-    def _on_frame(self, sample) -> None:
-        header, left, right = schemas.decode_frame(sample.payload.to_bytes(), sample.attachment.to_bytes())
-        with self._lock:
-            self.frames.append((header, left, right))
-            self.arrivals_wall.append(time.time())
-        time.sleep(self.work_s)
-        ack = schemas.DetectionsMsg(rig_id=RIG, seq=header.seq, capture_time_s=header.capture_time_s,
-                                    producer=WORKER, width=header.width, height=header.height, left=[], right=[])
-        payload, attachment = schemas.encode(ack)
-        self._pub.put(payload, attachment=attachment)
-
-    def count(self) -> int:
-        with self._lock:
-            return len(self.frames)
-
-    def close(self) -> None:
-        for entity in (self._token, self._sub, self._pub):
-            entity.undeclare()
-
-
-def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path, toy_calibration):
+def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_path, toy_calibration,
+                                                  fake_detector):
     """Every pair of two video files reaches the live detector once, in order, rectified, with
     the calibration's rectified rig served on keys.rig; no ground truth is published; the
     service ends by itself at the end of the files. Unpaced (speed 0), nothing is dropped even
@@ -101,7 +69,7 @@ def test_camera_service_plays_rectified_video_pair(router_endpoint, videos, tmp_
     settings = CameraSettings(bus=client_settings(router_endpoint), source=source, speed=0,
                               max_in_flight=1, wait_for_detectors_s=10, stats_interval_s=0)
     with client_session(router_endpoint) as worker_session:
-        detector = FakeDetector(worker_session, work_s=0.03)
+        detector = fake_detector(worker_session, work_s=0.03)
         truth: list = []
         truth_sub = worker_session.declare_subscriber(keys.truth(RIG), truth.append)
         service = CameraService(settings)
@@ -157,7 +125,7 @@ def test_a_detector_is_routed_to_only_once_its_frame_subscriber_is_seen(router_e
             token.undeclare()
 
 
-def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path):
+def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path, fake_detector):
     """``python -m swarmtrack_camera`` with SWARMTRACK_CAMERA_SOURCE (JSON) and a rig file sends
     the video pairs, paced at the video's 25 fps, and exits 0 when the files end. Lossless, so
     that a frame dropped by a loaded machine cannot fail a test of pacing and settings."""
@@ -168,7 +136,7 @@ def test_camera_process_from_env_with_rig_file(router_endpoint, videos, tmp_path
     env = {**os.environ, **service_env("CAMERA", router_endpoint, source=source, rig_file=str(tmp_path / "rig.json"),
                                        lossless=True, wait_for_detectors_s=20, stats_interval_s=0)}
     with client_session(router_endpoint) as worker_session:
-        detector = FakeDetector(worker_session)
+        detector = fake_detector(worker_session)
         result = subprocess.run([sys.executable, "-m", "swarmtrack_camera"], env=env, capture_output=True,
                                 text=True, timeout=60)
         wait_for(lambda: detector.count() >= N_FRAMES, 5.0)

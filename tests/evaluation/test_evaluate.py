@@ -78,14 +78,17 @@ def test_score_run_bus_equals_our_core_in_process(recording):
 
 
 def test_frames_lost_on_the_way_are_counted_and_not_scored():
-    """A frame no detector took (no points, no tracks) is counted as not detected and left unscored."""
+    """A frame no detector took (no points, no tracks) is counted as not detected, named with the
+    reason it was announced dropped for, and left unscored."""
     rec = scripted_recording(frames=40)
     lost = 25
     rec = dataclasses.replace(
         rec, points={s: m for s, m in rec.points.items() if s != lost},
-        tracks={s: m for s, m in rec.tracks.items() if s != lost}, detected_seqs=rec.detected_seqs - {lost})
+        tracks={s: m for s, m in rec.tracks.items() if s != lost}, detected_seqs=rec.detected_seqs - {lost},
+        dropped={lost: "ack_timeout"})
     score = score_run(rec, {"ours": OursTracker()})
     assert (score.frames_sent, score.frames_detected, score.frames_tracked) == (40, 39, 39)
+    assert score.frames_undetected == [lost] and score.dropped_by_reason == {"ack_timeout": 1}
     assert lost not in score.bus.per_frame["seq"]
     assert score.trackers["ours"].frames == score.bus.frames == 29
 

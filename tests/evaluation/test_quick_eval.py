@@ -15,6 +15,7 @@ box-centre disparities (MOTA 0.67 on 10 drones), not only a broken stage.
 """
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -29,6 +30,15 @@ FLOORS = {  # scenario: (max mean 3D error m, min detection rate, min MOTA, min 
 }
 
 
+def last_stats(logs: Path) -> str:
+    """Each stage's last counters (its "stats at stop" log line), to say where lost frames went."""
+    lines = []
+    for log in sorted(logs.glob("*.log")):
+        stats = [line for line in log.read_text(errors="replace").splitlines() if "stats at stop" in line]
+        lines.append(f"{log.stem}: {stats[-1] if stats else 'no stats line'}")
+    return "\n".join(lines)
+
+
 def test_quick_evaluation_meets_its_floors(tmp_path):
     assert main(["run", "--quick", "--out", str(tmp_path), "--workdir", str(tmp_path / "logs")]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
@@ -38,7 +48,9 @@ def test_quick_evaluation_meets_its_floors(tmp_path):
         run = results["runs"][name]
         bus, mot = run["bus"], run["bus"]["mot"]
         report = f"{name}: {json.dumps({k: v for k, v in mot.items()})} error {bus['mean_error_m']}"
-        assert run["frames_detected"] == run["frames_sent"], f"{name}: lossless, yet frames were lost on the way"
+        assert run["frames_detected"] == run["frames_sent"], (
+            f"{name}: lossless, yet frames {run['frames_undetected']} never came back from a detector "
+            f"(announced dropped: {run['dropped_by_reason']}); {last_stats(tmp_path / 'logs' / name)}")
         assert bus["mean_error_m"] <= max_error, report
         assert bus["detection_rate"] >= min_rate, report
         assert mot["mota"] >= min_mota, report

@@ -43,6 +43,10 @@ class Dispatcher:
     def workers(self) -> list[str]:
         return sorted(self._in_flight)
 
+    def outstanding(self) -> int:
+        """Frames sent and not yet settled: neither acknowledged nor handed out by ``take_lost``."""
+        return sum(map(len, self._in_flight.values())) + len(self._orphaned) + len(self._lost)
+
     def worker_joined(self, worker: str) -> None:
         self._in_flight.setdefault(worker, {})
         self._last_sent.setdefault(worker, -1)

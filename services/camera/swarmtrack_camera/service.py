@@ -79,7 +79,7 @@ class CameraService:
         self.counters = Counters()
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
-        self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout_s, settings.leave_grace_s)
+        self.dispatcher = Dispatcher(settings.max_in_flight, settings.ack_timeout, settings.leave_grace_s)
         # Added to the provider's frame numbers (see CameraSettings.seq_origin).
         self.seq_offset = int(time.time() * 1000) if settings.seq_origin == "clock" else 0
         self._capture_of: dict[int, float] = {}  # seq -> capture time of frames sent, not yet answered
@@ -200,8 +200,24 @@ class CameraService:
                 self._publish(frame, seq, capture_time, worker)
                 self._announce_lost()
                 generated += 1
+            self._settle_in_flight(stop)
         finally:
             stats.stop()
+
+    def _settle_in_flight(self, stop: threading.Event) -> None:
+        """At the source's end, wait until every frame sent is answered or announced as dropped.
+
+        Closing the session at once would leave the last frames' fate unsaid (the tracker would
+        wait for them in vain) and may cut off a frame still on its way. Bounded: each frame is
+        answered, expires after the ack timeout, or goes with its detector after the grace.
+        """
+        while not stop.is_set():
+            self.heartbeat.beat()
+            self._announce_lost()
+            with self._lock:
+                if not self.dispatcher.outstanding():
+                    return
+                self._slot_freed.wait(0.05)
 
     def _skip_overdue(self, provider: FrameProvider, anchor: tuple[float, float], first_t: float,
                       limit: int | None) -> int:

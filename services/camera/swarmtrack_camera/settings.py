@@ -12,6 +12,8 @@ from swarmtrack_shared.schemas import Id
 
 from .sources import LiveStereoConfig, SourceConfig
 
+LIVE_ACK_TIMEOUT_S, LOSSLESS_ACK_TIMEOUT_S = 2.0, 30.0  # see CameraSettings.ack_timeout
+
 
 class CameraSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SWARMTRACK_CAMERA_", env_nested_delimiter="__",
@@ -38,8 +40,9 @@ class CameraSettings(BaseSettings):
     # 2: one frame detected while the next waits, so the detector never idles on a round trip;
     # more only adds frames that wait in flight (latency) when the detector falls behind.
     max_in_flight: int = Field(2, ge=1, description="frames a detector may hold unacknowledged")
-    ack_timeout_s: float = Field(2.0, gt=0, description="a frame unanswered this long is counted lost "
-                                 "(frames.ack_expired) and announced as dropped")
+    ack_timeout_s: float | None = Field(None, gt=0, description="a frame unanswered this long is counted lost "
+                                        "(frames.ack_expired) and announced as dropped; unset: 2 s live, 30 s "
+                                        "lossless")
     leave_grace_s: float = Field(0.5, ge=0, description="a detector whose token went may still answer the "
                                  "frames it held this long (a clean leave finishes them); then they are "
                                  "counted (frames.lost_with_worker) and announced as dropped")
@@ -62,6 +65,14 @@ class CameraSettings(BaseSettings):
         if self.lossless and isinstance(self.source, LiveStereoConfig):
             raise ValueError("lossless: a live camera does not wait for the detectors (its frames would go stale)")
         return self
+
+    @property
+    def ack_timeout(self) -> float:
+        """Live, a frame late by 2 s is stale anyway. Lossless, a detector slowed by a busy host
+        still answers, and a frame expired there would be scored as dropped: wait for it."""
+        if self.ack_timeout_s is not None:
+            return self.ack_timeout_s
+        return LOSSLESS_ACK_TIMEOUT_S if self.lossless_delivery else LIVE_ACK_TIMEOUT_S
 
     @property
     def lossless_delivery(self) -> bool:
