@@ -8,9 +8,9 @@ is scored however busy the CPU is, and the scores repeat from run to run: this t
 accuracy, benchmarks/bench_pipeline.py measures throughput. It takes 1.5-2.5 minutes on the 2-core
 box under load (the classical detector is only a few seconds faster, so CI runs what users run).
 
-Measured here (repeated runs agree to 0.001: lossless and seeded): 10 drones mean error 2.1 cm, detection
-rate 1.00, MOTA 0.970, IDF1 0.975, HOTA 0.907; crisscross 2.8 cm, 0.984, MOTA 0.973, IDF1 0.956,
-HOTA 0.857. The floors sit a few points under that, so they catch a regression such as the old
+Measured here (repeated runs agree to 0.001: lossless and seeded; shipped int8 model, 2026-12-22):
+10 drones mean error 2.1 cm, detection rate 0.992, MOTA 0.982, IDF1 0.940 (2 switches), HOTA 0.883;
+crisscross 2.4 cm, 0.984, MOTA 0.984, IDF1 0.992, HOTA 0.904. The floors sit a few points under that, so they catch a regression such as the old
 box-centre disparities (MOTA 0.67 on 10 drones), not only a broken stage.
 """
 
