@@ -11,6 +11,7 @@ travel over the bus exactly as in a deployment.
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.testing import client_session, free_port, local_router
 
 from .recorder import Recorder
+
+log = logging.getLogger("swarmtrack.eval")
 
 
 class Pipeline:
@@ -74,7 +77,10 @@ class Pipeline:
         if self.camera.returncode != 0:
             raise RuntimeError(f"camera failed ({self.camera.returncode}):\n{self.camera.output()[-3000:]}")
         last = self.max_frames - 1
-        wait_for(lambda: last in self.recorder.tracks, 10.0)  # the tail drains through the stages
+        # The tail drains through the stages; a last frame that never comes shows in the run's score
+        # (frames_undetected and dropped_by_reason say where it went).
+        if not wait_for(lambda: last in self.recorder.tracks, 10.0):
+            log.warning("%s: no tracks for the last frame (seq %d) 10 s after the camera ended", self.scenario, last)
         time.sleep(0.3)
 
     def logs(self) -> str:
