@@ -104,10 +104,10 @@ def test_track_ids_go_on_after_a_tracker_restart_with_a_state_dir(router_endpoin
 
 def test_a_frame_the_camera_dropped_is_not_waited_for(router_endpoint):
     """Guards the capture-to-tracks latency: seq 1 was announced dropped (keys.dropped), so seq 2
-    is tracked at once although the reorder timeout is 5 s; a malformed announcement is counted
-    and dropped."""
+    is tracked at once although the reorder timeout is 2 s (the first frame waits it out: an
+    earlier one could still come); a malformed announcement is counted and dropped."""
     settings = build_settings(TrackerSettings, {}, bus={"connect": [router_endpoint]}, stats_interval_s=0,
-                              reorder_timeout_s=5.0)
+                              reorder_timeout_s=2.0)
     service = TrackerService(settings)
     stop = threading.Event()
     thread = threading.Thread(target=service.run, args=(stop,), daemon=True)

@@ -3,7 +3,8 @@
 Several detector instances share one frame stream, so their results arrive out of order.
 Stages whose state depends on order (the tracker) put messages back in ``seq`` order: an item is
 held until every earlier seq has arrived, the window is full, or the oldest held item has waited
-``timeout_s``; then the gap is skipped. An item older than what was already released is late and
+``timeout_s``; then the gap is skipped. The first seq is not known, so the first item waits for
+the window or the timeout too (once per start). An item older than what was already released is late and
 is dropped (counted), since releasing it would run time backwards.
 
 A seq known never to come (the camera announced it dropped the frame) is marked ``gone``: the
@@ -69,7 +70,9 @@ class ReorderBuffer(Generic[T]):
         self._pass_gone()
         while self._heap:
             seq, arrived, item = self._heap[0]
-            in_order = self._next is None or seq == self._next
+            # The first item waits like any other: with several detectors, frame 1's result can
+            # come before frame 0's, and releasing it at once would make frame 0 late (lost).
+            in_order = seq == self._next
             overdue = len(self._heap) > self.window or now - min(a for _, a, _ in self._heap) >= self.timeout_s
             if not (in_order or overdue):
                 break
