@@ -9,7 +9,7 @@ import pytest
 from swarmtrack_camera.calibration import StereoCalibration
 from swarmtrack_shared import keys, schemas
 
-FAKE_WORKER = "det-fake"
+FAKE_RIG, FAKE_WORKER = "rig0", "det-fake"
 
 
 def toy_calibration(width: int, height: int) -> StereoCalibration:
@@ -37,15 +37,15 @@ class FakeDetector:
     """A detector worker in name only: liveliness token, frames in, empty detections out (or,
     with ``answer=False``, none: a detector that holds its frames)."""
 
-    def __init__(self, session, work_s: float = 0.0, rig_id: str = "rig0", answer: bool = True) -> None:
+    def __init__(self, session, work_s: float = 0.0, answer: bool = True) -> None:
         self.work_s = work_s  # time "spent detecting" each frame before acknowledging it
-        self.rig_id, self.answer = rig_id, answer
+        self.answer = answer
         self.frames: list[tuple[schemas.FrameHeader, np.ndarray, np.ndarray]] = []
         self.arrivals_wall: list[float] = []  # time.time() at each frame's arrival
         self._lock = threading.Lock()
-        self._pub = session.declare_publisher(keys.detections(rig_id))
-        self._sub = session.declare_subscriber(keys.frames(rig_id, FAKE_WORKER), self._on_frame)
-        self._token = session.liveliness().declare_token(keys.detector_alive(rig_id, FAKE_WORKER))
+        self._pub = session.declare_publisher(keys.detections(FAKE_RIG))
+        self._sub = session.declare_subscriber(keys.frames(FAKE_RIG, FAKE_WORKER), self._on_frame)
+        self._token = session.liveliness().declare_token(keys.detector_alive(FAKE_RIG, FAKE_WORKER))
 
     def _on_frame(self, sample) -> None:
         header, left, right = schemas.decode_frame(sample.payload.to_bytes(), sample.attachment.to_bytes())
@@ -55,7 +55,7 @@ class FakeDetector:
         if not self.answer:
             return
         time.sleep(self.work_s)
-        ack = schemas.DetectionsMsg(rig_id=self.rig_id, seq=header.seq, capture_time_s=header.capture_time_s,
+        ack = schemas.DetectionsMsg(rig_id=FAKE_RIG, seq=header.seq, capture_time_s=header.capture_time_s,
                                     producer=FAKE_WORKER, width=header.width, height=header.height, left=[],
                                     right=[])
         payload, attachment = schemas.encode(ack)
@@ -72,6 +72,6 @@ class FakeDetector:
 
 @pytest.fixture(name="fake_detector")
 def _fake_detector():
-    """The class :class:`FakeDetector` (worker ``FAKE_WORKER``): ``fake_detector(session, work_s=...)``;
+    """The class :class:`FakeDetector` (rig ``FAKE_RIG``, worker ``FAKE_WORKER``): ``fake_detector(session, work_s=...)``;
     close it before its session."""
     return FakeDetector

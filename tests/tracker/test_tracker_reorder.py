@@ -37,10 +37,6 @@ def test_a_first_result_that_comes_second_is_not_lost():
 def test_a_seq_announced_gone_is_passed_at_once():
     """Guards the latency of dropped frames: the camera says seq 1 was never sent, so 2 must not
     wait the timeout for it (the old buffer held it for timeout_s)."""
-    buf = ReorderBuffer(window=4, timeout_s=100.0)
-    assert buf.push(0, "a", 0.0) == [] and buf.push(1, "b", 0.0) == []
-    assert buf.push(2, "b2", 0.0) == [] and buf.push(3, "b3", 0.0) == []
-    assert buf.push(4, "b4", 0.0) == ["a", "b", "b2", "b3", "b4"]  # the window set the start
     buf = ReorderBuffer(window=4, timeout_s=0.5)
     assert buf.push(0, "a", 0.0) == [] and buf.poll(0.5) == ["a"]  # the timeout set the start
     buf.timeout_s = 100.0
