@@ -49,6 +49,14 @@ VARIANTS: dict[str, dict] = {
     "unscaled": {"report_lost_max_std_m": None, "gate_cov_scale": 1.0},
     # Before the swarm's floor on process noise (issue 12, third round): never below accel_std.
     "no_swarm_floor": {"adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None},
+    # Designs tried and not adopted (issue 12, tracker_experiments.py). An IMM of two
+    # constant-velocity modes in place of the adaptive process noise: 1.5 and 9 m/s^2 span what
+    # the adaptation reaches (0.5-3 x accel_std), and a lower pair; then both together.
+    "imm": {"adaptive_accel_max_scale": None, "experiment": {"kind": "imm", "accel_stds": [1.5, 9.0]}},
+    "imm_1_6": {"adaptive_accel_max_scale": None, "experiment": {"kind": "imm", "accel_stds": [1.0, 6.0]}},
+    "imm_adaptive": {"experiment": {"kind": "imm", "accel_stds": [3.0, 9.0]}},
+    # ByteTrack's high- and low-score stages solved as one assignment.
+    "joint_association": {"experiment": {"kind": "joint_association"}},
 }
 
 
@@ -106,6 +114,17 @@ def _variant(name_or_spec: str) -> tuple[str, dict]:
     return name_or_spec, VARIANTS[name_or_spec]
 
 
+def load_recording(path: Path):
+    """A pickled Recording; one written before a field was added gets that field's default
+    (pickle restores the attributes it saved and skips __init__), so recordings kept from
+    earlier sessions still replay."""
+    rec = pickle.loads(path.read_bytes())
+    for spec in dataclasses.fields(rec):
+        if spec.name not in vars(rec) and spec.default_factory is not dataclasses.MISSING:
+            object.__setattr__(rec, spec.name, spec.default_factory())
+    return rec
+
+
 def _scored_on_every_points_frame(rec):
     """score_run scores the frames the tracker service published; replaying offline, every
     frame with points counts (a frame the service missed gets an empty TracksMsg)."""
@@ -148,6 +167,18 @@ def _retriangulated(rec, overrides: dict):
     return dataclasses.replace(rec, points=points)
 
 
+def _ours(variant: dict):
+    """Our tracker for a variant: TrackerConfig overrides, and optionally ``"experiment"``, a
+    design of tracker_experiments.py (``{"kind": "imm", "accel_stds": [1.5, 9.0]}``)."""
+    from swarmtrack_eval.peers import OursTracker
+    from swarmtrack_tracker.core import TrackerConfig
+    from tracker_experiments import make_core
+
+    overrides = dict(variant)
+    experiment = overrides.pop("experiment", None)
+    return OursTracker(core=make_core(TrackerConfig(**overrides), experiment))
+
+
 METRICS = ("mota", "idf1", "hota", "id_switches", "false_positives", "misses")
 
 
@@ -157,15 +188,14 @@ def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: l
     MOT summary). ``triangulator``: StereoMatchConfig overrides to recompute the points'
     covariances with (None: as recorded)."""
     from swarmtrack_eval.evaluate import score_run
-    from swarmtrack_eval.peers import OursTracker, make_tracker
-    from swarmtrack_tracker.core import TrackerConfig
+    from swarmtrack_eval.peers import make_tracker
 
     table = {}
     for path in recordings:
-        rec = _scored_on_every_points_frame(pickle.loads(path.read_bytes()))
+        rec = _scored_on_every_points_frame(load_recording(path))
         if triangulator is not None:
             rec = _retriangulated(rec, triangulator)
-        trackers = {f"ours:{name}": OursTracker(TrackerConfig(**cfg)) for name, cfg in variants.items()}
+        trackers = {f"ours:{name}": _ours(cfg) for name, cfg in variants.items()}
         trackers.update({peer: make_tracker(peer, rec.fps) for peer in peers})
         score = score_run(rec, trackers)
         table[path.stem] = {name: {**{k: getattr(s.mot, k) for k in METRICS}, "ms": s.ms_per_frame}

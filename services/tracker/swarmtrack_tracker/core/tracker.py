@@ -378,11 +378,7 @@ class Tracker3D:
             if dt > cfg.max_dt and not self._resuming:
                 self._drop_all_tracks()
             else:
-                self._damp_lost_velocities(dt)
-                noise = kalman.white_acceleration_noise(dt, cfg.accel_std)  # (6, 6)
-                self._states, self._state_covs = kalman.predict(
-                    self._states, self._state_covs, kalman.constant_velocity_transition(dt),
-                    noise[None] * (self._process_noise_scales()**2)[:, None, None])
+                self._predict(dt)
         self._last_t = t
         self._resuming = False
         self._ages += 1
@@ -391,14 +387,7 @@ class Tracker3D:
         matched = det_of_track >= 0
         rows = np.flatnonzero(matched)
         if rows.size:
-            measured, measured_covs = positions[det_of_track[rows]], covariances[det_of_track[rows]]  # (K, 3), (K, 3, 3)
-            # The innovations before the update, which both adaptive rules read.
-            residuals = measured - self._states[rows, :3]  # (K, 3)
-            innovation_covs = self._state_covs[rows, :3, :3] + measured_covs  # (K, 3, 3)
-            self._calibrate_coasting(rows, residuals, innovation_covs)
-            self._adapt_process_noise(rows, residuals, innovation_covs)
-            self._states[rows], self._state_covs[rows] = kalman.update(
-                self._states[rows], self._state_covs[rows], measured, measured_covs)
+            self._correct(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
         self._advance_lifecycle(matched, t)
         det_of_track = det_of_track[self._keep_live_tracks(matched)]
 
@@ -412,6 +401,25 @@ class Tracker3D:
         self._start_tracks(positions[newborn], covariances[newborn], t)
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
+
+    def _predict(self, dt: float) -> None:
+        """Every track to dt seconds later: lost tracks' velocities damped, then the
+        constant-velocity prediction with each track's process noise."""
+        self._damp_lost_velocities(dt)
+        noise = kalman.white_acceleration_noise(dt, self.config.accel_std)  # (6, 6)
+        self._states, self._state_covs = kalman.predict(
+            self._states, self._state_covs, kalman.constant_velocity_transition(dt),
+            noise[None] * (self._process_noise_scales()**2)[:, None, None])
+
+    def _correct(self, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
+        """Update the tracks ``rows`` (K,) with their matched points (K, 3), covariances (K, 3, 3)."""
+        # The innovations before the update, which both adaptive rules read.
+        residuals = measured - self._states[rows, :3]  # (K, 3)
+        innovation_covs = self._state_covs[rows, :3, :3] + measured_covs  # (K, 3, 3)
+        self._calibrate_coasting(rows, residuals, innovation_covs)
+        self._adapt_process_noise(rows, residuals, innovation_covs)
+        self._states[rows], self._state_covs[rows] = kalman.update(
+            self._states[rows], self._state_covs[rows], measured, measured_covs)
 
     def _process_noise_scales(self) -> np.ndarray:
         """(N,) factor on accel_std for this prediction: each track's adapted factor, at least
