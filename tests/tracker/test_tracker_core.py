@@ -77,12 +77,12 @@ def test_crossing_targets_keep_their_ids(seed):
     assert set.union(*ids_seen.values()) == {1, 2, 3}
 
 
-def run_occlusion(gap, hidden_from=20, frames=70, seed=3, config=None):
-    """Four targets 1 m apart at constant velocity; target 0 has no detections for `gap`
+def run_occlusion(gap, hidden_from=20, frames=70, seed=3, config=None, speed=0.8):
+    """Four targets 1 m apart at constant velocity (m/s); target 0 has no detections for `gap`
     frames starting at frame `hidden_from`. Returns the per-frame snapshots, truths and
     target->id maps."""
     rng = np.random.default_rng(seed)
-    starts, velocities = constant_velocity_targets(rng, 4, spacing=1.0, speed=0.8)
+    starts, velocities = constant_velocity_targets(rng, 4, spacing=1.0, speed=speed)
     tracker = Tracker3D(config)
     history = []
     for frame in range(frames):
@@ -124,11 +124,14 @@ def test_occluded_target_is_coasted_and_recovered_with_the_same_id(gap):
 
 
 @pytest.mark.parametrize("gap", [26, 35])
-def test_target_missing_longer_than_max_lost_frames_gets_a_new_id(gap):
-    """After more than 25 missed frames the track is deleted; the reappearing target starts a
-    new track with a fresh, larger id, and the other targets are untouched."""
+@pytest.mark.parametrize("config", [TrackerConfig(lost_keep_max_std_m=None), TrackerConfig(lost_keep_max_std_m=0.05)],
+                         ids=["paper", "implausible"])
+def test_target_missing_longer_than_max_lost_frames_gets_a_new_id(gap, config):
+    """After more than 25 missed frames the track is deleted (the paper's rule, or a
+    prediction wider than lost_keep_max_std_m); the reappearing target starts a new track
+    with a fresh, larger id, and the other targets are untouched."""
     hidden_from = 20
-    history = run_occlusion(gap, hidden_from)
+    history = run_occlusion(gap, hidden_from, config=config)
     original_ids = history[hidden_from - 1][2]
     deleted_at = hidden_from + 25  # 26th missed frame
     assert track_of(history[deleted_at - 1][0], original_ids[0]) is not None
@@ -140,6 +143,36 @@ def test_target_missing_longer_than_max_lost_frames_gets_a_new_id(gap):
     final_snapshot, _, final_ids = history[-1]
     assert final_ids == {**original_ids, 0: ids[0]}
     assert np.all(final_snapshot.status == TrackStatus.CONFIRMED)
+
+
+def test_a_lost_track_still_plausible_is_kept_past_max_lost_frames_and_keeps_its_id():
+    """A slow target (0.1 m/s) hidden for 30 frames: its track's prediction stays within
+    lost_keep_max_std_m (its radius grows about 1 cm a frame here), so it is kept past
+    max_lost_frames (LOST, not published once its radius passes the report bound) and
+    confirmed again with its id. With the paper's rule alone (lost_keep_max_std_m None) the
+    same run ends the track and the target gets a new id."""
+    hidden_from, gap = 20, 30
+    kept = run_occlusion(gap, hidden_from, frames=80, speed=0.1)
+    original_id = kept[hidden_from - 1][2][0]
+    for snapshot, _, _ in kept[hidden_from + 25:hidden_from + gap]:
+        k = track_of(snapshot, original_id)
+        assert k is not None and snapshot.status[k] == TrackStatus.LOST
+    assert all(ids[0] == original_id for _, _, ids in kept[hidden_from + gap:])
+    ended = run_occlusion(gap, hidden_from, frames=80, speed=0.1, config=TrackerConfig(lost_keep_max_std_m=None))
+    assert track_of(ended[hidden_from + 25][0], original_id) is None
+    assert ended[-1][2][0] != original_id
+
+
+def test_no_lost_track_is_kept_past_lost_keep_max_frames():
+    """Hidden for 60 frames, the slow target's track is still plausible (a third of the
+    default accel_std keeps its radius small) but ends after lost_keep_max_frames (50)
+    missed frames."""
+    hidden_from = 20
+    history = run_occlusion(60, hidden_from, frames=85, speed=0.1, config=TrackerConfig(accel_std=1.0))
+    original_id = history[hidden_from - 1][2][0]
+    assert track_of(history[hidden_from + 49][0], original_id) is not None  # 50 missed frames
+    assert track_of(history[hidden_from + 50][0], original_id) is None
+    assert history[-1][2][0] > original_id
 
 
 def single_target_run(tracker, scores, start_frame=0):
@@ -357,6 +390,8 @@ def test_gap_longer_than_max_dt_ends_all_tracks():
     ({"low_score": 0.65}, "low_score"),
     ({"new_track_score": 0.5}, "new_track_score"),
     ({"gating": 9.0}, "gating"),
+    ({"max_lost_frames": 60}, "lost_keep_max_frames"),
+    ({"lost_keep_max_std_m": 0.0}, "lost_keep_max_std_m"),
 ])
 def test_config_validation_errors_name_the_field(kwargs, field):
     """Out-of-range values, misordered thresholds and unknown keys are rejected by name."""

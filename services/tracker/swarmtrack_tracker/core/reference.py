@@ -107,10 +107,10 @@ class FilterpyTracker3D:
             track.misses += 1
             if track.status == TrackStatus.CONFIRMED:
                 track.status = TrackStatus.LOST
-            if (track.status == TrackStatus.LOST and track.misses <= cfg.max_lost_frames
-                    and self._in_bounds(track)):
+            if track.status == TrackStatus.LOST and self._in_bounds(track):
                 survivors.append(track)
-        self._tracks = survivors
+        # Decided once every re-found track has been folded into the coasting calibration.
+        self._tracks = [tr for tr in survivors if tr.det_index >= 0 or self._kept(tr)]
 
         taken = [tr.filter.x[:3] for tr in self._tracks if tr.det_index >= 0]
         births = []
@@ -157,6 +157,18 @@ class FilterpyTracker3D:
             return 1.0
         return min(float(np.quantile(scales, self.config.swarm_accel_quantile)), 1.0)
 
+    def _radius(self, track: _Track) -> float:
+        """The calibrated 1-sigma radius of the track's position (Tracker3D._calibrated_variance)."""
+        return float(np.sqrt(np.trace(track.filter.P[:3, :3]) * max(self._coast_calibration, COAST_CALIBRATION_MIN)))
+
+    def _kept(self, track: _Track) -> bool:
+        """An unmatched lost track survives this frame (the coasting bounds aside)."""
+        cfg = self.config
+        if track.misses <= cfg.max_lost_frames:
+            return True
+        return (cfg.lost_keep_max_std_m is not None and track.misses <= cfg.lost_keep_max_frames
+                and self._radius(track) <= cfg.lost_keep_max_std_m)
+
     def _in_bounds(self, track: _Track) -> bool:
         cfg, position = self.config, track.filter.x[:3]
         if (cfg.max_coast_distance_m is not None
@@ -190,6 +202,4 @@ class FilterpyTracker3D:
             return True
         if cfg.report_lost_frames is not None and track.misses > cfg.report_lost_frames:
             return False
-        return cfg.report_lost_max_std_m is None or bool(
-            np.sqrt(np.trace(track.filter.P[:3, :3]) * max(self._coast_calibration, COAST_CALIBRATION_MIN))
-            <= cfg.report_lost_max_std_m)
+        return cfg.report_lost_max_std_m is None or self._radius(track) <= cfg.report_lost_max_std_m

@@ -10,7 +10,8 @@ Per frame (``Tracker3D.update``):
    the surest first, none within min_birth_separation_m of a track measured in this frame or of
    another newborn (a second box on a drone);
 6. unmatched confirmed tracks become lost and are coasted; a lost track matched again is
-   confirmed with its old id; a track lost for more than max_lost_frames frames is deleted.
+   confirmed with its old id; a track lost for more than max_lost_frames frames is deleted,
+   unless its prediction is still plausible (lost_keep_max_std_m, up to lost_keep_max_frames).
 The gate and cost see the detections' covariances scaled by gate_cov_scale (the pipeline's
 are over-confident); the filter update uses them as given.
 Coasting is bounded: a lost track's velocity decays (coast_velocity_half_life_s), and a lost
@@ -186,6 +187,32 @@ class TrackerConfig(BaseModel):
     report_calibration_min_misses: int = Field(
         3, ge=1, description="a lost track found again after at least this many missed frames "
         "counts in that ratio (after fewer, the innovation is mostly measurement noise)")
+    # Kept while still plausible (issue 12). In slow swarms a drone hidden behind others for
+    # longer than max_lost_frames often came back within reach of its old track's prediction,
+    # but the track had ended, so the drone got a new id; in fast swarms the prediction of a
+    # track lost that long is off its drone, and keeping it only lets it take a neighbour's
+    # point. The same calibrated 1-sigma radius as the report bound tells the two apart: at
+    # max_lost_frames it was small in the fixed scenarios' recordings and two to three times
+    # larger in the fast families. On the tuning recordings (benchmarks/identity_study.py: int8
+    # ONNX crisscross_20, tracking_10, tracking_30 with seeds 60-65; both detectors on the
+    # families of seeds 2 and 3; classical dense_crisscross_30, dense_flocking_40,
+    # dense_waypoints_15 with seeds 60-62) 0.35 m moved crisscross_20 from MOTA / IDF1 / HOTA /
+    # ID switches 0.987 / 0.968 / 0.889 / 2.0 to 0.990 / 0.986 / 0.900 / 0.7 and tracking_30
+    # from 0.979 / 0.963 / 0.865 / 3.8 to 0.980 / 0.976 / 0.871 / 2.3 (classical, the three
+    # fixed scenarios with seeds 60-62: 0.992 / 0.983 / 0.908 / 1.6 to 0.993 / 0.989 / 0.911 /
+    # 1.0), and moved none of the
+    # families or dense swarms by more than 0.003 (0.25 m did half as much; 0.4 and 0.5 m cost
+    # the int8 family of seed 3 0.005-0.007 IDF1). Keeping every lost track 35-75 frames instead
+    # lifted the fixed scenarios as much but added 3-8 switches in the classical families. The
+    # cap (lost_keep_max_frames 50, 75 or 125) made no difference there.
+    lost_keep_max_std_m: float | None = Field(
+        0.35, gt=0.0, description="a lost track past max_lost_frames is still kept (up to "
+        "lost_keep_max_frames) while its predicted position's 1-sigma radius, calibrated as for "
+        "report_lost_max_std_m, is at most this (tracker length unit, m); None: it ends at "
+        "max_lost_frames")
+    lost_keep_max_frames: int = Field(
+        50, ge=0, description="no lost track is kept longer than this many missed frames "
+        "(with lost_keep_max_std_m set)")
     # Two drones' centres are never closer than about their size, so a second point that close
     # to a drone measured in the same frame is another box on that drone: against the ground
     # the classical detector sees a drone's body and motors apart (its rotor discs are the
@@ -233,6 +260,9 @@ class TrackerConfig(BaseModel):
         if self.coast_volume is not None and not all(
                 low < high for low, high in zip(*self.coast_volume)):
             raise ValueError(f"coast_volume must be (min corner, max corner), got {self.coast_volume}")
+        if self.lost_keep_max_frames < self.max_lost_frames:
+            raise ValueError(f"lost_keep_max_frames must be >= max_lost_frames, got "
+                             f"{self.lost_keep_max_frames} < {self.max_lost_frames}")
         return self
 
     @property
@@ -528,9 +558,12 @@ class Tracker3D:
     def _keep_live_tracks(self, matched: np.ndarray) -> np.ndarray:
         """Delete unmatched tentative tracks and lost tracks coasted too long or too far;
         returns the kept mask."""
-        keep = matched | ((self._status == TrackStatus.LOST)
-                          & (self._misses <= self.config.max_lost_frames)
-                          & self._coast_in_bounds())
+        cfg = self.config
+        recent = self._misses <= cfg.max_lost_frames
+        if cfg.lost_keep_max_std_m is not None:
+            recent |= ((self._misses <= cfg.lost_keep_max_frames)
+                       & (self._calibrated_variance() <= cfg.lost_keep_max_std_m**2))
+        keep = matched | ((self._status == TrackStatus.LOST) & recent & self._coast_in_bounds())
         self._states, self._state_covs = self._states[keep], self._state_covs[keep]
         self._ids, self._status = self._ids[keep], self._status[keep]
         self._ages, self._hits = self._ages[keep], self._hits[keep]
@@ -563,10 +596,14 @@ class Tracker3D:
         if cfg.report_lost_frames is not None:
             plausible &= self._misses <= cfg.report_lost_frames
         if cfg.report_lost_max_std_m is not None:
-            variance = np.trace(self._state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
-            calibration = max(self._coast_calibration, COAST_CALIBRATION_MIN)
-            plausible &= variance * calibration <= cfg.report_lost_max_std_m**2
+            plausible &= self._calibrated_variance() <= cfg.report_lost_max_std_m**2
         return plausible | (self._status != TrackStatus.LOST)
+
+    def _calibrated_variance(self) -> np.ndarray:
+        """(N,) trace of each track's position covariance times the swarm's coasting calibration:
+        the squared 1-sigma radius the report and keep bounds test."""
+        variance = np.trace(self._state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
+        return variance * max(self._coast_calibration, COAST_CALIBRATION_MIN)
 
     def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
         return TrackSnapshot(
