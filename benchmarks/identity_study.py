@@ -49,6 +49,8 @@ VARIANTS: dict[str, dict] = {
     "unscaled": {"report_lost_max_std_m": None, "gate_cov_scale": 1.0},
     # Before the swarm's floor on process noise (issue 12, third round): never below accel_std.
     "no_swarm_floor": {"adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None},
+    # Before lost tracks were kept past max_lost_frames while plausible (issue 12, fifth round).
+    "keep_25": {"lost_keep_max_std_m": None},
     # Designs tried and not adopted (issue 12, tracker_experiments.py). An IMM of two
     # constant-velocity modes in place of the adaptive process noise: 1.5 and 9 m/s^2 span what
     # the adaptation reaches (0.5-3 x accel_std), and a lower pair; then both together.

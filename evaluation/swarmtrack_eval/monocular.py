@@ -150,7 +150,8 @@ class PixelTracker:
         # covariances and the swarm's floor on process noise were tuned in 3D, not for box
         # centres (results/monocular.json was measured without them).
         update = {"accel_std": self.config.accel_std_px, "init_velocity_std": self.config.init_velocity_std_px,
-                  "max_coast_distance_m": None, "report_lost_max_std_m": None, "gate_cov_scale": 1.0,
+                  "max_coast_distance_m": None, "report_lost_max_std_m": None, "lost_keep_max_std_m": None,
+                  "gate_cov_scale": 1.0,
                   "adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None}
         if self.config.score_thresholds is not None:
             high, low, new = self.config.score_thresholds
