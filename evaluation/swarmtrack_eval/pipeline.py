@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from swarmtrack_cli.processes import ServiceProcess, service_env, stop_all
+from swarmtrack_shared import keys
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.testing import client_session, free_port, local_router
 
@@ -60,10 +61,31 @@ class Pipeline:
         for i in range(self.detectors):
             proc(f"detector-{i}", "swarmtrack_detector", "DETECTOR", instance_id=f"detector-{i}",
                  backend=self.backend, **{**stats, **self.detector_extra})
+        # The camera waits for a detector, not for the stages after it: started before them (each
+        # process takes seconds to import on a busy host), it would send frames nobody takes on,
+        # and a lossless run would lose its first frames (up to 27 of 200 were lost that way).
+        try:
+            self._wait_for_stages(session, {"triangulator", "tracker"}, self.STAGE_TIMEOUT_S)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
         self._started = time.monotonic()
         proc("camera", "swarmtrack_camera", "CAMERA", scenario=self.scenario, speed=self.speed,
              max_frames=self.max_frames, wait_for_detectors_s=60, **{**stats, **self.camera_extra})
         return self
+
+    STAGE_TIMEOUT_S = 60.0
+
+    def _wait_for_stages(self, session, services: set[str], timeout_s: float) -> None:
+        """Wait until each of ``services`` has declared its ``keys.stage_alive`` token (it is
+        subscribed to its input); RuntimeError with the stages' logs if one does not within
+        ``timeout_s``."""
+        def subscribed() -> bool:
+            found = {str(reply.ok.key_expr).split("/")[-2]
+                     for reply in session.liveliness().get(keys.stages_alive(self.rig_id), timeout=1.0) if reply.ok}
+            return services <= found
+        if not wait_for(subscribed, timeout_s, interval_s=0.1):
+            raise RuntimeError(f"{sorted(services)} not all subscribed after {timeout_s:.0f}s:\n{self.logs()}")
 
     @property
     def camera(self) -> ServiceProcess:

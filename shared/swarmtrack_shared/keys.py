@@ -111,6 +111,18 @@ def detectors_alive(rig_id: str) -> str:
     return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/detector/*"
 
 
+def stage_alive(rig_id: str, service: str, instance: str) -> str:
+    """Liveliness token a triangulator or tracker instance declares once it is subscribed to its
+    input for ``rig_id`` (a lossless run starts its camera only when they are there)."""
+    return (f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/stage/{_chunk(service, 'service')}/"
+            f"{_chunk(instance, 'instance id')}")
+
+
+def stages_alive(rig_id: str) -> str:
+    """Selector of every ``stage_alive`` token of ``rig_id``."""
+    return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/stage/*/*"
+
+
 def stats(rig_id: str, service: str, instance: str) -> str:
     """Periodic counters and latency histograms of one service instance (``ServiceStats``).
     Published by every service; consumed by the API's /metrics."""

@@ -69,6 +69,8 @@ class TrackerService:
             self.session, keys.dropped(settings.rig_id), lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a),
             self.inbox.put, self.counters, log, "dropped",
         )
+        self._token = self.session.liveliness().declare_token(
+            keys.stage_alive(settings.rig_id, "tracker", self.instance))
 
     def _restore(self) -> None:
         """Take over the tracks of a fresh snapshot (ids kept); a stale or bad one is ignored."""
@@ -196,6 +198,7 @@ class TrackerService:
                 "tracks.alive": alive[0], "tracks.confirmed": alive[1]}
 
     def close(self) -> None:
+        self._token.undeclare()
         self._dropped_sub.undeclare()
         self._sub.undeclare()
         self._pub.undeclare()

@@ -51,6 +51,8 @@ class TriangulatorService:
             lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), self.inbox.put, self.counters, log,
             "detections",
         )
+        self._token = self.session.liveliness().declare_token(
+            keys.stage_alive(settings.rig_id, "triangulator", self.instance))
         if settings.rig_file is not None:
             self.rig = StereoRig.from_file(settings.rig_file)
         else:
@@ -82,6 +84,7 @@ class TriangulatorService:
             stats.stop()
 
     def close(self) -> None:
+        self._token.undeclare()
         self._sub.undeclare()
         self._pub.undeclare()
         self.session.close()
