@@ -84,11 +84,10 @@ class IMMTracker3D(Tracker3D):
 
     def _damp_lost_velocities(self, dt: float) -> None:
         # The modes' velocities; _predict combines them into _states afterwards.
-        half_life = self.config.coast_velocity_half_life_s
-        lost = np.flatnonzero(self._status == TrackStatus.LOST)
-        if half_life is None or lost.size == 0:
+        damping = self._lost_velocity_decay(dt)
+        if damping is None:
             return
-        decay = 0.5 ** (dt / half_life)
+        lost, decay = damping
         self._mode_states[lost, :, 3:] *= decay
         self._mode_covs[lost, :, 3:, :] *= decay
         self._mode_covs[lost, :, :, 3:] *= decay

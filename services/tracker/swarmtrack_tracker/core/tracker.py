@@ -490,13 +490,21 @@ class Tracker3D:
         for ratio in np.einsum("bi,bi->b", residuals[back], residuals[back]) / predicted:
             self._coast_calibration += weight * (float(ratio) - self._coast_calibration)
 
-    def _damp_lost_velocities(self, dt: float) -> None:
-        """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
+    def _lost_velocity_decay(self, dt: float) -> tuple[np.ndarray, float] | None:
+        """The lost tracks' rows and the factor their velocities decay by over dt seconds
+        (coast_velocity_half_life_s); None: nothing to damp."""
         half_life = self.config.coast_velocity_half_life_s
         lost = np.flatnonzero(self._status == TrackStatus.LOST)
         if half_life is None or lost.size == 0:
+            return None
+        return lost, 0.5 ** (dt / half_life)
+
+    def _damp_lost_velocities(self, dt: float) -> None:
+        """Scale lost tracks' velocities, and their covariance rows and columns, by the decay."""
+        damping = self._lost_velocity_decay(dt)
+        if damping is None:
             return
-        decay = 0.5 ** (dt / half_life)
+        lost, decay = damping
         self._states[lost, 3:] *= decay
         self._state_covs[lost, 3:, :] *= decay
         self._state_covs[lost, :, 3:] *= decay
