@@ -4,7 +4,7 @@ No other module formats a key string. Planes are kept apart so that a ``**`` sub
 never sees health traffic:
 
     swarmtrack/v1/data/<rig>/...     data plane (frames, detections, points, tracks, truth)
-    swarmtrack/v1/health/<rig>/...   liveliness tokens of workers
+    swarmtrack/v1/health/<rig>/...   liveliness tokens of workers and stages, service stats
 
 The schema version is part of every key (``v1``) and of every message (``schema_version``).
 """
