@@ -128,15 +128,16 @@ def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
         assert set(pids) == {"api", "tracker", "triangulator", "camera"} | workers
         api = f"http://127.0.0.1:{api_port}"
 
-        def confirmed_ids() -> list[int]:
-            return [t["id"] for t in httpx.get(f"{api}/api/v1/tracks", timeout=5).json()["data"]
+        def confirmed() -> list[dict]:
+            return [t for t in httpx.get(f"{api}/api/v1/tracks", timeout=5).json()["data"]
                     if t["status"] == "confirmed"]
 
         deadline = time.monotonic() + 60
-        while len(confirmed_ids()) < 8:
+        while len(confirmed()) < 8:
             assert time.monotonic() < deadline, "no confirmed swarm before the kill"
             time.sleep(0.5)
-        before = max(confirmed_ids())
+        at_kill = confirmed()
+        seq_at_kill = max(t["seq"] for t in at_kill)
         os.kill(pids["tracker"], signal.SIGKILL)
         killed_at = time.monotonic()
         new_pid = int(out.wait_for(r"restarted tracker \(pid (\d+), restart 1\)", 15).group(1))
@@ -144,10 +145,13 @@ def test_up_restarts_a_killed_stage_and_tracks_flow_again(tmp_path):
         # At once by its warm standby when one waits by then, else a cold start after the first backoff.
         assert re.search(r"tracker exited with status -9; (its warm standby takes over now|restarting it in 0\.5 s) "
                          r"\(restart 1\)", out.text())
-        # Tracks of the new tracker (its ids go on after the ledger's) reach the API.
+        # Tracks of the new tracker reach the API: measured, confirmed, of frames after the kill (the
+        # old tracker is gone). It takes the old tracks over from its snapshot with their ids, so no
+        # new id is waited for: in a slow swarm a lost track is kept while its prediction holds, and
+        # births can be rare (ids that go on after the ledger's: tests/tracker/test_tracker_ids.py).
         deadline = time.monotonic() + 45
-        while not [i for i in confirmed_ids() if i > before]:
-            assert time.monotonic() < deadline, "no new confirmed tracks after the restart"
+        while not [t for t in confirmed() if not t["predicted"] and t["seq"] > seq_at_kill]:
+            assert time.monotonic() < deadline, "no measured confirmed tracks after the restart"
             time.sleep(0.25)
         print(f"tracks of the restarted tracker at the API {time.monotonic() - killed_at:.1f} s after kill -9")
         services = httpx.get(f"{api}/api/v1/services", timeout=5).json()["data"]
