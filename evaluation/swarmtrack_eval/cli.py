@@ -1,7 +1,8 @@
 """``python -m swarmtrack_eval``: run the paper's experiments, rebuild the report, write the scenarios.
 
     python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--scenario FILE ...]
-        [--family N [--family-seed S]] [--backend onnx|classical] [--model PATH] [--seeds N] [--out results/]
+        [--family N [--family-seed S]] [--backend onnx|classical] [--model PATH] [--seeds N [--first-seed S]]
+        [--out results/]
     python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
     python -m swarmtrack_eval scenarios [--check]
     python -m swarmtrack_eval doctables [--check] [--section NAME ...]
@@ -60,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seeds", type=int, default=1,
                      help="run every scenario with N seeds (its file's seed and the N-1 next ones); the tables "
                           "show mean ± std over the seeds")
+    run.add_argument("--first-seed", type=int, default=None, metavar="S",
+                     help="with --seeds: seeds S, S+1, ... instead of each file's own and the next ones "
+                          "(seeds no setting was chosen on)")
     run.add_argument("--out", type=Path, default=Path("results"))
     run.add_argument("--frames", type=int, default=None, help="frames per scenario (default 200, quick 100)")
     run.add_argument("--speed", type=float, default=0.0,
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--scenario {path}: no such file")
     if args.family < 0 or args.family_seed < 0:
         parser.error("--family and --family-seed must not be negative")
+    if args.first_seed is not None and args.first_seed < 0:
+        parser.error("--first-seed must not be negative")
     if args.experiments is not None:
         experiments = args.experiments
     elif args.scenario or args.family:
@@ -140,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     results = run_experiments(experiments, quick=args.quick, frames=frames, speed=args.speed,
                               peers=tuple(args.peers), gate_m=args.gate, warmup_frames=args.warmup,
                               workdir=args.workdir, scenarios=tuple(args.scenario), backend=args.backend,
-                              model=args.model, seeds=args.seeds, families=families)
+                              model=args.model, seeds=args.seeds, first_seed=args.first_seed,
+                              families=families)
     _write_outputs(results, args.out, args.docs, args.docs_section)
     return 0

@@ -86,17 +86,38 @@ def seeded_scenario(path: Path, seed: int, name: str, directory: Path) -> Path:
     return target
 
 
+def seed_plan(scenario_files: dict[str, Path], seeds: int, first_seed: int | None,
+              directory: Path) -> tuple[dict[str, tuple[str, int, Path]], dict[str, list[str]]]:
+    """Which runs to make: ``seeds`` seeds of each scenario (name -> file), from its file's own
+    seed or from ``first_seed``. Returns run name -> (scenario, seed, scenario file), and each
+    scenario's run names. The first seed's run keeps the scenario's plain name; every other run
+    gets a copy of the file with its seed and name (``seeded_scenario``, in ``directory``)."""
+    plan: dict[str, tuple[str, int, Path]] = {}
+    seed_runs: dict[str, list[str]] = {}
+    for name, path in scenario_files.items():
+        own = int(yaml.safe_load(path.read_text()).get("seed", 0))
+        base = own if first_seed is None else first_seed
+        seed_runs[name] = []
+        for seed in range(base, base + seeds):
+            run_name = name if seed == base else f"{name}_s{seed}"
+            file = path if (seed, run_name) == (own, name) else seeded_scenario(path, seed, run_name, directory)
+            plan[run_name] = (name, seed, file)
+            seed_runs[name].append(run_name)
+    return plan, seed_runs
+
+
 def run_experiments(experiments: list[str], *, quick: bool = False, frames: int = 200, speed: float = 0.0,
                     peers: tuple[str, ...] = PEER_NAMES, gate_m: float = DEFAULT_GATE_M,
                     warmup_frames: int = DEFAULT_WARMUP_FRAMES, workdir: Path | None = None,
                     progress: bool = True, scenarios: tuple[Path, ...] = (), backend: str = DEFAULT_BACKEND,
-                    model: Path | None = None, seeds: int = 1, families: tuple[Experiment, ...] = ()) -> dict:
+                    model: Path | None = None, seeds: int = 1, first_seed: int | None = None,
+                    families: tuple[Experiment, ...] = ()) -> dict:
     """Run and score every selected point; returns the results document (see report.py).
 
     ``scenarios``: further scenario files, each scored as an experiment of its own (with the peers
     side by side). ``seeds``: every scenario runs with its file's seed and the ``seeds - 1`` next
-    ones; a point's ``runs`` then lists one run per seed and the tables show mean ± std over them.
-    ``families``: scenario families (family.py), each an experiment with a point per member, its
+    ones (``first_seed``: from that seed on instead, for seeds nothing was tuned on); a point's
+    ``runs`` then lists one run per seed and the tables show mean ± std over them. ``families``: scenario families (family.py), each an experiment with a point per member, its
     peers side by side per member and summarised over the members (report.family_table).
     """
     if seeds < 1:
@@ -120,18 +141,9 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
             key = run_key(yaml.safe_load(point.path.read_text()))
             alias[point.scenario] = by_key.setdefault(key, point.scenario)
     workdir = Path(workdir or tempfile.mkdtemp(prefix="swarmtrack-eval-"))
-    # run name -> (scenario it belongs to, seed, scenario file); the file's own seed keeps the plain name
-    plan: dict[str, tuple[str, int, Path]] = {}
-    seed_runs: dict[str, list[str]] = {}
-    for name in sorted(set(alias.values()), key=list(alias.values()).index):
-        path = next(p.path for _, _, pts in chosen.values() for p in pts if p.scenario == name)
-        base = int(yaml.safe_load(path.read_text()).get("seed", 0))
-        seed_runs[name] = []
-        for seed in range(base, base + seeds):
-            run_name = name if seed == base else f"{name}_s{seed}"
-            file = path if seed == base else seeded_scenario(path, seed, run_name, workdir / "scenarios")
-            plan[run_name] = (name, seed, file)
-            seed_runs[name].append(run_name)
+    scenario_files = {name: next(p.path for _, _, pts in chosen.values() for p in pts if p.scenario == name)
+                      for name in sorted(set(alias.values()), key=list(alias.values()).index)}
+    plan, seed_runs = seed_plan(scenario_files, seeds, first_seed, workdir / "scenarios")
     runs: dict[str, dict] = {}
     failed: dict[str, str] = {}
     started = time.monotonic()
@@ -162,6 +174,7 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
             "gate_m": gate_m, "warmup_frames": warmup_frames, "wall_s": round(time.monotonic() - started, 1),
             "workdir": str(workdir), "peers": list(usable), "skipped_peers": skipped,
             "backend": backend, "detector": detector, "model": _model_meta(detector), "seeds": seeds,
+            "first_seed": first_seed,
             "peer_scenarios": peer_scenarios, "families": [exp.name for exp in families], "versions": _versions(),
         },
         "experiments": {

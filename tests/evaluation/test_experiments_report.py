@@ -228,9 +228,31 @@ def test_scenario_files_seeds_and_backends(tmp_path):
     ["run", "--backend", "classical", "--model", "x.onnx"],
     ["run", "--model", "/nonexistent/model.onnx"],
     ["run", "--seeds", "0"],
+    ["run", "--first-seed", "-1"],
     ["run", "--scenario", "/nonexistent/scenario.yaml"],
 ])
 def test_run_rejects_bad_arguments_before_running(argv):
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2
+
+
+def test_seed_plan_from_the_files_own_seed_or_a_first_seed(tmp_path):
+    """--seeds N runs the file's seed and the next ones; --first-seed S runs S, S+1, ... instead,
+    each from a copy of the file with that seed, the first under the scenario's plain name."""
+    from swarmtrack_eval.run import seed_plan
+
+    path = EXPERIMENTS["crisscross"].points[0].path
+    own = int(yaml.safe_load(path.read_text())["seed"])
+    plan, runs = seed_plan({"crisscross_20": path}, 2, None, tmp_path)
+    assert runs == {"crisscross_20": ["crisscross_20", f"crisscross_20_s{own + 1}"]}
+    assert plan["crisscross_20"] == ("crisscross_20", own, path)
+    assert yaml.safe_load(plan[f"crisscross_20_s{own + 1}"][2].read_text())["seed"] == own + 1
+
+    plan, runs = seed_plan({"crisscross_20": path}, 3, 200, tmp_path)
+    assert runs == {"crisscross_20": ["crisscross_20", "crisscross_20_s201", "crisscross_20_s202"]}
+    for run_name, (scenario, seed, file) in plan.items():
+        doc = yaml.safe_load(file.read_text())
+        assert scenario == "crisscross_20" and file != path
+        assert (doc["seed"], doc["name"]) == (seed, run_name)
+    assert [seed for _, seed, _ in plan.values()] == [200, 201, 202]
