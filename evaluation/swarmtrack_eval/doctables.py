@@ -126,21 +126,22 @@ def readme_accuracy_seed7(root: Path) -> str:
 # The runs of the peers table: (results file, detector label).
 PEER_RUNS = ((SEEDS_JSON, "ONNX float"), (INT8_JSON, "ONNX int8"), (CLASSICAL_JSON, "classical"),
              (DENSE_JSON, "ONNX int8"), (DENSE_CLASSICAL_JSON, "classical"))
+# Held-out seeds (run --first-seed 200): the same scenarios, seeds no setting was chosen on.
+HELDOUT_INT8_JSON, HELDOUT_CLASSICAL_JSON = "results/heldout_int8/results.json", "results/heldout_classical/results.json"
+HELDOUT_RUNS = ((HELDOUT_INT8_JSON, "ONNX int8"), (HELDOUT_CLASSICAL_JSON, "classical"))
 PEER_METRICS = (("mota", "MOTA", max), ("idf1", "IDF1", max), ("hota", "HOTA", max),
                 ("id_switches", "ID switches", min))
 
 
-def readme_peers(root: Path) -> str:
-    """Ours against the best peer on each metric, per scenario and detector, over every seed
-    (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
-    Every experiment of each run, in its order."""
-    docs = [(rel, detector, _load(root, rel)) for rel, detector in PEER_RUNS]
+def _peer_rows(docs: list[tuple[str, str, dict]], wins: bool = False) -> list[list[str]]:
+    """A row per scenario and detector: ours (mean ± std over the seeds) against the best peer's
+    mean on each metric; ``wins``: also in how many runs ours is at least as good as every peer."""
     rows = []
     for _, detector, doc in docs:
         for exp in doc["experiments"]:
             for point, runs in report.scored_point_runs(doc, exp):
                 peers = sorted(set(runs[0]["trackers"]) - {"ours", "ours-confirmed"})
-                cells = []
+                cells, won = [], []
                 for key, _, better in PEER_METRICS:
                     ours = [run["trackers"]["ours"]["mot"][key] for run in runs]
                     mean = {peer: statistics.fmean(run["trackers"][peer]["mot"][key] for run in runs)
@@ -148,10 +149,31 @@ def readme_peers(root: Path) -> str:
                     best = better(mean, key=mean.get)
                     fmt = report._f if key != "id_switches" else (lambda v: f"{v:.1f}")
                     cells.append(f"{report._pm(ours, fmt)} ({best} {fmt(mean[best])})")
+                    won.append(sum(better([mine, *(run["trackers"][p]["mot"][key] for p in peers)]) == mine
+                                   for mine, run in zip(ours, runs)))
+                if wins:
+                    cells.append(" / ".join(map(str, won)))
                 rows.append([point["label"] if exp in ("tracking", "crisscross") else exp, detector,
                              str(len(runs)), *cells])
+    return rows
+
+
+def readme_peers(root: Path) -> str:
+    """Ours against the best peer on each metric, per scenario and detector, over every seed
+    (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
+    Every experiment of each run, in its order."""
+    docs = [(rel, detector, _load(root, rel)) for rel, detector in PEER_RUNS]
     table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)],
-                          rows)
+                          _peer_rows(docs))
+    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
+
+
+def readme_peers_heldout(root: Path) -> str:
+    """The peers table on seeds that no setting was chosen on (``run --first-seed``), with how
+    many runs ours is at least as good as every peer in, metric by metric."""
+    docs = [(rel, detector, _load(root, rel)) for rel, detector in HELDOUT_RUNS]
+    table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS),
+                           "runs with ours >= every peer: MOTA / IDF1 / HOTA / switches"], _peer_rows(docs, wins=True))
     return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
 
 
@@ -543,6 +565,7 @@ SECTIONS = (
     _table_section("readme-accuracy", "README.md", readme_accuracy, SEEDS_JSON, CLASSICAL_JSON),
     _table_section("readme-accuracy-seed7", "README.md", readme_accuracy_seed7, FULL_JSON, CLASSICAL_JSON),
     _table_section("readme-peers", "README.md", readme_peers, *(rel for rel, _ in PEER_RUNS)),
+    _table_section("readme-peers-heldout", "README.md", readme_peers_heldout, *(rel for rel, _ in HELDOUT_RUNS)),
     _table_section("readme-speed-pipeline", "README.md", readme_speed_pipeline, PIPELINE_JSON),
     _table_section("readme-speed-workers", "README.md", readme_speed_workers, *WORKERS_JSONS),
     _table_section("readme-speed-stereo-mode", "README.md", readme_speed_stereo_mode, STEREO_JSON),
@@ -565,6 +588,10 @@ SECTIONS = (
             results_section(CLASSICAL_JSON), (CLASSICAL_JSON,)),
     Section("results:int8", "docs/evaluation.md", *report.docs_markers("int8"), results_section(INT8_JSON),
             (INT8_JSON,)),
+    Section("results:heldout_int8", "docs/evaluation.md", *report.docs_markers("heldout_int8"),
+            results_section(HELDOUT_INT8_JSON), (HELDOUT_INT8_JSON,)),
+    Section("results:heldout_classical", "docs/evaluation.md", *report.docs_markers("heldout_classical"),
+            results_section(HELDOUT_CLASSICAL_JSON), (HELDOUT_CLASSICAL_JSON,)),
     Section("results:family", "docs/evaluation.md", *report.docs_markers("family"), results_section(FAMILY_JSON),
             (FAMILY_JSON,)),
     Section("results:family_classical", "docs/evaluation.md", *report.docs_markers("family_classical"),

@@ -267,8 +267,12 @@ def markdown(results: dict) -> str:
               f"{meta['warmup_frames']} tracked frames skipped, {detector_text(meta)}, {meta['wall_s']:.0f} s in all"
               f"{' (quick form)' if meta['quick'] else ''}.\n")
     if meta.get("seeds", 1) > 1:
-        out.write(f"Every scenario ran with {meta['seeds']} seeds (its file's seed and the next ones): a cell is the "
-                  "mean over the seeds ± their standard deviation; the plots show the file's seed.\n")
+        first = meta.get("first_seed")
+        which = ("its file's seed and the next ones" if first is None
+                 else f"{first} to {first + meta['seeds'] - 1}, in place of the files' own")
+        shown = "the file's seed" if first is None else f"seed {first}"
+        out.write(f"Every scenario ran with {meta['seeds']} seeds ({which}): a cell is the "
+                  f"mean over the seeds ± their standard deviation; the plots show {shown}.\n")
     for name, why in results.get("failed", {}).items():
         out.write(f"Run {name} FAILED and is left out: {why.splitlines()[0][:300]}\n")
     if meta["skipped_peers"]:

@@ -197,3 +197,27 @@ def test_measured_test_figures_are_collected_and_rendered(tmp_path):
     assert "| API | 0.02 s | 0.5 s | 1.5 s | 1.0 s | every TracksMsg of the outage (80 of 80; 80 of 80)" in table
     assert "within 2 s of the kill (the issue's aim): API, detector and camera." in table
     assert "README.md: readme-recovery" in doctables.stale_sections(root)
+
+
+def test_peer_rows_count_the_runs_where_ours_is_at_least_as_good_as_every_peer():
+    """The held-out table's last column: per metric, the runs where ours is >= every peer
+    (<= for ID switches), ties included; made best, then worst, in every run of the first row."""
+    rel = doctables.INT8_JSON
+    doc = json.loads((doctables.ROOT / rel).read_text())
+    exp = next(iter(doc["experiments"]))
+    first_point_runs = next(iter(doctables.report.scored_point_runs(doc, exp)))[1]
+
+    def wins_of_first_row():
+        row = doctables._peer_rows([(rel, "ONNX int8", doc)], wins=True)[0]
+        return [int(n) for n in row[-1].split(" / ")], int(row[2])
+
+    for best in (True, False):
+        for run in first_point_runs:
+            peers = [t for name, t in run["trackers"].items() if name not in ("ours", "ours-confirmed")]
+            for key, _, better in doctables.PEER_METRICS:
+                values = [p["mot"][key] for p in peers]
+                wants_high = better is max
+                run["trackers"]["ours"]["mot"][key] = (max(values) if wants_high == best else min(values)) + (
+                    0.0 if best else (-1.0 if wants_high else 1.0))
+        wins, seeds = wins_of_first_row()
+        assert wins == ([seeds] * 4 if best else [0] * 4)

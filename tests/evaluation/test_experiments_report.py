@@ -170,7 +170,9 @@ def test_seeded_points_show_mean_and_spread_over_seeds(results, recording, tmp_p
     motas = [saved["runs"][r]["bus"]["mot"]["mota"] for r in ("tracking_10", "tracking_10_s8")]
     mean, spread = sum(motas) / 2, abs(motas[0] - motas[1]) / 2 ** 0.5
     assert f"{mean:.3f} ± {spread:.3f}" in text
-    assert "ONNX detector (models/x.onnx, shipped)" in text and "with 2 seeds" in text
+    assert "ONNX detector (models/x.onnx, shipped)" in text and "with 2 seeds (its file's seed" in text
+    saved["meta"]["first_seed"] = 200  # run --first-seed 200: the header names the seeds instead
+    assert "with 2 seeds (200 to 201, in place of the files' own)" in report.markdown(saved)
     assert "Trackers side by side: tracking_10" in text
     report.write_csv(saved, tmp_path / "results.csv")
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
