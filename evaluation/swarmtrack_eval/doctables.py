@@ -75,6 +75,8 @@ SEEDS_JSON, CLASSICAL_JSON, FULL_JSON = ("results/seeds/results.json", "results/
                                          "results/results.json")
 INT8_JSON = "results/int8/results.json"
 FAMILY_JSON, FAMILY_CLASSICAL_JSON = "results/family/results.json", "results/family_classical/results.json"
+# A held-out family seed (7), run once after the settings were chosen.
+FAMILY_S7_JSON, FAMILY_S7_CLASSICAL_JSON = "results/family_s7/results.json", "results/family_s7_classical/results.json"
 DENSE_JSON, DENSE_CLASSICAL_JSON = "results/dense/results.json", "results/dense_classical/results.json"
 
 
@@ -596,6 +598,10 @@ SECTIONS = (
             (FAMILY_JSON,)),
     Section("results:family_classical", "docs/evaluation.md", *report.docs_markers("family_classical"),
             results_section(FAMILY_CLASSICAL_JSON), (FAMILY_CLASSICAL_JSON,)),
+    Section("results:family_s7", "docs/evaluation.md", *report.docs_markers("family_s7"),
+            results_section(FAMILY_S7_JSON), (FAMILY_S7_JSON,)),
+    Section("results:family_s7_classical", "docs/evaluation.md", *report.docs_markers("family_s7_classical"),
+            results_section(FAMILY_S7_CLASSICAL_JSON), (FAMILY_S7_CLASSICAL_JSON,)),
     Section("results:dense", "docs/evaluation.md", *report.docs_markers("dense"), results_section(DENSE_JSON),
             (DENSE_JSON,)),
     Section("results:dense_classical", "docs/evaluation.md", *report.docs_markers("dense_classical"),
