@@ -160,23 +160,28 @@ def _peer_rows(docs: list[tuple[str, str, dict]], wins: bool = False) -> list[li
     return rows
 
 
+def _peers_table(root: Path, runs: tuple[tuple[str, str], ...], wins: bool = False) -> str:
+    """The peers table of ``runs`` ((results file, detector label) each); ``wins``: with a last
+    column of the runs where ours is at least as good as every peer, metric by metric."""
+    docs = [(rel, detector, _load(root, rel)) for rel, detector in runs]
+    header = ["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)]
+    if wins:
+        header.append("runs with ours >= every peer: MOTA / IDF1 / HOTA / switches")
+    table = report._table(header, _peer_rows(docs, wins))
+    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
+
+
 def readme_peers(root: Path) -> str:
     """Ours against the best peer on each metric, per scenario and detector, over every seed
     (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
     Every experiment of each run, in its order."""
-    docs = [(rel, detector, _load(root, rel)) for rel, detector in PEER_RUNS]
-    table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)],
-                          _peer_rows(docs))
-    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
+    return _peers_table(root, PEER_RUNS)
 
 
 def readme_peers_heldout(root: Path) -> str:
     """The peers table on seeds that no setting was chosen on (``run --first-seed``), with how
     many runs ours is at least as good as every peer in, metric by metric."""
-    docs = [(rel, detector, _load(root, rel)) for rel, detector in HELDOUT_RUNS]
-    table = report._table(["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS),
-                           "runs with ours >= every peer: MOTA / IDF1 / HOTA / switches"], _peer_rows(docs, wins=True))
-    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
+    return _peers_table(root, HELDOUT_RUNS, wins=True)
 
 
 # --- detector: README and training/README.md ----------------------------------------------------------------------

@@ -81,7 +81,7 @@ class Pipeline:
         subscribed to its input); RuntimeError with the stages' logs if one does not within
         ``timeout_s``."""
         def subscribed() -> bool:
-            found = {str(reply.ok.key_expr).split("/")[-2]
+            found = {keys.service_of_stage_key(reply.ok.key_expr)
                      for reply in session.liveliness().get(keys.stages_alive(self.rig_id), timeout=1.0) if reply.ok}
             return services <= found
         if not wait_for(subscribed, timeout_s, interval_s=0.1):

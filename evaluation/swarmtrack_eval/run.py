@@ -117,7 +117,8 @@ def run_experiments(experiments: list[str], *, quick: bool = False, frames: int 
     ``scenarios``: further scenario files, each scored as an experiment of its own (with the peers
     side by side). ``seeds``: every scenario runs with its file's seed and the ``seeds - 1`` next
     ones (``first_seed``: from that seed on instead, for seeds nothing was tuned on); a point's
-    ``runs`` then lists one run per seed and the tables show mean ± std over them. ``families``: scenario families (family.py), each an experiment with a point per member, its
+    ``runs`` then lists one run per seed and the tables show mean ± std over them.
+    ``families``: scenario families (family.py), each an experiment with a point per member, its
     peers side by side per member and summarised over the members (report.family_table).
     """
     if seeds < 1:

@@ -135,6 +135,11 @@ def stats_any() -> str:
     return f"{ROOT}/{VERSION}/health/*/stats/*/*"
 
 
+def service_of_stage_key(key: str) -> str:
+    """The service ("triangulator", "tracker") of a ``stage_alive`` key."""
+    return str(key).rsplit("/", 2)[-2]
+
+
 def worker_of_detector_key(key: str) -> str:
     """The worker id at the end of a ``detector_alive`` key."""
     return str(key).rsplit("/", 1)[-1]

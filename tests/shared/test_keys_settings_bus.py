@@ -19,6 +19,7 @@ def test_keys_are_versioned_and_planes_apart():
     assert keys.any_rig(keys.tracks) == "swarmtrack/v1/data/*/tracks"
     assert keys.detector_alive("rig0", "w1").startswith("swarmtrack/v1/health/")
     assert keys.worker_of_detector_key(keys.detector_alive("rig0", "w-1")) == "w-1"
+    assert keys.service_of_stage_key(keys.stage_alive("rig0", "tracker", "k-1")) == "tracker"
 
 
 @pytest.mark.parametrize("bad", ["a/b", "*", "", "x" * 65, "@cache", "rig 0"])
