@@ -12,31 +12,21 @@ Images are sent at most ``--image-rate`` times a second (JPEG encoding costs CPU
 
 from __future__ import annotations
 
-import ipaddress
-import json
 import logging
 
 import foxglove
 import zenoh
 
 from swarmtrack_shared import schemas
+from swarmtrack_shared.net import is_loopback
 
-from .mcap_io import _TOPICS, ANY_RIG, JSON_TOPICS, parse_topics, topic_key
 from .tap import BusTap
+from .topics import ANY_RIG, JSON_TOPICS, json_schema, parse_topics, topic_key, topic_model
 from .views import ViewBuilder, ViewMessage
 
 log = logging.getLogger("swarmtrack.viewers")
 DEFAULT_PORT = 8765
 LIVE_TOPICS = ("frames", "detections", "points", "tracks")
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 class FoxgloveBridge:
@@ -86,9 +76,7 @@ class FoxgloveBridge:
     def _json_channel(self, topic: str, key: str) -> foxglove.Channel:
         ident = (key, "json")
         if ident not in self._channels:
-            model = _TOPICS[topic][1]
-            schema = foxglove.Schema(name=model.kind, encoding="jsonschema",
-                                     data=json.dumps(model.model_json_schema()).encode())
+            schema = foxglove.Schema(name=topic_model(topic).kind, encoding="jsonschema", data=json_schema(topic))
             self._channels[ident] = foxglove.Channel(key, schema=schema, message_encoding="json", context=self.context,
                                                      metadata={"topic": topic})
         return self._channels[ident]
@@ -103,7 +91,7 @@ class FoxgloveBridge:
     def _on_sample(self, topic: str, key: str, receive_ns: int, payload: bytes, attachment: bytes | None) -> None:
         if topic in JSON_TOPICS:
             try:
-                schemas.decode(_TOPICS[topic][1], payload, attachment)
+                schemas.decode(topic_model(topic), payload, attachment)
             except schemas.DecodeError:
                 self.undecodable += 1  # Foxglove gets only what its schema describes
                 return

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import threading
 import time
@@ -34,7 +33,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from swarmtrack_shared.bus import BusSettings, ConnectRetry, _is_loopback
+from swarmtrack_shared.bus import BusSettings, ConnectRetry
+from swarmtrack_shared.net import endpoint_host, is_loopback
 from swarmtrack_shared.settings import load_mapping
 
 from .processes import ServiceProcess, service_env, stop_all
@@ -63,7 +63,7 @@ class HostRouter(BaseModel):
     @field_validator("listen")
     @classmethod
     def _loopback_first(cls, listen: list[str]) -> list[str]:
-        if not listen or not _is_loopback(re.split(r"[/:]", listen[0])[1].strip("[]")):
+        if not listen or not is_loopback(endpoint_host(listen[0])):
             raise ValueError("the first listen endpoint must be on loopback: this host's services connect there")
         return listen
 

@@ -32,8 +32,7 @@ Format 1 recordings (before Foxglove support) are still read: their channels hav
 encoding ``swarmtrack.zenoh.v1`` (``u32 little-endian attachment length`` (0xFFFFFFFF: none),
 the attachment bytes, then the payload bytes; see ``pack``/``unpack``).
 
-Topics are named ``frames`` (every worker's frames, ``keys.frames_any``), ``detections``,
-``points``, ``tracks`` and ``truth``; the rig selector ``'*'`` means every rig.
+The topics and their keys are in ``topics``.
 """
 
 from __future__ import annotations
@@ -42,18 +41,19 @@ import itertools
 import json
 import math
 import struct
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-import zenoh
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from swarmtrack_shared import keys, schemas
+from swarmtrack_shared import schemas
+
+from .topics import JSON_TOPICS, TOPICS, json_schema, parse_topics, topic_model
 
 PROFILE = "swarmtrack"
 FORMAT = "2"
@@ -67,21 +67,7 @@ NO_ATTACHMENT = 0xFFFFFFFF
 _PREFIX = struct.Struct("<I")
 RECORDING_METADATA = "swarmtrack.recording"
 RIGS_METADATA = "swarmtrack.rigs"
-
-# topic name -> (key of a rig, message model whose JSON schema describes the recorded JSON part)
-_TOPICS: dict[str, tuple[Callable[[str], str], type]] = {
-    "frames": (keys.frames_any, schemas.FrameHeader),
-    "detections": (keys.detections, schemas.DetectionsMsg),
-    "points": (keys.points, schemas.PointsMsg),
-    "tracks": (keys.tracks, schemas.TracksMsg),
-    "truth": (keys.truth, schemas.TruthMsg),
-}
-TOPICS: tuple[str, ...] = tuple(_TOPICS)
-ANY_RIG = "*"
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
-
-
-JSON_TOPICS = frozenset(t for t in _TOPICS if t != "frames")
 
 
 def _raw_descriptor() -> tuple[bytes, type]:
@@ -119,18 +105,23 @@ def decode_raw(data: bytes) -> tuple[bytes, bytes | None]:
     return sample.payload, (sample.attachment if sample.has_attachment else None)
 
 
+def _json_object(data: bytes) -> dict | None:
+    """``data`` parsed as a JSON object; None when it is not one."""
+    try:
+        value = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
 def derived_attachment(topic: str, payload: bytes) -> bytes | None:
     """The attachment ``schemas.encode`` gives the JSON message ``payload`` of ``topic``; None when
     the payload is not such a message."""
-    try:
-        body = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
+    body = _json_object(payload)
+    if body is None:
         return None
-    if not isinstance(body, dict):
-        return None
-    meta = {"v": body.get("schema_version"), "type": _TOPICS[topic][1].kind, "seq": body.get("seq"),
-            "t": body.get("capture_time_s"), "producer": body.get("producer", "")}
-    return json.dumps(meta, separators=(",", ":")).encode()
+    return schemas.json_attachment(body.get("schema_version"), topic_model(topic).kind, body.get("seq"),
+                                   body.get("capture_time_s"), body.get("producer", ""))
 
 
 def json_storable(topic: str, payload: bytes, attachment: bytes | None) -> bool:
@@ -139,7 +130,7 @@ def json_storable(topic: str, payload: bytes, attachment: bytes | None) -> bool:
     if topic not in JSON_TOPICS or attachment is None:
         return False
     try:
-        schemas.decode(_TOPICS[topic][1], payload, attachment)
+        schemas.decode(topic_model(topic), payload, attachment)
     except schemas.DecodeError:
         return False
     return derived_attachment(topic, payload) == attachment
@@ -147,39 +138,6 @@ def json_storable(topic: str, payload: bytes, attachment: bytes | None) -> bool:
 
 class RecordingError(RuntimeError):
     """A recording that cannot be written or read (missing, truncated, corrupt, foreign)."""
-
-
-def parse_topics(text: str | Iterable[str]) -> tuple[str, ...]:
-    """``"tracks,points"`` or a list -> validated topic names, in the given order, no repeats."""
-    names = [t.strip() for t in (text.split(",") if isinstance(text, str) else text) if t.strip()]
-    unknown = [t for t in names if t not in _TOPICS]
-    if unknown or not names:
-        raise ValueError(f"unknown or no topics {unknown or names!r}; choose from {', '.join(TOPICS)}")
-    return tuple(dict.fromkeys(names))
-
-
-def topic_key(topic: str, rig: str) -> str:
-    """The key expression a topic is recorded from: one rig, or every rig with ``rig='*'``."""
-    key_of_rig = _TOPICS[topic][0]
-    return keys.any_rig(key_of_rig) if rig == ANY_RIG else key_of_rig(rig)
-
-
-def topic_of_key(key: str) -> str:
-    """The topic name of a concrete data key (``swarmtrack/v1/data/rig0/points`` -> ``points``)."""
-    expr = zenoh.KeyExpr(key)
-    for topic in TOPICS:
-        if zenoh.KeyExpr(topic_key(topic, ANY_RIG)).includes(expr):
-            return topic
-    raise ValueError(f"{key!r} is not a recordable data key")
-
-
-def rig_of_frames_key(key: str) -> str:
-    """The rig id in a frames key; checked by rebuilding the key with ``keys.frames``."""
-    parts = key.split("/")
-    rig, worker = parts[3], parts[-1]  # swarmtrack/v1/data/<rig>/frames/<worker>
-    if keys.frames(rig, worker) != key:
-        raise ValueError(f"{key!r} is not a frames key")
-    return rig
 
 
 def pack(payload: bytes, attachment: bytes | None) -> bytes:
@@ -206,13 +164,8 @@ def unpack(data: bytes) -> tuple[bytes, bytes | None]:
 
 def capture_time_s(attachment: bytes | None) -> float | None:
     """Capture time from an attachment: ``t`` (JSON messages) or ``capture_time_s`` (frames)."""
-    if not attachment:
-        return None
-    try:
-        meta = json.loads(attachment)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(meta, dict):
+    meta = _json_object(attachment) if attachment else None
+    if meta is None:
         return None
     value = meta.get("t", meta.get("capture_time_s"))
     if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
@@ -276,8 +229,7 @@ class RecordingWriter:
     def _channel(self, topic: str, key: str, role: str) -> int:
         if (key, role) not in self._channels:
             if role == "data":
-                model = _TOPICS[topic][1]
-                schema_id = self._schema(model.kind, "jsonschema", json.dumps(model.model_json_schema()).encode())
+                schema_id = self._schema(topic_model(topic).kind, "jsonschema", json_schema(topic))
                 channel_topic, encoding = key, JSON_ENCODING
             else:
                 schema_id = self._schema(RAW_SCHEMA, "protobuf", RAW_SCHEMA_DATA)
@@ -346,8 +298,8 @@ def _role(channel: Channel) -> str:
 def _kind(channel: Channel, schema: Schema | None) -> str:
     """The message kind of a data channel (a raw channel's schema is the envelope's)."""
     topic = channel.metadata.get("topic", "")
-    if _role(channel) == "raw" and topic in _TOPICS:
-        return _TOPICS[topic][1].kind
+    if _role(channel) == "raw" and topic in TOPICS:
+        return topic_model(topic).kind
     return schema.name if schema else ""
 
 

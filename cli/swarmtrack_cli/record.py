@@ -13,7 +13,6 @@ from __future__ import annotations
 import collections
 import json
 import logging
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,11 +22,11 @@ from pathlib import Path
 import zenoh
 
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import Counters, RateLimitedLog, sample_bytes
-
+from swarmtrack_shared.bus import RateLimitedLog, query_rig
 from swarmtrack_shared.rig import StereoRig
 
-from .mcap_io import ANY_RIG, RecordingError, RecordingWriter, parse_topics, rig_of_frames_key, topic_key
+from .edge import BusEdge, Sample
+from .mcap_io import RecordingError, RecordingWriter
 from .views import ViewBuilder
 
 log = logging.getLogger("swarmtrack.recording")
@@ -48,94 +47,65 @@ class RecordingStats:
     duration_s: float = 0.0
 
 
-class Recorder:
+class Recorder(BusEdge):
     """Subscribes to topics and writes every sample to an MCAP file from a writer thread.
 
-    Zenoh callbacks run on the session's receiving thread, so samples of all topics are queued in
-    the order they arrived; they only timestamp and queue (that thread must not wait on
-    compression or the disk); when more than ``max_queue_bytes`` are waiting, new samples
-    are dropped and counted (``stats.dropped``, logged), never silently.
+    Samples of all topics are queued in the order they arrived (``edge``); when more than
+    ``max_queue_bytes`` are waiting, new samples are dropped and counted (``stats.dropped``,
+    logged), never silently. ``stop()`` writes what is queued, then finishes the file.
     """
 
     def __init__(self, session: zenoh.Session, out: str | Path, topics: Sequence[str], rig: str = "rig0",
                  compression: str = "zstd", max_queue_bytes: int = 512 * 2**20,
                  rig_query_timeout_s: float = 1.0, views: bool = True) -> None:
-        self.topics = parse_topics(topics)
-        if rig != ANY_RIG:
-            keys.rig(rig)  # validates the id
+        super().__init__(session, topics, rig, "recorder")
         self._writer = RecordingWriter(out, compression)  # validates the compression
         if max_queue_bytes <= 0:
             raise ValueError("max_queue_bytes must be > 0")
-        self.session, self.rig, self.path = session, rig, Path(out)
+        self.path = Path(out)
         self._max_queue_bytes = max_queue_bytes
         self._rig_query_timeout_s = rig_query_timeout_s
         self._queue: collections.deque = collections.deque()
         self._queued_bytes = 0
-        self._cond = threading.Condition()
-        self._closing = False
-        self._wall0_ns, self._mono0_ns = time.time_ns(), time.monotonic_ns()
-        self.counters = Counters()
-        self._subscribers: list[zenoh.Subscriber] = []
-        self._thread = threading.Thread(target=self._write_loop, name="recorder", daemon=True)
         self._rigs: dict[str, str] = {}
         self._write_error: BaseException | None = None
         self._warn = RateLimitedLog(log)
         self._views = ViewBuilder() if views else None
-
-    def __enter__(self) -> "Recorder":
-        return self.start()
-
-    def __exit__(self, *exc_info) -> None:
-        self.stop()
 
     def start(self) -> "Recorder":
         self._writer.open({
             "rig": self.rig, "topics": ",".join(self.topics), "schema_version": str(schemas.SCHEMA_VERSION),
             "started_at": datetime.now(timezone.utc).isoformat(), "zenoh": _zenoh_version(),
         })
-        self._thread.start()
-        for topic in self.topics:
-            # indirect=False runs the callback on zenoh's receiving thread. The default hands each
-            # subscriber's samples to its own Python thread, which loses the order between topics.
-            callback = zenoh.handlers.Callback(lambda sample, topic=topic: self._on_sample(topic, sample), indirect=False)
-            self._subscribers.append(self.session.declare_subscriber(topic_key(topic, self.rig), callback))
+        super().start()
         log.info("recording %s of rig %s to %s", ",".join(self.topics), self.rig, self.path)
         return self
 
     def _query_rig(self, rig_id: str) -> None:
         """Ask the camera of ``rig_id`` for its rig (from the writer thread, at its first frame:
         the camera is surely up then), so that a replay of the frames can serve it."""
-        for reply in self.session.get(keys.rig(rig_id), timeout=self._rig_query_timeout_s):
-            if reply.ok is None:
-                continue
-            text = reply.ok.payload.to_bytes().decode()
+        for reply in query_rig(self.session, rig_id, self._rig_query_timeout_s):
             try:
+                text = reply.decode()
                 self._rigs[str(json.loads(text)["rig_id"])] = text
                 if self._views is not None:
                     self._views.set_rig(StereoRig.model_validate_json(text))
             except (ValueError, KeyError, TypeError):
-                log.warning("ignored a malformed rig description from %s", reply.ok.key_expr)
+                log.warning("ignored a malformed rig description from %s", keys.rig(rig_id))
         if rig_id not in self._rigs:
             log.warning("no camera described rig %s; a replay of its frames cannot serve the rig", rig_id)
 
-    def _receive_time_ns(self) -> int:
-        return self._wall0_ns + (time.monotonic_ns() - self._mono0_ns)
+    def _accept(self, sample: Sample) -> bool:  # zenoh's thread, under the lock
+        size = len(sample[3]) + len(sample[4] or b"")
+        if self._queued_bytes + size > self._max_queue_bytes:
+            self.counters.inc("dropped")
+            self._warn.warning("recorder falls behind: %d message(s) dropped so far", self.counters.get("dropped"))
+            return False
+        self._queue.append(sample)
+        self._queued_bytes += size
+        return True
 
-    def _on_sample(self, topic: str, sample: zenoh.Sample) -> None:
-        payload, attachment = sample_bytes(sample)
-        size = len(payload) + len(attachment or b"")
-        with self._cond:  # timestamps taken under the lock, so queue order is time order
-            if self._closing:
-                return
-            if self._queued_bytes + size > self._max_queue_bytes:
-                self.counters.inc("dropped")
-                self._warn.warning("recorder falls behind: %d message(s) dropped so far", self.counters.get("dropped"))
-                return
-            self._queue.append((topic, str(sample.key_expr), self._receive_time_ns(), payload, attachment))
-            self._queued_bytes += size
-            self._cond.notify()
-
-    def _write_loop(self) -> None:
+    def _work(self) -> None:
         try:
             self._write_queued()
         except Exception as exc:  # the disk, the writer: stop queueing and report it from stop()
@@ -154,7 +124,7 @@ class Recorder:
                 topic, key, receive_ns, payload, attachment = self._queue.popleft()
                 self._queued_bytes -= len(payload) + len(attachment or b"")
             if topic == "frames" and not self._writer.has_channel(key):
-                rig_id = rig_of_frames_key(key)
+                rig_id = keys.rig_of_frames_key(key)
                 if rig_id not in self._rigs and self._rig_query_timeout_s > 0:
                     self._query_rig(rig_id)
             self._writer.add(topic, key, receive_ns, payload, attachment)
@@ -174,14 +144,7 @@ class Recorder:
 
     def stop(self) -> RecordingStats:
         """Stop listening, write what is queued, finish the file (summary, indexes)."""
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
-        self._subscribers.clear()
-        with self._cond:
-            self._closing = True
-            self._cond.notify_all()
-        if self._thread.is_alive():
-            self._thread.join()
+        self._close()
         if self._writer.is_open:
             if self._write_error is None:
                 self._writer.finish(self._rigs)

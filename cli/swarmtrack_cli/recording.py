@@ -13,34 +13,23 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from swarmtrack_shared.bus import DEFAULT_ROUTER, BusSettings, open_session
-from swarmtrack_shared.service import stop_on_signals
+from swarmtrack_shared.bus import DEFAULT_ROUTER
 
+from .commands import client_session, run_command, stop_event
 from .info import describe
-from .mcap_io import COMPRESSION, TOPICS, RecordingError, RecordingReader, parse_topics
+from .mcap_io import COMPRESSION, RecordingReader
 from .record import Recorder
 from .replay import replay
-
-
-def _bus(router: str) -> BusSettings:
-    return BusSettings(mode="client", connect=[router])
-
-
-def _stop_event() -> threading.Event:
-    if threading.current_thread() is threading.main_thread():
-        return stop_on_signals()
-    return threading.Event()
+from .topics import TOPICS, parse_topics
 
 
 def _record(args: argparse.Namespace) -> int:
-    stop = _stop_event()
-    session = open_session(_bus(args.router))
+    stop = stop_event()
+    session = client_session(args.router)
     try:
         recorder = Recorder(session, args.out, args.topics, rig=args.rig, compression=args.compression,
                             views=not args.no_views).start()
@@ -58,8 +47,8 @@ def _record(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     reader = RecordingReader(args.recording)  # a bad file fails before the bus is touched
-    stop = _stop_event()
-    session = open_session(_bus(args.router))
+    stop = stop_event()
+    session = client_session(args.router)
     try:
         stats = replay(session, reader, rate=args.rate, topics=args.topics, frames_to=args.frames_to,
                        frames_to_live=args.frames_to_live, serve_rig=not args.no_rig,
@@ -108,12 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Exit status 0 on success, 2 on a bad command line, file or setting."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level="INFO", format="%(asctime)s %(levelname)s recording: %(message)s")
-    try:
-        return {"record": _record, "replay": _replay, "info": _info}[args.command](args)
-    except (RecordingError, ValueError) as exc:
-        print(f"{parser.prog} {args.command}: {exc}", file=sys.stderr)
-        return 2
+    return run_command(parser, args, {"record": _record, "replay": _replay, "info": _info}, "recording")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,8 @@ from swarmtrack_camera.dispatch import Dispatcher
 from swarmtrack_shared import keys
 from swarmtrack_shared.bus import declare_publisher, declare_rig_queryable, wait_for
 
-from .mcap_io import TOPICS, RecordingReader, parse_topics, rig_of_frames_key
+from .mcap_io import RecordingReader
+from .topics import TOPICS, parse_topics
 
 log = logging.getLogger("swarmtrack.recording")
 
@@ -127,7 +128,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
     reader = recording if isinstance(recording, RecordingReader) else RecordingReader(recording)
     wanted = parse_topics(topics) if topics is not None else TOPICS
     replays_frames = "frames" in wanted and any(c.topic == "frames" for c in reader.channels)
-    frame_rigs = sorted({rig_of_frames_key(c.key) for c in reader.channels if c.topic == "frames"})
+    frame_rigs = sorted({keys.rig_of_frames_key(c.key) for c in reader.channels if c.topic == "frames"})
     stop = stop or threading.Event()
     stats = ReplayStats(published={t: 0 for t in wanted})
     publishers: dict[str, zenoh.Publisher] = {}
@@ -170,7 +171,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
                     break
             key = message.key
             if message.topic == "frames" and (frames_to is not None or live is not None):
-                rig = rig_of_frames_key(key)
+                rig = keys.rig_of_frames_key(key)
                 worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig))
                 if worker is None:
                     stats.frames_dropped_no_worker += 1

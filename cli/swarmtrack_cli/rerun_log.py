@@ -25,11 +25,11 @@ import numpy as np
 import rerun as rr
 
 from swarmtrack_shared import schemas
+from swarmtrack_shared.net import is_loopback
 from swarmtrack_shared.rig import StereoRig
 
-from .foxglove_bridge import is_loopback
+from .geometry import STATUS_COLOURS, Trails, ellipsoid, frame_jpegs
 from .mcap_io import RecordingReader
-from .views import STATUS_COLOURS, Trails, ellipsoid, jpeg
 
 log = logging.getLogger("swarmtrack.viewers")
 APPLICATION_ID = "swarmtrack"
@@ -78,11 +78,7 @@ class RerunLogger:
 
     def _frame(self, header: schemas.FrameHeader, left: np.ndarray, right: np.ndarray, payload: bytes) -> None:
         self._at(header)
-        if header.encoding == "jpeg":
-            images = (payload[: header.left_bytes], payload[header.left_bytes:])
-        else:
-            images = (jpeg(left, self.jpeg_quality), jpeg(right, self.jpeg_quality))
-        for view, data in zip(("left", "right"), images):
+        for view, data in zip(("left", "right"), frame_jpegs(header, left, right, payload, self.jpeg_quality)):
             self.stream.log(f"world/{header.rig_id}/{view}/image", rr.EncodedImage(contents=data, media_type="image/jpeg"))
 
     def _detections(self, msg: schemas.DetectionsMsg) -> None:

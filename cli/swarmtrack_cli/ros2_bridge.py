@@ -45,8 +45,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from swarmtrack_shared import schemas
 
+from .geometry import STATUS_COLOURS, WORLD_FRAME, Trails, ellipsoid, quaternion_x_to, seconds_nanoseconds
 from .tap import BusTap
-from .views import STATUS_COLOURS, WORLD_FRAME, Trails, ellipsoid, quaternion_x_to
 
 log = logging.getLogger("swarmtrack.viewers")
 ADMIN_SPACE = "@ros2_lv"
@@ -120,9 +120,8 @@ def _msg(name: str):
 
 
 def _stamp(seconds: float):
-    seconds = max(float(seconds), 0.0)
-    sec = int(seconds)
-    return _msg("builtin_interfaces/msg/Time")(sec=sec, nanosec=min(int(round((seconds - sec) * 1e9)), 999_999_999))
+    sec, nanosec = seconds_nanoseconds(seconds)
+    return _msg("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
 
 
 def _header(msg: schemas.TracksMsg):

@@ -11,34 +11,23 @@ Ctrl-C (or ``--duration`` seconds).
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-import threading
 from collections.abc import Sequence
 
-from swarmtrack_shared.bus import DEFAULT_ROUTER, BusSettings, open_session
-from swarmtrack_shared.service import stop_on_signals
+from swarmtrack_shared.bus import DEFAULT_ROUTER
+from swarmtrack_shared.net import is_loopback
 
-from .mcap_io import RecordingError
-
-
-def _stop_event() -> threading.Event:
-    if threading.current_thread() is threading.main_thread():
-        return stop_on_signals()
-    return threading.Event()
-
-
-def _session(router: str):
-    return open_session(BusSettings(mode="client", connect=[router]))
+from .commands import client_session, run_command, stop_event
+from .topics import parse_topics
 
 
 def _foxglove(args: argparse.Namespace) -> int:
-    from .foxglove_bridge import LIVE_TOPICS, FoxgloveBridge, is_loopback
+    from .foxglove_bridge import LIVE_TOPICS, FoxgloveBridge
 
     if not is_loopback(args.host) and not args.allow_remote:
         raise ValueError(f"refusing to serve on {args.host!r} beyond loopback without --allow-remote")
-    stop = _stop_event()
-    session = _session(args.router)
+    stop = stop_event()
+    session = client_session(args.router)
     try:
         with FoxgloveBridge(session, rig=args.rig, topics=args.topics or LIVE_TOPICS, host=args.host, port=args.port,
                             allow_remote=args.allow_remote, image_rate_hz=args.image_rate) as bridge:
@@ -60,8 +49,8 @@ def _rerun(args: argparse.Namespace) -> int:
             count = convert_recording(args.recording, stream)
             print(f"logged {count} message(s) of {args.recording} to {args.out or connect}", flush=True)
             return 0
-        stop = _stop_event()
-        session = _session(args.router)
+        stop = stop_event()
+        session = client_session(args.router)
         try:
             logger = RerunLogger(stream)
             with BusTap(session, RERUN_TOPICS, logger.handle, rig=args.rig, on_rig=logger.set_rig,
@@ -79,8 +68,8 @@ def _rerun(args: argparse.Namespace) -> int:
 def _ros2(args: argparse.Namespace) -> int:
     from .ros2_bridge import Ros2Bridge
 
-    stop = _stop_event()
-    session = _session(args.router)
+    stop = stop_event()
+    session = client_session(args.router)
     try:
         with Ros2Bridge(session, rig=args.rig, domain=args.domain, node=args.node, namespace=args.namespace) as bridge:
             names = ", ".join(bridge.topics(args.rig)) if args.rig != "*" else "/swarmtrack/<rig>/tracks/{markers,poses}"
@@ -123,19 +112,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Exit status 0 on success, 2 on a bad command line, file or setting."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level="INFO", format="%(asctime)s %(levelname)s viewers: %(message)s")
     if getattr(args, "topics", None):
-        from .mcap_io import parse_topics
-
         try:
             args.topics = parse_topics(args.topics)
         except ValueError as exc:
             parser.error(str(exc))
-    try:
-        return {"foxglove": _foxglove, "rerun": _rerun, "ros2-bridge": _ros2}[args.command](args)
-    except (RecordingError, ValueError) as exc:
-        print(f"{parser.prog} {args.command}: {exc}", file=sys.stderr)
-        return 2
+    return run_command(parser, args, {"foxglove": _foxglove, "rerun": _rerun, "ros2-bridge": _ros2}, "viewers")
 
 
 if __name__ == "__main__":

@@ -15,13 +15,12 @@ the live bridge show the same topics:
 | ``/swarmtrack/<rig>/tracks/scene`` | ``foxglove.SceneUpdate`` in ``world`` (per track: 2-sigma covariance ellipsoid, id label, velocity arrow, trail) | tracks |
 
 Frames: ``world`` (the rig model's world, Z up), ``<rig>/left`` and ``<rig>/right`` (optical:
-x right, y down, z forward). The geometry helpers (ellipsoids, trails, quaternions) are shared
-with the Rerun and ROS 2 bridges. No service imports this module.
+x right, y down, z forward). The geometry (ellipsoids, trails, quaternions, colours, JPEG) is
+``geometry``'s, which the Rerun and ROS 2 bridges share. No service imports this module.
 """
 
 from __future__ import annotations
 
-import collections
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -56,11 +55,19 @@ from foxglove.messages import (
 from swarmtrack_shared import schemas
 from swarmtrack_shared.rig import StereoRig
 
-WORLD_FRAME = "world"
+from .geometry import (
+    STATUS_COLOURS,
+    WORLD_FRAME,
+    Trails,
+    ellipsoid,
+    frame_jpegs,
+    quaternion_from_matrix,
+    quaternion_x_to,
+    seconds_nanoseconds,
+)
+
 TF_TOPIC = "/tf"
 VIEW_ENCODING = "protobuf"
-SIGMAS = 2.0  # ellipsoid half-axes in standard deviations
-STATUS_COLOURS = {"confirmed": (0.1, 0.8, 0.2), "tentative": (1.0, 0.75, 0.0), "lost": (0.6, 0.6, 0.6)}
 
 
 def camera_frame(rig_id: str, view: str) -> str:
@@ -82,81 +89,9 @@ class ViewMessage:
     message_encoding: str = VIEW_ENCODING
 
 
-# ---- geometry shared by the viewers ------------------------------------------------------
-def quaternion_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:
-    """Proper rotation (3, 3) -> unit quaternion (x, y, z, w)."""
-    r = np.asarray(r, dtype=float)
-    trace = np.trace(r)
-    if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = (0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s)
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = ((r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s)
-    else:
-        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = ((r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s)
-    norm = float(np.linalg.norm(q))
-    return tuple(float(v) / norm for v in q)  # type: ignore[return-value]
-
-
-def quaternion_x_to(direction) -> tuple[float, float, float, float]:
-    """The rotation (x, y, z, w) that turns +x onto ``direction`` (identity for a zero vector):
-    the orientation of an arrow pointing along it."""
-    v = np.asarray(direction, dtype=float)
-    norm = float(np.linalg.norm(v))
-    if norm < 1e-9:
-        return (0.0, 0.0, 0.0, 1.0)
-    u = v / norm
-    axis = np.cross((1.0, 0.0, 0.0), u)
-    angle = float(np.arctan2(np.linalg.norm(axis), u[0]))
-    axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.array((0.0, 0.0, 1.0))
-    half = np.sin(angle / 2.0)
-    return (float(axis[0] * half), float(axis[1] * half), float(axis[2] * half), float(np.cos(angle / 2.0)))
-
-
-def ellipsoid(covariance, sigmas: float = SIGMAS) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
-    """Covariance (3, 3) -> (orientation quaternion xyzw, full axis lengths in metres) of its
-    ``sigmas``-sigma ellipsoid (axes along the eigenvectors)."""
-    cov = np.asarray(covariance, dtype=float)
-    cov = 0.5 * (cov + cov.T)
-    values, vectors = np.linalg.eigh(cov)
-    if np.linalg.det(vectors) < 0:
-        vectors[:, 0] = -vectors[:, 0]
-    diameters = 2.0 * sigmas * np.sqrt(np.clip(values, 0.0, None))
-    return quaternion_from_matrix(vectors), tuple(float(d) for d in diameters)  # type: ignore[return-value]
-
-
-class Trails:
-    """The last ``length`` positions of every track of each rig; a track gone from a frame's
-    message is forgotten (its id is never reused)."""
-
-    def __init__(self, length: int = 50) -> None:
-        if length < 1:
-            raise ValueError("trail length must be >= 1")
-        self.length = length
-        self._trails: dict[str, dict[int, collections.deque]] = {}
-
-    def update(self, msg: schemas.TracksMsg) -> tuple[dict[int, list[tuple[float, float, float]]], list[int]]:
-        """-> (track id -> its trail, oldest first, ending at this frame's position; ids gone since
-        the previous message of the rig)."""
-        trails = self._trails.setdefault(msg.rig_id, {})
-        present = {t.id for t in msg.tracks}
-        gone = sorted(set(trails) - present)
-        for track_id in gone:
-            del trails[track_id]
-        for track in msg.tracks:
-            trails.setdefault(track.id, collections.deque(maxlen=self.length)).append(tuple(track.position))
-        return {track_id: list(points) for track_id, points in trails.items()}, gone
-
-
 def timestamp(seconds: float) -> Timestamp:
-    seconds = max(float(seconds), 0.0)
-    sec = int(seconds)
-    return Timestamp(sec=sec, nsec=min(int(round((seconds - sec) * 1e9)), 999_999_999))
+    sec, nsec = seconds_nanoseconds(seconds)
+    return Timestamp(sec=sec, nsec=nsec)
 
 
 def _colour(rgb: tuple[float, float, float], alpha: float = 1.0) -> Color:
@@ -166,15 +101,6 @@ def _colour(rgb: tuple[float, float, float], alpha: float = 1.0) -> Color:
 def _box_points(box) -> list[Point2]:
     x1, y1, x2, y2 = box
     return [Point2(x=x1, y=y1), Point2(x=x2, y=y1), Point2(x=x2, y=y2), Point2(x=x1, y=y2)]
-
-
-def jpeg(image_bgr: np.ndarray, quality: int) -> bytes:
-    import cv2
-
-    ok, data = cv2.imencode(".jpg", image_bgr, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return data.tobytes()
 
 
 # ---- the builder ---------------------------------------------------------------------------
@@ -227,12 +153,8 @@ class ViewBuilder:
     def frame_views(self, header: schemas.FrameHeader, left: np.ndarray, right: np.ndarray,
                     payload: bytes | None = None) -> list[ViewMessage]:
         stamp = timestamp(header.capture_time_s)
-        if header.encoding == "jpeg" and payload is not None:  # already JPEG: keep the bytes
-            images = (payload[: header.left_bytes], payload[header.left_bytes:])
-        else:
-            images = (jpeg(left, self.jpeg_quality), jpeg(right, self.jpeg_quality))
         out = []
-        for view, data in zip(("left", "right"), images):
+        for view, data in zip(("left", "right"), frame_jpegs(header, left, right, payload, self.jpeg_quality)):
             msg = CompressedImage(timestamp=stamp, frame_id=camera_frame(header.rig_id, view), data=data, format="jpeg")
             out.append(ViewMessage(view_topic(header.rig_id, f"{view}/image"), CompressedImage.get_schema(), msg.encode()))
         rig = self.rigs.get(header.rig_id)

@@ -11,10 +11,8 @@ points and tracks use BLOCK and a bounded FIFO inbox whose overflow is counted, 
 from __future__ import annotations
 
 import collections
-import ipaddress
 import json
 import logging
-import re
 import threading
 import time
 from collections.abc import Callable
@@ -24,12 +22,12 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import keys
+from .net import endpoint_host, is_loopback
 from .rig import StereoRig
 from .schemas import DecodeError
 
 log = logging.getLogger("swarmtrack.bus")
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
 class ConnectRetry(BaseModel):
@@ -65,7 +63,7 @@ class BusSettings(BaseModel):
     @classmethod
     def _endpoints_well_formed(cls, endpoints: list[str]) -> list[str]:
         for endpoint in endpoints:
-            if not _ENDPOINT.match(endpoint):
+            if endpoint_host(endpoint) is None:
                 raise ValueError(f"{endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447'")
         return endpoints
 
@@ -73,22 +71,12 @@ class BusSettings(BaseModel):
     def _loopback_unless_allowed(self) -> "BusSettings":
         if not self.allow_remote:
             for endpoint in [*self.connect, *self.listen]:
-                host = _ENDPOINT.match(endpoint).group(2).strip("[]")
-                if not _is_loopback(host):
+                if not is_loopback(endpoint_host(endpoint)):
                     raise ValueError(f"endpoint {endpoint!r} is not on loopback; set allow_remote "
                                      "to open the bus to other hosts")
         if self.mode == "client" and not self.connect:
             raise ValueError("a client needs at least one connect endpoint")
         return self
-
-
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False  # a host name: only allowed with allow_remote
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:
@@ -197,6 +185,14 @@ def declare_rig_queryable(session: zenoh.Session, rig: StereoRig | str) -> zenoh
         rig_id, rig_json = str(json.loads(rig)["rig_id"]), rig
     key = keys.rig(rig_id)
     return session.declare_queryable(key, lambda query: query.reply(key, rig_json))
+
+
+def query_rig(session: zenoh.Session, rig_id: str, timeout_s: float) -> list[bytes]:
+    """Ask ``keys.rig(rig_id)`` once (``declare_rig_queryable`` answers): the payload of every
+    reply within ``timeout_s``, as served, unparsed (``StereoRig.model_validate_json`` parses it;
+    a recorder keeps the bytes); [] when none came."""
+    return [reply.ok.payload.to_bytes() for reply in session.get(keys.rig(rig_id), timeout=timeout_s)
+            if reply.ok is not None]
 
 
 # ---- counting -------------------------------------------------------------------------------

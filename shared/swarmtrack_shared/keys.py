@@ -135,6 +135,22 @@ def stats_any() -> str:
     return f"{ROOT}/{VERSION}/health/*/stats/*/*"
 
 
+def rig_of_data_key(key: str) -> str:
+    """The rig id of a concrete data-plane key (``swarmtrack/v1/data/<rig>/...``)."""
+    parts = str(key).split("/")
+    if len(parts) < 5 or parts[:3] != [ROOT, VERSION, "data"] or not _CHUNK.match(parts[3]):
+        raise ValueError(f"{key!r} is not a data key")
+    return parts[3]
+
+
+def rig_of_frames_key(key: str) -> str:
+    """The rig id of a ``frames`` key; checked by building the key again."""
+    rig_id, worker_id = rig_of_data_key(key), str(key).rsplit("/", 1)[-1]
+    if frames(rig_id, worker_id) != key:
+        raise ValueError(f"{key!r} is not a frames key")
+    return rig_id
+
+
 def service_of_stage_key(key: str) -> str:
     """The service ("triangulator", "tracker") of a ``stage_alive`` key."""
     return str(key).rsplit("/", 2)[-2]

@@ -289,9 +289,15 @@ def encode(msg: Message) -> tuple[bytes, bytes]:
     """Message -> (payload JSON bytes, attachment JSON bytes)."""
     if type(msg).kind not in JSON_MESSAGES:
         raise TypeError(f"{type(msg).__name__} is not a JSON data-plane message")
-    attachment = {"v": msg.schema_version, "type": msg.kind, "seq": msg.seq,
-                  "t": msg.capture_time_s, "producer": msg.producer}
-    return msg.model_dump_json().encode(), json.dumps(attachment, separators=(",", ":")).encode()
+    return msg.model_dump_json().encode(), json_attachment(msg.schema_version, msg.kind, msg.seq,
+                                                           msg.capture_time_s, msg.producer)
+
+
+def json_attachment(version, kind: str, seq, capture_time_s, producer) -> bytes:
+    """The attachment ``encode`` gives a JSON message: ``{"v", "type", "seq", "t", "producer"}``
+    as compact JSON. A recording rebuilds it from a stored body's fields, whatever their values."""
+    meta = {"v": version, "type": kind, "seq": seq, "t": capture_time_s, "producer": producer}
+    return json.dumps(meta, separators=(",", ":")).encode()
 
 
 def decode(cls: type[M], payload: bytes, attachment: bytes | None) -> M:

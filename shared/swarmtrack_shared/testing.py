@@ -7,8 +7,7 @@ import os
 import socket
 from collections.abc import Iterator
 
-from . import keys
-from .bus import BusSettings, open_router, open_session, wait_for
+from .bus import BusSettings, open_router, open_session, query_rig, wait_for
 from .rig import StereoRig
 
 
@@ -49,8 +48,7 @@ def rig_replies(session, rig_id: str, timeout_s: float = 10.0) -> list[StereoRig
     replies: list[StereoRig] = []
 
     def ask() -> bool:
-        replies.extend(StereoRig.model_validate_json(r.ok.payload.to_bytes())
-                       for r in session.get(keys.rig(rig_id), timeout=2.0) if r.ok is not None)
+        replies.extend(StereoRig.model_validate_json(reply) for reply in query_rig(session, rig_id, 2.0))
         return bool(replies)
 
     wait_for(ask, timeout_s)

@@ -17,6 +17,7 @@ from mcap.writer import Writer
 from swarmtrack_cli import mcap_io
 from swarmtrack_cli.record import Recorder, RecordingStats
 from swarmtrack_cli.replay import replay
+from swarmtrack_cli.topics import TOPICS, parse_topics, topic_key, topic_of_key
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.rig import StereoRig
@@ -83,7 +84,7 @@ def publish_all(session, messages, gap_s: float = 0.005) -> None:
         publisher.undeclare()
 
 
-def record(endpoint: str, path, messages, topics=mcap_io.TOPICS, gap_s: float = 0.005,
+def record(endpoint: str, path, messages, topics=TOPICS, gap_s: float = 0.005,
            serve_rig: StereoRig | None = None) -> RecordingStats:
     with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
         queryable = None
@@ -93,7 +94,7 @@ def record(endpoint: str, path, messages, topics=mcap_io.TOPICS, gap_s: float = 
         recorder = Recorder(rec_session, path, topics, rig=RIG).start()
         time.sleep(0.3)  # subscriptions reach the router
         publish_all(producer, messages, gap_s)
-        expected = sum(1 for key, *_ in messages if mcap_io.topic_of_key(key) in topics)
+        expected = sum(1 for key, *_ in messages if topic_of_key(key) in topics)
         wait_for(lambda: sum(recorder.counters.snapshot().values()) >= expected, 5.0)
         stats = recorder.stop()
         if queryable is not None:
@@ -111,15 +112,14 @@ def test_pack_keeps_none_and_empty_attachments_apart():
 
 def test_topics_and_keys():
     """Topic names are validated; concrete keys map back to their topic; '*' records every rig."""
-    assert mcap_io.parse_topics("tracks, points,tracks") == ("tracks", "points")
+    assert parse_topics("tracks, points,tracks") == ("tracks", "points")
     with pytest.raises(ValueError, match="unknown or no topics"):
-        mcap_io.parse_topics("tracks,bogus")
-    assert mcap_io.topic_of_key(keys.frames("r1", "w9")) == "frames"
-    assert mcap_io.topic_of_key(keys.truth("r1")) == "truth"
-    assert mcap_io.topic_key("points", "*") == keys.any_rig(keys.points)
-    assert mcap_io.rig_of_frames_key(keys.frames("r1", "w9")) == "r1"
+        parse_topics("tracks,bogus")
+    assert topic_of_key(keys.frames("r1", "w9")) == "frames"
+    assert topic_of_key(keys.truth("r1")) == "truth"
+    assert topic_key("points", "*") == keys.any_rig(keys.points)
     with pytest.raises(ValueError):
-        mcap_io.topic_of_key(keys.rig("r1"))
+        topic_of_key(keys.rig("r1"))
 
 
 def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
@@ -172,7 +172,7 @@ def test_frames_are_rerouted_to_a_named_or_a_live_worker(router_endpoint, tmp_pa
     """Frames recorded for worker det-a go to --frames-to's worker, or round-robin to the live
     detectors (liveliness tokens); their bytes are unchanged and the recorded rig is served."""
     path = tmp_path / "frames.mcap"
-    messages = [m for m in scripted_messages(4) if mcap_io.topic_of_key(m[0]) == "frames"]
+    messages = [m for m in scripted_messages(4) if topic_of_key(m[0]) == "frames"]
     rig = StereoRig(rig_id=RIG, width=16, height=12, cx=8, cy=6)
     record(router_endpoint, path, messages, topics=("frames",), serve_rig=rig, gap_s=0.15)
     reader = mcap_io.RecordingReader(path)
@@ -210,7 +210,7 @@ def test_live_workers_without_a_seen_subscriber_get_no_frames(router_endpoint, t
     a frame put in between would vanish): with det-ghost's token but no subscriber, every frame
     goes to det-x, none is lost."""
     path = tmp_path / "frames.mcap"
-    messages = [m for m in scripted_messages(4) if mcap_io.topic_of_key(m[0]) == "frames"]
+    messages = [m for m in scripted_messages(4) if topic_of_key(m[0]) == "frames"]
     record(router_endpoint, path, messages, topics=("frames",), gap_s=0.05)
     with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
         tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-ghost", "det-x")]

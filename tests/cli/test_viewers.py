@@ -11,6 +11,8 @@ import asyncio
 import base64
 import json
 import struct
+import subprocess
+import sys
 import time
 
 import cv2
@@ -23,6 +25,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from swarmtrack_cli import mcap_io
 from swarmtrack_cli.record import Recorder
+from swarmtrack_cli.topics import TOPICS, topic_of_key
 from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.rig import StereoRig
@@ -78,7 +81,7 @@ def record_pipeline(endpoint, path, messages):
     rig = StereoRig(rig_id=RIG, width=64, height=48, fx=60.0, fy=60.0, cx=32.0, cy=24.0)
     with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
         queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig.model_dump_json()))
-        recorder = Recorder(rec_session, path, mcap_io.TOPICS, rig=RIG).start()
+        recorder = Recorder(rec_session, path, TOPICS, rig=RIG).start()
         time.sleep(0.3)
         publishers = {}
         for key, payload, attachment in messages:
@@ -151,7 +154,7 @@ def test_format_1_recordings_are_still_read(tmp_path):
         schema = writer.register_schema("tracks", "jsonschema", b"{}")
         channels = {}
         for i, (key, payload, attachment) in enumerate(messages):
-            topic = mcap_io.topic_of_key(key)
+            topic = topic_of_key(key)
             if key not in channels:
                 channels[key] = writer.register_channel(key, mcap_io.MESSAGE_ENCODING, schema, {"key": key, "topic": topic})
             writer.add_message(channels[key], log_time=1000 + i, data=mcap_io.pack(payload, attachment), publish_time=0)
@@ -233,7 +236,7 @@ def test_rerun_writes_an_rrd_that_reads_back(tmp_path):
     logger = RerunLogger(stream)
     logger.set_rig(StereoRig(rig_id=RIG, width=64, height=48, fx=60.0, fy=60.0, cx=32.0, cy=24.0))
     for key, payload, attachment in pipeline_messages():
-        logger.handle(mcap_io.topic_of_key(key), key, 0, payload, attachment)
+        logger.handle(topic_of_key(key), key, 0, payload, attachment)
     stream.flush()
     stream.disconnect()
     assert logger.undecodable == 1
@@ -307,6 +310,17 @@ def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
 
 
 # ---- the commands ----------------------------------------------------------------------------
+def test_rerun_and_ros2_bridges_load_without_foxglove():
+    """Each viewer's SDK stays in its own module: the Rerun and ROS 2 bridges take the shared
+    geometry from ``geometry``, so neither loads foxglove-sdk (nor does the ROS 2 bridge load Rerun)."""
+    pytest.importorskip("rerun")
+    code = ("import sys, swarmtrack_cli.ros2_bridge; ros2 = {'foxglove', 'rerun'} & set(sys.modules); "
+            "import swarmtrack_cli.rerun_log; print(sorted(ros2), 'foxglove' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["[]", "False"]
+
+
 def test_viewer_commands(router_endpoint, tmp_path, capsys):
     from swarmtrack_cli.launcher import main
 

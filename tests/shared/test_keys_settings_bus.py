@@ -1,4 +1,4 @@
-"""Key expressions, settings errors, bus endpoint safety."""
+"""Key expressions, settings errors, bus endpoint safety, the rig query."""
 
 import re
 
@@ -7,7 +7,8 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared import keys
-from swarmtrack_shared.bus import BusSettings, declare_rig_queryable, zenoh_config
+from swarmtrack_shared.bus import BusSettings, declare_rig_queryable, query_rig, zenoh_config
+from swarmtrack_shared.net import endpoint_host, is_loopback
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
 from swarmtrack_shared.testing import client_session, rig_replies
@@ -20,6 +21,14 @@ def test_keys_are_versioned_and_planes_apart():
     assert keys.detector_alive("rig0", "w1").startswith("swarmtrack/v1/health/")
     assert keys.worker_of_detector_key(keys.detector_alive("rig0", "w-1")) == "w-1"
     assert keys.service_of_stage_key(keys.stage_alive("rig0", "tracker", "k-1")) == "tracker"
+    assert keys.rig_of_data_key(keys.tracks("rig-2")) == "rig-2"
+    assert keys.rig_of_frames_key(keys.frames("rig-2", "w1")) == "rig-2"
+    for not_frames in (keys.tracks("rig0"), keys.detector_alive("rig0", "w1"), "swarmtrack/v1/data/*/frames/w1",
+                       keys.frames("rig0", "w1") + "/extra", "a/b"):
+        with pytest.raises(ValueError):
+            keys.rig_of_frames_key(not_frames)
+    with pytest.raises(ValueError):
+        keys.rig_of_data_key(keys.stats("rig0", "tracker", "t1"))
 
 
 @pytest.mark.parametrize("bad", ["a/b", "*", "", "x" * 65, "@cache", "rig 0"])
@@ -85,6 +94,22 @@ def test_bus_refuses_non_loopback_unless_allowed(endpoint):
     assert BusSettings(connect=[endpoint], allow_remote=True).connect == [endpoint]
 
 
+@pytest.mark.parametrize("host, loopback", [("localhost", True), ("127.0.0.1", True), ("127.8.9.1", True),
+                                             ("::1", True), ("0.0.0.0", False), ("10.0.0.5", False),
+                                             ("::", False), ("router", False), ("", False), (None, False)])
+def test_is_loopback_takes_names_as_beyond_loopback(host, loopback):
+    """The one loopback test (bus, API, host files, viewers): a name other than localhost may
+    resolve anywhere, so it counts as remote."""
+    assert is_loopback(host) is loopback
+
+
+def test_endpoint_host():
+    assert endpoint_host("tcp/127.0.0.1:7447") == "127.0.0.1"
+    assert endpoint_host("udp/[::1]:7447") == "::1"
+    assert endpoint_host("tcp/router-1:7447") == "router-1"
+    assert endpoint_host("127.0.0.1:7447") is None and endpoint_host("tcp/127.0.0.1") is None
+
+
 def test_bus_refuses_malformed_endpoint():
     with pytest.raises(ValueError, match="not an endpoint"):
         BusSettings(connect=["127.0.0.1:7447"])
@@ -98,7 +123,8 @@ def test_rig_queryable_serves_a_rig_or_its_json_text_as_given(router_endpoint):
     with client_session(router_endpoint) as server, client_session(router_endpoint) as asker:
         queryables = [declare_rig_queryable(server, rig), declare_rig_queryable(server, recorded)]
         assert rig_replies(asker, "rig7") == [rig]
-        raw = [r.ok.payload.to_bytes().decode() for r in asker.get(keys.rig("rig8"), timeout=2.0) if r.ok is not None]
+        raw = query_rig(asker, "rig8", 2.0)
         for queryable in queryables:
             queryable.undeclare()
-    assert raw == [recorded]
+        assert query_rig(asker, "rig9", 0.5) == []  # nobody serves it
+    assert raw == [recorded.encode()]

@@ -35,6 +35,9 @@ def test_round_trip_and_version_stamp(msg):
     assert meta["v"] == schemas.SCHEMA_VERSION and meta["type"] == msg.kind and meta["seq"] == 42
     assert json.loads(payload)["schema_version"] == schemas.SCHEMA_VERSION
     assert schemas.decode(type(msg), payload, attachment) == msg
+    assert attachment == schemas.json_attachment(msg.schema_version, msg.kind, msg.seq, msg.capture_time_s,
+                                                 msg.producer) == (
+        b'{"v":1,"type":"%s","seq":42,"t":1.25,"producer":"test"}' % msg.kind.encode())
 
 
 @pytest.mark.parametrize("msg", sample_messages(), ids=lambda m: m.kind)

@@ -7,11 +7,11 @@ Nested blocks use ``__``: ``SWARMTRACK_API_WRITER__FLUSH_INTERVAL_S=0.5``,
 
 from __future__ import annotations
 
-import ipaddress
 from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
+from swarmtrack_shared.net import is_loopback
 from swarmtrack_shared.schemas import Id
 
 #: A rig id as the messages spell it (swarmtrack_shared.schemas.Id: the pattern is written there once).
@@ -129,16 +129,7 @@ class ApiSettings(BaseSettings):
 
     @model_validator(mode="after")
     def _key_required_off_loopback(self) -> "ApiSettings":
-        if not _is_loopback_host(self.host) and self.api_key is None:
+        if not is_loopback(self.host) and self.api_key is None:
             raise ValueError(f"host {self.host!r} is not loopback: set api_key (SWARMTRACK_API_API_KEY) "
                              "so that the tracks are not served to anyone on the network")
         return self
-
-
-def _is_loopback_host(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False  # a host name may resolve anywhere

@@ -12,7 +12,7 @@ import time
 
 
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, subscribe_decoded
+from swarmtrack_shared.bus import Counters, Inbox, declare_publisher, open_session, query_rig, subscribe_decoded
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats, default_instance_id
 
@@ -26,9 +26,9 @@ def fetch_rig(session, rig_id: str, timeout_s: float, stop: threading.Event | No
     """Ask the camera for its rig description, retrying until ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and not (stop and stop.is_set()):
-        for reply in session.get(keys.rig(rig_id), timeout=2.0):
-            if reply.ok is not None:
-                return StereoRig.model_validate_json(reply.ok.payload.to_bytes())
+        replies = query_rig(session, rig_id, 2.0)
+        if replies:
+            return StereoRig.model_validate_json(replies[0])
         time.sleep(0.2)
     raise TimeoutError(f"no camera answered for rig {rig_id!r} within {timeout_s:.0f}s "
                        "(start the camera, or set SWARMTRACK_TRIANGULATOR_RIG_FILE)")

@@ -1,0 +1,114 @@
+"""What every viewer draws the same way, free of any viewer's SDK: the Foxglove views (``views``),
+the Rerun logger and the ROS 2 bridge all take it from here, so none imports another's library.
+
+Covariance ellipsoids, arrow orientations, track trails, status colours, the world frame's name,
+a time stamp's (seconds, nanoseconds) and a frame's two images as JPEG.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+
+from swarmtrack_shared import schemas
+
+WORLD_FRAME = "world"
+SIGMAS = 2.0  # ellipsoid half-axes in standard deviations
+STATUS_COLOURS = {"confirmed": (0.1, 0.8, 0.2), "tentative": (1.0, 0.75, 0.0), "lost": (0.6, 0.6, 0.6)}
+
+
+def quaternion_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Proper rotation (3, 3) -> unit quaternion (x, y, z, w)."""
+    r = np.asarray(r, dtype=float)
+    trace = np.trace(r)
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = (0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s)
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = ((r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s)
+    else:
+        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = ((r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s)
+    norm = float(np.linalg.norm(q))
+    return tuple(float(v) / norm for v in q)  # type: ignore[return-value]
+
+
+def quaternion_x_to(direction) -> tuple[float, float, float, float]:
+    """The rotation (x, y, z, w) that turns +x onto ``direction`` (identity for a zero vector):
+    the orientation of an arrow pointing along it."""
+    v = np.asarray(direction, dtype=float)
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-9:
+        return (0.0, 0.0, 0.0, 1.0)
+    u = v / norm
+    axis = np.cross((1.0, 0.0, 0.0), u)
+    angle = float(np.arctan2(np.linalg.norm(axis), u[0]))
+    axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.array((0.0, 0.0, 1.0))
+    half = np.sin(angle / 2.0)
+    return (float(axis[0] * half), float(axis[1] * half), float(axis[2] * half), float(np.cos(angle / 2.0)))
+
+
+def ellipsoid(covariance, sigmas: float = SIGMAS) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+    """Covariance (3, 3) -> (orientation quaternion xyzw, full axis lengths in metres) of its
+    ``sigmas``-sigma ellipsoid (axes along the eigenvectors)."""
+    cov = np.asarray(covariance, dtype=float)
+    cov = 0.5 * (cov + cov.T)
+    values, vectors = np.linalg.eigh(cov)
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 0] = -vectors[:, 0]
+    diameters = 2.0 * sigmas * np.sqrt(np.clip(values, 0.0, None))
+    return quaternion_from_matrix(vectors), tuple(float(d) for d in diameters)  # type: ignore[return-value]
+
+
+class Trails:
+    """The last ``length`` positions of every track of each rig; a track gone from a frame's
+    message is forgotten (its id is never reused)."""
+
+    def __init__(self, length: int = 50) -> None:
+        if length < 1:
+            raise ValueError("trail length must be >= 1")
+        self.length = length
+        self._trails: dict[str, dict[int, collections.deque]] = {}
+
+    def update(self, msg: schemas.TracksMsg) -> tuple[dict[int, list[tuple[float, float, float]]], list[int]]:
+        """-> (track id -> its trail, oldest first, ending at this frame's position; ids gone since
+        the previous message of the rig)."""
+        trails = self._trails.setdefault(msg.rig_id, {})
+        present = {t.id for t in msg.tracks}
+        gone = sorted(set(trails) - present)
+        for track_id in gone:
+            del trails[track_id]
+        for track in msg.tracks:
+            trails.setdefault(track.id, collections.deque(maxlen=self.length)).append(tuple(track.position))
+        return {track_id: list(points) for track_id, points in trails.items()}, gone
+
+
+def seconds_nanoseconds(seconds: float) -> tuple[int, int]:
+    """A time in seconds -> (whole seconds, nanoseconds), as the viewers' time stamps hold it
+    (negative times clamp to 0)."""
+    seconds = max(float(seconds), 0.0)
+    sec = int(seconds)
+    return sec, min(int(round((seconds - sec) * 1e9)), 999_999_999)
+
+
+def jpeg(image_bgr: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, data = cv2.imencode(".jpg", image_bgr, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return data.tobytes()
+
+
+def frame_jpegs(header: schemas.FrameHeader, left: np.ndarray, right: np.ndarray, payload: bytes | None,
+                quality: int) -> tuple[bytes, bytes]:
+    """A frame's left and right images as JPEG: a JPEG frame's own bytes (sliced from its
+    ``payload``), else each image encoded at ``quality``."""
+    if header.encoding == "jpeg" and payload is not None:
+        return payload[: header.left_bytes], payload[header.left_bytes:]
+    return jpeg(left, quality), jpeg(right, quality)
