@@ -24,7 +24,8 @@ from swarmtrack_shared.testing import client_settings, free_port
 
 from swarmtrack_api.runtime import ApiRuntime
 from swarmtrack_api.settings import ApiSettings, RetentionSettings, WriterSettings
-from swarmtrack_api.store import HistoryDb, HistoryWriter
+from swarmtrack_api.store import HistoryWriter
+from swarmtrack_api.store_sqlite import SqliteHistory
 
 
 def make_message(rig_id: str, seq: int, n_tracks: int, t: float) -> schemas.TracksMsg:
@@ -35,7 +36,7 @@ def make_message(rig_id: str, seq: int, n_tracks: int, t: float) -> schemas.Trac
 
 
 def bench_writer(n_tracks: int, messages: int, db_dir: Path) -> dict:
-    db = HistoryDb(db_dir / "writer.sqlite3")
+    db = SqliteHistory(db_dir / "writer.sqlite3")
     counters = Counters()
     writer = HistoryWriter(db, WriterSettings(inbox_messages=messages + 1), RetentionSettings(), counters)
     batch = [make_message("rig0", seq, n_tracks, seq / 25) for seq in range(messages)]

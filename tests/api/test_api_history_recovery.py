@@ -19,7 +19,8 @@ from swarmtrack_shared.testing import client_session
 
 from swarmtrack_api.runtime import ApiRuntime
 from swarmtrack_api.settings import ApiSettings
-from swarmtrack_api.store import HistoryDb, rows_of
+from swarmtrack_api.store import rows_of
+from swarmtrack_api.store_sqlite import SqliteHistory
 
 
 def seqs_in(db_path) -> list[int]:
@@ -71,11 +72,11 @@ def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoin
 
 
 def test_inserts_are_idempotent_and_schema_1_files_are_deduplicated(tmp_path, make_track, make_tracks_msg):
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     msg = make_tracks_msg("rig0", 7, 1.0, [make_track(1), make_track(2)])
-    with closing(db.connect_writer()) as conn:
-        assert db.insert(conn, rows_of(msg)) == 2
-        assert db.insert(conn, rows_of(msg)) == 0
+    with closing(db.open_writer()) as conn:
+        assert conn.insert(rows_of(msg)) == 2
+        assert conn.insert(rows_of(msg)) == 0
     assert db.count() == 2
     # A version-1 file (no unique index) holding a duplicate.
     with closing(sqlite3.connect(db.path)) as conn:
@@ -84,4 +85,4 @@ def test_inserts_are_idempotent_and_schema_1_files_are_deduplicated(tmp_path, ma
                      "vx, vy, vz, cxx, cxy, cxz, cyy, cyz, czz, age, hits, last_seen_s FROM track_states")
         conn.execute("PRAGMA user_version=1")
         conn.commit()
-    assert HistoryDb(db.path).count() == 2
+    assert SqliteHistory(db.path).count() == 2

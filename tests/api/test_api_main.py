@@ -15,7 +15,7 @@ from websockets.sync.client import connect
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.testing import free_port
 
-from swarmtrack_api.store import HistoryDb
+from swarmtrack_api.store_sqlite import SqliteHistory
 
 
 def _env(**values: str) -> dict[str, str]:
@@ -63,7 +63,7 @@ def test_serves_then_flushes_and_exits_on_sigterm(router_endpoint, publisher, ma
     # uvicorn re-raises the signal after its graceful shutdown, so "killed by SIGTERM" is clean too.
     assert proc.returncode in (0, -signal.SIGTERM), output
     assert "Application shutdown complete" in output and "Traceback" not in output, output
-    assert HistoryDb(db_path).count() == 6, output
+    assert SqliteHistory(db_path).count() == 6, output
     assert streamed == [0, 1, 2]
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1012  # "service restart"
 

@@ -1,5 +1,5 @@
 """Camera previews over the real bus: the newest JPEG per rig, served with the tracks OF ITS OWN
-frame (not the newest tracks), /api/v1/rigs, and the kept-frames ring on its own."""
+frame (not the newest tracks), and /api/v1/rigs (the kept-frames ring on its own: test_api_live.py)."""
 
 from __future__ import annotations
 
@@ -11,32 +11,8 @@ from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
 
 from swarmtrack_api.app import create_app
-from swarmtrack_api.live import LiveFrames
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def _header(rig: str, seq: int) -> schemas.PreviewHeader:
-    return schemas.PreviewHeader(rig_id=rig, seq=seq, capture_time_s=seq * 0.04, width=64, height=64, scale=0.5,
-                                 detections=[])
-
-
-def test_ring_keeps_the_last_frames_and_previews(make_track, make_tracks_msg):
-    """Tracks are found by seq while among the last ``tracks_frames``; previews by seq while among
-    the last ``previews_kept``; a repeated seq replaces its frame."""
-    live = LiveFrames(previews_kept=2, tracks_frames=3)
-    for seq in range(5):
-        live.add_tracks(make_tracks_msg("rig0", seq, seq * 0.04, [make_track(1)]))
-        live.add_preview(_header("rig0", seq), b"\xff\xd8" + bytes([seq]))
-    live.add_tracks(make_tracks_msg("rig0", 3, 9.0, [make_track(7)]))
-    assert [live.tracks_at("rig0", s) is not None for s in range(5)] == [False, False, True, True, True]
-    assert live.tracks_at("rig0", 3).tracks[0].id == 7 and live.tracks_at("rig1", 3) is None
-    assert live.preview("rig0").header.seq == 4 and live.preview("rig0", 3).jpeg == b"\xff\xd8\x03"
-    assert live.preview("rig0", 2) is None and live.preview("rig1") is None
-    activity = live.activity()["rig0"]
-    assert (activity.tracks_messages, activity.last_tracks_seq, activity.previews, activity.last_preview_seq) == (6, 3, 5, 4)
-    with pytest.raises(ValueError, match="previews_kept"):
-        LiveFrames(previews_kept=0, tracks_frames=1)
 
 
 def test_preview_is_served_with_the_tracks_of_its_frame(api_settings, publisher, make_track, make_tracks_msg,

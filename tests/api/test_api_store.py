@@ -4,26 +4,28 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from contextlib import closing
 
 import pytest
 from swarmtrack_shared.bus import Counters, wait_for
 
 from swarmtrack_api.settings import RetentionSettings, WriterSettings
-from swarmtrack_api.store import CurrentTracks, Cursor, HistoryDb, HistoryQuery, HistoryWriter, Region, rows_of
+from swarmtrack_api.store import Cursor, HistoryError, HistoryQuery, HistoryWriter, Region, rows_of
+from swarmtrack_api.store_sqlite import SqliteHistory
 
 
-def _fill(db: HistoryDb, make_track, make_tracks_msg, rig: str, frames: int, per_frame: int, t0: float = 0.0) -> None:
-    conn = db.connect_writer()
-    for seq in range(frames):
-        msg = make_tracks_msg(rig, seq, t0 + seq, [make_track(i + 1, position=(float(seq), float(i), 0.0))
-                                                   for i in range(per_frame)])
-        db.insert(conn, rows_of(msg))
-    conn.close()
+def _fill(db: SqliteHistory, make_track, make_tracks_msg, rig: str, frames: int, per_frame: int,
+          t0: float = 0.0) -> None:
+    with closing(db.open_writer()) as conn:
+        for seq in range(frames):
+            msg = make_tracks_msg(rig, seq, t0 + seq, [make_track(i + 1, position=(float(seq), float(i), 0.0))
+                                                       for i in range(per_frame)])
+            conn.insert(rows_of(msg))
 
 
 def test_db_uses_wal_and_both_indexes(tmp_path):
     """The file is in WAL mode with the (rig_id, track_id, t) and (t) indexes."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     conn = sqlite3.connect(db.path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     indexes = {name: [c[2] for c in conn.execute(f"PRAGMA index_info({name})")]
@@ -34,11 +36,11 @@ def test_db_uses_wal_and_both_indexes(tmp_path):
 def test_newer_schema_is_refused(tmp_path):
     """A history file written by a later schema is not silently misread."""
     path = tmp_path / "h.sqlite3"
-    HistoryDb(path)
+    SqliteHistory(path)
     with sqlite3.connect(path) as conn:
         conn.execute("PRAGMA user_version=7")
     with pytest.raises(RuntimeError, match="schema version 7"):
-        HistoryDb(path)
+        SqliteHistory(path)
 
 
 def test_cursor_round_trip_and_garbage():
@@ -54,7 +56,7 @@ def test_cursor_round_trip_and_garbage():
 
 def test_pages_cover_rows_once_in_time_order(tmp_path, make_track, make_tracks_msg):
     """Keyset pages over equal timestamps neither skip nor repeat a row."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     _fill(db, make_track, make_tracks_msg, "rig0", frames=10, per_frame=7)  # 7 rows share each t
     seen, after = [], None
     while True:
@@ -70,12 +72,11 @@ def test_pages_cover_rows_once_in_time_order(tmp_path, make_track, make_tracks_m
 
 def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg):
     """Rig, status and world-box filters each keep exactly the rows that satisfy them."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     _fill(db, make_track, make_tracks_msg, "rig0", frames=5, per_frame=3)
     _fill(db, make_track, make_tracks_msg, "rig1", frames=2, per_frame=1)
-    conn = db.connect_writer()
-    db.insert(conn, rows_of(make_tracks_msg("rig1", 9, 9.0, [make_track(3, status="lost")])))
-    conn.close()
+    with closing(db.open_writer()) as conn:
+        conn.insert(rows_of(make_tracks_msg("rig1", 9, 9.0, [make_track(3, status="lost")])))
     rig1, _ = db.page(HistoryQuery(rig_id="rig1"), limit=100)
     lost, _ = db.page(HistoryQuery(statuses=("lost",)), limit=100)
     box, _ = db.page(HistoryQuery(region=Region((1.0, 1.0, -1.0), (3.0, 2.0, 1.0))), limit=100)
@@ -89,7 +90,7 @@ def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg)
 
 def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):
     """A track id is found on each rig that stored it, and on no other."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     _fill(db, make_track, make_tracks_msg, "rig0", frames=1, per_frame=2)
     _fill(db, make_track, make_tracks_msg, "rig1", frames=1, per_frame=1)
     assert db.rigs_with_track(1) == ["rig0", "rig1"]
@@ -100,12 +101,11 @@ def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):
 def test_retention_by_age_is_per_rig(tmp_path, make_track, make_tracks_msg):
     """Age is measured against each rig's newest capture time, so rigs on different clocks keep
     their own recent rows."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     _fill(db, make_track, make_tracks_msg, "sim", frames=10, per_frame=1, t0=0.0)          # t 0..9
     _fill(db, make_track, make_tracks_msg, "epoch", frames=10, per_frame=1, t0=1.7e9)      # t 1.7e9..+9
-    conn = db.connect_writer()
-    deleted = db.apply_retention(conn, max_age_s=3.0, max_rows=None)
-    conn.close()
+    with closing(db.open_writer()) as conn:
+        deleted = conn.apply_retention(max_age_s=3.0, max_rows=None)
     kept = {(r["rig_id"], r["seq"]) for r in db.iter_rows(HistoryQuery())}
     assert deleted == 12
     assert kept == {(rig, seq) for rig in ("sim", "epoch") for seq in (6, 7, 8, 9)}
@@ -113,18 +113,17 @@ def test_retention_by_age_is_per_rig(tmp_path, make_track, make_tracks_msg):
 
 def test_retention_by_rows_keeps_the_newest(tmp_path, make_track, make_tracks_msg):
     """max_rows deletes the oldest-inserted rows first."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     _fill(db, make_track, make_tracks_msg, "rig0", frames=10, per_frame=2)
-    conn = db.connect_writer()
-    assert db.apply_retention(conn, max_age_s=None, max_rows=5) == 15
-    assert db.apply_retention(conn, max_age_s=None, max_rows=5) == 0
-    conn.close()
+    with closing(db.open_writer()) as conn:
+        assert conn.apply_retention(max_age_s=None, max_rows=5) == 15
+        assert conn.apply_retention(max_age_s=None, max_rows=5) == 0
     assert [(r["seq"], r["track_id"]) for r in db.iter_rows(HistoryQuery())] == [(7, 2), (8, 1), (8, 2), (9, 1), (9, 2)]
 
 
 def test_writer_batches_and_drains_on_stop(tmp_path, make_track, make_tracks_msg):
     """Rows are committed once flush_rows is reached; stop() writes what is still pending."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     counters = Counters()
     writer = HistoryWriter(db, WriterSettings(flush_interval_s=60.0, flush_rows=10), RetentionSettings(), counters)
     writer.start()
@@ -141,7 +140,7 @@ def test_writer_batches_and_drains_on_stop(tmp_path, make_track, make_tracks_msg
 
 def test_writer_flushes_on_interval_and_applies_retention(tmp_path, make_track, make_tracks_msg):
     """A lone message is committed after flush_interval_s; retention runs in the writer thread."""
-    db = HistoryDb(tmp_path / "h.sqlite3")
+    db = SqliteHistory(tmp_path / "h.sqlite3")
     counters = Counters()
     writer = HistoryWriter(db, WriterSettings(flush_interval_s=0.05, flush_rows=1000),
                            RetentionSettings(max_rows=3, interval_s=0.1), counters)
@@ -156,14 +155,25 @@ def test_writer_flushes_on_interval_and_applies_retention(tmp_path, make_track, 
         writer.stop()
 
 
-def test_current_tracks_go_stale_on_the_receive_clock(make_track, make_tracks_msg):
-    """A rig drops out of the current tracks stale_after_s after its last message arrived."""
-    now = [100.0]
-    current = CurrentTracks(stale_after_s=1.0, clock=lambda: now[0])
-    current.update(make_tracks_msg("rig0", 1, 5.0, [make_track(1)]))
-    now[0] = 100.5
-    current.update(make_tracks_msg("rig1", 1, 5.0, [make_track(1)]))
-    now[0] = 101.2
-    assert list(current.rigs()) == ["rig1"]
-    assert list(current.rigs(include_stale=True)) == ["rig0", "rig1"]
-    assert [msg.rig_id for msg, _ in current.find(1)] == ["rig1"]
+def test_a_failed_write_is_counted_and_the_writer_goes_on(tmp_path, make_track, make_tracks_msg):
+    """A batch SQLite refuses comes out of the write connection as HistoryError, rolled back whole;
+    the writer counts its rows as failed and still stores the batches after it."""
+    db = SqliteHistory(tmp_path / "h.sqlite3")
+    with sqlite3.connect(db.path) as conn:  # stands in for a full disk: refuses rows of one rig
+        conn.execute("CREATE TRIGGER refuse BEFORE INSERT ON track_states WHEN NEW.rig_id = 'bad' "
+                     "BEGIN SELECT RAISE(ABORT, 'refused'); END")
+    with closing(db.open_writer()) as conn, pytest.raises(HistoryError, match="refused"):
+        conn.insert(rows_of(make_tracks_msg("ok", 1, 1.0, [make_track(1)]))
+                    + rows_of(make_tracks_msg("bad", 1, 1.0, [make_track(1)])))
+    assert db.count() == 0 and db.rigs_with_track(1) == []  # nothing of the batch stayed
+    counters = Counters()
+    writer = HistoryWriter(db, WriterSettings(flush_interval_s=60.0, flush_rows=2), RetentionSettings(), counters)
+    writer.start()
+    try:
+        writer.submit(make_tracks_msg("bad", 1, 1.0, [make_track(1), make_track(2)]))
+        assert wait_for(lambda: counters.get("writer.failed_rows") == 2, 15.0)
+        writer.submit(make_tracks_msg("ok", 2, 2.0, [make_track(1), make_track(2)]))
+        assert wait_for(lambda: db.count() == 2, 15.0)
+        assert writer.alive and writer.rows == 2
+    finally:
+        writer.stop()

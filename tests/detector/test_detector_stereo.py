@@ -130,3 +130,27 @@ def test_match_residual_tells_a_true_partner_from_the_best_of_bad_ones():
     assert abs(disp[0] - 20.0) < 0.1 and residual[0] < 0.05
     _, residual = stereo_disparities(left, faded, dets, 2.0, 60.0, return_residuals=True)
     assert residual[0] > 0.45  # well over the default gate, 0.35
+
+
+def test_right_partners_gate_on_the_match_residual_then_drop_duplicates():
+    """Guards left_only's choice of right boxes (plain arrays, no images): a box whose match
+    residual is above the gate (or unmeasured, NaN) gets no partner, one at the gate keeps it; the
+    gate comes before the duplicate rule, so a refused box does not take the partner of a box
+    inside it; a second box on the same drone is still dropped."""
+    from swarmtrack_detector.stereo import right_partners
+
+    left = np.array([[100, 100, 140, 120, 0.9, 0],   # refused: residual over the gate
+                     [110, 102, 125, 118, 0.6, 0],   # inside it, same disparity: kept (the first is gone)
+                     [300, 50, 320, 70, 0.8, 0],     # at the gate: kept
+                     [400, 50, 420, 70, 0.7, 0],     # no residual measured: refused
+                     [302, 52, 318, 68, 0.5, 0]],    # a second box on the drone at x=300: dropped
+                    np.float32)
+    disparities = np.array([20.0, 20.5, 10.0, 12.0, 10.4])
+    residuals = np.array([0.5, 0.1, 0.35, np.nan, 0.2])
+    right = right_partners(left, disparities, residuals, max_match_residual=0.35)
+    np.testing.assert_allclose(right[:, :4], [[89.5, 102, 104.5, 118], [290, 50, 310, 70]])
+    np.testing.assert_allclose(right[:, 4], [0.6, 0.8])
+    # With a looser gate the first box has its partner, and the box inside it is now the duplicate.
+    loose = right_partners(left, disparities, residuals, max_match_residual=1.0)
+    np.testing.assert_allclose(loose[:, 0], [80, 290])
+    assert right_partners(np.zeros((0, 6)), np.zeros(0), np.zeros(0), 0.35).shape == (0, 6)

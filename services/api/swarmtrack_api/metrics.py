@@ -45,7 +45,7 @@ class RuntimeCollector(Collector):
                                 value=runtime.broadcast.clients)
         current = GaugeMetricFamily("swarmtrack_api_current_tracks", "current tracks of fresh rigs",
                                     labels=["rig", "status"])
-        for rig_id, snapshot in runtime.current.rigs().items():
+        for rig_id, snapshot in runtime.live.current().items():
             for track_status, n in sorted(Counter(t.status for t in snapshot.message.tracks).items()):
                 current.add_metric([rig_id, track_status], n)
         yield current

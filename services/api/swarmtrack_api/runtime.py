@@ -1,5 +1,6 @@
-"""The running service: bus session, subscriptions, current state, history writer, broadcast,
-previews with the tracks of their frames, and the other services' stats reports.
+"""The running service: bus session, subscriptions, the live state of each rig (current tracks,
+previews with the tracks of their frames), the history and its writer, the broadcast, and the
+other services' stats reports.
 
 Created and closed by the app's lifespan; HTTP handlers reach it as ``app.state.runtime``.
 """
@@ -18,10 +19,11 @@ from swarmtrack_shared.service import LatencyRecorder
 
 from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
-from .live import LiveFrames
+from .live import LiveState
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
-from .store import CurrentTracks, HistoryDb, HistoryWriter
+from .store import HistoryWriter
+from .store_sqlite import SqliteHistory
 
 log = logging.getLogger("swarmtrack.api")
 COUNTER_PREFIX = "tracks"  # counters tracks.received / tracks.malformed / tracks.handler_errors
@@ -38,11 +40,10 @@ class ApiRuntime:
         self.settings = settings
         self.counters = Counters()
         self.latency = LatencyRecorder()  # since_capture.api_in: the last hop of /metrics' latency breakdown
-        self.current = CurrentTracks(settings.stale_after_s)
-        self.db = HistoryDb(settings.db_path)
-        self.writer = HistoryWriter(self.db, settings.writer, settings.retention, self.counters)
+        self.live = LiveState(settings.stale_after_s, settings.preview.previews_kept, settings.preview.tracks_frames)
+        self.history = SqliteHistory(settings.db_path)
+        self.writer = HistoryWriter(self.history, settings.writer, settings.retention, self.counters)
         self.broadcast = TracksBroadcast(settings.stream, self.counters)
-        self.live = LiveFrames(settings.preview.previews_kept, settings.preview.tracks_frames)
         self.services = ServiceStatsStore(settings.services, settings.rigs)
         self.session: zenoh.Session | None = None
         self._subscribers: list[zenoh.Subscriber] = []
@@ -85,12 +86,11 @@ class ApiRuntime:
         if self.settings.analytics.interval_s > 0:
             self._analytics_thread.start()
         log.info("subscribed to %s; history in %s (%d rows)", ", ".join(k for k, *_ in self._subscriptions()),
-                 self.db.path, self.writer.rows)
+                 self.history.location, self.writer.rows)
 
     def _on_tracks(self, message: schemas.TracksMsg) -> None:
         # zenoh thread: each step only takes a lock or schedules work elsewhere.
         self.latency.observe_since_capture("api_in", message.capture_time_s)
-        self.current.update(message)
         self.live.add_tracks(message)
         self.writer.submit(message)
         self.broadcast.publish_threadsafe(message)
@@ -101,7 +101,7 @@ class ApiRuntime:
         publishers: dict[str, zenoh.Publisher] = {}
         last_seq: dict[str, int] = {}
         while not self._analytics_stop.wait(cfg.interval_s):
-            for rig_id, snapshot in self.current.rigs().items():
+            for rig_id, snapshot in self.live.current().items():
                 if last_seq.get(rig_id) == snapshot.message.seq:
                     continue  # nothing new for this rig
                 msg, _ = analyse_frame(snapshot.message, {"confirmed"}, cfg.separation_m, cfg.horizon_s,

@@ -24,7 +24,7 @@ from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats,
 
 from .backends import create_backend
 from .core import detections_message
-from .stereo import right_boxes_from_disparities, stereo_disparities
+from .stereo import right_partners, stereo_disparities
 from .settings import DetectorSettings
 
 log = logging.getLogger("swarmtrack.detector")
@@ -121,10 +121,7 @@ class DetectorService:
         if self.settings.stereo_mode == "left_only":
             disparities, residuals = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px,
                                                         return_residuals=True)
-            # A poor best match (the object looks different in the right view: occluded, or two
-            # drones merged in one view only) gets no partner, as the right view's detector would give none.
-            partnered = np.where(residuals <= self.settings.max_match_residual, disparities, np.nan)
-            right_rows = right_boxes_from_disparities(left_rows, partnered)
+            right_rows = right_partners(left_rows, disparities, residuals, self.settings.max_match_residual)
         elif self.settings.measure_disparity:
             disparities = stereo_disparities(left, right, left_rows, *self.settings.disparity_search_px)
         elapsed = backend_s + time.perf_counter() - started  # this pair's own work, not its wait between steps

@@ -1,4 +1,5 @@
-"""Stereo measurement in the detector: sub-pixel disparity of each left box (no I/O).
+"""Stereo measurement in the detector: sub-pixel disparity of each left box and, for a detector that
+saw the left view only, the choice of right-view partners (pure functions: no I/O, no threads).
 
 Depth comes from disparity, and at the paper's geometry one pixel of disparity error is about
 12 cm of depth at 3 m (Z^2 / (f B)). Box centres from any detector jitter by a fraction of a
@@ -76,6 +77,21 @@ def stereo_disparities(left: np.ndarray, right: np.ndarray, left_dets: np.ndarra
             mean_darkness = float((darkness * mask).sum()) / area
             residuals[i] = np.sqrt(max(float(cost[row, col]), 0.0) / area) / max(mean_darkness, 1e-6)
     return (out, residuals) if return_residuals else out
+
+
+def right_partners(left_dets: np.ndarray, disparities: np.ndarray, residuals: np.ndarray,
+                   max_match_residual: float) -> np.ndarray:
+    """stereo_mode left_only: the right-view boxes of the left boxes, from each one's measured
+    disparity and match residual (both (K,), as ``stereo_disparities`` returns them).
+
+    left_dets (K, 6) -> right rows (J, 6), J <= K, in left order. A box whose best match leaves a
+    residual above ``max_match_residual`` (the object looks different in the right view: occluded,
+    or two drones merged in one view only) gets no partner, as the right view's detector would give
+    none; so does a second box on the same drone (``right_boxes_from_disparities``).
+    """
+    residuals = np.asarray(residuals, dtype=np.float64).reshape(-1)  # (K,)
+    partnered = np.where(residuals <= max_match_residual, disparities, np.nan)  # NaN residual: no partner
+    return right_boxes_from_disparities(left_dets, partnered)
 
 
 def right_boxes_from_disparities(left_dets: np.ndarray, disparities: np.ndarray, max_overlap: float = 0.2,

@@ -68,7 +68,7 @@ def analytics(
     close-approach alerts of each fresh rig's latest frame (confirmed tracks by default)."""
     statuses = set(status_ or ["confirmed"])
     data = []
-    for rig_id, snapshot in runtime.current.rigs().items():
+    for rig_id, snapshot in runtime.live.current().items():
         if rig and rig_id not in rig:
             continue
         msg, total = analyse_frame(snapshot.message, statuses, separation_m, horizon_s, max_alerts)

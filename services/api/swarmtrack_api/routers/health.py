@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import sqlite3
-from contextlib import closing
-
 from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse
 
 from ..models import HealthPublic, ProbePublic, RigHealth
-from ..runtime import COUNTER_PREFIX, ApiRuntime
+from ..runtime import COUNTER_PREFIX
 from .deps import INVALID, Runtime, reject_unknown_query
 
 router = APIRouter(tags=["health"], dependencies=[Depends(reject_unknown_query)], responses=INVALID)
@@ -21,10 +18,10 @@ def health(runtime: Runtime) -> HealthPublic:
     counters = runtime.counters.snapshot()
     bus_connected = runtime.bus_connected()
     rigs = []
-    for rig_id, snapshot in runtime.current.rigs(include_stale=True).items():
-        age = runtime.current.age_s(snapshot)
+    for rig_id, snapshot in runtime.live.current(include_stale=True).items():
+        age = runtime.live.age_s(snapshot.received_monotonic)
         rigs.append(RigHealth(rig_id=rig_id, seq=snapshot.message.seq, tracks=len(snapshot.message.tracks),
-                              last_message_age_s=age, stale=runtime.current.is_stale(snapshot)))
+                              last_message_age_s=age, stale=runtime.live.is_stale(snapshot)))
     return HealthPublic(
         status="ok" if bus_connected and runtime.writer.alive else "degraded",
         bus_connected=bus_connected,
@@ -42,16 +39,7 @@ def live(runtime: Runtime) -> JSONResponse:
 @router.get("/ready", response_model=ProbePublic, responses={503: {"model": ProbePublic}})
 def ready(runtime: Runtime) -> JSONResponse:
     """Ready when the bus is connected, the writer runs and the history file answers."""
-    return _probe({"bus": runtime.bus_connected(), "writer": runtime.writer.alive, "db": _db_answers(runtime)})
-
-
-def _db_answers(runtime: ApiRuntime) -> bool:
-    try:
-        with closing(runtime.db.connect_reader()) as conn:
-            conn.execute("SELECT 1 FROM track_states LIMIT 1").fetchall()
-        return True
-    except sqlite3.Error:
-        return False
+    return _probe({"bus": runtime.bus_connected(), "writer": runtime.writer.alive, "db": runtime.history.answers()})
 
 
 def _probe(checks: dict[str, bool]) -> JSONResponse:

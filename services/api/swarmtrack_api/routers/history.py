@@ -73,7 +73,7 @@ Statuses = Annotated[tuple[TrackStatusName, ...],
 
 
 def _page(runtime: Runtime, query: HistoryQuery, limit: int, after: Cursor | None) -> HistoryPage:
-    rows, next_cursor = runtime.db.page(query, limit, after)
+    rows, next_cursor = runtime.history.page(query, limit, after)
     return HistoryPage(data=[TrackStatePublic.of_row(row) for row in rows], count=len(rows),
                        next=next_cursor.encode() if next_cursor else None)
 
@@ -105,7 +105,7 @@ def track_history(
 ) -> HistoryPage:
     """Stored states of one track in capture-time order. 404 when the id was never seen (on
     ``rig``); 409 when it exists on several rigs and ``rig`` is not given."""
-    rigs = set(runtime.db.rigs_with_track(track_id)) | {msg.rig_id for msg, _ in runtime.current.find(track_id)}
+    rigs = set(runtime.history.rigs_with_track(track_id)) | {msg.rig_id for msg, _ in runtime.live.find(track_id)}
     if rig is not None:
         if rig not in rigs:
             raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"track {track_id} has no history on rig {rig!r}")
@@ -135,7 +135,7 @@ def export_history(
     """Every matching state in capture-time order, streamed (no page cap)."""
     query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id,
                          statuses=status_ or None, region=box)
-    rows = runtime.db.iter_rows(query, limit=limit)
+    rows = runtime.history.iter_rows(query, limit=limit)
     if format == "csv":
         body, media = _csv_lines(rows), "text/csv"
     else:

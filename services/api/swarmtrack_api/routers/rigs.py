@@ -26,7 +26,7 @@ _NOT_FOUND = {404: {"model": ErrorPublic}}
 def list_rigs(runtime: Runtime) -> RigsPublic:
     """Every rig that sent tracks, previews or stats since the service started, sorted by id."""
     activity = runtime.live.activity()
-    current = runtime.current.rigs(include_stale=True)
+    current = runtime.live.current(include_stale=True)
     services: dict[str, int] = {}
     for instance in runtime.services.instances():
         services[instance.report.rig_id] = services.get(instance.report.rig_id, 0) + 1
@@ -34,7 +34,7 @@ def list_rigs(runtime: Runtime) -> RigsPublic:
     for rig_id in sorted(set(activity) | set(services)):
         seen = activity.get(rig_id)
         snapshot = current.get(rig_id)
-        stale = snapshot is None or runtime.current.is_stale(snapshot)
+        stale = snapshot is None or runtime.live.is_stale(snapshot)
         data.append(RigPublic(
             rig_id=rig_id,
             tracks_messages=seen.tracks_messages if seen else 0,

@@ -28,7 +28,7 @@ def list_tracks(
 ) -> TracksPublic:
     """Current tracks of every fresh rig, every status unless filtered, ordered by rig then id."""
     data = []
-    for rig_id, snapshot in runtime.current.rigs().items():
+    for rig_id, snapshot in runtime.live.current().items():
         if rig and rig_id not in rig:
             continue
         for track in sorted(snapshot.message.tracks, key=lambda tr: tr.id):
@@ -42,7 +42,7 @@ def list_tracks(
 def get_track(runtime: Runtime, track_id: TrackId, rig: RigQuery = None) -> TrackPublic:
     """One current track. Ids are per rig: if the id is current on several rigs and ``rig`` is not
     given, the answer is 409 naming those rigs (never a silent pick)."""
-    found = [(msg, track) for msg, track in runtime.current.find(track_id) if rig is None or msg.rig_id == rig]
+    found = [(msg, track) for msg, track in runtime.live.find(track_id) if rig is None or msg.rig_id == rig]
     if not found:
         where = f" on rig {rig!r}" if rig else ""
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"track {track_id} is not a current track{where}")

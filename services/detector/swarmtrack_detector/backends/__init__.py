@@ -38,76 +38,56 @@ class BackendConfigBase(BaseModel):
 
 
 class ClassicalConfig(BackendConfigBase):
-    """Dark blobs on a brighter sky (the paper's first experiment): background subtraction."""
+    """Dark blobs on a brighter sky (the paper's first experiment): background subtraction.
+
+    The measurements behind the tuned defaults, and the commands that repeat them, are in
+    docs/tuning-classical.md.
+    """
 
     type: Literal["classical"] = "classical"
-    # The background is estimated at 1/downscale resolution: cheaper, and smooth anyway.
+    # The sky estimate is made at 1/downscale resolution: cheaper, and the sky is smooth anyway.
     downscale: int = Field(4, ge=1, le=16)
-    # Side (full-resolution px) of the closing that erases dark objects from the background
-    # estimate; it must exceed the largest drone on screen.
+    # Side (full-resolution px) of the closing that erases drones from the sky estimate: above the largest drone.
     background_kernel_px: int = Field(161, ge=3)
-    # A pixel is foreground when darker than the background by max(min_contrast, noise_sigmas *
-    # the image's robust noise sigma) grey levels.
+    # A seed pixel is darker than the sky by max(min_contrast, noise_sigmas * noise sigma): a floor on a clean sky...
     min_contrast: float = Field(14.0, gt=0)
+    # ... and a margin over the image's own (robustly measured) noise on a noisy one.
     noise_sigmas: float = Field(5.0, ge=0)
-    # Each blob then grows over pixels within edge_grow_px of it that are darker by
-    # max(edge_min_contrast, edge_noise_sigmas * sigma): faint thin parts (rotor discs seen
-    # edge-on) then reach the box in both views alike, which steadies the disparity.
+    # Blobs grow over fainter pixels (edge-on rotor discs), so a box covers the same drone in both views alike...
     edge_min_contrast: float = Field(8.0, gt=0)
+    # ... taken above the noise as for seeds, with a lower margin ...
     edge_noise_sigmas: float = Field(3.5, ge=0)
+    # ... within this many px of the blob: the faint parts lie next to the body.
     edge_grow_px: int = Field(6, ge=0, le=64)
+    # Fewer pixels are noise; a full score needs 4x this area, and so does each part of a split.
     min_area_px: int = Field(9, ge=1)
+    # A blob this large is a dark stretch of background, not a drone.
     max_area_px: int = Field(250_000, ge=1)
+    # A drone is compact from every side: a more elongated blob is not one.
     max_aspect_ratio: float = Field(8.0, ge=1.0)
-    # A blob's score, times an area term, is its Weber contrast (its 90th-percentile darkness over
-    # the grey level of the background behind it), rising linearly from 0 to 1 over
-    # score_weber_contrast; where full_score_contrast is set, its contrast in grey levels over
-    # full_score_contrast too, whichever is higher. The grey levels alone (the score before,
-    # full_score_contrast 100) put drones against the ground (grey ~100, drones ~50) below the
-    # tracker's 0.7 to start a track, and scored the ground's dark texture and buildings'
-    # windows as high as drones against the sky.
-    # benchmarks/classical_scores.py on family members of seeds 2-4, ground or buildings behind:
-    # wholly visible drones with a box >= 0.7 0.76 -> 0.91 (ground) and 0.92 -> 0.98
-    # (buildings), boxes on no drone >= 0.6 15 / 246 -> 1 and 1253 / 3114 -> 3 ((0.2, 0.5):
-    # 31 and 124). On seeds 5 and 6: drones 0.86 -> 0.88 and 0.49 -> 0.60, boxes on no drone
-    # 66 / 124 -> 4 and 424 / 715 -> 44. The cost: a faint drone against the bright sky (grey
-    # ~130 on ~220, Weber 0.4) scores ~0.4 (0.9 before), and one fainter still is dropped.
+    # Also score by absolute contrast (grey levels to a full score; the higher score wins). Off: on its own it put
+    # drones against the ground (grey ~100, drones ~50) below the tracker's 0.7 to start a track.
     full_score_contrast: float | None = Field(None, gt=0)
+    # Score by Weber contrast (darkness over the grey level behind), 0 -> 1 over this range: fair on every background.
     score_weber_contrast: tuple[float, float] | None = (0.3, 0.55)
-    # Touching drones merge into one blob; it is split where thresholds at these fractions of
-    # its contrast leave several dark cores of >= min_core_fraction of the largest one's area.
+    # Touching drones merge into one blob: split it at its dark cores.
     split_merged: bool = True
+    # The cores: thresholds at these fractions of the blob's contrast...
     core_levels: tuple[float, ...] = (0.55, 0.7, 0.85)
+    # ... each at least this fraction of the largest core's area (smaller ones are a drone's parts) ...
     min_core_fraction: float = Field(0.25, gt=0, le=1)
-    # Cores of drones that touch are joined by a thin neck: also try eroding them this many
-    # times (3x3) at each level.
+    # ... also eroded (3x3) up to this many times: cores of touching drones are joined by a thin neck.
     max_core_erosions: int = Field(3, ge=0, le=10)
-    # Each part of a split must hold this fraction of the blob (and at least the area that
-    # earns a full score), else the blob stays whole.
-    # A dense swarm merges several drones into one blob, and one split into two or three parts
-    # leaves most of them merged: each part is split again, up to split_rounds rounds. A blob
-    # smaller than split_min_area_ratio times the frame's median blob area is not split: against
-    # the ground or buildings a single drone's body and motors are separate dark cores.
-    # benchmarks/classical_recall.py on family members of seeds 2-4 (wholly visible drones found
-    # at IoU 0.5 by a box >= 0.6, and boxes >= 0.6 overlapping no drone):
-    # one round with 0.2 found 0.649 / 0.735 / 0.725 / 0.768 of them against sky / clouds / ground
-    # / buildings with 41 / 43 / 75 / 208 false boxes; 4 rounds with 0.05 and ratio 1.0 find
-    # 0.839 / 0.934 / 0.741 / 0.820 with 7 / 8 / 92 / 179. Without the ratio (0) sky and clouds
-    # gain a little more (0.897, 0.943) but ground and buildings lose (0.714, 0.745; 540
-    # false boxes in all against 286); 1.2 keeps more false boxes off the buildings (125) but
-    # finds 0.762 against the sky. Replayed through the tracker (benchmarks/identity_study.py,
-    # the families of seeds 2 and 3) MOTA / IDF1 / HOTA / ID switches went 0.760 / 0.603 / 0.495 / 103.8 -> 0.858 / 0.703 /
-    # 0.582 / 82.5 (1.2: 0.844 / 0.689 / 0.568 / 92.4). Reported on seeds 5 and 6: found 0.693 ->
-    # 0.814 (every background gained: sky 0.752 -> 0.950, ground 0.744 -> 0.836, buildings 0.470
-    # -> 0.503), false boxes 173 -> 132. The cost is time where drones clump: a median 26.9
-    # -> 32.6 ms per image over those members (one core, while other work ran).
+    # A split part holds at least this fraction of the blob: a dense clump splits into small parts.
     min_region_fraction: float = Field(0.05, gt=0, le=0.5)
+    # Each part is split again, this many rounds in all: one split leaves most of a clump merged.
     split_rounds: int = Field(4, ge=1, le=8)
+    # No split below this times the frame's median blob area: on ground or buildings a drone's body
+    # and motors are separate cores.
     split_min_area_ratio: float = Field(1.0, ge=0.0)
-    # Centre each box horizontally on its blob's darkness centroid (keeping its width): far
-    # steadier between the two views than the extreme pixels are, so disparities (and depths)
-    # come out several times more precise.
+    # Boxes centred on the darkness centroid: far steadier between the views, so disparities come out sharper.
     centre_on_centroid: bool = True
+    # The one class this detector reports, so its rows read like a one-class model's.
     class_id: int = Field(0, ge=0)
     class_name: str = "drone"
 

@@ -9,7 +9,8 @@ contrast relative to the background behind them (Weber) and their area -> NMS.
 About 25-35 ms per 800x800 image of 10-50 drones on one core of the 2-core development machine
 (benchmarks/classical_recall.py), more where many drones clump. Meant for sky backgrounds: on
 textured ground the rotor discs (about the ground's grey) are lost and boxes come out too small,
-often one for the body and one for the motors.
+often one for the body and one for the motors. How its settings were tuned, with the numbers:
+docs/tuning-classical.md.
 """
 
 from __future__ import annotations
