@@ -3,7 +3,7 @@
     python -m swarmtrack_eval run [--quick] [--experiments tracking angle ...] [--scenario FILE ...]
         [--family N [--family-seed S]] [--backend onnx|classical] [--model PATH] [--seeds N [--first-seed S]]
         [--out results/]
-    python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs docs/evaluation.md]
+    python -m swarmtrack_eval report [--results results/results.json] [--out results/] [--docs FILE]
     python -m swarmtrack_eval scenarios [--check]
     python -m swarmtrack_eval doctables [--check] [--section NAME ...]
 """
@@ -23,7 +23,7 @@ DEFAULT_BACKEND = "onnx"  # = run.DEFAULT_BACKEND (imported lazily there: it loa
 
 
 def _write_outputs(results: dict, out: Path, docs: Path | None, section: str = "") -> None:
-    from . import plots, report
+    from . import doctables, plots, report
 
     out.mkdir(parents=True, exist_ok=True)
     report.write_json(results, out / "results.json")
@@ -33,7 +33,7 @@ def _write_outputs(results: dict, out: Path, docs: Path | None, section: str = "
     (out / "results.md").write_text(text)
     made = plots.all_plots(results, out)
     if docs is not None:
-        report.update_docs(docs, text, section)
+        doctables.write_results_section(docs, text, section)
     print(text)
     print(f"wrote {out / 'results.json'}, results.csv, results.md and {len(made)} plots"
           + (f"; updated {docs}" if docs else ""))

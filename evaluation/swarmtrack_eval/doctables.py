@@ -1,300 +1,102 @@
-"""The documents' tables, written from the committed results files (``python -m swarmtrack_eval doctables``).
+"""The documents' generated text, written from the committed results files (``python -m swarmtrack_eval doctables``).
 
-Every table of README.md, docs/evaluation.md, training/README.md, results/monocular.md and
-results/soak.md that reports a measurement, and every sentence that quotes one, sits between
-``<!-- table:NAME:begin -->`` and ``<!-- table:NAME:end -->`` (docs/evaluation.md's runs:
-``<!-- results:NAME:begin/end -->``, written by :mod:`.report`), and is exactly what this module
-renders from a results file, with the file, its date and its machine in the line under it.
-``--check`` writes nothing and fails, naming the section, where a document differs
-(``tests/evaluation/test_doc_tables.py`` runs it).
+Every table of README.md, training/README.md, results/monocular.md and results/soak.md that reports
+a measurement, and every sentence that quotes one, sits between ``<!-- table:NAME:begin -->`` and
+``<!-- table:NAME:end -->`` and is exactly what its :class:`Section` renders from its results files,
+with the files, their dates and their machines in the line under it. Each evaluation run's tables
+are its own results.md (beside its results.json, written by ``run`` and ``report``), a section that
+is the whole file; docs/evaluation.md links to them. ``--check`` writes nothing and fails, naming
+the section, where a document differs (``tests/evaluation/test_doc_tables.py`` runs it).
 
-The sources: results/results.json, results/seeds/results.json and results/classical/results.json
-(``python -m swarmtrack_eval run``), results/detector.json (``python -m swarmtrack_train.score``),
-results/monocular.json (``benchmarks/bench_monocular.py --json``), and the speed, scale-out,
-recovery, hosts and soak files (results/speed/*.json, results/{scaleout,recovery,hosts,soak}.json:
-``make results-speed``, benchmarks/run_results.py, which names the command behind each). The
-paper's figures are the constants of ``report.PAPER_TRACKING``.
+The sources, named once each in :data:`SECTIONS`: the runs' results.json (``python -m swarmtrack_eval
+run``), results/detector*.json (``python -m swarmtrack_train.score``), results/monocular.json
+(``benchmarks/bench_monocular.py --json``), and the speed, scale-out, recovery, hosts and soak files
+(results/speed/*.json, results/{scaleout,recovery,hosts,soak}.json: ``make results-speed``,
+benchmarks/run_results.py, which names the command behind each). The paper's figures are the
+constants of ``report.PAPER_TRACKING``.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import statistics
+import sys
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NamedTuple
 
 from . import report
+from .report import markdown_table, mean_std
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATOR = "`python -m swarmtrack_eval doctables`"
 
-# results/detector.json's synthetic sets, as the documents name them.
-SYNTHETIC_LABELS = {
-    "synthetic_val": "synthetic, another seed",
-    "synthetic_9m": "synthetic, rig 9 m away",
-    "synthetic_30drones": "synthetic, 30 drones",
-    "synthetic_30drones_9m": "synthetic, 30 drones at 9 m",
-}
+
+class Source(NamedTuple):
+    """A results file as a section reads it: its path (relative to the repository root) and its contents."""
+    rel: str
+    data: dict
 
 
-@dataclass(frozen=True)
-class Section:
-    name: str  # what --check names
-    doc: str  # the document, relative to the repository root
-    begin: str
-    end: str
-    render: Callable[[Path], str]  # repository root -> the text between the markers
-    sources: tuple[str, ...] = ()  # the results files it reads, relative to the repository root
-
+# --- markers and the one writer ------------------------------------------------------------------------------------
 
 def table_markers(name: str) -> tuple[str, str]:
     return f"<!-- table:{name}:begin -->", f"<!-- table:{name}:end -->"
 
 
-def _load(root: Path, rel: str) -> dict:
-    return json.loads((root / rel).read_text())
+def results_markers(section: str = "") -> tuple[str, str]:
+    """``<!-- results:begin -->`` / ``end``, or ``<!-- results:NAME:begin -->`` for a named section
+    (``run --docs FILE --docs-section NAME``)."""
+    if not section:
+        return "<!-- results:begin -->", "<!-- results:end -->"
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", section):
+        raise ValueError(f"docs section {section!r}: letters, digits, - and _ only")
+    return f"<!-- results:{section}:begin -->", f"<!-- results:{section}:end -->"
 
 
-def _run_source(rel: str, meta: dict) -> str:
-    versions = ", ".join(f"{k} {v}" for k, v in meta.get("versions", {}).items() if k in ("numpy", "eclipse-zenoh"))
-    return f"`{rel}` ({meta['created']}, {meta['machine']}, python {meta['python']}, {versions})"
+def between(doc: str, begin: str, end: str) -> tuple[int, int]:
+    """Where the text between one pair of markers starts and ends (the markers must be there, once)."""
+    if doc.count(begin) != 1 or doc.count(end) != 1 or doc.index(begin) > doc.index(end):
+        raise ValueError(f"expected one {begin} ... {end}")
+    return doc.index(begin) + len(begin), doc.index(end)
 
+
+def replace_between(doc: str, begin: str, end: str, body: str) -> str:
+    """``doc`` with the text between one pair of markers replaced by ``body``, on lines of its own."""
+    start, stop = between(doc, begin, end)
+    return doc[:start] + "\n" + body.rstrip() + "\n" + doc[stop:]
+
+
+def write_results_section(path: Path, text: str, section: str = "") -> None:
+    """``run`` / ``report --docs``: a run's tables between a Markdown file's results markers, the
+    block added at the file's end where it has none yet."""
+    begin, end = results_markers(section)
+    doc = path.read_text() if path.exists() else ""
+    if begin in doc or end in doc:
+        doc = replace_between(doc, begin, end, text)
+    else:
+        doc += ("\n" if doc and not doc.endswith("\n") else "") + f"{begin}\n{text.rstrip()}\n{end}\n"
+    path.write_text(doc)
+
+
+# --- the line under a table ----------------------------------------------------------------------------------------
 
 def _source_line(*sources: str, extra: str = "") -> str:
     return f"_Written by {GENERATOR} from {' and '.join(sources)}{extra}._"
 
 
-def _thousands(n) -> str:
-    return f"{n:,}"
+def _run_source(run: Source) -> str:
+    """An evaluation run's results.json: when, where, which versions."""
+    meta = run.data["meta"]
+    versions = ", ".join(f"{k} {v}" for k, v in meta.get("versions", {}).items() if k in ("numpy", "eclipse-zenoh"))
+    return f"`{run.rel}` ({meta['created']}, {meta['machine']}, python {meta['python']}, {versions})"
 
 
-# --- README: accuracy -------------------------------------------------------------------------------------------
-
-SEEDS_JSON, CLASSICAL_JSON, FULL_JSON = ("results/seeds/results.json", "results/classical/results.json",
-                                         "results/results.json")
-INT8_JSON = "results/int8/results.json"
-FAMILY_JSON, FAMILY_CLASSICAL_JSON = "results/family/results.json", "results/family_classical/results.json"
-# A held-out family seed (7), run once after the settings were chosen.
-FAMILY_S7_JSON, FAMILY_S7_CLASSICAL_JSON = "results/family_s7/results.json", "results/family_s7_classical/results.json"
-DENSE_JSON, DENSE_CLASSICAL_JSON = "results/dense/results.json", "results/dense_classical/results.json"
-
-
-def _accuracy_cells(runs: list[dict]) -> list[str]:
-    bus = [run["bus"] for run in runs]
-    std = statistics.fmean(b["std_error_m"] for b in bus)
-    error = f"{report._pm([b['mean_error_m'] for b in bus], report._cm)} cm ({report._cm(std)})"
-    tracked = report._pm([b["detection_rate"] for b in bus], lambda v: f"{v * 100:.1f}") + " %"
-    return [error, tracked, *(report._pm([b["mot"][k] for b in bus]) for k in ("mota", "idf1", "hota"))]
-
-
-def readme_accuracy(root: Path) -> str:
-    seeds, classical = _load(root, SEEDS_JSON), _load(root, CLASSICAL_JSON)
-    ours = {int(p["value"]): runs for p, runs in report.scored_point_runs(seeds, "tracking")}
-    theirs = {int(p["value"]): runs for p, runs in report.scored_point_runs(classical, "tracking")}
-    rows = []
-    for n in sorted(set(report.PAPER_TRACKING) | set(ours) | set(theirs)):
-        if n in report.PAPER_TRACKING:
-            mean, sigma = report.PAPER_TRACKING[n]
-            rows.append([str(n), "paper", f"{report._cm(mean)} cm ({report._cm(sigma)})", "-", "-", "-", "-"])
-        if n in ours:
-            rows.append([str(n), f"ONNX, {len(ours[n])} seeds", *_accuracy_cells(ours[n])])
-        if n in theirs:
-            rows.append([str(n), f"classical, {len(theirs[n])} seed{'s' if len(theirs[n]) > 1 else ''}",
-                         *_accuracy_cells(theirs[n])])
-    table = report._table(["drones", "detector", "mean 3D error (std)", "drones tracked", "MOTA", "IDF1", "HOTA"],
-                          rows)
-    return table + "\n\n" + _source_line(_run_source(SEEDS_JSON, seeds["meta"]),
-                                         _run_source(CLASSICAL_JSON, classical["meta"]),
-                                         extra="; paper: its section 4.5 (`report.PAPER_TRACKING`)")
-
-
-def readme_accuracy_seed7(root: Path) -> str:
-    """The full run's tracking and crisscross points (the scenario files' seed), ONNX and classical."""
-    full, classical = _load(root, FULL_JSON), _load(root, CLASSICAL_JSON)
-    rows = []
-    for exp in ("tracking", "crisscross"):
-        for label, doc in (("ONNX", full), ("classical", classical)):
-            if exp not in doc["experiments"]:
-                continue
-            for point, runs in report.scored_point_runs(doc, exp):
-                rows.append([point["label"], label, *_accuracy_cells(runs[:1])])
-    table = report._table(["scenario", "detector", "mean 3D error (std)", "drones tracked", "MOTA", "IDF1", "HOTA"],
-                          rows)
-    return table + "\n\n" + _source_line(_run_source(FULL_JSON, full["meta"]),
-                                         _run_source(CLASSICAL_JSON, classical["meta"]))
-
-
-# The runs of the peers table: (results file, detector label).
-PEER_RUNS = ((SEEDS_JSON, "ONNX float"), (INT8_JSON, "ONNX int8"), (CLASSICAL_JSON, "classical"),
-             (DENSE_JSON, "ONNX int8"), (DENSE_CLASSICAL_JSON, "classical"))
-# Held-out seeds (run --first-seed 200): the same scenarios, seeds no setting was chosen on.
-HELDOUT_INT8_JSON, HELDOUT_CLASSICAL_JSON = "results/heldout_int8/results.json", "results/heldout_classical/results.json"
-HELDOUT_RUNS = ((HELDOUT_INT8_JSON, "ONNX int8"), (HELDOUT_CLASSICAL_JSON, "classical"))
-PEER_METRICS = (("mota", "MOTA", max), ("idf1", "IDF1", max), ("hota", "HOTA", max),
-                ("id_switches", "ID switches", min))
-
-
-def _peer_rows(docs: list[tuple[str, str, dict]], wins: bool = False) -> list[list[str]]:
-    """A row per scenario and detector: ours (mean ± std over the seeds) against the best peer's
-    mean on each metric; ``wins``: also in how many runs ours is at least as good as every peer."""
-    rows = []
-    for _, detector, doc in docs:
-        for exp in doc["experiments"]:
-            for point, runs in report.scored_point_runs(doc, exp):
-                peers = sorted(set(runs[0]["trackers"]) - {"ours", "ours-confirmed"})
-                cells, won = [], []
-                for key, _, better in PEER_METRICS:
-                    ours = [run["trackers"]["ours"]["mot"][key] for run in runs]
-                    mean = {peer: statistics.fmean(run["trackers"][peer]["mot"][key] for run in runs)
-                            for peer in peers}
-                    best = better(mean, key=mean.get)
-                    fmt = report._f if key != "id_switches" else (lambda v: f"{v:.1f}")
-                    cells.append(f"{report._pm(ours, fmt)} ({best} {fmt(mean[best])})")
-                    won.append(sum(better([mine, *(run["trackers"][p]["mot"][key] for p in peers)]) == mine
-                                   for mine, run in zip(ours, runs)))
-                if wins:
-                    cells.append(" / ".join(map(str, won)))
-                rows.append([point["label"] if exp in ("tracking", "crisscross") else exp, detector,
-                             str(len(runs)), *cells])
-    return rows
-
-
-def _peers_table(root: Path, runs: tuple[tuple[str, str], ...], wins: bool = False) -> str:
-    """The peers table of ``runs`` ((results file, detector label) each); ``wins``: with a last
-    column of the runs where ours is at least as good as every peer, metric by metric."""
-    docs = [(rel, detector, _load(root, rel)) for rel, detector in runs]
-    header = ["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)]
-    if wins:
-        header.append("runs with ours >= every peer: MOTA / IDF1 / HOTA / switches")
-    table = report._table(header, _peer_rows(docs, wins))
-    return table + "\n\n" + _source_line(*(_run_source(rel, doc["meta"]) for rel, _, doc in docs))
-
-
-def readme_peers(root: Path) -> str:
-    """Ours against the best peer on each metric, per scenario and detector, over every seed
-    (issue 12's goal): a cell is ours (mean ± std over the seeds), then the best peer's mean.
-    Every experiment of each run, in its order."""
-    return _peers_table(root, PEER_RUNS)
-
-
-def readme_peers_heldout(root: Path) -> str:
-    """The peers table on seeds that no setting was chosen on (``run --first-seed``), with how
-    many runs ours is at least as good as every peer in, metric by metric."""
-    return _peers_table(root, HELDOUT_RUNS, wins=True)
-
-
-# --- detector: README and training/README.md ----------------------------------------------------------------------
-
-DETECTOR_JSON, DETECTOR_INT8_JSON = "results/detector.json", "results/detector_int8.json"
-
-
-def _detector_source(det: dict, rel: str = DETECTOR_JSON) -> str:
-    env = det["environment"]
-    return _source_line(f"`{rel}` ({env['date']}, {env['machine']}, python {env['python']}, "
-                        f"onnxruntime {env['onnxruntime']}, numpy {env['numpy']}, opencv {env['opencv']}; "
-                        f"model sha256 {env['model_sha256'][:12]}...)")
-
-
-def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
-    """(label, metrics, real) of every scored set: the test half, the calibration half, the synthetic ones."""
-    out = []
-    for split, name in (("test", "real, test half"), ("calibration", "real, calibration half"),
-                        ("all", "real, whole validation set (both halves)")):
-        if split not in det["splits_metrics"]:
-            continue
-        m = det["splits_metrics"][split]
-        label = (f"{name} ({m['drone_videos']} drone videos, {_thousands(m['images'])} frames, "
-                 f"{_thousands(m['objects'])} drones; {m['bird_videos']} bird videos, {_thousands(m['bird_frames'])} "
-                 "frames)" + (", threshold picked here" if split == "calibration" else ""))
-        out.append((label, m, True))
-    for key, m in det.get("synthetic", {}).items():
-        label = f"{SYNTHETIC_LABELS.get(key, key)} ({_thousands(m['images'])} images, {_thousands(m['objects'])} drones)"
-        out.append((label, m, False))
-    return out
-
-
-def _pr(m: dict, real: bool, split_test: bool) -> str:
-    text = f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f}"
-    if real and split_test:
-        text += f" ({m['precision_iou30_with_birds']:.2f} with the bird frames)"
-    return text
-
-
-def readme_detector(root: Path, rel: str = DETECTOR_JSON) -> str:
-    det = _load(root, rel)
-    rows = []
-    for i, (label, m, real) in enumerate(_detector_sets(det)):
-        cells = [label, f"{m['ap30']:.2f}", f"{m['ap50']:.2f}", _pr(m, real, i == 0),
-                 f"{m['false_drones_per_bird_frame']:.3f}" if real else "-"]
-        if i == 0:
-            label, *rest = cells
-            cells = [f"**{label.split(' (')[0]}** ({label.split(' (', 1)[1]}"] + [f"**{c}**" for c in rest]
-        rows.append(cells)
-    header = ["set", "AP@0.3", "AP@0.5", f"precision / recall at {det['threshold']}, IoU 0.3",
-              "false drones per bird frame"]
-    return report._table(header, rows) + "\n\n" + _detector_source(det, rel)
-
-
-def readme_detector_int8(root: Path) -> str:
-    return readme_detector(root, DETECTOR_INT8_JSON)
-
-
-def training_detector(root: Path) -> str:
-    det = _load(root, DETECTOR_JSON)
-    rows = [[label, f"{m['ap30']:.2f}", f"{m['ap50']:.2f}", _pr(m, real, i == 0), f"{m['recall_iou50']:.2f}",
-             f"{m['false_drones_per_bird_frame']:.3f}" if real else "-"]
-            for i, (label, m, real) in enumerate(_detector_sets(det))]
-    header = ["set", "AP@0.3", "AP@0.5", f"precision / recall @{det['threshold']}, IoU 0.3", "recall, IoU 0.5",
-              "false drones / bird frame"]
-    return report._table(header, rows) + "\n\n" + _detector_source(det)
-
-
-def training_detector_videos(root: Path) -> str:
-    det = _load(root, DETECTOR_JSON)
-    rows = []
-    for split in ("test", "calibration"):
-        for kind in ("drone", "bird"):
-            for v in (v for v in det["videos"] if v["split"] == split and v["kind"] == kind):
-                if kind == "drone":
-                    rows.append([v["video"], split, str(v["frames"]), str(v["objects"]), f"{v['ap30']:.2f}",
-                                 f"{v['ap50']:.2f}", f"{v['precision_iou30']:.2f}", f"{v['recall_iou30']:.2f}", "-"])
-                else:
-                    rows.append([v["video"], split, str(v["frames"]), "-", "-", "-", "-", "-",
-                                 f"{v['false_drones_per_frame']:.3f}"])
-    header = ["video", "split", "frames", "drones", "AP@0.3", "AP@0.5", "precision", "recall", "false drones / frame"]
-    return report._table(header, rows) + "\n\n" + _detector_source(det)
-
-
-# --- monocular: results/monocular.md -----------------------------------------------------------------------------
-
-MONOCULAR_JSON = "results/monocular.json"
-
-
-def monocular_table(index: int) -> Callable[[Path], str]:
-    def render(root: Path) -> str:
-        run = _load(root, MONOCULAR_JSON)["runs"][index]
-        versions = ", ".join(f"{k} {v}" for k, v in run["versions"].items())
-        return (report._table(run["header"], run["rows"]) + "\n\n"
-                + _source_line(f"`{MONOCULAR_JSON}` entry {index} ({run['date']}, {run['machine']}, {versions}; "
-                               f"`{run['command']}`)"))
-    return render
-
-
-# --- speed, scale-out, recovery, hosts, soak: the benchmarks' --json files ---------------------------------------
-# Each file holds "what_ran" (benchmarks/provenance.py) and the figures. A file transcribed from a
-# script's pasted output of before --json existed says so ("transcribed_from"); `make results-speed`
-# replaces it with the script's own.
-
-PIPELINE_JSON = "results/speed/pipeline.json"
-# The demo's configuration and what it replaced, one after the other (make results-speed's pipeline parts).
-WORKERS_JSONS = (PIPELINE_JSON, "results/speed/pipeline_1_worker.json", "results/speed/pipeline_1_worker_serial.json")
-STEREO_JSON, TRACKER_JSON = "results/speed/stereo_mode.json", "results/speed/tracker.json"
-DETECTOR_MODEL_JSONS = ("results/speed/detector_model.json", "results/speed/detector_model_int8.json")
-SCALEOUT_JSON, PIPELINE_FLOAT_JSON = "results/scaleout.json", "results/speed/pipeline_float.json"
-RECOVERY_JSON, HOSTS_JSON, SOAK_JSON = "results/recovery.json", "results/hosts.json", "results/soak.json"
-# what_ran's keys that every file has; the others are the script's own settings, printed in order.
-_GENERAL = {"command", "date", "duration_s", "machine", "python", "versions", "transcribed_from", "note"}
+# what_ran's keys (benchmarks/provenance.py) that every benchmark file has; the others are the
+# script's own settings, printed in order.
+_GENERAL = {"command", "date", "duration_s", "machine", "python", "versions"}
 
 
 def _settings(ran: dict) -> list[str]:
@@ -325,16 +127,20 @@ def _machine(m: dict) -> str:
     return ", ".join(p for p in parts if p)
 
 
-def _ran(rel: str, doc: dict) -> str:
-    """`file`: `command` (date, machine, versions; settings), for the line under a table."""
-    ran = doc["what_ran"]
+def _ran(bench: Source) -> str:
+    """A benchmark file: `file`, `command` (date, machine, versions; settings)."""
+    ran = bench.data["what_ran"]
     versions = ", ".join(f"{k} {v}" for k, v in {"python": ran.get("python"), **ran.get("versions", {})}.items() if v)
-    parts = [f"{ran['date']}, {_machine(ran['machine'])}", versions, ", ".join(_settings(ran)), ran.get("note")]
-    text = f"`{rel}`, `{ran['command']}` ({'; '.join(p for p in parts if p)})"
-    if ran.get("transcribed_from"):
-        text += (f", transcribed from {ran['transcribed_from']} (what that output did not print is unrecorded; "
-                 "`make results-speed` writes the script's own file)")
-    return text
+    parts = [f"{ran['date']}, {_machine(ran['machine'])}", versions, ", ".join(_settings(ran))]
+    return f"`{bench.rel}`, `{ran['command']}` ({'; '.join(p for p in parts if p)})"
+
+
+def _benchmarks_line(*benches: Source) -> str:
+    return _source_line(*map(_ran, benches))
+
+
+def _thousands(n) -> str:
+    return f"{n:,}"
 
 
 def _range(values, fmt: str = "{:.2f}", unit: str = " s") -> str:
@@ -346,6 +152,191 @@ def _range(values, fmt: str = "{:.2f}", unit: str = " s") -> str:
 def _and(items: list[str]) -> str:
     return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
 
+
+# --- the evaluation's runs: accuracy and peers -------------------------------------------------------------------
+
+def detector_label(meta: dict) -> str:
+    """"classical", "ONNX int8" or "ONNX float": the detector a run's meta names."""
+    if meta.get("backend", "classical") != "onnx":  # runs from before --backend ran the classical one
+        return "classical"
+    return "ONNX int8" if "int8" in Path((meta.get("model") or {}).get("path", "")).name else "ONNX float"
+
+
+def _accuracy_cells(runs: list[dict]) -> list[str]:
+    bus = [run["bus"] for run in runs]
+    std = statistics.fmean(b["std_error_m"] for b in bus)
+    error = f"{mean_std([b['mean_error_m'] for b in bus], report.in_cm)} cm ({report.in_cm(std)})"
+    tracked = mean_std([b["detection_rate"] for b in bus], lambda v: f"{v * 100:.1f}") + " %"
+    return [error, tracked, *(mean_std([b["mot"][k] for b in bus]) for k in ("mota", "idf1", "hota"))]
+
+
+ACCURACY_HEADER = ["mean 3D error (std)", "drones tracked", "MOTA", "IDF1", "HOTA"]
+
+
+def accuracy(seeds: Source, classical: Source) -> str:
+    """The paper's tracking figures beside ours over the seeds, ONNX and classical."""
+    ours = {int(p["value"]): runs for p, runs in report.scored_point_runs(seeds.data, "tracking")}
+    theirs = {int(p["value"]): runs for p, runs in report.scored_point_runs(classical.data, "tracking")}
+    rows = []
+    for n in sorted(set(report.PAPER_TRACKING) | set(ours) | set(theirs)):
+        if n in report.PAPER_TRACKING:
+            mean, sigma = report.PAPER_TRACKING[n]
+            rows.append([str(n), "paper", f"{report.in_cm(mean)} cm ({report.in_cm(sigma)})", "-", "-", "-", "-"])
+        if n in ours:
+            rows.append([str(n), f"ONNX, {len(ours[n])} seeds", *_accuracy_cells(ours[n])])
+        if n in theirs:
+            rows.append([str(n), f"classical, {len(theirs[n])} seed{'s' if len(theirs[n]) > 1 else ''}",
+                         *_accuracy_cells(theirs[n])])
+    return (markdown_table(["drones", "detector", *ACCURACY_HEADER], rows) + "\n\n"
+            + _source_line(_run_source(seeds), _run_source(classical),
+                           extra="; paper: its section 4.5 (`report.PAPER_TRACKING`)"))
+
+
+def accuracy_seed7(full: Source, classical: Source) -> str:
+    """The full run's tracking and crisscross points (the scenario files' seed), ONNX and classical."""
+    rows = []
+    for exp in ("tracking", "crisscross"):
+        for label, run in (("ONNX", full), ("classical", classical)):
+            if exp not in run.data["experiments"]:
+                continue
+            for point, runs in report.scored_point_runs(run.data, exp):
+                rows.append([point["label"], label, *_accuracy_cells(runs[:1])])
+    return (markdown_table(["scenario", "detector", *ACCURACY_HEADER], rows) + "\n\n"
+            + _source_line(_run_source(full), _run_source(classical)))
+
+
+PEER_METRICS = (("mota", "MOTA", max), ("idf1", "IDF1", max), ("hota", "HOTA", max),
+                ("id_switches", "ID switches", min))
+
+
+def peer_rows(runs: list[Source], wins: bool = False) -> list[list[str]]:
+    """A row per scenario and detector: ours (mean ± std over the seeds) against the best peer's
+    mean on each metric; ``wins``: also in how many runs ours is at least as good as every peer."""
+    rows = []
+    for run in runs:
+        doc = run.data
+        for exp in doc["experiments"]:
+            for point, seeds in report.scored_point_runs(doc, exp):
+                peers = sorted(set(seeds[0]["trackers"]) - set(report.OURS))
+                cells, won = [], []
+                for key, _, better in PEER_METRICS:
+                    ours = [seed["trackers"]["ours"]["mot"][key] for seed in seeds]
+                    mean = {peer: statistics.fmean(seed["trackers"][peer]["mot"][key] for seed in seeds)
+                            for peer in peers}
+                    best = better(mean, key=mean.get)
+                    fmt = report.decimals if key != "id_switches" else (lambda v: f"{v:.1f}")
+                    cells.append(f"{mean_std(ours, fmt)} ({best} {fmt(mean[best])})")
+                    won.append(sum(better([mine, *(seed["trackers"][p]["mot"][key] for p in peers)]) == mine
+                                   for mine, seed in zip(ours, seeds)))
+                if wins:
+                    cells.append(" / ".join(map(str, won)))
+                rows.append([point["label"] if exp in ("tracking", "crisscross") else exp,
+                             detector_label(doc["meta"]), str(len(seeds)), *cells])
+    return rows
+
+
+def peers(*runs: Source, wins: bool = False) -> str:
+    """Ours against the best peer on each metric, per scenario and detector, over every seed
+    (issue 12's goal): every experiment of each run, in its order; ``wins``: with a last column of
+    the runs where ours is at least as good as every peer, metric by metric (the held-out seeds)."""
+    header = ["scenario", "detector", "seeds", *(f"{label}: ours (best peer)" for _, label, _ in PEER_METRICS)]
+    if wins:
+        header.append("runs with ours >= every peer: MOTA / IDF1 / HOTA / switches")
+    return markdown_table(header, peer_rows(list(runs), wins)) + "\n\n" + _source_line(*map(_run_source, runs))
+
+
+def run_tables(run: Source) -> str:
+    """A run's own results.md: every table of the run (``report.markdown``)."""
+    return report.markdown(run.data)
+
+
+# --- detector: README and training/README.md ----------------------------------------------------------------------
+
+# results/detector.json's synthetic sets, as the documents name them.
+SYNTHETIC_LABELS = {
+    "synthetic_val": "synthetic, another seed",
+    "synthetic_9m": "synthetic, rig 9 m away",
+    "synthetic_30drones": "synthetic, 30 drones",
+    "synthetic_30drones_9m": "synthetic, 30 drones at 9 m",
+}
+
+
+def _detector_line(det: Source) -> str:
+    env = det.data["environment"]
+    return _source_line(f"`{det.rel}` ({env['date']}, {env['machine']}, python {env['python']}, "
+                        f"onnxruntime {env['onnxruntime']}, numpy {env['numpy']}, opencv {env['opencv']}; "
+                        f"model sha256 {env['model_sha256'][:12]}...)")
+
+
+def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
+    """(label, metrics, real) of every scored set: the test half, the calibration half, the synthetic ones."""
+    out = []
+    for split, name in (("test", "real, test half"), ("calibration", "real, calibration half"),
+                        ("all", "real, whole validation set (both halves)")):
+        if split not in det["splits_metrics"]:
+            continue
+        m = det["splits_metrics"][split]
+        label = (f"{name} ({m['drone_videos']} drone videos, {_thousands(m['images'])} frames, "
+                 f"{_thousands(m['objects'])} drones; {m['bird_videos']} bird videos, {_thousands(m['bird_frames'])} "
+                 "frames)" + (", threshold picked here" if split == "calibration" else ""))
+        out.append((label, m, True))
+    for key, m in det.get("synthetic", {}).items():
+        label = f"{SYNTHETIC_LABELS.get(key, key)} ({_thousands(m['images'])} images, {_thousands(m['objects'])} drones)"
+        out.append((label, m, False))
+    return out
+
+
+def _pr(m: dict, real: bool, split_test: bool) -> str:
+    text = f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f}"
+    if real and split_test:
+        text += f" ({m['precision_iou30_with_birds']:.2f} with the bird frames)"
+    return text
+
+
+def detector(det: Source, training: bool = False) -> str:
+    """The README's detector table, the test half in bold; ``training``: training/README.md's, with
+    the recall at IoU 0.5."""
+    rows = []
+    for i, (label, m, real) in enumerate(_detector_sets(det.data)):
+        cells = [label, f"{m['ap30']:.2f}", f"{m['ap50']:.2f}", _pr(m, real, i == 0),
+                 *([f"{m['recall_iou50']:.2f}"] if training else []),
+                 f"{m['false_drones_per_bird_frame']:.3f}" if real else "-"]
+        if i == 0 and not training:
+            label, *rest = cells
+            cells = [f"**{label.split(' (')[0]}** ({label.split(' (', 1)[1]}"] + [f"**{c}**" for c in rest]
+        rows.append(cells)
+    at = "@" if training else "at "
+    header = ["set", "AP@0.3", "AP@0.5", f"precision / recall {at}{det.data['threshold']}, IoU 0.3",
+              *(["recall, IoU 0.5", "false drones / bird frame"] if training else ["false drones per bird frame"])]
+    return markdown_table(header, rows) + "\n\n" + _detector_line(det)
+
+
+def training_detector_videos(det: Source) -> str:
+    rows = []
+    for split in ("test", "calibration"):
+        for kind in ("drone", "bird"):
+            for v in (v for v in det.data["videos"] if v["split"] == split and v["kind"] == kind):
+                if kind == "drone":
+                    rows.append([v["video"], split, str(v["frames"]), str(v["objects"]), f"{v['ap30']:.2f}",
+                                 f"{v['ap50']:.2f}", f"{v['precision_iou30']:.2f}", f"{v['recall_iou30']:.2f}", "-"])
+                else:
+                    rows.append([v["video"], split, str(v["frames"]), "-", "-", "-", "-", "-",
+                                 f"{v['false_drones_per_frame']:.3f}"])
+    header = ["video", "split", "frames", "drones", "AP@0.3", "AP@0.5", "precision", "recall", "false drones / frame"]
+    return markdown_table(header, rows) + "\n\n" + _detector_line(det)
+
+
+def monocular(index: int, mono: Source) -> str:
+    """Entry ``index`` of results/monocular.json: its table as the script printed it."""
+    run = mono.data["runs"][index]
+    versions = ", ".join(f"{k} {v}" for k, v in run["versions"].items())
+    return (markdown_table(run["header"], run["rows"]) + "\n\n"
+            + _source_line(f"`{mono.rel}` entry {index} ({run['date']}, {run['machine']}, {versions}; "
+                           f"`{run['command']}`)"))
+
+
+# --- speed, scale-out, recovery, hosts, soak: the benchmarks' --json files ---------------------------------------
+# Each file holds "what_ran" (benchmarks/provenance.py) and the figures.
 
 def _f1(v) -> str:
     return f"{v:.1f}" if isinstance(v, float) else str(v)
@@ -363,28 +354,26 @@ def _pipeline_cells(row: dict) -> list[str]:
     return [_f1(v) for v in values] + [" / ".join(f"{v:.1f}" for v in row["hops_p50_ms"].values())]
 
 
-def readme_speed_pipeline(root: Path) -> str:
-    doc = _load(root, PIPELINE_JSON)
-    rows = [[str(r["drones"]), *_pipeline_cells(r)] for r in doc["rows"]]
-    return report._table(doc["header"], rows) + "\n\n" + _source_line(_ran(PIPELINE_JSON, doc))
+def speed_pipeline(pipeline: Source) -> str:
+    rows = [[str(r["drones"]), *_pipeline_cells(r)] for r in pipeline.data["rows"]]
+    return markdown_table(pipeline.data["header"], rows) + "\n\n" + _benchmarks_line(pipeline)
 
 
-def readme_speed_workers(root: Path) -> str:
-    docs = [_load(root, rel) for rel in WORKERS_JSONS]
-
+def speed_workers(*configurations: Source) -> str:
+    """The demo's configuration and what it replaced, by drone count side by side."""
     def workers(ran: dict) -> str:
         stereo = "overlapped" if ran.get("overlap_stereo", False) else "serial"
         return f"{ran.get('detectors', 1)}, stereo step {stereo}"
 
-    # By drone count, the configurations side by side.
+    docs = [c.data for c in configurations]
     rows = [[str(r["drones"]), workers(doc["what_ran"]), *_pipeline_cells(r)]
             for same_drones in zip(*(doc["rows"] for doc in docs)) for doc, r in zip(docs, same_drones)]
     header = [docs[0]["header"][0], "detector workers", *docs[0]["header"][1:]]
-    return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in zip(WORKERS_JSONS, docs)))
+    return markdown_table(header, rows) + "\n\n" + _benchmarks_line(*configurations)
 
 
-def readme_speed_stereo_mode(root: Path) -> str:
-    doc = _load(root, STEREO_JSON)
+def speed_stereo_mode(stereo: Source) -> str:
+    doc = stereo.data
     rows = [[r["backend"], str(r["drones"]), r["stereo_mode"], f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f}",
              f"{r['points_per_frame']:.1f}", f"{r['mean_error_m'] * 100:.1f} ({r['std_error_m'] * 100:.1f})",
              f"{r['tracked']:.1%}", f"{r['false_tracks_per_frame']:.2f}", str(r["track_ids"])] for r in doc["rows"]]
@@ -393,20 +382,19 @@ def readme_speed_stereo_mode(root: Path) -> str:
     cpu = {(r["backend"], r["drones"], r["stereo_mode"]): r["cpu_ms"] for r in doc["rows"]}
     ratios = [cpu[(b, n, "left_only")] / cpu[(b, n, "both")] for b, n, mode in cpu
               if mode == "both" and (b, n, "left_only") in cpu]
-    return (report._table(header, rows) + f"\n\nleft_only costs {_range(ratios, unit='')} of both's CPU time per "
-            "pair.\n\n" + _source_line(_ran(STEREO_JSON, doc)))
+    return (markdown_table(header, rows) + f"\n\nleft_only costs {_range(ratios, unit='')} of both's CPU time per "
+            "pair.\n\n" + _benchmarks_line(stereo))
 
 
-def readme_speed_tracker(root: Path) -> str:
-    doc = _load(root, TRACKER_JSON)
-    by = {(r["targets"], r["tracker"].split()[0]): r for r in doc["rows"]}
+def speed_tracker(tracker: Source) -> str:
+    by = {(r["targets"], r["tracker"].split()[0]): r for r in tracker.data["rows"]}
     rows = []
     for n in sorted({t for t, _ in by}):
         ours, ref = by[(n, "Tracker3D")], by.get((n, "filterpy"))
         rows.append([_thousands(n), f"{ours['mean_ms']:.1f} ms ({ours['hz']:.0f} Hz)",
                      f"{ref['mean_ms']:.1f} ms" if ref else "-"])
-    return (report._table(["targets", "batched tracker", "filterpy per track + dense assignment"], rows) + "\n\n"
-            + _source_line(_ran(TRACKER_JSON, doc)))
+    return (markdown_table(["targets", "batched tracker", "filterpy per track + dense assignment"], rows) + "\n\n"
+            + _benchmarks_line(tracker))
 
 
 def _model_ms(doc: dict, threads: int, batch: int) -> float:
@@ -414,58 +402,41 @@ def _model_ms(doc: dict, threads: int, batch: int) -> float:
                 if (r["threads"], r["batch"], r["width"], r["height"]) == (threads, batch, 800, 800))
 
 
-def detector_model_speed(root: Path) -> str:
+def detector_model_speed(float_model: Source, int8_model: Source) -> str:
     """The float and the int8 model's forward pass, measured one after the other."""
-    docs = {rel: _load(root, rel) for rel in DETECTOR_MODEL_JSONS}
-    float_doc, int8_doc = docs.values()
-    ort = float_doc["what_ran"].get("versions", {}).get("onnxruntime")
+    ort = float_model.data["what_ran"].get("versions", {}).get("onnxruntime")
     cells = []
     for threads in (1, 2):
-        f1, i1 = _model_ms(float_doc, threads, 1), _model_ms(int8_doc, threads, 1)
-        f2, i2 = _model_ms(float_doc, threads, 2), _model_ms(int8_doc, threads, 2)
+        f1, i1 = _model_ms(float_model.data, threads, 1), _model_ms(int8_model.data, threads, 1)
+        f2, i2 = _model_ms(float_model.data, threads, 2), _model_ms(int8_model.data, threads, 2)
         cells.append(f"{threads} thread{'s' if threads > 1 else ''}: one frame {f1:.1f} ms float, {i1:.1f} ms int8 "
                      f"(x{f1 / i1:.2f}), a stereo pair {f2:.1f} / {i2:.1f} ms")
     return (f"One forward pass of the model at 800x800 on the CPU{f' (onnxruntime {ort})' if ort else ''}, median, "
             f"without pre- and post-processing: {'; '.join(cells)} (`benchmarks/bench_detector_model.py`, the two "
-            "models one after the other; it also prints 640x512).\n\n"
-            + _source_line(*(_ran(rel, d) for rel, d in docs.items())))
+            "models one after the other; it also prints 640x512).\n\n" + _benchmarks_line(float_model, int8_model))
 
 
-def readme_speed_precision(root: Path) -> str:
+def speed_precision(*pipelines: Source) -> str:
     """The whole pipeline with the int8 model (the CPU's default) and with the float model, one after the other."""
-    docs = {rel: _load(root, rel) for rel in (PIPELINE_JSON, PIPELINE_FLOAT_JSON)}
-    rows = [[str(r["drones"]), Path(doc["what_ran"]["model"]["path"]).name, *_pipeline_cells(r)]
-            for doc in docs.values() for r in doc["rows"]]
+    rows = [[str(r["drones"]), Path(p.data["what_ran"]["model"]["path"]).name, *_pipeline_cells(r)]
+            for p in pipelines for r in p.data["rows"]]
     rows.sort(key=lambda row: (int(row[0]), row[1]))
-    first, *rest = next(iter(docs.values()))["header"]
-    header = [first, "model", *rest]
-    return report._table(header, rows) + "\n\n" + _source_line(*(_ran(rel, d) for rel, d in docs.items()))
+    first, *rest = pipelines[0].data["header"]
+    return markdown_table([first, "model", *rest], rows) + "\n\n" + _benchmarks_line(*pipelines)
 
 
-def readme_scaleout(root: Path) -> str:
-    doc = _load(root, SCALEOUT_JSON)
+def scaleout(bench: Source) -> str:
+    doc = bench.data
     rows = doc["rows"]
     rates = _and([f"{r['frames_per_s']:.1f}" for r in rows])
     speedups = ", ".join(f"x{r['speedup']:.2f}" for r in rows[1:])
     return (f"`benchmarks/bench_scaleout.py` (detectors standing for remote GPUs, {doc['what_ran']['latency_ms']:g} ms "
             f"a pair): {rates} frames/s with {_and([str(r['detectors']) for r in rows])} detectors ({speedups}).\n\n"
-            + _source_line(_ran(SCALEOUT_JSON, doc)))
+            + _benchmarks_line(bench))
 
 
-def _pasted(doc: dict) -> str | None:
-    """A file transcribed from a table pasted before its script wrote files carries that table (and the
-    sentence under it) as it was."""
-    if "table" not in doc:
-        return None
-    pasted = doc["table"]
-    return report._table(pasted["header"], pasted["rows"]) + (f"\n\n{pasted['text']}" if pasted.get("text") else "")
-
-
-def readme_hosts(root: Path) -> str:
-    doc = _load(root, HOSTS_JSON)
-    if pasted := _pasted(doc):
-        return pasted + "\n\n" + _source_line(_ran(HOSTS_JSON, doc))
-    runs = doc["runs"]
+def hosts(bench: Source) -> str:
+    runs = bench.data["runs"]
     cut = [run["hosts_link_cut"] for run in runs]
     router = [run["hosts_router_restart"] for run in runs]
     api = [run["hosts_api_partition"] for run in runs if "hosts_api_partition" in run]  # a later test's
@@ -487,8 +458,8 @@ def readme_hosts(root: Path) -> str:
                      "published meanwhile in its history, none twice",
                      _range([a["complete_after_heal_s"] for a in api]) + " after the link returned ("
                      + _range([a["with_tracks"] for a in api], "{:d}", " messages") + ")"])
-    table = report._table(["event", f"measured ({len(runs)} run{'s' if len(runs) > 1 else ''})"], rows)
-    return table + "\n\n" + _source_line(_ran(HOSTS_JSON, doc))
+    table = markdown_table(["event", f"measured ({len(runs)} run{'s' if len(runs) > 1 else ''})"], rows)
+    return table + "\n\n" + _benchmarks_line(bench)
 
 
 RECOVERY_STAGES = ("tracker", "api", "detector", "triangulator", "camera")  # the test's order
@@ -506,12 +477,9 @@ def _survived(stage: str, runs: list[dict]) -> str:
     return "new seqs above every stored one" if stage == "camera" else "-"
 
 
-def readme_recovery(root: Path) -> str:
+def recovery(bench: Source) -> str:
     """The test's figures per stage, as ranges over its runs; what survived is what the test asserts."""
-    doc = _load(root, RECOVERY_JSON)
-    if pasted := _pasted(doc):
-        return pasted + "\n\n" + _source_line(_ran(RECOVERY_JSON, doc))
-    all_runs = [run["recovery"] for run in doc["runs"]]
+    all_runs = [run["recovery"] for run in bench.data["runs"]]
     rss = any("standby_rss_mb" in r for run in all_runs for r in run.values())
     header = ["stage killed", "no process for", "start-up", "tracks again after the kill", "after its ready line",
               *(["standby RSS"] if rss else []), "what survived"]
@@ -530,12 +498,12 @@ def readme_recovery(root: Path) -> str:
                      _survived(stage, runs)])
         if max(r["recovery_s"] for r in runs) <= 2.0:
             quick.append(name)
-    return (report._table(header, rows) + "\n\nTracks again within 2 s of the kill (the issue's aim): "
-            f"{_and(quick) if quick else 'no stage'}.\n\n" + _source_line(_ran(RECOVERY_JSON, doc)))
+    return (markdown_table(header, rows) + "\n\nTracks again within 2 s of the kill (the issue's aim): "
+            f"{_and(quick) if quick else 'no stage'}.\n\n" + _benchmarks_line(bench))
 
 
-def readme_soak(root: Path) -> str:
-    doc = _load(root, SOAK_JSON)
+def soak_sentence(bench: Source) -> str:
+    doc = bench.data
     ran, services = doc["what_ran"], doc["services"]
     restarts = sum(s["restarts"] for s in services)
     return (f"{ran['minutes']:g} min at {ran['fps']} fps with {ran['drones']} drones, backend {ran['backend']}, "
@@ -543,110 +511,128 @@ def readme_soak(root: Path) -> str:
             f"{_range([s['growth_pct'] for s in services], '{:.1f}', ' %')} per service, {restarts} restarts; "
             f"{_thousands(doc['messages_in_history'])} of {_thousands(doc['messages_seen'])} TracksMsg and "
             f"{_thousands(doc['rows_expected'] - doc['rows_missing'])} of {_thousands(doc['rows_expected'])} rows "
-            "in the history.\n\n" + _source_line(_ran(SOAK_JSON, doc)))
+            "in the history.\n\n" + _benchmarks_line(bench))
 
 
-def soak_table(root: Path) -> str:
-    doc = _load(root, SOAK_JSON)
+def soak_table(bench: Source) -> str:
+    doc = bench.data
     rows = [[s["service"], f"{s['rss_start_mb']:.1f}", f"{s['rss_end_mb']:.1f}", f"{s['growth_pct']:+.1f} %",
              str(s["restarts"])] for s in doc["services"]]
     header = ["service", "RSS after warm-up MB", "RSS at the end MB", "growth", "restarts"]
-    return (report._table(header, rows) + f"\n\nTracksMsg with tracks seen by a client: {doc['messages_seen']}; in "
+    return (markdown_table(header, rows) + f"\n\nTracksMsg with tracks seen by a client: {doc['messages_seen']}; in "
             f"the history: {doc['messages_in_history']}; rows expected {doc['rows_expected']}, missing "
-            f"{doc['rows_missing']}.\n\n" + _source_line(_ran(SOAK_JSON, doc)))
+            f"{doc['rows_missing']}.\n\n" + _benchmarks_line(bench))
 
 
-# --- docs/evaluation.md: the runs' sections, written by report.markdown ------------------------------------------
+# --- the registry ---------------------------------------------------------------------------------------------------
 
-def results_section(rel: str) -> Callable[[Path], str]:
-    def render(root: Path) -> str:
-        return report.markdown(_load(root, rel)).rstrip()
-    return render
+@dataclass(frozen=True)
+class Section:
+    name: str  # what --check names
+    doc: str  # the document, relative to the repository root
+    render: Callable[..., str]  # one Source per file of ``sources``, in order -> the section's text
+    sources: tuple[str, ...]  # the results files it reads, relative to the repository root
+    markers: tuple[str, str] | None  # (begin, end) in ``doc``; None: the section is the whole document
+
+    def span(self, text: str) -> tuple[int, int]:
+        """Where this section's text starts and ends in ``text``, a version of its document."""
+        return between(text, *self.markers) if self.markers else (0, len(text))
+
+    def body(self, text: str) -> str:
+        start, stop = self.span(text)
+        return text[start:stop]
+
+    def put(self, text: str, body: str) -> str:
+        """``text`` with this section's text replaced by ``body``."""
+        return replace_between(text, *self.markers, body) if self.markers else body.rstrip() + "\n"
+
+    def rendered(self, root: Path = ROOT) -> str:
+        """What the section should say, from its results files under ``root``."""
+        return self.render(*(Source(rel, json.loads((root / rel).read_text())) for rel in self.sources))
 
 
-def _table_section(name: str, doc: str, render: Callable[[Path], str], *sources: str) -> Section:
-    return Section(name, doc, *table_markers(name), render, sources)
+def _table(name: str, doc: str, render: Callable[..., str], *sources: str) -> Section:
+    return Section(name, doc, render, sources, table_markers(name))
 
+
+def run_json(run: str) -> str:
+    """An evaluation run's results.json ("": the full run of every experiment, ``results/`` itself)."""
+    return f"results/{run}/results.json" if run else "results/results.json"
+
+
+def _run_section(run: str) -> Section:
+    """A run's results.md, written by ``run`` and ``report`` beside its results.json."""
+    return Section(f"results:{run}" if run else "results", run_json(run).replace(".json", ".md"), run_tables,
+                   (run_json(run),), None)
+
+
+def speed(name: str) -> str:
+    return f"results/speed/{name}.json"
+
+
+README, TRAINING = "README.md", "training/README.md"
+DETECTOR_JSON, MONOCULAR_JSON, SOAK_JSON = "results/detector.json", "results/monocular.json", "results/soak.json"
+DETECTOR_MODEL_JSONS = (speed("detector_model"), speed("detector_model_int8"))
+# The runs of docs/evaluation.md, each with its results.md: the full run (the float model, the
+# files' seed), 5 seeds of each detector, 20 held-out seeds (--first-seed 200), the randomised
+# family (its tuning-free seed 1 and the held-out seed 7) and the issue's dense swarms.
+RUNS = ("", "seeds", "classical", "int8", "heldout_int8", "heldout_classical", "family", "family_classical",
+        "family_s7", "family_s7_classical", "dense", "dense_classical")
 
 SECTIONS = (
-    _table_section("readme-accuracy", "README.md", readme_accuracy, SEEDS_JSON, CLASSICAL_JSON),
-    _table_section("readme-accuracy-seed7", "README.md", readme_accuracy_seed7, FULL_JSON, CLASSICAL_JSON),
-    _table_section("readme-peers", "README.md", readme_peers, *(rel for rel, _ in PEER_RUNS)),
-    _table_section("readme-peers-heldout", "README.md", readme_peers_heldout, *(rel for rel, _ in HELDOUT_RUNS)),
-    _table_section("readme-speed-pipeline", "README.md", readme_speed_pipeline, PIPELINE_JSON),
-    _table_section("readme-speed-workers", "README.md", readme_speed_workers, *WORKERS_JSONS),
-    _table_section("readme-speed-stereo-mode", "README.md", readme_speed_stereo_mode, STEREO_JSON),
-    _table_section("readme-speed-tracker", "README.md", readme_speed_tracker, TRACKER_JSON),
-    _table_section("readme-speed-precision", "README.md", readme_speed_precision, PIPELINE_JSON, PIPELINE_FLOAT_JSON),
-    _table_section("readme-detector", "README.md", readme_detector, DETECTOR_JSON),
-    _table_section("readme-detector-int8", "README.md", readme_detector_int8, DETECTOR_INT8_JSON),
-    _table_section("readme-detector-speed", "README.md", detector_model_speed, *DETECTOR_MODEL_JSONS),
-    _table_section("readme-hosts", "README.md", readme_hosts, HOSTS_JSON),
-    _table_section("readme-scaleout", "README.md", readme_scaleout, SCALEOUT_JSON),
-    _table_section("readme-recovery", "README.md", readme_recovery, RECOVERY_JSON),
-    _table_section("readme-soak", "README.md", readme_soak, SOAK_JSON),
-    _table_section("training-detector", "training/README.md", training_detector, DETECTOR_JSON),
-    _table_section("training-detector-videos", "training/README.md", training_detector_videos, DETECTOR_JSON),
-    _table_section("training-detector-speed", "training/README.md", detector_model_speed, *DETECTOR_MODEL_JSONS),
-    Section("results", "docs/evaluation.md", *report.docs_markers(""), results_section(FULL_JSON), (FULL_JSON,)),
-    Section("results:seeds", "docs/evaluation.md", *report.docs_markers("seeds"), results_section(SEEDS_JSON),
-            (SEEDS_JSON,)),
-    Section("results:classical", "docs/evaluation.md", *report.docs_markers("classical"),
-            results_section(CLASSICAL_JSON), (CLASSICAL_JSON,)),
-    Section("results:int8", "docs/evaluation.md", *report.docs_markers("int8"), results_section(INT8_JSON),
-            (INT8_JSON,)),
-    Section("results:heldout_int8", "docs/evaluation.md", *report.docs_markers("heldout_int8"),
-            results_section(HELDOUT_INT8_JSON), (HELDOUT_INT8_JSON,)),
-    Section("results:heldout_classical", "docs/evaluation.md", *report.docs_markers("heldout_classical"),
-            results_section(HELDOUT_CLASSICAL_JSON), (HELDOUT_CLASSICAL_JSON,)),
-    Section("results:family", "docs/evaluation.md", *report.docs_markers("family"), results_section(FAMILY_JSON),
-            (FAMILY_JSON,)),
-    Section("results:family_classical", "docs/evaluation.md", *report.docs_markers("family_classical"),
-            results_section(FAMILY_CLASSICAL_JSON), (FAMILY_CLASSICAL_JSON,)),
-    Section("results:family_s7", "docs/evaluation.md", *report.docs_markers("family_s7"),
-            results_section(FAMILY_S7_JSON), (FAMILY_S7_JSON,)),
-    Section("results:family_s7_classical", "docs/evaluation.md", *report.docs_markers("family_s7_classical"),
-            results_section(FAMILY_S7_CLASSICAL_JSON), (FAMILY_S7_CLASSICAL_JSON,)),
-    Section("results:dense", "docs/evaluation.md", *report.docs_markers("dense"), results_section(DENSE_JSON),
-            (DENSE_JSON,)),
-    Section("results:dense_classical", "docs/evaluation.md", *report.docs_markers("dense_classical"),
-            results_section(DENSE_CLASSICAL_JSON), (DENSE_CLASSICAL_JSON,)),
-    *(_table_section(f"monocular-{i}", "results/monocular.md", monocular_table(i), MONOCULAR_JSON) for i in range(3)),
-    _table_section("soak", "results/soak.md", soak_table, SOAK_JSON),
+    _table("readme-accuracy", README, accuracy, run_json("seeds"), run_json("classical")),
+    _table("readme-accuracy-seed7", README, accuracy_seed7, run_json(""), run_json("classical")),
+    _table("readme-peers", README, peers, *map(run_json, ("seeds", "int8", "classical", "dense", "dense_classical"))),
+    _table("readme-peers-heldout", README, partial(peers, wins=True), run_json("heldout_int8"),
+           run_json("heldout_classical")),
+    _table("readme-speed-pipeline", README, speed_pipeline, speed("pipeline")),
+    # The demo's configuration and what it replaced, one after the other (make results-speed's pipeline parts).
+    _table("readme-speed-workers", README, speed_workers,
+           *map(speed, ("pipeline", "pipeline_1_worker", "pipeline_1_worker_serial"))),
+    _table("readme-speed-stereo-mode", README, speed_stereo_mode, speed("stereo_mode")),
+    _table("readme-speed-tracker", README, speed_tracker, speed("tracker")),
+    _table("readme-speed-precision", README, speed_precision, speed("pipeline"), speed("pipeline_float")),
+    _table("readme-detector", README, detector, DETECTOR_JSON),
+    _table("readme-detector-int8", README, detector, "results/detector_int8.json"),
+    _table("readme-detector-speed", README, detector_model_speed, *DETECTOR_MODEL_JSONS),
+    _table("readme-hosts", README, hosts, "results/hosts.json"),
+    _table("readme-scaleout", README, scaleout, "results/scaleout.json"),
+    _table("readme-recovery", README, recovery, "results/recovery.json"),
+    _table("readme-soak", README, soak_sentence, SOAK_JSON),
+    _table("training-detector", TRAINING, partial(detector, training=True), DETECTOR_JSON),
+    _table("training-detector-videos", TRAINING, training_detector_videos, DETECTOR_JSON),
+    _table("training-detector-speed", TRAINING, detector_model_speed, *DETECTOR_MODEL_JSONS),
+    *(_table(f"monocular-{i}", "results/monocular.md", partial(monocular, i), MONOCULAR_JSON) for i in range(3)),
+    _table("soak", "results/soak.md", soak_table, SOAK_JSON),
+    *map(_run_section, RUNS),
 )
 
 
-def replace_between(doc: str, begin: str, end: str, body: str) -> str:
-    """``doc`` with the text between one pair of markers replaced by ``body`` (the markers must be there, once)."""
-    if doc.count(begin) != 1 or doc.count(end) != 1 or doc.index(begin) > doc.index(end):
-        raise ValueError(f"expected one {begin} ... {end}")
-    head, rest = doc.split(begin, 1)
-    return head + begin + "\n" + body.rstrip() + "\n" + end + rest.split(end, 1)[1]
+def section(name: str) -> Section:
+    return next(s for s in SECTIONS if s.name == name)
 
+
+# --- checking and writing ------------------------------------------------------------------------------------------
 
 def render_documents(root: Path = ROOT, names: list[str] | None = None) -> dict[str, tuple[str, str, list[str]]]:
     """{document: (text now, text as it should be, sections that differ)}."""
     out: dict[str, tuple[str, str, list[str]]] = {}
-    for section in SECTIONS:
-        if names and section.name not in names:
+    for s in SECTIONS:
+        if names and s.name not in names:
             continue
-        now, want, stale = out.get(section.doc) or ((root / section.doc).read_text(),) * 2 + ([],)
+        path = root / s.doc
+        now, want, stale = out.get(s.doc) or ((path.read_text() if path.exists() else ""),) * 2 + ([],)
         try:
-            new = replace_between(want, section.begin, section.end, section.render(root))
+            new = s.put(want, s.rendered(root))
+            differs = s.body(now) != s.body(new)
         except ValueError as exc:
-            raise ValueError(f"{section.doc}, section {section.name}: {exc}") from None
-        if _between(now, section) != _between(new, section):
-            stale = stale + [section.name]
-        out[section.doc] = (now, new, stale)
+            raise ValueError(f"{s.doc}, section {s.name}: {exc}") from None
+        out[s.doc] = (now, new, stale + [s.name] if differs else stale)
     return out
 
 
-def _between(doc: str, section: Section) -> str:
-    return doc.split(section.begin, 1)[1].split(section.end, 1)[0]
-
-
 def stale_sections(root: Path = ROOT) -> list[str]:
-    """'document: section' of every table that differs from what its results file gives."""
+    """'document: section' of every section that differs from what its results files give."""
     return [f"{doc}: {name}" for doc, (_, _, stale) in render_documents(root).items() for name in stale]
 
 
@@ -660,8 +646,6 @@ def write_documents(root: Path = ROOT, names: list[str] | None = None) -> list[s
 
 
 def main(check: bool, sections: list[str] | None = None, root: Path = ROOT) -> int:
-    import sys
-
     if check:
         stale = stale_sections(root)
         if stale:

@@ -24,7 +24,6 @@ from .experiments import PEER_SCENARIOS
 # The paper's figures (section 4.5): mean 3D error and its sigma, in metres.
 PAPER_TRACKING = {10: (0.068, 0.025), 20: (0.097, 0.02), 30: (1.376, 0.659)}
 BUS = "ours (bus)"
-DOCS_BEGIN, DOCS_END = "<!-- results:begin -->", "<!-- results:end -->"
 
 CSV_FIELDS = ("experiment", "value", "label", "scenario", "run", "seed", "tracker", "frames_scored", "mean_error_m",
               "std_error_m", "detection_rate", "false_tracks_per_frame", "mota", "motp_m", "idf1", "hota", "deta",
@@ -128,11 +127,13 @@ def _round(value):
     return round(value, 5) if isinstance(value, float) else value
 
 
-def _cm(value) -> str:
+def in_cm(value) -> str:
+    """Metres as centimetres to 0.1 ("-" for no value)."""
     return "-" if value is None or value != value else f"{value * 100:.1f}"
 
 
-def _f(value, digits: int = 3) -> str:
+def decimals(value, digits: int = 3) -> str:
+    """A metric to ``digits`` decimals ("-" for no value)."""
     return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
@@ -140,7 +141,7 @@ def _count(value) -> str:
     return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
 
 
-def _pm(values: list, fmt=_f) -> str:
+def mean_std(values: list, fmt=decimals) -> str:
     """One run's value, or the mean over several seeds ± their standard deviation."""
     finite = [v for v in values if v is not None and v == v]
     if not finite:
@@ -151,7 +152,7 @@ def _pm(values: list, fmt=_f) -> str:
     return f"{fmt(statistics.fmean(finite))} ± {fmt(spread)}"
 
 
-def _table(header: list[str], rows: list[list[str]]) -> str:
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines)
@@ -165,22 +166,24 @@ def paper_table(results: dict) -> str | None:
         n = int(point["value"])
         paper = PAPER_TRACKING.get(n, (None, None))
         bus = [run["bus"] for run in runs]
-        rows.append([str(n), _cm(paper[0]), _cm(paper[1]), _pm([b["mean_error_m"] for b in bus], _cm),
-                     _pm([b["std_error_m"] for b in bus], _cm), _pm([b["detection_rate"] for b in bus]),
-                     _pm([b["mot"]["mota"] for b in bus]), _pm([b["mot"]["idf1"] for b in bus]),
-                     _pm([b["mot"]["hota"] for b in bus]), _pm([run["floor"]["depth_sigma_m"] for run in runs], _cm)])
-    return _table(["drones", "paper mean (cm)", "paper sigma (cm)", "ours mean (cm)", "ours std (cm)",
+        rows.append([str(n), in_cm(paper[0]), in_cm(paper[1]), mean_std([b["mean_error_m"] for b in bus], in_cm),
+                     mean_std([b["std_error_m"] for b in bus], in_cm), mean_std([b["detection_rate"] for b in bus]),
+                     mean_std([b["mot"]["mota"] for b in bus]), mean_std([b["mot"]["idf1"] for b in bus]),
+                     mean_std([b["mot"]["hota"] for b in bus]),
+                     mean_std([run["floor"]["depth_sigma_m"] for run in runs], in_cm)])
+    return markdown_table(["drones", "paper mean (cm)", "paper sigma (cm)", "ours mean (cm)", "ours std (cm)",
                    "detection rate", "MOTA", "IDF1", "HOTA", "depth noise floor (cm)"], rows)
 
 
 def _score_cells(scores: list[dict]) -> list[str]:
     """3D error mean and std, detection rate, MOTA, MOTP, IDF1, ID switches, fragmentations, HOTA."""
     mots = [s["mot"] for s in scores]
-    return [_pm([s["mean_error_m"] for s in scores], _cm), _pm([s["std_error_m"] for s in scores], _cm),
-            _pm([s["detection_rate"] for s in scores]), _pm([m["mota"] for m in mots]),
-            _pm([m["motp"] for m in mots], _cm), _pm([m["idf1"] for m in mots]),
-            _pm([m["id_switches"] for m in mots], _count), _pm([m["fragmentations"] for m in mots], _count),
-            _pm([m["hota"] for m in mots])]
+    return [mean_std([s["mean_error_m"] for s in scores], in_cm), mean_std([s["std_error_m"] for s in scores], in_cm),
+            mean_std([s["detection_rate"] for s in scores]), mean_std([m["mota"] for m in mots]),
+            mean_std([m["motp"] for m in mots], in_cm), mean_std([m["idf1"] for m in mots]),
+            mean_std([m["id_switches"] for m in mots], _count),
+            mean_std([m["fragmentations"] for m in mots], _count),
+            mean_std([m["hota"] for m in mots])]
 
 
 def sweep_table(results: dict, exp_name: str) -> str:
@@ -189,11 +192,11 @@ def sweep_table(results: dict, exp_name: str) -> str:
     for point, runs in scored_point_runs(results, exp_name):
         floors = [run["floor"] for run in runs]
         rows.append([point["label"], *_score_cells([run["bus"] for run in runs]),
-                     f"{_pm([f['depth_sigma_m'] for f in floors], _cm)} "
-                     f"({_pm([f['disparity_sigma_px'] for f in floors], lambda v: _f(v, 2))} px)",
-                     _pm([f["nominal_depth_sigma_m"] for f in floors], _cm),
-                     _pm([run["frames_sent"] - run["frames_detected"] for run in runs], _count)])
-    return _table([exp["x_label"], "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA",
+                     f"{mean_std([f['depth_sigma_m'] for f in floors], in_cm)} "
+                     f"({mean_std([f['disparity_sigma_px'] for f in floors], lambda v: decimals(v, 2))} px)",
+                     mean_std([f["nominal_depth_sigma_m"] for f in floors], in_cm),
+                     mean_std([run["frames_sent"] - run["frames_detected"] for run in runs], _count)])
+    return markdown_table([exp["x_label"], "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA",
                    "MOTP (cm)", "IDF1", "ID sw.", "frag.", "HOTA", "floor, measured sigma_d (cm)",
                    "floor, nominal (cm)", "frames dropped"], rows)
 
@@ -207,8 +210,8 @@ def peers_table(results: dict, run_name: str) -> str:
         mots = [s["mot"] for s in scores]
         timed = [s["ms_per_frame"] for s in scores if s["ms_per_frame"] is not None]
         cost = f"{statistics.fmean(timed):.2f}" if timed else "-"
-        rows.append([tracker, *cells, _pm([m["deta"] for m in mots]), _pm([m["assa"] for m in mots]), cost])
-    return _table(["tracker", "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA", "MOTP (cm)",
+        rows.append([tracker, *cells, mean_std([m["deta"] for m in mots]), mean_std([m["assa"] for m in mots]), cost])
+    return markdown_table(["tracker", "3D error mean (cm)", "3D error std (cm)", "detection rate", "MOTA", "MOTP (cm)",
                    "IDF1", "ID sw.", "frag.", "HOTA", "DetA", "AssA", "ms/frame"], rows)
 
 
@@ -230,7 +233,7 @@ def family_table(results: dict, exp_name: str) -> str | None:
     if not members:
         return None
     trackers = list(members[0])
-    rows = [[t] + [_pm([m[t][key] for m in members if t in m], _count if key == "id_switches" else _f)
+    rows = [[t] + [mean_std([m[t][key] for m in members if t in m], _count if key == "id_switches" else decimals)
                    for _, key, _ in FAMILY_METRICS] for t in trackers]
     wins = []
     for _, key, sign in FAMILY_METRICS:
@@ -241,7 +244,7 @@ def family_table(results: dict, exp_name: str) -> str | None:
             won += bool(peers) and ours is not None and sign * ours >= max(peers)
         wins.append(f"{won} / {len(members)}")
     rows.append(["members where ours >= the best peer"] + wins)
-    return _table(["tracker"] + [label for label, _, _ in FAMILY_METRICS], rows)
+    return markdown_table(["tracker"] + [label for label, _, _ in FAMILY_METRICS], rows)
 
 
 def _mean(values: list) -> float | None:
@@ -292,24 +295,3 @@ def markdown(results: dict) -> str:
         out.write(f"\n### Trackers side by side: {run_name}\n\n" + peers_table(results, run_name) + "\n")
     return out.getvalue()
 
-
-def docs_markers(section: str = "") -> tuple[str, str]:
-    """``<!-- results:begin -->`` / ``end``, or ``<!-- results:NAME:begin -->`` for a named section."""
-    if not section:
-        return DOCS_BEGIN, DOCS_END
-    if not re.fullmatch(r"[A-Za-z0-9_-]+", section):
-        raise ValueError(f"docs section {section!r}: letters, digits, - and _ only")
-    return f"<!-- results:{section}:begin -->", f"<!-- results:{section}:end -->"
-
-
-def update_docs(path: Path, text: str, section: str = "") -> None:
-    """Replace the text between one section's results markers of a Markdown file (appended if absent)."""
-    begin, end = docs_markers(section)
-    doc = path.read_text() if path.exists() else ""
-    block = f"{begin}\n{text.rstrip()}\n{end}"
-    if begin in doc and end in doc:
-        head, rest = doc.split(begin, 1)
-        doc = head + block + rest.split(end, 1)[1]
-    else:
-        doc = doc + ("\n" if doc and not doc.endswith("\n") else "") + block + "\n"
-    path.write_text(doc)

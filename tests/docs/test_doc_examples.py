@@ -232,17 +232,15 @@ def test_evaluation_runs_parse(monkeypatch, capsys, request):
 
 
 def test_evaluation_report_and_checks(sandbox, request):
-    """`report` rebuilds, from the committed results.json, exactly the committed tables and the
-    document's results section; the two `--check` commands find the committed files current."""
+    """`report` rebuilds, from the committed results.json, exactly the committed tables (the
+    results.md docs/evaluation.md links to) and CSV; the two `--check` commands find the committed
+    files current."""
     (block,) = blocks_for(request)
     (sandbox / "results").mkdir()
-    (sandbox / "docs").mkdir()
-    for name in ("results/results.json", "docs/evaluation.md"):
-        (sandbox / name).write_bytes((REPO / name).read_bytes())
+    (sandbox / "results/results.json").write_bytes((REPO / "results/results.json").read_bytes())
     out = bash(block.text, sandbox).stdout
-    assert re.search(r"wrote results/results.json, results.csv, results.md and (\d+) plots; updated docs/evaluation.md",
-                     out), out[-2000:]
-    for name in ("docs/evaluation.md", "results/results.md", "results/results.csv"):
+    assert re.search(r"wrote results/results.json, results.csv, results.md and (\d+) plots\n", out), out[-2000:]
+    for name in ("results/results.md", "results/results.csv"):
         assert (sandbox / name).read_text() == (REPO / name).read_text(), f"{name} differs from the committed one"
     plots = {path.name for path in (sandbox / "results").glob("*.png")}
     assert plots and plots == {path.name for path in (REPO / "results").glob("*.png")}

@@ -14,7 +14,8 @@ from swarmtrack_eval.cli import main
 
 
 def test_committed_tables_are_current(capsys):
-    """Every marked table of README.md, docs/, training/README.md and results/monocular.md equals its render."""
+    """Every marked table of README.md, training/README.md, results/monocular.md and results/soak.md, and
+    every run's results.md, equals its render."""
     assert doctables.stale_sections() == []
     assert main(["doctables", "--check"]) == 0
 
@@ -46,7 +47,7 @@ def test_an_edited_table_fails_the_check(tmp_path, capsys, section):
     """Every generated table or sentence: one figure edited by hand makes the check fail and name it."""
     root = _copy(tmp_path)
     text = (root / section.doc).read_text()
-    begin, end = text.index(section.begin) + len(section.begin), text.index(section.end)
+    begin, end = section.span(text)
     (root / section.doc).write_text(text[:begin] + _edit_a_figure(text[begin:end]) + text[end:])
     assert f"{section.doc}: {section.name}" in doctables.stale_sections(root)
     assert doctables.main(check=True, root=root) == 1
@@ -68,12 +69,13 @@ def test_a_changed_results_file_fails_the_check(tmp_path):
 def test_the_stereo_mode_sentence_follows_its_file(tmp_path):
     """The "left_only costs ... of both's CPU time" figures are computed from the rows, not kept as text."""
     root = _copy(tmp_path)
-    path = root / doctables.STEREO_JSON
+    section = doctables.section("readme-speed-stereo-mode")
+    path = root / section.sources[0]
     doc = json.loads(path.read_text())
     for row in doc["rows"]:
         row["cpu_ms"] = 100.0 if row["stereo_mode"] == "both" else 50.0
     path.write_text(json.dumps(doc))
-    assert "left_only costs 0.50 of both's CPU time per pair." in doctables.readme_speed_stereo_mode(root)
+    assert "left_only costs 0.50 of both's CPU time per pair." in section.rendered(root)
     assert doctables.stale_sections(root) == ["README.md: readme-speed-stereo-mode"]
 
 
@@ -86,9 +88,11 @@ def test_the_hosts_table_spans_the_runs(tmp_path):
     runs = [{"hosts_link_cut": cut, "hosts_router_restart": router},
             {"hosts_link_cut": {**cut, "token_gone_s": 0.97, "last_frame_lost_s": 0.57, "frames_lost": 2},
              "hosts_router_restart": {**router, "router_back_s": 7.94}}]
-    what_ran = json.loads((root / doctables.HOSTS_JSON).read_text())["what_ran"]
-    (root / doctables.HOSTS_JSON).write_text(json.dumps({"what_ran": what_ran, "runs": runs}))
-    table = doctables.readme_hosts(root)
+    section = doctables.section("readme-hosts")
+    path = root / section.sources[0]
+    what_ran = json.loads(path.read_text())["what_ran"]
+    path.write_text(json.dumps({"what_ran": what_ran, "runs": runs}))
+    table = section.rendered(root)
     assert "| event | measured (2 runs) |" in table
     assert "| one detector host's link cut: its token gone at the camera host | 0.91-0.97 s after the cut |" in table
     assert "| 0.00-0.57 s after the cut, 0-2 frames lost |" in table
@@ -98,8 +102,8 @@ def test_the_hosts_table_spans_the_runs(tmp_path):
     for run, seconds in zip(runs, (1.2, 2.0)):
         run["hosts_api_partition"] = {"partition_s": 10.02, "published": 250, "published_per_s": 25.0,
                                       "with_tracks": 248, "complete_after_heal_s": seconds}
-    (root / doctables.HOSTS_JSON).write_text(json.dumps({"what_ran": what_ran, "runs": runs}))
-    table = doctables.readme_hosts(root)
+    path.write_text(json.dumps({"what_ran": what_ran, "runs": runs}))
+    table = section.rendered(root)
     assert "(it held them unacknowledged) | none lost |" in table
     assert ("| the API host cut off for 10 s: every TracksMsg published meanwhile in its history, none twice | "
             "1.20-2.00 s after the link returned (248 messages) |") in table
@@ -113,7 +117,7 @@ def test_missing_markers_are_an_error(tmp_path):
 
 
 def test_every_results_file_a_section_reads_is_named(tmp_path):
-    """_copy and the check follow Section.sources: a section that read an unnamed file would fail here."""
+    """_copy and the check follow Section.sources: a section renders from the files it names, each of them read."""
     root = _copy(tmp_path)
     assert doctables.stale_sections(root) == []
     for section in doctables.SECTIONS:
@@ -121,8 +125,36 @@ def test_every_results_file_a_section_reads_is_named(tmp_path):
         for rel in section.sources:
             (root / rel).rename(root / (rel + ".moved"))
             with pytest.raises(FileNotFoundError):
-                section.render(root)
+                section.rendered(root)
             (root / (rel + ".moved")).rename(root / rel)
+
+
+def test_each_run_has_its_results_md_and_the_evaluation_page_links_it():
+    """docs/evaluation.md embeds no run's tables: it links each run's results.md, a section of its own."""
+    runs = [s for s in doctables.SECTIONS if s.markers is None]
+    assert len(runs) == len(doctables.RUNS) == 12
+    page = (doctables.ROOT / "docs/evaluation.md").read_text()
+    assert "<!-- results:" not in page.replace("`<!-- results:", "")  # only the --docs option's description
+    for s in runs:
+        assert s.doc.endswith("/results.md") and s.sources == (s.doc.replace(".md", ".json"),)
+        assert f"](../{s.doc})" in page, s.doc
+
+
+def test_the_docs_option_writes_between_its_markers_or_appends(tmp_path):
+    """``run`` / ``report --docs FILE [--docs-section NAME]``: the tables between that section's markers,
+    the rest of the file untouched; a file without them gets the block at its end."""
+    doc = tmp_path / "evaluation.md"
+    main_begin, main_end = doctables.results_markers()
+    begin, end = doctables.results_markers("classical")
+    doc.write_text(f"a\n{main_begin}\nmain\n{main_end}\nb\n{begin}\nold\n{end}\nc\n")
+    doctables.write_results_section(doc, "new", "classical")
+    assert doc.read_text() == f"a\n{main_begin}\nmain\n{main_end}\nb\n{begin}\nnew\n{end}\nc\n"
+    doctables.write_results_section(doc, "newer\n")
+    assert doc.read_text() == f"a\n{main_begin}\nnewer\n{main_end}\nb\n{begin}\nnew\n{end}\nc\n"
+    doctables.write_results_section(doc, "dense's", "dense")
+    assert doc.read_text().endswith("c\n<!-- results:dense:begin -->\ndense's\n<!-- results:dense:end -->\n")
+    with pytest.raises(ValueError):
+        doctables.results_markers("bad name")
 
 
 BENCHMARKS = doctables.ROOT / "benchmarks"
@@ -137,7 +169,8 @@ def test_a_benchmark_json_renders_its_table_with_what_ran(tmp_path):
     """bench_tracker --json, for real (few frames): the README's tracker table follows its file, and the line under
     it names the command, the machine and the pinning; the committed README is then stale."""
     root = _copy(tmp_path)
-    out = root / doctables.TRACKER_JSON
+    section = doctables.section("readme-speed-tracker")
+    out = root / section.sources[0]
     done = _bench(str(BENCHMARKS / "bench_tracker.py"), "--frames", "12", "--json", str(out))
     assert done.returncode == 0, done.stderr
     doc = json.loads(out.read_text())
@@ -148,7 +181,7 @@ def test_a_benchmark_json_renders_its_table_with_what_ran(tmp_path):
     printed = done.stdout.splitlines()
     ours = next(r for r in doc["rows"] if r["targets"] == 30 and r["tracker"].startswith("Tracker3D"))
     assert any(line.split()[:2] == ["30", "Tracker3D"] and f"{ours['mean_ms']:.2f}" in line for line in printed)
-    table = doctables.readme_speed_tracker(root)
+    table = section.rendered(root)
     assert f"| 30 | {ours['mean_ms']:.1f} ms ({ours['hz']:.0f} Hz) |" in table
     assert "| 1,000 |" in table and "`benchmarks/bench_tracker.py --frames 12" in table and ran["date"] in table
     assert "README.md: readme-speed-tracker" in doctables.stale_sections(root)
@@ -179,7 +212,8 @@ def test_measured_test_figures_are_collected_and_rendered(tmp_path):
     root = _copy(tmp_path)
     test = tmp_path / "measuring" / "test_measuring.py"
     test.parent.mkdir()
-    out = root / doctables.RECOVERY_JSON
+    section = doctables.section("readme-recovery")
+    out = root / section.sources[0]
     test.write_text(MEASURING_TEST.format(ok="False"))
     failed = _bench(str(BENCHMARKS / "measure_tests.py"), str(test), "--out", str(tmp_path / "none.json"),
                     "--expect", "recovery")
@@ -190,7 +224,7 @@ def test_measured_test_figures_are_collected_and_rendered(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     doc = json.loads(out.read_text())
     assert len(doc["runs"]) == 2 and doc["what_ran"]["runs"] == 2
-    table = doctables.readme_recovery(root)
+    table = section.rendered(root)
     # tracker: start-up 1.0 s, tracks again 3.0 and 3.4 s, 3.0 - 0.01 - 1.0 and 3.4 - 0.01 - 1.0 after ready
     assert "| tracker | 0.02 s | 1.0 s | 3.0-3.4 s | 2.0-2.4 s | 9 of 10; 9 of 10 confirmed ids kept |" in table
     assert "| detector (stopped 0.3 s, then killed) | 0.02 s | - | 1.2 s | - |" in table
@@ -202,13 +236,14 @@ def test_measured_test_figures_are_collected_and_rendered(tmp_path):
 def test_peer_rows_count_the_runs_where_ours_is_at_least_as_good_as_every_peer():
     """The held-out table's last column: per metric, the runs where ours is >= every peer
     (<= for ID switches), ties included; made best, then worst, in every run of the first row."""
-    rel = doctables.INT8_JSON
+    rel = doctables.run_json("int8")
     doc = json.loads((doctables.ROOT / rel).read_text())
     exp = next(iter(doc["experiments"]))
     first_point_runs = next(iter(doctables.report.scored_point_runs(doc, exp)))[1]
 
     def wins_of_first_row():
-        row = doctables._peer_rows([(rel, "ONNX int8", doc)], wins=True)[0]
+        row = doctables.peer_rows([doctables.Source(rel, doc)], wins=True)[0]
+        assert row[1] == "ONNX int8"  # the detector, as the run's meta names it
         return [int(n) for n in row[-1].split(" / ")], int(row[2])
 
     for best in (True, False):

@@ -124,17 +124,16 @@ def test_report_outputs(results, tmp_path):
         assert path.stat().st_size < 200_000
 
 
-def test_update_docs_replaces_only_the_results_block(tmp_path):
-    doc = tmp_path / "evaluation.md"
-    doc.write_text(f"# Title\n\nprose\n\n{report.DOCS_BEGIN}\nold\n{report.DOCS_END}\n\nmore prose\n")
-    report.update_docs(doc, "new table")
-    assert doc.read_text() == f"# Title\n\nprose\n\n{report.DOCS_BEGIN}\nnew table\n{report.DOCS_END}\n\nmore prose\n"
-
-
 def test_report_command_rebuilds_from_saved_results(results, tmp_path, capsys):
     report.write_json(results, tmp_path / "results.json")
     assert main(["report", "--results", str(tmp_path / "results.json")]) == 0
-    assert (tmp_path / "results.md").read_text() in capsys.readouterr().out
+    tables = (tmp_path / "results.md").read_text()
+    assert tables in capsys.readouterr().out
+    notes = tmp_path / "notes.md"  # --docs: the same tables in a Markdown file of one's own
+    notes.write_text("# Notes\n")
+    assert main(["report", "--results", str(tmp_path / "results.json"), "--docs", str(notes),
+                 "--docs-section", "mine"]) == 0
+    assert notes.read_text() == f"# Notes\n<!-- results:mine:begin -->\n{tables.rstrip()}\n<!-- results:mine:end -->\n"
     assert yaml.safe_load((tmp_path / "results.csv").read_text().splitlines()[0].split(",")[0]) == "experiment"
 
 
@@ -186,16 +185,6 @@ def test_documents_from_before_seeds_and_backends_still_report(results):
     assert "runs" not in results["experiments"]["tracking"]["points"][0]
     text = report.markdown(results)
     assert "classical detector" in text and " ± " not in text.split("### Paper")[1].split("###")[0]
-
-
-def test_update_docs_named_section(tmp_path):
-    doc = tmp_path / "evaluation.md"
-    begin, end = report.docs_markers("classical")
-    doc.write_text(f"a\n{report.DOCS_BEGIN}\nmain\n{report.DOCS_END}\nb\n{begin}\nold\n{end}\nc\n")
-    report.update_docs(doc, "new", "classical")
-    assert doc.read_text() == f"a\n{report.DOCS_BEGIN}\nmain\n{report.DOCS_END}\nb\n{begin}\nnew\n{end}\nc\n"
-    with pytest.raises(ValueError):
-        report.docs_markers("bad name")
 
 
 def test_scenario_files_seeds_and_backends(tmp_path):
