@@ -2,8 +2,10 @@
 
 Each host runs its own zenoh router, connected to the other hosts' routers by explicit endpoints
 (no multicast), and its services as local processes connected to that router on loopback. The
-router and every service are supervised as ``swarmtrack up`` supervises its stages: one that
-exits is restarted (the router too), the rest go on. A host file::
+router and every service are supervised by the loop that runs ``swarmtrack up``
+(``supervision.supervise``): one that exits is restarted (the router too), the rest go on.
+``swarmtrack up`` builds its one host in code (``launcher.local_host``); a host file says the
+same in YAML::
 
     host: cpu
     bus: {lease_ms: 1000, keep_alive: 4, retry: {period_init_ms: 200, period_max_ms: 1000}}
@@ -25,9 +27,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import threading
-import time
 from pathlib import Path
 from typing import Any, Literal
 
@@ -37,8 +36,8 @@ from swarmtrack_shared.bus import BusSettings, ConnectRetry
 from swarmtrack_shared.net import endpoint_host, is_loopback
 from swarmtrack_shared.settings import load_mapping
 
-from .processes import ServiceProcess, service_env, stop_all
-from .supervision import Supervisor
+from .processes import ServiceProcess, service_env
+from .supervision import supervise
 
 SERVICES = ("camera", "detector", "triangulator", "tracker", "api")
 
@@ -110,44 +109,33 @@ def load_host(path: str | Path, overrides: list[str] = ()) -> HostConfig:
     return config
 
 
-def host_plan(config: HostConfig, host_file: str) -> list[ServiceProcess]:
-    """The router (``swarmtrack router --host-file``), then the services, consumers first."""
+def service_processes(config: HostConfig, standby: bool = False) -> list[ServiceProcess]:
+    """The host's services, consumers first, each connected to the host's router on loopback and
+    waiting for it (it may still be starting); ``standby``: each may keep a warm spare."""
     router = config.router.listen[0]
     bus = {f"bus__{k}": v for k, v in config.bus.model_dump(exclude_none=True).items()}
-    plan = [ServiceProcess("router", "swarmtrack_cli.launcher", {},
-                           argv=["-m", "swarmtrack_cli.launcher", "router", "--host-file", host_file])]
     order = {kind: i for i, kind in enumerate(reversed(SERVICES))}  # api first, camera last
+    plan = []
     for name in sorted(config.services, key=lambda n: order[config.kind(n)]):
         kind = config.kind(name)
         values = {k: v for k, v in config.services[name].items() if k != "service"}
         if kind == "detector":
             values.setdefault("instance_id", f"{config.host}-{name}")
         env = service_env(kind.upper(), router, bus__connect_timeout_ms=-1, **bus, **values)
-        plan.append(ServiceProcess(name, f"swarmtrack_{kind}", env))
+        plan.append(ServiceProcess(name, f"swarmtrack_{kind}", env, standby=standby))
     return plan
+
+
+def host_plan(config: HostConfig, host_file: str) -> list[ServiceProcess]:
+    """The router (``swarmtrack router --host-file``), then the services."""
+    router = ServiceProcess("router", "swarmtrack_cli.launcher", {},
+                            argv=["-m", "swarmtrack_cli.launcher", "router", "--host-file", host_file])
+    return [router, *service_processes(config)]
 
 
 def run_host(host_file: str, overrides: list[str], state_file: str | None, log) -> int:
     config = load_host(host_file, overrides)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    children = host_plan(config, os.path.abspath(host_file))
     state_file = state_file or f"swarmtrack-host-{config.host}.json"
-    supervisor = Supervisor(children, log, state_file=state_file)
-    status = 0
-    try:
-        supervisor.start_all()
-        print(f"host {config.host}: router on {', '.join(config.router.listen)}, services "
-              f"{', '.join(config.services) or '(none)'}; state in {state_file}", flush=True)
-        while not stop.wait(0.25):
-            outcome = supervisor.poll()
-            if outcome == "finished":
-                time.sleep(2.0)
-                break
-            if outcome is not None:
-                status = 1
-                break
-    finally:
-        stop_all(children)
-    return status
+    print(f"host {config.host}: router on {', '.join(config.router.listen)}, services "
+          f"{', '.join(config.services) or '(none)'}; state in {state_file}", flush=True)
+    return supervise(host_plan(config, os.path.abspath(host_file)), log, state_file=state_file)

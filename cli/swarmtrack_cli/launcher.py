@@ -11,7 +11,8 @@ them all on Ctrl-C or SIGTERM: SIGTERM to each child by PID, SIGKILL after a gra
 A stage that exits is restarted (``supervision.Supervisor``: backoff from 0.5 s doubling to 30 s;
 one that exits 5 times within 60 s stays stopped while the others go on), at once by its warm
 standby where one waits (``--no-standby``: none); the children's PIDs and restart counts are in
-``<state-dir>/launcher.json``.
+``<state-dir>/launcher.json``. ``up`` describes its machine as one host (``local_host``, what a
+host file says for ``swarmtrack host``), and the same loop (``supervision.supervise``) runs both.
 """
 
 from __future__ import annotations
@@ -19,17 +20,16 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import threading
-import time
 import urllib.request
 
-from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router, open_session
+from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router, open_session, wait_for
+from swarmtrack_shared.service import stop_on_signals
 from swarmtrack_shared.settings import load_mapping
 
-from .processes import ServiceProcess, service_env, stop_all
-from .supervision import Supervisor
+from .hosts import HostConfig, HostRouter, load_host, run_host, service_processes
+from .supervision import supervise
 
 log = logging.getLogger("swarmtrack.launcher")
 
@@ -56,32 +56,21 @@ def detector_threads(detectors: int, cores: int | None = None) -> int:
     return max(1, (cores or os.cpu_count() or 2) // 2 // detectors)
 
 
-def service_plan(args: argparse.Namespace) -> list[ServiceProcess]:
-    """The processes of one rig, in start order (consumers before producers)."""
-    router, standby = args.router, args.standby
-    plan = [
-        ServiceProcess("api", "swarmtrack_api",
-                       service_env("API", router, host=args.api_host, port=args.api_port, db_path=args.db),
-                       standby=standby),
-        ServiceProcess("tracker", "swarmtrack_tracker",
-                       service_env("TRACKER", router, state_dir=os.path.abspath(args.state_dir)), standby=standby),
-        ServiceProcess("triangulator", "swarmtrack_triangulator", service_env("TRIANGULATOR", router),
-                       standby=standby),
-    ]
+def local_host(args: argparse.Namespace) -> HostConfig:
+    """``up``'s machine as one host of its own: every stage around the router at ``--router``."""
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
     if backend["type"] == "onnx":
         backend["intra_op_threads"] = detector_threads(args.detectors)
-    for i in range(args.detectors):
-        plan.append(ServiceProcess(f"detector-{i}", "swarmtrack_detector",
-                                   service_env("DETECTOR", router, instance_id=f"detector-{i}", backend=backend),
-                                   standby=standby))
+    detectors = {f"detector-{i}": {"service": "detector", "instance_id": f"detector-{i}", "backend": backend}
+                 for i in range(args.detectors)}
     # seq_origin clock: a camera the supervisor restarts goes on above the seqs in the history.
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
         camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
-    plan.append(ServiceProcess("camera", "swarmtrack_camera", service_env("CAMERA", router, **camera),
-                               standby=standby))
-    return plan
+    services = {"api": {"host": args.api_host, "port": args.api_port, "db_path": args.db},
+                "tracker": {"state_dir": os.path.abspath(args.state_dir)}, "triangulator": {},
+                **detectors, "camera": camera}
+    return HostConfig(host="local", router=HostRouter(listen=[args.router]), services=services)
 
 
 def http_ok(url: str, timeout_s: float = 0.5) -> bool:
@@ -92,45 +81,29 @@ def http_ok(url: str, timeout_s: float = 0.5) -> bool:
         return False
 
 
+def announce_when_up(api_url: str, within_s: float = 120.0) -> None:
+    """Say where the API is once it answers (in a thread of its own, beside the supervision)."""
+    if wait_for(lambda: http_ok(f"{api_url}/health"), within_s, 0.1):
+        print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
+              "Ctrl-C stops everything.", flush=True)
+
+
 def up(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    router = open_router([args.router])
-    children = service_plan(args)
+    config = local_host(args)
+    children = service_processes(config, standby=args.standby)
     os.makedirs(args.state_dir, exist_ok=True)
-    supervisor = Supervisor(children, log, state_file=os.path.join(args.state_dir, "launcher.json"))
-    api_url = f"http://{args.api_host}:{args.api_port}"
-    announced, started = False, time.monotonic()
-    status = 0
+    router = open_session(config.router_settings())
     try:
-        supervisor.start_all()
-        while not stop.wait(0.1):  # each poll's wait adds to a stage's recovery
-            outcome = supervisor.poll()
-            if outcome == "finished":
-                log.info("camera finished its frames; stopping")
-                time.sleep(2.0)  # let the last frames drain through the pipeline
-                break
-            if outcome is not None:
-                status = 1
-                break
-            if not announced and time.monotonic() - started < 120 and http_ok(f"{api_url}/health"):
-                announced = True
-                print(f"swarmtrack is up: API at {api_url} (tracks: {api_url}/api/v1/tracks, docs: {api_url}/docs). "
-                      "Ctrl-C stops everything.", flush=True)
+        threading.Thread(target=announce_when_up, args=(f"http://{args.api_host}:{args.api_port}",),
+                         name="announce", daemon=True).start()
+        return supervise(children, log, state_file=os.path.join(args.state_dir, "launcher.json"))
     finally:
-        stop_all(children)
         router.close()
-    return status
 
 
 def router_main(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     if args.host_file:
-        from .hosts import load_host
-
         settings = load_host(args.host_file).router_settings()
         router = open_session(settings)
         args.listen = settings.listen
@@ -200,8 +173,6 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--detectors must be >= 1")
         return up(args)
     if args.command == "host":
-        from .hosts import run_host
-
         try:
             return run_host(args.host_file, args.set, args.state_file, log)
         except (OSError, ValueError) as exc:  # pydantic's ValidationError is a ValueError

@@ -12,7 +12,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from swarmtrack_shared.service import STANDBY_ENV
@@ -48,6 +50,9 @@ class ServiceProcess:
     (``swarmtrack_shared.service.await_go``). The next :meth:`start` hands the spare the go line
     instead of starting a fresh process. A spare whose pipe closes (stopped, or its supervisor
     died) exits by itself.
+
+    ``on_exit`` (a supervisor's wake-up): when set, called from a thread of its own each time one
+    of its processes, live or spare, has exited and been reaped, so nobody has to poll.
     """
 
     def __init__(self, name: str, module: str, env: dict[str, str], log_path: Path | None = None,
@@ -60,6 +65,7 @@ class ServiceProcess:
         self.spare_failures = 0  # spares that exited by themselves before they were needed
         self.from_spare = False  # the running process was a spare
         self._log_started = False
+        self.on_exit: Callable[[], None] | None = None
 
     def _popen(self, extra_env: dict[str, str], **options) -> subprocess.Popen:
         env = {**os.environ, **self.env, "PYTHONUNBUFFERED": "1", **extra_env}
@@ -70,11 +76,20 @@ class ServiceProcess:
                 self._log_started = True
             out = open(self.log_path, "ab")  # append mode in every process: a spare and the live one share it
         try:
-            return subprocess.Popen([sys.executable, *self.argv], env=env, stdout=out,
-                                    stderr=subprocess.STDOUT if out else None, **options)
+            process = subprocess.Popen([sys.executable, *self.argv], env=env, stdout=out,
+                                       stderr=subprocess.STDOUT if out else None, **options)
         finally:
             if out is not None:
                 out.close()  # the child has its own copy
+        if self.on_exit is not None:
+            threading.Thread(target=self._report_exit, args=(process,), name=f"wait-{self.name}", daemon=True).start()
+        return process
+
+    def _report_exit(self, process: subprocess.Popen) -> None:
+        # Popen's lock makes this safe beside poll() and wait(timeout) in other threads: they see
+        # the process running until this wait has reaped it, and on_exit comes after.
+        process.wait()
+        self.on_exit()
 
     def start(self) -> "ServiceProcess":
         spare, self.spare = self.spare, None
@@ -133,8 +148,9 @@ class ServiceProcess:
         spare.stdin.close()
 
     @property
-    def pid(self) -> int:
-        return self.process.pid
+    def pid(self) -> int | None:
+        """The live process's PID; None before the first start."""
+        return None if self.process is None else self.process.pid
 
     @property
     def returncode(self) -> int | None:

@@ -1,6 +1,8 @@
-"""When to restart a stage that exited: exponential backoff with a crash-loop limit.
+"""When to restart a stage that exited, and the one loop that does it for ``swarmtrack up`` and
+``swarmtrack host`` (:func:`supervise`).
 
-A pure policy (no processes, no clock of its own), so it is tested with a fake clock:
+``RestartPolicy``, exponential backoff with a crash-loop limit, is a pure policy (no processes,
+no clock of its own), so it is tested with a fake clock:
 
 * the first restart waits ``initial_s`` (0.5 s), each further one twice as long, up to ``max_s`` (30 s);
 * a stage that ran healthy for ``reset_after_s`` (60 s) before it exited starts again at ``initial_s``;
@@ -15,6 +17,10 @@ backoff's first step) is then replaced at once by the spare instead of a cold st
 a crash loop still waits its backoff (the spare, if one is ready by then, takes over after it),
 still stops after 5 exits in 60 s, and gets no new spare while its processes die within
 ``spare_after_s``. Restarts are counted the same either way.
+
+``Supervisor.run`` sleeps until something is due: a process exits (each has a thread blocked in
+its wait, ``ServiceProcess.on_exit``), a backoff ends, a spare's time comes, or ``stop``. It never
+polls, so a stage's recovery starts the moment its process is gone.
 """
 
 from __future__ import annotations
@@ -22,8 +28,13 @@ from __future__ import annotations
 import collections
 import json
 import os
+import queue
 import time
 from dataclasses import dataclass, field
+
+from swarmtrack_shared.service import RESTARTS_ENV, stop_on_signals
+
+from .processes import stop_all
 
 
 @dataclass(frozen=True)
@@ -69,19 +80,16 @@ class RestartPolicy:
         return Decision(True, delay, self.restarts, "restarting")
 
 
-RESTARTS_ENV = "SWARMTRACK_RESTARTS"  # the restart count, read by every service's stats (restarts counter)
-
-
 class Supervisor:
     """Keeps a set of children running: restarts those that exit, per a ``RestartPolicy`` each.
 
-    Children are ``ServiceProcess``-like (``name``, ``env``, ``start()``, ``running()``,
-    ``returncode``, ``wait(timeout_s)``, ``pid``; for standbys ``standby``, ``spare``,
-    ``start_spare()``, ``spare_waiting()``, ``stop_spare()``, ``spare_failures``, ``from_spare``). Call
-    :meth:`poll` a few times a second (every 0.1 s: each poll's wait adds to a recovery); it
-    returns why everything should stop (``"finished"``: a child listed in ``finish_ok`` exited
-    with status 0, such as a camera at the end of its frames; ``"config"``: a child exited with
-    status 2, a configuration error that no restart mends), or None to go on.
+    Children are ``ServiceProcess``-like (``name``, ``env``, ``on_exit``, ``start()``,
+    ``running()``, ``returncode``, ``pid``; for standbys ``standby``, ``spare``, ``start_spare()``,
+    ``spare_waiting()``, ``stop_spare()``, ``spare_failures``, ``from_spare``). :meth:`run` keeps
+    them running; :meth:`poll` is one step of it, which returns why everything should stop
+    (``"finished"``: a child listed in ``finish_ok`` exited with status 0, such as a camera at the
+    end of its frames; ``"config"``: a child exited with status 2, a configuration error that no
+    restart mends), or None to go on.
     """
 
     MAX_SPARE_FAILURES = 3  # spares of one child that died unused: stop making them (its log says why)
@@ -97,6 +105,29 @@ class Supervisor:
         self._finish_ok, self._state_file = set(finish_ok), state_file
         self._spare_after_s, self._spare_stagger_s = spare_after_s, spare_stagger_s
         self._last_spare = float("-inf")
+        # Exits and stop() land here; SimpleQueue.put is safe even inside a signal handler.
+        self._wakeups: queue.SimpleQueue = queue.SimpleQueue()
+        for child in self.children:
+            child.on_exit = self._wake
+
+    def _wake(self) -> None:
+        self._wakeups.put("exit")
+
+    def stop(self) -> None:
+        """End :meth:`run` (from any thread, or a signal handler); the children are left as they are."""
+        self._wakeups.put("stop")
+
+    def run(self) -> str | None:
+        """Supervise until :meth:`stop` (None) or until :meth:`poll` says why everything should stop."""
+        while (outcome := self.poll()) is None:
+            due = self._next_due()
+            timeout = None if due is None else max(0.0, due - self._clock())
+            try:
+                if self._wakeups.get(timeout=timeout) == "stop":
+                    return None
+            except queue.Empty:
+                pass  # a backoff has ended or a spare is due
+        return outcome
 
     def restarts(self, name: str) -> int:
         return self._policy[name].restarts
@@ -116,11 +147,23 @@ class Supervisor:
         self._log.warning("restarted %s (pid %d, restart %d)%s", child.name, child.pid, self.restarts(child.name),
                           " from its warm standby" if child.from_spare else "")
 
+    def _spare_due(self, child) -> float | None:
+        """When a running child gets its spare: once it has run ``spare_after_s`` and the last
+        spare started ``spare_stagger_s`` ago (one at a time); None: no standby, one waits
+        already, or its spares keep dying."""
+        if not child.standby or child.spare_failures >= self.MAX_SPARE_FAILURES or child.spare_waiting():
+            return None
+        return max(self._started[child.name] + self._spare_after_s, self._last_spare + self._spare_stagger_s)
+
+    def _next_due(self) -> float | None:
+        """The soonest end of a backoff or spare start; None: nothing until a process exits."""
+        spares = [self._spare_due(c) for c in self.children
+                  if c.name not in self.given_up and c.name not in self._restart_at and c.running()]
+        return min([*self._restart_at.values(), *(due for due in spares if due is not None)], default=None)
+
     def _keep_spare(self, child, now: float) -> None:
-        """Start the spare of a child that has run a while and has none (one spare at a time)."""
-        if (not child.standby or child.spare_failures >= self.MAX_SPARE_FAILURES or child.spare_waiting()
-                or now - self._started[child.name] < self._spare_after_s
-                or now - self._last_spare < self._spare_stagger_s):
+        due = self._spare_due(child)
+        if due is None or now < due:
             return
         child.start_spare()
         self._last_spare = now
@@ -141,7 +184,6 @@ class Supervisor:
                 self._keep_spare(child, now)
                 continue
             status = child.returncode
-            child.wait(0.0)  # reap it
             if status == 0 and name in self._finish_ok:
                 return "finished"
             if status == 2:
@@ -174,10 +216,29 @@ class Supervisor:
         for c in self.children:
             state = ("given_up" if c.name in self.given_up else "restarting" if c.name in self._restart_at
                      else "running" if c.running() else "exited")
-            children[c.name] = {"pid": c.pid if getattr(c, "process", True) is not None else None,
-                                "restarts": self.restarts(c.name), "state": state}
+            children[c.name] = {"pid": c.pid, "restarts": self.restarts(c.name), "state": state}
         tmp = f"{self._state_file}.tmp"
         with open(tmp, "w") as f:
             json.dump({"launcher": os.getpid(), "children": children,
                        "standbys": {c.name: c.spare.pid for c in self.children if c.spare is not None}}, f, indent=1)
         os.replace(tmp, self._state_file)
+
+
+def supervise(children, logger, *, state_file: str) -> int:
+    """``swarmtrack up``'s and ``swarmtrack host``'s run (main thread: it takes SIGINT and SIGTERM).
+
+    Starts ``children`` and keeps them running until a signal (status 0), the camera's last frame
+    (0, after 2 s for it to drain through the pipeline) or a configuration error (1), then stops
+    them all.
+    """
+    supervisor = Supervisor(children, logger, state_file=state_file)
+    stop_on_signals(supervisor.stop)
+    try:
+        supervisor.start_all()
+        outcome = supervisor.run()
+        if outcome == "finished":
+            logger.info("camera finished its frames; stopping")
+            time.sleep(2.0)
+    finally:
+        stop_all(children)
+    return 0 if outcome in (None, "finished") else 1

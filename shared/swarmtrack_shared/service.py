@@ -15,6 +15,10 @@ from collections.abc import Callable
 from . import keys, schemas
 from .bus import Counters
 
+# Environment a supervisor (swarmtrack up / host) sets for the services it runs.
+RESTARTS_ENV = "SWARMTRACK_RESTARTS"  # how often it restarted this stage: the stats' restarts counter
+STANDBY_ENV = "SWARMTRACK_STANDBY"  # "1": a supervisor's warm standby (see await_go)
+
 
 def setup_logging(service: str, instance: str, level: str | None = None) -> logging.Logger:
     """Log lines carry the service and instance, so interleaved process output stays readable."""
@@ -31,12 +35,15 @@ def default_instance_id(service: str) -> str:
     return f"{service}-{host}-{os.getpid()}"
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set on SIGINT or SIGTERM (main thread only)."""
+def stop_on_signals(also: Callable[[], None] | None = None) -> threading.Event:
+    """An event set on SIGINT or SIGTERM (main thread only); ``also`` (optional) is called too,
+    for a loop that waits on something else (a supervisor's ``stop``)."""
     stop = threading.Event()
 
     def handle(signum, _frame):
         stop.set()
+        if also is not None:
+            also()
 
     signal.signal(signal.SIGINT, handle)
     signal.signal(signal.SIGTERM, handle)
@@ -121,7 +128,7 @@ class PeriodicStats:
         values = self._counters.snapshot()
         if self._extra:
             values.update(self._extra())
-        restarts = os.environ.get("SWARMTRACK_RESTARTS")  # set by a supervisor (swarmtrack up) that restarted us
+        restarts = os.environ.get(RESTARTS_ENV)  # set by a supervisor (swarmtrack up / host) that restarted us
         if restarts and restarts.isdigit():
             values["restarts"] = int(restarts)
         return values
@@ -146,9 +153,6 @@ class PeriodicStats:
                 self._publisher.put(payload, attachment=attachment)
                 seq += 1
                 last_pub = now
-
-
-STANDBY_ENV = "SWARMTRACK_STANDBY"  # "1": a supervisor's warm standby (see await_go)
 
 
 def await_go(logger: logging.Logger) -> bool:

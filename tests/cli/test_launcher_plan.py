@@ -1,9 +1,11 @@
-"""What ``swarmtrack up`` starts: its detector workers and the cores each one's inference gets."""
+"""What ``swarmtrack up`` starts: its detector workers, the cores each one's inference gets, and
+the same host plan that ``swarmtrack host`` reads from a file."""
 
 import argparse
 import json
 
-from swarmtrack_cli.launcher import default_detectors, detector_threads, service_plan
+from swarmtrack_cli.hosts import host_plan, load_host, service_processes
+from swarmtrack_cli.launcher import default_detectors, detector_threads, local_host
 
 
 def test_two_detector_workers_wherever_two_cores_share_the_work():
@@ -15,13 +17,32 @@ def test_each_worker_gets_its_share_of_half_the_cores_and_at_least_one_thread():
     assert detector_threads(1, 2) == 1 and detector_threads(1, 16) == 8
 
 
+def up_args(**overrides) -> argparse.Namespace:
+    return argparse.Namespace(**{
+        "router": "tcp/127.0.0.1:7447", "standby": False, "api_host": "127.0.0.1", "api_port": 8000,
+        "db": "h.sqlite3", "state_dir": "state", "model": None, "backend": "onnx", "detectors": 2,
+        "scenario": "paper_10", "speed": 1.0, "max_frames": 0, "source": None, "rig_file": None, **overrides})
+
+
 def test_the_plan_starts_the_asked_for_workers_with_their_threads(monkeypatch):
     monkeypatch.setattr("os.cpu_count", lambda: 8)
-    args = argparse.Namespace(router="tcp/127.0.0.1:7447", standby=False, api_host="127.0.0.1", api_port=8000,
-                              db="h.sqlite3", state_dir="state", model=None, backend="onnx", detectors=2,
-                              scenario="paper_10", speed=1.0, max_frames=0, source=None, rig_file=None)
-    plan = service_plan(args)
+    plan = service_processes(local_host(up_args()))
+    assert [p.name for p in plan] == ["api", "tracker", "triangulator", "detector-0", "detector-1", "camera"]
     detectors = [p for p in plan if p.name.startswith("detector-")]
-    assert [p.name for p in detectors] == ["detector-0", "detector-1"]
+    assert [p.env["SWARMTRACK_DETECTOR_INSTANCE_ID"] for p in detectors] == ["detector-0", "detector-1"]
     backends = [json.loads(p.env["SWARMTRACK_DETECTOR_BACKEND"]) for p in detectors]
     assert backends == [{"type": "onnx", "intra_op_threads": 2}] * 2  # 8 cores: half of them, shared by two
+    assert all(p.env["SWARMTRACK_CAMERA_SEQ_ORIGIN"] == "clock" for p in plan if p.name == "camera")
+
+
+def test_up_plans_its_machine_as_a_host_file_would(tmp_path):
+    """One plan for both commands: ``up``'s host written out as a host file and run by ``swarmtrack
+    host`` starts the same services with the same environments (behind its own router child)."""
+    config = local_host(up_args(backend="classical", standby=True))
+    path = tmp_path / "local.json"
+    path.write_text(config.model_dump_json())
+    from_file = host_plan(load_host(path), str(path))
+    assert from_file[0].name == "router"
+    ours = service_processes(config, standby=True)
+    assert [(p.name, p.module, p.env) for p in from_file[1:]] == [(p.name, p.module, p.env) for p in ours]
+    assert all(p.standby for p in ours) and not any(p.standby for p in from_file)

@@ -1,12 +1,19 @@
-"""The launcher's restart policy and supervisor, on a fake clock and fake processes."""
+"""The launcher's restart policy and supervisor: its steps on a fake clock and fake processes,
+its loop on real ones."""
 
 import json
 import logging
+import os
+import signal
+import threading
 import time
 
 import pytest
 
-from swarmtrack_cli.supervision import RESTARTS_ENV, RestartPolicy, Supervisor
+from swarmtrack_cli.processes import ServiceProcess, stop_all
+from swarmtrack_cli.supervision import RestartPolicy, Supervisor, supervise
+from swarmtrack_shared.bus import wait_for
+from swarmtrack_shared.service import RESTARTS_ENV
 
 
 def test_backoff_doubles_from_half_a_second_up_to_thirty():
@@ -74,6 +81,7 @@ class FakeChild:
 
     def __init__(self, name: str, standby: bool = False) -> None:
         self.name, self.env, self.process, self.pid, self.returncode = name, {}, None, None, None
+        self.on_exit = None  # the supervisor's wake-up
         self.starts: list[dict] = []
         self.standby, self.spare, self.spare_failures, self.from_spare = standby, None, 0, False
         self.spares_started = 0
@@ -102,9 +110,7 @@ class FakeChild:
 
     def crash(self, status: int = -9) -> None:
         self.returncode = status
-
-    def wait(self, timeout_s: float) -> int:
-        return self.returncode
+        self.on_exit()
 
 
 def make(tmp_path, *names, standby=False):
@@ -247,9 +253,6 @@ def test_a_wedged_work_loop_ends_its_process_for_the_supervisor_to_restart():
 def test_a_real_spare_waits_then_goes_with_the_current_environment(tmp_path):
     """The standby protocol over a real pipe: the spare prepares, blocks until the go line, and
     takes the environment the supervisor has then (the restart count); an unneeded one exits."""
-    from swarmtrack_cli.processes import ServiceProcess
-    from swarmtrack_shared.bus import wait_for
-
     code = ("import logging, os\nfrom swarmtrack_shared.service import await_go\n"
             "logging.basicConfig(level='INFO')\nprint('prepared', flush=True)\n"
             "if await_go(logging.getLogger('t')):\n    print('live with restarts', os.environ['SWARMTRACK_RESTARTS'])\n")
@@ -273,3 +276,86 @@ def test_a_real_spare_waits_then_goes_with_the_current_environment(tmp_path):
     spare = child.spare
     child.stop()  # stopping a child stops its spare too
     assert child.spare is None and spare.poll() is not None
+
+
+def sleeper(name: str) -> ServiceProcess:
+    return ServiceProcess(name, "", {}, argv=["-c", "import time; time.sleep(60)"])
+
+
+def exits(name: str, status: int) -> ServiceProcess:
+    return ServiceProcess(name, "", {}, argv=["-c", f"import sys; sys.exit({status})"])
+
+
+class CountingSupervisor(Supervisor):
+    polls = 0
+
+    def poll(self):
+        self.polls += 1
+        return super().poll()
+
+
+def test_the_loop_sleeps_until_a_process_exits_then_keeps_the_backoff(caplog):
+    """Guards the wait on exits: the loop used to poll every 0.1 s, and each poll's wait added to a
+    recovery. Now it runs only when a process exits or a backoff ends."""
+    children = [sleeper("tracker"), sleeper("api")]
+    sup = CountingSupervisor(children, logging.getLogger("test"))
+    sup.start_all()
+    loop = threading.Thread(target=sup.run, name="supervisor")
+    loop.start()
+    try:
+        time.sleep(0.2)
+        idle = sup.polls
+        time.sleep(1.0)
+        assert sup.polls == idle  # nothing exited, nothing due: it sleeps
+        tracker, old_pid = children[0], children[0].pid
+        killed = time.time()
+        os.kill(old_pid, signal.SIGKILL)  # our own child, by PID
+        assert wait_for(lambda: tracker.pid != old_pid, 10, 0.01)
+        restarted = time.time()
+        noticed = next(r.created for r in caplog.records if "tracker exited with status -9" in r.getMessage())
+        assert noticed - killed < 0.25, f"the exit was seen {noticed - killed:.3f} s after the kill"
+        assert restarted - noticed >= 0.5  # the first backoff, as before
+        assert sup.polls <= idle + 3 and children[1].pid is not None and children[1].running()
+    finally:
+        sup.stop()
+        loop.join(10)
+        stop_all(children)
+    assert not loop.is_alive()
+
+
+@pytest.fixture
+def own_signals():
+    """supervise() takes SIGINT and SIGTERM, as the launcher's main thread does: give them back."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in saved.items():
+        signal.signal(signum, handler)
+
+
+def test_supervise_stops_every_child_on_sigterm(tmp_path, own_signals):
+    children = [sleeper("tracker"), sleeper("api")]
+    state = tmp_path / "launcher.json"
+
+    def terminate_us() -> None:  # once supervise has its handlers and its children (state written)
+        if wait_for(lambda: state.exists() and len(json.loads(state.read_text())["children"]) == 2, 30, 0.05):
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=terminate_us, daemon=True).start()
+    assert supervise(children, logging.getLogger("test"), state_file=str(state)) == 0
+    assert [c.returncode for c in children] == [-signal.SIGTERM] * 2
+
+
+def test_supervise_ends_on_a_configuration_error_or_the_camera_s_last_frame(tmp_path, own_signals):
+    log, state = logging.getLogger("test"), str(tmp_path / "launcher.json")
+    others = [sleeper("api")]
+    assert supervise([*others, exits("tracker", 2)], log, state_file=state) == 1
+    assert not others[0].running()
+    others = [sleeper("api")]
+    started = time.monotonic()
+    assert supervise([*others, exits("camera", 0)], log, state_file=state) == 0
+    assert time.monotonic() - started >= 2.0  # the last frames drain before the stop
+    assert not others[0].running()
+
+
+def test_a_process_that_never_started_has_no_pid():
+    assert sleeper("api").pid is None

@@ -1,6 +1,6 @@
 """Recovery, measured (issue 13): kill -9 each stage mid-run at 25 fps; ``swarmtrack up``'s
-supervisor (the same ``Supervisor``, polled every 0.1 s, warm standbys on) replaces it, and the
-test checks what must survive.
+supervisor (the same ``Supervisor`` loop, woken by each exit, warm standbys on) replaces it, and
+the test checks what must survive.
 
 The real services run as processes over a real zenoh router (classical detector, 10 drones,
 camera seqs from the wall clock). Before each kill every stage has a warm standby that has
@@ -95,14 +95,9 @@ def test_each_stage_killed_and_restarted_recovers(tmp_path):
                 tmp_path / "camera.log", standby=True),
         }
         supervisor = Supervisor(procs.values(), logging.getLogger("test.supervisor"))
-        supervising = threading.Event()
-
-        def supervise() -> None:
-            while not supervising.wait(0.1):
-                supervisor.poll()
         supervisor.start_all()
-        poller = threading.Thread(target=supervise, name="supervisor", daemon=True)
-        poller.start()
+        loop = threading.Thread(target=supervisor.run, name="supervisor", daemon=True)
+        loop.start()
         kills = dict.fromkeys(procs, 0)
         results, standby_rss = {}, {}
         try:
@@ -194,8 +189,8 @@ def test_each_stage_killed_and_restarted_recovers(tmp_path):
             assert new_min > old_max
             save_measurements("recovery", results)
         finally:
-            supervising.set()
-            poller.join(5)
+            supervisor.stop()
+            loop.join(5)
             for name, r in results.items():
                 print(f"\nrecovery {name}: down {r['down_s']:.2f} s, standby {r['standby_rss_mb']:.0f} MB RSS, start-up "
                       f"{'-' if r['startup_s'] is None else format(r['startup_s'], '.2f')} s, tracks again "
