@@ -1,8 +1,9 @@
 """What every viewer draws the same way, free of any viewer's SDK: the Foxglove views (``views``),
 the Rerun logger and the ROS 2 bridge all take it from here, so none imports another's library.
 
-Covariance ellipsoids, arrow orientations, track trails, status colours, the world frame's name,
-a time stamp's (seconds, nanoseconds) and a frame's two images as JPEG.
+Covariance ellipsoids, arrow orientations, track trails, the colours and labels of tracks and
+boxes by status and object class, the world frame's name, a time stamp's (seconds, nanoseconds) and
+a frame's two images as JPEG.
 """
 
 from __future__ import annotations
@@ -15,7 +16,46 @@ from swarmtrack_shared import schemas
 
 WORLD_FRAME = "world"
 SIGMAS = 2.0  # ellipsoid half-axes in standard deviations
+
+# How each object class (schemas.OBJECT_CLASSES) is drawn, in every viewer. Drones look as they did
+# before there were classes (so drone-only data draws byte for byte the same); the other classes
+# have one muted colour each, whatever a track's status, so the eye goes to the drones first, and
+# kept apart from the status colours and the detection blue. The class name rides in their labels,
+# and the ROS 2 bridge files their markers under namespaces named after the class (``bird/tracks``).
+#
+#   class       track colour             box colour   track label   box label
+#   drone       STATUS_COLOURS[status]   0, 0.6, 1    #7            0.91
+#   bird        0.62, 0.47, 0.78 violet  the same     #7 bird       bird 0.91
+#   airplane    0.42, 0.62, 0.60 teal    the same     #7 airplane   airplane 0.91
+#   helicopter  0.76, 0.52, 0.40 clay    the same     #7 helicopter helicopter 0.91
 STATUS_COLOURS = {"confirmed": (0.1, 0.8, 0.2), "tentative": (1.0, 0.75, 0.0), "lost": (0.6, 0.6, 0.6)}
+DETECTION_COLOUR = (0.0, 0.6, 1.0)
+CLASS_COLOURS = {"bird": (0.62, 0.47, 0.78), "airplane": (0.42, 0.62, 0.60), "helicopter": (0.76, 0.52, 0.40)}
+
+
+def is_drone(class_id: int) -> bool:
+    return class_id == schemas.DRONE_CLASS
+
+
+def track_colour(track: schemas.Track) -> tuple[float, float, float]:
+    """A drone track's status colour; any other track's class colour."""
+    return STATUS_COLOURS[track.status] if is_drone(track.class_id) else CLASS_COLOURS[schemas.class_name(track.class_id)]
+
+
+def detection_colour(class_id: int) -> tuple[float, float, float]:
+    """A drone box's blue; any other box's class colour."""
+    return DETECTION_COLOUR if is_drone(class_id) else CLASS_COLOURS[schemas.class_name(class_id)]
+
+
+def track_label(track: schemas.Track) -> str:
+    """``#7`` for a drone (as ever), ``#7 bird`` for any other class."""
+    return f"#{track.id}" if is_drone(track.class_id) else f"#{track.id} {schemas.class_name(track.class_id)}"
+
+
+def detection_label(detection: schemas.Detection) -> str:
+    """A drone box's score (``0.91``); any other box's class and score (``bird 0.91``)."""
+    score = f"{detection.score:.2f}"
+    return score if is_drone(detection.class_id) else f"{schemas.class_name(detection.class_id)} {score}"
 
 
 def quaternion_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:

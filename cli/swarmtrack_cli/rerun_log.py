@@ -6,12 +6,14 @@
 
 What is logged (timelines ``capture_time`` (the frame's capture time, s) and ``seq``):
 - ``world``: the rig model's world, Z up;
-- ``world/tracks``: every track's position (``Points3D``, labelled ``#<id>``, coloured by status),
+- ``world/tracks``: every track's position (``Points3D``, labelled ``#<id>`` and coloured by status
+  for a drone, ``#<id> <class>`` in the class's colour for any other class: ``geometry.CLASS_COLOURS``),
   ``world/tracks/covariance`` (2-sigma ``Ellipsoids3D``), ``world/tracks/velocity`` (``Arrows3D``,
   1 s of travel), ``world/tracks/trails`` (``LineStrips3D``, the last positions of each track);
 - ``world/<rig>/left`` and ``world/<rig>/right``: each camera's pose (``Transform3D``) and
   ``Pinhole`` (the rig's intrinsics, OpenCV's x right / y down / z forward), its image
-  (``.../image``, ``EncodedImage`` JPEG) and its detections (``.../image/detections``, ``Boxes2D``).
+  (``.../image``, ``EncodedImage`` JPEG) and its detections (``.../image/detections``, ``Boxes2D``
+  labelled by score, a non-drone's also by class, and coloured as the tracks are).
 A viewer address must be on loopback unless ``--allow-remote``.
 """
 
@@ -28,7 +30,17 @@ from swarmtrack_shared import schemas
 from swarmtrack_shared.net import is_loopback
 from swarmtrack_shared.rig import StereoRig
 
-from .geometry import STATUS_COLOURS, Trails, ellipsoid, frame_jpegs
+from .geometry import (
+    DETECTION_COLOUR,
+    Trails,
+    detection_colour,
+    detection_label,
+    ellipsoid,
+    frame_jpegs,
+    is_drone,
+    track_colour,
+    track_label,
+)
 from .mcap_io import RecordingReader
 
 log = logging.getLogger("swarmtrack.viewers")
@@ -37,8 +49,8 @@ DEFAULT_VIEWER = "rerun+http://127.0.0.1:9876/proxy"
 RERUN_TOPICS = ("frames", "detections", "tracks")
 
 
-def _rgb(status: str) -> list[int]:
-    return [int(round(255 * c)) for c in STATUS_COLOURS[status]]
+def _rgb(colour: tuple[float, float, float]) -> list[int]:
+    return [int(round(255 * c)) for c in colour]
 
 
 class RerunLogger:
@@ -85,17 +97,20 @@ class RerunLogger:
         self._at(msg)
         for view, boxes in (("left", msg.left), ("right", msg.right)):
             array = np.array([d.box for d in boxes], dtype=np.float32).reshape(-1, 4)
+            # drone boxes only: the one colour of them all, logged once, as before classes
+            colours = (_rgb(DETECTION_COLOUR) if all(is_drone(d.class_id) for d in boxes)
+                       else [_rgb(detection_colour(d.class_id)) for d in boxes])
             self.stream.log(f"world/{msg.rig_id}/{view}/image/detections",
                             rr.Boxes2D(array=array, array_format=rr.Box2DFormat.XYXY,
-                                       labels=[f"{d.score:.2f}" for d in boxes], colors=[0, 153, 255]))
+                                       labels=[detection_label(d) for d in boxes], colors=colours))
 
     def _tracks(self, msg: schemas.TracksMsg) -> None:
         self._at(msg)
         trails, _ = self.trails.update(msg)
         tracks = msg.tracks
         positions = np.array([t.position for t in tracks], dtype=np.float32).reshape(-1, 3)
-        colours = [_rgb(t.status) for t in tracks]
-        labels = [f"#{t.id}" for t in tracks]
+        colours = [_rgb(track_colour(t)) for t in tracks]
+        labels = [track_label(t) for t in tracks]
         self.stream.log("world/tracks", rr.Points3D(positions, labels=labels, colors=colours, radii=0.03,
                                                     class_ids=[t.id for t in tracks]))
         shapes = [ellipsoid(t.covariance) for t in tracks]

@@ -8,7 +8,10 @@ or this bridge at the ROS router with ``--router``):
 - ``/swarmtrack/<rig>/tracks/markers``: ``visualization_msgs/msg/MarkerArray`` in frame ``world``
   (a DELETEALL, then per track a 2-sigma covariance ellipsoid (SPHERE, ns ``tracks``, id = track
   id), its id (TEXT_VIEW_FACING, ``labels``), its velocity (ARROW, ``velocity``, 1 s of travel)
-  and its trail (LINE_STRIP, ``trails``));
+  and its trail (LINE_STRIP, ``trails``)). A drone's markers are in its status colour; any other
+  class's are in that class's colour (``geometry.CLASS_COLOURS``), in namespaces prefixed by the
+  class (``bird/tracks``, ``bird/labels``, ...; an RViz user unticks them to hide that class) and
+  its text names the class (``#7 bird``);
 - ``/swarmtrack/<rig>/tracks/poses``: ``geometry_msgs/msg/PoseArray`` in ``world`` (each pose's x
   axis along the track's velocity; order as in the message).
 (A ``-`` in a rig id becomes ``_`` in the ROS names.) ``ros2 topic echo
@@ -45,7 +48,16 @@ from rosbags.typesys import Stores, get_typestore
 
 from swarmtrack_shared import schemas
 
-from .geometry import STATUS_COLOURS, WORLD_FRAME, Trails, ellipsoid, quaternion_x_to, seconds_nanoseconds
+from .geometry import (
+    WORLD_FRAME,
+    Trails,
+    ellipsoid,
+    is_drone,
+    quaternion_x_to,
+    seconds_nanoseconds,
+    track_colour,
+    track_label,
+)
 from .tap import BusTap
 
 log = logging.getLogger("swarmtrack.viewers")
@@ -158,17 +170,20 @@ def marker_array(msg: schemas.TracksMsg, trails: dict[int, list]):
     header = _header(msg)
     markers = [_marker(header, "", 0, Marker.SPHERE, action=Marker.DELETEALL)]
     for track in msg.tracks:
-        r, g, b = STATUS_COLOURS[track.status]
+        r, g, b = track_colour(track)
+        # a drone's namespaces are the parts' own names (as before classes); any other class's are
+        # prefixed by it, so an RViz user hides one class alone
+        prefix = "" if is_drone(track.class_id) else f"{schemas.class_name(track.class_id)}/"
         quaternion, size = ellipsoid(track.covariance)
-        markers.append(_marker(header, "tracks", track.id, Marker.SPHERE, pose=_pose(track.position, quaternion),
+        markers.append(_marker(header, f"{prefix}tracks", track.id, Marker.SPHERE, pose=_pose(track.position, quaternion),
                                scale=tuple(max(s, 1e-3) for s in size), colour=(r, g, b, 0.4)))
         above = (track.position[0], track.position[1], track.position[2] + 0.12)
-        markers.append(_marker(header, "labels", track.id, Marker.TEXT_VIEW_FACING, pose=_pose(above),
-                               scale=(0.0, 0.0, 0.08), colour=(r, g, b, 1.0), text=f"#{track.id}"))
+        markers.append(_marker(header, f"{prefix}labels", track.id, Marker.TEXT_VIEW_FACING, pose=_pose(above),
+                               scale=(0.0, 0.0, 0.08), colour=(r, g, b, 1.0), text=track_label(track)))
         tip = np.asarray(track.position) + np.asarray(track.velocity)
-        markers.append(_marker(header, "velocity", track.id, Marker.ARROW, scale=(0.01, 0.03, 0.05),
+        markers.append(_marker(header, f"{prefix}velocity", track.id, Marker.ARROW, scale=(0.01, 0.03, 0.05),
                                colour=(r, g, b, 1.0), points=(_point(track.position), _point(tip))))
-        markers.append(_marker(header, "trails", track.id, Marker.LINE_STRIP, scale=(0.01, 0.0, 0.0),
+        markers.append(_marker(header, f"{prefix}trails", track.id, Marker.LINE_STRIP, scale=(0.01, 0.0, 0.0),
                                colour=(r, g, b, 0.8), points=[_point(p) for p in trails.get(track.id, [])]))
     return _msg(MARKER_ARRAY)(markers=markers)
 

@@ -14,6 +14,10 @@ the live bridge show the same topics:
 | ``/swarmtrack/<rig>/left/tracks`` | ``foxglove.ImageAnnotations`` (track boxes and ids) | tracks |
 | ``/swarmtrack/<rig>/tracks/scene`` | ``foxglove.SceneUpdate`` in ``world`` (per track: 2-sigma covariance ellipsoid, id label, velocity arrow, trail) | tracks |
 
+A drone is drawn in its status colour (its boxes blue) and labelled by id (``#7``, a box by its
+score); any other object class in that class's muted colour, its class in the label (``#7 bird``,
+``bird 0.91``): ``geometry.CLASS_COLOURS``.
+
 Frames: ``world`` (the rig model's world, Z up), ``<rig>/left`` and ``<rig>/right`` (optical:
 x right, y down, z forward). The geometry (ellipsoids, trails, quaternions, colours, JPEG) is
 ``geometry``'s, which the Rerun and ROS 2 bridges share. No service imports this module.
@@ -56,14 +60,17 @@ from swarmtrack_shared import schemas
 from swarmtrack_shared.rig import StereoRig
 
 from .geometry import (
-    STATUS_COLOURS,
     WORLD_FRAME,
     Trails,
+    detection_colour,
+    detection_label,
     ellipsoid,
     frame_jpegs,
     quaternion_from_matrix,
     quaternion_x_to,
     seconds_nanoseconds,
+    track_colour,
+    track_label,
 )
 
 TF_TOPIC = "/tf"
@@ -191,14 +198,14 @@ class ViewBuilder:
         stamp = timestamp(msg.capture_time_s)
         out = []
         for view, boxes in (("left", msg.left), ("right", msg.right)):
-            outline = _colour((0.0, 0.6, 1.0))
             annotations = ImageAnnotations(
                 timestamp=stamp,
-                points=[PointsAnnotation(timestamp=stamp, type=PointsAnnotationType.LineLoop,
-                                         points=_box_points(d.box), outline_color=outline, thickness=2.0)
+                points=[PointsAnnotation(timestamp=stamp, type=PointsAnnotationType.LineLoop, points=_box_points(d.box),
+                                         outline_color=_colour(detection_colour(d.class_id)), thickness=2.0)
                         for d in boxes],
                 texts=[TextAnnotation(timestamp=stamp, position=Point2(x=d.box[0], y=max(d.box[1] - 4.0, 0.0)),
-                                      text=f"{d.score:.2f}", font_size=12.0, text_color=outline,
+                                      text=detection_label(d), font_size=12.0,
+                                      text_color=_colour(detection_colour(d.class_id)),
                                       background_color=_colour((0.0, 0.0, 0.0), 0.5))
                        for d in boxes])
             out.append(ViewMessage(view_topic(msg.rig_id, f"{view}/detections"), ImageAnnotations.get_schema(),
@@ -217,23 +224,23 @@ class ViewBuilder:
         labels = ImageAnnotations(
             timestamp=stamp,
             points=[PointsAnnotation(timestamp=stamp, type=PointsAnnotationType.LineLoop, points=_box_points(t.box_left),
-                                     outline_color=_colour(STATUS_COLOURS[t.status]), thickness=2.0) for t in boxed],
+                                     outline_color=_colour(track_colour(t)), thickness=2.0) for t in boxed],
             texts=[TextAnnotation(timestamp=stamp, position=Point2(x=t.box_left[0], y=t.box_left[3] + 14.0),
-                                  text=f"#{t.id}", font_size=14.0, text_color=_colour(STATUS_COLOURS[t.status]),
+                                  text=track_label(t), font_size=14.0, text_color=_colour(track_colour(t)),
                                   background_color=_colour((0.0, 0.0, 0.0), 0.5)) for t in boxed])
         return [ViewMessage(view_topic(msg.rig_id, "tracks/scene"), SceneUpdate.get_schema(), scene.encode()),
                 ViewMessage(view_topic(msg.rig_id, "left/tracks"), ImageAnnotations.get_schema(), labels.encode())]
 
     @staticmethod
     def _track_entity(stamp: Timestamp, track: schemas.Track, trail: Iterable) -> SceneEntity:
-        colour = STATUS_COLOURS[track.status]
+        colour = track_colour(track)
         x, y, z = track.position
         (qx, qy, qz, qw), size = ellipsoid(track.covariance)
         sphere = SpherePrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
                                  size=Vector3(x=size[0], y=size[1], z=size[2]), color=_colour(colour, 0.35))
         text = TextPrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z + 0.12), orientation=Quaternion(w=1.0)),
                              billboard=True, font_size=14.0, scale_invariant=True, color=_colour(colour),
-                             text=f"#{track.id} {track.status}{' (predicted)' if track.predicted else ''}")
+                             text=f"{track_label(track)} {track.status}{' (predicted)' if track.predicted else ''}")
         arrows = []
         v = np.asarray(track.velocity, dtype=float)
         speed = float(np.linalg.norm(v))

@@ -30,6 +30,29 @@ ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 Id = Annotated[str, Field(pattern=ID_PATTERN)]
 
 
+# The object classes every stage speaks of; a class_id on the bus is an index into this tuple. The
+# detector maps its model's class names onto it (a model naming a class outside it is refused at
+# start), so a track's class means the same whichever model found it. Drone first: the class the
+# system tracks for, and the default of every class filter (API, analytics, alerts).
+OBJECT_CLASSES: tuple[str, ...] = ("drone", "bird", "airplane", "helicopter")
+DRONE_CLASS = 0
+
+
+def class_name(class_id: int) -> str:
+    """OBJECT_CLASSES[class_id]; an id outside it is an error naming the known classes."""
+    if not 0 <= class_id < len(OBJECT_CLASSES):
+        raise ValueError(f"class id {class_id} is not one of {dict(enumerate(OBJECT_CLASSES))}")
+    return OBJECT_CLASSES[class_id]
+
+
+def class_id_of(name: str) -> int:
+    """The id of a class name (case-insensitive); an unknown name is an error naming the known ones."""
+    try:
+        return OBJECT_CLASSES.index(name.strip().lower())
+    except ValueError:
+        raise ValueError(f"unknown object class {name!r}: known are {', '.join(OBJECT_CLASSES)}") from None
+
+
 class DecodeError(ValueError):
     """A message that cannot be decoded; the text says why."""
 
@@ -138,7 +161,7 @@ class Detection(_Strict):
 
     box: BoxXYXY
     score: float = Field(ge=0.0, le=1.0)
-    class_id: int = Field(0, ge=0)
+    class_id: int = Field(0, ge=0, lt=len(OBJECT_CLASSES), description="index into OBJECT_CLASSES")
     disparity_px: float | None = Field(
         None, description="left boxes only: sub-pixel disparity of the object, matched along the right "
         "image's rows by the detector (None: not measured)")
@@ -157,11 +180,13 @@ class DetectionsMsg(Message):
 
 # ---- 3D points ------------------------------------------------------------------------------
 class Point3D(_Strict):
-    """One triangulated drone: world position in metres and its covariance (m^2)."""
+    """One triangulated object: world position in metres and its covariance (m^2)."""
 
     position: Vec3
     covariance: Mat3
     score: float = Field(ge=0.0, le=1.0)
+    class_id: int = Field(0, ge=0, lt=len(OBJECT_CLASSES), description="the pair's class (OBJECT_CLASSES): "
+                          "the left box's, or the right box's where that one scores higher")
     disparity_px: float
     left_box: BoxXYXY
     right_box: BoxXYXY
@@ -193,6 +218,9 @@ class Track(_Strict):
     hits: int = Field(ge=0, description="frames with a measurement")
     last_seen_s: float = Field(description="capture time of the last measurement")
     box_left: BoxXYXY | None = Field(None, description="left-image box of this frame's measurement, if any")
+    class_id: int = Field(0, ge=0, lt=len(OBJECT_CLASSES), description="the track's class (OBJECT_CLASSES): "
+                          "the winner of the running, score-weighted vote of its measurements' classes")
+    class_score: float = Field(1.0, ge=0.0, le=1.0, description="the winning class's share of that vote")
 
 
 class TracksMsg(Message):

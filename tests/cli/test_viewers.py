@@ -309,6 +309,111 @@ def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
     assert poses.poses[0].position.x == pytest.approx(0.01)
 
 
+# ---- object classes ---------------------------------------------------------------------------
+def classed_tracks_msg(seq: int = 0) -> schemas.TracksMsg:
+    """A confirmed drone (#1) beside a confirmed bird (#2), both boxed, and a tentative airplane (#3):
+    the tracker fills class_id from its boxes' vote; set by hand here."""
+    t = 10.0 + seq * 0.04
+    cov = ((0.01, 0.0, 0.0), (0.0, 0.02, 0.0), (0.0, 0.0, 0.04))
+    tracks = [schemas.Track(id=i, status=status, predicted=False, position=(0.1 * i, 0.2, 1.0), velocity=(0.5, 0.0, 0.0),
+                            covariance=cov, age=seq, hits=seq, last_seen_s=t, class_id=class_id, class_score=0.8,
+                            box_left=(10.0 * i, 12.0, 10.0 * i + 8.0, 22.0) if i < 3 else None)
+              for i, status, class_id in ((1, "confirmed", 0), (2, "confirmed", 1), (3, "tentative", 2))]
+    return schemas.TracksMsg(rig_id=RIG, seq=seq, capture_time_s=t, tracks=tracks)
+
+
+def classed_detections_msg() -> schemas.DetectionsMsg:
+    boxes = [schemas.Detection(box=(15.0, 19.0, 25.0, 29.0), score=0.9),
+             schemas.Detection(box=(35.0, 19.0, 45.0, 29.0), score=0.8, class_id=1)]
+    return schemas.DetectionsMsg(rig_id=RIG, seq=0, capture_time_s=10.0, width=64, height=48, left=boxes, right=[])
+
+
+def rgb(colour) -> tuple[float, float, float]:
+    return (colour.r, colour.g, colour.b)
+
+
+def test_every_object_class_but_the_drone_has_its_own_colour():
+    """Guards a class added to OBJECT_CLASSES without a colour (every viewer would fail on its
+    first track), and a class colour that could be mistaken for a status or a drone box."""
+    from swarmtrack_cli.geometry import CLASS_COLOURS, DETECTION_COLOUR, STATUS_COLOURS
+
+    assert set(CLASS_COLOURS) == set(schemas.OBJECT_CLASSES) - {schemas.class_name(schemas.DRONE_CLASS)}
+    drawn = [*CLASS_COLOURS.values(), *STATUS_COLOURS.values(), DETECTION_COLOUR]
+    assert all(np.abs(np.subtract(a, b)).max() > 0.15 for i, a in enumerate(drawn) for b in drawn[i + 1:])
+
+
+def test_foxglove_draws_a_bird_in_its_class_colour_and_names_it():
+    from swarmtrack_cli.geometry import CLASS_COLOURS, DETECTION_COLOUR, STATUS_COLOURS
+    from swarmtrack_cli.views import ViewBuilder
+
+    builder = ViewBuilder()
+    decoded = {v.topic: protobuf_class(v.schema).FromString(v.data) for v in builder.track_views(classed_tracks_msg())}
+    scene = decoded[f"/swarmtrack/{RIG}/tracks/scene"]
+    drone, bird, airplane = scene.entities
+    assert drone.texts[0].text == "#1 confirmed" and rgb(drone.spheres[0].color) == STATUS_COLOURS["confirmed"]
+    assert bird.texts[0].text == "#2 bird confirmed"
+    assert airplane.texts[0].text == "#3 airplane tentative"
+    for entity, colour in ((bird, CLASS_COLOURS["bird"]), (airplane, CLASS_COLOURS["airplane"])):
+        assert {rgb(entity.spheres[0].color), rgb(entity.texts[0].color), rgb(entity.arrows[0].color),
+                rgb(entity.lines[0].color)} == {colour}
+    image = decoded[f"/swarmtrack/{RIG}/left/tracks"]
+    assert [t.text for t in image.texts] == ["#1", "#2 bird"]
+    assert [rgb(p.outline_color) for p in image.points] == [STATUS_COLOURS["confirmed"], CLASS_COLOURS["bird"]]
+
+    left = next(v for v in builder.detection_views(classed_detections_msg()) if v.topic.endswith("left/detections"))
+    boxes = protobuf_class(left.schema).FromString(left.data)
+    assert [t.text for t in boxes.texts] == ["0.90", "bird 0.80"]
+    assert [rgb(p.outline_color) for p in boxes.points] == [DETECTION_COLOUR, CLASS_COLOURS["bird"]]
+    assert [rgb(t.text_color) for t in boxes.texts] == [DETECTION_COLOUR, CLASS_COLOURS["bird"]]
+
+
+def test_rerun_logs_a_bird_in_its_class_colour_and_names_it(tmp_path):
+    rr = pytest.importorskip("rerun")
+    from swarmtrack_cli.geometry import CLASS_COLOURS, DETECTION_COLOUR, STATUS_COLOURS
+    from swarmtrack_cli.rerun_log import RerunLogger, open_stream
+
+    path = tmp_path / "classes.rrd"
+    stream = open_stream(out=path)
+    logger = RerunLogger(stream)
+    for topic, msg in (("tracks", classed_tracks_msg()), ("detections", classed_detections_msg())):
+        logger.handle(topic, "", 0, *schemas.encode(msg))
+    stream.flush()
+    stream.disconnect()
+    columns = {}
+    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        columns.update({(chunk.entity_path, n): batch.column(n).to_pylist()[0] for n in batch.schema.names})
+    rgba = lambda colour: (round(255 * colour[0]) << 24) | (round(255 * colour[1]) << 16) | (round(255 * colour[2]) << 8) | 255  # noqa: E731
+    assert columns[("/world/tracks", "Points3D:labels")] == ["#1", "#2 bird", "#3 airplane"]
+    assert columns[("/world/tracks", "Points3D:colors")] == [
+        rgba(STATUS_COLOURS["confirmed"]), rgba(CLASS_COLOURS["bird"]), rgba(CLASS_COLOURS["airplane"])]
+    assert columns[("/world/tracks/trails", "LineStrips3D:labels")] == ["#1", "#2 bird", "#3 airplane"]
+    boxes = f"/world/{RIG}/left/image/detections"
+    assert columns[(boxes, "Boxes2D:labels")] == ["0.90", "bird 0.80"]
+    assert columns[(boxes, "Boxes2D:colors")] == [rgba(DETECTION_COLOUR), rgba(CLASS_COLOURS["bird"])]
+
+
+def test_ros2_markers_put_a_bird_in_its_own_namespaces_and_name_it():
+    """An RViz user hides non-drones by unticking their namespaces: a bird's markers must not share
+    the drones' ones (``tracks``, ``labels``, ...)."""
+    from swarmtrack_cli import ros2_bridge as ros
+    from swarmtrack_cli.geometry import CLASS_COLOURS, STATUS_COLOURS, Trails
+
+    msg = classed_tracks_msg()
+    trails, _ = Trails().update(msg)
+    data = bytes(ros.TYPESTORE.serialize_cdr(ros.marker_array(msg, trails), ros.MARKER_ARRAY))
+    markers = ros.TYPESTORE.deserialize_cdr(data, ros.MARKER_ARRAY).markers[1:]  # after the DELETEALL
+    by_track = {}
+    for marker in markers:
+        by_track.setdefault(marker.id, []).append(marker)
+    assert [m.ns for m in by_track[1]] == ["tracks", "labels", "velocity", "trails"]
+    assert [m.ns for m in by_track[2]] == ["bird/tracks", "bird/labels", "bird/velocity", "bird/trails"]
+    assert [m.ns for m in by_track[3]] == ["airplane/tracks", "airplane/labels", "airplane/velocity", "airplane/trails"]
+    assert [m.text for m in markers if m.type == m.TEXT_VIEW_FACING] == ["#1", "#2 bird", "#3 airplane"]
+    for track_id, colour in ((1, STATUS_COLOURS["confirmed"]), (2, CLASS_COLOURS["bird"]), (3, CLASS_COLOURS["airplane"])):
+        assert [rgb(m.color) for m in by_track[track_id]] == [pytest.approx(colour, abs=1e-6)] * 4  # float32
+
+
 # ---- the commands ----------------------------------------------------------------------------
 def test_rerun_and_ros2_bridges_load_without_foxglove():
     """Each viewer's SDK stays in its own module: the Rerun and ROS 2 bridges take the shared

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from swarmtrack_detector.backends import ClassicalConfig, create_backend
 from swarmtrack_detector.nms import iou_one_to_many
@@ -77,7 +78,9 @@ def test_pair_and_settings(backend):
     capped = create_backend(ClassicalConfig(max_detections=3, class_id=2))
     dets = capped.detect(left)
     assert len(dets) == 3 and set(dets[:, 5].tolist()) == {2.0}
-    assert capped.class_names[2] == "drone"
+    assert capped.class_names[2] == "airplane"  # the bus's class ids (schemas.OBJECT_CLASSES)
+    with pytest.raises(ValidationError):
+        ClassicalConfig(class_id=4)
     with pytest.raises(ValueError):
         backend.detect(left[..., 0])
 

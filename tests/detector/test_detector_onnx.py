@@ -16,7 +16,7 @@ from swarmtrack_detector.nms import iou_one_to_many
 from swarmtrack_detector.testing import build_blob_detector, draw_squares, save_model
 
 INPUT_HW = (320, 384)  # network input (H, W); differs in aspect from the images below
-MANIFEST = {"class_names": ["dark", "blue"], "normalisation": {"scale": 1 / 255, "channel_order": "RGB"}}
+MANIFEST = {"class_names": ["drone", "bird"], "normalisation": {"scale": 1 / 255, "channel_order": "RGB"}}
 
 
 def scene(rng: np.random.Generator, image_hw=(600, 800)):
@@ -80,7 +80,7 @@ def test_layout_decoded_through_onnxruntime(tmp_path, layout, dynamic_batch):
     model_path = save_model(build_blob_detector(layout, INPUT_HW, dynamic_batch), tmp_path / "m.onnx", MANIFEST)
     backend = create_backend(OnnxConfig(model_path=model_path, execution_provider="cpu", intra_op_threads=1))
     assert isinstance(backend, OnnxBackend) and backend.layout == layout
-    assert backend.class_names == ["dark", "blue"] and backend.input_hw == INPUT_HW
+    assert backend.class_names == ["drone", "bird"] and backend.input_hw == INPUT_HW
     backend._session = CountingSession(backend._session)
     rng = np.random.default_rng(hash(layout) % 1000)
     left, left_boxes, left_cls = scene(rng)
@@ -218,3 +218,39 @@ def test_nms_overlap_comes_from_the_manifest_unless_the_config_sets_it(tmp_path)
     scores, classes = np.array([0.9, 0.8, 0.2], np.float32), np.zeros(3, np.int64)
     assert len(forced._select(boxes, scores, classes)) == 2
     assert len(from_manifest._select(boxes, scores, classes)) == 3
+
+
+def test_model_classes_are_mapped_onto_the_bus_classes(tmp_path):
+    """A model whose manifest names its classes in another order publishes the bus's ids
+    (schemas.OBJECT_CLASSES): here its class 0 is a bird, its class 1 a drone. A model naming a
+    class the system does not know is refused at its first frame (warm-up, before the bus), and
+    the message names the class."""
+    from swarmtrack_shared import schemas
+
+    graph = build_blob_detector("yolov6", INPUT_HW, True)
+    swapped = save_model(graph, tmp_path / "swapped.onnx", MANIFEST | {"class_names": ["Bird", "drone"]})
+    backend = create_backend(OnnxConfig(model_path=swapped, execution_provider="cpu", intra_op_threads=1))
+    image, boxes, blue = scene(np.random.default_rng(3))
+    bird, drone = schemas.class_id_of("bird"), schemas.DRONE_CLASS
+    assert_detects(backend.detect(image), boxes, np.where(blue == 0, bird, drone))
+    unknown = save_model(graph, tmp_path / "cats.onnx", MANIFEST | {"class_names": ["drone", "cat"]})
+    with pytest.raises(ValueError, match="'cat'"):
+        create_backend(OnnxConfig(model_path=unknown, execution_provider="cpu", intra_op_threads=1)).warmup()
+
+
+def test_overlapping_boxes_of_two_classes_give_one_box_of_the_surer_class():
+    """Class-agnostic NMS by default: a drone box and a bird box on one object are one detection,
+    the higher-scoring one's (the tracker votes on the class over time); per class on request."""
+    from swarmtrack_detector.backends import DetectorBackend
+
+    class TwoHeads(DetectorBackend):
+        class_names = ["drone", "bird"]
+
+        def detect_batch(self, images):
+            boxes = np.array([[10, 10, 40, 40], [11, 10, 41, 40]], np.float32)
+            return [self._select(boxes, np.array([0.6, 0.8], np.float32), np.array([0, 1]))]
+
+    one = TwoHeads(OnnxConfig()).detect(np.zeros((64, 64, 3), np.uint8))
+    assert one.shape == (1, 6) and one[0, 5] == 1 and one[0, 4] == pytest.approx(0.8)
+    both = TwoHeads(OnnxConfig(class_agnostic_nms=False)).detect(np.zeros((64, 64, 3), np.uint8))
+    assert sorted(both[:, 5].tolist()) == [0, 1]

@@ -150,7 +150,8 @@ def test_unpartnered_detections_stay_unmatched():
 
 
 def test_gates_reject_size_class_and_depth():
-    """Pairs with mismatched size, class, or a disparity outside the depth range are refused."""
+    """Pairs with mismatched size, a disparity outside the depth range, or (when asked) class are
+    refused; by default the class may differ between the views (a multi-class model's close call)."""
     left, right = boxes_for(np.array([[0.0, 0.0, 3.0]]))
     cfg = StereoMatchConfig()
     assert len(match_stereo(left, right, RIG, cfg)) == 1
@@ -159,8 +160,8 @@ def test_gates_reject_size_class_and_depth():
     assert len(match_stereo(left, big, RIG, cfg)) == 0
     other_class = right.copy()
     other_class[0, 5] = 1.0
-    assert len(match_stereo(left, other_class, RIG, cfg)) == 0
-    assert len(match_stereo(left, other_class, RIG, StereoMatchConfig(require_same_class=False))) == 1
+    assert len(match_stereo(left, other_class, RIG, cfg)) == 1
+    assert len(match_stereo(left, other_class, RIG, StereoMatchConfig(require_same_class=True))) == 0
     # 3 m is beyond a 2.5 m maximum depth: disparity too small.
     assert len(match_stereo(left, right, RIG, StereoMatchConfig(max_depth_m=2.5))) == 0
     assert match_stereo(np.zeros((0, 6)), right, RIG, cfg).shape == (0, 2)
@@ -291,3 +292,26 @@ def test_a_merged_blob_is_published_with_a_wider_covariance():
     on, off = sigmas(StereoMatchConfig()), sigmas(StereoMatchConfig(oversize_tolerance=None))
     assert on[0] > 2 * off[0]
     np.testing.assert_allclose(on[1:], off[1:])
+
+
+def test_a_point_carries_the_class_of_its_surer_view():
+    """points_message: a pair whose views agree keeps their class; where they differ (a bird in
+    the left view at 0.4, a drone in the right at 0.7) the point takes the surer view's class."""
+    from swarmtrack_shared import schemas
+    from swarmtrack_triangulator.core import points_message
+
+    points = np.array([[-0.5, 0.0, 3.0], [0.5, 0.2, 3.5]])
+    left, right = boxes_for(points)
+    left[:, 5], right[:, 5] = [1, 1], [1, 0]  # both bird; bird / drone
+    left[:, 4], right[:, 4] = [0.9, 0.4], [0.8, 0.7]
+
+    def dets(rows):
+        return [schemas.Detection(box=tuple(r[:4]), score=float(r[4]), class_id=int(r[5])) for r in rows]
+
+    msg = schemas.DetectionsMsg(rig_id="rig0", seq=1, capture_time_s=0.0, producer="test", width=800, height=800,
+                                left=dets(left), right=dets(right))
+    out = points_message(msg, RIG, StereoMatchConfig(), "test")
+    by_left_x = {round(p.left_box[0], 6): p for p in out.points}
+    first, second = (by_left_x[round(x, 6)] for x in left[:, 0])
+    assert (first.class_id, first.score) == (1, pytest.approx(0.8))
+    assert (second.class_id, second.score) == (schemas.DRONE_CLASS, pytest.approx(0.4))

@@ -32,7 +32,9 @@ class StereoMatchConfig(BaseModel):
     max_depth_m: float = Field(20.0, gt=0)
     # Both views see a drone at (almost) the same depth, so its box has (almost) the same size.
     max_size_ratio: float = Field(1.6, gt=1.0)
-    require_same_class: bool = True
+    # Off: a multi-class detector's close call may name one object differently in the two views;
+    # the pair's class is then the surer view's (points_message).
+    require_same_class: bool = False
     # Known physical extent of the targets (metres): a box of extent s px then predicts a
     # disparity of B * s / object_size_m, which tells apart drones on the same image row.
     # None switches that cost term off.
@@ -304,10 +306,11 @@ def points_message(msg: schemas.DetectionsMsg, rig: StereoRig, cfg: StereoMatchC
         pl, pr = left[pairs[:, 0]], right[pairs[:, 1]]
         xyz, cov, disparity = triangulate_pairs(pl, pr, measured[pairs[:, 0]], rig, cfg)
         scores = np.minimum(pl[:, 4], pr[:, 4])  # a point is as sure as its weaker view
+        classes = np.where(pr[:, 4] > pl[:, 4], pr[:, 5], pl[:, 5]).astype(int)  # the surer view's class
         for i in range(len(pairs)):
             points.append(schemas.Point3D(
                 position=tuple(map(float, xyz[i])), covariance=tuple(tuple(map(float, r)) for r in cov[i]),
-                score=float(scores[i]), disparity_px=float(disparity[i]),
+                score=float(scores[i]), class_id=int(classes[i]), disparity_px=float(disparity[i]),
                 left_box=tuple(map(float, pl[i, :4])), right_box=tuple(map(float, pr[i, :4])),
             ))
     return schemas.PointsMsg(

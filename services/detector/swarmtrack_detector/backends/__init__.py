@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, model_validator
+from swarmtrack_shared import schemas
 
 from swarmtrack_detector.nms import select_detections
 from swarmtrack_detector.yolo import Layout
@@ -34,7 +35,9 @@ class BackendConfigBase(BaseModel):
     iou_threshold: float | None = Field(DEFAULT_NMS_IOU, ge=0.0, le=1.0)  # NMS overlap
     class_filter: tuple[int, ...] | None = None  # keep only these class ids; None keeps all
     max_detections: int = Field(300, gt=0)
-    class_agnostic_nms: bool = False
+    # One box per object, of its best class: a drone that a four-class model half takes for a bird
+    # is one drone box and not a drone and a bird at one place (the tracker votes on the class).
+    class_agnostic_nms: bool = True
 
 
 class ClassicalConfig(BackendConfigBase):
@@ -87,9 +90,9 @@ class ClassicalConfig(BackendConfigBase):
     split_min_area_ratio: float = Field(1.0, ge=0.0)
     # Boxes centred on the darkness centroid: far steadier between the views, so disparities come out sharper.
     centre_on_centroid: bool = True
-    # The one class this detector reports, so its rows read like a one-class model's.
-    class_id: int = Field(0, ge=0)
-    class_name: str = "drone"
+    # The one class this detector reports (an index into schemas.OBJECT_CLASSES): it finds dark
+    # blobs, and what it is pointed at decides what they are.
+    class_id: int = Field(0, ge=0, lt=len(schemas.OBJECT_CLASSES))
 
     @model_validator(mode="after")
     def _consistent(self) -> "ClassicalConfig":
@@ -159,11 +162,30 @@ def parse_detector_config(data: Mapping[str, Any]) -> BackendConfigBase:
     return _CONFIG_ADAPTER.validate_python(dict(data))
 
 
+def object_class_lut(names: Sequence[str]) -> np.ndarray:
+    """(N,) int64: model class index -> the bus's class id (schemas.OBJECT_CLASSES). A name of
+    that vocabulary maps to its id (any case); an unnamed class (a digit string, as a model
+    without a manifest reports) to that number where it is one. Any other name is refused: the
+    system would not know what it tracks."""
+    lut = []
+    for index, name in enumerate(names):
+        if name.strip().lower() in schemas.OBJECT_CLASSES:
+            lut.append(schemas.class_id_of(name))
+        elif name.isdigit() and int(name) < len(schemas.OBJECT_CLASSES):
+            lut.append(int(name))
+        else:
+            raise ValueError(f"the model's class {index} is {name!r}; class_names (its manifest) must be among "
+                             f"{', '.join(schemas.OBJECT_CLASSES)}")
+    return np.asarray(lut, dtype=np.int64)
+
+
 class DetectorBackend(abc.ABC):
-    """Base class: subclasses implement :meth:`detect_batch`."""
+    """Base class: subclasses implement :meth:`detect_batch`. Every backend's rows carry the bus's
+    class ids (schemas.OBJECT_CLASSES), mapped from its model's class names in :meth:`_select`."""
 
     def __init__(self, config: BackendConfigBase) -> None:
         self.config = config
+        self._class_lut: np.ndarray | None = None
 
     @property
     @abc.abstractmethod
@@ -198,7 +220,7 @@ class DetectorBackend(abc.ABC):
         self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True
     ) -> np.ndarray:
         cfg = self.config
-        return select_detections(
+        rows = select_detections(
             boxes,
             scores,
             class_ids,
@@ -209,6 +231,11 @@ class DetectorBackend(abc.ABC):
             class_agnostic=cfg.class_agnostic_nms,
             apply_nms=apply_nms,
         )
+        if self._class_lut is None:
+            self._class_lut = object_class_lut(self.class_names)
+        if len(rows) and len(self._class_lut) and (self._class_lut != np.arange(len(self._class_lut))).any():
+            rows[:, 5] = self._class_lut[rows[:, 5].astype(np.int64)]
+        return rows
 
 
 def backend_class(type_name: str) -> type[DetectorBackend]:

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+from swarmtrack_shared import schemas
 
 from swarmtrack_detector.backends import ClassicalConfig, DetectorBackend
 from swarmtrack_detector.nms import empty_detections
@@ -121,9 +122,7 @@ class ClassicalBackend(DetectorBackend):
 
     @property
     def class_names(self) -> list[str]:
-        names = [str(i) for i in range(self.config.class_id + 1)]
-        names[self.config.class_id] = self.config.class_name
-        return names
+        return list(schemas.OBJECT_CLASSES)  # its class_id is already the bus's
 
     def background(self, grey: np.ndarray) -> np.ndarray:
         """(H, W) uint8 -> (H, W) uint8 sky estimate with dark objects closed over."""
