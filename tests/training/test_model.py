@@ -54,3 +54,23 @@ def test_export_layout_is_centre_size_objectness_scores():
     torch.testing.assert_close(out[0, 0, :2], torch.tensor([4.0, 4.0]), atol=2.0, rtol=0)
     assert bool((out[..., 2:4] > 0).all()) and bool((out[..., 4] == 1).all())
     assert bool(((out[..., 5] > 0) & (out[..., 5] < 1)).all())
+
+
+def test_a_drone_model_grows_classes_without_forgetting_its_drones():
+    """with_classes keeps every weight and the drone scores exactly; the new classes start at the
+    prior score (0.01) and can learn; the same class count gives the same model back."""
+    from swarmtrack_train.model import with_classes
+
+    torch.manual_seed(0)
+    drone = DroneYolo().eval()
+    grown = with_classes(drone, 4).eval()
+    assert grown.config.num_classes == 4 and drone.config.num_classes == 1
+    images = torch.rand(2, 3, 64, 96)
+    with torch.no_grad():
+        before, reg_before, _ = drone(images)
+        after, reg_after, _ = grown(images)
+    assert after.shape[-1] == 4
+    torch.testing.assert_close(after[..., :1], before)
+    torch.testing.assert_close(reg_after, reg_before)
+    assert torch.allclose(after[..., 1:].sigmoid().mean(), torch.tensor(0.01), atol=0.005)
+    assert grown.cls_pred.weight.requires_grad and with_classes(grown, 4) is grown

@@ -90,3 +90,11 @@ def test_per_image_normalisation_weighs_sparse_and_dense_images_alike():
     assert float(both) == pytest.approx(float(sum(alone) / 2), rel=1e-4)
     pooled, _ = DetectionLoss(LossConfig(normalise="batch"))(*outputs, batch_targets)
     assert abs(float(pooled) - float(both)) > 1e-3
+
+
+def test_cpu_budget_drives_the_schedule_like_a_time_budget():
+    """A CPU-time budget gives runs compared on a busy machine the same compute: progress follows
+    the process's CPU seconds when they run ahead of the steps and the wall clock."""
+    assert schedule_progress(10, 1000, 1.0, None, cpu_s=30.0, cpu_budget_s=60.0) == pytest.approx(0.5)
+    assert schedule_progress(10, 1000, 50.0, 60.0, cpu_s=30.0, cpu_budget_s=60.0) == pytest.approx(50 / 60)
+    assert schedule_progress(10, 1000, 1.0, None, cpu_s=61.0, cpu_budget_s=60.0) == 1.0

@@ -164,41 +164,87 @@ def test_the_onnx_model_is_scored_through_the_service_backend():
     assert (torch_predictor.detect(image).scores >= 0.1).all()
 
 
-def test_calibration_and_test_halves_split_whole_videos_of_both_kinds():
-    """Seeded, disjoint, every video once, drone and bird videos in both halves."""
+def test_calibration_and_test_halves_split_whole_videos_of_every_kind():
+    """Seeded, disjoint, every video once, every kind in both halves."""
     from swarmtrack_train.score import split_calibration_test
 
-    drones = [f"V_DRONE_{i:03d}" for i in range(18)]
-    birds = [f"V_BIRD_{i:03d}" for i in range(8)]
-    halves = split_calibration_test(drones, birds, seed=0)
-    assert halves == split_calibration_test(list(reversed(drones)), birds, seed=0)
+    videos = {"drone": [f"V_DRONE_{i:03d}" for i in range(18)], "bird": [f"V_BIRD_{i:03d}" for i in range(8)],
+              "airplane": [f"V_AIRPLANE_{i:03d}" for i in range(10)], "helicopter": [f"V_HELICOPTER_{i:03d}" for i in range(10)]}
+    halves = split_calibration_test(videos, seed=0)
+    assert halves == split_calibration_test({k: list(reversed(v)) for k, v in videos.items()}, seed=0)
     cal, test = set(halves["calibration"]), set(halves["test"])
-    assert not cal & test and cal | test == set(drones) | set(birds)
+    assert not cal & test and cal | test == {n for v in videos.values() for n in v}
     for half in (cal, test):
-        assert sum("DRONE" in v for v in half) == 9 and sum("BIRD" in v for v in half) == 4
-    assert halves != split_calibration_test(drones, birds, seed=1)
+        assert [sum(f"_{k.upper()}_" in n for n in half) for k in videos] == [9, 4, 5, 5]
+    assert halves != split_calibration_test(videos, seed=1)
+
+
+def test_validation_videos_are_the_converters_val_side(tmp_path):
+    """The scored videos are exactly those the converter writes to its val folders."""
+    from swarmtrack_train.halmstad import VAL_SPLITS, convert_halmstad
+    from swarmtrack_train.score import validation_videos
+
+    from tests.training.test_halmstad import write_halmstad_video
+
+    for kind in ("DRONE", "BIRD", "AIRPLANE", "HELICOPTER"):
+        for i in range(4):
+            write_halmstad_video(tmp_path, f"V_{kind}_{i:03d}", 1, {1: "2,4,6,8"})
+    summary = convert_halmstad(tmp_path, tmp_path / "out", frame_step=1, val_fraction=0.3, seed=0)
+    videos = validation_videos(tmp_path, val_fraction=0.3, seed=0)
+    assert [videos[k.lower()] for k in VAL_SPLITS] == [summary["videos"][s] for s in VAL_SPLITS.values()]
+
+
+def _frames(video, scores, box, class_id=0, truth=True):
+    from swarmtrack_train.postprocess import Detections
+
+    for i, score in enumerate(scores):
+        found = score is not None
+        video.frames.append(i)
+        video.detections.append(Detections(box if found else np.zeros((0, 4), np.float32),
+                                           np.array([score] if found else [], np.float32), np.full(int(found), class_id, np.int64)))
+        video.truths.append(GroundTruth(box, np.full(1, 0 if video.kind == "drone" else 1, np.int64)) if truth
+                            else GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64)))
+    return video
 
 
 def test_each_split_reports_its_own_recall_at_the_minimum_precision():
-    """A split's own best operating point counts bird frames as negatives: 10 of 11 drones found
-    at scores 0.9 .. 0.45 would give precision 1 down to 0.45, but two bird frames with a false
-    drone at 0.6 each keep precision below 0.9 under 0.65 (6 / 7 ... 10 / 12): 6 drones, recall 6 / 11."""
-    from swarmtrack_train.postprocess import Detections
+    """A split's own best operating point counts non-drone frames as negatives: 10 of 11 drones
+    found at scores 0.9 .. 0.45 would give precision 1 down to 0.45, but two bird frames with a
+    false drone at 0.6 each keep precision below 0.9 under 0.65 (6 / 7 ... 10 / 12): 6 drones,
+    recall 6 / 11. A bird box called a bird is no false drone."""
     from swarmtrack_train.score import VideoScore, split_metrics
 
     box = np.array([[10, 10, 30, 30]], np.float32)
-    drone = VideoScore("V_DRONE_001", "drone")
-    for i, score in enumerate([0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.55, 0.5, 0.47, 0.45, None]):
-        found = score is not None
-        drone.frames.append(i)
-        drone.detections.append(Detections(box if found else np.zeros((0, 4), np.float32),
-                                           np.array([score] if found else [], np.float32), np.zeros(int(found), np.int64)))
-        drone.truths.append(GroundTruth(box, np.zeros(1, np.int64)))
-    bird = VideoScore("V_BIRD_001", "bird", frames=[0, 1], birds=2,
-                      detections=[Detections(box, np.array([0.6], np.float32), np.zeros(1, np.int64))] * 2,
-                      truths=[GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64))] * 2)
-    m = split_metrics([drone, bird], threshold=0.5, min_precision=0.9)
+    drone = _frames(VideoScore("V_DRONE_001", "drone"), [0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.55, 0.5, 0.47, 0.45, None], box)
+    bird = _frames(VideoScore("V_BIRD_001", "bird"), [0.6, 0.6], box)
+    called_a_bird = _frames(VideoScore("V_BIRD_002", "bird"), [0.99, 0.99], box, class_id=1)
+    m = split_metrics([drone, bird, called_a_bird], threshold=0.5, min_precision=0.9)
     assert m["own_threshold_at_min_precision"] == pytest.approx(0.65)
-    assert m["own_recall_iou30"] == pytest.approx(6 / 11, abs=1e-4) and m["own_precision_iou30_with_birds"] == 1.0
-    assert m["false_drones_per_bird_frame"] == 1.0 and m["recall_iou30"] == pytest.approx(8 / 11, abs=1e-4)
+    assert m["own_recall_iou30"] == pytest.approx(6 / 11, abs=1e-4) and m["own_precision_iou30_with_negatives"] == 1.0
+    assert m["recall_iou30"] == pytest.approx(8 / 11, abs=1e-4)
+    birds = m["classes"]["bird"]
+    assert birds["false_drones_per_frame"] == 0.5 and birds["worst_video_false_drones_per_frame"] == 1.0
+    assert birds["frames_with_a_false_drone"] == 2 and birds["ap50"] == pytest.approx(0.5, abs=0.01)
+    assert m["false_drones_per_bird_frame"] == 0.5
     assert split_metrics([drone], threshold=0.5)["own_recall_iou30"] == pytest.approx(10 / 11, abs=1e-4)  # no birds
+
+
+def test_false_drones_count_drone_boxes_on_frames_without_drones_only():
+    """A bird called a bird is no false drone; a drone box on a drone frame is none either; a
+    drone box below the threshold is not counted; per-class AP is the class itself."""
+    from swarmtrack_train.evaluate import coco_ap_by_class, false_drones_per_frame
+    from swarmtrack_train.postprocess import Detections
+
+    box = np.array([[10, 10, 30, 30]], np.float32)
+
+    def dets(score, class_id):
+        return Detections(box, np.array([score], np.float32), np.array([class_id], np.int64))
+
+    bird = GroundTruth(box, np.array([1]))
+    drone = GroundTruth(box, np.array([0]))
+    detections = [dets(0.9, 1), dets(0.8, 0), dets(0.2, 0), dets(0.9, 0)]
+    truths = [bird, bird, bird, drone]
+    assert false_drones_per_frame(detections, truths, threshold=0.5) == pytest.approx(1 / 3)
+    assert np.isnan(false_drones_per_frame(detections[3:], truths[3:], threshold=0.5))
+    ap = coco_ap_by_class(detections, truths, (0.5,))
+    assert set(ap) == {0, 1} and ap[1][0.5] == pytest.approx(1 / 3, abs=0.02) and ap[0][0.5] == pytest.approx(1.0)

@@ -130,6 +130,40 @@ def coco_average_precision(
 ) -> dict[float, float]:
     """COCO-style AP (101-point, all areas, up to 100 detections per image), averaged over
     classes, for each IoU threshold; pycocotools does the matching and integration."""
+    precision = _coco_precision(detections, truths, iou_thresholds)
+    if not isinstance(precision, np.ndarray):
+        return {t: precision for t in iou_thresholds}
+    out = {}
+    for i, threshold in enumerate(iou_thresholds):
+        values = precision[i, :, :, 0, -1]
+        out[threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
+    return out
+
+
+def coco_ap_by_class(
+    detections: list[Detections], truths: list[GroundTruth], iou_thresholds: tuple[float, ...]
+) -> dict[int, dict[float, float]]:
+    """The same AP per class id that has ground truth: {class: {iou: AP}}."""
+    present = sorted({int(c) for t in truths for c in t.classes})
+    precision = _coco_precision(detections, truths, iou_thresholds)
+    if not isinstance(precision, np.ndarray):
+        return {c: {t: precision for t in iou_thresholds} for c in present}
+    classes = sorted(set(present) | {0})
+    out: dict[int, dict[float, float]] = {}
+    for c in present:
+        column = classes.index(c)
+        out[c] = {}
+        for i, threshold in enumerate(iou_thresholds):
+            values = precision[i, :, column, 0, -1]
+            out[c][threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
+    return out
+
+
+def _coco_precision(
+    detections: list[Detections], truths: list[GroundTruth], iou_thresholds: tuple[float, ...]
+) -> np.ndarray | float:
+    """pycocotools' precision array (T, recall points, classes, areas, max dets), the classes
+    being sorted(ids with ground truth | {0}); nan without ground truth, 0.0 without detections."""
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
@@ -149,9 +183,9 @@ def coco_average_precision(
                  "bbox": [float(box[0]), float(box[1]), float(box[2] - box[0]), float(box[3] - box[1])]}
             )
     if not annotations:
-        return {t: float("nan") for t in iou_thresholds}
+        return float("nan")
     if not results:
-        return {t: 0.0 for t in iou_thresholds}
+        return 0.0
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints progress
         coco = COCO()
         coco.dataset = {"images": images, "annotations": annotations, "categories": [{"id": c} for c in classes]}
@@ -160,12 +194,17 @@ def coco_average_precision(
         evaluator.params.iouThrs = np.asarray(iou_thresholds, dtype=np.float64)
         evaluator.evaluate()
         evaluator.accumulate()
-    precision = evaluator.eval["precision"]  # (T, recall points, classes, areas, max dets)
-    out = {}
-    for i, threshold in enumerate(iou_thresholds):
-        values = precision[i, :, :, 0, -1]
-        out[threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
-    return out
+    return evaluator.eval["precision"]
+
+
+def false_drones_per_frame(detections: list[Detections], truths: list[GroundTruth], threshold: float,
+                           drone_class: int = 0) -> float:
+    """Drone-class boxes scoring >= threshold per frame, over the frames without a drone in
+    their ground truth (frames of bird, airplane and helicopter videos; empty frames): what a
+    counter-drone user would see as a drone where there is none. nan without such frames."""
+    counts = [int(((d.classes == drone_class) & (d.scores >= threshold)).sum())
+              for d, t in zip(detections, truths) if not (t.classes == drone_class).any()]
+    return float(np.mean(counts)) if counts else float("nan")
 
 
 def match_detections(
@@ -240,6 +279,8 @@ def summarise(
         "detections_per_frame": float(np.mean(per_frame)) if per_frame else 0.0,
         "empty_frames": len(empty),
         "detections_per_empty_frame": float(np.mean([(d.scores >= threshold).sum() for d in empty])) if empty else float("nan"),
+        "false_drones_per_frame": false_drones_per_frame(detections, truths, threshold),
+        "ap50_by_class": {int(c): v[0.5] for c, v in coco_ap_by_class(detections, truths, (0.5,)).items()},
     }
 
 

@@ -14,6 +14,7 @@ Design for small drones on a CPU:
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -161,6 +162,26 @@ class DroneYolo(nn.Module):
             if isinstance(module, RepConv) and module.fused is None:
                 module.reparameterize()
         return self
+
+
+@torch.no_grad()
+def with_classes(model: DroneYolo, num_classes: int) -> DroneYolo:
+    """``model`` with a classifier of ``num_classes`` outputs: every weight kept, the first
+    min(old, new) class rows copied, the new rows initialised as a new model's (prior score), so
+    a drone-only model becomes the start of a drone / bird / airplane / helicopter one without
+    forgetting its drones. The same model back when the count already matches."""
+    if num_classes == model.config.num_classes:
+        return model
+    grown = DroneYolo(model.config.model_copy(update={"num_classes": num_classes}))
+    # The loaded model may hold folded RepVGG blocks or calibrated branches: copy it whole and
+    # replace only its classifier.
+    result = copy.deepcopy(model)
+    result.config = grown.config
+    kept = min(num_classes, model.config.num_classes)
+    grown.cls_pred.weight[:kept] = model.cls_pred.weight[:kept]
+    grown.cls_pred.bias[:kept] = model.cls_pred.bias[:kept]
+    result.cls_pred = grown.cls_pred
+    return result
 
 
 def make_anchors(grid_h: int, grid_w: int, stride: int, device=None, dtype=torch.float32) -> torch.Tensor:

@@ -62,10 +62,12 @@ def simulator_frames(scenarios: tuple[str, ...], frames_each: int, step: int) ->
                 yield frame.left
 
 
-def training_side_videos(manifest: dict, src: Path) -> list[Path]:
-    """Halmstad videos that the model's split put on the training side (none it is scored on)."""
-    real = manifest["training"]["data"]["real"]
-    held_out = set(real["val_videos"]) | set(real["val_bird_videos"]) | set(real.get("excluded") or {})
+def training_side_videos(src: Path) -> list[Path]:
+    """Halmstad videos on the training side of the converter's split (none that ``score`` scores:
+    its videos are the val side of the same split, every kind)."""
+    from .score import validation_videos
+
+    held_out = {name for names in validation_videos(src).values() for name in names}
     return sorted(p for p in src.glob("V_*.mp4") if p.stem not in held_out)
 
 
@@ -169,8 +171,7 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out or args.model.with_name(f"{args.model.stem}_int8.onnx")
     started = time.perf_counter()
 
-    manifest = json.loads(args.model.with_suffix(".json").read_text())
-    candidates = training_side_videos(manifest, args.src)
+    candidates = training_side_videos(args.src)
     rng = np.random.default_rng(args.seed)
     videos = sorted(rng.choice(candidates, min(args.videos, len(candidates)), replace=False), key=lambda p: p.name)
     images = list(simulator_frames(CALIBRATION_SCENARIOS, args.sim_frames, step=5))

@@ -1,18 +1,20 @@
-"""Score the shipped detector as the service runs it, on the corrected Halmstad labels, and write
-the published numbers: ``results/detector.json``, ``results/detector.md`` and (``--update-manifest``)
-the manifest's ``metrics``, ``score_threshold`` and ``score_threshold_rule``.
+"""Score a detector as the service runs it, on the corrected Halmstad labels, per class and per
+video, and write the published numbers: ``results/detector.json``, ``results/detector.md`` and
+(``--update-manifest``) the manifest's ``metrics``, ``score_threshold`` and ``score_threshold_rule``.
 
 - Path: :class:`~swarmtrack_train.evaluate.ServiceDetector`, i.e. the detector service's own
   ``create_backend(OnnxConfig(...)).detect`` at native resolution, with the manifest's NMS IoU and
   the service's score floor (0.1). Frames are decoded from the mp4 files as the camera would hand
   them over (no JPEG round trip); labels come from ``swarmtrack_eval.halmstad.load_halmstad_labels``.
-- Videos: only the manifest's own validation videos (``training.data.real.val_videos`` and
-  ``val_bird_videos``, plus the val-side videos it lists as ``excluded``, i.e. V_DRONE_108), so
-  no training video is scored.
-- Splits: those videos, by video, drone and bird videos apart, a seeded shuffle into a calibration
-  half and a test half (:func:`split_calibration_test`). The score threshold is picked on the
-  calibration half only (highest recall with precision >= ``--min-precision`` at IoU 0.3, bird
-  frames counted as negatives) and reported on the test half, per video as well.
+- Videos: the validation side of the training split (:func:`validation_videos`: the converter's
+  own ``halmstad.split_videos`` on the source folder, seed 0, 20 %, flocks on both sides), so no
+  training video is scored and every model, the drone-only one included, is scored on the same
+  frames. Every kind: drones (as drones), birds, airplanes and helicopters (as themselves for
+  AP, and as where a false drone would be).
+- Splits: those videos, by video, each kind apart, a seeded shuffle into a calibration half and a
+  test half (:func:`split_calibration_test`). The drone score threshold is picked on the
+  calibration half only (highest recall with precision >= ``--min-precision`` at IoU 0.3, every
+  non-drone frame counted as negatives) and reported on the test half, per video as well.
 
 CLI (with the training venv): ``python -m swarmtrack_train.score --frame-step 3 --update-manifest
 --synthetic synthetic_val=/tmp/synth/val``; ``benchmarks/score_detector.py`` is the same command.
@@ -40,6 +42,7 @@ from .evaluate import (
     MATCH_IOU,
     GroundTruth,
     ServiceDetector,
+    coco_ap_by_class,
     coco_average_precision,
     match_detections,
     pick_threshold,
@@ -47,51 +50,61 @@ from .evaluate import (
     predict_folder,
     summarise,
 )
+from .halmstad import CLASS_NAMES, KINDS, is_flock, split_videos, video_kind
 from .postprocess import Detections
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODEL = REPO_ROOT / "services" / "detector" / "swarmtrack_detector" / "models" / "drone_yolo6s.onnx"
 HALMSTAD = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
 RULE = "lowest threshold (highest recall) whose precision is still >= min_precision"
+DRONE = 0
+OTHER_KINDS = [name for name in CLASS_NAMES if name != "drone"]  # bird, airplane, helicopter
 
 
 @dataclass
 class VideoScore:
-    """One video's frames as scored: detections and truths in frame order."""
+    """One video's frames as scored: detections and truths (its boxes as its kind's class) in
+    frame order."""
 
     name: str
-    kind: str  # "drone" | "bird"
+    kind: str  # "drone" | "bird" | "airplane" | "helicopter"
     frames: list[int] = field(default_factory=list)  # decoded frame indices, from 0
     detections: list[Detections] = field(default_factory=list)
     truths: list[GroundTruth] = field(default_factory=list)
-    birds: int = 0  # bird boxes on the scored frames (bird videos)
+
+    @property
+    def objects(self) -> int:
+        return sum(len(t.boxes_xyxy) for t in self.truths)
 
 
-def split_calibration_test(drones: list[str], birds: list[str], seed: int) -> dict[str, list[str]]:
-    """Seeded shuffle of whole videos into two halves, drone and bird videos apart so both halves
-    hold both kinds; an odd count gives the extra video to calibration."""
+def validation_videos(source: Path, val_fraction: float = 0.2, seed: int = 0) -> dict[str, list[str]]:
+    """kind -> the val-side videos of the converter's split of ``source`` (what
+    ``halmstad.convert_halmstad`` writes to the val folders with the same arguments)."""
+    names = sorted(p.stem for p in source.glob("V_*.mp4") if p.with_suffix(".csv").is_file())
+    flocks = {n for n in names if video_kind(n) == "BIRD" and is_flock(source / f"{n}.csv")}
+    _, val = split_videos(names, val_fraction, seed, flocks)
+    return {name: sorted(v for v in val if KINDS[video_kind(v)] == class_id) for name, class_id in
+            zip(CLASS_NAMES, range(len(CLASS_NAMES)))}
+
+
+def split_calibration_test(videos: dict[str, list[str]], seed: int) -> dict[str, list[str]]:
+    """Seeded shuffle of whole videos into two halves, each kind apart (in ``videos``' order) so
+    both halves hold every kind; an odd count gives the extra video to calibration."""
     rng = np.random.default_rng(seed)
     halves: dict[str, list[str]] = {"calibration": [], "test": []}
-    for group in (sorted(drones), sorted(birds)):
-        order = [group[i] for i in rng.permutation(len(group))]
+    for group in videos.values():
+        order = [sorted(group)[i] for i in rng.permutation(len(group))]
         n_cal = (len(order) + 1) // 2
         halves["calibration"] += order[:n_cal]
         halves["test"] += order[n_cal:]
     return {k: sorted(v) for k, v in halves.items()}
 
 
-def manifest_val_videos(manifest: dict) -> tuple[list[str], list[str]]:
-    """(drone videos, bird videos) the manifest records on the validation side of its split."""
-    real = manifest["training"]["data"]["real"]
-    drones = list(real["val_videos"]) + [n for n, e in (real.get("excluded") or {}).items() if e.get("split") == "val"]
-    return sorted(drones), sorted(real["val_bird_videos"])
-
-
 def score_video(detector: ServiceDetector, video: Path, frame_step: int) -> VideoScore:
     """Every ``frame_step``-th decoded frame (0, step, 2 step, ...) through the detector."""
     labels = load_halmstad_labels(video.with_suffix(".csv"))  # labels[k]: (K, 4) xyxy of frame k
-    kind = "drone" if "_DRONE_" in video.stem else "bird"
-    out = VideoScore(video.stem, kind)
+    class_id = KINDS[video_kind(video.stem)]
+    out = VideoScore(video.stem, CLASS_NAMES[class_id])
     index = -1
     with VideoSource(video) as source:  # the evaluation's one-video reader: frame k is label row k
         for frame in source:
@@ -103,11 +116,7 @@ def score_video(detector: ServiceDetector, video: Path, frame_step: int) -> Vide
             boxes = np.asarray(labels[index], np.float32).reshape(-1, 4)
             out.frames.append(index)
             out.detections.append(detector.detect(frame.image))
-            if kind == "drone":
-                out.truths.append(GroundTruth(boxes, np.zeros(len(boxes), np.int64)))
-            else:
-                out.truths.append(GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64)))
-                out.birds += len(boxes)
+            out.truths.append(GroundTruth(boxes, np.full(len(boxes), class_id, np.int64)))
     if index + 1 != len(labels):
         raise ValueError(f"{video} has {index + 1} frames, its csv labels {len(labels)}")
     return out
@@ -117,6 +126,22 @@ def _pool(videos: list[VideoScore]) -> tuple[list[Detections], list[GroundTruth]
     return [d for v in videos for d in v.detections], [t for v in videos for t in v.truths]
 
 
+def _as_drone_task(videos: list[VideoScore]) -> tuple[list[Detections], list[GroundTruth]]:
+    """The drone question alone: drone-class detections; drone videos' boxes as truths, every
+    other video's frames as target-free (their drone detections are false drones)."""
+    dets, truths = [], []
+    for v in videos:
+        for d, t in zip(v.detections, v.truths):
+            keep = d.classes == DRONE
+            dets.append(Detections(d.boxes_xyxy[keep], d.scores[keep], d.classes[keep]))
+            truths.append(t if v.kind == "drone" else GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64)))
+    return dets, truths
+
+
+def _false_drones(video: VideoScore, threshold: float) -> list[int]:
+    return [int(((d.classes == DRONE) & (d.scores >= threshold)).sum()) for d in video.detections]
+
+
 def _r(value, digits: int = 4):
     if isinstance(value, float):
         return None if not np.isfinite(value) else round(value, digits)
@@ -124,50 +149,71 @@ def _r(value, digits: int = 4):
 
 
 def split_metrics(videos: list[VideoScore], threshold: float, min_precision: float = 0.9) -> dict:
-    """Pooled numbers of one split at one threshold: drone videos (AP, P/R at IoU 0.3 and 0.5),
-    precision with the bird frames as negatives (what the threshold rule uses) and false drones
-    per bird frame. Also the split's own best: the highest recall at precision >= min_precision
-    (IoU 0.3, bird frames as negatives) at a threshold picked on that split itself, the figure the
-    issue's "recall at precision >= 0.9" target names; on the test half it is an oracle, not the
-    operating point."""
+    """Pooled numbers of one split at one threshold. Drones: AP, P/R at IoU 0.3 and 0.5 on the
+    drone videos, and precision with every other video's frames as negatives (what the threshold
+    rule uses). Each other kind: its false drones per frame (pooled and its worst video), and its
+    AP as itself (nan for a model without that class). Also the split's own best: the highest
+    recall at precision >= min_precision (IoU 0.3, the non-drone frames as negatives) at a
+    threshold picked on that split itself, the figure the issue's "recall at precision >= 0.9"
+    target names; on the test half it is an oracle, not the operating point."""
     drones = [v for v in videos if v.kind == "drone"]
-    birds = [v for v in videos if v.kind == "bird"]
-    dets, truths = _pool(drones)
+    dets, truths = _as_drone_task(drones)
     metrics = summarise(dets, truths, threshold)
-    bird_dets, bird_truths = _pool(birds)
-    scores, tp, n_truth = match_detections(dets + bird_dets, truths + bird_truths, MATCH_IOU)
-    precision_with_birds, _ = precision_recall_at(scores, tp, n_truth, threshold)
-    per_bird_frame = [int((d.scores >= threshold).sum()) for d in bird_dets]
+    metrics.pop("ap50_by_class", None)
+    all_dets, all_truths = _as_drone_task(videos)
+    scores, tp, n_truth = match_detections(all_dets, all_truths, MATCH_IOU)
+    precision_with_negatives, _ = precision_recall_at(scores, tp, n_truth, threshold)
     own_threshold = pick_threshold(scores, tp, n_truth, min_precision)
     own_precision, own_recall = precision_recall_at(scores, tp, n_truth, own_threshold)
-    return {
+    out = {
         "drone_videos": len(drones),
-        "bird_videos": len(birds),
         **{k: _r(v) for k, v in metrics.items()},
-        "precision_iou30_with_birds": _r(precision_with_birds),
-        "bird_frames": len(bird_dets),
-        "bird_boxes": sum(v.birds for v in birds),
-        "false_drones_per_bird_frame": _r(float(np.mean(per_bird_frame))) if per_bird_frame else None,
-        "bird_frames_with_a_false_drone": int(sum(n > 0 for n in per_bird_frame)),
+        "precision_iou30_with_negatives": _r(precision_with_negatives),
         "own_threshold_at_min_precision": _r(own_threshold),
-        "own_precision_iou30_with_birds": _r(own_precision),
+        "own_precision_iou30_with_negatives": _r(own_precision),
         "own_recall_iou30": _r(own_recall),
+        "classes": {},
     }
+    for kind in OTHER_KINDS:
+        group = [v for v in videos if v.kind == kind]
+        if not group:
+            continue
+        per_frame = [n for v in group for n in _false_drones(v, threshold)]
+        kind_dets, kind_truths = _pool(group)
+        ap = coco_ap_by_class(kind_dets, kind_truths, (MATCH_IOU, 0.5)).get(KINDS[kind.upper()], {})
+        out["classes"][kind] = {
+            "videos": len(group), "frames": len(per_frame), "objects": sum(v.objects for v in group),
+            "false_drones_per_frame": _r(float(np.mean(per_frame))),
+            "frames_with_a_false_drone": int(sum(n > 0 for n in per_frame)),
+            "worst_video_false_drones_per_frame": _r(max(float(np.mean(_false_drones(v, threshold))) for v in group)),
+            "ap30": _r(ap.get(MATCH_IOU, float("nan"))), "ap50": _r(ap.get(0.5, float("nan"))),
+        }
+    # The drone-only detector's fields, kept so older readers of this file still find them.
+    birds = out["classes"].get("bird")
+    out.update({"bird_videos": birds["videos"] if birds else 0, "bird_frames": birds["frames"] if birds else 0,
+                "false_drones_per_bird_frame": birds["false_drones_per_frame"] if birds else None,
+                "precision_iou30_with_birds": out["precision_iou30_with_negatives"]})
+    return out
 
 
 def video_row(video: VideoScore, split: str, threshold: float) -> dict:
-    row: dict = {"video": video.name, "kind": video.kind, "split": split, "frames": len(video.frames)}
+    """One video: drones' AP and P/R as drones; another kind's AP as itself and its false drones."""
+    row: dict = {"video": video.name, "kind": video.kind, "split": split, "frames": len(video.frames),
+                 "objects": video.objects}
     if video.kind == "drone":
-        ap = coco_average_precision(video.detections, video.truths, (MATCH_IOU, 0.5))
-        scores, tp, n_truth = match_detections(video.detections, video.truths, MATCH_IOU)
+        dets, truths = _as_drone_task([video])
+        ap = coco_average_precision(dets, truths, (MATCH_IOU, 0.5))
+        scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
         precision, recall = precision_recall_at(scores, tp, n_truth, threshold)
-        scores50, tp50, _ = match_detections(video.detections, video.truths, 0.5)
+        scores50, tp50, _ = match_detections(dets, truths, 0.5)
         _, recall50 = precision_recall_at(scores50, tp50, n_truth, threshold)
-        row.update({"objects": n_truth, "ap30": _r(ap[MATCH_IOU]), "ap50": _r(ap[0.5]),
+        row.update({"ap30": _r(ap[MATCH_IOU]), "ap50": _r(ap[0.5]),
                     "precision_iou30": _r(precision), "recall_iou30": _r(recall), "recall_iou50": _r(recall50)})
     else:
-        per_frame = [int((d.scores >= threshold).sum()) for d in video.detections]
-        row.update({"bird_boxes": video.birds, "false_drones_per_frame": _r(float(np.mean(per_frame))),
+        per_frame = _false_drones(video, threshold)
+        ap = coco_ap_by_class(video.detections, video.truths, (0.5,)).get(KINDS[video.kind.upper()], {})
+        row.update({"ap50_as_itself": _r(ap.get(0.5, float("nan"))),
+                    "false_drones_per_frame": _r(float(np.mean(per_frame))),
                     "frames_with_a_false_drone": int(sum(n > 0 for n in per_frame))})
     return row
 
@@ -196,56 +242,65 @@ def markdown(report: dict) -> str:
     lines = [
         "# Detector scores (written by `python -m swarmtrack_train.score`; do not edit by hand)",
         "",
-        f"- model: `{env['model']}`, sha256 `{env['model_sha256']}`",
+        f"- model: `{env['model']}`, sha256 `{env['model_sha256']}`, classes {', '.join(report['model_classes'])}",
         f"- path: {cfg['path']}; NMS IoU {cfg['nms_iou']}, service score floor {cfg['score_floor']}",
         f"- threshold: {report['threshold']:.4f} = {cfg['threshold_rule']['rule']} "
         f"(min precision {cfg['threshold_rule']['min_precision']}, IoU {cfg['threshold_rule']['match_iou']}), "
-        "picked on the calibration half (drone and bird frames together), reported on the test half",
-        f"- frames: every {cfg['frame_step']}rd decoded frame (0, {cfg['frame_step']}, ...) of each video, labels from "
-        "the corrected csv files (`swarmtrack_eval.halmstad.load_halmstad_labels`)"
-        if cfg["frame_step"] == 3 else
-        f"- frames: every {cfg['frame_step']}-th decoded frame of each video, labels from the corrected csv files",
-        f"- splits (by video, seed {cfg['split_seed']}, of the manifest's val videos + val-side excluded ones):",
+        "picked on the calibration half (drone-class boxes; every non-drone frame a negative), reported on the test half",
+        f"- frames: every {cfg['frame_step']}-th decoded frame (0, {cfg['frame_step']}, ...) of each video, labels from "
+        "the corrected csv files (`swarmtrack_eval.halmstad.load_halmstad_labels`)",
+        f"- splits (by video, seed {cfg['split_seed']}, of the training split's val videos, each kind apart):",
         f"  calibration {', '.join(report['splits']['calibration'])};",
         f"  test {', '.join(report['splits']['test'])}",
         f"- {env['date']}, {env['machine']}, python {env['python']}, onnxruntime {env['onnxruntime']}, "
         f"numpy {env['numpy']}, opencv {env['opencv']}",
         "",
+        "Drones:",
+        "",
         "| set | drone videos / frames / drones | AP@0.3 | AP@0.5 | precision / recall, IoU 0.3 | "
-        "precision incl. bird frames | recall, IoU 0.5 | bird videos / frames | false drones per bird frame |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "precision incl. non-drone frames | recall, IoU 0.5 |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for name in ("test", "calibration", "all"):
-        if name not in report["splits_metrics"]:
-            continue
+    halves = [name for name in ("test", "calibration", "all") if name in report["splits_metrics"]]
+    title = {"all": "real, both halves"} | {name: f"real, {name} half" for name in ("test", "calibration")}
+    for name in halves:
         m = report["splits_metrics"][name]
         lines.append(
-            f"| real, {'both halves' if name == 'all' else name + ' half'} | {m['drone_videos']} / {m['images']} / {m['objects']} | {_f(m['ap30'])} | "
+            f"| {title[name]} | {m['drone_videos']} / {m['images']} / {m['objects']} | {_f(m['ap30'])} | "
             f"{_f(m['ap50'])} | {_f(m['precision_iou30'])} / {_f(m['recall_iou30'])} | "
-            f"{_f(m['precision_iou30_with_birds'])} | {_f(m['recall_iou50'])} | {m['bird_videos']} / "
-            f"{m['bird_frames']} | {_f(m['false_drones_per_bird_frame'], 3)} |"
+            f"{_f(m['precision_iou30_with_negatives'])} | {_f(m['recall_iou50'])} |"
         )
     for name, m in report.get("synthetic", {}).items():
         lines.append(
             f"| {name} ({m['images']} images) | - / {m['images']} / {m['objects']} | {_f(m['ap30'])} | {_f(m['ap50'])} | "
-            f"{_f(m['precision_iou30'])} / {_f(m['recall_iou30'])} | - | {_f(m['recall_iou50'])} | - | - |"
+            f"{_f(m['precision_iou30'])} / {_f(m['recall_iou30'])} | - | {_f(m['recall_iou50'])} |"
         )
     own = [(name, report["splits_metrics"][name]) for name in ("test", "calibration")]
-    if all("own_recall_iou30" in m for _, m in own):
-        lines += ["", "Each half at its own threshold (highest recall with precision >= "
-                  f"{cfg['threshold_rule']['min_precision']}, IoU 0.3, bird frames as negatives; an oracle on the test half): "
-                  + "; ".join(f"{name} recall {_f(m['own_recall_iou30'])} at {_f(m['own_threshold_at_min_precision'], 4)}"
-                              for name, m in own)]
+    lines += ["", "Each half at its own threshold (highest recall with precision >= "
+              f"{cfg['threshold_rule']['min_precision']}, IoU 0.3, non-drone frames as negatives; an oracle on the test half): "
+              + "; ".join(f"{name} recall {_f(m['own_recall_iou30'])} at {_f(m['own_threshold_at_min_precision'], 4)}"
+                          for name, m in own)]
+    lines += ["", "Birds, airplanes and helicopters (false drones at the drone threshold; AP as the class itself, "
+              "- for a model without that class):", "",
+              "| set | class | videos / frames / objects | false drones per frame | frames with a false drone | "
+              "worst video's false drones per frame | AP@0.3 | AP@0.5 |",
+              "|---|---|---|---|---|---|---|---|"]
+    for name in halves:
+        for kind, c in report["splits_metrics"][name]["classes"].items():
+            lines.append(f"| {title[name]} | {kind} | {c['videos']} / {c['frames']} / {c['objects']} | "
+                         f"{_f(c['false_drones_per_frame'], 3)} | {c['frames_with_a_false_drone']} | "
+                         f"{_f(c['worst_video_false_drones_per_frame'], 3)} | {_f(c['ap30'])} | {_f(c['ap50'])} |")
     lines += ["", "Per video (same threshold):", "",
-              "| video | split | frames | drones | AP@0.3 | AP@0.5 | precision | recall | false drones / frame |",
+              "| video | split | frames | objects | AP@0.3 | AP@0.5 (as itself) | precision | recall | false drones / frame |",
               "|---|---|---|---|---|---|---|---|---|"]
-    for row in sorted(report["videos"], key=lambda r: (r["split"] != "test", r["kind"], r["video"])):
+    order = {name: i for i, name in enumerate(CLASS_NAMES)}
+    for row in sorted(report["videos"], key=lambda r: (r["split"] != "test", order.get(r["kind"], 9), r["video"])):
         if row["kind"] == "drone":
             lines.append(f"| {row['video']} | {row['split']} | {row['frames']} | {row['objects']} | {_f(row['ap30'])} | "
                          f"{_f(row['ap50'])} | {_f(row['precision_iou30'])} | {_f(row['recall_iou30'])} | - |")
         else:
-            lines.append(f"| {row['video']} | {row['split']} | {row['frames']} | - | - | - | - | - | "
-                         f"{_f(row['false_drones_per_frame'], 3)} |")
+            lines.append(f"| {row['video']} | {row['split']} | {row['frames']} | {row['objects']} | - | "
+                         f"{_f(row.get('ap50_as_itself'))} | - | - | {_f(row['false_drones_per_frame'], 3)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -266,8 +321,7 @@ def main(argv: list[str] | None = None) -> None:
     manifest_path = args.model.with_suffix(".json")
     manifest = json.loads(manifest_path.read_text())
     detector = ServiceDetector(args.model, args.threads)
-    drones, birds = manifest_val_videos(manifest)
-    splits = split_calibration_test(drones, birds, args.seed)
+    splits = split_calibration_test(validation_videos(args.src), args.seed)
     scored: dict[str, list[VideoScore]] = {}
     for split, names in splits.items():
         scored[split] = []
@@ -275,10 +329,10 @@ def main(argv: list[str] | None = None) -> None:
             scored[split].append(score_video(detector, args.src / f"{name}.mp4", args.frame_step))
             print(f"{split}: {name} ({len(scored[split][-1].frames)} frames)", flush=True)
 
-    dets, truths = _pool(scored["calibration"])
+    dets, truths = _as_drone_task(scored["calibration"])
     scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
     threshold = round(pick_threshold(scores, tp, n_truth, args.min_precision), 4)
-    rule = {"picked_on": "calibration half (drone + bird videos)", "min_precision": args.min_precision,
+    rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)", "min_precision": args.min_precision,
             "match_iou": MATCH_IOU, "rule": RULE}
     report: dict = {
         "environment": environment(args.model),
@@ -289,6 +343,7 @@ def main(argv: list[str] | None = None) -> None:
             "command": "python -m swarmtrack_train.score " + " ".join(argv if argv is not None else sys.argv[1:]),
         },
         "threshold": threshold,
+        "model_classes": list(detector.backend.class_names),
         "splits": splits,
         "splits_metrics": {split: split_metrics(videos, threshold, args.min_precision) for split, videos in scored.items()}
         # The whole validation set too: AP needs no threshold, so both halves may be pooled for it
@@ -300,7 +355,10 @@ def main(argv: list[str] | None = None) -> None:
     for item in args.synthetic:
         name, folder = item.split("=", 1)
         d, t = predict_folder(detector, YoloFolder(Path(folder)))
-        synthetic[name] = {k: _r(v) for k, v in summarise(d, t, threshold).items()} | {"folder": folder}
+        d, t = _as_drone_task([VideoScore(name, "drone", [], d, t)])
+        metrics = summarise(d, t, threshold)
+        metrics.pop("ap50_by_class", None)
+        synthetic[name] = {k: _r(v) for k, v in metrics.items()} | {"folder": folder}
     report["synthetic"] = synthetic
 
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -36,7 +36,7 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import AugmentConfig, TrainCrops, YoloFolder, collate_crops
 from .evaluate import TorchPredictor, evaluate_model
 from .loss import DetectionLoss, LossConfig
-from .model import DetectorConfig, DroneYolo, count_parameters
+from .model import DetectorConfig, DroneYolo, count_parameters, with_classes
 from .onnx_init import calibrate_batchnorm, load_onnx_weights, max_difference_to_onnx
 
 
@@ -77,11 +77,15 @@ def build_optimizer(model: nn.Module, lr: float, momentum: float, weight_decay: 
     )
 
 
-def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: float | None) -> float:
-    """Fraction of training done: by steps, or by wall time when a time budget is set (the cosine
-    then ends on time however busy the shared CPU is), whichever is further."""
+def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: float | None,
+                      cpu_s: float = 0.0, cpu_budget_s: float | None = None) -> float:
+    """Fraction of training done: by steps, by wall time when a time budget is set (the cosine
+    then ends on time however busy the shared CPU is), or by this process's CPU time when a CPU
+    budget is set (runs of different configurations then get the same compute however busy the
+    machine), whichever is furthest."""
     by_time = elapsed_s / budget_s if budget_s else 0.0
-    return min(1.0, max(step / max(total_steps, 1), by_time))
+    by_cpu = cpu_s / cpu_budget_s if cpu_budget_s else 0.0
+    return min(1.0, max(step / max(total_steps, 1), by_time, by_cpu))
 
 
 def learning_rate(step: int, progress: float, warmup_steps: int, lr: float, final_fraction: float) -> float:
@@ -145,9 +149,11 @@ def train(args: argparse.Namespace) -> dict:
         raise ValueError("give --resume-weights or --init-onnx, not both")
     if args.resume_weights:
         model, _ = load_checkpoint(args.resume_weights)
-        model.train()
+        model = with_classes(model, num_classes).train()
     elif args.init_onnx:
-        model = init_from_onnx(args.init_onnx, loader, args.bn_calibration_batches)
+        # The exported model may know fewer classes than the data (the drone-only detector as the
+        # start of a four-class one): its classifier grows, its drone row kept.
+        model = with_classes(init_from_onnx(args.init_onnx, loader, args.bn_calibration_batches), num_classes).train()
     else:
         model = DroneYolo(DetectorConfig(num_classes=num_classes, widths=tuple(args.widths), depths=tuple(args.depths), head_width=args.head_width))
     criterion = DetectionLoss(LossConfig(score_target=args.score_target))
@@ -161,13 +167,20 @@ def train(args: argparse.Namespace) -> dict:
 
     history, best_ap, step, started = [], -1.0, 0, time.time()
     budget_s = args.time_budget_min * 60 if args.time_budget_min else None
+    cpu_budget_s = args.cpu_budget_min * 60 if args.cpu_budget_min else None
+    cpu_started = time.process_time()  # every thread of this process (loader workers are not counted)
+
+    def progress_now() -> float:
+        return schedule_progress(step, total_steps, time.time() - started, budget_s,
+                                 time.process_time() - cpu_started, cpu_budget_s)
+
     steps_this_epoch = 0
     for epoch in range(args.epochs):
         model.train()
         sums = {"loss": 0.0, "cls": 0.0, "box": 0.0, "positives": 0}
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", mininterval=args.log_interval)
         for images, targets in bar:
-            progress = schedule_progress(step, total_steps, time.time() - started, budget_s)
+            progress = progress_now()
             if progress >= 1.0:
                 break
             lr = learning_rate(step, progress, warmup_steps, args.lr, args.final_lr_fraction)
@@ -187,7 +200,8 @@ def train(args: argparse.Namespace) -> dict:
             for key in ("cls", "box", "positives"):
                 sums[key] += parts[key]
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", lr=f"{lr:.2e}", refresh=False)
-        record = {"epoch": epoch + 1, "lr": lr, "minutes": round((time.time() - started) / 60, 2)}
+        record = {"epoch": epoch + 1, "lr": lr, "minutes": round((time.time() - started) / 60, 2),
+                  "cpu_minutes": round((time.process_time() - cpu_started) / 60, 2)}
         record.update({k: round(v / max(steps_this_epoch, 1), 4) for k, v in sums.items()})
         record["steps"], steps_this_epoch = steps_this_epoch, 0
         if val_folders:
@@ -210,7 +224,7 @@ def train(args: argparse.Namespace) -> dict:
         if main_ap > best_ap:
             best_ap = main_ap
             save_checkpoint(out / "best.pt", ema.ema, extra)
-        if schedule_progress(step, total_steps, time.time() - started, budget_s) >= 1.0:
+        if progress_now() >= 1.0:
             print(json.dumps({"finished": "schedule complete", "epoch": epoch + 1, "steps": step}), flush=True)
             break
     return {"best_ap50": best_ap, "history": history}
@@ -253,6 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="wall-clock budget: the cosine schedule runs on elapsed time and training stops when it is spent")
+    parser.add_argument("--cpu-budget-min", type=float, default=None,
+                        help="CPU-time budget (this process, all its threads): the schedule runs on CPU time, so "
+                             "configurations compared on a shared machine get the same compute")
     parser.add_argument("--log-interval", type=float, default=30.0, help="seconds between progress-bar updates")
     parser.add_argument("--out", type=Path, default=Path("/tmp/swarmtrack_runs/drone"))
     return parser
