@@ -51,14 +51,6 @@ VARIANTS: dict[str, dict] = {
     "no_swarm_floor": {"adaptive_accel_min_scale": 1.0, "swarm_accel_quantile": None},
     # Before lost tracks were kept past max_lost_frames while plausible (issue 12, fifth round).
     "keep_25": {"lost_keep_max_std_m": None},
-    # Designs tried and not adopted (issue 12, tracker_experiments.py). An IMM of two
-    # constant-velocity modes in place of the adaptive process noise: 1.5 and 9 m/s^2 span what
-    # the adaptation reaches (0.5-3 x accel_std), and a lower pair; then both together.
-    "imm": {"adaptive_accel_max_scale": None, "experiment": {"kind": "imm", "accel_stds": [1.5, 9.0]}},
-    "imm_1_6": {"adaptive_accel_max_scale": None, "experiment": {"kind": "imm", "accel_stds": [1.0, 6.0]}},
-    "imm_adaptive": {"experiment": {"kind": "imm", "accel_stds": [3.0, 9.0]}},
-    # ByteTrack's high- and low-score stages solved as one assignment.
-    "joint_association": {"experiment": {"kind": "joint_association"}},
 }
 
 
@@ -170,15 +162,11 @@ def _retriangulated(rec, overrides: dict):
 
 
 def _ours(variant: dict):
-    """Our tracker for a variant: TrackerConfig overrides, and optionally ``"experiment"``, a
-    design of tracker_experiments.py (``{"kind": "imm", "accel_stds": [1.5, 9.0]}``)."""
+    """Our tracker for a variant: TrackerConfig overrides."""
     from swarmtrack_eval.peers import OursTracker
     from swarmtrack_tracker.core import TrackerConfig
-    from tracker_experiments import make_core
 
-    overrides = dict(variant)
-    experiment = overrides.pop("experiment", None)
-    return OursTracker(core=make_core(TrackerConfig(**overrides), experiment))
+    return OursTracker(TrackerConfig(**variant))
 
 
 METRICS = ("mota", "idf1", "hota", "id_switches", "false_positives", "misses")

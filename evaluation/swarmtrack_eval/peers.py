@@ -88,17 +88,14 @@ def _tracked(ids, positions) -> TrackedFrame:
 class OursTracker:
     """Our tracker core; reports confirmed tracks and, if asked, lost (coasting) ones too."""
 
-    def __init__(self, config=None, statuses: tuple[str, ...] = ("confirmed", "lost"), name: str = "ours",
-                 core=None) -> None:
-        """``core``: a Tracker3D (or a subclass, benchmarks/tracker_experiments.py) to run
-        instead of Tracker3D(config)."""
+    def __init__(self, config=None, statuses: tuple[str, ...] = ("confirmed", "lost"), name: str = "ours") -> None:
         from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
 
         unknown = set(statuses) - {"tentative", "confirmed", "lost"}
         if unknown:
             raise ValueError(f"unknown track statuses {sorted(unknown)}")
         self.name = name
-        self._tracker = core if core is not None else Tracker3D(config or TrackerConfig())
+        self._tracker = Tracker3D(config or TrackerConfig())
         self._statuses = np.array([int(TrackStatus[s.upper()]) for s in statuses])
 
     def update(self, frame: PointsFrame) -> TrackedFrame:

@@ -40,8 +40,32 @@ def test_state_round_trips_through_json_exactly():
     state = tracker.export_state()
     again = TrackerState.from_dict(json.loads(json.dumps(state.to_dict())))
     for name in ("ids", "status", "states", "state_covs", "ages", "hits", "misses", "last_seen", "last_measured"):
-        np.testing.assert_array_equal(getattr(again, name), getattr(state, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(again.tracks, name), getattr(state.tracks, name), err_msg=name)
     assert (again.last_t, again.next_id) == (state.last_t, state.next_id)
+
+
+# A version 1 state as the tracker wrote it before its tracks became one table (keys in its order).
+STATE_V1 = {"version": 1, "last_t": 100.36, "next_id": 4, "ids": [1, 3], "status": [1, 2],
+            "states": [[0.5, 0.0, 3.0, 0.25, 0.0, 0.0], [0.0, 0.75, 3.25, 0.0, 0.0, 0.0]],
+            "state_covs": [np.diag([1e-4, 1e-4, 1e-4, 0.01, 0.01, 0.01]).tolist(),
+                           np.diag([4e-4, 4e-4, 4e-4, 0.04, 0.04, 0.04]).tolist()],
+            "ages": [9, 9], "hits": [10, 7], "misses": [0, 3], "last_seen": [100.36, 100.24],
+            "last_measured": [[0.5, 0.0, 3.0], [0.0, 0.75, 3.25]]}
+
+
+def test_a_state_written_before_the_track_table_still_restores_and_writes_back_the_same():
+    """Guards the snapshot payload: a file written by the tracker of before its track table is
+    read, restored (its confirmed track as lost, its ids kept) and written back key for key."""
+    state = TrackerState.from_dict(json.loads(json.dumps(STATE_V1)))
+    assert json.dumps(state.to_dict()) == json.dumps(STATE_V1)
+    tracker = Tracker3D(first_id=50)
+    tracker.restore_state(state)
+    exported = tracker.export_state().to_dict()
+    assert exported["status"] == [2, 2] and exported["next_id"] == 50  # confirmed -> lost; new ids above both
+    same = set(STATE_V1) - {"status", "next_id"}
+    assert {k: exported[k] for k in same} == {k: STATE_V1[k] for k in same}
+    snap = tracker.update(100.4, [[0.51, 0.0, 3.0]], [1e-4 * np.eye(3)], [0.9])
+    assert snap.ids.tolist() == [1, 3] and snap.status.tolist() == [1, 2]  # track 1 found again
 
 
 @pytest.mark.parametrize("damage", [

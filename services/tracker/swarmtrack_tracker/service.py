@@ -81,7 +81,7 @@ class TrackerService:
             return
         self.tracker.restore_state(snap.state)
         self._last_capture_s = snap.state.last_t
-        self.restored_ids = [int(i) for i in snap.state.ids]
+        self.restored_ids = [int(i) for i in snap.state.tracks.ids]
         self.counters.inc("tracker.restored_tracks", len(self.restored_ids))
         log.info("restored %d track(s) from %s (written %.1f s ago, after frame %s): ids %s",
                  len(snap.state), self.snapshots.path, time.time() - snap.written_at, snap.seq, self.restored_ids)

@@ -1,13 +1,16 @@
-"""The tracker's state as plain data, so a restarted tracker can go on with the same tracks (pure, no I/O).
+"""The tracker's state: one table of per-track arrays, and its saved part as plain data (pure, no I/O).
 
-``Tracker3D.export_state`` returns a ``TrackerState``; ``TrackerState.to_dict`` / ``from_dict``
-turn it into JSON-able lists and back (every shape checked); ``Tracker3D.restore_state`` loads
-it. The service decides where it is written and whether it is still fresh enough to use.
+``Tracker3D`` keeps its tracks in a ``TrackTable`` whose columns are ``TRACK_COLUMNS`` (and its
+motion model's own). ``Tracker3D.export_state`` returns a ``TrackerState``, the saved columns;
+``TrackerState.to_dict`` / ``from_dict`` turn it into JSON-able lists and back (every shape
+checked); ``Tracker3D.restore_state`` loads it. The service decides where it is written and
+whether it is still fresh enough to use.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,68 +21,133 @@ STATE_VERSION = 1
 
 
 @dataclass(frozen=True)
+class Column:
+    """One per-track array: its shape after the track axis, its dtype, what a new track gets when
+    ``TrackTable.extend`` is not given a value, and whether ``TrackerState`` saves it (a restored
+    track starts an unsaved column at its fill)."""
+
+    shape: tuple[int, ...] = ()
+    dtype: type = float
+    fill: float = 0.0
+    saved: bool = True
+
+
+# Every per-track array of Tracker3D. A new one is one line here: the table's select, extend
+# and empty, and the saved state (when saved), carry it.
+TRACK_COLUMNS: Mapping[str, Column] = {
+    "ids": Column(dtype=np.int64),
+    "status": Column(dtype=np.int8),  # TrackStatus
+    "states": Column((kalman.STATE_DIM,)),  # position, velocity
+    "state_covs": Column((kalman.STATE_DIM, kalman.STATE_DIM)),
+    "ages": Column(dtype=np.int64),  # frames since birth
+    "hits": Column(dtype=np.int64, fill=1),  # measurements so far
+    "misses": Column(dtype=np.int64),  # consecutive frames without a measurement
+    "last_seen": Column(),  # time of the last measurement, s
+    "last_measured": Column((3,)),  # filtered position at the last measurement
+    # Not saved: a restored track starts from the configured process noise.
+    "nis": Column(fill=3.0, saved=False),  # smoothed normalised innovation squared (3 dof, mean 3)
+    "accel_scale": Column(fill=1.0, saved=False),  # factor on accel_std (adaptive process noise)
+}
+
+
+class TrackTable:
+    """Per-track arrays, one row per track, each an attribute named as its column
+    (``tracks.states``: (N, 6)). Rows are tracks in id order; ``select`` and ``extend`` return
+    new tables, and the arrays may be replaced or written in place between them."""
+
+    def __init__(self, columns: Mapping[str, Column], arrays: Mapping[str, np.ndarray]) -> None:
+        """``arrays``: one per column, by its name."""
+        if arrays.keys() != columns.keys():
+            raise ValueError(f"arrays {sorted(arrays)} for columns {sorted(columns)}")
+        self.columns = columns
+        vars(self).update(arrays)
+
+    @classmethod
+    def empty(cls, columns: Mapping[str, Column] = TRACK_COLUMNS) -> TrackTable:
+        return cls(columns, {name: np.empty((0, *c.shape), dtype=c.dtype) for name, c in columns.items()})
+
+    def __len__(self) -> int:
+        return self.ids.shape[0]  # every track has an id
+
+    def select(self, rows: np.ndarray) -> TrackTable:
+        """The tracks ``rows`` (a (N,) bool mask or indices), copied."""
+        arrays = vars(self)
+        return TrackTable(self.columns, {name: arrays[name][rows] for name in self.columns})
+
+    def extend(self, count: int, **values) -> TrackTable:
+        """This table with ``count`` tracks appended: each column from ``values`` ((count, *shape),
+        or one value for all) or else its fill."""
+        if unknown := set(values) - set(self.columns):
+            raise ValueError(f"no such columns: {sorted(unknown)}")
+        if count == 0:
+            return self
+        arrays = vars(self)
+        return TrackTable(self.columns, {name: _appended(arrays[name], column, values.get(name), count)
+                                         for name, column in self.columns.items()})
+
+    def saved(self) -> TrackTable:
+        """The saved columns only, copied."""
+        columns = saved_columns(self.columns)
+        return TrackTable(columns, {name: getattr(self, name).copy() for name in columns})
+
+
+def _appended(array: np.ndarray, column: Column, value, count: int) -> np.ndarray:
+    """``array`` with ``count`` rows of ``column`` after it: ``value`` ((count, *shape), or one
+    value for all; None: the column's fill)."""
+    out = np.empty((array.shape[0] + count, *column.shape), dtype=column.dtype)
+    out[:array.shape[0]] = array
+    out[array.shape[0]:] = column.fill if value is None else value
+    return out
+
+
+def saved_columns(columns: Mapping[str, Column]) -> dict[str, Column]:
+    return {name: c for name, c in columns.items() if c.saved}
+
+
+@dataclass(frozen=True)
 class TrackerState:
-    """Every live track's filter state and bookkeeping. N = number of live tracks."""
+    """Every live track's filter state and bookkeeping: the saved columns of the track table."""
 
     last_t: float | None  # capture time of the last update, s
     next_id: int
-    ids: np.ndarray  # (N,) int64
-    status: np.ndarray  # (N,) int8 TrackStatus
-    states: np.ndarray  # (N, 6) position, velocity
-    state_covs: np.ndarray  # (N, 6, 6)
-    ages: np.ndarray  # (N,) frames since birth
-    hits: np.ndarray  # (N,) measurements so far
-    misses: np.ndarray  # (N,) consecutive frames without a measurement
-    last_seen: np.ndarray  # (N,) time of the last measurement, s
-    last_measured: np.ndarray  # (N, 3) filtered position at the last measurement
+    tracks: TrackTable  # the saved columns (TrackTable.saved)
 
     def __len__(self) -> int:
-        return int(self.ids.shape[0])
+        return len(self.tracks)
 
     def to_dict(self) -> dict:
         """JSON-able (floats survive a JSON round trip exactly)."""
         return {"version": STATE_VERSION, "last_t": self.last_t, "next_id": int(self.next_id),
-                "ids": self.ids.tolist(), "status": self.status.tolist(), "states": self.states.tolist(),
-                "state_covs": self.state_covs.tolist(), "ages": self.ages.tolist(), "hits": self.hits.tolist(),
-                "misses": self.misses.tolist(), "last_seen": self.last_seen.tolist(),
-                "last_measured": self.last_measured.tolist()}
+                **{name: getattr(self.tracks, name).tolist() for name in self.tracks.columns}}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "TrackerState":
-        """The inverse of ``to_dict``; ValueError naming what is wrong (a damaged or foreign file)."""
+    def from_dict(cls, data: dict, columns: Mapping[str, Column] = TRACK_COLUMNS) -> TrackerState:
+        """The inverse of ``to_dict`` for a table of ``columns`` (its saved ones); ValueError naming
+        what is wrong (a damaged or foreign file)."""
         if not isinstance(data, dict) or data.get("version") != STATE_VERSION:
             raise ValueError(f"not a version {STATE_VERSION} tracker state")
+        saved = saved_columns(columns)
         try:
-            ids = np.asarray(data["ids"], dtype=np.int64).reshape(-1)
-            n = ids.shape[0]
-            state = cls(
-                last_t=None if data["last_t"] is None else float(data["last_t"]),
-                next_id=int(data["next_id"]),
-                ids=ids,
-                status=np.asarray(data["status"], dtype=np.int8).reshape(n),
-                states=np.asarray(data["states"], dtype=float).reshape(n, kalman.STATE_DIM),
-                state_covs=np.asarray(data["state_covs"], dtype=float).reshape(n, kalman.STATE_DIM,
-                                                                               kalman.STATE_DIM),
-                ages=np.asarray(data["ages"], dtype=np.int64).reshape(n),
-                hits=np.asarray(data["hits"], dtype=np.int64).reshape(n),
-                misses=np.asarray(data["misses"], dtype=np.int64).reshape(n),
-                last_seen=np.asarray(data["last_seen"], dtype=float).reshape(n),
-                last_measured=np.asarray(data["last_measured"], dtype=float).reshape(n, 3),
-            )
+            n = np.asarray(data["ids"]).reshape(-1).shape[0]
+            tracks = TrackTable(saved, {name: np.asarray(data[name], dtype=c.dtype).reshape(n, *c.shape)
+                                        for name, c in saved.items()})
+            state = cls(last_t=None if data["last_t"] is None else float(data["last_t"]),
+                        next_id=int(data["next_id"]), tracks=tracks)
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"malformed tracker state: {exc}") from None
         state.validate()
         return state
 
     def validate(self) -> None:
+        ids = self.tracks.ids
         if self.last_t is not None and not math.isfinite(self.last_t):
             raise ValueError("last_t must be finite")
-        if len(self) and (self.ids.min() < 1 or self.next_id <= self.ids.max()):
+        if len(self) and (ids.min() < 1 or self.next_id <= ids.max()):
             raise ValueError("ids must be >= 1 and below next_id")
-        if len(np.unique(self.ids)) != len(self):
+        if len(np.unique(ids)) != len(self):
             raise ValueError("ids must be unique")
-        if not np.all(np.isin(self.status, (0, 1, 2))):
+        if not np.all(np.isin(self.tracks.status, (0, 1, 2))):
             raise ValueError("unknown track status")
-        for name in ("states", "state_covs", "last_seen", "last_measured"):
-            if not np.all(np.isfinite(getattr(self, name))):
+        for name, column in self.tracks.columns.items():
+            if np.issubdtype(column.dtype, np.floating) and not np.all(np.isfinite(getattr(self.tracks, name))):
                 raise ValueError(f"{name} must be finite")
