@@ -54,10 +54,12 @@ STATE_V1 = {"version": 1, "last_t": 100.36, "next_id": 4, "ids": [1, 3], "status
 
 
 def test_a_state_written_before_the_track_table_still_restores_and_writes_back_the_same():
-    """Guards the snapshot payload: a file written by the tracker of before its track table is
-    read, restored (its confirmed track as lost, its ids kept) and written back key for key."""
+    """Guards the snapshot payload: a file written by the tracker of before its track table (and
+    its class votes) is read, restored (its confirmed track as lost, its ids kept) and written back
+    key for key, with its tracks' class votes (drones) after them."""
     state = TrackerState.from_dict(json.loads(json.dumps(STATE_V1)))
-    assert json.dumps(state.to_dict()) == json.dumps(STATE_V1)
+    drones = {"class_votes": [[1.0, 0.0, 0.0, 0.0]] * 2}
+    assert json.dumps(state.to_dict()) == json.dumps(STATE_V1 | drones)
     tracker = Tracker3D(first_id=50)
     tracker.restore_state(state)
     exported = tracker.export_state().to_dict()

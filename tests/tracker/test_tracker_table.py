@@ -13,33 +13,33 @@ import pytest
 from swarmtrack_tracker.core import ConstantVelocity, Tracker3D, TrackerConfig, TrackerState, TrackTable
 from swarmtrack_tracker.core.state import TRACK_COLUMNS, Column
 
-# What a later issue's class votes could look like: one line beside the shipped columns.
-WITH_VOTES = {**TRACK_COLUMNS, "class_votes": Column((4,), fill=0.25)}
+# A further per-track column (as the class votes were added): one line beside the shipped columns.
+WITH_VOTES = {**TRACK_COLUMNS, "shape_votes": Column((4,), fill=0.25)}
 
 
 def test_a_new_column_survives_empty_extend_select_and_the_saved_state():
     tracks = TrackTable.empty(WITH_VOTES)
-    assert len(tracks) == 0 and tracks.class_votes.shape == (0, 4)
+    assert len(tracks) == 0 and tracks.shape_votes.shape == (0, 4)
     votes = np.arange(12.0).reshape(3, 4)
-    tracks = tracks.extend(3, ids=[1, 2, 3], class_votes=votes)
+    tracks = tracks.extend(3, ids=[1, 2, 3], shape_votes=votes)
     tracks = tracks.extend(2, ids=[4, 5])  # not given: its fill
-    np.testing.assert_array_equal(tracks.class_votes, np.vstack([votes, np.full((2, 4), 0.25)]))
+    np.testing.assert_array_equal(tracks.shape_votes, np.vstack([votes, np.full((2, 4), 0.25)]))
     np.testing.assert_array_equal(tracks.hits, [1, 1, 1, 1, 1])  # the shipped columns' fills too
     kept = tracks.select(np.array([False, True, False, True, True]))
     np.testing.assert_array_equal(kept.ids, [2, 4, 5])
-    np.testing.assert_array_equal(kept.class_votes, [votes[1], [0.25] * 4, [0.25] * 4])
+    np.testing.assert_array_equal(kept.shape_votes, [votes[1], [0.25] * 4, [0.25] * 4])
 
     state = TrackerState(last_t=1.0, next_id=6, tracks=kept.saved())
     data = json.loads(json.dumps(state.to_dict()))
-    assert "class_votes" in data and "nis" not in data  # saved, and not saved
+    assert "shape_votes" in data and "nis" not in data  # saved, and not saved
     again = TrackerState.from_dict(data, WITH_VOTES)
     for name in again.tracks.columns:
         np.testing.assert_array_equal(getattr(again.tracks, name), getattr(kept, name), err_msg=name)
 
 
 def test_extend_refuses_a_column_the_table_does_not_have():
-    with pytest.raises(ValueError, match="class_votes"):
-        TrackTable.empty().extend(1, class_votes=[[1.0, 0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="shape_votes"):
+        TrackTable.empty().extend(1, shape_votes=[[1.0, 0.0, 0.0, 0.0]])
 
 
 class CountingModel(ConstantVelocity):
@@ -102,3 +102,50 @@ def test_the_motion_model_does_the_prediction():
         assert coasted.predicted.all()
         moved[name] = float(coasted.positions[0, 0] - measured.positions[0, 0])
     assert moved["stationary"] == 0.0 and moved["shipped"] > 0.001
+
+
+def test_a_track_takes_the_class_its_measurements_vote_for():
+    """A track's class is the score-weighted vote of its measurements: a bird track stays a bird
+    through a few frames read as drone, a track born on a misreading turns to its object's class,
+    the share says how sure; association ignores the class (no track breaks on a misreading);
+    without classes every track is a drone."""
+    from swarmtrack_shared.schemas import DRONE_CLASS, class_id_of
+
+    from swarmtrack_tracker.core import Tracker3D
+
+    bird = class_id_of("bird")
+    tracker = Tracker3D()
+    positions = np.array([[0.0, 0.0, 3.0], [1.0, 0.0, 3.0]])
+    covs = np.repeat(np.eye(3)[None] * 1e-4, 2, axis=0)
+    scores = np.array([0.9, 0.9])
+    # Track 1 a bird throughout but for three drone readings; track 2 born on a bird misreading.
+    readings = [[bird, bird]] + [[bird, DRONE_CLASS]] * 9 + [[DRONE_CLASS, DRONE_CLASS]] * 3 + [[bird, DRONE_CLASS]] * 5
+    for k, classes in enumerate(readings):
+        snap = tracker.update(0.04 * k, positions, covs, scores, np.array(classes))
+    assert snap.ids.tolist() == [1, 2]
+    assert snap.class_ids.tolist() == [bird, DRONE_CLASS]
+    assert 0.6 < snap.class_scores[0] < 1.0 and 0.8 < snap.class_scores[1] < 1.0
+    plain = Tracker3D()
+    for k in range(3):
+        snap = plain.update(0.04 * k, positions, covs, scores)
+    assert snap.class_ids.tolist() == [DRONE_CLASS, DRONE_CLASS] and snap.class_scores.tolist() == [1.0, 1.0]
+    with pytest.raises(ValueError, match="class ids"):
+        plain.update(1.0, positions, covs, scores, np.array([0, 9]))
+
+
+def test_a_state_saved_before_the_class_votes_restores_its_tracks_as_drones():
+    """An upgrade keeps the tracks: a saved state without class votes loads, its tracks drones."""
+    from swarmtrack_tracker.core import Tracker3D
+    from swarmtrack_tracker.core.state import TrackerState
+
+    tracker = Tracker3D()
+    positions, covs = np.array([[0.0, 0.0, 3.0]]), np.eye(3)[None] * 1e-4
+    for k in range(3):
+        tracker.update(0.04 * k, positions, covs, np.array([0.9]), np.array([2]))
+    data = tracker.export_state().to_dict()
+    assert "class_votes" in data
+    del data["class_votes"]
+    restored = Tracker3D()
+    restored.restore_state(TrackerState.from_dict(data))
+    snap = restored.update(0.2, positions, covs, np.array([0.9]))
+    assert snap.ids.tolist() == [1] and snap.class_ids.tolist() == [0]

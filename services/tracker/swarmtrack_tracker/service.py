@@ -156,10 +156,10 @@ class TrackerService:
         return True
 
     def _track(self, msg: schemas.PointsMsg) -> None:
-        positions, covariances, scores = measurement_arrays(msg)
+        positions, covariances, scores, classes = measurement_arrays(msg)
         started = time.perf_counter()
         try:
-            snap = self.tracker.update(msg.capture_time_s, positions, covariances, scores)
+            snap = self.tracker.update(msg.capture_time_s, positions, covariances, scores, classes)
         except ValueError as exc:  # e.g. a capture time that runs backwards (a restarted camera)
             self.counters.inc("points.rejected")
             log.warning("frame %d rejected by the tracker: %s", msg.seq, exc)

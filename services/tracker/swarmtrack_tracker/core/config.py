@@ -23,6 +23,10 @@ class TrackerConfig(BaseModel):
     new_track_score: float = Field(0.7, gt=0.0, le=1.0, description="score to start a track")
     max_lost_frames: int = Field(25, ge=0, description="frames a lost track is kept")
     min_hits: int = Field(2, ge=1, description="measurements before a track is confirmed")
+    # A class read once is not a class: a track's votes outlive a run of misreadings (about 14
+    # measurements' half-life), yet a track born on the wrong class turns within a second.
+    class_vote_decay: float = Field(0.95, gt=0.0, le=1.0, description="factor on a track's class "
+                                    "votes at each of its measurements, before that one's score is added")
     gate: float = Field(16.27, gt=0.0,
                         description="chi-square gate on d^2, 3 dof (16.27 = 99.9%)")
     # White-noise acceleration needs a margin over the simulated drones' turns (1.5-2 m/s^2).

@@ -11,13 +11,14 @@ STATUS_NAMES = {int(TrackStatus.TENTATIVE): "tentative", int(TrackStatus.CONFIRM
                 int(TrackStatus.LOST): "lost"}
 
 
-def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PointsMsg -> positions (M, 3), covariances (M, 3, 3), scores (M,)."""
+def measurement_arrays(msg: schemas.PointsMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """PointsMsg -> positions (M, 3), covariances (M, 3, 3), scores (M,), classes (M,)."""
     m = len(msg.points)
     positions = np.array([p.position for p in msg.points], dtype=float).reshape(m, 3)
     covariances = np.array([p.covariance for p in msg.points], dtype=float).reshape(m, 3, 3)
     scores = np.array([p.score for p in msg.points], dtype=float).reshape(m)
-    return positions, covariances, scores
+    classes = np.array([p.class_id for p in msg.points], dtype=np.int64).reshape(m)
+    return positions, covariances, scores, classes
 
 
 def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -> schemas.TracksMsg:
@@ -35,6 +36,7 @@ def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -
             covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
             age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
             box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
+            class_id=int(snap.class_ids[i]), class_score=min(float(snap.class_scores[i]), 1.0),
         )
         for i in np.flatnonzero(snap.reported)
     ]

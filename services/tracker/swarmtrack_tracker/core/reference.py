@@ -61,7 +61,8 @@ class FilterpyTracker3D:
         matched_rows = {det_rows[det_pos] for det_pos in hit_dets}
         return [row for row in det_rows if row not in matched_rows]
 
-    def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
+    def update(self, t: float, positions, covariances, scores, classes=None) -> TrackSnapshot:
+        """Tracker3D.update's call; ``classes`` is accepted and ignored (one class, as the paper's)."""
         cfg = self.config
         positions, covariances, scores = validate_detections(positions, covariances, scores)
         if self._last_t is not None and t - self._last_t > cfg.max_dt:
@@ -194,6 +195,9 @@ class FilterpyTracker3D:
             last_seen=np.array([tr.last_seen for tr in tracks], dtype=float),
             predicted=np.array([tr.det_index < 0 for tr in tracks], dtype=bool),
             det_index=np.array([tr.det_index for tr in tracks], dtype=np.int64),
+            # The reference follows the paper's tracker, which knows one class.
+            class_ids=np.zeros(len(tracks), dtype=np.int64),
+            class_scores=np.ones(len(tracks)),
             reported=np.array([self._reported(tr) for tr in tracks], dtype=bool),
         )
 

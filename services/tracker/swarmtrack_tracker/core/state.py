@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from swarmtrack_shared.schemas import DRONE_CLASS, OBJECT_CLASSES
 
 from . import kalman
 
@@ -28,8 +29,10 @@ class Column:
 
     shape: tuple[int, ...] = ()
     dtype: type = float
-    fill: float = 0.0
+    fill: float | tuple[float, ...] = 0.0  # a tuple: one row of a vector column
     saved: bool = True
+    # Saved, but a file written before the column came has none: its tracks start at the fill.
+    added_later: bool = False
 
 
 # Every per-track array of Tracker3D. A new one is one line here: the table's select, extend
@@ -44,6 +47,10 @@ TRACK_COLUMNS: Mapping[str, Column] = {
     "misses": Column(dtype=np.int64),  # consecutive frames without a measurement
     "last_seen": Column(),  # time of the last measurement, s
     "last_measured": Column((3,)),  # filtered position at the last measurement
+    # Decayed, score-weighted votes of the classes of its measurements (schemas.OBJECT_CLASSES):
+    # the track's class is the winner. A track restored from a state saved without it is a drone.
+    "class_votes": Column((len(OBJECT_CLASSES),), fill=tuple(float(c == DRONE_CLASS) for c in range(len(OBJECT_CLASSES))),
+                          added_later=True),
     # Not saved: a restored track starts from the configured process noise.
     "nis": Column(fill=3.0, saved=False),  # smoothed normalised innovation squared (3 dof, mean 3)
     "accel_scale": Column(fill=1.0, saved=False),  # factor on accel_std (adaptive process noise)
@@ -129,8 +136,12 @@ class TrackerState:
         saved = saved_columns(columns)
         try:
             n = np.asarray(data["ids"]).reshape(-1).shape[0]
-            tracks = TrackTable(saved, {name: np.asarray(data[name], dtype=c.dtype).reshape(n, *c.shape)
-                                        for name, c in saved.items()})
+            # A column added later and missing from the file starts at its fill, as a restored
+            # track's unsaved columns do: an upgrade keeps the tracks.
+            tracks = TrackTable(saved, {
+                name: _appended(np.empty((0, *c.shape), c.dtype), c, None, n) if c.added_later and name not in data
+                else np.asarray(data[name], dtype=c.dtype).reshape(n, *c.shape)
+                for name, c in saved.items()})
             state = cls(last_t=None if data["last_t"] is None else float(data["last_t"]),
                         next_id=int(data["next_id"]), tracks=tracks)
         except (KeyError, TypeError, ValueError) as exc:

@@ -103,12 +103,26 @@ class TrackSnapshot:
     last_seen: np.ndarray  # (K,) time of the last measurement, s
     predicted: np.ndarray  # (K,) bool, no measurement this frame
     det_index: np.ndarray  # (K,) input row matched this frame, -1 if none
+    class_ids: np.ndarray  # (K,) int64 the winner of the track's class vote (schemas.OBJECT_CLASSES)
+    class_scores: np.ndarray  # (K,) the winner's share of the vote
     # (K,) bool: published; False for a lost track the report policy holds back (still live,
     # still re-associated: see TrackerConfig.report_lost_frames / report_lost_max_std_m)
     reported: np.ndarray
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
+
+
+def validate_classes(classes, count: int, n_classes: int) -> np.ndarray:
+    """(M,) int64 class ids of the detections, all 0 (drone) when None; ValueError naming the fault."""
+    if classes is None:
+        return np.zeros(count, dtype=np.int64)
+    classes = np.asarray(classes)
+    if classes.shape != (count,) or (count and not np.issubdtype(classes.dtype, np.integer)):
+        raise ValueError(f"classes must be ({count},) integers, got {classes.shape} {classes.dtype}")
+    if count and (classes.min() < 0 or classes.max() >= n_classes):
+        raise ValueError(f"class ids must be in [0, {n_classes}), got {classes.min()}..{classes.max()}")
+    return classes.astype(np.int64, copy=False)
 
 
 def validate_detections(positions, covariances, scores):
@@ -195,9 +209,11 @@ class Tracker3D:
         self._next_id = max(self._next_id, state.next_id)
         self._resuming = True
 
-    def update(self, t: float, positions, covariances, scores) -> TrackSnapshot:
+    def update(self, t: float, positions, covariances, scores, classes=None) -> TrackSnapshot:
         """Advance to capture time t (s) with detections positions (M, 3), covariances
-        (M, 3, 3), scores (M,); returns the live tracks."""
+        (M, 3, 3), scores (M,) and classes (M,) (schemas.OBJECT_CLASSES ids; None: all drones);
+        returns the live tracks. Association ignores the class: a class is voted on, over the
+        track's measurements, so one frame's misreading neither breaks a track nor starts one."""
         cfg = self.config
         t = float(t)
         if not math.isfinite(t):
@@ -205,6 +221,7 @@ class Tracker3D:
         if self._last_t is not None and not t > self._last_t:
             raise ValueError(f"timestamps must increase: got t={t!r} after t={self._last_t!r}")
         positions, covariances, scores = validate_detections(positions, covariances, scores)
+        classes = validate_classes(classes, scores.shape[0], self._tracks.class_votes.shape[1])
 
         if self._last_t is not None:
             dt = t - self._last_t
@@ -221,6 +238,7 @@ class Tracker3D:
         rows = np.flatnonzero(matched)
         if rows.size:
             self._correct(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
+            self._vote(rows, classes[det_of_track[rows]], scores[det_of_track[rows]])
         self._advance_lifecycle(matched, t)
         det_of_track = det_of_track[self._keep_live_tracks(matched)]
 
@@ -231,7 +249,7 @@ class Tracker3D:
             measured_now = self._tracks.states[det_of_track >= 0, :3]  # (K, 3)
             newborn = newborn[spaced_births(positions[newborn], scores[newborn], measured_now,
                                             cfg.min_birth_separation_m)]
-        self._start_tracks(positions[newborn], covariances[newborn], t)
+        self._start_tracks(positions[newborn], covariances[newborn], t, classes[newborn], scores[newborn])
         det_of_track = np.concatenate([det_of_track, newborn])
         return self._snapshot(t, det_of_track)
 
@@ -362,15 +380,26 @@ class Tracker3D:
         self._tracks = tracks.select(keep)
         return keep
 
-    def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> None:
-        """New tracks at the points (B, 3), covariances (B, 3, 3), with the next ids."""
+    def _vote(self, rows: np.ndarray, classes: np.ndarray, scores: np.ndarray) -> None:
+        """The measured tracks' class votes: the old ones decayed (class_vote_decay), then each
+        measurement's score added to its class."""
+        votes = self._tracks.class_votes
+        votes[rows] *= self.config.class_vote_decay
+        votes[rows, classes] += scores
+
+    def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float,
+                      classes: np.ndarray, scores: np.ndarray) -> None:
+        """New tracks at the points (B, 3), covariances (B, 3, 3), with the next ids, each voting
+        for its point's class (B,) with its score (B,)."""
         count = positions.shape[0]
         if not count:
             return
         status = TrackStatus.CONFIRMED if self.config.min_hits <= 1 else TrackStatus.TENTATIVE
+        votes = np.zeros((count, self._tracks.class_votes.shape[1]))
+        votes[np.arange(count), classes] = scores
         self._tracks = self._tracks.extend(
             count, **self.motion.initiate(positions, covariances), ids=np.arange(self._next_id, self._next_id + count),
-            status=status, last_seen=t, last_measured=positions)
+            status=status, last_seen=t, last_measured=positions, class_votes=votes)
         self._next_id += count
 
     def _reported(self) -> np.ndarray:
@@ -403,5 +432,7 @@ class Tracker3D:
             last_seen=tracks.last_seen.copy(),
             predicted=det_of_track < 0,
             det_index=det_of_track.astype(np.int64),
+            class_ids=tracks.class_votes.argmax(axis=1),
+            class_scores=tracks.class_votes.max(axis=1) / np.maximum(tracks.class_votes.sum(axis=1), 1e-12),
             reported=self._reported(),
         )
