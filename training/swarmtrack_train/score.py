@@ -218,6 +218,18 @@ def video_row(video: VideoScore, split: str, threshold: float) -> dict:
     return row
 
 
+def _no_ap_for_unknown_classes(report: dict) -> None:
+    """A class the model does not have gets no AP (None, shown '-'), not a 0 it never competed for."""
+    known = set(report["model_classes"])
+    for metrics in report["splits_metrics"].values():
+        for kind, c in metrics["classes"].items():
+            if kind not in known:
+                c["ap30"] = c["ap50"] = None
+    for row in report["videos"]:
+        if row["kind"] not in known:
+            row["ap50_as_itself"] = None
+
+
 def environment(model: Path) -> dict:
     import onnxruntime
 
@@ -246,7 +258,7 @@ def markdown(report: dict) -> str:
         f"- path: {cfg['path']}; NMS IoU {cfg['nms_iou']}, service score floor {cfg['score_floor']}",
         f"- threshold: {report['threshold']:.4f} = {cfg['threshold_rule']['rule']} "
         f"(min precision {cfg['threshold_rule']['min_precision']}, IoU {cfg['threshold_rule']['match_iou']}), "
-        "picked on the calibration half (drone-class boxes; every non-drone frame a negative), reported on the test half",
+        f"{cfg['threshold_rule']['picked_on']}; reported on the test half",
         f"- frames: every {cfg['frame_step']}-th decoded frame (0, {cfg['frame_step']}, ...) of each video, labels from "
         "the corrected csv files (`swarmtrack_eval.halmstad.load_halmstad_labels`)",
         f"- splits (by video, seed {cfg['split_seed']}, of the training split's val videos, each kind apart):",
@@ -311,6 +323,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frame-step", type=int, default=3, help="score every n-th frame of each video")
     parser.add_argument("--seed", type=int, default=0, help="seed of the calibration / test split")
     parser.add_argument("--min-precision", type=float, default=0.9)
+    parser.add_argument("--threshold", type=float, default=None,
+                        help="score at this drone threshold instead of picking one (another model's operating point)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--synthetic", nargs="*", default=[], metavar="NAME=FOLDER", help="YOLO folders scored at the same threshold")
     parser.add_argument("--json", type=Path, default=REPO_ROOT / "results" / "detector.json")
@@ -329,11 +343,16 @@ def main(argv: list[str] | None = None) -> None:
             scored[split].append(score_video(detector, args.src / f"{name}.mp4", args.frame_step))
             print(f"{split}: {name} ({len(scored[split][-1].frames)} frames)", flush=True)
 
-    dets, truths = _as_drone_task(scored["calibration"])
-    scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
-    threshold = round(pick_threshold(scores, tp, n_truth, args.min_precision), 4)
-    rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)", "min_precision": args.min_precision,
-            "match_iou": MATCH_IOU, "rule": RULE}
+    if args.threshold is None:
+        dets, truths = _as_drone_task(scored["calibration"])
+        scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
+        threshold = round(pick_threshold(scores, tp, n_truth, args.min_precision), 4)
+        rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)",
+                "min_precision": args.min_precision, "match_iou": MATCH_IOU, "rule": RULE}
+    else:
+        threshold = args.threshold
+        rule = {"picked_on": "given (--threshold)", "min_precision": args.min_precision, "match_iou": MATCH_IOU,
+                "rule": "a fixed threshold"}
     report: dict = {
         "environment": environment(args.model),
         "config": {
@@ -351,6 +370,7 @@ def main(argv: list[str] | None = None) -> None:
         | {"all": split_metrics([v for videos in scored.values() for v in videos], threshold, args.min_precision)},
         "videos": [video_row(v, split, threshold) for split, videos in scored.items() for v in videos],
     }
+    _no_ap_for_unknown_classes(report)
     synthetic = {}
     for item in args.synthetic:
         name, folder = item.split("=", 1)
