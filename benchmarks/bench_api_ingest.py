@@ -1,7 +1,9 @@
 """Ingest of the API gateway: TracksMsg of N tracks at R Hz -> current state + SQLite history.
 
-Two measurements, printed as one table:
+Every tenth track is a bird, the rest drones (the history indexes each state's class). Three
+measurements, printed as one table:
 - writer alone: HistoryWriter fed as fast as it takes messages (upper bound of rows/s);
+- reads of that history: a page of 1,000 drones (the default class) and of 1,000 birds;
 - end to end: a publisher process (with the zenoh router) publishes pre-encoded TracksMsg at the
   target rate; this process runs the API runtime (subscribe, decode, current state, batched
   SQLite writes) and reports sustained committed rows/s, drops, writer lag and its own CPU.
@@ -24,21 +26,26 @@ from swarmtrack_shared.testing import client_settings, free_port
 
 from swarmtrack_api.runtime import ApiRuntime
 from swarmtrack_api.settings import ApiSettings, RetentionSettings, WriterSettings
-from swarmtrack_api.store import HistoryWriter
+from swarmtrack_api.store import HistoryQuery, HistoryWriter
 from swarmtrack_api.store_sqlite import SqliteHistory
+
+
+BIRD = schemas.class_id_of("bird")
 
 
 def make_message(rig_id: str, seq: int, n_tracks: int, t: float) -> schemas.TracksMsg:
     tracks = [schemas.Track(id=i + 1, status="confirmed", predicted=False, position=(0.001 * i, 0.5, 1.0),
                             velocity=(0.3, -0.1, 0.0), covariance=((1e-4, 0, 0), (0, 1e-4, 0), (0, 0, 4e-4)),
-                            age=seq, hits=seq, last_seen_s=t) for i in range(n_tracks)]
+                            age=seq, hits=seq, last_seen_s=t, class_id=BIRD if i % 10 == 9 else schemas.DRONE_CLASS,
+                            class_score=0.9) for i in range(n_tracks)]
     return schemas.TracksMsg(rig_id=rig_id, seq=seq, capture_time_s=t, producer="bench", tracks=tracks)
 
 
 def bench_writer(n_tracks: int, messages: int, db_dir: Path) -> dict:
     db = SqliteHistory(db_dir / "writer.sqlite3")
     counters = Counters()
-    writer = HistoryWriter(db, WriterSettings(inbox_messages=messages + 1), RetentionSettings(), counters)
+    writer = HistoryWriter(db, WriterSettings(max_queued_rows=(messages + 1) * n_tracks), RetentionSettings(),
+                           counters)
     batch = [make_message("rig0", seq, n_tracks, seq / 25) for seq in range(messages)]
     start = time.perf_counter()
     writer.start()
@@ -46,7 +53,13 @@ def bench_writer(n_tracks: int, messages: int, db_dir: Path) -> dict:
         writer.submit(message)
     writer.stop()
     elapsed = time.perf_counter() - start
-    return {"rows": writer.rows, "seconds": elapsed, "rows_per_s": writer.rows / elapsed}
+    reads = {}
+    for name, class_id in (("drones", schemas.DRONE_CLASS), ("birds", BIRD)):
+        query = HistoryQuery(start=batch[len(batch) // 2].capture_time_s, class_ids=(class_id,))
+        read_start = time.perf_counter()
+        rows, _ = db.page(query, limit=1000)
+        reads[name] = (len(rows), 1000 * (time.perf_counter() - read_start))
+    return {"rows": writer.rows, "seconds": elapsed, "rows_per_s": writer.rows / elapsed, "reads": reads}
 
 
 def _publisher(endpoint: str, n_tracks: int, rate_hz: float, seconds: float, ready, go, done) -> None:
@@ -120,6 +133,8 @@ def main() -> None:
     print(f"{'measurement':<28}{'rows':>10}{'rows/s':>12}    notes")
     print(f"{'writer alone (max)':<28}{writer['rows']:>10,}{writer['rows_per_s']:>12,.0f}    "
           f"{writer['seconds']:.2f} s")
+    for name, (rows, ms) in writer["reads"].items():
+        print(f"{'page of ' + name + ' (read)':<28}{rows:>10,}{'':>12}    {ms:.1f} ms, from the middle of the history")
     print(f"{'end to end (sustained)':<28}{e2e['rows']:>10,}{e2e['rows_per_s']:>12,.0f}    "
           f"of {e2e['expected']:,} expected; API CPU {e2e['cpu_pct']:.0f}% of one core; "
           f"max writer queue {e2e['max_queue']} msgs")

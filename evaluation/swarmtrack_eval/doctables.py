@@ -268,6 +268,9 @@ def _detector_line(det: Source) -> str:
                         f"model sha256 {env['model_sha256'][:12]}...)")
 
 
+OTHER_KINDS = ("bird", "airplane", "helicopter")
+
+
 def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
     """(label, metrics, real) of every scored set: the test half, the calibration half, the synthetic ones."""
     out = []
@@ -276,9 +279,13 @@ def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
         if split not in det["splits_metrics"]:
             continue
         m = det["splits_metrics"][split]
+        if "classes" in m:  # scored on every kind (four-class scoring)
+            others = ", ".join(f"{c['videos']} {kind}" for kind, c in m["classes"].items())
+            negatives = f"{others} videos, {_thousands(sum(c['frames'] for c in m['classes'].values()))} frames"
+        else:
+            negatives = f"{m['bird_videos']} bird videos, {_thousands(m['bird_frames'])} frames"
         label = (f"{name} ({m['drone_videos']} drone videos, {_thousands(m['images'])} frames, "
-                 f"{_thousands(m['objects'])} drones; {m['bird_videos']} bird videos, {_thousands(m['bird_frames'])} "
-                 "frames)" + (", threshold picked here" if split == "calibration" else ""))
+                 f"{_thousands(m['objects'])} drones; {negatives})" + (", threshold picked here" if split == "calibration" else ""))
         out.append((label, m, True))
     for key, m in det.get("synthetic", {}).items():
         label = f"{SYNTHETIC_LABELS.get(key, key)} ({_thousands(m['images'])} images, {_thousands(m['objects'])} drones)"
@@ -289,8 +296,20 @@ def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:
 def _pr(m: dict, real: bool, split_test: bool) -> str:
     text = f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f}"
     if real and split_test:
-        text += f" ({m['precision_iou30_with_birds']:.2f} with the bird frames)"
+        if "classes" in m:
+            text += f" ({m['precision_iou30_with_negatives']:.2f} with the non-drone frames)"
+        else:
+            text += f" ({m['precision_iou30_with_birds']:.2f} with the bird frames)"
     return text
+
+
+def _false_drones(m: dict, real: bool) -> str:
+    if not real:
+        return "-"
+    if "classes" in m:
+        return " / ".join(f"{m['classes'][k]['false_drones_per_frame']:.3f}" if k in m["classes"] else "-"
+                          for k in OTHER_KINDS)
+    return f"{m['false_drones_per_bird_frame']:.3f}"
 
 
 def detector(det: Source, training: bool = False) -> str:
@@ -299,29 +318,45 @@ def detector(det: Source, training: bool = False) -> str:
     rows = []
     for i, (label, m, real) in enumerate(_detector_sets(det.data)):
         cells = [label, f"{m['ap30']:.2f}", f"{m['ap50']:.2f}", _pr(m, real, i == 0),
-                 *([f"{m['recall_iou50']:.2f}"] if training else []),
-                 f"{m['false_drones_per_bird_frame']:.3f}" if real else "-"]
+                 *([f"{m['recall_iou50']:.2f}"] if training else []), _false_drones(m, real)]
         if i == 0 and not training:
             label, *rest = cells
             cells = [f"**{label.split(' (')[0]}** ({label.split(' (', 1)[1]}"] + [f"**{c}**" for c in rest]
         rows.append(cells)
     at = "@" if training else "at "
+    four = "classes" in det.data["splits_metrics"].get("test", {})
+    false_header = ("false drones per frame: bird / airplane / helicopter" if four
+                    else "false drones / bird frame" if training else "false drones per bird frame")
     header = ["set", "AP@0.3", "AP@0.5", f"precision / recall {at}{det.data['threshold']}, IoU 0.3",
-              *(["recall, IoU 0.5", "false drones / bird frame"] if training else ["false drones per bird frame"])]
+              *(["recall, IoU 0.5"] if training else []), false_header]
+    return markdown_table(header, rows) + "\n\n" + _detector_line(det)
+
+
+def detector_classes(det: Source) -> str:
+    """The other classes of a four-class scoring: per half, each class's videos, false drones and AP as itself."""
+    rows = []
+    for split, name in (("test", "test half"), ("calibration", "calibration half")):
+        for kind, c in det.data["splits_metrics"][split].get("classes", {}).items():
+            ap = "-" if c["ap50"] is None else f"{c['ap30']:.2f} / {c['ap50']:.2f}"
+            rows.append([name, kind, f"{c['videos']} / {_thousands(c['frames'])}", f"{c['false_drones_per_frame']:.3f}",
+                         f"{c['worst_video_false_drones_per_frame']:.3f}", ap])
+    header = ["set", "class", "videos / frames", f"false drones per frame at {det.data['threshold']}",
+              "worst video's", "AP@0.3 / AP@0.5 as itself"]
     return markdown_table(header, rows) + "\n\n" + _detector_line(det)
 
 
 def training_detector_videos(det: Source) -> str:
     rows = []
     for split in ("test", "calibration"):
-        for kind in ("drone", "bird"):
+        for kind in ("drone", *OTHER_KINDS):
             for v in (v for v in det.data["videos"] if v["split"] == split and v["kind"] == kind):
                 if kind == "drone":
                     rows.append([v["video"], split, str(v["frames"]), str(v["objects"]), f"{v['ap30']:.2f}",
                                  f"{v['ap50']:.2f}", f"{v['precision_iou30']:.2f}", f"{v['recall_iou30']:.2f}", "-"])
                 else:
-                    rows.append([v["video"], split, str(v["frames"]), "-", "-", "-", "-", "-",
-                                 f"{v['false_drones_per_frame']:.3f}"])
+                    own = v.get("ap50_as_itself")
+                    rows.append([v["video"], split, str(v["frames"]), "-", "-", "-" if own is None else f"{own:.2f}",
+                                 "-", "-", f"{v['false_drones_per_frame']:.3f}"])
     header = ["video", "split", "frames", "drones", "AP@0.3", "AP@0.5", "precision", "recall", "false drones / frame"]
     return markdown_table(header, rows) + "\n\n" + _detector_line(det)
 

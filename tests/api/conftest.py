@@ -24,10 +24,12 @@ def pytest_configure(config):
 
 
 def make_track(track_id: int, *, status: str = "confirmed", position=(0.0, 0.0, 1.0), velocity=(0.0, 0.0, 0.0),
-               predicted: bool = False, t: float = 0.0) -> schemas.Track:
+               predicted: bool = False, t: float = 0.0, object_class: str = "drone",
+               class_score: float = 1.0) -> schemas.Track:
     return schemas.Track(id=track_id, status=status, predicted=predicted, position=position, velocity=velocity,
                          covariance=((0.01, 0.001, 0.0), (0.001, 0.02, 0.002), (0.0, 0.002, 0.03)),
-                         age=3, hits=2, last_seen_s=t)
+                         age=3, hits=2, last_seen_s=t, class_id=schemas.class_id_of(object_class),
+                         class_score=class_score)
 
 
 def make_tracks_msg(rig_id: str, seq: int, t: float, tracks: list[schemas.Track]) -> schemas.TracksMsg:

@@ -33,18 +33,22 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 CONFIRMED_RGB = (0x34, 0xD3, 0x99)  # STATUS_COLOURS.confirmed in dashboard.js
+CLASS_RGB = {"bird": (0xB4, 0xA5, 0xF5), "airplane": (0x8C, 0xCB, 0xEC), "helicopter": (0xEB, 0xA6, 0xCD)}  # CLASS_STYLES
 DRONE_SIZE_M = 0.3
+# Other objects than drones (issue 27), beside the swarm: id -> (class, vote share)
+OTHERS = {21: ("bird", 0.8), 22: ("airplane", 0.95), 23: ("helicopter", 0.7)}
 
 
 class MovingSwarm:
     """Publishes, from a thread, what the pipeline would: tracks of ``drones`` drones flying
-    Lissajous paths inside the 2 m cube at ``rate_hz``, a preview of the left camera (drones drawn
+    Lissajous paths inside the 2 m cube at ``rate_hz`` (with ``others``, also a bird and a
+    helicopter beside the cube and an airplane far out: ``OTHERS``), a preview of the left camera (drones drawn
     where the rig projects them, with their boxes as detections) every ``preview_every`` frames,
     and ServiceStats of a detector and a tracker through the services' own PeriodicStats."""
 
     def __init__(self, publisher, session, rig_id: str = "rig0", drones: int = 8, rate_hz: float = 20.0,
-                 preview_every: int = 8) -> None:
-        self.publisher, self.rig_id, self.drones = publisher, rig_id, drones
+                 preview_every: int = 8, others: bool = False) -> None:
+        self.publisher, self.rig_id, self.drones, self.others = publisher, rig_id, drones, others
         self.rate_hz, self.preview_every = rate_hz, preview_every
         self.rig = StereoRig.looking_at(3.0, elevation_deg=10.0)
         self.seq = 0
@@ -99,7 +103,24 @@ class MovingSwarm:
                 velocity=tuple(velocities[i]), covariance=((1e-4, 0, 0), (0, 1e-4, 0), (0, 0, 4e-4)),
                 age=seq, hits=seq if status != "lost" else max(0, seq - 5), last_seen_s=t,
                 box_left=None if status == "lost" else tuple(float(v) for v in boxes[i])))
+        if self.others:
+            tracks += self.other_tracks(seq, t)
         return schemas.TracksMsg(rig_id=self.rig_id, seq=seq, capture_time_s=t, producer="tracker-test", tracks=tracks)
+
+    def other_tracks(self, seq: int, t: float) -> list[schemas.Track]:
+        """A bird drifting behind the cube (y = 1.05), a helicopter before it (y = -1.05), both
+        off the drones' paths, and an airplane 40 m out (off the views: drawn at their edge)."""
+        positions = np.array([[-0.9 + 0.3 * math.sin(0.5 * t), 1.05, 0.3], [40.0 - 2.0 * t, 25.0, 8.0],
+                              [0.9, -1.05, -0.3 + 0.2 * math.sin(t)]])                   # (3, 3)
+        velocities = np.array([[0.15 * math.cos(0.5 * t), 0.0, 0.0], [-2.0, 0.0, 0.0], [0.0, 0.0, 0.2 * math.cos(t)]])
+        boxes = self.boxes(positions)
+        inside = (boxes[:, 0] > 0) & (boxes[:, 2] < self.rig.width) & (boxes[:, 1] > 0) & (boxes[:, 3] < self.rig.height)
+        return [schemas.Track(
+            id=track_id, status="confirmed", predicted=False, position=tuple(positions[i]), velocity=tuple(velocities[i]),
+            covariance=((1e-4, 0, 0), (0, 1e-4, 0), (0, 0, 4e-4)), age=seq, hits=seq, last_seen_s=t,
+            box_left=tuple(float(v) for v in boxes[i]) if inside[i] else None,
+            class_id=schemas.class_id_of(name), class_score=share)
+            for i, (track_id, (name, share)) in enumerate(OTHERS.items())]
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -216,6 +237,72 @@ def test_dashboard_shows_moving_tracks_preview_analytics_and_services(api_settin
     assert any(side_first["positions"][i] != side_second["positions"][i] for i in side_first["positions"])
     assert (image["width"], image["height"]) == (640, 640) and image["seq"] in swarm.preview_seqs
     assert image["overlay"] == ",".join(str(t.id) for t in published.tracks if t.box_left is not None)
+
+
+def _near(rgb, wanted, tolerance: int = 40) -> bool:
+    return np.abs(np.subtract(rgb, wanted)).max() <= tolerance
+
+
+def test_dashboard_shows_other_objects_muted_and_drones_first(api_settings, publisher, router_endpoint, serve,
+                                                              browser, tmp_path):
+    """Issue 27: beside the drones, a bird, an airplane and a helicopter are drawn in their class's
+    colour and shape (the airplane, 40 m out, at the view's edge), listed after the drones with
+    their class and vote share (also the views' tooltip), counted apart from the drones, left out
+    of the swarm figures, and labelled by class on the camera preview. The class picker hides a
+    class, and the address keeps it hidden when the page is opened again."""
+    with serve(api_settings()) as base, client_session(router_endpoint) as session, \
+            MovingSwarm(publisher, session, drones=4, others=True):
+        page = browser.new_page(viewport={"width": 1480, "height": 1050})
+        errors: list[str] = []
+        page.on("pageerror", lambda error: errors.append(str(error)))
+        page.goto(base + "/")
+        page.wait_for_selector('#tracks-table tbody tr[data-track-id="23"]', timeout=15_000)
+        page.wait_for_function("() => document.querySelector('#swarm-figures dd')?.textContent === '2'",
+                               timeout=15_000)
+        page.wait_for_function("() => (document.querySelector('#preview-overlay').dataset.trackIds || '')"
+                               ".includes('21')", timeout=15_000)
+        page.wait_for_timeout(1500)  # trails for the picture
+        top, side = _drawn(page, "#view-top"), _drawn(page, "#view-side")
+        classes = json.loads(page.get_attribute("#view-top", "data-classes"))
+        rows = page.eval_on_selector_all("#tracks-table tbody tr", """rows => rows.map(r => [Number(r.dataset.trackId),
+            r.dataset.class, r.classList.contains('other'), r.cells[1].textContent])""")
+        badges = (page.text_content("#track-count"), page.text_content("#other-count"),
+                  page.is_visible("#other-badge"), page.text_content("#swarm-caption"))
+        canvas_width = page.evaluate("() => document.querySelector('#view-top').clientWidth")
+        page.screenshot(path=str(tmp_path / "dashboard-classes.png"), full_page=True)
+        shutil.copyfile(tmp_path / "dashboard-classes.png", "/tmp/dashboard-classes.png")
+        bird_at = _drawn(page, "#view-top")["positions"]["21"]  # it drifts slowly: a pixel or two a frame
+        page.hover("#view-top", position={"x": bird_at[0], "y": bird_at[1]})
+        tooltip = page.get_attribute("#view-top", "title")
+
+        page.click("#class-picker input[value=bird]")
+        page.wait_for_function("() => !document.querySelector('#tracks-table tbody tr[data-track-id=\"21\"]')",
+                               timeout=5_000)
+        page.wait_for_function("() => !('21' in JSON.parse(document.querySelector('#view-top').dataset.classes))",
+                               timeout=5_000)
+        address = page.url
+        drone_box_disabled = page.is_disabled("#class-picker input[value=drone]")
+        again = browser.new_page(viewport={"width": 1480, "height": 1050})
+        again.goto(address)
+        again.wait_for_selector('#tracks-table tbody tr[data-track-id="23"]', timeout=15_000)
+        bird_shown_again = again.is_checked("#class-picker input[value=bird]")
+        rows_again = again.eval_on_selector_all("#tracks-table tbody tr", "rows => rows.map(r => Number(r.dataset.trackId))")
+    assert errors == []
+    assert classes == {**{str(i): "drone" for i in range(1, 5)}, "21": "bird", "22": "airplane", "23": "helicopter"}
+    # drones first, then the others, muted, each with its class and (below 1) its vote share
+    assert [tuple(r[:3]) for r in rows] == [(1, "drone", False), (2, "drone", False), (3, "drone", False),
+                                            (4, "drone", False), (21, "bird", True), (22, "airplane", True),
+                                            (23, "helicopter", True)]
+    assert [r[3] for r in rows[3:]] == ["drone", "bird80%", "airplane95%", "helicopter70%"]
+    assert badges == ("4 (2 confirmed)", "3", True, "confirmed drones")
+    assert tooltip.startswith("21 · bird (80 % of its vote) · confirmed · "), tooltip
+    for drawn in (top, side):  # each other object has its class's colour where it is drawn
+        for track_id, (name, _) in OTHERS.items():
+            assert _near(drawn["pixels"][str(track_id)], CLASS_RGB[name]), (track_id, drawn["pixels"])
+        assert sum(_near(drawn["pixels"][str(i)], CONFIRMED_RGB) for i in (1, 2)) >= 1  # drones on top
+    assert top["positions"]["22"][0] >= canvas_width - 8.5  # the airplane far out: at the right edge
+    assert "hide=bird" in address and drone_box_disabled
+    assert not bird_shown_again and 21 not in rows_again and 22 in rows_again
 
 
 def test_dashboard_with_an_api_key(api_settings, publisher, router_endpoint, serve, browser):

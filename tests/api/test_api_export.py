@@ -48,7 +48,9 @@ def test_export_csv_and_jsonl(api_settings, publisher):
         page = client.get("/api/v1/history", params={"limit": 10_000}).json()
     assert as_csv.headers["content-type"].startswith("text/csv")
     table = list(csv.DictReader(io.StringIO(as_csv.text)))
-    assert list(table[0]) == list(COLUMNS) and len(table) == 1200
+    # the stored columns, the class by name
+    assert list(table[0]) == [c if c != "class_id" else "class" for c in COLUMNS] and len(table) == 1200
+    assert {(r["class"], r["class_score"]) for r in table} == {("drone", "1.0")}
     assert [(float(r["t"]), int(r["track_id"])) for r in table] == [(r["t"], r["track_id"]) for r in page["data"]]
     lines = [json.loads(line) for line in as_jsonl.text.splitlines()]
     assert as_jsonl.headers["content-type"].startswith("application/x-ndjson")

@@ -30,12 +30,13 @@ def _metric(text: str, name: str, **labels: str) -> float:
 
 
 def test_metrics_expose_counters_gauges_and_http_timings(api_settings, publisher, make_track, make_tracks_msg):
-    """/metrics reports received/malformed messages, stored rows, current tracks per status and
-    request timings labelled by route template."""
+    """/metrics reports received/malformed messages, stored rows, current tracks per class and
+    status, and request timings labelled by route template."""
     with TestClient(create_app(api_settings())) as client:
         publisher.wait_matched("rig0")
         publisher.publish_raw("rig0", b"{}", b"{}")
-        publisher.publish(make_tracks_msg("rig0", 1, 1.0, [make_track(1), make_track(2), make_track(3, status="lost")]))
+        publisher.publish(make_tracks_msg("rig0", 1, 1.0, [make_track(1), make_track(2, object_class="bird"),
+                                                          make_track(3, status="lost")]))
         assert wait_for(lambda: client.get("/health").json()["db_rows"] == 3, 15.0)
         client.get("/api/v1/tracks/2")
         client.get("/api/v1/tracks/77")
@@ -46,8 +47,10 @@ def test_metrics_expose_counters_gauges_and_http_timings(api_settings, publisher
     assert _metric(text, "swarmtrack_api_events_total", event="tracks.malformed") == 1
     assert _metric(text, "swarmtrack_api_history_rows") == 3
     assert _metric(text, "swarmtrack_api_bus_connected") == 1
-    assert _metric(text, "swarmtrack_api_current_tracks", rig="rig0", status="confirmed") == 2
-    assert _metric(text, "swarmtrack_api_current_tracks", rig="rig0", status="lost") == 1
+    # (the exposition writes labels in name order)
+    assert _metric(text, "swarmtrack_api_current_tracks", **{"class": "drone"}, rig="rig0", status="confirmed") == 1
+    assert _metric(text, "swarmtrack_api_current_tracks", **{"class": "bird"}, rig="rig0", status="confirmed") == 1
+    assert _metric(text, "swarmtrack_api_current_tracks", **{"class": "drone"}, rig="rig0", status="lost") == 1
     for status in ("200", "404"):
         assert _metric(text, "swarmtrack_api_http_request_duration_seconds_count",
                        method="GET", route="/api/v1/tracks/{track_id}", status=status) == 1

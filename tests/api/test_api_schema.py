@@ -57,9 +57,10 @@ def seeded_api(tmp_path_factory, serve, tracks_publisher, make_track, make_track
             for rig in ("rig0", "rig1"):
                 publisher.wait_matched(rig)
                 for seq in range(5):
+                    # track 3 a bird: responses carry every class the schema allows, not only drones
                     tracks = [make_track(i + 1, position=(0.1 * seq, 0.2 * i, 1.0), velocity=(1.0 - i, 0.0, 0.0),
-                                         t=seq * 0.04).model_copy(update={"box_left": (10.0, 20.0, 40.0, 35.0)})
-                              for i in range(3)]
+                                         t=seq * 0.04, object_class="bird" if i == 2 else "drone", class_score=0.75)
+                              .model_copy(update={"box_left": (10.0, 20.0, 40.0, 35.0)}) for i in range(3)]
                     publisher.publish(make_tracks_msg(rig, seq, seq * 0.04, tracks))
             publisher.wait_matched_key(keys.preview("rig0"))
             publisher.publish_preview("rig0", 4, 0.16, make_image(800, 800), [schemas.Detection(box=(10, 20, 40, 35),

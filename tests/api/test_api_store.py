@@ -11,7 +11,7 @@ from swarmtrack_shared.bus import Counters, wait_for
 
 from swarmtrack_api.settings import RetentionSettings, WriterSettings
 from swarmtrack_api.store import Cursor, HistoryError, HistoryQuery, HistoryWriter, Region, rows_of
-from swarmtrack_api.store_sqlite import SqliteHistory
+from swarmtrack_api.store_sqlite import SqliteHistory, page_sql
 
 
 def _fill(db: SqliteHistory, make_track, make_tracks_msg, rig: str, frames: int, per_frame: int,
@@ -23,14 +23,20 @@ def _fill(db: SqliteHistory, make_track, make_tracks_msg, rig: str, frames: int,
             conn.insert(rows_of(msg))
 
 
-def test_db_uses_wal_and_both_indexes(tmp_path):
-    """The file is in WAL mode with the (rig_id, track_id, t) and (t) indexes."""
+def _indexes(path) -> list[list[str]]:
+    """The columns of each index of track_states, sorted."""
+    with closing(sqlite3.connect(path)) as conn:
+        return sorted([c[2] for c in conn.execute(f"PRAGMA index_info({name})")] for (name,) in conn.execute(
+            "SELECT name FROM sqlite_master WHERE type='index' AND tbl_name='track_states' AND sql IS NOT NULL"))
+
+
+def test_db_uses_wal_and_its_indexes(tmp_path):
+    """The file is in WAL mode with the (class_id, t), (rig_id, track_id, t) and (t) indexes and
+    the unique (rig_id, track_id, seq)."""
     db = SqliteHistory(tmp_path / "h.sqlite3")
-    conn = sqlite3.connect(db.path)
-    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    indexes = {name: [c[2] for c in conn.execute(f"PRAGMA index_info({name})")]
-               for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type='index' AND sql IS NOT NULL")}
-    assert sorted(indexes.values()) == [["rig_id", "track_id", "seq"], ["rig_id", "track_id", "t"], ["t"]]
+    with closing(sqlite3.connect(db.path)) as conn:
+        assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert _indexes(db.path) == [["class_id", "t"], ["rig_id", "track_id", "seq"], ["rig_id", "track_id", "t"], ["t"]]
 
 
 def test_newer_schema_is_refused(tmp_path):
@@ -86,6 +92,43 @@ def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg)
     assert sorted((r["x"], r["y"]) for r in box) == [(x, y) for x in (1.0, 2.0, 3.0) for y in (1.0, 2.0)]
     empty, _ = db.page(HistoryQuery(region=Region((0.0, 2.0, -1.0), (5.0, 1.0, 1.0))), limit=100)
     assert empty == []  # min above max on an axis: a box that holds nothing
+
+
+def test_filters_by_class(tmp_path, make_track, make_tracks_msg):
+    """class_ids keep the states of those classes, each state by its own class; None keeps all."""
+    db = SqliteHistory(tmp_path / "h.sqlite3")
+    with closing(db.open_writer()) as conn:
+        conn.insert(rows_of(make_tracks_msg("rig0", 1, 1.0, [make_track(1), make_track(2, object_class="bird")])))
+        conn.insert(rows_of(make_tracks_msg("rig0", 2, 2.0, [make_track(1), make_track(2, object_class="drone"),
+                                                            make_track(3, object_class="helicopter")])))
+
+    def states(**query) -> list[tuple[int, int]]:
+        return [(r["seq"], r["track_id"]) for r in db.iter_rows(HistoryQuery(**query), chunk_rows=1)]
+
+    assert states(class_ids=(0,)) == [(1, 1), (2, 1), (2, 2)]
+    assert states(class_ids=(1,)) == [(1, 2)]
+    assert states(class_ids=(1, 3)) == [(1, 2), (2, 3)]
+    assert states(class_ids=(0,), track_id=2, rig_id="rig0") == [(2, 2)]
+    assert states(class_ids=(2,)) == [] and len(states()) == 5
+
+
+@pytest.mark.parametrize(("query", "index"), [
+    (HistoryQuery(class_ids=(0,)), "track_states_class_t"),
+    (HistoryQuery(class_ids=(1,), rig_id="rig0", start=1.0), "track_states_class_t"),
+    (HistoryQuery(class_ids=(0, 1)), "track_states_t"),
+    (HistoryQuery(), "track_states_t"),
+    (HistoryQuery(class_ids=(0,), rig_id="rig0", track_id=3), "track_states_rig_track_t"),
+    (HistoryQuery(class_ids=(0,), track_id=3), "track_states_t"),
+])
+def test_pages_walk_an_index_in_order(tmp_path, query, index):
+    """Each page of a class-filtered read walks an index in (t, row_id) order and never sorts its
+    matches (a temporary B-tree would sort every matching row of the history per page): one class
+    by (class_id, t), several classes or none by (t), a track by its rig's track index."""
+    db = SqliteHistory(tmp_path / "h.sqlite3")
+    sql, params = page_sql(query, 10, Cursor(1.0, 5))
+    with closing(sqlite3.connect(db.path)) as conn:
+        plan = [row[3] for row in conn.execute("EXPLAIN QUERY PLAN " + sql, params)]
+    assert len(plan) == 1 and f"USING INDEX {index} " in plan[0] and "TEMP B-TREE" not in str(plan), plan
 
 
 def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from swarmtrack_shared import schemas
 
+from .classes import keeps
+
 _BLOCK_ROWS = 256
 _EPS = 1e-12
 
@@ -153,13 +155,15 @@ def close_approaches(positions: np.ndarray, velocities: np.ndarray, separation_m
     return found
 
 
-def analyse_frame(message, statuses: set[str], separation_m: float, horizon_s: float, max_alerts: int,
-                  producer: str = "") -> tuple[schemas.SwarmAnalyticsMsg, int]:
-    """One rig's TracksMsg -> (its SwarmAnalyticsMsg, the number of close approaches before the cap).
+def analyse_frame(message, statuses: set[str], classes: tuple[int, ...] | None, separation_m: float,
+                  horizon_s: float, max_alerts: int, producer: str = "") -> tuple[schemas.SwarmAnalyticsMsg, int]:
+    """One rig's TracksMsg -> (its SwarmAnalyticsMsg, the number of close approaches before the cap),
+    over its tracks of ``statuses`` and of class ids ``classes`` (``None``: every class).
 
     Shared by GET /api/v1/analytics and the analytics topic, so both say the same.
     """
-    tracks = sorted((t for t in message.tracks if t.status in statuses), key=lambda t: t.id)
+    tracks = sorted((t for t in message.tracks if t.status in statuses and keeps(classes, t.class_id)),
+                    key=lambda t: t.id)
     positions = np.array([t.position for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
     velocities = np.array([t.velocity for t in tracks], dtype=float).reshape(-1, 3)  # (N, 3)
     stats = swarm_stats(positions, velocities)

@@ -29,11 +29,18 @@ the latest frame of each rig in memory and every track state in SQLite.
 * ``/api/v1/rigs``: rigs seen; ``/api/v1/rigs/{rig}/preview`` and ``preview.jpg``: the newest left
   camera image with its detections and the tracks of that same frame.
 * ``/api/v1/services``: every pipeline service instance from its stats reports (up, rates, latency).
-* WebSocket ``/api/v1/stream?rig=..&status=..``: one JSON ``TracksUpdate`` per frame as it arrives;
-  ``/api/v1/stream/sse`` (same filters): the same updates as server-sent events, one ``data:`` each.
+* WebSocket ``/api/v1/stream?rig=..&status=..&class=..``: one JSON ``TracksUpdate`` per frame as it
+  arrives; ``/api/v1/stream/sse`` (same filters): the same updates as server-sent events, one
+  ``data:`` each.
 * ``/health``, ``/live``, ``/ready`` (never need a key), ``/metrics`` (Prometheus: this service and
   every service that reports stats).
 * ``/`` (also ``/dashboard``): the live web dashboard.
+
+Tracks are of four object classes (``drone``, ``bird``, ``airplane``, ``helicopter``: each track's
+``class``, by the vote of its boxes, and its ``class_score``). Current tracks, history, export and
+both streams give drones unless asked ``?class=bird,airplane`` (a comma list, repeatable) or
+``?class=all``; a track asked for by id comes whatever its class. Analytics and close-approach
+alerts count drones (the ``analytics_classes`` setting) unless asked ``?class=``.
 
 A query parameter a route does not declare is refused with 422 (a typo never widens a filter).
 When the service has an ``api_key``, send it as the ``X-API-Key`` header (the WebSocket and the
@@ -91,7 +98,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app = FastAPI(
         title="swarmtrack API",
         version="1.0.0",
-        summary="Current 3D drone tracks and their durable history",
+        summary="Current 3D tracks of drones (and of birds, airplanes, helicopters) and their durable history",
         description=DESCRIPTION,
         lifespan=lifespan,
     )

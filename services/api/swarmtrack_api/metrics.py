@@ -15,6 +15,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Histo
 from prometheus_client.registry import Collector
 from prometheus_client.utils import floatToGoString
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from swarmtrack_shared.schemas import class_name
 
 from .runtime import ApiRuntime
 
@@ -43,11 +44,12 @@ class RuntimeCollector(Collector):
                                 value=int(runtime.bus_connected()))
         yield GaugeMetricFamily("swarmtrack_api_stream_clients", "connected stream clients (WebSocket and server-sent events)",
                                 value=runtime.broadcast.clients)
-        current = GaugeMetricFamily("swarmtrack_api_current_tracks", "current tracks of fresh rigs",
-                                    labels=["rig", "status"])
+        current = GaugeMetricFamily("swarmtrack_api_current_tracks", "current tracks of fresh rigs by object "
+                                    "class and status", labels=["rig", "class", "status"])
         for rig_id, snapshot in runtime.live.current().items():
-            for track_status, n in sorted(Counter(t.status for t in snapshot.message.tracks).items()):
-                current.add_metric([rig_id, track_status], n)
+            counts = Counter((class_name(t.class_id), t.status) for t in snapshot.message.tracks)
+            for (object_class, track_status), n in sorted(counts.items()):
+                current.add_metric([rig_id, object_class, track_status], n)
         yield current
         # The API's own hop of the per-hop latency breakdown (the other hops arrive as ServiceStats).
         latency = HistogramMetricFamily("swarmtrack_api_stage_latency_ms", "milliseconds from a frame's capture "

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
-from swarmtrack_shared.schemas import BoxXYXY, Mat3, Track, TracksMsg, TrackStatusName, Vec3
+from swarmtrack_shared.schemas import BoxXYXY, Mat3, Track, TracksMsg, TrackStatusName, Vec3, class_name
+
+from .classes import ObjectClassName
 
 
 class _Public(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # "class" is a Python keyword: such fields are named object_class here and "class" on the wire.
+    model_config = ConfigDict(extra="forbid", validate_by_name=True, serialize_by_alias=True)
+
+
+ClassScore = Annotated[float, Field(ge=0.0, le=1.0, description="the class's share of the track's running, "
+                                                                 "score-weighted vote of its boxes' classes")]
 
 
 class ErrorPublic(_Public):
@@ -48,13 +55,17 @@ class TrackPublic(_Public):
     seq: int = Field(description="sequence number of that frame's TracksMsg")
     box_left: BoxXYXY | None = Field(None, description="left-image box (x1, y1, x2, y2, full-resolution "
                                                        "pixels) of this frame's measurement; null when predicted")
+    object_class: ObjectClassName = Field(alias="class", description="the track's class: the winner of the vote "
+                                                                    "of its boxes' classes")
+    class_score: ClassScore
 
     @classmethod
     def of(cls, message: TracksMsg, track: Track) -> "TrackPublic":
         return cls(id=track.id, rig_id=message.rig_id, status=track.status, predicted=track.predicted,
                    position=track.position, velocity=track.velocity, covariance=track.covariance,
                    age=track.age, hits=track.hits, last_seen_s=track.last_seen_s,
-                   updated_at=message.capture_time_s, seq=message.seq, box_left=track.box_left)
+                   updated_at=message.capture_time_s, seq=message.seq, box_left=track.box_left,
+                   object_class=class_name(track.class_id), class_score=track.class_score)
 
 
 class TracksPublic(_Public):
@@ -77,6 +88,9 @@ class TrackStatePublic(_Public):
     age: int
     hits: int
     last_seen_s: float
+    object_class: ObjectClassName = Field(alias="class", description="the track's class at this state (states "
+                                                                    "stored before classes were known read as drone)")
+    class_score: ClassScore
 
     @classmethod
     def of_row(cls, row: dict) -> "TrackStatePublic":
@@ -84,7 +98,8 @@ class TrackStatePublic(_Public):
 
 
 def state_fields(row: dict) -> dict:
-    """A history row (store.COLUMNS) -> the fields of TrackStatePublic, covariance rebuilt whole."""
+    """A history row (store.COLUMNS) -> the fields of TrackStatePublic by their public names,
+    covariance rebuilt whole."""
     cxx, cxy, cxz, cyy, cyz, czz = (row[k] for k in ("cxx", "cxy", "cxz", "cyy", "cyz", "czz"))
     return {
         "rig_id": row["rig_id"], "track_id": row["track_id"], "seq": row["seq"], "t": row["t"],
@@ -92,6 +107,7 @@ def state_fields(row: dict) -> dict:
         "position": (row["x"], row["y"], row["z"]), "velocity": (row["vx"], row["vy"], row["vz"]),
         "covariance": ((cxx, cxy, cxz), (cxy, cyy, cyz), (cxz, cyz, czz)),
         "age": row["age"], "hits": row["hits"], "last_seen_s": row["last_seen_s"],
+        "class": class_name(row["class_id"]), "class_score": row["class_score"],
     }
 
 
@@ -149,6 +165,7 @@ class RigsPublic(_Public):
 class PreviewBoxPublic(_Public):
     box: BoxXYXY = Field(description="x1, y1, x2, y2 in preview pixels")
     score: float
+    object_class: ObjectClassName = Field(alias="class", description="the detector's class of the box")
 
 
 class PreviewTrackPublic(_Public):
@@ -156,6 +173,7 @@ class PreviewTrackPublic(_Public):
     status: TrackStatusName
     predicted: bool
     box: BoxXYXY | None = Field(description="left-image box in preview pixels; null without a measurement")
+    object_class: ObjectClassName = Field(alias="class", description="the track's class")
 
 
 class PreviewPublic(_Public):

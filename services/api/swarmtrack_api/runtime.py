@@ -19,6 +19,7 @@ from swarmtrack_shared.service import LatencyRecorder
 
 from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
+from .classes import class_ids
 from .live import LiveState
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
@@ -96,16 +97,18 @@ class ApiRuntime:
         self.broadcast.publish_threadsafe(message)
 
     def _publish_analytics(self) -> None:
-        """Each interval, every rig's swarm figures of its newest frame on keys.analytics(rig)."""
+        """Each interval, every rig's swarm figures of its newest frame on keys.analytics(rig): its
+        confirmed tracks of the analytics_classes (drones by default)."""
         cfg = self.settings.analytics
+        classes = class_ids(self.settings.analytics_classes)
         publishers: dict[str, zenoh.Publisher] = {}
         last_seq: dict[str, int] = {}
         while not self._analytics_stop.wait(cfg.interval_s):
             for rig_id, snapshot in self.live.current().items():
                 if last_seq.get(rig_id) == snapshot.message.seq:
                     continue  # nothing new for this rig
-                msg, _ = analyse_frame(snapshot.message, {"confirmed"}, cfg.separation_m, cfg.horizon_s,
-                                       cfg.max_alerts, producer="api")
+                msg, _ = analyse_frame(snapshot.message, {"confirmed"}, classes, cfg.separation_m,
+                                       cfg.horizon_s, cfg.max_alerts, producer="api")
                 if rig_id not in publishers:
                     publishers[rig_id] = bus.declare_publisher(self.session, keys.analytics(rig_id))
                 payload, attachment = schemas.encode(msg)

@@ -14,6 +14,8 @@ from swarmtrack_shared.bus import BusSettings
 from swarmtrack_shared.net import is_loopback
 from swarmtrack_shared.schemas import Id
 
+from .classes import DEFAULT_CLASSES, ObjectClassName
+
 #: A rig id as the messages spell it (swarmtrack_shared.schemas.Id: the pattern is written there once).
 RigId = Id
 #: Largest id or seq a client may ask for: SQLite's INTEGER is 64-bit signed.
@@ -109,6 +111,9 @@ class ApiSettings(BaseSettings):
     port: int = Field(8000, ge=1, le=65535)
     db_path: Path = Field(Path("swarmtrack-history.sqlite3"), description="SQLite history file")
     analytics: AnalyticsTopicSettings = Field(default_factory=AnalyticsTopicSettings)
+    analytics_classes: list[ObjectClassName] = Field(
+        list(DEFAULT_CLASSES), min_length=1, description="object classes the swarm figures and close-approach alerts count: "
+                                             "the analytics topic's, and GET /api/v1/analytics' without ?class=")
     rigs: list[RigId] | None = Field(None, description="rigs to follow; None follows every rig")
     stale_after_s: float | None = Field(
         5.0, gt=0.0, description="a rig whose last TracksMsg arrived longer ago (receive clock) is left out "

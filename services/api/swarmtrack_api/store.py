@@ -29,8 +29,9 @@ log = logging.getLogger("swarmtrack.api.store")
 
 # ---- rows ------------------------------------------------------------------------------------
 # One row per track state per TracksMsg. The covariance is symmetric: its upper triangle is kept.
+# class_id is the track's class at that state (an OBJECT_CLASSES index), class_score its vote share.
 COLUMNS = ("rig_id", "track_id", "seq", "t", "status", "predicted", "x", "y", "z", "vx", "vy", "vz",
-           "cxx", "cxy", "cxz", "cyy", "cyz", "czz", "age", "hits", "last_seen_s")
+           "cxx", "cxy", "cxz", "cyy", "cyz", "czz", "age", "hits", "last_seen_s", "class_id", "class_score")
 
 
 def rows_of(message: TracksMsg) -> list[tuple]:
@@ -41,7 +42,7 @@ def rows_of(message: TracksMsg) -> list[tuple]:
         rows.append((message.rig_id, track.id, message.seq, message.capture_time_s, track.status,
                      int(track.predicted), *track.position, *track.velocity,
                      cov[0][0], cov[0][1], cov[0][2], cov[1][1], cov[1][2], cov[2][2],
-                     track.age, track.hits, track.last_seen_s))
+                     track.age, track.hits, track.last_seen_s, track.class_id, track.class_score))
     return rows
 
 
@@ -87,7 +88,8 @@ class Region:
 
 @dataclass(frozen=True)
 class HistoryQuery:
-    """Filters of a history read; ``None`` means no filter. Times are capture times (inclusive)."""
+    """Filters of a history read; ``None`` means no filter. Times are capture times (inclusive);
+    ``class_ids`` are OBJECT_CLASSES indices, matched against each state's own class."""
 
     start: float | None = None
     end: float | None = None
@@ -95,6 +97,7 @@ class HistoryQuery:
     track_id: int | None = None
     statuses: tuple[str, ...] | None = None
     region: Region | None = None
+    class_ids: tuple[int, ...] | None = None
 
 
 # ---- what a backend offers -------------------------------------------------------------------
@@ -121,7 +124,8 @@ class HistoryWriteConnection(Protocol):
 
 class History(Protocol):
     """Every stored track state. Rows read back are dicts of ``COLUMNS`` plus ``row_id``, an
-    integer that grows with each insert and orders states of equal capture time."""
+    integer that grows with each insert and orders states of equal capture time. States stored
+    before the history knew classes read back as drones (class_id 0, class_score 1.0)."""
 
     @property
     def location(self) -> str:

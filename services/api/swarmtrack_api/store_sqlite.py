@@ -29,24 +29,36 @@ CREATE TABLE IF NOT EXISTS track_states (
     cyy REAL NOT NULL, cyz REAL NOT NULL, czz REAL NOT NULL,
     age INTEGER NOT NULL,
     hits INTEGER NOT NULL,
-    last_seen_s REAL NOT NULL
+    last_seen_s REAL NOT NULL,
+    class_id INTEGER NOT NULL DEFAULT 0,
+    class_score REAL NOT NULL DEFAULT 1.0
 );
 CREATE INDEX IF NOT EXISTS track_states_rig_track_t ON track_states (rig_id, track_id, t);
 -- One state per track and frame: a TracksMsg that comes twice (history replayed by the tracker's
 -- cache after an outage, see runtime.py) adds no rows.
 CREATE UNIQUE INDEX IF NOT EXISTS track_states_key ON track_states (rig_id, track_id, seq);
 CREATE INDEX IF NOT EXISTS track_states_t ON track_states (t);
+-- Every default read asks for one class (drones): walked in (t, row_id) order per class.
+CREATE INDEX IF NOT EXISTS track_states_class_t ON track_states (class_id, t);
 CREATE TABLE IF NOT EXISTS rigs (
     rig_id TEXT PRIMARY KEY,
     newest_t REAL NOT NULL
 );
 """
-_SCHEMA_VERSION = 2  # 2: (rig_id, track_id, seq) unique
-# Version 1 files may hold the same state twice: keep the first copy, so the unique index can be built.
-_MIGRATE_FROM_1 = """
+_SCHEMA_VERSION = 3  # 2: (rig_id, track_id, seq) unique; 3: each state's class
+# What takes a file of version v to v + 1, before _SCHEMA adds what is missing (tables, indexes).
+_MIGRATIONS = {
+    # Version 1 files may hold the same state twice: keep the first copy, so the unique index can be built.
+    1: """
 DELETE FROM track_states WHERE row_id NOT IN
     (SELECT min(row_id) FROM track_states GROUP BY rig_id, track_id, seq);
-"""
+""",
+    # States stored before the detector knew classes were all drones (a constant default: no rewrite).
+    2: """
+ALTER TABLE track_states ADD COLUMN class_id INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE track_states ADD COLUMN class_score REAL NOT NULL DEFAULT 1.0;
+""",
+}
 
 
 def _where(query: HistoryQuery) -> tuple[str, list]:
@@ -69,11 +81,31 @@ def _where(query: HistoryQuery) -> tuple[str, list]:
     if query.statuses:
         clauses.append(f"status IN ({','.join('?' * len(query.statuses))})")
         params.extend(query.statuses)
+    if query.class_ids is not None:
+        # One class walks the (class_id, t) index in order. Several classes ("+": off that index,
+        # whose IN would merge them with a sort of every match per page) walk (t); a track id
+        # walks the rig's track index, and never a whole class.
+        if len(query.class_ids) == 1 and query.track_id is None:
+            clauses.append("class_id = ?")
+        else:
+            clauses.append(f"+class_id IN ({','.join('?' * len(query.class_ids))})")
+        params.extend(query.class_ids)
     if query.region is not None:
         for axis, lo, hi in zip("xyz", query.region.minimum, query.region.maximum):
             clauses.append(f"{axis} BETWEEN ? AND ?")
             params.extend((lo, hi))
     return " AND ".join(clauses) or "1", params
+
+
+def page_sql(query: HistoryQuery, limit: int, after: Cursor | None = None) -> tuple[str, list]:
+    """The SELECT of up to ``limit`` states matching ``query`` after ``after``, in (t, row_id)
+    order, and its parameters (tests read its query plan)."""
+    where, params = _where(query)
+    if after is not None:
+        where += " AND (t, row_id) > (?, ?)"
+        params += [after.t, after.row_id]
+    return (f"SELECT row_id, {','.join(COLUMNS)} FROM track_states WHERE {where} ORDER BY t, row_id LIMIT ?",
+            [*params, limit])
 
 
 class SqliteHistory:
@@ -84,16 +116,21 @@ class SqliteHistory:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with closing(self._connect()) as conn:
             version = conn.execute("PRAGMA user_version").fetchone()[0]
-            if version not in (0, 1, _SCHEMA_VERSION):
+            if not 0 <= version <= _SCHEMA_VERSION:
                 raise RuntimeError(f"{self.path} has history schema version {version}; this build reads "
                                    f"{_SCHEMA_VERSION}")
             conn.execute("PRAGMA journal_mode=WAL")  # persistent: readers run beside the writer
-            if version == 1:
-                removed = conn.execute(_MIGRATE_FROM_1).rowcount
-                log.info("history %s: schema 1 -> %d (%d duplicate state(s) removed)", self.path,
-                         _SCHEMA_VERSION, removed)
-            conn.executescript(_SCHEMA)
-            conn.execute(f"PRAGMA user_version={_SCHEMA_VERSION}")
+            # Version 0 is a new file (_SCHEMA makes it whole). One transaction: a migration that
+            # fails half-way (a full disk) leaves the file as it was, at its old version.
+            steps = [_MIGRATIONS[v] for v in range(version, _SCHEMA_VERSION)] if version else []
+            if steps:  # indexing every stored state's class: seconds for millions of rows
+                log.info("history %s: migrating schema %d -> %d", self.path, version, _SCHEMA_VERSION)
+            before = conn.total_changes
+            conn.executescript(f"BEGIN IMMEDIATE; {''.join(steps)} {_SCHEMA} "
+                               f"PRAGMA user_version={_SCHEMA_VERSION}; COMMIT;")
+            if steps:
+                log.info("history %s: now schema %d (%d duplicate state(s) removed)", self.path, _SCHEMA_VERSION,
+                         conn.total_changes - before)
 
     @property
     def location(self) -> str:
@@ -158,14 +195,8 @@ class SqliteHistory:
 
     @staticmethod
     def _select(conn: sqlite3.Connection, query: HistoryQuery, limit: int, after: Cursor | None) -> list[dict]:
-        where, params = _where(query)
-        if after is not None:
-            where += " AND (t, row_id) > (?, ?)"
-            params += [after.t, after.row_id]
         conn.row_factory = sqlite3.Row
-        cursor = conn.execute(f"SELECT row_id, {','.join(COLUMNS)} FROM track_states WHERE {where} "
-                              f"ORDER BY t, row_id LIMIT ?", [*params, limit])
-        return [dict(row) for row in cursor]
+        return [dict(row) for row in conn.execute(*page_sql(query, limit, after))]
 
 
 class SqliteWriteConnection:

@@ -1,16 +1,18 @@
-"""Dependencies shared by the routes: the runtime and the optional API key."""
+"""Dependencies shared by the routes: the runtime, the optional API key, the strict query check
+and the ``?class=`` filter of the track routes."""
 
 from __future__ import annotations
 
 import secrets
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, Security, WebSocket, WebSocketException, status
+from fastapi import Depends, HTTPException, Query, Request, Security, WebSocket, WebSocketException, status
 from fastapi.dependencies.models import Dependant
 from fastapi.exceptions import RequestValidationError
 from fastapi.security import APIKeyHeader, APIKeyQuery
 from starlette.requests import HTTPConnection
 
+from ..classes import CLASS_QUERY_DESCRIPTION, DEFAULT_CLASSES, ClassValues, class_ids
 from ..models import ErrorPublic, InvalidRequestPublic
 from ..runtime import ApiRuntime
 
@@ -104,3 +106,15 @@ GUARDED = [Depends(require_api_key), Depends(reject_unknown_query)]
 GUARDED_STREAM = [Depends(require_api_key_or_query), Depends(reject_unknown_query)]
 STREAM_RESPONSES = {401: {"model": ErrorPublic, "description": f"missing or wrong {API_KEY_HEADER} header "
                                                                f"or ?{API_KEY_QUERY}="}, **INVALID}
+
+
+
+def class_selection(
+    class_: Annotated[ClassValues, Query(alias="class", description=f"{CLASS_QUERY_DESCRIPTION}; drone when "
+                                                                   "omitted")] = DEFAULT_CLASSES,
+) -> tuple[int, ...] | None:
+    return class_ids(class_)
+
+
+#: The class filter of a track route as class ids (``None``: every class); drone unless ``?class=``.
+Classes = Annotated[tuple[int, ...] | None, Depends(class_selection)]

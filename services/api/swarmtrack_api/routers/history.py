@@ -12,12 +12,12 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
 from fastapi.responses import StreamingResponse
-from swarmtrack_shared.schemas import TrackStatusName
+from swarmtrack_shared.schemas import TrackStatusName, class_name
 
 from ..models import ErrorPublic, HistoryPage, InvalidRequestPublic, TrackStatePublic, state_fields
 from ..settings import HISTORY_LIMIT_MAX, INT64_MAX, RigId
 from ..store import COLUMNS, CURSOR_PATTERN, Cursor, HistoryQuery, Region
-from .deps import GUARDED, GUARDED_RESPONSES, Runtime
+from .deps import GUARDED, GUARDED_RESPONSES, Classes, Runtime
 
 router = APIRouter(prefix="/api/v1", tags=["history"], dependencies=GUARDED,
                    responses=GUARDED_RESPONSES)
@@ -84,13 +84,16 @@ def history(
     times: Annotated[TimeRange, Depends(time_range)],
     box: Annotated[Region | None, Depends(region)],
     after: Annotated[Cursor | None, Depends(parse_cursor)],
+    classes: Classes,
     rig: Annotated[RigId | None, Query(description="only this rig")] = None,
     status_: Statuses = (),
     limit: Limit = 1000,
 ) -> HistoryPage:
-    """Stored states of every track, ordered by capture time, filtered by time, rig, status and
-    world box. Follow ``next`` (as ``?cursor=``) with the same filters for the following page."""
-    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, statuses=status_ or None, region=box)
+    """Stored states of every track, ordered by capture time, filtered by time, rig, status, class
+    (drones unless ``?class=``; each state's class as it was then) and world box. Follow ``next``
+    (as ``?cursor=``) with the same filters for the following page."""
+    query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, statuses=status_ or None, region=box,
+                         class_ids=classes)
     return _page(runtime, query, limit, after)
 
 
@@ -103,8 +106,9 @@ def track_history(
     rig: Annotated[RigId | None, Query(description="rig id; needed when the id exists on several rigs")] = None,
     limit: Limit = 1000,
 ) -> HistoryPage:
-    """Stored states of one track in capture-time order. 404 when the id was never seen (on
-    ``rig``); 409 when it exists on several rigs and ``rig`` is not given."""
+    """Stored states of one track in capture-time order, whatever its class (the id chooses the
+    track). 404 when the id was never seen (on ``rig``); 409 when it exists on several rigs and
+    ``rig`` is not given."""
     rigs = set(runtime.history.rigs_with_track(track_id)) | {msg.rig_id for msg, _ in runtime.live.find(track_id)}
     if rig is not None:
         if rig not in rigs:
@@ -125,16 +129,19 @@ def export_history(
     runtime: Runtime,
     times: Annotated[TimeRange, Depends(time_range)],
     box: Annotated[Region | None, Depends(region)],
-    format: Annotated[Literal["csv", "jsonl"], Query(description="CSV (one column per stored field) "
-                                                                  "or JSON Lines of TrackStatePublic")] = "csv",
+    classes: Classes,
+    format: Annotated[Literal["csv", "jsonl"],
+                      Query(description="CSV (one column per stored field, the class by name) or JSON Lines of "
+                                        "TrackStatePublic")] = "csv",
     rig: Annotated[RigId | None, Query()] = None,
     track_id: Annotated[int | None, Query(ge=1, le=INT64_MAX)] = None,
     status_: Statuses = (),
     limit: Annotated[int | None, Query(ge=1, description="at most this many states; all when omitted")] = None,
 ) -> StreamingResponse:
-    """Every matching state in capture-time order, streamed (no page cap)."""
+    """Every matching state in capture-time order, streamed (no page cap); the filters of
+    /api/v1/history, and ``track_id``."""
     query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id,
-                         statuses=status_ or None, region=box)
+                         statuses=status_ or None, region=box, class_ids=classes)
     rows = runtime.history.iter_rows(query, limit=limit)
     if format == "csv":
         body, media = _csv_lines(rows), "text/csv"
@@ -144,12 +151,16 @@ def export_history(
                              headers={"Content-Disposition": f'attachment; filename="swarmtrack-history.{format}"'})
 
 
+#: The CSV export's header: the stored columns, the class by its name as everywhere in the API.
+CSV_COLUMNS = tuple("class" if column == "class_id" else column for column in COLUMNS)
+
+
 def _csv_lines(rows: Iterator[dict]) -> Iterator[str]:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COLUMNS)
+    writer.writerow(CSV_COLUMNS)
     for n, row in enumerate(rows, 1):
-        writer.writerow(row[c] for c in COLUMNS)
+        writer.writerow(class_name(row[c]) if c == "class_id" else row[c] for c in COLUMNS)
         if n % 1000 == 0:  # hand the client chunks, not one line per write
             yield _drain(buffer)
     yield _drain(buffer)

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, status
 from fastapi.responses import Response
-from swarmtrack_shared.schemas import BoxXYXY
+from swarmtrack_shared.schemas import BoxXYXY, class_name
 
 from ..live import Preview
 from ..models import ErrorPublic, PreviewBoxPublic, PreviewPublic, PreviewTrackPublic, RigPublic, RigsPublic
@@ -67,19 +67,21 @@ def _scaled(box: BoxXYXY, scale: float) -> BoxXYXY:
 
 @router.get("/rigs/{rig}/preview", response_model=PreviewPublic, responses=_NOT_FOUND)
 def preview_meta(runtime: Runtime, rig: RigPath, seq: SeqQuery = None) -> PreviewPublic:
-    """The preview's frame, its detections and the tracks of that same frame, all boxes in preview
-    pixels (divide by ``scale`` for full resolution). 404 until a detector sent a preview."""
+    """The preview's frame, its detections and the tracks of that same frame (every class: it is a
+    picture of the frame), all boxes in preview pixels (divide by ``scale`` for full resolution).
+    404 until a detector sent a preview."""
     preview = _find_preview(runtime, rig, seq)
     header = preview.header
     frame_tracks = runtime.live.tracks_at(rig, header.seq)
     tracks = None if frame_tracks is None else [
-        PreviewTrackPublic(id=t.id, status=t.status, predicted=t.predicted,
+        PreviewTrackPublic(id=t.id, status=t.status, predicted=t.predicted, object_class=class_name(t.class_id),
                            box=None if t.box_left is None else _scaled(t.box_left, header.scale))
         for t in sorted(frame_tracks.tracks, key=lambda t: t.id)]
     return PreviewPublic(
         rig_id=rig, seq=header.seq, capture_time_s=header.capture_time_s, width=header.width, height=header.height,
         scale=header.scale, age_s=runtime.live.age_s(preview.received_monotonic),
-        detections=[PreviewBoxPublic(box=_scaled(d.box, header.scale), score=d.score) for d in header.detections],
+        detections=[PreviewBoxPublic(box=_scaled(d.box, header.scale), score=d.score,
+                                     object_class=class_name(d.class_id)) for d in header.detections],
         tracks=tracks)
 
 

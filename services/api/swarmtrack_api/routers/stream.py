@@ -13,25 +13,27 @@ from pydantic import Field
 from swarmtrack_shared.schemas import TrackStatusName, TracksMsg
 
 from ..broadcast import StreamClient
+from ..classes import keeps
 from ..models import ErrorPublic, TrackPublic, TracksPublic
 from ..settings import RigId
-from .deps import GUARDED_STREAM, STREAM_RESPONSES, Runtime, require_api_key_ws
+from .deps import GUARDED_STREAM, STREAM_RESPONSES, Classes, Runtime, require_api_key_ws
 
 router = APIRouter(prefix="/api/v1", tags=["stream"])
 
 
 class TracksUpdate(TracksPublic):
     """One frame of one rig, as sent on /api/v1/stream and /api/v1/stream/sse (after the client's
-    status filter)."""
+    status and class filters)."""
 
     rig_id: str
     seq: int
     updated_at: float = Field(description="capture time of the frame")
 
 
-def update_of(message: TracksMsg, statuses: frozenset[str] | None) -> TracksUpdate:
+def update_of(message: TracksMsg, statuses: frozenset[str] | None,
+              classes: tuple[int, ...] | None) -> TracksUpdate:
     data = [TrackPublic.of(message, track) for track in sorted(message.tracks, key=lambda tr: tr.id)
-            if statuses is None or track.status in statuses]
+            if (statuses is None or track.status in statuses) and keeps(classes, track.class_id)]
     return TracksUpdate(rig_id=message.rig_id, seq=message.seq, updated_at=message.capture_time_s,
                         data=data, count=len(data))
 
@@ -40,12 +42,14 @@ def update_of(message: TracksMsg, statuses: frozenset[str] | None) -> TracksUpda
 async def stream(
     websocket: WebSocket,
     runtime: Runtime,
+    classes: Classes,
     rig: Annotated[list[RigId] | None, Query()] = None,
     status_: Annotated[list[TrackStatusName] | None, Query(alias="status")] = None,
 ) -> None:
     """Sends a ``TracksUpdate`` JSON text message for every TracksMsg of the chosen rigs (all by
-    default), keeping only tracks of the chosen statuses. A client that reads too slowly skips
-    the oldest updates. Closes with 1013 when the server has max_clients already.
+    default), keeping only tracks of the chosen statuses and classes (drones by default). A
+    client that reads too slowly skips the oldest updates. Closes with 1013 when the server has
+    max_clients already.
 
     With an api_key configured, send it as ``X-API-Key`` or, from a browser (which cannot set
     headers on a WebSocket), as ``?key=``; a wrong or missing key closes with 1008."""
@@ -65,7 +69,7 @@ async def stream(
             if disconnected in done:
                 next_update.cancel()
                 return
-            await websocket.send_text(update_of(next_update.result(), statuses).model_dump_json())
+            await websocket.send_text(update_of(next_update.result(), statuses, classes).model_dump_json())
     finally:
         runtime.broadcast.unsubscribe(client)
         disconnected.cancel()
@@ -99,12 +103,14 @@ async def sse_client(runtime: Runtime, rig: RigsQuery = ()) -> AsyncIterator[Str
             responses={**STREAM_RESPONSES, 503: {"model": ErrorPublic, "description": "max_clients are connected"}})
 async def stream_sse(
     client: Annotated[StreamClient, Depends(sse_client)],
+    classes: Classes,
     status_: StatusesQuery = (),
 ) -> AsyncIterable[TracksUpdate]:
     """Server-sent events: one ``data:`` event holding a ``TracksUpdate`` (the JSON the WebSocket
-    sends) for every TracksMsg of the chosen rigs, with only tracks of the chosen statuses; a
-    ``: ping`` comment keeps an idle connection open. A client that reads too slowly skips the
-    oldest updates. The key, when configured, as ``X-API-Key`` or ``?key=``."""
+    sends) for every TracksMsg of the chosen rigs, with only tracks of the chosen statuses and
+    classes (drones by default); a ``: ping`` comment keeps an idle connection open. A client
+    that reads too slowly skips the oldest updates. The key, when configured, as ``X-API-Key``
+    or ``?key=``."""
     statuses = frozenset(status_) if status_ else None
     while True:
-        yield update_of(await client.queue.get(), statuses)
+        yield update_of(await client.queue.get(), statuses, classes)

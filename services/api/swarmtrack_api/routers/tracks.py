@@ -7,9 +7,10 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Path, Query, status
 from swarmtrack_shared.schemas import TrackStatusName
 
+from ..classes import keeps
 from ..models import ErrorPublic, TrackPublic, TracksPublic
 from ..settings import INT64_MAX, RigId
-from .deps import GUARDED, GUARDED_RESPONSES, Runtime
+from .deps import GUARDED, GUARDED_RESPONSES, Classes, Runtime
 
 router = APIRouter(prefix="/api/v1", tags=["tracks"], dependencies=GUARDED,
                    responses=GUARDED_RESPONSES)
@@ -21,18 +22,20 @@ RigQuery = Annotated[RigId | None, Query(description="rig id; needed when the id
 @router.get("/tracks", response_model=TracksPublic)
 def list_tracks(
     runtime: Runtime,
+    classes: Classes,
     rig: Annotated[tuple[RigId, ...], Query(description="only these rigs (repeatable); every rig when omitted")] = (),
     status_: Annotated[tuple[TrackStatusName, ...],
                        Query(alias="status", description="only these statuses (repeatable); every status when "
                                                          "omitted")] = (),
 ) -> TracksPublic:
-    """Current tracks of every fresh rig, every status unless filtered, ordered by rig then id."""
+    """Current tracks of every fresh rig, ordered by rig then id: drones of every status unless
+    filtered (``?class=all``: every class)."""
     data = []
     for rig_id, snapshot in runtime.live.current().items():
         if rig and rig_id not in rig:
             continue
         for track in sorted(snapshot.message.tracks, key=lambda tr: tr.id):
-            if not status_ or track.status in status_:
+            if (not status_ or track.status in status_) and keeps(classes, track.class_id):
                 data.append(TrackPublic.of(snapshot.message, track))
     return TracksPublic(data=data, count=len(data))
 
@@ -40,8 +43,9 @@ def list_tracks(
 @router.get("/tracks/{track_id}", response_model=TrackPublic,
             responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
 def get_track(runtime: Runtime, track_id: TrackId, rig: RigQuery = None) -> TrackPublic:
-    """One current track. Ids are per rig: if the id is current on several rigs and ``rig`` is not
-    given, the answer is 409 naming those rigs (never a silent pick)."""
+    """One current track, whatever its class (the id chooses it). Ids are per rig: if the id is
+    current on several rigs and ``rig`` is not given, the answer is 409 naming those rigs (never a
+    silent pick)."""
     found = [(msg, track) for msg, track in runtime.live.find(track_id) if rig is None or msg.rig_id == rig]
     if not found:
         where = f" on rig {rig!r}" if rig else ""

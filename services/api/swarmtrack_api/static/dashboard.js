@@ -2,8 +2,12 @@
 //
 // Tracks come from the WebSocket /api/v1/stream (every frame); while it is down the page polls
 // /api/v1/tracks. The preview, analytics, services and health are polled. Every drawn track's
-// pixel position is written to its canvas as data-positions (JSON), so that tests and users can
-// see what the page shows.
+// pixel position is written to its canvas as data-positions (JSON), and its class as data-classes,
+// so that tests and users can see what the page shows.
+//
+// Tracks of every class are asked for (?class=all): drones are drawn prominent (status colours,
+// on top), birds, airplanes and helicopters muted (a shape and colour per class, smaller, under
+// the drones). The class picker hides the classes a user does not want; drones always show.
 "use strict";
 
 (() => {
@@ -19,6 +23,15 @@
   const TABLE_MIN_INTERVAL_MS = 200;    // the table is text: 5 Hz is plenty
   const RATE_WINDOW_MS = 3000;
   const STATUS_COLOURS = { confirmed: "#34d399", tentative: "#fbbf24", lost: "#94a3b8" };
+  const DRONE = "drone";
+  // Non-drones: a class colour (paler than the status colours) and a shape of their own.
+  const CLASS_STYLES = {
+    drone: { shape: "circle", colour: null },
+    bird: { shape: "triangle", colour: "#b4a5f5" },
+    airplane: { shape: "diamond", colour: "#8ccbec" },
+    helicopter: { shape: "square", colour: "#eba6cd" },
+  };
+  const OTHER_LABEL = "#7c8da1";
   const VIEW_BACKGROUND = "#0f151d";
   const MAIN_COUNTER = { camera: "frames.sent", detector: "frames.detected", triangulator: "points.published",
                          tracker: "tracks.published" };
@@ -63,13 +76,29 @@
 
   // ---- state per rig -------------------------------------------------------------------------
   const rigs = new Map();  // rig id -> { update, trails: Map(id -> [{t, p}]), seqs: [[ms, seq]] }
-  let selectedRig = new URLSearchParams(location.hash.slice(1)).get("rig") || null;
+  const hashState = new URLSearchParams(location.hash.slice(1));
+  let selectedRig = hashState.get("rig") || null;
+  // Classes the user hid (never drones), kept in the address as #...&hide=bird,airplane
+  const hiddenClasses = new Set((hashState.get("hide") || "").split(",").filter((c) => c in CLASS_STYLES && c !== DRONE));
   let alertPairs = new Set();  // "a-b" of the selected rig's close approaches
+
+  function writeHash() {
+    const state = new URLSearchParams();
+    if (selectedRig) state.set("rig", selectedRig);
+    if (hiddenClasses.size) state.set("hide", [...hiddenClasses].join(","));
+    history.replaceState(null, "", location.pathname + location.search + "#" + state.toString().replaceAll("%2C", ","));
+  }
+
+  const classOf = (track) => (track.class in CLASS_STYLES ? track.class : DRONE);
+  const isDrone = (track) => classOf(track) === DRONE;
+  const shown = (track) => !hiddenClasses.has(classOf(track));
+  // Drones first, then the others; each by id.
+  const byProminence = (p, q) => (isDrone(q) - isDrone(p)) || p.id - q.id;
 
   function rigState(id) {
     let rig = rigs.get(id);
     if (!rig) {
-      rig = { update: null, trails: new Map(), seqs: [] };
+      rig = { update: null, trails: new Map(), seqs: [], drones: new Set() };
       rigs.set(id, rig);
       addRigOption(id);
     }
@@ -86,6 +115,7 @@
     rig.seqs.push([now, update.seq]);
     while (rig.seqs.length > 2 && rig.seqs[0][0] < now - RATE_WINDOW_MS) rig.seqs.shift();
     const alive = new Set();
+    rig.drones = new Set(update.data.filter(isDrone).map((t) => t.id));
     for (const track of update.data) {
       alive.add(track.id);
       let trail = rig.trails.get(track.id);
@@ -122,7 +152,7 @@
   function selectRig(id) {
     selectedRig = id;
     $("rig-select").value = id;
-    history.replaceState(null, "", location.pathname + location.search + "#rig=" + encodeURIComponent(id));
+    writeHash();
     for (const view of views) view.extent = null;
     shownPreview = null;
     previewMeta = null;
@@ -131,6 +161,17 @@
   }
 
   $("rig-select").addEventListener("change", (event) => selectRig(event.target.value));
+
+  // ---- class picker (also the legend of the classes' shapes) --------------------------------
+  for (const box of document.querySelectorAll("#class-picker input")) {
+    box.checked = !hiddenClasses.has(box.value);
+    box.addEventListener("change", () => {
+      if (box.checked) hiddenClasses.delete(box.value); else hiddenClasses.add(box.value);
+      writeHash();
+      lastTableMs = 0;  // the list follows at once
+      scheduleRender();
+    });
+  }
 
   // ---- track transport: WebSocket, polling while it is down --------------------------------
   let socket = null;
@@ -149,7 +190,7 @@
       startPolling();
       return;
     }
-    const url = new URL("api/v1/stream", location.href);
+    const url = new URL("api/v1/stream?class=all", location.href);
     url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
     if (apiKey) url.searchParams.set("key", apiKey);
     const ws = new WebSocket(url);
@@ -180,7 +221,8 @@
   }
 
   async function pollTracks() {
-    const path = selectedRig ? `api/v1/tracks?rig=${encodeURIComponent(selectedRig)}` : "api/v1/tracks";
+    const rigQuery = selectedRig ? `&rig=${encodeURIComponent(selectedRig)}` : "";
+    const path = `api/v1/tracks?class=all${rigQuery}`;
     let body;
     try { body = await api(path); } catch { return; }
     const byRig = new Map();
@@ -244,13 +286,14 @@
     return { ctx, width, height };
   }
 
-  // The world window of a view: the cube plus a margin, grown (never shrunk) to hold every track
-  // and trail of the selected rig, so the picture does not jump with every frame.
+  // The world window of a view: the cube plus a margin, grown (never shrunk) to hold every drone
+  // and its trail of the selected rig, so the picture does not jump with every frame.
   function growExtent(view, rig) {
     const [a, b] = view.axes;
     const extent = view.extent || { lo: [-BASE_HALF_EXTENT_M, -BASE_HALF_EXTENT_M], hi: [BASE_HALF_EXTENT_M, BASE_HALF_EXTENT_M] };
     if (rig) {
-      for (const trail of rig.trails.values()) {
+      for (const [id, trail] of rig.trails) {
+        if (!rig.drones.has(id)) continue;  // others (an airplane far out) sit at the edge instead
         for (const { p } of trail) {
           extent.lo = [Math.min(extent.lo[0], p[a] - 0.2), Math.min(extent.lo[1], p[b] - 0.2)];
           extent.hi = [Math.max(extent.hi[0], p[a] + 0.2), Math.max(extent.hi[1], p[b] + 0.2)];
@@ -259,6 +302,36 @@
     }
     view.extent = extent;
     return extent;
+  }
+
+  // A track's marker: a disc for a drone, a triangle, diamond or square for a bird, airplane or
+  // helicopter. Hollow without a measurement behind it (lost; dashed: predicted).
+  function drawMarker(ctx, cls, x, y, r, colour, hollow, dashed) {
+    ctx.beginPath();
+    const shape = CLASS_STYLES[cls].shape;
+    if (shape === "triangle") {
+      ctx.moveTo(x, y - 1.25 * r); ctx.lineTo(x + 1.1 * r, y + 0.75 * r); ctx.lineTo(x - 1.1 * r, y + 0.75 * r);
+      ctx.closePath();
+    } else if (shape === "diamond") {
+      ctx.moveTo(x, y - 1.3 * r); ctx.lineTo(x + 1.3 * r, y); ctx.lineTo(x, y + 1.3 * r); ctx.lineTo(x - 1.3 * r, y);
+      ctx.closePath();
+    } else if (shape === "square") {
+      ctx.rect(x - r, y - r, 2 * r, 2 * r);
+    } else {
+      ctx.arc(x, y, r, 0, 2 * Math.PI);
+    }
+    if (hollow) {
+      ctx.fillStyle = VIEW_BACKGROUND;
+      ctx.fill();
+      ctx.setLineDash(dashed ? [2, 2] : []);
+      ctx.lineWidth = 2;
+      ctx.strokeStyle = colour;
+      ctx.stroke();
+      ctx.setLineDash([]);
+    } else {
+      ctx.fillStyle = colour;
+      ctx.fill();
+    }
   }
 
   function drawView(view, rig) {
@@ -301,59 +374,76 @@
     ctx.fillText("↑ " + names[1], 6, 12);
 
     const positions = {};
+    const classes = {};
     let trailPoints = 0;
     const update = rig && rig.update;
-    const tracks = update ? update.data : [];
-    // Lines first, discs and labels over them: no trail hides where a drone is.
+    // Others first, drones over them: no bird, airplane or helicopter hides where a drone is.
+    const tracks = update ? update.data.filter(shown).sort(byProminence).reverse() : [];
+    // An object off the window (an airplane far out) is drawn at its edge, where it lies.
+    const edge = 8;
+    const clampX = (x) => Math.min(width - edge, Math.max(edge, x));
+    const clampY = (y) => Math.min(height - edge, Math.max(edge, y));
+    // Lines first, markers and labels over them: no trail hides where a track is.
     for (const track of tracks) {
-      const colour = STATUS_COLOURS[track.status] || "#ffffff";
+      const drone = isDrone(track);
+      const colour = drone ? STATUS_COLOURS[track.status] || "#ffffff" : CLASS_STYLES[classOf(track)].colour;
       const trail = rig.trails.get(track.id) || [];
       trailPoints += trail.length;
-      ctx.lineWidth = 2;
+      ctx.lineWidth = drone ? 2 : 1.25;
       ctx.strokeStyle = colour;
       for (let i = 1; i < trail.length; i++) {  // older segments fade out
-        ctx.globalAlpha = 0.08 + 0.6 * (i / trail.length);
+        ctx.globalAlpha = (drone ? 0.6 : 0.3) * (i / trail.length) + 0.06;
         ctx.beginPath();
         ctx.moveTo(px(trail[i - 1].p[a]), py(trail[i - 1].p[b]));
         ctx.lineTo(px(trail[i].p[a]), py(trail[i].p[b]));
         ctx.stroke();
       }
-      ctx.globalAlpha = 1;
+      ctx.globalAlpha = drone ? 1 : 0.6;
       // heading: where the track will be in 0.25 s
-      ctx.lineWidth = 1.5;
+      ctx.lineWidth = drone ? 1.5 : 1;
       ctx.beginPath();
       ctx.moveTo(px(track.position[a]), py(track.position[b]));
       ctx.lineTo(px(track.position[a] + 0.25 * track.velocity[a]), py(track.position[b] + 0.25 * track.velocity[b]));
       ctx.stroke();
+      ctx.globalAlpha = 1;
     }
-    ctx.font = "600 11px system-ui, sans-serif";
-    ctx.textAlign = "left";
     for (const track of tracks) {
-      const colour = STATUS_COLOURS[track.status] || "#ffffff";
-      const x = px(track.position[a]);
-      const y = py(track.position[b]);
-      ctx.beginPath();
-      ctx.arc(x, y, 5.5, 0, 2 * Math.PI);
-      if (track.status === "lost" || track.predicted) {  // hollow: no measurement behind it
-        ctx.fillStyle = VIEW_BACKGROUND;
-        ctx.fill();
-        ctx.setLineDash(track.predicted ? [2, 2] : []);
-        ctx.lineWidth = 2;
-        ctx.strokeStyle = colour;
-        ctx.stroke();
-        ctx.setLineDash([]);
-      } else {
-        ctx.fillStyle = colour;
-        ctx.fill();
-      }
-      ctx.fillStyle = "#e5edf5";
-      ctx.fillText(String(track.id), x + 8, y - 8);
+      const drone = isDrone(track);
+      const x = clampX(px(track.position[a]));
+      const y = clampY(py(track.position[b]));
+      const colour = drone ? STATUS_COLOURS[track.status] || "#ffffff" : CLASS_STYLES[classOf(track)].colour;
+      drawMarker(ctx, classOf(track), x, y, drone ? 5.5 : 4.5, colour, track.status === "lost" || track.predicted,
+                 track.predicted);
+      ctx.font = drone ? "600 11px system-ui, sans-serif" : "10px system-ui, sans-serif";
+      ctx.fillStyle = drone ? "#e5edf5" : OTHER_LABEL;
+      // up and right of the marker, or inward where that would leave the view
+      const inward = x > width - 32;
+      ctx.textAlign = inward ? "right" : "left";
+      ctx.fillText(String(track.id), inward ? x - 8 : x + 8, y < 16 ? y + 12 : y - 8);
       positions[track.id] = [Math.round(x * 10) / 10, Math.round(y * 10) / 10];
+      classes[track.id] = classOf(track);
     }
+    canvas.dataset.classes = JSON.stringify(classes);
     canvas.dataset.positions = JSON.stringify(positions);
-    canvas.dataset.count = String(update ? update.data.length : 0);
+    canvas.dataset.count = String(tracks.length);
     canvas.dataset.trailPoints = String(trailPoints);
     canvas.dataset.seq = update ? String(update.seq) : "";
+  }
+
+  // A view's tooltip: the track under the pointer (the nearest drawn within 10 px).
+  for (const view of views) {
+    view.canvas.addEventListener("mousemove", (event) => {
+      const rig = selectedRig ? rigs.get(selectedRig) : null;
+      const positions = JSON.parse(view.canvas.dataset.positions || "{}");
+      let nearest = null;
+      let best = 10;
+      for (const [id, [x, y]] of Object.entries(positions)) {
+        const d = Math.hypot(x - event.offsetX, y - event.offsetY);
+        if (d < best) { best = d; nearest = Number(id); }
+      }
+      const track = rig && rig.update && nearest !== null ? rig.update.data.find((t) => t.id === nearest) : null;
+      view.canvas.title = track ? describe(track) : "";
+    });
   }
 
   // ---- header and table ------------------------------------------------------------------
@@ -362,15 +452,22 @@
     $("frame-seq").textContent = update ? String(update.seq) : "–";
     const fps = rig ? frameRate(rig) : null;
     $("frame-rate").textContent = fps === null ? "–" : fps.toFixed(1);
-    if (update) {
-      const confirmed = update.data.filter((t) => t.status === "confirmed").length;
-      $("track-count").textContent = `${update.data.length} (${confirmed} confirmed)`;
-    } else {
-      $("track-count").textContent = "–";
-    }
+    const drones = update ? update.data.filter(isDrone) : [];
+    const confirmed = drones.filter((t) => t.status === "confirmed").length;
+    const others = update ? update.data.length - drones.length : 0;
+    $("track-count").textContent = update ? `${drones.length} (${confirmed} confirmed)` : "–";
+    $("other-count").textContent = String(others);
+    $("other-badge").hidden = others === 0;
   }
 
   const fixed = (value, digits) => (value === null || value === undefined ? "–" : value.toFixed(digits));
+
+  // One line about a track, for tooltips: "12 · bird (80 % of its vote) · confirmed · 1.20 m/s".
+  function describe(track) {
+    const share = track.class_score !== undefined ? ` (${Math.round(100 * track.class_score)} % of its vote)` : "";
+    return `${track.id} · ${classOf(track)}${share} · ${track.status}${track.predicted ? ", predicted" : ""} · `
+      + `${fixed(Math.hypot(...track.velocity), 2)} m/s`;
+  }
 
   function cell(row, text, className) {
     const td = row.insertCell();
@@ -382,7 +479,7 @@
   function renderTable(rig) {
     const body = $("tracks-table").tBodies[0];
     const update = rig && rig.update;
-    const tracks = update ? [...update.data].sort((p, q) => p.id - q.id) : [];
+    const tracks = update ? update.data.filter(shown).sort(byProminence) : [];
     const alerting = new Set();
     for (const pair of alertPairs) for (const id of pair.split("-")) alerting.add(Number(id));
     const rows = document.createDocumentFragment();
@@ -390,8 +487,22 @@
       const row = document.createElement("tr");
       row.dataset.trackId = String(track.id);
       row.dataset.status = track.status;
-      if (alerting.has(track.id)) row.className = "alerting";
-      cell(row, String(track.id), "track-id").style.color = STATUS_COLOURS[track.status];
+      row.dataset.class = classOf(track);
+      row.title = describe(track);
+      if (alerting.has(track.id)) row.classList.add("alerting");
+      if (!isDrone(track)) row.classList.add("other");
+      cell(row, String(track.id), "track-id").style.color = isDrone(track) ? STATUS_COLOURS[track.status] : "";
+      const kind = row.insertCell();
+      const shape = document.createElement("span");
+      shape.className = `shape ${classOf(track)}`;
+      kind.append(shape, classOf(track));
+      if (track.class_score !== undefined && track.class_score < 1) {
+        const share = document.createElement("span");
+        share.className = "tag";
+        share.textContent = `${Math.round(100 * track.class_score)}%`;
+        share.title = "the class's share of the track's vote";
+        kind.append(share);
+      }
       const status = row.insertCell();
       const pill = document.createElement("span");
       pill.className = `pill ${track.status}`;
@@ -473,14 +584,16 @@
     ctx.font = "600 11px system-ui, sans-serif";
     ctx.textBaseline = "bottom";
     ctx.textAlign = "left";
-    for (const track of meta.tracks || []) {
+    // Others first and thinner, drones over them.
+    for (const track of (meta.tracks || []).filter(shown).sort(byProminence).reverse()) {
       if (!track.box) continue;
       const [x, y, w, h] = rect(track.box);
-      const colour = STATUS_COLOURS[track.status] || "#ffffff";
-      ctx.lineWidth = 2;
+      const drone = isDrone(track);
+      const colour = drone ? STATUS_COLOURS[track.status] || "#ffffff" : CLASS_STYLES[classOf(track)].colour;
+      ctx.lineWidth = drone ? 2 : 1.25;
       ctx.strokeStyle = colour;
       ctx.strokeRect(x, y, w, h);
-      const label = String(track.id);
+      const label = drone ? String(track.id) : `${track.id} ${classOf(track)}`;
       const labelWidth = ctx.measureText(label).width + 8;
       ctx.fillStyle = colour;
       ctx.fillRect(x - 1, y - 15, labelWidth, 15);
@@ -488,7 +601,7 @@
       ctx.fillText(label, x + 3, y - 2);
       drawn.push(track.id);
     }
-    canvas.dataset.trackIds = drawn.join(",");
+    canvas.dataset.trackIds = drawn.sort((p, q) => p - q).join(",");
   }
 
   // ---- analytics ---------------------------------------------------------------------------
@@ -516,6 +629,10 @@
   }
 
   function renderSwarm(swarm) {
+    // What the figures count: the service's analytics_classes (drones unless configured).
+    const counted = swarm ? swarm.classes : [DRONE];
+    $("swarm-caption").textContent = counted.length === Object.keys(CLASS_STYLES).length
+      ? "confirmed tracks of every class" : `confirmed ${counted.map((c) => c + "s").join(", ")}`;
     const figures = document.createDocumentFragment();
     figure(figures, "Tracks", swarm ? String(swarm.count) : "–");
     figure(figures, "Mean nearest neighbour", swarm ? fixed(swarm.mean_nearest_neighbour_m, 2) : "–", "m");
