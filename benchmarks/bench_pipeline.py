@@ -37,7 +37,7 @@ from swarmtrack_cli.launcher import default_detectors, detector_threads
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.settings import DetectorSettings
-from swarmtrack_detector.stereo import right_boxes_from_disparities, stereo_disparities
+from swarmtrack_detector.stereo import right_partners, stereo_disparities
 from swarmtrack_eval.pipeline import Pipeline
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
@@ -70,8 +70,7 @@ def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str) -> di
             left = backend.detect(f.left)
             disparities, residuals = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px,
                                                         return_residuals=True)
-            right = right_boxes_from_disparities(
-                left, np.where(residuals <= settings.max_match_residual, disparities, np.nan))
+            right = right_partners(left, disparities, residuals, settings.max_match_residual)
         else:
             left, right = backend.detect_pair(f.left, f.right)
             disparities = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px)

@@ -27,7 +27,7 @@ from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import detections_message
 from swarmtrack_detector.settings import DetectorSettings
-from swarmtrack_detector.stereo import right_boxes_from_disparities, stereo_disparities
+from swarmtrack_detector.stereo import right_partners, stereo_disparities
 from swarmtrack_eval.metrics import score_tracking
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
@@ -55,8 +55,7 @@ def run(scenario: str, frames: int, backend, mode: str) -> dict:
         if mode == "left_only":  # as DetectorService._detect does
             left = backend.detect(f.left)
             disparities, residuals = stereo_disparities(f.left, f.right, left, *search, return_residuals=True)
-            partnered = np.where(residuals <= max_residual, disparities, np.nan)
-            right = right_boxes_from_disparities(left, partnered)
+            right = right_partners(left, disparities, residuals, max_residual)
         else:
             left, right = backend.detect_pair(f.left, f.right)
             disparities = stereo_disparities(f.left, f.right, left, *search)

@@ -31,10 +31,10 @@ class DetectorSettings(BaseSettings):
     stereo_mode: Literal["left_only", "both"] = Field(
         "left_only", description="left_only: detect in the left image and find each box's right partner by "
         "its measured disparity; both: detect in both views (the paper's)")
+    # Just under where true matches end on the simulator (figures: docs/tuning-classical.md).
     max_match_residual: float = Field(0.35, gt=0, description="left_only: a box whose best match in the right "
                                       "image leaves an RMS residual above this fraction of the object's darkness "
-                                      "gets no right partner (on the simulator, 99 % of true matches stay below 0.4; 0.35 cost no drone "
-                                      "and halved the crisscross ID switches)")
+                                      "gets no right partner")
     disparity_search_px: tuple[float, float] = Field((2.0, 200.0), description="disparities searched (px)")
     # The CNN pass (ONNX Runtime, which releases the GIL) and the stereo matching each take a core
     # for a while; overlapping them lets a worker take a frame every max(model, matching) instead
