@@ -159,7 +159,8 @@ def build_manifest(
             "columns": ["cx", "cy", "w", "h", "objectness", *[f"score_{n}" for n in class_names]],
             "cells": f"(height/{STRIDE}) * (width/{STRIDE}), row-major (10000 at 800x800)",
             "stride": STRIDE,
-            "nms": "not in the graph: score = objectness * class score, then class-wise NMS",
+            "nms": "not in the graph: score = objectness * class score, then NMS (the detector's is class-agnostic "
+                   "by default: one box per object, of its best class)",
         },
         "score_threshold": round(threshold, 4),
         "score_threshold_use": SCORE_THRESHOLD_USE,
