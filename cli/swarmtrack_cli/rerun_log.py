@@ -4,7 +4,8 @@
     swarmtrack rerun --connect rerun+http://127.0.0.1:9876/proxy      # a running viewer (`rerun`)
     swarmtrack rerun --out run.rrd --recording run.mcap               # convert a recording
 
-What is logged (timelines ``capture_time`` (the frame's capture time, s) and ``seq``):
+What is logged (timelines ``capture_time`` (the frame's capture time: a timestamp, or for a
+clock that does not count from the Unix epoch, as a simulator's may, a duration) and ``seq``):
 - ``world``: the rig model's world, Z up;
 - ``world/tracks``: every track's position (``Points3D``, labelled ``#<id>`` and coloured by status
   for a drone, ``#<id> <class>`` in the class's colour for any other class: ``geometry.CLASS_COLOURS``),
@@ -53,6 +54,10 @@ def _rgb(colour: tuple[float, float, float]) -> list[int]:
     return [int(round(255 * c)) for c in colour]
 
 
+# Capture times from here on (2001-09-09) are read as Unix-epoch seconds.
+EPOCH_CLOCK_FROM_S = 1e9
+
+
 class RerunLogger:
     """Bus samples -> one ``rr.RecordingStream`` (one thread feeds it)."""
 
@@ -60,6 +65,7 @@ class RerunLogger:
         self.stream, self.trails, self.jpeg_quality = stream, Trails(trail_length), jpeg_quality
         self.rigs: dict[str, StereoRig] = {}
         self.undecodable = 0
+        self._capture_kind: str | None = None  # "timestamp" or "duration", fixed by the first message
         stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def set_rig(self, rig: StereoRig) -> None:
@@ -85,7 +91,11 @@ class RerunLogger:
             self.undecodable += 1
 
     def _at(self, msg: schemas.Message) -> None:
-        self.stream.set_time("capture_time", duration=float(msg.capture_time_s))
+        if self._capture_kind is None:
+            # A Rerun timeline keeps its first type; epoch seconds shown as a duration read
+            # "20810 days 12:23:27", so they are a timestamp, and a clock from 0 a duration.
+            self._capture_kind = "timestamp" if msg.capture_time_s >= EPOCH_CLOCK_FROM_S else "duration"
+        self.stream.set_time("capture_time", **{self._capture_kind: float(msg.capture_time_s)})
         self.stream.set_time("seq", sequence=int(msg.seq))
 
     def _frame(self, header: schemas.FrameHeader, left: np.ndarray, right: np.ndarray, payload: bytes) -> None:

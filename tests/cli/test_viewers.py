@@ -444,3 +444,26 @@ def test_viewer_commands(router_endpoint, tmp_path, capsys):
     assert out.stat().st_size > 0 and "logged 7 message(s)" in capsys.readouterr().out  # 2 of each, 1 junk
     assert main(["info", str(path)]) == 0
     assert "foxglove.SceneUpdate" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("capture_time_s", "kind"), [(1_798_000_000.25, "timestamp"), (12.5, "duration")])
+def test_rerun_capture_time_is_a_timestamp_for_epoch_clocks(tmp_path, capture_time_s, kind):
+    """Epoch capture times go on a timestamp timeline (a duration read "20810 days 12:23:27" in the
+    viewer); a clock from 0 stays a duration. Read back with rerun-sdk's own reader."""
+    rr = pytest.importorskip("rerun")
+    import pyarrow as pa
+
+    from swarmtrack_cli.rerun_log import RerunLogger, open_stream
+
+    path = tmp_path / "t.rrd"
+    stream = open_stream(out=path)
+    logger = RerunLogger(stream)
+    msg = schemas.TracksMsg(rig_id=RIG, seq=3, capture_time_s=capture_time_s, producer="test", tracks=[])
+    logger.handle("tracks", "k", 0, *schemas.encode(msg))
+    stream.flush()
+    stream.disconnect()
+    fields = [f for c in rr.chunk.RrdReader(path).stream().to_chunks()
+              for f in c.to_record_batch().schema if f.name == "capture_time"]
+    assert fields, "no capture_time column"
+    expected = pa.types.is_timestamp if kind == "timestamp" else pa.types.is_duration
+    assert all(expected(f.type) for f in fields), [str(f.type) for f in fields]
