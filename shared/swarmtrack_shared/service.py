@@ -109,6 +109,7 @@ class PeriodicStats:
         self._thread = threading.Thread(target=self._run, name="stats", daemon=True)
 
     def start(self) -> "PeriodicStats":
+        self._logged = self._counters.snapshot()  # the first line counts from here
         if self._interval > 0 or self._publisher is not None:
             self._thread.start()
         return self
@@ -136,12 +137,15 @@ class PeriodicStats:
     def _run(self) -> None:
         tick = min(t for t in (self._interval, self._publish_interval if self._publisher else 0) if t > 0)
         last_log = last_pub = time.monotonic()
+        logged = self._logged
         seq = 0
         while not self._stop.wait(tick):
             now = time.monotonic()
             if self._interval > 0 and now - last_log >= self._interval - 1e-3:
-                self._logger.info("stats over %.0fs: %s", now - last_log, self._values())
-                last_log = now
+                counts = self._counters.snapshot()
+                self._logger.info("stats over %.0fs: %s; totals: %s", now - last_log,
+                                  interval_counts(counts, logged), self._values())
+                last_log, logged = now, counts
             if self._publisher is not None and now - last_pub >= self._publish_interval - 1e-3:
                 msg = schemas.ServiceStats(
                     rig_id=self._rig_id, seq=seq, capture_time_s=time.time(), producer=self._instance,
@@ -153,6 +157,12 @@ class PeriodicStats:
                 self._publisher.put(payload, attachment=attachment)
                 seq += 1
                 last_pub = now
+
+
+def interval_counts(now: dict, before: dict) -> dict:
+    """What each counter counted between two snapshots (a counter new since ``before`` from 0);
+    counters that did not move are left out, so a quiet interval logs ``{}``."""
+    return {name: value - before.get(name, 0) for name, value in now.items() if value != before.get(name, 0)}
 
 
 def await_go(logger: logging.Logger) -> bool:
