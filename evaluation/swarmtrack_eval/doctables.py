@@ -345,6 +345,39 @@ def detector_classes(det: Source) -> str:
     return markdown_table(header, rows) + "\n\n" + _detector_line(det)
 
 
+def detector_comparison(*scores: Source) -> str:
+    """Models scored on the same frames (four-class scorings of one split), a row each: the test
+    half's drones at the model's threshold, the other classes' false drones and AP, and the
+    synthetic sets' AP@0.5."""
+    def cell(value, digits: int = 2) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    rows = []
+    for det in scores:
+        d = det.data
+        m = d["splits_metrics"]["test"]
+        classes = m["classes"]
+        synthetic = d.get("synthetic", {})
+        rows.append([
+            f"{', '.join(d['model_classes'])} (sha256 {d['environment']['model_sha256'][:12]}...)",
+            f"{d['threshold']:.4f} ({d['config']['threshold_rule']['picked_on'].split(' (')[0]})",
+            f"{m['ap30']:.2f} / {m['ap50']:.2f}",
+            f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f} ({m['precision_iou30_with_negatives']:.2f})",
+            cell(m["own_recall_iou30"]),
+            " / ".join(cell(classes[k]["false_drones_per_frame"], 3) for k in OTHER_KINDS),
+            " / ".join(cell(classes[k]["worst_video_false_drones_per_frame"], 3) for k in OTHER_KINDS),
+            " / ".join(cell(classes[k]["ap50"]) if k in d["model_classes"] else "-" for k in OTHER_KINDS),
+            cell(synthetic.get("synthetic_val", {}).get("ap50")),
+            " / ".join(cell(synthetic.get(f"synthetic_close_{dist}m", {}).get("ap50")) for dist in ("1.0", "1.5", "2.0")),
+        ])
+    header = ["model", "drone threshold", "drones AP@0.3 / AP@0.5", "P / R, IoU 0.3 (P with non-drone frames)",
+              "own R at P >= 0.9 with non-drone frames", "false drones / frame: bird / airplane / helicopter",
+              "worst video's", "bird / airplane / helicopter AP@0.5", "synthetic AP@0.5",
+              "sim 1.0 / 1.5 / 2.0 m AP@0.5"]
+    return (markdown_table(header, rows) + "\n\n"
+            + _source_line(*(f"`{det.rel}` ({det.data['environment']['date']})" for det in scores)))
+
+
 def training_detector_videos(det: Source) -> str:
     rows = []
     for split in ("test", "calibration"):
@@ -607,6 +640,8 @@ def speed(name: str) -> str:
 
 README, TRAINING = "README.md", "training/README.md"
 DETECTOR_JSON, MONOCULAR_JSON, SOAK_JSON = "results/detector.json", "results/monocular.json", "results/soak.json"
+# The four-class candidate (training/checkpoints/ft4/drone_yolo6s_4class.onnx), scored on every kind.
+FOUR_CLASS_JSON = "results/detector_four_class.json"
 DETECTOR_MODEL_JSONS = (speed("detector_model"), speed("detector_model_int8"))
 # The runs of docs/evaluation.md, each with its results.md: the full run (the float model, the
 # files' seed), 5 seeds of each detector, 20 held-out seeds (--first-seed 200), the randomised
@@ -636,6 +671,11 @@ SECTIONS = (
     _table("readme-soak", README, soak_sentence, SOAK_JSON),
     _table("training-detector", TRAINING, partial(detector, training=True), DETECTOR_JSON),
     _table("training-detector-videos", TRAINING, training_detector_videos, DETECTOR_JSON),
+    _table("training-detector-four", TRAINING, partial(detector, training=True), FOUR_CLASS_JSON),
+    _table("training-detector-four-classes", TRAINING, detector_classes, FOUR_CLASS_JSON),
+    _table("training-detector-four-videos", TRAINING, training_detector_videos, FOUR_CLASS_JSON),
+    _table("training-detector-four-compared", TRAINING, detector_comparison, FOUR_CLASS_JSON,
+           "results/detector_drone_only_4kinds.json", "results/detector_drone_only_4kinds_picked.json"),
     _table("training-detector-speed", TRAINING, detector_model_speed, *DETECTOR_MODEL_JSONS),
     *(_table(f"monocular-{i}", "results/monocular.md", partial(monocular, i), MONOCULAR_JSON) for i in range(3)),
     _table("soak", "results/soak.md", soak_table, SOAK_JSON),
