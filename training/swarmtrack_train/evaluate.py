@@ -130,33 +130,33 @@ def coco_average_precision(
 ) -> dict[float, float]:
     """COCO-style AP (101-point, all areas, up to 100 detections per image), averaged over
     classes, for each IoU threshold; pycocotools does the matching and integration."""
-    precision = _coco_precision(detections, truths, iou_thresholds)
-    if not isinstance(precision, np.ndarray):
-        return {t: precision for t in iou_thresholds}
-    out = {}
-    for i, threshold in enumerate(iou_thresholds):
-        values = precision[i, :, :, 0, -1]
-        out[threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
-    return out
+    return coco_ap(detections, truths, iou_thresholds)[0]
 
 
 def coco_ap_by_class(
     detections: list[Detections], truths: list[GroundTruth], iou_thresholds: tuple[float, ...]
 ) -> dict[int, dict[float, float]]:
     """The same AP per class id that has ground truth: {class: {iou: AP}}."""
+    return coco_ap(detections, truths, iou_thresholds)[1]
+
+
+def coco_ap(
+    detections: list[Detections], truths: list[GroundTruth], iou_thresholds: tuple[float, ...]
+) -> tuple[dict[float, float], dict[int, dict[float, float]]]:
+    """Both from one pycocotools run: ({iou: AP averaged over classes}, {class: {iou: AP}})."""
     present = sorted({int(c) for t in truths for c in t.classes})
     precision = _coco_precision(detections, truths, iou_thresholds)
-    if not isinstance(precision, np.ndarray):
-        return {c: {t: precision for t in iou_thresholds} for c in present}
-    classes = sorted(set(present) | {0})
-    out: dict[int, dict[float, float]] = {}
-    for c in present:
-        column = classes.index(c)
-        out[c] = {}
-        for i, threshold in enumerate(iou_thresholds):
-            values = precision[i, :, column, 0, -1]
-            out[c][threshold] = float(values[values > -1].mean()) if (values > -1).any() else float("nan")
-    return out
+    if not isinstance(precision, np.ndarray):  # nan (no ground truth) or 0.0 (no detection)
+        return ({t: precision for t in iou_thresholds}, {c: {t: precision for t in iou_thresholds} for c in present})
+
+    def ap(values: np.ndarray) -> float:  # -1 marks a class without ground truth
+        return float(values[values > -1].mean()) if (values > -1).any() else float("nan")
+
+    columns = sorted(set(present) | {0})
+    averaged = {t: ap(precision[i, :, :, 0, -1]) for i, t in enumerate(iou_thresholds)}
+    by_class = {c: {t: ap(precision[i, :, columns.index(c), 0, -1]) for i, t in enumerate(iou_thresholds)}
+                for c in present}
+    return averaged, by_class
 
 
 def _coco_precision(
@@ -259,7 +259,7 @@ def summarise(
     detections: list[Detections], truths: list[GroundTruth], threshold: float
 ) -> dict[str, float]:
     """Metrics of one folder at one shipped score threshold."""
-    ap = coco_average_precision(detections, truths, (0.3, 0.5))
+    ap, ap_by_class = coco_ap(detections, truths, (0.3, 0.5))
     scores30, tp30, n_truth = match_detections(detections, truths, 0.3)
     scores50, tp50, _ = match_detections(detections, truths, 0.5)
     p30, r30 = precision_recall_at(scores30, tp30, n_truth, threshold)
@@ -280,7 +280,7 @@ def summarise(
         "empty_frames": len(empty),
         "detections_per_empty_frame": float(np.mean([(d.scores >= threshold).sum() for d in empty])) if empty else float("nan"),
         "false_drones_per_frame": false_drones_per_frame(detections, truths, threshold),
-        "ap50_by_class": {int(c): v[0.5] for c, v in coco_ap_by_class(detections, truths, (0.5,)).items()},
+        "ap50_by_class": {c: v[0.5] for c, v in ap_by_class.items()},
     }
 
 

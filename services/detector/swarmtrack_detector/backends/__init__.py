@@ -9,6 +9,7 @@ runs the classical backend never imports onnxruntime.
 from __future__ import annotations
 
 import abc
+import functools
 import importlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -162,20 +163,19 @@ def parse_detector_config(data: Mapping[str, Any]) -> BackendConfigBase:
     return _CONFIG_ADAPTER.validate_python(dict(data))
 
 
-def object_class_lut(names: Sequence[str]) -> np.ndarray:
-    """(N,) int64: model class index -> the bus's class id (schemas.OBJECT_CLASSES). A name of
-    that vocabulary maps to its id (any case); an unnamed class (a digit string, as a model
-    without a manifest reports) to that number where it is one. Any other name is refused: the
-    system would not know what it tracks."""
+def object_class_lut(names: Sequence[str]) -> np.ndarray | None:
+    """(N,) int64: model class index -> the bus's class id (schemas.OBJECT_CLASSES); None when
+    the model names no class (its names are its indices, as a model without a manifest reports):
+    its indices are then the bus's ids. A name of that vocabulary maps to its id (any case); any
+    other name is refused: the system would not know what it tracks."""
+    if all(name == str(index) for index, name in enumerate(names)):
+        return None
     lut = []
     for index, name in enumerate(names):
-        if name.strip().lower() in schemas.OBJECT_CLASSES:
-            lut.append(schemas.class_id_of(name))
-        elif name.isdigit() and int(name) < len(schemas.OBJECT_CLASSES):
-            lut.append(int(name))
-        else:
+        if name.strip().lower() not in schemas.OBJECT_CLASSES:
             raise ValueError(f"the model's class {index} is {name!r}; class_names (its manifest) must be among "
                              f"{', '.join(schemas.OBJECT_CLASSES)}")
+        lut.append(schemas.class_id_of(name))
     return np.asarray(lut, dtype=np.int64)
 
 
@@ -185,7 +185,6 @@ class DetectorBackend(abc.ABC):
 
     def __init__(self, config: BackendConfigBase) -> None:
         self.config = config
-        self._class_lut: np.ndarray | None = None
 
     @property
     @abc.abstractmethod
@@ -211,6 +210,11 @@ class DetectorBackend(abc.ABC):
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op for backends that hold nothing
         """Release resources (sessions, threads); the default has none."""
 
+    @functools.cached_property
+    def _class_lut(self) -> np.ndarray | None:
+        # Looked up at the first frame (warm-up): a subclass knows its class names once built.
+        return object_class_lut(self.class_names)
+
     @property
     def nms_iou(self) -> float:
         """The NMS overlap this backend runs (a backend may take it from its model's manifest)."""
@@ -231,9 +235,7 @@ class DetectorBackend(abc.ABC):
             class_agnostic=cfg.class_agnostic_nms,
             apply_nms=apply_nms,
         )
-        if self._class_lut is None:
-            self._class_lut = object_class_lut(self.class_names)
-        if len(rows) and len(self._class_lut) and (self._class_lut != np.arange(len(self._class_lut))).any():
+        if self._class_lut is not None:
             rows[:, 5] = self._class_lut[rows[:, 5].astype(np.int64)]
         return rows
 
