@@ -27,6 +27,8 @@ from functools import partial
 from pathlib import Path
 from typing import Callable, NamedTuple
 
+from swarmtrack_shared.schemas import DRONE_CLASS, OBJECT_CLASSES
+
 from . import report
 from .report import markdown_table, mean_std
 
@@ -268,7 +270,7 @@ def _detector_line(det: Source) -> str:
                         f"model sha256 {env['model_sha256'][:12]}...)")
 
 
-OTHER_KINDS = ("bird", "airplane", "helicopter")
+OTHER_KINDS = tuple(name for name in OBJECT_CLASSES if name != OBJECT_CLASSES[DRONE_CLASS])
 
 
 def _detector_sets(det: dict) -> list[tuple[str, dict, bool]]:

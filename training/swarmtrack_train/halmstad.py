@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 import yaml
 from swarmtrack_eval.halmstad import load_halmstad_labels
+from swarmtrack_shared.schemas import OBJECT_CLASSES
 from tqdm import tqdm
 
 from .datasets import write_yolo_labels, xyxy_to_xywhn
@@ -46,11 +47,11 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 # labelled") described the old, wrongly decoded csv files; the corrected files label both drones.
 KNOWN_BAD_LABELS: dict[str, str] = {}
 DEFAULT_SOURCE = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
-# The dataset's classes, in the detector's class-id order (drone first: the tracked class).
-CLASS_NAMES = ("drone", "bird", "airplane", "helicopter")
+# The dataset's four classes are the bus's (their ids are its class ids; drone first).
+CLASS_NAMES = OBJECT_CLASSES
 # Video name kind -> class id. The split draws the kinds in this order: drone and bird videos
 # first, so that a seed gives the drone/bird split it gave before airplanes and helicopters came.
-KINDS = {"DRONE": 0, "BIRD": 1, "AIRPLANE": 2, "HELICOPTER": 3}
+KINDS = {name.upper(): class_id for class_id, name in enumerate(CLASS_NAMES)}
 VAL_SPLITS = {"DRONE": "val", "BIRD": "val_birds", "AIRPLANE": "val_airplanes", "HELICOPTER": "val_helicopters"}
 # A bird video is a flock when some frame holds at least this many birds: flocks are where a
 # detector that learnt single birds fails (many small blobs at once), so both sides need some.
