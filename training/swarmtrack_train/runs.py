@@ -18,10 +18,11 @@ import json
 from pathlib import Path
 
 from .checkpoint import load_checkpoint
-from .halmstad import CLASS_NAMES
+from .halmstad import CLASS_NAMES, VAL_SPLITS
 from .model import count_parameters
 
-NEGATIVE_FOLDERS = {"bird": "val_birds", "airplane": "val_airplanes", "helicopter": "val_helicopters"}
+# The val folders of the other classes, by class name (the converter's names for them).
+NEGATIVE_FOLDERS = {kind.lower(): folder for kind, folder in VAL_SPLITS.items() if kind != "DRONE"}
 
 
 def _short(path: str) -> str:
