@@ -11,7 +11,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 TRAIN_VENV ?= .venv-train
 TRAIN_STAMP := $(TRAIN_VENV)/.installed
 
-.PHONY: setup setup-dev setup-train browser demo test test-fast test-training lint bench results-speed clean
+.PHONY: setup setup-dev setup-train browser interop demo test test-fast test-training lint docs bench results-speed clean
 
 $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
@@ -23,10 +23,11 @@ $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 # Tests also need the evaluation package, its peers and the test tools, and the dashboard's
 # browser tests Debian's Chromium (never a browser a tool downloads): installed here when it is
 # missing and we are root; otherwise those tests skip and say so.
-$(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(NODEPS)
+$(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(NODEPS) tests/interop/package-lock.json
 	$(BIN)/python -m pip install -q -e 'evaluation[peers]' -r requirements-dev.txt
 	$(BIN)/python -m pip install -q --no-deps -r $(NODEPS)
 	@$(MAKE) --no-print-directory browser
+	@$(MAKE) --no-print-directory interop
 	touch $@
 
 browser:
@@ -39,6 +40,12 @@ browser:
 	else \
 		echo "chromium is missing and this is not root: the browser tests will skip (apt-get install -y chromium)"; \
 	fi
+
+# The viewer tests' independent clients and decoders (npm packages they run under node --test),
+# exactly as tests/interop/package-lock.json pins them; without node those tests skip.
+interop:
+	@if command -v npm >/dev/null 2>&1; then cd tests/interop && npm ci --no-audit --no-fund --loglevel=error; \
+	else echo "npm is missing: the node interop tests will skip"; fi
 
 # Training only (PyTorch, pinned to the CPU wheel on this machine's disk); no service needs it.
 # It uses the detector (decode, NMS) and the evaluation (the Halmstad label reader), and the
@@ -72,6 +79,10 @@ test-fast: setup-dev
 
 lint: setup-dev
 	$(BIN)/ruff check .
+
+# The docs site (mkdocs.yml, docs/) into site/, every warning an error; nothing is fetched.
+docs: setup-dev
+	$(BIN)/mkdocs build --strict
 
 bench: setup-dev
 	$(BIN)/python benchmarks/bench_pipeline.py

@@ -1,11 +1,16 @@
-"""``swarmtrack record``: subscribe to data-plane topics and write every sample to an MCAP file.
+"""``swarmtrack record``: subscribe to data-plane topics and write their samples to an MCAP file.
 
     swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
-        [--router tcp/127.0.0.1:7447]
+        [--frames] [--image-rate 10] [--router tcp/127.0.0.1:7447]
 
 ``--rig '*'`` records every rig. The file format is described in ``mcap_io``; beside the samples
 the file holds Foxglove's pictures of them (``views``: images, boxes, the 3D scene of the tracks,
 the rig's pose), unless ``--no-views``.
+
+Raw stereo frames (a few MB each, compressed: ``benchmarks/measure_recording_size.py`` measures
+both ways) are kept only with ``--frames``, as a replay needs them to feed detectors again; by
+default the frames topic gives only its pictures: JPEG images at most ``--image-rate`` times a
+second per rig (0: every frame), the calibrations and ``/tf``.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from swarmtrack_shared.rig import StereoRig
 
 from .edge import BusEdge, Sample
 from .mcap_io import RecordingError, RecordingWriter
+from .topics import parse_topics
 from .views import ViewBuilder
 
 log = logging.getLogger("swarmtrack.recording")
@@ -43,12 +49,14 @@ class RecordingStats:
     path: Path
     messages: dict[str, int] = field(default_factory=dict)  # topic -> messages written
     dropped: int = 0  # messages the writer could not keep up with
+    images: int = 0  # frames pictured as JPEG views
     bytes_written: int = 0
     duration_s: float = 0.0
 
 
 class Recorder(BusEdge):
-    """Subscribes to topics and writes every sample to an MCAP file from a writer thread.
+    """Subscribes to topics and writes every sample to an MCAP file from a writer thread; frames
+    only with ``frames``, else only their views, at most ``image_rate_hz`` a second per rig.
 
     Samples of all topics are queued in the order they arrived (``edge``); when more than
     ``max_queue_bytes`` are waiting, new samples are dropped and counted (``stats.dropped``,
@@ -57,7 +65,13 @@ class Recorder(BusEdge):
 
     def __init__(self, session: zenoh.Session, out: str | Path, topics: Sequence[str], rig: str = "rig0",
                  compression: str = "zstd", max_queue_bytes: int = 512 * 2**20,
-                 rig_query_timeout_s: float = 1.0, views: bool = True) -> None:
+                 rig_query_timeout_s: float = 1.0, views: bool = True, frames: bool = False,
+                 image_rate_hz: float = 10.0) -> None:
+        topics = parse_topics(topics)
+        if not frames and not views:  # frames would be neither stored nor pictured
+            topics = tuple(t for t in topics if t != "frames")
+            if not topics:
+                raise ValueError("nothing to record: frames alone need --frames, or the views")
         super().__init__(session, topics, rig, "recorder")
         self._writer = RecordingWriter(out, compression)  # validates the compression
         if max_queue_bytes <= 0:
@@ -71,14 +85,21 @@ class Recorder(BusEdge):
         self._write_error: BaseException | None = None
         self._warn = RateLimitedLog(log)
         self._views = ViewBuilder() if views else None
+        self._keep_frames = frames
+        self._image_period_ns = int(1e9 / image_rate_hz) if image_rate_hz > 0 else 0
+        self._last_image_ns: dict[str, int] = {}  # rig -> receive time of its last pictured frame
+        self._rigs_asked: set[str] = set()
+        # the topics whose samples the file holds (frames only with --frames)
+        self.recorded_topics = tuple(t for t in self.topics if t != "frames" or frames)
 
     def start(self) -> "Recorder":
         self._writer.open({
-            "rig": self.rig, "topics": ",".join(self.topics), "schema_version": str(schemas.SCHEMA_VERSION),
+            "rig": self.rig, "topics": ",".join(self.recorded_topics), "schema_version": str(schemas.SCHEMA_VERSION),
             "started_at": datetime.now(timezone.utc).isoformat(), "zenoh": _zenoh_version(),
         })
         super().start()
-        log.info("recording %s of rig %s to %s", ",".join(self.topics), self.rig, self.path)
+        pictured = "" if self._keep_frames or "frames" not in self.topics else " and images of the frames"
+        log.info("recording %s%s of rig %s to %s", ",".join(self.recorded_topics), pictured, self.rig, self.path)
         return self
 
     def _query_rig(self, rig_id: str) -> None:
@@ -95,13 +116,25 @@ class Recorder(BusEdge):
         if rig_id not in self._rigs:
             log.warning("no camera described rig %s; a replay of its frames cannot serve the rig", rig_id)
 
+    def _image_due(self, key: str, receive_ns: int) -> bool:
+        """Whether a frame is pictured: at most one per ``image_rate_hz`` period and rig."""
+        rig_id = keys.rig_of_frames_key(key)
+        if receive_ns - self._last_image_ns.get(rig_id, -self._image_period_ns) < self._image_period_ns:
+            return False
+        self._last_image_ns[rig_id] = receive_ns
+        return True
+
     def _accept(self, sample: Sample) -> bool:  # zenoh's thread, under the lock
+        is_frame = sample[0] == "frames"
+        pictured = self._views is not None and (not is_frame or self._image_due(sample[1], sample[2]))
+        if is_frame and not self._keep_frames and not pictured:
+            return False  # neither stored nor pictured: not even queued
         size = len(sample[3]) + len(sample[4] or b"")
         if self._queued_bytes + size > self._max_queue_bytes:
             self.counters.inc("dropped")
             self._warn.warning("recorder falls behind: %d message(s) dropped so far", self.counters.get("dropped"))
             return False
-        self._queue.append(sample)
+        self._queue.append((sample, pictured))
         self._queued_bytes += size
         return True
 
@@ -121,15 +154,19 @@ class Recorder(BusEdge):
                     self._cond.wait()
                 if not self._queue:
                     return
-                topic, key, receive_ns, payload, attachment = self._queue.popleft()
+                (topic, key, receive_ns, payload, attachment), pictured = self._queue.popleft()
                 self._queued_bytes -= len(payload) + len(attachment or b"")
-            if topic == "frames" and not self._writer.has_channel(key):
+            if topic == "frames":
                 rig_id = keys.rig_of_frames_key(key)
-                if rig_id not in self._rigs and self._rig_query_timeout_s > 0:
+                if rig_id not in self._rigs_asked and self._rig_query_timeout_s > 0:
+                    self._rigs_asked.add(rig_id)
                     self._query_rig(rig_id)
-            self._writer.add(topic, key, receive_ns, payload, attachment)
-            self.counters.inc(f"messages.{topic}")
-            if self._views is not None:
+            if topic != "frames" or self._keep_frames:
+                self._writer.add(topic, key, receive_ns, payload, attachment)
+                self.counters.inc(f"messages.{topic}")
+            if pictured:
+                if topic == "frames":
+                    self.counters.inc("images")
                 self._write_views(topic, receive_ns, payload, attachment)
 
     def _write_views(self, topic: str, receive_ns: int, payload: bytes, attachment: bytes | None) -> None:
@@ -154,8 +191,8 @@ class Recorder(BusEdge):
             raise RecordingError(f"recording to {self.path} failed: {self._write_error}") from self._write_error
         snapshot = self.counters.snapshot()
         return RecordingStats(
-            path=self.path, dropped=snapshot.get("dropped", 0),
-            messages={t: snapshot.get(f"messages.{t}", 0) for t in self.topics},
+            path=self.path, dropped=snapshot.get("dropped", 0), images=snapshot.get("images", 0),
+            messages={t: snapshot.get(f"messages.{t}", 0) for t in self.recorded_topics},
             bytes_written=self.path.stat().st_size if self.path.exists() else 0,
             duration_s=(time.monotonic_ns() - self._mono0_ns) / 1e9,
         )

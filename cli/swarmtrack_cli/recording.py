@@ -1,7 +1,7 @@
 """The ``record``, ``replay`` and ``info`` commands (``swarmtrack record|replay|info ...``).
 
     swarmtrack record --out run.mcap --topics tracks,points,truth [--rig rig0] [--duration S] \\
-        [--no-views] [--router tcp/127.0.0.1:7447]
+        [--frames] [--image-rate 10] [--no-views] [--router tcp/127.0.0.1:7447]
     swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
         [--router ...]
     swarmtrack info run.mcap
@@ -32,7 +32,7 @@ def _record(args: argparse.Namespace) -> int:
     session = client_session(args.router)
     try:
         recorder = Recorder(session, args.out, args.topics, rig=args.rig, compression=args.compression,
-                            views=not args.no_views).start()
+                            views=not args.no_views, frames=args.frames, image_rate_hz=args.image_rate).start()
         try:
             stop.wait(args.duration or None)  # None: until a signal
         finally:
@@ -40,7 +40,8 @@ def _record(args: argparse.Namespace) -> int:
     finally:
         session.close()
     counts = ", ".join(f"{topic} {n}" for topic, n in stats.messages.items())
-    print(f"recorded {counts} message(s) in {stats.duration_s:.1f}s to {stats.path} "
+    images = f", {stats.images} image(s) of the frames" if stats.images and not args.frames else ""
+    print(f"recorded {counts} message(s){images} in {stats.duration_s:.1f}s to {stats.path} "
           f"({stats.bytes_written / 2**20:.1f} MiB, {stats.dropped} dropped)", flush=True)
     return 0
 
@@ -75,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--rig", default="rig0", help="rig id, or '*' for every rig")
     rec.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until Ctrl-C)")
     rec.add_argument("--compression", choices=sorted(COMPRESSION), default="zstd")
+    rec.add_argument("--frames", action="store_true",
+                     help="also store the raw stereo frames (a few MB each), so that a replay can feed them to "
+                          "detectors; without it the frames give only JPEG images")
+    rec.add_argument("--image-rate", type=float, default=10.0, metavar="HZ",
+                     help="JPEG images of the frames at most this often per rig (0: every frame; default 10)")
     rec.add_argument("--no-views", action="store_true",
                      help="store the samples only, without the Foxglove images, boxes and 3D scene")
     rec.add_argument("--router", default=DEFAULT_ROUTER)

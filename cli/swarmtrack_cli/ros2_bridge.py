@@ -27,14 +27,17 @@ The wire format is rmw_zenoh_cpp's (as in its ``liveliness_utils.cpp`` and
   bytes), little-endian: what ``zenoh.ext.z_serialize((Int64, Int64, bytes))`` gives;
 - liveliness tokens ``@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<NN|MP>/<enclave>/<namespace>/
   <node>[/<topic>/<type>/<hash>/<qos>]``, ``/`` in a name replaced by ``%`` (so the root namespace
-  and enclave are ``%``); QoS reliable, volatile, keep-last 10 (rmw's default: every field
-  empty, ``::,:,:,:,,``). rmw_zenoh's gid is an XXH3-128 of the token; here it is a BLAKE2b-128
-  of it (the gid only has to be unique per publisher).
+  and enclave are ``%``); QoS reliable, volatile, keep-last 10, as a default ROS 2 publisher
+  advertises it: ``::,10:,:,:,,`` (``qos_to_keyexpr`` leaves out each field equal to rmw_zenoh's
+  own default, which is reliable, volatile, keep-last 42, no deadline, lifespan or lease, automatic
+  liveliness, so only the depth is written; an empty depth would read as 42);
+- gid (``Entity`` in ``liveliness_utils.cpp``): the XXH3-128 of the token's key expression, its low
+  64 bits then its high 64 bits, each little-endian, so the gid in every attachment is the one
+  ``ros2 topic info -v`` shows.
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import logging
 import re
@@ -43,6 +46,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import xxhash
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
@@ -62,7 +66,7 @@ from .tap import BusTap
 
 log = logging.getLogger("swarmtrack.viewers")
 ADMIN_SPACE = "@ros2_lv"
-DEFAULT_QOS = "::,:,:,:,,"  # rmw_qos_profile_default: every field at its default, so empty
+DEFAULT_QOS = "::,10:,:,:,,"  # rmw_qos_profile_default: differs from rmw_zenoh's defaults in depth only
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -94,6 +98,12 @@ def publisher_token(domain: int, zid: str, node_id: int, entity_id: int, node: s
                     namespace: str = "/", enclave: str = "/", qos: str = DEFAULT_QOS) -> str:
     return (f"{ADMIN_SPACE}/{domain}/{zid}/{node_id}/{entity_id}/MP/{mangle(enclave)}/{mangle(namespace)}/{node}/"
             f"{mangle(topic)}/{dds_type_name(ros_type)}/{type_hash(ros_type)}/{qos}")
+
+
+def entity_gid(token_key: str) -> bytes:
+    """rmw_zenoh's gid of the entity whose liveliness token is ``token_key``: XXH3-128 of the
+    key, ``low64`` then ``high64`` as a little-endian machine lays them (the 128-bit value, little-endian)."""
+    return xxhash.xxh3_128_intdigest(token_key.encode()).to_bytes(16, "little")
 
 
 def attachment(seq: int, timestamp_ns: int, gid: bytes) -> bytes:
@@ -250,7 +260,7 @@ class Ros2Bridge:
                                                        reliability=zenoh.Reliability.RELIABLE)
             self._publishers[(rig_id, topic)] = _Publisher(
                 topic, ros_type, self.session.liveliness().declare_token(token_key), publisher,
-                hashlib.blake2b(token_key.encode(), digest_size=16).digest(), itertools.count(1))
+                entity_gid(token_key), itertools.count(1))
 
     def _on_sample(self, topic: str, key: str, receive_ns: int, payload: bytes, attachment_bytes: bytes | None) -> None:
         try:

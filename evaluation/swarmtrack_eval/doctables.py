@@ -1,7 +1,8 @@
 """The documents' generated text, written from the committed results files (``python -m swarmtrack_eval doctables``).
 
-Every table of README.md, training/README.md, results/monocular.md and results/soak.md that reports
-a measurement, and every sentence that quotes one, sits between ``<!-- table:NAME:begin -->`` and
+Every table of the docs pages (docs/results.md, docs/detector.md, docs/deployment.md), training/README.md,
+results/monocular.md and results/soak.md that reports a measurement, and every sentence that quotes
+one, sits between ``<!-- table:NAME:begin -->`` and
 ``<!-- table:NAME:end -->`` and is exactly what its :class:`Section` renders from its results files,
 with the files, their dates and their machines in the line under it. Each evaluation run's tables
 are its own results.md (beside its results.json, written by ``run`` and ``report``), a section that
@@ -252,7 +253,7 @@ def run_tables(run: Source) -> str:
     return report.markdown(run.data)
 
 
-# --- detector: README and training/README.md ----------------------------------------------------------------------
+# --- detector: docs/detector.md and training/README.md -----------------------------------------------------------
 
 # results/detector.json's synthetic sets, as the documents name them.
 SYNTHETIC_LABELS = {
@@ -315,7 +316,7 @@ def _false_drones(m: dict, real: bool) -> str:
 
 
 def detector(det: Source, training: bool = False) -> str:
-    """The README's detector table, the test half in bold; ``training``: training/README.md's, with
+    """docs/detector.md's detector table, the test half in bold; ``training``: training/README.md's, with
     the recall at IoU 0.5."""
     rows = []
     for i, (label, m, real) in enumerate(_detector_sets(det.data)):
@@ -577,7 +578,7 @@ def soak_sentence(bench: Source) -> str:
     ran, services = doc["what_ran"], doc["services"]
     restarts = sum(s["restarts"] for s in services)
     return (f"{ran['minutes']:g} min at {ran['fps']} fps with {ran['drones']} drones, backend {ran['backend']}, "
-            f"after {ran['warmup_s']:g} s of warm-up ([results/soak.md](results/soak.md)): resident memory grew "
+            f"after {ran['warmup_s']:g} s of warm-up ([results/soak.md](../results/soak.md)): resident memory grew "
             f"{_range([s['growth_pct'] for s in services], '{:.1f}', ' %')} per service, {restarts} restarts; "
             f"{_thousands(doc['messages_in_history'])} of {_thousands(doc['messages_seen'])} TracksMsg and "
             f"{_thousands(doc['rows_expected'] - doc['rows_missing'])} of {_thousands(doc['rows_expected'])} rows "
@@ -640,7 +641,9 @@ def speed(name: str) -> str:
     return f"results/speed/{name}.json"
 
 
-README, TRAINING = "README.md", "training/README.md"
+# The docs site's pages (mkdocs.yml) that hold generated tables, and the training pipeline's README.
+RESULTS, DETECTOR, DEPLOYMENT = "docs/results.md", "docs/detector.md", "docs/deployment.md"
+TRAINING = "training/README.md"
 DETECTOR_JSON, MONOCULAR_JSON, SOAK_JSON = "results/detector.json", "results/monocular.json", "results/soak.json"
 # The four-class candidate (training/checkpoints/ft4/drone_yolo6s_4class.onnx), scored on every kind.
 FOUR_CLASS_JSON = "results/detector_four_class.json"
@@ -652,25 +655,25 @@ RUNS = ("", "seeds", "classical", "int8", "heldout_int8", "heldout_classical", "
         "family_s7", "family_s7_classical", "dense", "dense_classical")
 
 SECTIONS = (
-    _table("readme-accuracy", README, accuracy, run_json("seeds"), run_json("classical")),
-    _table("readme-accuracy-seed7", README, accuracy_seed7, run_json(""), run_json("classical")),
-    _table("readme-peers", README, peers, *map(run_json, ("seeds", "int8", "classical", "dense", "dense_classical"))),
-    _table("readme-peers-heldout", README, partial(peers, wins=True), run_json("heldout_int8"),
+    _table("accuracy", RESULTS, accuracy, run_json("seeds"), run_json("classical")),
+    _table("accuracy-seed7", RESULTS, accuracy_seed7, run_json(""), run_json("classical")),
+    _table("peers", RESULTS, peers, *map(run_json, ("seeds", "int8", "classical", "dense", "dense_classical"))),
+    _table("peers-heldout", RESULTS, partial(peers, wins=True), run_json("heldout_int8"),
            run_json("heldout_classical")),
-    _table("readme-speed-pipeline", README, speed_pipeline, speed("pipeline")),
+    _table("speed-pipeline", RESULTS, speed_pipeline, speed("pipeline")),
     # The demo's configuration and what it replaced, one after the other (make results-speed's pipeline parts).
-    _table("readme-speed-workers", README, speed_workers,
+    _table("speed-workers", RESULTS, speed_workers,
            *map(speed, ("pipeline", "pipeline_1_worker", "pipeline_1_worker_serial"))),
-    _table("readme-speed-stereo-mode", README, speed_stereo_mode, speed("stereo_mode")),
-    _table("readme-speed-tracker", README, speed_tracker, speed("tracker")),
-    _table("readme-speed-precision", README, speed_precision, speed("pipeline"), speed("pipeline_float")),
-    _table("readme-detector", README, detector, DETECTOR_JSON),
-    _table("readme-detector-int8", README, detector, "results/detector_int8.json"),
-    _table("readme-detector-speed", README, detector_model_speed, *DETECTOR_MODEL_JSONS),
-    _table("readme-hosts", README, hosts, "results/hosts.json"),
-    _table("readme-scaleout", README, scaleout, "results/scaleout.json"),
-    _table("readme-recovery", README, recovery, "results/recovery.json"),
-    _table("readme-soak", README, soak_sentence, SOAK_JSON),
+    _table("speed-stereo-mode", RESULTS, speed_stereo_mode, speed("stereo_mode")),
+    _table("speed-tracker", RESULTS, speed_tracker, speed("tracker")),
+    _table("speed-precision", RESULTS, speed_precision, speed("pipeline"), speed("pipeline_float")),
+    _table("detector", DETECTOR, detector, DETECTOR_JSON),
+    _table("detector-int8", DETECTOR, detector, "results/detector_int8.json"),
+    _table("detector-speed", DETECTOR, detector_model_speed, *DETECTOR_MODEL_JSONS),
+    _table("hosts", DEPLOYMENT, hosts, "results/hosts.json"),
+    _table("scaleout", DEPLOYMENT, scaleout, "results/scaleout.json"),
+    _table("recovery", DEPLOYMENT, recovery, "results/recovery.json"),
+    _table("soak-summary", DEPLOYMENT, soak_sentence, SOAK_JSON),
     _table("training-detector", TRAINING, partial(detector, training=True), DETECTOR_JSON),
     _table("training-detector-videos", TRAINING, training_detector_videos, DETECTOR_JSON),
     _table("training-detector-four", TRAINING, partial(detector, training=True), FOUR_CLASS_JSON),

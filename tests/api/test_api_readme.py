@@ -1,5 +1,6 @@
-"""The README's "Using the API" examples run as written against a live API fed by real TracksMsg
-over zenoh, with only the address replaced by the test server's, and print what they promise.
+"""The API page's examples (docs/api.md, once the README's "Using the API") run as written against
+a live API fed by real TracksMsg over zenoh, with only the address replaced by the test server's,
+and print what they promise.
 
 Guards issue 15: the WebSocket example read ``update["tracks"]`` (KeyError) while the messages
 carry ``data``.
@@ -24,14 +25,13 @@ from swarmtrack_shared.testing import client_session, client_settings, local_rou
 from swarmtrack_api.settings import ApiSettings
 
 pytestmark = pytest.mark.timeout(120)
-README = Path(__file__).resolve().parents[2] / "README.md"
+API_PAGE = Path(__file__).resolve().parents[2] / "docs" / "api.md"
 DOC_ADDRESS = "127.0.0.1:8000"
 
 
 def using_the_api() -> str:
-    text = README.read_text(encoding="utf-8")
-    start = text.index("## Using the API")
-    return text[start:text.index("\n## ", start + 1)]
+    """The page as written (its OpenAPI reference is added at build time, in place of one comment line)."""
+    return API_PAGE.read_text(encoding="utf-8")
 
 
 def python_blocks() -> list[str]:
@@ -107,7 +107,7 @@ def test_curl_examples(live):
         process = subprocess.Popen(["bash", "-c", command], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                    text=True, start_new_session=True)
         try:
-            # The event stream never ends: read a few events, then stop it (the README's Ctrl-C).
+            # The event stream never ends: read a few events, then stop it (the page's Ctrl-C).
             lines = [process.stdout.readline() for _ in range(10 if "/stream/sse" not in line else 6)]
         finally:
             os.killpg(process.pid, signal.SIGKILL)  # the group this test started: bash, curl, head

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from mcap.writer import Writer
 from swarmtrack_cli import mcap_io
 from swarmtrack_cli.record import Recorder, RecordingStats
@@ -85,17 +86,19 @@ def publish_all(session, messages, gap_s: float = 0.005) -> None:
 
 
 def record(endpoint: str, path, messages, topics=TOPICS, gap_s: float = 0.005,
-           serve_rig: StereoRig | None = None) -> RecordingStats:
+           serve_rig: StereoRig | None = None, **options) -> RecordingStats:
+    """Record ``messages`` as published; raw frames kept unless ``frames=False`` is passed."""
     with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
         queryable = None
         if serve_rig is not None:
             rig_json = serve_rig.model_dump_json()
             queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig_json))
-        recorder = Recorder(rec_session, path, topics, rig=RIG).start()
+        recorder = Recorder(rec_session, path, topics, rig=RIG, **{"frames": True, **options}).start()
         time.sleep(0.3)  # subscriptions reach the router
         publish_all(producer, messages, gap_s)
-        expected = sum(1 for key, *_ in messages if topic_of_key(key) in topics)
-        wait_for(lambda: sum(recorder.counters.snapshot().values()) >= expected, 5.0)
+        expected = sum(1 for key, *_ in messages if topic_of_key(key) in recorder.recorded_topics)
+        wait_for(lambda: sum(n for name, n in recorder.counters.snapshot().items() if name.startswith("messages."))
+                 >= expected, 5.0)
         stats = recorder.stop()
         if queryable is not None:
             queryable.undeclare()
@@ -149,6 +152,52 @@ def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
         collector.close()
     assert replay_stats.published == stats.messages
     assert collector.items == messages
+
+
+def image_times(path) -> list[int]:
+    """Log times of a recording's left-camera JPEG views."""
+    with open(path, "rb") as handle:
+        return [m.log_time for _, _, m in make_reader(handle).iter_messages(topics=[f"/swarmtrack/{RIG}/left/image"])]
+
+
+def test_raw_frames_only_with_frames_else_images_at_the_image_rate(router_endpoint, tmp_path):
+    """Raw frames are about 51 MB/s for the simulated rig (``record --duration 30``: 1.5 GB), so
+    by default a recording holds no frame channel, only JPEG images of the frames at most
+    ``image_rate_hz`` per rig, and replays what it holds; ``frames=True`` (``--frames``) keeps every
+    frame raw, and pictures the same ones."""
+    rig = StereoRig(rig_id=RIG, width=16, height=12, cx=8, cy=6)
+    messages = [m for m in scripted_messages(10) if topic_of_key(m[0]) in ("frames", "tracks")]  # 25 frames/s
+    plain, raw = tmp_path / "plain.mcap", tmp_path / "raw.mcap"
+    stats = record(router_endpoint, plain, messages, gap_s=0.02, serve_rig=rig, frames=False, image_rate_hz=10)
+    assert "frames" not in stats.messages and stats.messages["tracks"] == 11
+    reader = mcap_io.RecordingReader(plain)
+    assert "frames" not in {c.topic for c in reader.channels}
+    shown = image_times(plain)
+    assert 2 <= len(shown) < 10 and stats.images == len(shown)
+    assert all(b - a >= 100_000_000 for a, b in zip(shown, shown[1:]))  # 10 Hz at most
+    assert StereoRig.model_validate_json(reader.rigs[RIG]) == rig  # the views' calibration had it
+    with client_session(router_endpoint) as player:
+        replayed = replay(player, reader, rate=0).published
+    assert replayed.get("frames", 0) == 0 and replayed["tracks"] == 11
+
+    stats = record(router_endpoint, raw, messages, gap_s=0.02, serve_rig=rig, frames=True, image_rate_hz=10)
+    assert stats.messages["frames"] == 10
+    frames = [m.receive_time_ns for m in mcap_io.RecordingReader(raw).messages() if m.topic == "frames"]
+    expected, last = [], None
+    for t in frames:  # the first frame, then each one at least 100 ms after the last pictured
+        if last is None or t - last >= 100_000_000:
+            expected.append(t)
+            last = t
+    assert image_times(raw) == expected
+
+
+def test_record_command_keeps_frames_only_when_asked():
+    from swarmtrack_cli.recording import build_parser
+
+    parse = build_parser().parse_args
+    default = parse(["record", "--out", "x.mcap"])
+    assert (default.frames, default.image_rate, "frames" in default.topics) == (False, 10.0, True)
+    assert parse(["record", "--out", "x.mcap", "--frames", "--image-rate", "0"]).frames is True
 
 
 def test_topic_selection_on_record_and_replay(router_endpoint, tmp_path):

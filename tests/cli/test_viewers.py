@@ -19,6 +19,7 @@ import cv2
 import jsonschema
 import numpy as np
 import pytest
+import xxhash
 import zenoh
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
@@ -81,7 +82,7 @@ def record_pipeline(endpoint, path, messages):
     rig = StereoRig(rig_id=RIG, width=64, height=48, fx=60.0, fy=60.0, cx=32.0, cy=24.0)
     with client_session(endpoint) as producer, client_session(endpoint) as rec_session:
         queryable = producer.declare_queryable(keys.rig(RIG), lambda q: q.reply(keys.rig(RIG), rig.model_dump_json()))
-        recorder = Recorder(rec_session, path, TOPICS, rig=RIG).start()
+        recorder = Recorder(rec_session, path, TOPICS, rig=RIG, frames=True, image_rate_hz=0).start()
         time.sleep(0.3)
         publishers = {}
         for key, payload, attachment in messages:
@@ -177,7 +178,10 @@ def test_views_are_skipped_by_no_views(router_endpoint, tmp_path):
 
 
 # ---- live Foxglove bridge --------------------------------------------------------------------
-def test_foxglove_bridge_serves_a_scene_update_from_bus_tracks(router_endpoint):
+@pytest.mark.parametrize("subprotocols", [["foxglove.sdk.v1", "foxglove.websocket.v1"], ["foxglove.websocket.v1"]])
+def test_foxglove_bridge_serves_a_scene_update_from_bus_tracks(router_endpoint, subprotocols):
+    """Also for a client that offers only the ws-protocol spec's name (``@foxglove/ws-protocol``,
+    older Lichtblick and Foxglove Studio): foxglove-sdk's server alone answered it with HTTP 400."""
     import websockets
     from swarmtrack_cli.foxglove_bridge import FoxgloveBridge
 
@@ -191,7 +195,8 @@ def test_foxglove_bridge_serves_a_scene_update_from_bus_tracks(router_endpoint):
 
             async def receive_scene():
                 url = f"ws://127.0.0.1:{bridge.port}"
-                async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+                async with websockets.connect(url, subprotocols=subprotocols) as ws:
+                    assert ws.subprotocol == subprotocols[0]
                     channels, seq, deadline = {}, 0, time.monotonic() + 10.0
                     while time.monotonic() < deadline:
                         publisher.put(*schemas.encode(tracks_msg(seq))[:1], attachment=schemas.encode(tracks_msg(seq))[1])
@@ -254,7 +259,12 @@ def test_rerun_writes_an_rrd_that_reads_back(tmp_path):
 
 # ---- ROS 2 over zenoh -------------------------------------------------------------------------
 def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
+    """Token and gid as rmw_zenoh makes them: a default publisher's QoS writes its depth (an empty
+    one reads as rmw_zenoh's 42), and the gid is XXH3-128 of the token (it was BLAKE2b, so
+    ``ros2 topic info -v`` showed other gids than the samples carried)."""
     from swarmtrack_cli import ros2_bridge as ros
+
+    assert xxhash.xxh3_128_hexdigest(b"") == "99aa06d3014798d86001c324468d497f"  # xxHash's known vector
 
     hash_markers = ros.TYPESTORE.hash_rihs01("visualization_msgs/msg/MarkerArray")
     assert ros.TYPESTORE.hash_rihs01("std_msgs/msg/String") == (
@@ -270,7 +280,7 @@ def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
                                                 if r.ok is not None) or len(set(tokens)) >= 3), 5.0)
             assert f"@ros2_lv/0/{zid}/0/0/NN/%/%/swarmtrack_bridge" in tokens
             assert (f"@ros2_lv/0/{zid}/0/1/MP/%/%/swarmtrack_bridge/%swarmtrack%rig0%tracks%markers/"
-                    f"visualization_msgs::msg::dds_::MarkerArray_/{hash_markers}/::,:,:,:,,") in tokens
+                    f"visualization_msgs::msg::dds_::MarkerArray_/{hash_markers}/::,10:,:,:,,") in tokens
             assert any("/MP/%/%/swarmtrack_bridge/%swarmtrack%rig0%tracks%poses/geometry_msgs::msg::dds_::PoseArray_/"
                        "RIHS01_" in t for t in tokens)
             time.sleep(0.3)
@@ -289,12 +299,17 @@ def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
     assert set(by_key) == {markers_key, "0/swarmtrack/rig0/tracks/poses/geometry_msgs::msg::dds_::PoseArray_/"
                            + ros.TYPESTORE.hash_rihs01("geometry_msgs/msg/PoseArray")}
     gids = set()
-    for samples in by_key.values():
+    for key, samples in by_key.items():
+        topic_part = "%" + key.split("/", 1)[1].rsplit("/", 2)[0].replace("/", "%")
+        token = next(t for t in tokens if f"/{topic_part}/" in t)
         for n, (data, extra) in enumerate(samples, start=1):
             assert data[:4] == b"\x00\x01\x00\x00"  # CDR little-endian
             seq, stamp, gid = ros.parse_attachment(extra)
             assert seq == n and abs(stamp - time.time_ns()) < 60e9
             assert extra == zenoh.ext.z_serialize((zenoh.ext.Int64(seq), zenoh.ext.Int64(stamp), gid)).to_bytes()
+            # rmw_zenoh: XXH3-128 of the token, low64 then high64, little-endian; xxhash's digest
+            # is the canonical big-endian form, so byte-reversed
+            assert gid == xxhash.xxh3_128_digest(token.encode())[::-1]
             gids.add(gid)
     assert len(gids) == 2  # one per publisher
     markers = ros.TYPESTORE.deserialize_cdr(by_key[markers_key][0][0], "visualization_msgs/msg/MarkerArray").markers

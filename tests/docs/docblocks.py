@@ -7,6 +7,8 @@ source, hidden on the rendered page); it says which test runs the block, or why 
     <!-- doc-example: not run: needs a Docker engine (CI has none) -->
 
 Blocks are found with markdown-it-py (CommonMark), so indented code blocks count as well as fenced ones.
+The same parse finds the commands quoted inline in prose (`` `swarmtrack up --detectors 2` ``,
+`` `make results-speed` ``, `` `.venv/bin/python -m swarmtrack_eval run ...` ``): :func:`inline_commands`.
 """
 
 from __future__ import annotations
@@ -19,11 +21,15 @@ from pathlib import Path
 from markdown_it import MarkdownIt
 
 REPO = Path(__file__).resolve().parents[2]
-DOCUMENTS = ("README.md", "docs/*.md", "training/README.md")
+DOCUMENTS = ("README.md", "docs/**/*.md", "training/README.md", "CHANGELOG.md")
 MARKER = re.compile(r"<!--\s*doc-example:\s*(.*?)\s*-->")
 RUN_BY = re.compile(r"run by (?P<test>tests/\S+\.py::\w+)(?: \((?P<note>.+)\))?")
 NOT_RUN = re.compile(r"not run: (?P<reason>\S.*)")
 TEST_REFERENCE = re.compile(r"tests/[\w/.-]+\.py::\w+")
+# An inline code span that is a command of this repository: the launcher, a make target, one of
+# our Python modules or scripts (the training venv's commands are the training tests' business).
+INLINE_COMMAND = re.compile(r"(?:\.venv/bin/)?swarmtrack [a-z]|make [a-z]|(?:\.venv/bin/)?python -m swarmtrack_(?!train)"
+                            r"|\.venv/bin/python [\w/]+\.py")
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,32 @@ def blocks_of(text: str, document: str) -> list[Block]:
         marker = MARKER.fullmatch(before.strip())
         blocks.append(Block(document, start + 1, token.info.strip(), token.content, marker[1] if marker else None))
     return blocks
+
+
+@dataclass(frozen=True)
+class InlineCommand:
+    document: str
+    line: int  # 1-based: the line of the paragraph or cell the span is in
+    text: str  # the span's content, a line break inside it read as a space
+
+    @property
+    def where(self) -> str:
+        return f"{self.document}:{self.line}"
+
+
+def inline_commands_of(text: str, document: str) -> list[InlineCommand]:
+    """The inline code spans of one Markdown text (prose and tables, not code blocks) that are commands."""
+    found = []
+    for token in MarkdownIt("commonmark").enable("table").parse(text):
+        for child in token.children or ():
+            if child.type == "code_inline" and INLINE_COMMAND.match(child.content):
+                found.append(InlineCommand(document, token.map[0] + 1, child.content))
+    return found
+
+
+def inline_commands() -> list[InlineCommand]:
+    return [command for path in documents()
+            for command in inline_commands_of(path.read_text(encoding="utf-8"), str(path.relative_to(REPO)))]
 
 
 def all_blocks() -> list[Block]:

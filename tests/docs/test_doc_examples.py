@@ -1,4 +1,4 @@
-"""Every code block of README.md, docs/*.md and training/README.md a user would paste runs here and
+"""Every code block of README.md, the docs site's pages (docs/) and training/README.md a user would paste runs here and
 its output is checked, or its marker names the test that runs it, or says why none does (issue 15).
 
 The blocks run as written, in a sandbox folder standing in for the repo root (its ``.venv`` and
@@ -156,7 +156,8 @@ def make_dry_run(target: str) -> list[str]:
 # ---- the documents' markers ------------------------------------------------------------------------
 def test_every_block_is_run_or_says_why_not():
     blocks = all_blocks()
-    assert {block.document for block in blocks} >= {"README.md", "docs/evaluation.md", "training/README.md"}
+    assert {block.document for block in blocks} >= {"README.md", "docs/index.md", "docs/api.md", "docs/cameras.md",
+                                                    "docs/evaluation.md", "training/README.md"}
     problems = [problem for block in blocks for problem in marker_problems(block)]
     assert not problems, "\n".join(problems)
 
@@ -260,7 +261,7 @@ def test_monocular_footage(sandbox, request):
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == report["frames"] == report["labelled_frames"] > 250
     video.release()
     assert f"V_DRONE_007.mp4: {report['frames']} frames" in out
-    # The README quotes these settings' coverage: a confirmed track on 99.7 % of the labelled drone.
+    # docs/cameras.md quotes these settings' coverage: a confirmed track on 99.7 % of the labelled drone.
     assert report["tracks"]["coverage"] > 0.95 and report["detection"]["iou=0.3"]["recall"] > 0.9
 
 
@@ -366,9 +367,11 @@ def live(tmp_path_factory) -> Iterator[Live]:
 @pytest.mark.integration
 def test_two_commands(live, request):
     """`make demo` runs `swarmtrack up` (here on free ports), which prints the API's address; `make
-    test` runs pytest (only printed by `make -n`: it is the suite this test belongs to)."""
-    (block,) = blocks_for(request)
-    assert commands(block) == [["make", "demo"], ["make", "test"]]
+    test` runs pytest (only printed by `make -n`: it is the suite this test belongs to). The README and
+    the docs site's getting-started page show the same two commands."""
+    blocks = blocks_for(request)
+    assert {block.document for block in blocks} == {"README.md", "docs/index.md"}
+    assert all(commands(block) == [["make", "demo"], ["make", "test"]] for block in blocks)
     assert live.command == ".venv/bin/swarmtrack up"
     assert f"http://{live.api}" in live.announced
     assert re.search(r"\S*python -m pytest\b", make_dry_run("test")[-1])

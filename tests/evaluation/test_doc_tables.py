@@ -14,8 +14,8 @@ from swarmtrack_eval.cli import main
 
 
 def test_committed_tables_are_current(capsys):
-    """Every marked table of README.md, training/README.md, results/monocular.md and results/soak.md, and
-    every run's results.md, equals its render."""
+    """Every marked table of the docs pages, training/README.md, results/monocular.md and results/soak.md,
+    and every run's results.md, equals its render."""
     assert doctables.stale_sections() == []
     assert main(["doctables", "--check"]) == 0
 
@@ -58,25 +58,26 @@ def test_an_edited_table_fails_the_check(tmp_path, capsys, section):
 
 
 def test_a_changed_results_file_fails_the_check(tmp_path):
-    """A table follows its results file: a new detector.json makes both READMEs' detector tables stale."""
+    """A table follows its results file: a new detector.json makes the detector page's and training/README.md's
+    detector tables stale."""
     root = _copy(tmp_path)
     path = root / "results/detector.json"
     path.write_text(path.read_text().replace('"ap30": 0.932,', '"ap30": 0.951,', 1))
     stale = doctables.stale_sections(root)
-    assert "README.md: readme-detector" in stale and "training/README.md: training-detector" in stale
+    assert "docs/detector.md: detector" in stale and "training/README.md: training-detector" in stale
 
 
 def test_the_stereo_mode_sentence_follows_its_file(tmp_path):
     """The "left_only costs ... of both's CPU time" figures are computed from the rows, not kept as text."""
     root = _copy(tmp_path)
-    section = doctables.section("readme-speed-stereo-mode")
+    section = doctables.section("speed-stereo-mode")
     path = root / section.sources[0]
     doc = json.loads(path.read_text())
     for row in doc["rows"]:
         row["cpu_ms"] = 100.0 if row["stereo_mode"] == "both" else 50.0
     path.write_text(json.dumps(doc))
     assert "left_only costs 0.50 of both's CPU time per pair." in section.rendered(root)
-    assert doctables.stale_sections(root) == ["README.md: readme-speed-stereo-mode"]
+    assert doctables.stale_sections(root) == ["docs/results.md: speed-stereo-mode"]
 
 
 def test_the_hosts_table_spans_the_runs(tmp_path):
@@ -88,7 +89,7 @@ def test_the_hosts_table_spans_the_runs(tmp_path):
     runs = [{"hosts_link_cut": cut, "hosts_router_restart": router},
             {"hosts_link_cut": {**cut, "token_gone_s": 0.97, "last_frame_lost_s": 0.57, "frames_lost": 2},
              "hosts_router_restart": {**router, "router_back_s": 7.94}}]
-    section = doctables.section("readme-hosts")
+    section = doctables.section("hosts")
     path = root / section.sources[0]
     what_ran = json.loads(path.read_text())["what_ran"]
     path.write_text(json.dumps({"what_ran": what_ran, "runs": runs}))
@@ -166,10 +167,10 @@ def _bench(*args, env=None):
 
 
 def test_a_benchmark_json_renders_its_table_with_what_ran(tmp_path):
-    """bench_tracker --json, for real (few frames): the README's tracker table follows its file, and the line under
-    it names the command, the machine and the pinning; the committed README is then stale."""
+    """bench_tracker --json, for real (few frames): the results page's tracker table follows its file, and the line
+    under it names the command, the machine and the pinning; the committed page is then stale."""
     root = _copy(tmp_path)
-    section = doctables.section("readme-speed-tracker")
+    section = doctables.section("speed-tracker")
     out = root / section.sources[0]
     done = _bench(str(BENCHMARKS / "bench_tracker.py"), "--frames", "12", "--json", str(out))
     assert done.returncode == 0, done.stderr
@@ -184,7 +185,7 @@ def test_a_benchmark_json_renders_its_table_with_what_ran(tmp_path):
     table = section.rendered(root)
     assert f"| 30 | {ours['mean_ms']:.1f} ms ({ours['hz']:.0f} Hz) |" in table
     assert "| 1,000 |" in table and "`benchmarks/bench_tracker.py --frames 12" in table and ran["date"] in table
-    assert "README.md: readme-speed-tracker" in doctables.stale_sections(root)
+    assert "docs/results.md: speed-tracker" in doctables.stale_sections(root)
 
 
 MEASURING_TEST = """
@@ -207,12 +208,12 @@ def test_measures():
 
 
 def test_measured_test_figures_are_collected_and_rendered(tmp_path):
-    """measure_tests.py runs a test with SWARMTRACK_MEASURE_OUT, as the recovery test is run, and the README's
+    """measure_tests.py runs a test with SWARMTRACK_MEASURE_OUT, as the recovery test is run, and the deployment page's
     recovery table is computed from what it wrote; a failing test writes no file."""
     root = _copy(tmp_path)
     test = tmp_path / "measuring" / "test_measuring.py"
     test.parent.mkdir()
-    section = doctables.section("readme-recovery")
+    section = doctables.section("recovery")
     out = root / section.sources[0]
     test.write_text(MEASURING_TEST.format(ok="False"))
     failed = _bench(str(BENCHMARKS / "measure_tests.py"), str(test), "--out", str(tmp_path / "none.json"),
@@ -230,7 +231,7 @@ def test_measured_test_figures_are_collected_and_rendered(tmp_path):
     assert "| detector (stopped 0.3 s, then killed) | 0.02 s | - | 1.2 s | - |" in table
     assert "| API | 0.02 s | 0.5 s | 1.5 s | 1.0 s | every TracksMsg of the outage (80 of 80; 80 of 80)" in table
     assert "within 2 s of the kill (the issue's aim): API, detector and camera." in table
-    assert "README.md: readme-recovery" in doctables.stale_sections(root)
+    assert "docs/deployment.md: recovery" in doctables.stale_sections(root)
 
 
 def test_peer_rows_count_the_runs_where_ours_is_at_least_as_good_as_every_peer():
