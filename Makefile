@@ -11,7 +11,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 TRAIN_VENV ?= .venv-train
 TRAIN_STAMP := $(TRAIN_VENV)/.installed
 
-.PHONY: setup setup-dev setup-train browser interop demo test test-fast test-training lint docs bench results-speed clean
+.PHONY: setup setup-dev setup-train browser postgres interop demo test test-fast test-training lint docs bench results-speed clean
 
 $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "swarmtrack needs Python 3.11+"'
@@ -27,6 +27,7 @@ $(DEV_STAMP): $(RUNTIME_STAMP) evaluation/pyproject.toml requirements-dev.txt $(
 	$(BIN)/python -m pip install -q -e 'evaluation[peers]' -r requirements-dev.txt
 	$(BIN)/python -m pip install -q --no-deps -r $(NODEPS)
 	@$(MAKE) --no-print-directory browser
+	@$(MAKE) --no-print-directory postgres
 	@$(MAKE) --no-print-directory interop
 	touch $@
 
@@ -39,6 +40,22 @@ browser:
 			|| echo "could not install chromium: the browser tests will skip"; \
 	else \
 		echo "chromium is missing and this is not root: the browser tests will skip (apt-get install -y chromium)"; \
+	fi
+
+# The history tests on PostgreSQL start a server of their own from Debian's binaries (initdb,
+# pg_ctl; swarmtrack_shared.testing_postgres): installed here when missing and we are root, with no
+# cluster of the package's own (nothing is started); otherwise those tests skip and say so.
+postgres:
+	@if ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1 || command -v pg_ctl >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing Debian's postgresql for the history tests"; \
+		export DEBIAN_FRONTEND=noninteractive; \
+		mkdir -p /etc/postgresql-common; \
+		[ -e /etc/postgresql-common/createcluster.conf ] || echo "create_main_cluster = false" > /etc/postgresql-common/createcluster.conf; \
+		{ apt-get update -qq && apt-get install -y -qq --no-install-recommends -o Dpkg::Options::=--force-confold postgresql >/dev/null; } \
+			|| echo "could not install postgresql: the PostgreSQL history tests will skip"; \
+	else \
+		echo "postgresql is missing and this is not root: its history tests will skip (apt-get install -y postgresql)"; \
 	fi
 
 # The viewer tests' independent clients and decoders (npm packages they run under node --test),
@@ -68,6 +85,7 @@ demo: setup
 
 test: setup-dev
 	@$(MAKE) --no-print-directory browser  # in case chromium went away after set-up
+	@$(MAKE) --no-print-directory postgres
 	$(BIN)/python -m pytest --ignore=tests/training  # those need torch: make test-training
 
 # The training pipeline's tests, in its own environment (they need torch).

@@ -2,6 +2,8 @@
 #   SWARMTRACK_API_KEY=change-me docker compose up --build
 #   docker compose up --scale detector=3      # several detectors share the frame stream
 #   docker compose --profile gpu up --scale detector=0 --scale detector-gpu=2   # detectors on NVIDIA GPUs
+#   SWARMTRACK_POSTGRES_PASSWORD=... docker compose --profile postgres up --scale api=0
+#       # the history on PostgreSQL, two API replicas on 127.0.0.1:8001 and :8002 (docs/history-postgresql.md)
 # Containers talk over the compose network (hence allow_remote); the API is published on the
 # host's loopback only.
 x-bus: &bus
@@ -132,6 +134,51 @@ services:
     depends_on:
       router: { condition: service_healthy }
 
+  # The postgres profile: the history on a PostgreSQL server, shared by two API replicas (each
+  # serves current tracks itself; every replica writes every state and the server keeps one copy).
+  postgres:
+    restart: unless-stopped
+    profiles: [postgres]
+    image: postgres:15
+    environment:
+      POSTGRES_USER: swarmtrack
+      POSTGRES_DB: swarmtrack
+      POSTGRES_PASSWORD: ${SWARMTRACK_POSTGRES_PASSWORD:?set SWARMTRACK_POSTGRES_PASSWORD for the history server}
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "swarmtrack", "-d", "swarmtrack"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+
+  api-pg:
+    restart: unless-stopped
+    profiles: [postgres]
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: api } }
+    deploy: { replicas: 2 }
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=2)"]
+      interval: 10s
+      timeout: 3s
+      start_period: 20s
+      retries: 3
+    environment:
+      <<: *bus
+      SWARMTRACK_API_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_API_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_API_BUS__CONNECT_TIMEOUT_MS: "-1"
+      SWARMTRACK_API_HOST: 0.0.0.0
+      SWARMTRACK_API_PORT: "8000"
+      SWARMTRACK_API_DB_URL: postgresql://swarmtrack:${SWARMTRACK_POSTGRES_PASSWORD:?set SWARMTRACK_POSTGRES_PASSWORD}@postgres:5432/swarmtrack
+      SWARMTRACK_API_API_KEY: ${SWARMTRACK_API_KEY:?set SWARMTRACK_API_KEY to a secret of 16 or more characters}
+    ports:
+      - "127.0.0.1:8001-8002:8000"
+    depends_on:
+      router: { condition: service_healthy }
+      postgres: { condition: service_healthy }
+
 volumes:
   history:
   tracker-state:
+  pgdata:

@@ -16,8 +16,9 @@ from swarmtrack_shared.settings import build_settings
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 SERVICES = {"camera", "detector", "triangulator", "tracker", "api"}
-# compose service -> the swarmtrack service it runs (the GPU profile's detector is a detector).
-CONTAINERS = {**{s: s for s in SERVICES}, "detector-gpu": "detector"}
+# compose service -> the swarmtrack service it runs (the GPU profile's detector is a detector, the
+# postgres profile's API replicas an API).
+CONTAINERS = {**{s: s for s in SERVICES}, "detector-gpu": "detector", "api-pg": "api"}
 
 
 def settings_class(service: str):
@@ -31,7 +32,7 @@ def settings_class(service: str):
 
 
 def test_compose_names_router_and_every_service():
-    assert set(COMPOSE["services"]) == set(CONTAINERS) | {"router"}
+    assert set(COMPOSE["services"]) == set(CONTAINERS) | {"router", "postgres"}
     assert COMPOSE["services"]["router"]["image"].startswith("eclipse/zenoh:1.10")
     command = COMPOSE["services"]["router"]["command"]
     assert "--no-multicast-scouting" in command
@@ -90,3 +91,18 @@ def test_gpu_profile_reserves_a_gpu_and_installs_onnxruntime_gpu():
     (device,) = spec["deploy"]["resources"]["reservations"]["devices"]
     assert device["driver"] == "nvidia" and "gpu" in device["capabilities"]
     assert "profiles" not in COMPOSE["services"]["detector"]  # the CPU detector stays the default
+
+
+def test_postgres_profile_runs_two_api_replicas_on_one_server():
+    """The postgres profile: a PostgreSQL server with a volume and a readiness check, and two API
+    replicas whose history URL names it (the password from the environment, never in the file),
+    each on a loopback port of its own; the default API stays on SQLite."""
+    server, replicas = COMPOSE["services"]["postgres"], COMPOSE["services"]["api-pg"]
+    assert server["profiles"] == replicas["profiles"] == ["postgres"]
+    assert server["image"].startswith("postgres:") and server["healthcheck"]["test"][1] == "pg_isready"
+    assert any(volume.endswith(":/var/lib/postgresql/data") for volume in server["volumes"])
+    assert replicas["deploy"]["replicas"] == 2 and replicas["ports"] == ["127.0.0.1:8001-8002:8000"]
+    url = replicas["environment"]["SWARMTRACK_API_DB_URL"]
+    assert url.startswith("postgresql://swarmtrack:${SWARMTRACK_POSTGRES_PASSWORD:?") and url.endswith("@postgres:5432/swarmtrack")
+    assert replicas["depends_on"]["postgres"]["condition"] == "service_healthy"
+    assert "profiles" not in COMPOSE["services"]["api"] and "SWARMTRACK_API_DB_PATH" in COMPOSE["services"]["api"]["environment"]

@@ -15,10 +15,18 @@ from swarmtrack_shared.settings import build_settings
 from test_deploy import settings_class
 
 ROOT = Path(__file__).resolve().parents[1]
-OVERLAYS = ("cpu", "gpu")
+OVERLAYS = ("cpu", "gpu", "postgres", "postgres-external")
 STAGES = {"camera", "detector", "triangulator", "tracker", "api"}
 KUBECTL = shutil.which("kubectl")
 pytestmark = pytest.mark.skipif(KUBECTL is None, reason="kubectl not installed: cannot render deploy/k8s")
+
+
+# What the Secrets hold, as the deploy comments tell the user to create them (other keys: a 16+ character key).
+SECRET_VALUES = {"db-url": "postgresql://swarmtrack:secret@postgres:5432/swarmtrack"}
+
+
+def secret_key(env_item: dict) -> str | None:
+    return env_item.get("valueFrom", {}).get("secretKeyRef", {}).get("key")
 
 
 def render(overlay: str) -> list[dict]:
@@ -42,7 +50,7 @@ def container(workload: dict) -> dict:
 @pytest.mark.parametrize("overlay", OVERLAYS)
 def test_one_deployment_per_stage_and_a_router_statefulset(overlay):
     assert set(objects(overlay, "Deployment")) == STAGES
-    (router,) = objects(overlay, "StatefulSet").values()
+    router = objects(overlay, "StatefulSet")["router"]
     args = container(router)["args"]
     assert container(router)["image"].startswith("eclipse/zenoh:1.10") and "--no-multicast-scouting" in args
     assert "--cfg=transport/link/tx/lease:1000" in args
@@ -57,7 +65,7 @@ def test_stage_environment_is_accepted_by_its_settings(overlay, stage):
     spec = container(objects(overlay, "Deployment")[stage])
     env = {}
     for item in spec["env"]:
-        env[item["name"]] = item.get("value", "k8s-secret-value-of-16-plus-chars")  # valueFrom: a Secret
+        env[item["name"]] = item.get("value", SECRET_VALUES.get(secret_key(item), "k8s-secret-value-of-16-plus-chars"))
     settings = build_settings(settings_class(stage), env)
     assert settings.bus.connect == ["tcp/router:7447"] and settings.bus.allow_remote
     assert settings.bus.lease_ms == 1000 and settings.bus.keep_alive == 4 and settings.bus.retry is not None
@@ -96,3 +104,36 @@ def test_gpu_overlay_gives_detectors_a_gpu_and_the_onnxruntime_gpu_image():
     assert '"execution_provider": "cuda"' in env["SWARMTRACK_DETECTOR_BACKEND"]
     for stage in STAGES - {"detector"}:  # only the detectors get GPUs
         assert "nvidia.com/gpu" not in container(objects("gpu", "Deployment")[stage])["resources"].get("limits", {})
+
+
+def test_sqlite_overlays_run_one_api_with_its_volume():
+    for overlay in ("cpu", "gpu"):
+        api = objects(overlay, "Deployment")["api"]
+        assert api["spec"]["replicas"] == 1 and api["spec"]["strategy"]["type"] == "Recreate"
+        env = {e["name"]: e.get("value") for e in container(api)["env"]}
+        assert env["SWARMTRACK_API_DB_PATH"].startswith("/data/") and "history" in objects(overlay, "PersistentVolumeClaim")
+
+
+@pytest.mark.parametrize("overlay", ["postgres", "postgres-external"])
+def test_postgres_overlays_run_two_api_replicas_on_a_dsn_from_a_secret(overlay):
+    """Two replicas rolled one at a time, a disruption budget of one, the DSN from the Secret
+    swarmtrack-history and no SQLite file or volume; overlays/postgres also runs the server."""
+    api = objects(overlay, "Deployment")["api"]
+    assert api["spec"]["replicas"] == 2 and api["spec"]["strategy"]["rollingUpdate"]["maxUnavailable"] == 0
+    env = {e["name"]: e for e in container(api)["env"]}
+    assert "SWARMTRACK_API_DB_PATH" not in env
+    assert env["SWARMTRACK_API_DB_URL"]["valueFrom"]["secretKeyRef"] == {"name": "swarmtrack-history", "key": "db-url"}
+    assert not container(api).get("volumeMounts") and not api["spec"]["template"]["spec"].get("volumes")
+    assert "history" not in objects(overlay, "PersistentVolumeClaim")
+    (pdb,) = objects(overlay, "PodDisruptionBudget").values()
+    assert pdb["spec"]["minAvailable"] == 1 and pdb["spec"]["selector"]["matchLabels"] == {"app.kubernetes.io/name": "api"}
+    postgres = objects(overlay, "StatefulSet").get("postgres")
+    if overlay == "postgres-external":
+        assert postgres is None and "postgres" not in objects(overlay, "Service")
+        return
+    server = container(postgres)
+    assert server["image"].startswith("postgres:") and postgres["spec"]["volumeClaimTemplates"]
+    server_env = {e["name"]: e for e in server["env"]}
+    assert server_env["POSTGRES_PASSWORD"]["valueFrom"]["secretKeyRef"]["name"] == "swarmtrack-history"
+    assert server["readinessProbe"]["exec"]["command"][0] == "pg_isready"
+    assert objects(overlay, "Service")["postgres"]["spec"]["ports"][0]["port"] == 5432

@@ -24,6 +24,7 @@ import sys
 import threading
 import urllib.request
 
+from swarmtrack_api.settings import POSTGRES_SCHEMES
 from swarmtrack_shared.bus import DEFAULT_ROUTER, open_router, open_session, wait_for
 from swarmtrack_shared.service import stop_on_signals
 from swarmtrack_shared.settings import load_mapping
@@ -56,6 +57,13 @@ def detector_threads(detectors: int, cores: int | None = None) -> int:
     return max(1, (cores or os.cpu_count() or 2) // 2 // detectors)
 
 
+def history_setting(history: str) -> dict[str, str]:
+    """The API setting of ``--history``: a PostgreSQL server's URL (db_url) or a SQLite file (db_path)."""
+    if history.partition("://")[0] in POSTGRES_SCHEMES:
+        return {"db_url": history}
+    return {"db_path": history}
+
+
 def local_host(args: argparse.Namespace) -> HostConfig:
     """``up``'s machine as one host of its own: every stage around the router at ``--router``."""
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
@@ -67,7 +75,7 @@ def local_host(args: argparse.Namespace) -> HostConfig:
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
         camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
-    services = {"api": {"host": args.api_host, "port": args.api_port, "db_path": args.db},
+    services = {"api": {"host": args.api_host, "port": args.api_port, **history_setting(args.history)},
                 "tracker": {"state_dir": os.path.abspath(args.state_dir)}, "triangulator": {},
                 **detectors, "camera": camera}
     return HostConfig(host="local", router=HostRouter(listen=[args.router]), services=services)
@@ -144,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--router", default=DEFAULT_ROUTER, help="router endpoint (loopback)")
     p_up.add_argument("--api-host", default="127.0.0.1")
     p_up.add_argument("--api-port", type=int, default=8000)
-    p_up.add_argument("--db", default="swarmtrack-history.sqlite3", help="SQLite history file")
+    p_up.add_argument("--history", "--db", dest="history", default="swarmtrack-history.sqlite3",
+                      help="the history: a SQLite file (default swarmtrack-history.sqlite3), or a PostgreSQL "
+                           "server, postgresql://user:password@host:port/db")
     p_up.add_argument("--state-dir", default="swarmtrack-state",
                       help="the tracker's id ledger: track ids go on across runs, as the history does")
     p_up.add_argument("--speed", type=float, default=1.0,
@@ -152,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: run until Ctrl-C)")
     p_up.add_argument("--standby", action=argparse.BooleanOptionalAction, default=True,
                       help="keep a warm spare process per stage that takes over at once when it exits "
-                           "(costs each stage's imports again in memory; see README, Recovery)")
+                           "(costs each stage's imports again in memory; see docs/deployment.md, Recovery)")
     p_router = sub.add_parser("router", help="run a zenoh router alone")
     p_router.add_argument("--listen", action="append", default=None)
     p_router.add_argument("--allow-remote", action="store_true", help="allow listening beyond loopback")

@@ -16,6 +16,7 @@ from swarmtrack_shared.testing import client_session, client_settings, free_port
 
 from swarmtrack_api.app import create_app
 from swarmtrack_api.settings import ApiSettings, WriterSettings
+from swarmtrack_api.store import open_history
 
 
 def pytest_configure(config):
@@ -127,11 +128,42 @@ def publisher(router_endpoint):
 
 
 @pytest.fixture
-def api_settings(router_endpoint, tmp_path):
-    """Factory of ApiSettings on the test router and a tmp SQLite file, isolated from the env."""
+def history_backend(request):
+    """The backend of this test's history: SQLite unless the test says ``@on_both_backends``
+    (history_backends.py)."""
+    return getattr(request, "param", "sqlite")
+
+
+@pytest.fixture
+def history_fields(history_backend, tmp_path, request):
+    """The ApiSettings fields that put this test's history on its backend (a new database)."""
+    if history_backend == "postgresql":
+        return {"db_url": request.getfixturevalue("postgres_url"), "db_path": tmp_path / "unused.sqlite3"}
+    return {"db_path": tmp_path / "history.sqlite3"}
+
+
+@pytest.fixture
+def make_history(history_fields):
+    """Factory of the test's History (``open_history`` of its settings); each closed after the test."""
+    made = []
+
+    def make(**settings):
+        history = open_history(build_settings(ApiSettings, environ={}, **history_fields, **settings))
+        made.append(history)
+        return history
+
+    yield make
+    for history in made:
+        history.close()
+
+
+@pytest.fixture
+def api_settings(router_endpoint, history_fields):
+    """Factory of ApiSettings on the test router and the test's history (a tmp SQLite file, or a
+    new database on the test server), isolated from the env."""
 
     def make(**overrides) -> ApiSettings:
-        fields = {"bus": client_settings(router_endpoint), "db_path": tmp_path / "history.sqlite3",
+        fields = {"bus": client_settings(router_endpoint), **history_fields,
                   "writer": WriterSettings(flush_interval_s=0.05)}
         fields.update(overrides)
         return build_settings(ApiSettings, environ={}, **fields)

@@ -20,6 +20,7 @@ from swarmtrack_shared.settings import ConfigError, build_settings
 from swarmtrack_api.app import create_app
 from swarmtrack_api.classes import CLASS_VALUE_PATTERN
 from swarmtrack_api.settings import ApiSettings
+from history_backends import on_both_backends
 
 pytestmark = pytest.mark.timeout(60)
 KNOWN = "known are drone, bird, airplane, helicopter, or all"
@@ -68,6 +69,7 @@ def test_current_tracks_are_drones_unless_asked(api_settings, publisher, make_tr
         assert issue["loc"][:2] == ["query", "class"] and KNOWN in issue["msg"], issue
 
 
+@on_both_backends
 def test_history_and_export_filter_by_class(api_settings, publisher, make_track, make_tracks_msg, mixed):
     """History pages and exports hold drones by default and the asked classes otherwise, each state
     with its class as it was then (a track whose vote turned from bird to drone is a bird in its

@@ -11,12 +11,14 @@ from swarmtrack_shared.bus import wait_for
 
 from swarmtrack_api.app import create_app
 from swarmtrack_api.store import COLUMNS
+from history_backends import on_both_backends
 
 
 def _wait_rows(client: TestClient, rows: int) -> None:
     assert wait_for(lambda: client.get("/health").json()["db_rows"] == rows, 20.0), client.get("/health").json()
 
 
+@on_both_backends
 def test_history_by_rig_and_region(api_settings, publisher):
     """?rig= and the min_/max_ bounds select the states inside that rig's world box."""
     with TestClient(create_app(api_settings())) as client:
@@ -36,6 +38,7 @@ def test_history_by_rig_and_region(api_settings, publisher):
     assert inverted.status_code == 200 and inverted.json()["count"] == 0
 
 
+@on_both_backends
 def test_export_csv_and_jsonl(api_settings, publisher):
     """Exports stream every matching state in time order, in CSV and in JSON Lines."""
     with TestClient(create_app(api_settings())) as client:
@@ -59,6 +62,7 @@ def test_export_csv_and_jsonl(api_settings, publisher):
     assert len(limited.text.splitlines()) == 5
 
 
+@on_both_backends
 def test_retention_trims_history_while_running(api_settings, publisher):
     """With retention.max_age_s, states older than that (capture time) are deleted by the writer."""
     settings = api_settings(retention={"max_age_s": 0.1, "interval_s": 0.1})

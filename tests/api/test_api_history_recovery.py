@@ -23,24 +23,20 @@ from swarmtrack_api.runtime import ApiRuntime
 from swarmtrack_api.settings import ApiSettings
 from swarmtrack_api.store import COLUMNS, HistoryQuery, rows_of
 from swarmtrack_api.store_sqlite import SqliteHistory
+from history_backends import on_both_backends
 
 
-def seqs_in(db_path) -> list[int]:
-    with closing(sqlite3.connect(db_path)) as conn:
-        return [s for (s,) in conn.execute("SELECT seq FROM track_states ORDER BY seq")]
-
-
-def start_api(router_endpoint, db_path) -> ApiRuntime:
-    settings = build_settings(ApiSettings, {}, bus={"connect": [router_endpoint]}, db_path=str(db_path),
+def start_api(router_endpoint, history_fields) -> ApiRuntime:
+    settings = build_settings(ApiSettings, {}, bus={"connect": [router_endpoint]}, **history_fields,
                               writer={"flush_interval_s": 0.05}, analytics={"interval_s": 0})
     runtime = ApiRuntime(settings)
     runtime.start(asyncio.new_event_loop())
     return runtime
 
 
-def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoint, tmp_path, make_track,
-                                                                  make_tracks_msg):
-    db_path = tmp_path / "h.sqlite3"
+@on_both_backends
+def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoint, history_fields, make_history,
+                                                                  make_track, make_tracks_msg):
 
     def publish(pub, seqs):
         for seq in seqs:
@@ -52,7 +48,7 @@ def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoin
     with client_session(router_endpoint) as session:
         pub = declare_cached_publisher(session, keys.tracks("rig0"), cache_samples=750)
         publish(pub, range(0, 50))  # before any API runs
-        api = start_api(router_endpoint, db_path)
+        api = start_api(router_endpoint, history_fields)
         try:
             assert wait_for(lambda: api.writer.rows == 100, 10.0), api.writer.rows
             publish(pub, range(50, 80))  # live
@@ -60,7 +56,7 @@ def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoin
         finally:
             api.close()
         publish(pub, range(80, 130))  # while the API restarts
-        api = start_api(router_endpoint, db_path)
+        api = start_api(router_endpoint, history_fields)
         try:
             publish(pub, range(130, 140))
             assert wait_for(lambda: api.writer.rows == 280, 10.0), (api.writer.rows, api.counters.get("tracks.recovered"))
@@ -69,7 +65,7 @@ def test_tracks_published_while_the_api_is_down_reach_its_history(router_endpoin
         finally:
             api.close()
         pub.undeclare()
-    seqs = seqs_in(db_path)
+    seqs = [row["seq"] for row in make_history().iter_rows(HistoryQuery())]
     assert seqs == sorted(s for s in range(140) for _ in range(2))  # every seq, each track once
 
 

@@ -8,6 +8,7 @@ from swarmtrack_shared import schemas
 from swarmtrack_shared.bus import wait_for
 
 from swarmtrack_api.app import create_app
+from history_backends import on_both_backends
 
 
 
@@ -101,6 +102,7 @@ def test_stale_rig_leaves_current_tracks(api_settings, publisher, make_track, ma
     assert history["count"] == 1
 
 
+@on_both_backends
 def test_history_time_range_and_cursor_pagination(api_settings, publisher):
     """History is in time order; start/end bound it; following 'next' visits every row once."""
     with TestClient(create_app(api_settings())) as client:
@@ -134,6 +136,7 @@ def test_history_time_range_and_cursor_pagination(api_settings, publisher):
     assert malformed_cursor.status_code == 422 and unknown_cursor.status_code == 404
 
 
+@on_both_backends
 def test_track_history_by_id_and_rig(api_settings, publisher):
     """/tracks/{id}/history returns that track's states only; unknown ids 404, shared ids 409."""
     with TestClient(create_app(api_settings())) as client:
@@ -157,6 +160,7 @@ def test_track_history_by_id_and_rig(api_settings, publisher):
     assert [r["seq"] for r in window["data"]] == [2, 3] and window["next"] is not None
 
 
+@on_both_backends
 def test_history_survives_restart(api_settings, publisher):
     """Rows written by one app are served by a new app on the same SQLite file."""
     settings = api_settings()

@@ -69,9 +69,9 @@ def test_live_and_ready_follow_the_bus_and_writer(api_settings):
             not_ready = client.get("/ready")
             still_live = client.get("/live")
             health = client.get("/health").json()
-    assert ready.status_code == 200 and ready.json()["checks"] == {"bus": True, "writer": True, "db": True}
+    assert ready.status_code == 200 and ready.json()["checks"] == {"bus": True, "writer": True}
     assert live.status_code == 200
-    assert not_ready.json()["checks"] == {"bus": False, "writer": True, "db": True}
+    assert not_ready.json()["checks"] == {"bus": False, "writer": True}
     assert still_live.status_code == 200
     assert health["status"] == "degraded" and health["bus_connected"] is False
 

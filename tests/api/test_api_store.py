@@ -1,4 +1,6 @@
-"""The SQLite history and the writer thread, without the bus (real files in tmp_path)."""
+"""The history and the writer thread, without the bus: every behaviour on both backends (a real
+SQLite file in tmp_path, a real PostgreSQL database), SQLite's own file format and query plans here
+too (the server's in test_api_store_postgres.py)."""
 
 from __future__ import annotations
 
@@ -12,9 +14,10 @@ from swarmtrack_shared.bus import Counters, wait_for
 from swarmtrack_api.settings import RetentionSettings, WriterSettings
 from swarmtrack_api.store import Cursor, HistoryError, HistoryQuery, HistoryWriter, Region, rows_of
 from swarmtrack_api.store_sqlite import SqliteHistory, page_sql
+from history_backends import on_both_backends
 
 
-def _fill(db: SqliteHistory, make_track, make_tracks_msg, rig: str, frames: int, per_frame: int,
+def _fill(db, make_track, make_tracks_msg, rig: str, frames: int, per_frame: int,
           t0: float = 0.0) -> None:
     with closing(db.open_writer()) as conn:
         for seq in range(frames):
@@ -60,9 +63,10 @@ def test_cursor_round_trip_and_garbage():
             Cursor.decode(token)
 
 
-def test_pages_cover_rows_once_in_time_order(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_pages_cover_rows_once_in_time_order(make_history, make_track, make_tracks_msg):
     """Keyset pages over equal timestamps neither skip nor repeat a row."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     _fill(db, make_track, make_tracks_msg, "rig0", frames=10, per_frame=7)  # 7 rows share each t
     seen, after = [], None
     while True:
@@ -76,9 +80,10 @@ def test_pages_cover_rows_once_in_time_order(tmp_path, make_track, make_tracks_m
     assert len(list(db.iter_rows(HistoryQuery(), chunk_rows=3, limit=11))) == 11
 
 
-def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_filters_by_rig_status_and_region(make_history, make_track, make_tracks_msg):
     """Rig, status and world-box filters each keep exactly the rows that satisfy them."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     _fill(db, make_track, make_tracks_msg, "rig0", frames=5, per_frame=3)
     _fill(db, make_track, make_tracks_msg, "rig1", frames=2, per_frame=1)
     with closing(db.open_writer()) as conn:
@@ -94,9 +99,10 @@ def test_filters_by_rig_status_and_region(tmp_path, make_track, make_tracks_msg)
     assert empty == []  # min above max on an axis: a box that holds nothing
 
 
-def test_filters_by_class(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_filters_by_class(make_history, make_track, make_tracks_msg):
     """class_ids keep the states of those classes, each state by its own class; None keeps all."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     with closing(db.open_writer()) as conn:
         conn.insert(rows_of(make_tracks_msg("rig0", 1, 1.0, [make_track(1), make_track(2, object_class="bird")])))
         conn.insert(rows_of(make_tracks_msg("rig0", 2, 2.0, [make_track(1), make_track(2, object_class="drone"),
@@ -131,9 +137,10 @@ def test_pages_walk_an_index_in_order(tmp_path, query, index):
     assert len(plan) == 1 and f"USING INDEX {index} " in plan[0] and "TEMP B-TREE" not in str(plan), plan
 
 
-def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_rigs_with_track(make_history, make_track, make_tracks_msg):
     """A track id is found on each rig that stored it, and on no other."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     _fill(db, make_track, make_tracks_msg, "rig0", frames=1, per_frame=2)
     _fill(db, make_track, make_tracks_msg, "rig1", frames=1, per_frame=1)
     assert db.rigs_with_track(1) == ["rig0", "rig1"]
@@ -141,10 +148,11 @@ def test_rigs_with_track(tmp_path, make_track, make_tracks_msg):
     assert db.rigs_with_track(3) == []
 
 
-def test_retention_by_age_is_per_rig(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_retention_by_age_is_per_rig(make_history, make_track, make_tracks_msg):
     """Age is measured against each rig's newest capture time, so rigs on different clocks keep
     their own recent rows."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     _fill(db, make_track, make_tracks_msg, "sim", frames=10, per_frame=1, t0=0.0)          # t 0..9
     _fill(db, make_track, make_tracks_msg, "epoch", frames=10, per_frame=1, t0=1.7e9)      # t 1.7e9..+9
     with closing(db.open_writer()) as conn:
@@ -154,9 +162,10 @@ def test_retention_by_age_is_per_rig(tmp_path, make_track, make_tracks_msg):
     assert kept == {(rig, seq) for rig in ("sim", "epoch") for seq in (6, 7, 8, 9)}
 
 
-def test_retention_by_rows_keeps_the_newest(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_retention_by_rows_keeps_the_newest(make_history, make_track, make_tracks_msg):
     """max_rows deletes the oldest-inserted rows first."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     _fill(db, make_track, make_tracks_msg, "rig0", frames=10, per_frame=2)
     with closing(db.open_writer()) as conn:
         assert conn.apply_retention(max_age_s=None, max_rows=5) == 15
@@ -164,9 +173,10 @@ def test_retention_by_rows_keeps_the_newest(tmp_path, make_track, make_tracks_ms
     assert [(r["seq"], r["track_id"]) for r in db.iter_rows(HistoryQuery())] == [(7, 2), (8, 1), (8, 2), (9, 1), (9, 2)]
 
 
-def test_writer_batches_and_drains_on_stop(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_writer_batches_and_drains_on_stop(make_history, make_track, make_tracks_msg):
     """Rows are committed once flush_rows is reached; stop() writes what is still pending."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     counters = Counters()
     writer = HistoryWriter(db, WriterSettings(flush_interval_s=60.0, flush_rows=10), RetentionSettings(), counters)
     writer.start()
@@ -181,9 +191,10 @@ def test_writer_batches_and_drains_on_stop(tmp_path, make_track, make_tracks_msg
     assert not writer.alive
 
 
-def test_writer_flushes_on_interval_and_applies_retention(tmp_path, make_track, make_tracks_msg):
+@on_both_backends
+def test_writer_flushes_on_interval_and_applies_retention(make_history, make_track, make_tracks_msg):
     """A lone message is committed after flush_interval_s; retention runs in the writer thread."""
-    db = SqliteHistory(tmp_path / "h.sqlite3")
+    db = make_history()
     counters = Counters()
     writer = HistoryWriter(db, WriterSettings(flush_interval_s=0.05, flush_rows=1000),
                            RetentionSettings(max_rows=3, interval_s=0.1), counters)

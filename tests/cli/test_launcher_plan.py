@@ -20,7 +20,7 @@ def test_each_worker_gets_its_share_of_half_the_cores_and_at_least_one_thread():
 def up_args(**overrides) -> argparse.Namespace:
     return argparse.Namespace(**{
         "router": "tcp/127.0.0.1:7447", "standby": False, "api_host": "127.0.0.1", "api_port": 8000,
-        "db": "h.sqlite3", "state_dir": "state", "model": None, "backend": "onnx", "detectors": 2,
+        "history": "h.sqlite3", "state_dir": "state", "model": None, "backend": "onnx", "detectors": 2,
         "scenario": "paper_10", "speed": 1.0, "max_frames": 0, "source": None, "rig_file": None, **overrides})
 
 

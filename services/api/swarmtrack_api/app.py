@@ -8,7 +8,8 @@ import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
 from prometheus_client import CollectorRegistry
 
 from .metrics import HttpMetrics, RuntimeCollector, ServiceStatsCollector
@@ -16,6 +17,9 @@ from .openapi import install_openapi
 from .routers import analytics, dashboard, health, history, metrics, rigs, services, stream, tracks
 from .runtime import ApiRuntime
 from .settings import ApiSettings
+from .store import HistoryError
+
+log = logging.getLogger("swarmtrack.api")
 
 
 DESCRIPTION = """
@@ -76,6 +80,13 @@ def redact_keys_in_server_logs() -> None:
 
 
 
+async def _history_unavailable(request: Request, exc: HistoryError) -> JSONResponse:
+    """A history read the store could not answer (a database server down): 503, with the reason,
+    while current tracks and streams go on."""
+    log.warning("history read failed: %s", exc)
+    return JSONResponse({"detail": f"the history store does not answer: {exc}"}, status_code=503)
+
+
 def create_app(settings: ApiSettings) -> FastAPI:
     """An app that, while it runs (lifespan), follows tracks on the bus and stores their history.
 
@@ -102,6 +113,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
         description=DESCRIPTION,
         lifespan=lifespan,
     )
+    app.add_exception_handler(HistoryError, _history_unavailable)
     app.include_router(tracks.router)
     app.include_router(history.router)
     app.include_router(stream.router)

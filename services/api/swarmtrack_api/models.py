@@ -126,13 +126,18 @@ class RigHealth(_Public):
 
 
 class HealthPublic(_Public):
-    status: str = Field(description="'ok', or 'degraded' when the bus or the history writer is down")
+    status: str = Field(description="'ok', or 'degraded' when the bus, the history writer or the history store "
+                                    "is down")
     bus_connected: bool
     messages_received: int
     messages_malformed: int
     counters: dict[str, int] = Field(description="every event counter of the service")
     db_rows: int = Field(description="track states stored in the history")
     writer_queued: int = Field(description="TracksMsg waiting for the history writer")
+    writer_backlog: int = Field(description="track states the writer holds unstored (most while the history "
+                                            "store does not answer)")
+    history: str = Field(description="where the history lives (a file, or a server without its password)")
+    history_answers: bool = Field(description="whether a history read succeeds now")
     rigs: list[RigHealth]
 
 

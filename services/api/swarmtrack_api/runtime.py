@@ -23,8 +23,7 @@ from .classes import class_ids
 from .live import LiveState
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
-from .store import HistoryWriter
-from .store_sqlite import SqliteHistory
+from .store import HistoryWriter, open_history
 
 log = logging.getLogger("swarmtrack.api")
 COUNTER_PREFIX = "tracks"  # counters tracks.received / tracks.malformed / tracks.handler_errors
@@ -42,7 +41,7 @@ class ApiRuntime:
         self.counters = Counters()
         self.latency = LatencyRecorder()  # since_capture.api_in: the last hop of /metrics' latency breakdown
         self.live = LiveState(settings.stale_after_s, settings.preview.previews_kept, settings.preview.tracks_frames)
-        self.history = SqliteHistory(settings.db_path)
+        self.history = open_history(settings)
         self.writer = HistoryWriter(self.history, settings.writer, settings.retention, self.counters)
         self.broadcast = TracksBroadcast(settings.stream, self.counters)
         self.services = ServiceStatsStore(settings.services, settings.rigs)
@@ -139,3 +138,4 @@ class ApiRuntime:
             self.session.close()
         self.writer.stop()
         log.info("closed; history holds %d rows", self.writer.rows)
+        self.history.close()

@@ -21,12 +21,15 @@ RigId = Id
 #: Largest id or seq a client may ask for: SQLite's INTEGER is 64-bit signed.
 INT64_MAX = 2**63 - 1
 
+#: URL schemes of a PostgreSQL history (libpq accepts both).
+POSTGRES_SCHEMES = ("postgresql", "postgres")
+
 #: Hard cap of rows in one history page; the ``limit`` query parameter is validated against it.
 HISTORY_LIMIT_MAX = 10_000
 
 
 class WriterSettings(BaseModel):
-    """How track states are batched into SQLite by the writer thread."""
+    """How track states are batched into the history by the writer thread."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -34,6 +37,23 @@ class WriterSettings(BaseModel):
     flush_rows: int = Field(20_000, ge=1, description="flush as soon as this many rows are pending")
     max_queued_rows: int = Field(500_000, ge=1, description="track states queued for the writer (20 s of 1,000 "
                                  "tracks at 25 Hz); overflow drops the oldest messages, counted as writer.dropped")
+    max_backlog_rows: int = Field(250_000, ge=1, description="rows kept while the history cannot be written (a "
+                                  "database server down: 5.5 min of 30 tracks at 25 Hz); beyond it the oldest go, "
+                                  "counted as writer.overflow_rows")
+    retry_max_s: float = Field(5.0, gt=0.0, le=60.0, description="longest wait between writes to a history that "
+                               "does not answer")
+
+
+class PostgresSettings(BaseModel):
+    """The history on a PostgreSQL server (``db_url``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    partition_s: float = Field(3600.0, ge=60.0, le=30 * 86400.0, description="capture-time span of one partition; "
+                               "retention drops whole partitions. Fixed when the history is made")
+    pool_size: int = Field(4, ge=1, le=64, description="connections for history reads")
+    connect_timeout_s: float = Field(5.0, gt=0.0, le=60.0, description="a read waits this long for a server that "
+                                     "does not answer before it fails (503)")
 
 
 class RetentionSettings(BaseModel):
@@ -109,7 +129,10 @@ class ApiSettings(BaseSettings):
     bus: BusSettings = BusSettings()
     host: str = Field("127.0.0.1", description="bind address; anything off loopback requires api_key")
     port: int = Field(8000, ge=1, le=65535)
-    db_path: Path = Field(Path("swarmtrack-history.sqlite3"), description="SQLite history file")
+    db_path: Path = Field(Path("swarmtrack-history.sqlite3"), description="SQLite history file (when db_url is unset)")
+    db_url: SecretStr | None = Field(None, description="postgresql://user:password@host:port/db: the history on a "
+                                     "PostgreSQL server, shared by every API replica, instead of db_path")
+    postgres: PostgresSettings = Field(default_factory=PostgresSettings)
     analytics: AnalyticsTopicSettings = Field(default_factory=AnalyticsTopicSettings)
     analytics_classes: list[ObjectClassName] = Field(
         list(DEFAULT_CLASSES), min_length=1, description="object classes the swarm figures and close-approach alerts count: "
@@ -131,6 +154,16 @@ class ApiSettings(BaseSettings):
                                       "/live, /ready and the dashboard's static page needs the header X-API-Key "
                                       "(the WebSocket stream also takes it as ?key=)")
     log_level: str = Field("INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
+
+    @model_validator(mode="after")
+    def _db_url_is_postgresql(self) -> "ApiSettings":
+        if self.db_url is not None:
+            scheme = self.db_url.get_secret_value().partition("://")[0]
+            if scheme not in POSTGRES_SCHEMES:
+                raise ValueError(f"db_url (SWARMTRACK_API_DB_URL) must start with postgresql:// or postgres://, "
+                                 f"not {scheme + '://' if scheme else 'that'}: only a PostgreSQL server is supported "
+                                 "(the SQLite history is db_path)")
+        return self
 
     @model_validator(mode="after")
     def _key_required_off_loopback(self) -> "ApiSettings":

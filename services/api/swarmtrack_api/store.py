@@ -1,6 +1,7 @@
 """The history of every track state: what a history backend offers, the rows and queries it
-works with, and the one writer thread that fills it. ``store_sqlite.SqliteHistory`` is the
-backend; another (a server database) implements the same ``History`` beside it.
+works with, and the one writer thread that fills it. ``store_sqlite.SqliteHistory`` (a file,
+the default) and ``store_postgres.PostgresHistory`` (a server shared by API replicas) are the
+backends; ``open_history`` picks one from the settings.
 
 Threads: zenoh delivers ``TracksMsg`` on its own thread; ``HistoryWriter.submit`` hands the
 message to a bounded ``Inbox`` read by one writer thread, which owns the only writing connection
@@ -23,7 +24,7 @@ from typing import Protocol
 from swarmtrack_shared.bus import Counters, Inbox
 from swarmtrack_shared.schemas import TracksMsg
 
-from .settings import RetentionSettings, WriterSettings
+from .settings import ApiSettings, RetentionSettings, WriterSettings
 
 log = logging.getLogger("swarmtrack.api.store")
 
@@ -102,8 +103,13 @@ class HistoryQuery:
 
 # ---- what a backend offers -------------------------------------------------------------------
 class HistoryError(Exception):
-    """A history backend could not write (a full disk, a lost server): the writer counts the rows
-    and goes on."""
+    """A history backend could not read or write. ``transient``: the store may answer again (a
+    server down or restarting), so the writer keeps the rows and retries; otherwise (a refused
+    batch, a full disk) the writer counts the rows as failed and goes on."""
+
+    def __init__(self, message: str, *, transient: bool = False) -> None:
+        super().__init__(message)
+        self.transient = transient
 
 
 class HistoryWriteConnection(Protocol):
@@ -133,6 +139,9 @@ class History(Protocol):
 
     def open_writer(self) -> HistoryWriteConnection: ...
 
+    def close(self) -> None:
+        """Release what reads hold (a server's connection pool); the writer closes its own."""
+
     def count(self) -> int:
         """States stored."""
 
@@ -149,6 +158,18 @@ class History(Protocol):
     def iter_rows(self, query: HistoryQuery, chunk_rows: int = 5_000, limit: int | None = None) -> Iterator[dict]:
         """Every state matching ``query`` (at most ``limit``) in (t, row_id) order, read in chunks
         (for exports)."""
+
+
+def open_history(settings: ApiSettings) -> History:
+    """The history the settings name: a PostgreSQL server (db_url) or the SQLite file (db_path).
+    Each backend is imported here, so that a SQLite deployment never loads the server driver."""
+    if settings.db_url is not None:
+        from .store_postgres import PostgresHistory
+        pg = settings.postgres
+        return PostgresHistory(settings.db_url.get_secret_value(), partition_s=pg.partition_s, pool_size=pg.pool_size,
+                               connect_timeout_s=pg.connect_timeout_s)
+    from .store_sqlite import SqliteHistory
+    return SqliteHistory(settings.db_path)
 
 
 # ---- writer thread ---------------------------------------------------------------------------
@@ -170,7 +191,12 @@ class HistoryWriter:
                                               weight=lambda msg: len(msg.tracks))
         self._stopping = threading.Event()
         self._rows_lock = threading.Lock()
-        self._rows = history.count()  # kept exact from here on, so /health never scans the table
+        try:
+            self._rows = history.count()  # kept exact from here on, so /health never scans the table
+        except HistoryError as exc:  # a server down at start: count what this writer adds
+            log.warning("history %s does not answer (%s): counting its rows from 0", history.location, exc)
+            self._rows = 0
+        self._backlog = 0  # rows received but not stored (pending, or kept while the store is unreachable)
         self._thread = threading.Thread(target=self._run, name="history-writer", daemon=True)
 
     def start(self) -> "HistoryWriter":
@@ -202,23 +228,30 @@ class HistoryWriter:
     def queued(self) -> int:
         return len(self._inbox)
 
+    @property
+    def backlog(self) -> int:
+        """Rows taken from the queue and not stored yet (most while the store is unreachable)."""
+        return self._backlog
+
     def _add_rows(self, n: int) -> None:
         with self._rows_lock:
             self._rows += n
 
     def _run(self) -> None:
         conn = self._history.open_writer()
-        pending: list[tuple] = []
+        pending: list[tuple] = []  # rows not stored yet, oldest first
         flush_at = None  # monotonic deadline of the oldest pending row
+        outage = _Outage(self._settings.retry_max_s)
         next_retention = time.monotonic() + self._retention.interval_s
         poll_s = min(self._settings.flush_interval_s, 0.1)  # how soon stop() is noticed
         try:
             while True:
                 stopping = self._stopping.is_set()
+                now = time.monotonic()
                 if stopping:
                     wait_s = 0.0
-                elif pending:  # wake up for the flush deadline, not a poll period after it
-                    wait_s = min(poll_s, max(0.0, flush_at - time.monotonic()))
+                elif pending:  # wake up for the flush deadline (or the retry), not a poll period after it
+                    wait_s = min(poll_s, max(0.0, max(flush_at, outage.retry_at) - now))
                 else:
                     wait_s = poll_s
                 message = self._inbox.get(timeout=wait_s)
@@ -226,31 +259,64 @@ class HistoryWriter:
                     if not pending:
                         flush_at = time.monotonic() + self._settings.flush_interval_s
                     pending.extend(rows_of(message))
+                    self._bound_backlog(pending)
                 idle = message is None
-                if pending and (len(pending) >= self._settings.flush_rows or time.monotonic() >= flush_at
-                                or (stopping and idle)):
-                    self._flush(conn, pending)
-                    pending = []
-                if time.monotonic() >= next_retention:
+                now = time.monotonic()
+                due = len(pending) >= self._settings.flush_rows or (pending and now >= flush_at) or stopping and idle
+                if pending and due and (now >= outage.retry_at or stopping):
+                    self._flush(conn, pending, outage)
+                if now >= next_retention and not outage.active:
                     self._retain(conn)
                     next_retention = time.monotonic() + self._retention.interval_s
                 if stopping and idle:
+                    if pending:  # the store stayed unreachable to the end
+                        self._counters.inc("writer.failed_rows", len(pending))
+                        log.error("history %s unreachable at stop: %d rows lost", self._history.location,
+                                  len(pending))
                     return
         finally:
+            self._backlog = 0
             conn.close()
 
-    def _flush(self, conn: HistoryWriteConnection, rows: list[tuple]) -> None:
-        try:
-            added = conn.insert(rows)
-        except HistoryError:
-            # The batch is lost but the writer goes on: a full disk may clear, a crash never does.
-            self._counters.inc("writer.failed_rows", len(rows))
-            log.exception("could not write %d history rows to %s", len(rows), self._history.location)
-            return
-        self._add_rows(added)
-        self._counters.inc("writer.rows", added)
-        if added < len(rows):
-            self._counters.inc("writer.duplicates", len(rows) - added)
+    def _bound_backlog(self, pending: list[tuple]) -> None:
+        """Keep at most max_backlog_rows unstored rows: the oldest beyond go, counted and logged."""
+        excess = len(pending) - self._settings.max_backlog_rows
+        if excess > 0:
+            del pending[:excess]
+            self._counters.inc("writer.overflow_rows", excess)
+            log.error("history backlog full (%d rows): dropped the oldest %d", self._settings.max_backlog_rows,
+                      excess)
+        self._backlog = len(pending)
+
+    def _flush(self, conn: HistoryWriteConnection, pending: list[tuple], outage: "_Outage") -> None:
+        """Store ``pending`` in batches of flush_rows, removing what is done (stored or refused);
+        while the store is unreachable the rest stays for the next try."""
+        while pending:
+            batch = pending[:self._settings.flush_rows]
+            try:
+                added = conn.insert(batch)
+            except HistoryError as exc:
+                if exc.transient:
+                    if not outage.active:
+                        log.error("history %s unreachable (%s): keeping up to %d rows, retrying", self._history.location,
+                                  exc, self._settings.max_backlog_rows)
+                    outage.failed()
+                    self._counters.inc("writer.retries")
+                    self._backlog = len(pending)
+                    return
+                # Refused (a full disk, a bad row): the batch is lost but the writer goes on.
+                self._counters.inc("writer.failed_rows", len(batch))
+                log.exception("could not write %d history rows to %s", len(batch), self._history.location)
+            else:
+                self._add_rows(added)
+                self._counters.inc("writer.rows", added)
+                if added < len(batch):
+                    self._counters.inc("writer.duplicates", len(batch) - added)
+            del pending[:len(batch)]
+        if outage.active:
+            log.warning("history %s answers again after %.1f s; the rows kept meanwhile are stored",
+                        self._history.location, outage.recovered())
+        self._backlog = 0
 
     def _retain(self, conn: HistoryWriteConnection) -> None:
         if self._retention.max_age_s is None and self._retention.max_rows is None:
@@ -263,3 +329,31 @@ class HistoryWriter:
         if deleted:
             self._add_rows(-deleted)
             self._counters.inc("writer.retention_deleted", deleted)
+
+
+class _Outage:
+    """Retry timing while the store is unreachable: 0.2 s after the first failure, doubling up to
+    ``retry_max_s``."""
+
+    def __init__(self, retry_max_s: float) -> None:
+        self._retry_max_s = retry_max_s
+        self._delay_s = 0.0
+        self._since: float | None = None
+        self.retry_at = 0.0
+
+    @property
+    def active(self) -> bool:
+        return self._since is not None
+
+    def failed(self) -> None:
+        now = time.monotonic()
+        if self._since is None:
+            self._since = now
+        self._delay_s = min(self._retry_max_s, max(0.2, 2 * self._delay_s))
+        self.retry_at = now + self._delay_s
+
+    def recovered(self) -> float:
+        """Ends the outage; returns how long it lasted."""
+        lasted = time.monotonic() - self._since
+        self._since, self._delay_s, self.retry_at = None, 0.0, 0.0
+        return lasted

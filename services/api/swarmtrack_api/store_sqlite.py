@@ -150,6 +150,9 @@ class SqliteHistory:
     def open_writer(self) -> "SqliteWriteConnection":
         return SqliteWriteConnection(self._connect())
 
+    def close(self) -> None:
+        """Nothing to release: every read opens and closes its own connection."""
+
     # ---- reads ----
     def count(self) -> int:
         with closing(self._connect_reader()) as conn:

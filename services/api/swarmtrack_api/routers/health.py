@@ -22,12 +22,15 @@ def health(runtime: Runtime) -> HealthPublic:
         age = runtime.live.age_s(snapshot.received_monotonic)
         rigs.append(RigHealth(rig_id=rig_id, seq=snapshot.message.seq, tracks=len(snapshot.message.tracks),
                               last_message_age_s=age, stale=runtime.live.is_stale(snapshot)))
+    history_answers = runtime.history.answers()
     return HealthPublic(
-        status="ok" if bus_connected and runtime.writer.alive else "degraded",
+        status="ok" if bus_connected and runtime.writer.alive and history_answers else "degraded",
         bus_connected=bus_connected,
         messages_received=counters.get(f"{COUNTER_PREFIX}.received", 0),
         messages_malformed=counters.get(f"{COUNTER_PREFIX}.malformed", 0),
-        counters=counters, db_rows=runtime.writer.rows, writer_queued=runtime.writer.queued, rigs=rigs)
+        counters=counters, db_rows=runtime.writer.rows, writer_queued=runtime.writer.queued,
+        writer_backlog=runtime.writer.backlog, history=runtime.history.location, history_answers=history_answers,
+        rigs=rigs)
 
 
 @router.get("/live", response_model=ProbePublic, responses={503: {"model": ProbePublic}})
@@ -38,8 +41,10 @@ def live(runtime: Runtime) -> JSONResponse:
 
 @router.get("/ready", response_model=ProbePublic, responses={503: {"model": ProbePublic}})
 def ready(runtime: Runtime) -> JSONResponse:
-    """Ready when the bus is connected, the writer runs and the history file answers."""
-    return _probe({"bus": runtime.bus_connected(), "writer": runtime.writer.alive, "db": runtime.history.answers()})
+    """Ready when the bus is connected and the writer runs. The history store is not asked: while
+    a database server is down every replica still serves current tracks and streams, and keeps
+    the states it receives for the history (/health says the store does not answer)."""
+    return _probe({"bus": runtime.bus_connected(), "writer": runtime.writer.alive})
 
 
 def _probe(checks: dict[str, bool]) -> JSONResponse:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from collections.abc import Iterator
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
-from fastapi.responses import StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from swarmtrack_shared.schemas import TrackStatusName, class_name
 
 from ..models import ErrorPublic, HistoryPage, InvalidRequestPublic, TrackStatePublic, state_fields
@@ -72,10 +73,13 @@ Statuses = Annotated[tuple[TrackStatusName, ...],
                      Query(alias="status", description="only these statuses; every status when omitted")]
 
 
-def _page(runtime: Runtime, query: HistoryQuery, limit: int, after: Cursor | None) -> HistoryPage:
+def _page(runtime: Runtime, query: HistoryQuery, limit: int, after: Cursor | None) -> Response:
     rows, next_cursor = runtime.history.page(query, limit, after)
-    return HistoryPage(data=[TrackStatePublic.of_row(row) for row in rows], count=len(rows),
+    page = HistoryPage(data=[TrackStatePublic.of_row(row) for row in rows], count=len(rows),
                        next=next_cursor.encode() if next_cursor else None)
+    # The page serialises itself: returned as a model, FastAPI would validate it again against
+    # response_model and encode it through jsonable_encoder, most of the time of a 10,000-state page.
+    return Response(page.model_dump_json(), media_type="application/json")
 
 
 @router.get("/history", response_model=HistoryPage, responses=_ERRORS)
@@ -88,7 +92,7 @@ def history(
     rig: Annotated[RigId | None, Query(description="only this rig")] = None,
     status_: Statuses = (),
     limit: Limit = 1000,
-) -> HistoryPage:
+) -> Response:
     """Stored states of every track, ordered by capture time, filtered by time, rig, status, class
     (drones unless ``?class=``; each state's class as it was then) and world box. Follow ``next``
     (as ``?cursor=``) with the same filters for the following page."""
@@ -105,7 +109,7 @@ def track_history(
     after: Annotated[Cursor | None, Depends(parse_cursor)],
     rig: Annotated[RigId | None, Query(description="rig id; needed when the id exists on several rigs")] = None,
     limit: Limit = 1000,
-) -> HistoryPage:
+) -> Response:
     """Stored states of one track in capture-time order, whatever its class (the id chooses the
     track). 404 when the id was never seen (on ``rig``); 409 when it exists on several rigs and
     ``rig`` is not given."""
@@ -143,6 +147,9 @@ def export_history(
     query = HistoryQuery(start=times.start, end=times.end, rig_id=rig, track_id=track_id,
                          statuses=status_ or None, region=box, class_ids=classes)
     rows = runtime.history.iter_rows(query, limit=limit)
+    # The first row opens the read: a store that does not answer is a 503 here, not a cut stream.
+    first = next(rows, None)
+    rows = itertools.chain(() if first is None else (first,), rows)
     if format == "csv":
         body, media = _csv_lines(rows), "text/csv"
     else:
