@@ -7,10 +7,10 @@ Usage: .venv/bin/python benchmarks/bench_monocular.py [--backend onnx|classical 
 Drone videos are scored against their labels (the corrected Halmstad CSVs, every labelled
 object; IoU 0.3 and 0.5); on bird videos every detection of a drone detector is a false alarm, so
 the numbers that matter are detections and confirmed tracks per frame. Prints a Markdown table
-(the README's monocular figures are this script's output with the README's settings).
+(the monocular figures of docs/cameras.md are this script's output with the settings given there).
 Reads ../shared/data/halmstad-drone (relative to the repo root). ``--json OUT`` also stores the
 table's rows, with the date, machine, versions and command, as the entry ``--title`` of OUT (other
-entries are kept): ``python -m swarmtrack_eval doctables`` renders the README's and
+entries are kept): ``python -m swarmtrack_eval doctables`` renders
 results/monocular.md's tables from results/monocular.json.
 """
 

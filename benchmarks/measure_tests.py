@@ -9,7 +9,7 @@ a fresh folder, where each test that passes writes its figures as ``<name>.json`
 documents state besides the figures (ids kept, nothing lost or duplicated), so only runs that
 pass count: a failed run, or one that wrote no ``--expect`` file (a skipped test), stops it and
 writes nothing. OUT gets what ran and every run's figures; ``python -m swarmtrack_eval
-doctables`` renders the README's recovery and hosts tables from it.
+doctables`` renders the recovery and hosts tables of docs/deployment.md from it.
 """
 
 from __future__ import annotations

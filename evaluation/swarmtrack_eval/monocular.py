@@ -114,7 +114,7 @@ class PixelTrackingConfig(BaseModel):
     # Score thresholds (high, low, new track); None: the paper's 0.6 / 0.1 / 0.7. On real footage
     # the shipped model's true drones mostly score 0.45-0.7, so a new-track threshold of 0.7
     # rarely starts a track there: (0.46, 0.25, 0.55) with a detector threshold of 0.25 tracks the
-    # held-out Halmstad videos (README, "Real cameras").
+    # held-out Halmstad videos (docs/cameras.md).
     score_thresholds: tuple[float, float, float] | None = None
 
 

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.integration
 
 def save_measurements(name: str, figures: dict) -> None:
     """With SWARMTRACK_MEASURE_OUT set (benchmarks/measure_tests.py), a passing test's figures go to
-    <dir>/<name>.json, which the README's hosts table is written from."""
+    <dir>/<name>.json, which the hosts table of docs/deployment.md is written from."""
     if out := os.environ.get("SWARMTRACK_MEASURE_OUT"):
         (Path(out) / f"{name}.json").write_text(json.dumps(figures, indent=1))
 
