@@ -14,6 +14,9 @@ def router_endpoint():
         yield endpoint
 
 
+_DATABASES = itertools.count()  # each test's database a name of its own
+
+
 @pytest.fixture(scope="session")
 def postgres_server():
     """A real PostgreSQL server of the tests' own (temp dir, 127.0.0.1, a free port), for the session.
@@ -38,5 +41,3 @@ def postgres_url(postgres_server, request):
     name = "t_" + "".join(c if c.isalnum() else "_" for c in request.node.name.lower())[:40] + f"_{next(_DATABASES)}"
     return postgres_server.create_database(name)
 
-
-_DATABASES = itertools.count()

@@ -12,8 +12,10 @@ import glob
 import os
 import pwd
 import shutil
+import signal
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 from .testing import free_port
@@ -52,6 +54,7 @@ class PostgresServer:
         self._options = [] if durable else ["-c", "fsync=off", "-c", "synchronous_commit=off",
                                             "-c", "full_page_writes=off"]
         self._made = False
+        self._sigterm_set = False
 
     def _run(self, *command: str, timeout_s: float = 60.0) -> None:
         prefix = ["runuser", "-u", "postgres", "--"] if self._user is not None else []
@@ -93,7 +96,22 @@ class PostgresServer:
         return self.url(name)
 
     def __enter__(self) -> "PostgresServer":
+        # The server outlives its starter (pg_ctl detaches it), and a process ended by SIGTERM
+        # runs no ``finally``: while this block runs, a SIGTERM that would end the process
+        # outright raises SystemExit instead, so that __exit__ stops the server.
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            self._sigterm_set = True
+            signal.signal(signal.SIGTERM, _exit_on_sigterm)
         return self.start()
 
     def __exit__(self, *exc) -> None:
-        self.remove()
+        try:
+            self.remove()
+        finally:
+            if self._sigterm_set:
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                self._sigterm_set = False
+
+
+def _exit_on_sigterm(signum, _frame) -> None:
+    raise SystemExit(128 + signum)

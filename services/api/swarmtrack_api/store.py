@@ -196,7 +196,7 @@ class HistoryWriter:
         except HistoryError as exc:  # a server down at start: count what this writer adds
             log.warning("history %s does not answer (%s): counting its rows from 0", history.location, exc)
             self._rows = 0
-        self._backlog = 0  # rows received but not stored (pending, or kept while the store is unreachable)
+        self._pending: list[tuple] = []  # rows taken from the inbox, not stored yet, oldest first (writer thread)
         self._thread = threading.Thread(target=self._run, name="history-writer", daemon=True)
 
     def start(self) -> "HistoryWriter":
@@ -231,7 +231,7 @@ class HistoryWriter:
     @property
     def backlog(self) -> int:
         """Rows taken from the queue and not stored yet (most while the store is unreachable)."""
-        return self._backlog
+        return len(self._pending)
 
     def _add_rows(self, n: int) -> None:
         with self._rows_lock:
@@ -239,7 +239,7 @@ class HistoryWriter:
 
     def _run(self) -> None:
         conn = self._history.open_writer()
-        pending: list[tuple] = []  # rows not stored yet, oldest first
+        pending = self._pending
         flush_at = None  # monotonic deadline of the oldest pending row
         outage = _Outage(self._settings.retry_max_s)
         next_retention = time.monotonic() + self._retention.interval_s
@@ -259,12 +259,12 @@ class HistoryWriter:
                     if not pending:
                         flush_at = time.monotonic() + self._settings.flush_interval_s
                     pending.extend(rows_of(message))
-                    self._bound_backlog(pending)
+                    self._bound_backlog()
                 idle = message is None
                 now = time.monotonic()
                 due = len(pending) >= self._settings.flush_rows or (pending and now >= flush_at) or stopping and idle
                 if pending and due and (now >= outage.retry_at or stopping):
-                    self._flush(conn, pending, outage)
+                    self._flush(conn, outage)
                 if now >= next_retention and not outage.active:
                     self._retain(conn)
                     next_retention = time.monotonic() + self._retention.interval_s
@@ -275,22 +275,22 @@ class HistoryWriter:
                                   len(pending))
                     return
         finally:
-            self._backlog = 0
+            pending.clear()  # stored, or counted as lost above
             conn.close()
 
-    def _bound_backlog(self, pending: list[tuple]) -> None:
+    def _bound_backlog(self) -> None:
         """Keep at most max_backlog_rows unstored rows: the oldest beyond go, counted and logged."""
-        excess = len(pending) - self._settings.max_backlog_rows
+        excess = len(self._pending) - self._settings.max_backlog_rows
         if excess > 0:
-            del pending[:excess]
+            del self._pending[:excess]
             self._counters.inc("writer.overflow_rows", excess)
             log.error("history backlog full (%d rows): dropped the oldest %d", self._settings.max_backlog_rows,
                       excess)
-        self._backlog = len(pending)
 
-    def _flush(self, conn: HistoryWriteConnection, pending: list[tuple], outage: "_Outage") -> None:
-        """Store ``pending`` in batches of flush_rows, removing what is done (stored or refused);
+    def _flush(self, conn: HistoryWriteConnection, outage: "_Outage") -> None:
+        """Store the pending rows in batches of flush_rows, removing what is done (stored or refused);
         while the store is unreachable the rest stays for the next try."""
+        pending = self._pending
         while pending:
             batch = pending[:self._settings.flush_rows]
             try:
@@ -302,7 +302,6 @@ class HistoryWriter:
                                   exc, self._settings.max_backlog_rows)
                     outage.failed()
                     self._counters.inc("writer.retries")
-                    self._backlog = len(pending)
                     return
                 # Refused (a full disk, a bad row): the batch is lost but the writer goes on.
                 self._counters.inc("writer.failed_rows", len(batch))
@@ -316,7 +315,6 @@ class HistoryWriter:
         if outage.active:
             log.warning("history %s answers again after %.1f s; the rows kept meanwhile are stored",
                         self._history.location, outage.recovered())
-        self._backlog = 0
 
     def _retain(self, conn: HistoryWriteConnection) -> None:
         if self._retention.max_age_s is None and self._retention.max_rows is None:

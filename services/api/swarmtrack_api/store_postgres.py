@@ -147,6 +147,7 @@ class PostgresHistory:
     def __init__(self, url: str, partition_s: float = 3600.0, pool_size: int = 4,
                  connect_timeout_s: float = 5.0) -> None:
         self.url = url
+        self.location = describe(url)  # where the history lives, for logs: no password
         self.connect_timeout_s = connect_timeout_s
         self.partition_s = partition_s  # until the history says which it was made with
         self._schema_ready = False
@@ -159,10 +160,6 @@ class PostgresHistory:
                 raise
             log.warning("history %s does not answer (%s): serving current tracks, keeping the history's "
                         "states until it does", self.location, exc)
-
-    @property
-    def location(self) -> str:
-        return describe(self.url)
 
     def _timeout_arg(self) -> int:
         return max(1, math.ceil(self.connect_timeout_s))  # libpq takes whole seconds
@@ -293,30 +290,26 @@ class PostgresWriteConnection:
         if self._conn is None or self._conn.closed or self._conn.broken:
             self.close()
             conn = self._history.connect()
-            with _server_errors(self._history.location):
-                conn.execute(_STAGING)
+            conn.execute(_STAGING)
             self._conn = conn
             self._partitions.clear()
         return self._conn
 
     def _in_transaction(self, work: Callable[[psycopg.Connection], int]) -> int:
-        try:
-            with _server_errors(self._history.location):
-                conn = self._connection()
-                with conn.transaction():
-                    return work(conn)
-        except HistoryError:
-            if self._conn is not None and self._conn.broken:
-                self.close()  # the next call connects again
-            raise
+        """``work`` in one transaction; a connection the server broke is replaced at the next call."""
+        with _server_errors(self._history.location):
+            conn = self._connection()
+            with conn.transaction():
+                return work(conn)
 
-    def _partition_of(self, t: float) -> tuple[str, float, float]:
+    def _partition(self, bucket: int) -> tuple[str, float, float]:
+        """Name and [lo, hi) of partition ``bucket`` (capture times floor(t / partition_s))."""
         width = self._history.partition_s
-        bucket = math.floor(t / width)
         return f"track_states_p{'m' if bucket < 0 else ''}{abs(bucket)}", bucket * width, (bucket + 1) * width
 
     def _ensure_partitions(self, conn: psycopg.Connection, times: Iterable[float]) -> None:
-        wanted = {self._partition_of(t) for t in times}
+        width = self._history.partition_s
+        wanted = {self._partition(math.floor(t / width)) for t in times}
         missing = [p for p in wanted if p[0] not in self._partitions]
         if missing:
             known = {name for (name,) in conn.execute("SELECT name FROM track_partitions WHERE name = ANY(%s)",
@@ -336,12 +329,11 @@ class PostgresWriteConnection:
                                params=()) -> int:
         """Run ``counted_rows`` (a statement RETURNING t) and add (sign +1) or take (-1) its rows
         from each partition's count; returns how many rows it returned."""
-        statement = sql.SQL("WITH changed AS ({}) SELECT floor(t / %s) AS bucket, count(*) FROM changed "
+        statement = sql.SQL("WITH changed AS ({}) SELECT floor(t / %s)::bigint AS bucket, count(*) FROM changed "
                             "GROUP BY 1 ORDER BY 1").format(counted_rows)
-        width = self._history.partition_s
-        per_bucket = conn.execute(statement, (*params, width)).fetchall()
+        per_bucket = conn.execute(statement, (*params, self._history.partition_s)).fetchall()
         conn.cursor().executemany("UPDATE track_partitions SET rows = rows + %s WHERE name = %s",
-                                  [(sign * n, self._partition_of(bucket * width)[0]) for bucket, n in per_bucket])
+                                  [(sign * n, self._partition(bucket)[0]) for bucket, n in per_bucket])
         return sum(n for _, n in per_bucket)
 
     # ---- HistoryWriteConnection ----
@@ -368,7 +360,7 @@ class PostgresWriteConnection:
         try:
             return self._in_transaction(work)
         except HistoryError as exc:
-            if "no partition of relation" not in str(exc):
+            if not isinstance(exc.__cause__, psycopg.errors.CheckViolation):  # "no partition ... for row"
                 raise
             self._partitions.clear()  # another replica's retention dropped one meanwhile: make it again
             return self._in_transaction(work)
