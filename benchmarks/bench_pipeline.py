@@ -1,6 +1,6 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH]
+    .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH] [--no-verify]
         [--stereo-mode left_only|both] [--threads N] [--detectors N] [--serial-stereo] [--warmup 25]
         [--rounds 3] [--json OUT]
 
@@ -131,6 +131,7 @@ def main() -> None:
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                         help="detector backend (default: the shipped ONNX model, what the services run)")
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
+    parser.add_argument("--no-verify", action="store_true", help="without the verifier the model's manifest names")
     parser.add_argument("--stereo-mode", choices=("left_only", "both"), default=DetectorSettings().stereo_mode,
                         help="the detector's stereo mode (default: the service's default)")
     parser.add_argument("--threads", type=int, help="ONNX Runtime intra-op threads per detector (default: what "
@@ -148,7 +149,8 @@ def main() -> None:
         backend_cfg = ClassicalConfig()
     else:
         threads = detector_threads(args.detectors) if args.threads is None else args.threads
-        onnx_args = ({"model_path": args.model} if args.model else {}) | {"intra_op_threads": threads}
+        onnx_args = ({"model_path": args.model} if args.model else {}) | {"intra_op_threads": threads,
+                                                                         "verify": not args.no_verify}
         backend_cfg = OnnxConfig(**onnx_args)
     detector_extra = {"stereo_mode": args.stereo_mode, "overlap_stereo": not args.serial_stereo}
     # The services get the very config the stage timing uses, so both rows describe one detector.
@@ -156,6 +158,7 @@ def main() -> None:
     model = provenance.onnx_model(backend_cfg)  # the file the backend resolves, as the services do
     threads = getattr(backend_cfg, "intra_op_threads", None)
     model_text = f", model {model['path']} (sha256 {model['sha256'][:12]})" if model else ""
+    model_text += ", its verifier " + ("off" if args.no_verify else "on (where its manifest names one)") if model else ""
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
           f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
           f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.detectors} detector worker(s), "
@@ -187,6 +190,7 @@ def main() -> None:
     if args.json:
         provenance.write_json(args.json, {"what_ran": ran.finish(
             backend=backend_cfg.type, model=model, stereo_mode=args.stereo_mode,
+            verifier=getattr(backend_cfg, "verify", None),
             threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
             pinning="none", frames=args.frames, warmup_frames=args.warmup, rounds_at_25=args.rounds,
             detectors=args.detectors,

@@ -362,7 +362,8 @@ def detector_comparison(*scores: Source) -> str:
         classes = m["classes"]
         synthetic = d.get("synthetic", {})
         rows.append([
-            f"{', '.join(d['model_classes'])} (sha256 {d['environment']['model_sha256'][:12]}...)",
+            f"{', '.join(d['model_classes'])} (sha256 {d['environment']['model_sha256'][:12]}..."
+            + (f" + verifier {d['environment']['verifier_sha256'][:12]}...)" if d["environment"].get("verifier") else ")"),
             f"{d['threshold']:.4f} ({d['config']['threshold_rule']['picked_on'].split(' (')[0]})",
             f"{m['ap30']:.2f} / {m['ap50']:.2f}",
             f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f} ({m['precision_iou30_with_negatives']:.2f})",
@@ -679,7 +680,7 @@ SECTIONS = (
     _table("training-detector-four", TRAINING, partial(detector, training=True), FOUR_CLASS_JSON),
     _table("training-detector-four-classes", TRAINING, detector_classes, FOUR_CLASS_JSON),
     _table("training-detector-four-videos", TRAINING, training_detector_videos, FOUR_CLASS_JSON),
-    _table("training-detector-four-compared", TRAINING, detector_comparison, FOUR_CLASS_JSON,
+    _table("training-detector-four-compared", TRAINING, detector_comparison, DETECTOR_JSON, FOUR_CLASS_JSON,
            "results/detector_drone_only_4kinds.json", "results/detector_drone_only_4kinds_picked.json"),
     _table("training-detector-speed", TRAINING, detector_model_speed, *DETECTOR_MODEL_JSONS),
     *(_table(f"monocular-{i}", "results/monocular.md", partial(monocular, i), MONOCULAR_JSON) for i in range(3)),

@@ -62,7 +62,9 @@ def test_a_changed_results_file_fails_the_check(tmp_path):
     detector tables stale."""
     root = _copy(tmp_path)
     path = root / "results/detector.json"
-    path.write_text(path.read_text().replace('"ap30": 0.932,', '"ap30": 0.951,', 1))
+    report = json.loads(path.read_text())
+    report["splits_metrics"]["test"]["ap30"] += 0.019
+    path.write_text(json.dumps(report))
     stale = doctables.stale_sections(root)
     assert "docs/detector.md: detector" in stale and "training/README.md: training-detector" in stale
 

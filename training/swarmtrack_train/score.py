@@ -138,6 +138,14 @@ def _as_drone_task(videos: list[VideoScore]) -> tuple[list[Detections], list[Gro
     return dets, truths
 
 
+def pick_drone_threshold(videos: list[VideoScore], min_precision: float) -> float:
+    """The drone score threshold the rule (RULE) picks on these videos: drone-class boxes, the
+    drone videos' drones as truths, every other video's frames as negatives."""
+    dets, truths = _as_drone_task(videos)
+    scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
+    return round(pick_threshold(scores, tp, n_truth, min_precision), 4)
+
+
 def _false_drones(video: VideoScore, threshold: float) -> list[int]:
     return [int(((d.classes == DRONE) & (d.scores >= threshold)).sum()) for d in video.detections]
 
@@ -230,6 +238,14 @@ def _no_ap_for_unknown_classes(report: dict) -> None:
             row["ap50_as_itself"] = None
 
 
+def published_classes(detector: ServiceDetector) -> list[str]:
+    """The classes the detector publishes: its verifier's where it has one, else its model's."""
+    verifier = getattr(detector.backend, "verifier", None)
+    if verifier is None:
+        return list(detector.backend.class_names)
+    return [name for name in verifier.manifest.class_names if name != "background"]
+
+
 def environment(model: Path) -> dict:
     import onnxruntime
 
@@ -242,7 +258,18 @@ def environment(model: Path) -> dict:
         "opencv": cv2.__version__,
         "model": str(model.relative_to(REPO_ROOT)) if model.is_relative_to(REPO_ROOT) else str(model),
         "model_sha256": hashlib.sha256(model.read_bytes()).hexdigest(),
-    }
+    } | verifier_environment(model)
+
+
+def verifier_environment(model: Path) -> dict:
+    """The verifier the model's manifest names, if any: its file and sha256."""
+    manifest_path = model.with_suffix(".json")
+    entry = json.loads(manifest_path.read_text()).get("verifier") if manifest_path.is_file() else None
+    if not entry:
+        return {}
+    path = model.parent / entry["file"]
+    return {"verifier": entry["file"], "verifier_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "verifier_score_power": entry.get("score_power")}
 
 
 def _f(value, digits: int = 2) -> str:
@@ -254,7 +281,9 @@ def markdown(report: dict) -> str:
     lines = [
         "# Detector scores (written by `python -m swarmtrack_train.score`; do not edit by hand)",
         "",
-        f"- model: `{env['model']}`, sha256 `{env['model_sha256']}`, classes {', '.join(report['model_classes'])}",
+        f"- model: `{env['model']}`, sha256 `{env['model_sha256']}`, classes {', '.join(report['model_classes'])}"
+        + (f"; verifier `{env['verifier']}`, sha256 `{env['verifier_sha256']}`, score = proposal x p(class)"
+           f"^{env['verifier_score_power']}" if env.get("verifier") else ""),
         f"- path: {cfg['path']}; NMS IoU {cfg['nms_iou']}, service score floor {cfg['score_floor']}",
         f"- threshold: {report['threshold']:.4f} = {cfg['threshold_rule']['rule']} "
         f"(min precision {cfg['threshold_rule']['min_precision']}, IoU {cfg['threshold_rule']['match_iou']}), "
@@ -344,9 +373,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{split}: {name} ({len(scored[split][-1].frames)} frames)", flush=True)
 
     if args.threshold is None:
-        dets, truths = _as_drone_task(scored["calibration"])
-        scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
-        threshold = round(pick_threshold(scores, tp, n_truth, args.min_precision), 4)
+        threshold = pick_drone_threshold(scored["calibration"], args.min_precision)
         rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)",
                 "min_precision": args.min_precision, "match_iou": MATCH_IOU, "rule": RULE}
     else:
@@ -362,7 +389,7 @@ def main(argv: list[str] | None = None) -> None:
             "command": "python -m swarmtrack_train.score " + " ".join(argv if argv is not None else sys.argv[1:]),
         },
         "threshold": threshold,
-        "model_classes": list(detector.backend.class_names),
+        "model_classes": published_classes(detector),
         "splits": splits,
         "splits_metrics": {split: split_metrics(videos, threshold, args.min_precision) for split, videos in scored.items()}
         # The whole validation set too: AP needs no threshold, so both halves may be pooled for it

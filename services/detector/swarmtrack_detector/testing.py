@@ -190,6 +190,33 @@ def build_blob_detector(
     return model
 
 
+def build_swapping_verifier() -> onnx.ModelProto:
+    """A real ONNX verifier (inputs ``windows`` (N, 3, S, S) RGB in [0, 1] and ``sizes`` (N, 2)
+    log2 px; output ``probabilities`` over background / drone / bird) that answers the opposite
+    of :func:`build_blob_detector`: a black square is a "bird", a blue one a "drone", and a box
+    under 32 px wide "background". A linear softmax over the window's mean colour and the box's
+    size, so a test can tell the verifier's answer from the proposer's."""
+    g = _GraphBuilder()
+    pooled = g.op("Flatten", g.op("ReduceMean", "windows", axes=[2, 3], keepdims=1), axis=1)  # (N, 3) R, G, B
+    features = g.op("Concat", pooled, "sizes", axis=1)  # (N, 5) R, G, B, log2 w, log2 h
+    weights = np.array([[100, -160, -40],   # red: low where a square darkens the window
+                        [0, 0, 0],
+                        [0, 60, -60],       # blue above red: a blue square
+                        [-40, 0, 0],        # narrow boxes are background
+                        [0, 0, 0]], dtype=np.float32)
+    logits = g.op("Add", g.op("MatMul", features, g.const(weights)), g.const([115.0, 81.0, 85.0]))
+    g.op("Softmax", logits, output="probabilities", axis=1)
+    graph = helper.make_graph(
+        g.nodes, "swapping_verifier",
+        [helper.make_tensor_value_info("windows", TensorProto.FLOAT, ["N", 3, "S", "S"]),
+         helper.make_tensor_value_info("sizes", TensorProto.FLOAT, ["N", 2])],
+        [helper.make_tensor_value_info("probabilities", TensorProto.FLOAT, ["N", 3])],
+        g.initializers)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)], producer_name="swarmtrack-testing")
+    model.ir_version = 8
+    return model
+
+
 def save_model(model: onnx.ModelProto, path: str | Path, manifest: dict | None = None) -> Path:
     """Write ``model`` to ``path`` and, if given, its manifest to the same name with ``.json``."""
     path = Path(path)

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from swarmtrack_detector.verifier import VerifierManifest
+
 Layout = Literal["yolov6", "yolov8", "end2end", "end2end_ort"]
 END2END_OUTPUT_NAMES = ("num_dets", "det_boxes", "det_scores", "det_classes")
 
@@ -76,6 +78,8 @@ class ModelManifest(BaseModel):
     # ByteTrack second stage feeds on the low-score boxes; consumers that want the reported
     # precision drop detections scoring below it.
     score_threshold: float | None = Field(None, ge=0.0, le=1.0)
+    # A second look at every box (swarmtrack_detector.verifier); None: the model's own classes.
+    verifier: VerifierManifest | None = None
 
     @classmethod
     def load(cls, path: str | Path) -> "ModelManifest":

@@ -146,6 +146,9 @@ class OnnxConfig(BackendConfigBase):
     # else DEFAULT_NMS_IOU (the paper's 0.5). score_threshold stays the service's low floor, not
     # the manifest's operating point (see ModelManifest.score_threshold).
     iou_threshold: float | None = Field(None, ge=0.0, le=1.0)
+    # Run the crop classifier the manifest names (its "verifier"), if it names one: it gives each
+    # box its class and scales its score (swarmtrack_detector.verifier). Off: the model's own.
+    verify: bool = True
 
 
 DetectorConfig = Annotated[Union[ClassicalConfig, OnnxConfig], Field(discriminator="type")]
@@ -221,7 +224,8 @@ class DetectorBackend(abc.ABC):
         return DEFAULT_NMS_IOU if self.config.iou_threshold is None else self.config.iou_threshold
 
     def _select(
-        self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True
+        self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True,
+        filter_classes: bool = True,
     ) -> np.ndarray:
         cfg = self.config
         rows = select_detections(
@@ -230,7 +234,7 @@ class DetectorBackend(abc.ABC):
             class_ids,
             score_threshold=cfg.score_threshold,
             iou_threshold=self.nms_iou,
-            class_filter=cfg.class_filter,
+            class_filter=cfg.class_filter if filter_classes else None,
             max_detections=cfg.max_detections,
             class_agnostic=cfg.class_agnostic_nms,
             apply_nms=apply_nms,

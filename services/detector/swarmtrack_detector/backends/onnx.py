@@ -11,7 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmtrack_shared import schemas
+
 from swarmtrack_detector.backends import DEFAULT_NMS_IOU, DetectorBackend, OnnxConfig, shipped_model
+from swarmtrack_detector.verifier import CropVerifier
 from swarmtrack_detector.yolo import (
     END2END_OUTPUT_NAMES,
     Layout,
@@ -114,9 +117,14 @@ class OnnxBackend(DetectorBackend):
         )
         self._num_classes = num_classes
         self._set_output_order()
+        self.verifier: CropVerifier | None = None
+        if config.verify and self.manifest.verifier is not None:
+            bus_ids = {name: index for index, name in enumerate(schemas.OBJECT_CLASSES)}
+            self.verifier = CropVerifier(self.manifest.verifier, model_path.parent, bus_ids)
         log.info(
-            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, score floor %s, providers %s",
+            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, score floor %s, providers %s, verifier %s",
             model_path, self.input_hw, self.resize, self.layout, self.nms_iou, config.score_threshold, self.providers,
+            self.verifier.path if self.verifier else None,
         )
 
     @property
@@ -167,10 +175,22 @@ class OnnxBackend(DetectorBackend):
             # Outputs may cover padding items of a fixed batch: decode only the real ones.
             run_batch = self._fixed_batch or len(chunk)
             candidates = decode_outputs(outputs, self.layout, run_batch, self.config.score_threshold)
-            for cand, transform in zip(candidates[: len(chunk)], transforms):
+            for image, cand, transform in zip(chunk, candidates[: len(chunk)], transforms):
                 boxes = transform.to_original(cand.boxes)
-                results.append(self._select(boxes, cand.scores, cand.class_ids, apply_nms=not cand.nms_done))
+                rows = self._select(boxes, cand.scores, cand.class_ids, apply_nms=not cand.nms_done,
+                                    filter_classes=self.verifier is None)
+                results.append(rows if self.verifier is None else self._verified(image, rows))
         return results
+
+    def _verified(self, image: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The verifier's classes and scores for a frame's selected boxes; the score floor and the
+        class filter (bus class ids, here) apply to what it answers."""
+        rows = self.verifier.verify(image, rows)
+        keep = rows[:, 4] >= self.config.score_threshold
+        if self.config.class_filter is not None:
+            keep &= np.isin(rows[:, 5], np.asarray(self.config.class_filter))
+        return rows[keep]
 
     def close(self) -> None:
         self._session = None
+        self.verifier = None
