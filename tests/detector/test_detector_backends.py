@@ -101,8 +101,13 @@ def test_shipped_manifest_matches_the_model_and_the_committed_scores():
     assert set(results["splits"]["calibration"]).isdisjoint(results["splits"]["test"])
     real = manifest["training"]["data"]["real"]
     assert set(manifest["score_threshold_rule"]["videos"]) == set(results["splits"]["calibration"])
-    assert set(results["splits"]["calibration"]) | set(results["splits"]["test"]) == (
-        set(real["val_videos"]) | set(real["val_bird_videos"]) | {"V_DRONE_108"})
+    # The model's own validation videos and the four-kind split's airplane and helicopter ones (the
+    # verifier's classes, never trained on), with one bird swap: that split puts the flock video
+    # V_BIRD_017 on the val side for V_BIRD_028 (training/README.md, "Four classes").
+    scored = set(results["splits"]["calibration"]) | set(results["splits"]["test"])
+    own = set(real["val_videos"]) | set(real["val_bird_videos"]) | {"V_DRONE_108"}
+    assert own - scored == {"V_BIRD_028"}
+    assert all(v.startswith(("V_AIRPLANE_", "V_HELICOPTER_")) for v in scored - own - {"V_BIRD_017"})
     for split in ("test", "calibration"):
         for key in ("ap30", "ap50", "precision_iou30", "recall_iou30", "false_drones_per_bird_frame"):
             assert manifest["metrics"][f"real_{split}"][key] == results["splits_metrics"][split][key], (split, key)
