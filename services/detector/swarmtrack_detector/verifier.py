@@ -149,10 +149,10 @@ class CropVerifier:
 
     def verdict(self, rows: np.ndarray, probabilities: np.ndarray, score_power: float) -> np.ndarray:
         """Rows (K, 6) and their (K, len(class_names)) probabilities -> rows with the likeliest
-        object class (bus ids) and the score scaled by its probability, re-sorted by score."""
+        object class (bus ids) and the score scaled by its probability, in the same order."""
         rows = rows.copy()
         objects = probabilities[:, self._object_columns]  # (K, objects): background left out
         best = np.argmax(objects, axis=1)
         rows[:, 4] = verified_scores(rows[:, 4], objects[np.arange(rows.shape[0]), best], score_power)
         rows[:, 5] = self._object_bus_ids[best]
-        return rows[np.argsort(-rows[:, 4], kind="stable")]
+        return rows  # combine sorts them with the rows not looked at
