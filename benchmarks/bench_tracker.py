@@ -1,4 +1,4 @@
-"""Tracker speed on one core: ms per update and Hz for 30, 200 and 1,000 targets.
+"""Tracker speed on one core: ms per update and Hz for 30 to 10,000 targets.
 
 Scene: random-walk targets (accelerations ~1.5 m/s^2, speed <= 1 m/s, steered away from the
 walls, and from each other when closer than 0.4 m, at 3 m/s^2) at the paper's density (30
@@ -6,11 +6,11 @@ drones in a 2 m cube, so the cube grows with the count), measured at 25 fps with
 stereo-like noise (5 mm lateral, 3 cm along the viewing axis y), 5% missed detections, scores
 uniform in [0.3, 1] (so the low-score stage is exercised) and 1% + 2 clutter points.
 Compares Tracker3D with the naive reference (one filterpy KalmanFilter per track, dense
-association), run for 30 and 200 targets only. Also prints identity quality: id switches
+association), run for at most 200 targets (it is quadratic). Also prints identity quality: id switches
 (a target's detection feeding a different confirmed track than before) and the share of
 detected target-frames whose detection fed a confirmed track.
 
-    .venv/bin/python benchmarks/bench_tracker.py [--frames 200] [--json OUT]
+    .venv/bin/python benchmarks/bench_tracker.py [--frames 200] [--targets 30 200 1000 3000 10000] [--json OUT]
 
 ``--json OUT`` also writes the rows and what ran (machine, versions, pinning, the command line).
 """
@@ -36,6 +36,7 @@ FRAME_DT = 0.04
 NOISE_STD = np.array([0.005, 0.03, 0.005])  # m; the cameras look along +y
 MISS_RATE = 0.05
 SEPARATION_M = 0.4  # targets closer than this push apart at 3 m/s^2
+REFERENCE_MAX_TARGETS = 200  # the naive reference's dense association is O(N M): beyond this it takes minutes
 
 
 def scene_frames(num_targets, frames, seed=0):
@@ -100,6 +101,9 @@ def run(tracker, num_targets, frames, warmup=10):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--targets", type=int, nargs="+", default=[30, 200, 1000, 3000, 10000],
+                        help="the target counts, one table row each (and one for the reference up to "
+                        f"{REFERENCE_MAX_TARGETS})")
     parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
     args = parser.parse_args()
     ran = provenance.start()
@@ -115,9 +119,9 @@ def main():
     print(header)
     print("-" * len(header))
     rows = []
-    for num_targets in (30, 200, 1000):
+    for num_targets in args.targets:
         candidates = [("Tracker3D (batched)", Tracker3D())]
-        if num_targets <= 200:
+        if num_targets <= REFERENCE_MAX_TARGETS:
             candidates.append(("filterpy + dense LSA", FilterpyTracker3D()))
         for name, tracker in candidates:
             mean_ms, p95_ms, switches, confirmed = run(tracker, num_targets, args.frames)
@@ -127,7 +131,7 @@ def main():
                          "hz": 1e3 / mean_ms, "id_switches": switches, "confirmed": confirmed})
     if args.json:
         provenance.write_json(args.json, {"what_ran": ran.finish(
-            frames=args.frames, warmup_frames=10, threads="1 (OMP, OpenBLAS and MKL threads 1)", pinning=pinning),
+            frames=args.frames, targets=args.targets, warmup_frames=10, threads="1 (OMP, OpenBLAS and MKL threads 1)", pinning=pinning),
             "rows": rows})
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swarmtrack_tracker.core.association import associate, associate_dense, candidate_pairs
+from swarmtrack_tracker.core.association import GateOptions, associate, associate_dense, candidate_pairs
 
 GATE = 16.27
 
@@ -89,3 +89,25 @@ def test_nothing_inside_the_gate_and_empty_inputs_give_no_matches():
     no_tracks = associate(np.empty((0, 3)), np.empty((0, 3, 3)), np.zeros((1, 3)), cov, GATE)
     for track_idx, det_idx in (far, no_dets, no_tracks):
         assert track_idx.size == 0 and det_idx.size == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_sparse_association_equals_dense_reference_at_scale(seed):
+    """At swarm scale (the grid radius search, hundreds of components) the result is still
+    exactly the dense optimum."""
+    rng = np.random.default_rng(100 + seed)
+    scene = clustered_scene(rng, num_tracks=700, num_dets=650, num_clusters=200)
+    expected = as_pairs(*associate_dense(*scene, GATE))
+    assert len(expected) > 300
+    assert as_pairs(*associate(*scene, GATE)) == expected
+
+
+def test_a_stars_tie_goes_to_the_lowest_index_as_the_assignment_solver_breaks_it():
+    """One track between two detections at the same cost (and one detection between two tracks)
+    matches the lower index, as linear_sum_assignment does for a component's matrix."""
+    cov = np.stack([0.01**2 * np.eye(3)] * 2)
+    one, two = np.array([[0.0, 0.0, 0.0]]), np.array([[-0.02, 0.0, 0.0], [0.02, 0.0, 0.0]])
+    for options in (GateOptions(), GateOptions(max_cardinality=False)):
+        assert as_pairs(*associate(one, cov[:1], two, cov, GATE, options)) == [(0, 0)]
+        assert as_pairs(*associate(two, cov, one, cov[:1], GATE, options)) == [(0, 0)]
+        assert as_pairs(*associate_dense(one, cov[:1], two, cov, GATE, options)) == [(0, 0)]

@@ -72,3 +72,43 @@ def test_batched_filter_equals_filterpy_over_many_random_steps():
         np.testing.assert_allclose(covs, expected_covs, rtol=0, atol=1e-9)
     # The run exercised a filter that has learnt velocities, not just the wide prior.
     assert np.all(covs[:, 3, 3] < 0.25 * 2.0**2)
+
+
+def random_spd6(rng, count):
+    factors = rng.normal(0.0, 0.1, (count, 6, 6))
+    return factors @ factors.transpose(0, 2, 1) + 1e-3 * np.eye(6)
+
+
+def test_in_place_constant_velocity_prediction_equals_the_matrix_form():
+    """predict_constant_velocity (3x3 blocks, Q on the diagonals, in place, in chunks) equals
+    predict with F and each track's scaled Q, over more tracks than a chunk."""
+    rng = np.random.default_rng(3)
+    count = 2 * kalman.CHUNK_TRACKS + 17
+    states, covs = rng.normal(size=(count, 6)), random_spd6(rng, count)
+    covs = (covs + covs.transpose(0, 2, 1)) / 2.0  # exactly symmetric
+    factors = rng.uniform(0.25, 9.0, count)
+    dt, noise = 0.04, kalman.white_acceleration_noise(0.04, 3.0)
+    expected_states, expected_covs = kalman.predict(
+        states, covs, kalman.constant_velocity_transition(dt), noise[None] * factors[:, None, None])
+    kalman.predict_constant_velocity(states, covs, dt, noise, factors)
+    np.testing.assert_allclose(states, expected_states, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(covs, expected_covs, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(covs[:, :3, :3], covs[:, :3, :3].transpose(0, 2, 1))  # still exactly
+
+
+def test_update_of_rows_in_place_equals_update_and_leaves_the_other_rows():
+    """update_rows (in place, in chunks) gives the measured rows what update gives them, over
+    more rows than a chunk, and leaves every other track as it was."""
+    rng = np.random.default_rng(4)
+    count = 3 * kalman.CHUNK_TRACKS
+    states, covs = rng.normal(size=(count, 6)), random_spd6(rng, count)
+    rows = np.flatnonzero(rng.random(count) < 0.8)
+    measured, measured_covs = rng.normal(size=(rows.size, 3)), random_spd(rng, rows.size, 0.02)
+    expected_states, expected_covs = kalman.update(states[rows], covs[rows], measured, measured_covs)
+    before_states, before_covs = states.copy(), covs.copy()
+    kalman.update_rows(states, covs, rows, measured, measured_covs)
+    np.testing.assert_allclose(states[rows], expected_states, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(covs[rows], expected_covs, rtol=0, atol=1e-12)
+    others = np.setdiff1d(np.arange(count), rows)
+    np.testing.assert_array_equal(states[others], before_states[others])
+    np.testing.assert_array_equal(covs[others], before_covs[others])

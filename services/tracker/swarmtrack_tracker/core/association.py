@@ -8,28 +8,28 @@ constant). The ln|S| term matters: with d2 alone a track whose covariance has gr
 track being coasted) looks close to everything and would steal the detections of confident
 neighbours.
 
-``associate`` avoids the dense N x M problem: a KD-tree gives candidate pairs within a
-Euclidean radius that provably contains the gate, Mahalanobis distances are evaluated only
-for those, and the admissible pairs split into connected components that are solved
-independently (single-pair components directly, vectorised). ``associate_dense`` solves the
-same problem in one dense matrix and is the reference it is tested against.
+``associate`` avoids the dense N x M problem: a grid search (neighbours.py) gives candidate
+pairs within a Euclidean radius that provably contains the gate, Mahalanobis distances are
+evaluated only for those (``gated_pairs``), and the admissible pairs split into connected
+components that are solved independently (``solve_pairs``: components with one track or one
+detection, nearly all of them, vectorised; the others by linear_sum_assignment each).
+``associate_dense`` solves the same problem in one dense matrix and is the reference it is
+tested against.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
-from .kalman import mahalanobis_sq
+from .kalman import UPPER_TRIANGLE, mahalanobis_sq_of_entries
+from .neighbours import pairs_within
 
 _EMPTY = np.empty(0, dtype=np.intp)
+_NO_COSTS = np.empty(0)
 
 
 def _solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray,
@@ -42,8 +42,9 @@ def _solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray,
     With ``max_cardinality=False`` the costs are taken as they are (negative: worth matching)
     and inadmissible cells cost 0, so the solver minimises the total cost alone.
     """
-    rows, row_of_pair = np.unique(track_idx, return_inverse=True)
-    cols, col_of_pair = np.unique(det_idx, return_inverse=True)
+    # np.unique's return_inverse costs three times this on a component's few pairs.
+    rows, cols = np.unique(track_idx), np.unique(det_idx)
+    row_of_pair, col_of_pair = np.searchsorted(rows, track_idx), np.searchsorted(cols, det_idx)
     if max_cardinality:
         shifted = costs - costs.min()  # (K,) >= 0; a common shift does not change the optimum
         forbidden_cost = min(rows.size, cols.size) * (shifted.max() + 1.0) + 1.0
@@ -83,13 +84,17 @@ DEFAULT_GATE_OPTIONS = GateOptions()
 
 def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx, gate,
                 options: GateOptions = DEFAULT_GATE_OPTIONS):
-    """Cost of the given pairs and whether each is admissible (see GateOptions)."""
-    residuals = det_positions[det_idx] - track_positions[track_idx]  # (K, 3)
-    innovation_covs = track_covs[track_idx] + det_covs[det_idx]  # (K, 3, 3)
-    distances_sq, log_dets = mahalanobis_sq(residuals, innovation_covs)
+    """Cost of the given pairs and whether each is admissible (see GateOptions).
+
+    Entry by entry (the residual's 3, the innovation covariance's upper 6), each a gather of
+    one column: gathering (K, 3, 3) blocks and taking their entries apart costs twice as much.
+    """
+    residuals = tuple(det_positions[:, i][det_idx] - track_positions[:, i][track_idx] for i in range(3))
+    innovation_covs = tuple(track_covs[:, i, j][track_idx] + det_covs[:, i, j][det_idx] for i, j in UPPER_TRIANGLE)
+    distances_sq, log_dets = mahalanobis_sq_of_entries(residuals, innovation_covs)
     inside = distances_sq <= gate
     if options.min_gate_m > 0.0 or options.max_gate_m < math.inf:
-        metric_sq = np.einsum("ki,ki->k", residuals, residuals)  # (K,)
+        metric_sq = residuals[0] ** 2 + residuals[1] ** 2 + residuals[2] ** 2  # (K,)
         inside |= metric_sq <= options.min_gate_m**2
         inside &= metric_sq <= options.max_gate_m**2
     return _costs(distances_sq, log_dets, gate, options), inside
@@ -104,7 +109,7 @@ def _costs(distances_sq, log_dets, gate, options: GateOptions):
 def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
                     det_positions: np.ndarray, det_covs: np.ndarray, gate: float,
                     min_radius_m: float = 0.0):
-    """All pairs that could pass the gate, found by a KD-tree radius search.
+    """All pairs that could pass the gate, found by a radius search (neighbours.pairs_within).
 
     d2 >= |y|^2 / lambda_max(S) and lambda_max(S) <= trace(P_i) + max_j trace(R_j), so
     |y| <= sqrt(gate * (trace(P_i) + max_j trace(R_j))) holds for every admissible pair: the
@@ -114,13 +119,21 @@ def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
         return _EMPTY, _EMPTY
     max_det_trace = np.trace(det_covs, axis1=1, axis2=2).max()
     radii = np.sqrt(gate * (np.trace(track_covs, axis1=1, axis2=2) + max_det_trace))  # (N,)
-    radii = np.maximum(radii, min_radius_m)
-    neighbours = cKDTree(det_positions).query_ball_point(track_positions, radii)
-    counts = np.fromiter(map(len, neighbours), dtype=np.intp, count=len(neighbours))  # (N,)
-    det_idx = np.fromiter(itertools.chain.from_iterable(neighbours), dtype=np.intp,
-                          count=int(counts.sum()))
-    track_idx = np.repeat(np.arange(track_positions.shape[0]), counts)
-    return track_idx, det_idx
+    return pairs_within(track_positions, np.maximum(radii, min_radius_m), det_positions)
+
+
+def gated_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
+                det_positions: np.ndarray, det_covs: np.ndarray, gate: float,
+                options: GateOptions = DEFAULT_GATE_OPTIONS):
+    """The admissible (track, detection) pairs and their costs: (K,) track indices, (K,)
+    detection indices, (K,) costs. Arguments as for ``associate``."""
+    track_idx, det_idx = candidate_pairs(track_positions, track_covs, det_positions, det_covs,
+                                         gate, options.min_gate_m)
+    if track_idx.size == 0:
+        return _EMPTY, _EMPTY, _NO_COSTS
+    costs, inside = _pair_costs(track_positions, track_covs, det_positions, det_covs,
+                                track_idx, det_idx, gate, options)
+    return track_idx[inside], det_idx[inside], costs[inside]
 
 
 def associate(track_positions: np.ndarray, track_covs: np.ndarray,
@@ -131,38 +144,82 @@ def associate(track_positions: np.ndarray, track_covs: np.ndarray,
     track_positions (N, 3), track_covs (N, 3, 3) position block of P, det_positions (M, 3),
     det_covs (M, 3, 3). Each track and each detection appears at most once in the result.
     """
-    track_idx, det_idx = candidate_pairs(track_positions, track_covs, det_positions, det_covs,
-                                         gate, options.min_gate_m)
+    return solve_pairs(*gated_pairs(track_positions, track_covs, det_positions, det_covs, gate, options),
+                       options.max_cardinality)
+
+
+def solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray,
+                max_cardinality: bool = True):
+    """The assignment (see the module docstring) over the admissible pairs track_idx (K,),
+    det_idx (K,) with their costs (K,); returns the matched (track, detection) indices.
+
+    Any subset of a frame's pairs may be given (the tracker's stages each take theirs): each
+    connected component is solved on its own, its rows and columns in index order, so the result
+    does not depend on which other tracks and detections exist.
+    """
     if track_idx.size == 0:
         return _EMPTY, _EMPTY
-    costs, inside = _pair_costs(track_positions, track_covs, det_positions, det_covs,
-                                track_idx, det_idx, gate, options)
-    track_idx, det_idx, costs = track_idx[inside], det_idx[inside], costs[inside]
-    if track_idx.size == 0:
-        return _EMPTY, _EMPTY
-
-    # Components of the bipartite graph of admissible pairs (tracks first, then detections).
-    num_tracks = track_positions.shape[0]
-    num_nodes = num_tracks + det_positions.shape[0]
-    graph = coo_matrix((np.ones(track_idx.size), (track_idx, num_tracks + det_idx)),
-                       shape=(num_nodes, num_nodes))
-    _, node_labels = connected_components(graph, directed=False)
-    pair_labels = node_labels[track_idx]  # (K,)
-    pairs_per_component = np.bincount(pair_labels)
-
-    # A component with a single admissible pair is one track and one detection: match it.
-    lone = pairs_per_component[pair_labels] == 1
+    # A component with one track (or one detection) is a star: the track's detections have no
+    # other track. Stars are told from the pairs' degrees, without labelling the graph.
+    pairs_of_track, pairs_of_det = np.bincount(track_idx), np.bincount(det_idx)
+    det_only_here = pairs_of_det[det_idx] == 1  # (K,) the pair is its detection's only one
+    track_only_here = pairs_of_track[track_idx] == 1
+    one_track = np.bincount(track_idx, weights=det_only_here)[track_idx] == pairs_of_track[track_idx]
+    one_det = np.bincount(det_idx, weights=track_only_here)[det_idx] == pairs_of_det[det_idx]
+    lone = det_only_here & track_only_here  # a component of one pair
     matched_tracks, matched_dets = [track_idx[lone]], [det_idx[lone]]
-    shared = np.flatnonzero(~lone)
-    if shared.size:
-        shared = shared[np.argsort(pair_labels[shared], kind="stable")]
-        boundaries = np.flatnonzero(np.diff(pair_labels[shared])) + 1
-        for group in np.split(shared, boundaries):
-            rows, cols = _solve_pairs(track_idx[group], det_idx[group], costs[group],
-                                      options.max_cardinality)
+
+    star = (one_track | one_det) & ~lone
+    if star.any():
+        # Label a star by its one track, or by its one detection after all track numbers.
+        labels = np.where(one_track, track_idx, pairs_of_track.size + det_idx)[star]
+        many_idx = np.where(one_track, det_idx, track_idx)[star]
+        picked = np.flatnonzero(star)[_star_choice(many_idx, costs[star], labels, max_cardinality)]
+        matched_tracks.append(track_idx[picked])
+        matched_dets.append(det_idx[picked])
+
+    rest = np.flatnonzero(~(one_track | one_det))
+    if rest.size:
+        pair_labels = _component_labels(track_idx[rest], det_idx[rest])
+        by_component = np.argsort(pair_labels, kind="stable")
+        rest, pair_labels = rest[by_component], pair_labels[by_component]
+        for group in np.split(rest, np.flatnonzero(np.diff(pair_labels)) + 1):
+            rows, cols = _solve_pairs(track_idx[group], det_idx[group], costs[group], max_cardinality)
             matched_tracks.append(rows)
             matched_dets.append(cols)
     return np.concatenate(matched_tracks), np.concatenate(matched_dets)
+
+
+def _component_labels(track_idx: np.ndarray, det_idx: np.ndarray) -> np.ndarray:
+    """(K,) for pairs (K,) of a bipartite graph: the connected component of each, as the least
+    track index in it. Each round takes every detection's least track label over its pairs, then
+    every track's least over its detections'; the few small components left after the stars
+    settle in a few rounds, at a fraction of the overhead of a scipy sparse graph."""
+    track_labels = np.arange(track_idx.max() + 1)
+    det_labels = np.empty(det_idx.max() + 1, dtype=track_labels.dtype)
+    while True:
+        det_labels.fill(track_labels.size)
+        np.minimum.at(det_labels, det_idx, track_labels[track_idx])
+        settled = track_labels.copy()
+        np.minimum.at(track_labels, track_idx, det_labels[det_idx])
+        if np.array_equal(track_labels, settled):
+            return track_labels[track_idx]
+
+
+def _star_choice(many_idx, costs, labels, max_cardinality: bool) -> np.ndarray:
+    """For the pairs (K,) of components with one track or one detection each (a star: it matches
+    one pair), the index of each component's pair that ``_solve_pairs`` would choose: the least
+    cost as its matrix holds it (max_cardinality: less the component's least), ties to the
+    lowest index on the star's many side ``many_idx`` (K,), as linear_sum_assignment breaks them."""
+    if max_cardinality:
+        least = np.full(int(labels.max()) + 1, np.inf)
+        np.minimum.at(least, labels, costs)
+        costs = costs - least[labels]
+    else:
+        costs = np.minimum(costs, 0.0)
+    order = np.lexsort((many_idx, costs, labels))
+    sorted_labels = labels[order]
+    return order[np.r_[True, sorted_labels[1:] != sorted_labels[:-1]]]  # each component's first
 
 
 def associate_dense(track_positions: np.ndarray, track_covs: np.ndarray,

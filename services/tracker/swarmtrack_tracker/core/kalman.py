@@ -14,6 +14,12 @@ import numpy as np
 STATE_DIM = 6
 MEAS_DIM = 3
 
+# The batched steps work through at most this many tracks at a time, so that their temporaries
+# stay in the cache and in memory the allocator already holds: whole, ten thousand tracks'
+# temporaries were fresh pages every frame (about 5,900 page faults an update), which cost a
+# quarter of the update on the 2-core VM.
+CHUNK_TRACKS = 2048
+
 # H = [I3 0]: the filter observes position only.
 MEASUREMENT_MATRIX = np.hstack([np.eye(MEAS_DIM), np.zeros((MEAS_DIM, MEAS_DIM))])  # (3, 6)
 
@@ -64,6 +70,47 @@ def predict(states: np.ndarray, state_covs: np.ndarray, transition: np.ndarray,
     return predicted_states, predicted_covs
 
 
+def predict_constant_velocity(states: np.ndarray, state_covs: np.ndarray, dt: float,
+                              noise: np.ndarray, noise_factors: np.ndarray) -> None:
+    """``predict`` with F = constant_velocity_transition(dt) and Q = noise (6, 6) (a
+    white_acceleration_noise) times each track's noise_factors (N,), in place on states (N, 6)
+    and state_covs (N, 6, 6).
+
+    F P F^T in 3x3 blocks (pp' = pp + dt (pv + vp + dt vv), pv' = pv + dt vv, vp' = vp + dt vv,
+    vv' = vv) and Q on the blocks' diagonals only: the stacked 6x6 matmuls and the (N, 6, 6) Q
+    they need took 2.5 times as long for ten thousand tracks; and pv + vp keeps pp' as symmetric
+    as pp was.
+    """
+    states[:, :3] += dt * states[:, 3:]
+    for start in range(0, state_covs.shape[0], CHUNK_TRACKS):
+        block = state_covs[start:start + CHUNK_TRACKS]
+        # Component-major (6, 6, C): each block's entries are rows along the tracks, where a
+        # strided (C, 3, 3) view would loop over 3 entries at a time.
+        covs = np.ascontiguousarray(np.moveaxis(block, 0, -1))
+        velocity_step = dt * covs[3:, 3:]
+        covs[:3, :3] += dt * (covs[:3, 3:] + covs[3:, :3] + velocity_step)  # before pv and vp change
+        covs[:3, 3:] += velocity_step
+        covs[3:, :3] += velocity_step
+        factors = noise_factors[start:start + CHUNK_TRACKS]
+        for axis in range(MEAS_DIM):
+            # Q is a multiple of I3 in each block (white_acceleration_noise): only diagonals change.
+            for row, col in ((axis, axis), (axis, axis + 3), (axis + 3, axis), (axis + 3, axis + 3)):
+                covs[row, col] += factors * noise[row, col]
+        block[...] = np.moveaxis(covs, -1, 0)
+
+
+# The upper triangle of a symmetric 3x3 matrix, the only entries the closed forms read.
+UPPER_TRIANGLE = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _adjugate_and_determinant(a, b, c, d, e, f):
+    """The upper triangle (00, 01, 02, 11, 12, 22) of the adjugate of the symmetric 3x3 matrix
+    with upper triangle a, b, c, d, e, f (arrays of one shape, one entry per matrix), and its
+    determinant."""
+    cofactors = (d * f - e * e, c * e - b * f, b * e - c * d, a * f - c * c, b * c - a * e, a * d - b * b)
+    return cofactors, a * cofactors[0] + b * cofactors[1] + c * cofactors[2]
+
+
 def symmetric_3x3_inverse(matrices: np.ndarray):
     """Inverse and determinant of a stack of symmetric 3x3 matrices, in closed form.
 
@@ -72,18 +119,9 @@ def symmetric_3x3_inverse(matrices: np.ndarray):
     is a handful of vectorised multiplies and is exact enough for the well-conditioned
     innovation covariances met here (P + R with R positive definite).
     """
-    a, b, c = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
-    d, e, f = matrices[:, 1, 1], matrices[:, 1, 2], matrices[:, 2, 2]
-    cof_00 = d * f - e * e
-    cof_01 = c * e - b * f
-    cof_02 = b * e - c * d
-    cof_11 = a * f - c * c
-    cof_12 = b * c - a * e
-    cof_22 = a * d - b * b
-    determinants = a * cof_00 + b * cof_01 + c * cof_02  # (K,)
-    adjugate = np.stack(
-        [cof_00, cof_01, cof_02, cof_01, cof_11, cof_12, cof_02, cof_12, cof_22], axis=-1
-    ).reshape(-1, 3, 3)  # (K, 3, 3)
+    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(
+        *(matrices[:, i, j] for i, j in UPPER_TRIANGLE))
+    adjugate = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22], axis=-1).reshape(-1, 3, 3)  # (K, 3, 3)
     return adjugate / determinants[:, None, None], determinants
 
 
@@ -92,28 +130,66 @@ def mahalanobis_sq(residuals: np.ndarray, innovation_covs: np.ndarray):
 
     residuals (K, 3), innovation_covs (K, 3, 3) -> (K,), (K,).
     """
-    inverses, determinants = symmetric_3x3_inverse(innovation_covs)
-    distances_sq = np.einsum("ki,kij,kj->k", residuals, inverses, residuals)  # (K,)
-    return distances_sq, np.log(determinants)
+    return mahalanobis_sq_of_entries(tuple(residuals[:, i] for i in range(3)),
+                                     tuple(innovation_covs[:, i, j] for i, j in UPPER_TRIANGLE))
+
+
+def mahalanobis_sq_of_entries(residuals, innovation_covs):
+    """``mahalanobis_sq`` from the residuals' 3 entries and the innovation covariances' upper
+    triangle (UPPER_TRIANGLE's 6 entries), (K,) each. The quadratic form is taken on the
+    adjugate's six distinct entries, without building S^-1."""
+    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(*innovation_covs)
+    y0, y1, y2 = residuals
+    quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                 + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
+    return quadratic / determinants, np.log(determinants)
 
 
 def update(states: np.ndarray, state_covs: np.ndarray, positions: np.ndarray,
            covariances: np.ndarray):
     """Measurement update of K tracks with one position each.
 
-    states (K, 6), state_covs (K, 6, 6), positions (K, 3), covariances (K, 3, 3).
+    states (K, 6), state_covs (K, 6, 6), positions (K, 3), covariances (K, 3, 3) -> updated
+    states (K, 6), state covariances (K, 6, 6) (a view of a component-major array).
     The Joseph form keeps P symmetric positive definite over long runs, as filterpy does.
     """
-    innovation_covs = state_covs[:, :3, :3] + covariances  # (K, 3, 3) S = H P H^T + R
-    inverse_innovation, _ = symmetric_3x3_inverse(innovation_covs)
-    cross_covs = state_covs[:, :, :3]  # (K, 6, 3) P H^T
-    gains = cross_covs @ inverse_innovation  # (K, 6, 3)
+    covs = np.ascontiguousarray(np.moveaxis(state_covs, 0, -1))  # (6, 6, K)
+    updated_states = _update_component_major(states, covs, positions, covariances)
+    return updated_states, np.moveaxis(covs, -1, 0)
+
+
+def update_rows(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, positions: np.ndarray,
+                covariances: np.ndarray) -> None:
+    """``update`` of the tracks ``rows`` (K,) of states (N, 6) and state_covs (N, 6, 6), in place,
+    with positions (K, 3) and covariances (K, 3, 3); in chunks of CHUNK_TRACKS (see there)."""
+    for start in range(0, rows.size, CHUNK_TRACKS):
+        chunk = slice(start, start + CHUNK_TRACKS)
+        covs = np.ascontiguousarray(np.moveaxis(np.take(state_covs, rows[chunk], axis=0), 0, -1))  # (6, 6, C)
+        states[rows[chunk]] = _update_component_major(states[rows[chunk]], covs, positions[chunk], covariances[chunk])
+        state_covs[rows[chunk]] = np.moveaxis(covs, -1, 0)
+
+
+def _update_component_major(states: np.ndarray, covs: np.ndarray, positions: np.ndarray,
+                            covariances: np.ndarray) -> np.ndarray:
+    """The update of states (K, 6) (returned, updated) and covs (6, 6, K) (updated in place).
+
+    The products run component-major (one entry of every track's matrix per contiguous row), so
+    numpy's loops run along the tracks: a stack of 6x6 and 3x3 matmuls spends most of its time
+    in per-matrix overhead. The (6, 6, K) arrays are updated in place: on the 2-core VM a fresh
+    array of ten thousand tracks' covariances costs more in page faults than its arithmetic.
+    """
+    measured_covs = np.ascontiguousarray(np.moveaxis(covariances, 0, -1))  # (3, 3, K) R
+    innovation_covs = covs[:3, :3] + measured_covs  # (3, 3, K) S = H P H^T + R
+    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(
+        *(innovation_covs[i, j] for i, j in UPPER_TRIANGLE))
+    inverse_innovation = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]]) / determinants  # (3, 3, K)
+    gains = np.einsum("ijk,jlk->ilk", covs[:, :3], inverse_innovation)  # (6, 3, K) P H^T S^-1
     residuals = positions - states[:, :3]  # (K, 3)
-    updated_states = states + np.einsum("kij,kj->ki", gains, residuals)  # (K, 6)
-    identity_minus_kh = np.broadcast_to(np.eye(STATE_DIM), state_covs.shape).copy()  # (K, 6, 6)
-    identity_minus_kh[:, :, :3] -= gains
-    updated_covs = (
-        identity_minus_kh @ state_covs @ identity_minus_kh.transpose(0, 2, 1)
-        + gains @ covariances @ gains.transpose(0, 2, 1)
-    )  # (K, 6, 6)
-    return updated_states, updated_covs
+    updated_states = states + np.einsum("ijk,kj->ki", gains, residuals)  # (K, 6)
+    # Joseph form A P A^T + K R K^T with A = I - K H, factored: A P = P - K (H P), and
+    # (A P) A^T + K R K^T = A P - (A P H^T - K R) K^T (for the optimal K the bracket is rounding).
+    product = np.einsum("ijk,jlk->ilk", gains, covs[:3])  # (6, 6, K) K H P
+    covs -= product  # A P
+    bracket = covs[:, :3] - np.einsum("ijk,jlk->ilk", gains, measured_covs)  # (6, 3, K)
+    covs -= np.einsum("ijk,ljk->ilk", bracket, gains, out=product)  # A P A^T + K R K^T
+    return updated_states

@@ -61,14 +61,11 @@ class ConstantVelocity:
         return {"states": states, "state_covs": state_covs}
 
     def predict(self, tracks: TrackTable, dt: float, noise_scales: np.ndarray) -> None:
-        noise = kalman.white_acceleration_noise(dt, self.accel_std)  # (6, 6)
-        tracks.states, tracks.state_covs = kalman.predict(
-            tracks.states, tracks.state_covs, kalman.constant_velocity_transition(dt),
-            noise[None] * (noise_scales**2)[:, None, None])
+        kalman.predict_constant_velocity(tracks.states, tracks.state_covs, dt,
+                                         kalman.white_acceleration_noise(dt, self.accel_std), noise_scales**2)
 
     def update(self, tracks: TrackTable, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
-        tracks.states[rows], tracks.state_covs[rows] = kalman.update(
-            tracks.states[rows], tracks.state_covs[rows], measured, measured_covs)
+        kalman.update_rows(tracks.states, tracks.state_covs, rows, measured, measured_covs)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         tracks.states[rows, 3:] *= decay

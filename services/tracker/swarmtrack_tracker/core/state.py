@@ -78,18 +78,22 @@ class TrackTable:
 
     def select(self, rows: np.ndarray) -> TrackTable:
         """The tracks ``rows`` (a (N,) bool mask or indices), copied."""
-        arrays = vars(self)
-        return TrackTable(self.columns, {name: arrays[name][rows] for name in self.columns})
+        return self.select_extend(rows, 0)
 
     def extend(self, count: int, **values) -> TrackTable:
         """This table with ``count`` tracks appended: each column from ``values`` ((count, *shape),
         or one value for all) or else its fill."""
+        return self if count == 0 and not values else self.select_extend(None, count, **values)
+
+    def select_extend(self, rows: np.ndarray | None, count: int, **values) -> TrackTable:
+        """``select(rows).extend(count, **values)`` (rows None: all), copying each column once:
+        at ten thousand tracks every copy of the table is about a millisecond."""
         if unknown := set(values) - set(self.columns):
             raise ValueError(f"no such columns: {sorted(unknown)}")
-        if count == 0:
-            return self
+        if rows is not None and np.asarray(rows).dtype == bool:
+            rows = np.flatnonzero(rows)  # once, not once per column
         arrays = vars(self)
-        return TrackTable(self.columns, {name: _appended(arrays[name], column, values.get(name), count)
+        return TrackTable(self.columns, {name: _appended(arrays[name], column, values.get(name), count, rows)
                                          for name, column in self.columns.items()})
 
     def saved(self) -> TrackTable:
@@ -98,12 +102,15 @@ class TrackTable:
         return TrackTable(columns, {name: getattr(self, name).copy() for name in columns})
 
 
-def _appended(array: np.ndarray, column: Column, value, count: int) -> np.ndarray:
-    """``array`` with ``count`` rows of ``column`` after it: ``value`` ((count, *shape), or one
-    value for all; None: the column's fill)."""
-    out = np.empty((array.shape[0] + count, *column.shape), dtype=column.dtype)
-    out[:array.shape[0]] = array
-    out[array.shape[0]:] = column.fill if value is None else value
+def _appended(array: np.ndarray, column: Column, value, count: int, rows: np.ndarray | None = None) -> np.ndarray:
+    """``array`` (its ``rows``, indices; None: all) with ``count`` rows of ``column`` after it:
+    ``value`` ((count, *shape), or one value for all; None: the column's fill)."""
+    kept = array.shape[0] if rows is None else len(rows)
+    out = np.empty((kept + count, *column.shape), dtype=column.dtype)
+    # np.take: a few times faster than fancy indexing for rows of a few entries.
+    out[:kept] = array if rows is None else np.take(array, rows, axis=0)
+    if count:
+        out[kept:] = column.fill if value is None else value
     return out
 
 

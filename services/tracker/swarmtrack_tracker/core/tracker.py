@@ -34,9 +34,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import kalman
-from .association import associate
+from .association import gated_pairs, solve_pairs
 from .config import TrackerConfig
 from .motion import ConstantVelocity, MotionModel
+from .neighbours import pairs_within
 from .state import TRACK_COLUMNS, TrackerState, TrackTable
 
 
@@ -73,9 +74,9 @@ def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarr
     (B,), so that none is within min_separation of an ``occupied`` position (K, 3) or of a
     candidate taken before it."""
     keep = np.ones(candidates.shape[0], dtype=bool)
-    if occupied.shape[0]:
-        distance, _ = cKDTree(occupied).query(candidates, distance_upper_bound=min_separation)
-        keep &= ~np.isfinite(distance)  # inf: nothing within the bound
+    near, by = pairs_within(candidates, np.full(candidates.shape[0], min_separation), occupied)
+    gaps = occupied[by] - candidates[near]
+    keep[near[np.einsum("ki,ki->k", gaps, gaps) < min_separation**2]] = False  # one exactly at it does not block
     pairs = cKDTree(candidates).query_pairs(min_separation, output_type="ndarray")  # (P, 2)
     if pairs.size:
         order = np.argsort(-scores, kind="stable")
@@ -143,14 +144,42 @@ def validate_detections(positions, covariances, scores):
                          ("scores", scores)):
         if not np.all(np.isfinite(values)):
             raise ValueError(f"{name} must be finite")
-    if not np.allclose(covariances, covariances.transpose(0, 2, 1), rtol=1e-9, atol=1e-15):
+    if not _symmetric(covariances):
         raise ValueError("covariances must be symmetric")
+    doubtful = ~_clearly_positive_definite(covariances)
     try:
-        np.linalg.cholesky(covariances)
+        if doubtful.any():
+            np.linalg.cholesky(covariances[doubtful])
     except np.linalg.LinAlgError:
         bad = int(np.argmin(np.linalg.eigvalsh(covariances)[:, 0]))
         raise ValueError(f"covariances must be positive definite (row {bad} is not)") from None
     return positions, covariances, scores
+
+
+def _symmetric(matrices: np.ndarray) -> bool:
+    """np.allclose(matrices, their transposes, rtol=1e-9, atol=1e-15) for finite (M, 3, 3), on the
+    three off-diagonal pairs only (a diagonal always passes): allclose's full pass cost a tenth
+    of a ten-thousand-point update."""
+    upper, lower = matrices[:, (0, 0, 1), (1, 2, 2)], matrices[:, (1, 2, 2), (0, 0, 1)]  # (M, 3) each
+    # allclose tests each entry against its mirror, and the mirror against it.
+    return bool(np.all(np.abs(upper - lower) <= 1e-15 + 1e-9 * np.minimum(np.abs(upper), np.abs(lower))))
+
+
+# A pivot above this share of its diagonal entry is positive whatever the rounding of its
+# computation (about 1e-16 of the diagonal).
+_PIVOT_MARGIN = 1e-9
+
+
+def _clearly_positive_definite(matrices: np.ndarray) -> np.ndarray:
+    """(M,) bool: the symmetric 3x3 matrices (M, 3, 3) whose Cholesky pivots, in closed form, are
+    positive by a margin far above rounding, so np.linalg.cholesky (called on the others only:
+    on a stack it is dominated by per-matrix overhead) would accept them too."""
+    a00, a01, a02 = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
+    a11, a12, a22 = matrices[:, 1, 1], matrices[:, 1, 2], matrices[:, 2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero pivot gives inf or nan: not clearly
+        pivot_1 = a11 - a01 * a01 / a00
+        pivot_2 = a22 - a02 * a02 / a00 - (a12 - a02 * a01 / a00) ** 2 / pivot_1
+        return (a00 > 0) & (pivot_1 > _PIVOT_MARGIN * a11) & (pivot_2 > _PIVOT_MARGIN * a22)
 
 
 class Tracker3D:
@@ -237,21 +266,23 @@ class Tracker3D:
         matched = det_of_track >= 0
         rows = np.flatnonzero(matched)
         if rows.size:
-            self._correct(rows, positions[det_of_track[rows]], covariances[det_of_track[rows]])
-            self._vote(rows, classes[det_of_track[rows]], scores[det_of_track[rows]])
+            fed = det_of_track[rows]  # (K,) the detection each measured track takes
+            self._correct(rows, positions[fed], covariances[fed])
+            self._vote(rows, classes[fed], scores[fed])
         self._advance_lifecycle(matched, t)
-        det_of_track = det_of_track[self._keep_live_tracks(matched)]
+        keep = self._live_tracks(matched)
 
         used = np.zeros(scores.shape[0], dtype=bool)
-        used[det_of_track[det_of_track >= 0]] = True
+        used[det_of_track[matched]] = True
         newborn = np.flatnonzero(~used & (scores >= cfg.new_track_score))
         if cfg.min_birth_separation_m is not None and newborn.size:
-            measured_now = self._tracks.states[det_of_track >= 0, :3]  # (K, 3)
+            measured_now = self._tracks.states[matched, :3]  # (K, 3)
             newborn = newborn[spaced_births(positions[newborn], scores[newborn], measured_now,
                                             cfg.min_birth_separation_m)]
-        self._start_tracks(positions[newborn], covariances[newborn], t, classes[newborn], scores[newborn])
-        det_of_track = np.concatenate([det_of_track, newborn])
-        return self._snapshot(t, det_of_track)
+        # The deletions and the births in one new table (one copy of it).
+        self._tracks = self._tracks.select_extend(keep, newborn.size, **self._new_tracks(
+            positions[newborn], covariances[newborn], t, classes[newborn], scores[newborn]))
+        return self._snapshot(t, np.concatenate([det_of_track[keep], newborn]))
 
     def _predict(self, dt: float) -> None:
         """Every track to dt seconds later: lost tracks' velocities damped (they halve every
@@ -317,28 +348,31 @@ class Tracker3D:
     def _associate(self, positions, covariances, scores) -> np.ndarray:
         """The three association stages; returns the detection row per track (N,), -1 if none."""
         cfg = self.config
-        track_positions = self._tracks.states[:, :3]  # (N, 3)
-        track_covs = self._tracks.state_covs[:, :3, :3]  # (N, 3, 3)
-        det_of_track = np.full(len(self._tracks), -1, dtype=np.intp)  # (N,)
-        gate_options = cfg.gate_options
-
-        # (M, 3, 3) the detections' covariances as the gate and cost see them (gate_cov_scale)
-        gate_covs = covariances * cfg.gate_cov_scale
-
-        def match(track_rows: np.ndarray, det_rows: np.ndarray) -> np.ndarray:
-            """Match the given tracks and detections; returns the unmatched detection rows."""
-            hit_tracks, hit_dets = associate(
-                track_positions[track_rows], track_covs[track_rows],
-                positions[det_rows], gate_covs[det_rows], cfg.gate, gate_options)
-            det_of_track[track_rows[hit_tracks]] = det_rows[hit_dets]
-            return np.delete(det_rows, hit_dets)
-
-        high = np.flatnonzero(scores >= cfg.high_score)
-        low = np.flatnonzero((scores >= cfg.low_score) & (scores < cfg.high_score))
         status = self._tracks.status
-        high = match(np.flatnonzero(status != TrackStatus.TENTATIVE), high)
-        match(np.flatnonzero((status == TrackStatus.CONFIRMED) & (det_of_track < 0)), low)
-        match(np.flatnonzero(status == TrackStatus.TENTATIVE), high)
+        det_of_track = np.full(len(self._tracks), -1, dtype=np.intp)  # (N,)
+        # One gated search for all three stages: a stage's admissible pairs and their costs are
+        # those of all tracks with every detection it could see, restricted to its own.
+        seen = np.flatnonzero(scores >= cfg.low_score)
+        # The gate and cost see the detections' covariances times gate_cov_scale.
+        track_idx, det_idx, costs = gated_pairs(
+            self._tracks.states[:, :3], self._tracks.state_covs[:, :3, :3], positions[seen],
+            covariances[seen] * cfg.gate_cov_scale, cfg.gate, cfg.gate_options)
+        det_idx = seen[det_idx]
+
+        def match(stage: np.ndarray) -> np.ndarray:
+            """Match the pairs of the (K,) mask; returns the matched detections."""
+            hit_tracks, hit_dets = solve_pairs(track_idx[stage], det_idx[stage], costs[stage], cfg.max_cardinality)
+            det_of_track[hit_tracks] = hit_dets
+            return hit_dets
+
+        high = scores >= cfg.high_score
+        pair_high = high[det_idx]  # (K,) every other detection paired is a low-score one
+        high[match((status != TrackStatus.TENTATIVE)[track_idx] & pair_high)] = False
+        # The low-score stage (the still unmatched confirmed tracks with low-score detections) and
+        # the tentative stage (tentative tracks with the high-score detections left) share no
+        # track and no detection, so no component mixes them: one solve does both.
+        low_stage = ((status == TrackStatus.CONFIRMED) & (det_of_track < 0))[track_idx] & ~pair_high
+        match(low_stage | ((status == TrackStatus.TENTATIVE)[track_idx] & high[det_idx]))
         return det_of_track
 
     def _advance_lifecycle(self, matched: np.ndarray, t: float) -> None:
@@ -368,17 +402,15 @@ class Tracker3D:
             ok &= np.all((positions >= low) & (positions <= high), axis=1)
         return ok
 
-    def _keep_live_tracks(self, matched: np.ndarray) -> np.ndarray:
-        """Delete unmatched tentative tracks and lost tracks coasted too long or too far;
-        returns the kept mask."""
+    def _live_tracks(self, matched: np.ndarray) -> np.ndarray:
+        """(N,) bool: the tracks to keep; unmatched tentative tracks and lost tracks coasted too
+        long or too far are deleted."""
         cfg, tracks = self.config, self._tracks
         recent = tracks.misses <= cfg.max_lost_frames
         if cfg.lost_keep_max_std_m is not None:
             recent |= ((tracks.misses <= cfg.lost_keep_max_frames)
                        & (self._calibrated_variance() <= cfg.lost_keep_max_std_m**2))
-        keep = matched | ((tracks.status == TrackStatus.LOST) & recent & self._coast_in_bounds())
-        self._tracks = tracks.select(keep)
-        return keep
+        return matched | ((tracks.status == TrackStatus.LOST) & recent & self._coast_in_bounds())
 
     def _vote(self, rows: np.ndarray, classes: np.ndarray, scores: np.ndarray) -> None:
         """The measured tracks' class votes: the old ones decayed (class_vote_decay), then each
@@ -387,20 +419,21 @@ class Tracker3D:
         votes[rows] *= self.config.class_vote_decay
         votes[rows, classes] += scores
 
-    def _start_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float,
-                      classes: np.ndarray, scores: np.ndarray) -> None:
-        """New tracks at the points (B, 3), covariances (B, 3, 3), with the next ids, each voting
-        for its point's class (B,) with its score (B,)."""
+    def _new_tracks(self, positions: np.ndarray, covariances: np.ndarray, t: float,
+                    classes: np.ndarray, scores: np.ndarray) -> dict:
+        """The columns (TrackTable.extend's values) of new tracks at the points (B, 3),
+        covariances (B, 3, 3), with the next ids (taken), each voting for its point's class (B,)
+        with its score (B,)."""
         count = positions.shape[0]
         if not count:
-            return
+            return {}
         status = TrackStatus.CONFIRMED if self.config.min_hits <= 1 else TrackStatus.TENTATIVE
         votes = np.zeros((count, self._tracks.class_votes.shape[1]))
         votes[np.arange(count), classes] = scores
-        self._tracks = self._tracks.extend(
-            count, **self.motion.initiate(positions, covariances), ids=np.arange(self._next_id, self._next_id + count),
-            status=status, last_seen=t, last_measured=positions, class_votes=votes)
+        ids = np.arange(self._next_id, self._next_id + count)
         self._next_id += count
+        return {**self.motion.initiate(positions, covariances), "ids": ids, "status": status, "last_seen": t,
+                "last_measured": positions, "class_votes": votes}
 
     def _reported(self) -> np.ndarray:
         """(N,) bool: the tracks to publish (every track but a lost one the policy holds back)."""
