@@ -148,3 +148,21 @@ def test_frames_unanswered_at_the_end_are_announced_dropped_before_the_camera_re
             detector.close()
             sub.undeclare()
     assert sorted((m.seq, m.reason) for m in dropped) == [(0, ACK_TIMEOUT), (1, ACK_TIMEOUT)]
+
+
+def test_a_lossless_camera_behind_its_frame_clock_skips_no_frame(router_endpoint, fake_detector):
+    """Guards the accuracy checks that run lossless at a pace: a detector three frame intervals a
+    frame (a loaded machine) keeps the camera waiting, and every frame still goes to it (a live,
+    lossy camera would skip the overdue ones; the end-to-end check lost its last frame that way)."""
+    settings = CameraSettings(bus=client_settings(router_endpoint), speed=1.0, lossless=True, max_frames=12,
+                              max_in_flight=1, wait_for_detectors_s=10, stats_interval_s=0, publish_truth=False)
+    with client_session(router_endpoint) as worker:
+        detector = fake_detector(worker, work_s=0.12)  # 25 fps: 3 intervals a frame
+        service = CameraService(settings)
+        try:
+            _run_to_its_end(service)
+            assert sorted(h.seq for h, _, _ in detector.frames) == list(range(12))
+            assert service.counters.get("frames.skipped_behind") == 0
+        finally:
+            service.close()
+            detector.close()

@@ -172,7 +172,10 @@ class CameraService:
             while not stop.is_set() and (settings.max_frames == 0 or generated < settings.max_frames):
                 self.heartbeat.beat()
                 paced = settings.speed > 0 and provider.relative_time
-                if paced and anchor is not None and first_t is not None:
+                # Lossless runs skip nothing: there the camera itself waits for a busy detector,
+                # so it falls behind the frame clock by design (a check of accuracy and routing
+                # lost its last frames that way on a loaded machine).
+                if paced and not self.lossless and anchor is not None and first_t is not None:
                     # Skipped frames count as the source's frames: max_frames bounds the seqs.
                     left = None if settings.max_frames == 0 else settings.max_frames - generated
                     generated += self._skip_overdue(provider, anchor, first_t, left)

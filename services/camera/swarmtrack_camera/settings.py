@@ -32,7 +32,8 @@ class CameraSettings(BaseSettings):
     speed: float = Field(1.0, ge=0.0, description="1 = real time, 2 = twice as fast, 0 = as fast as the detectors "
                          "take frames")
     lossless: bool | None = Field(None, description="wait for a free detector and publish frames reliably instead "
-                                  "of dropping them; unset: on when unpaced (speed 0); not for live cameras")
+                                  "of dropping them, and skip none when behind the frame clock; unset: on when "
+                                  "unpaced (speed 0); not for live cameras")
     max_frames: int = Field(0, ge=0, description="stop after this many frames of the source, frames skipped "
                             "unrendered (camera_behind) included (0: run until stopped)")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
