@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-SERVICES := shared services/camera services/detector services/triangulator services/tracker services/api cli
+SERVICES := shared services/camera services/detector services/triangulator services/tracker services/fusion services/api cli
 # Evaluation peers whose declared requirements would break the environment (see the file).
 NODEPS := evaluation/requirements-nodeps.txt
 RUNTIME_STAMP := $(VENV)/.installed-runtime

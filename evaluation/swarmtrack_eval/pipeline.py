@@ -47,6 +47,7 @@ class Pipeline:
         session = self._session_cm.__enter__()
         self.recorder = Recorder(session, self.rig_id)
         stats = {"stats_interval_s": 0}
+        rig = {"rig_id": self.rig_id}
 
         def proc(name: str, module: str, prefix: str, **values) -> None:
             env = service_env(prefix, endpoint, **values)
@@ -56,11 +57,11 @@ class Pipeline:
             port = free_port()
             self.api_url = f"http://127.0.0.1:{port}"
             proc("api", "swarmtrack_api", "API", port=port, db_path=str(self.workdir / "history.sqlite3"))
-        proc("tracker", "swarmtrack_tracker", "TRACKER", tracker=self.tracker, **stats)
-        proc("triangulator", "swarmtrack_triangulator", "TRIANGULATOR", **stats)
+        proc("tracker", "swarmtrack_tracker", "TRACKER", tracker=self.tracker, **rig, **stats)
+        proc("triangulator", "swarmtrack_triangulator", "TRIANGULATOR", **rig, **stats)
         for i in range(self.detectors):
             proc(f"detector-{i}", "swarmtrack_detector", "DETECTOR", instance_id=f"detector-{i}",
-                 backend=self.backend, **{**stats, **self.detector_extra})
+                 backend=self.backend, **{**rig, **stats, **self.detector_extra})
         # The camera waits for a detector, not for the stages after it: started before them (each
         # process takes seconds to import on a busy host), it would send frames nobody takes on,
         # and a lossless run would lose its first frames (up to 27 of 200 were lost that way).

@@ -42,14 +42,16 @@ def detector_backend(backend: str = DEFAULT_BACKEND, model: Path | None = None) 
 
 
 def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
-           backend: dict | None = None) -> Recording:
+           backend: dict | None = None, rig_id: str | None = None) -> Recording:
     """Run one scenario through the real pipeline and keep what it published.
 
     ``backend`` is the detector's setting (see ``detector_backend``); default the shipped ONNX model.
+    ``rig_id``: which rig of a multi-rig scenario (None: the first).
     """
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_rig(rig_id)
+    rig_extra = {} if rig_id is None else {"camera_extra": {"scenario_rig": rig_id}}
     with Pipeline(str(Path(scenario_path).resolve()), workdir, max_frames=frames, speed=speed,
-                  backend=backend or detector_backend()) as run:
+                  backend=backend or detector_backend(), rig_id=scenario.rig_id, **rig_extra) as run:
         run.wait_for_camera(timeout_s=120 + 4 * frames / scenario.fps)
         rec = run.recorder
         return Recording(

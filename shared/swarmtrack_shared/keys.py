@@ -65,7 +65,11 @@ def points(rig_id: str) -> str:
 
 
 def tracks(rig_id: str) -> str:
-    """Current 3D tracks of one frame (``TracksMsg``). Tracker -> API and any user subscriber."""
+    """Current 3D tracks of one frame (``TracksMsg``). Tracker -> API and any user subscriber.
+
+    The fusion stage publishes the world view of several rigs here too, under its own id (the
+    fusion's ``world_id``, default "world"): one key layout for a rig's tracks and the fused ones.
+    """
     return f"{_data(rig_id)}/tracks"
 
 
@@ -121,6 +125,20 @@ def stage_alive(rig_id: str, service: str, instance: str) -> str:
 def stages_alive(rig_id: str) -> str:
     """Selector of every ``stage_alive`` token of ``rig_id``."""
     return f"{ROOT}/{VERSION}/health/{_chunk(rig_id, 'rig id')}/stage/*/*"
+
+
+def stage_alive_any_rig(service: str) -> str:
+    """Selector of every rig's ``stage_alive`` tokens of one service (the fusion stage follows
+    which rigs have a live triangulator)."""
+    return f"{ROOT}/{VERSION}/health/*/stage/{_chunk(service, 'service')}/*"
+
+
+def rig_of_health_key(key: str) -> str:
+    """The rig id of a concrete health-plane key (``swarmtrack/v1/health/<rig>/...``)."""
+    parts = str(key).split("/")
+    if len(parts) < 5 or parts[:3] != [ROOT, VERSION, "health"] or not _CHUNK.match(parts[3]):
+        raise ValueError(f"{key!r} is not a health key")
+    return parts[3]
 
 
 def stats(rig_id: str, service: str, instance: str) -> str:

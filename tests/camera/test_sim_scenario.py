@@ -84,3 +84,28 @@ def test_unreadable_files_give_clear_errors(tmp_path):
 def test_empty_file_gives_the_paper_defaults(tmp_path):
     """Defaults reproduce the paper set-up, so a file only has to state what differs."""
     assert load_scenario(_write(tmp_path, "")) == Scenario()
+
+
+def test_a_multi_rig_scenario_gives_each_rig_its_place_and_the_same_swarm():
+    scenario = load_scenario("crisscross_2rigs")
+    assert scenario.rig_ids == ["rig0", "rig1"]
+    rig0, rig1 = scenario.build_rigs()
+    assert (rig0.rig_id, rig1.rig_id) == ("rig0", "rig1")
+    # 90 degrees apart around the volume, both 3 m from its centre, looking at it.
+    assert np.isclose(np.dot(rig0.R_world_from_left[:, 2], rig1.R_world_from_left[:, 2]), 0.0, atol=1e-9)
+    for rig in (rig0, rig1):
+        assert np.isclose(np.linalg.norm(rig.t_world_from_left + rig.R_world_from_left[:, 0] * rig.baseline_m / 2),
+                          3.0, atol=1e-6)
+    frames = [Simulator(scenario.for_rig(r), rig).step() for r, rig in (("rig0", rig0), ("rig1", rig1))]
+    assert np.array_equal(frames[0].positions_world, frames[1].positions_world)  # one truth, two views
+    assert not np.array_equal(frames[0].left, frames[1].left)
+    with pytest.raises(ValueError, match="no rig rig7"):
+        scenario.for_rig("rig7")
+
+
+def test_multi_rig_validation_names_the_rig(tmp_path):
+    text = "rigs:\n  - {rig_id: a}\n  - {rig_id: b, distance_m: 1.0}\n"
+    with pytest.raises(ScenarioError, match=r"rigs\[1\] \(b\).*distance_m"):
+        load_scenario(_write(tmp_path, text))
+    with pytest.raises(ScenarioError, match="unique"):
+        load_scenario(_write(tmp_path, "rigs:\n  - {rig_id: a}\n  - {rig_id: a}\n"))

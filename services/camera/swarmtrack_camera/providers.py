@@ -66,14 +66,15 @@ class FrameProvider(abc.ABC):
 class SimulatedProvider(FrameProvider):
     """The simulated rig of a scenario; never ends."""
 
-    def __init__(self, scenario: str | Path) -> None:
-        """``scenario``: a bundled scenario name or a scenario YAML path."""
+    def __init__(self, scenario: str | Path, rig_id: str | None = None) -> None:
+        """``scenario``: a bundled scenario name or a scenario YAML path; ``rig_id``: which of its
+        rigs (None: the first)."""
         from .sim import (  # the simulator's imports stay out of other tools
             Simulator,
             load_scenario,
         )
 
-        self.scenario = load_scenario(scenario)
+        self.scenario = load_scenario(scenario).for_rig(rig_id)
         self.rig = self.scenario.build_rig()
         self.sim = Simulator(self.scenario, self.rig)
         self.frame_interval_s = 1.0 / self.scenario.fps

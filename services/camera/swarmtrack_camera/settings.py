@@ -22,6 +22,8 @@ class CameraSettings(BaseSettings):
     bus: BusSettings = Field(default_factory=BusSettings)
     instance_id: Id | None = None
     scenario: str = Field("paper_10", description="a bundled scenario name or a path to a scenario YAML")
+    scenario_rig: Id | None = Field(None, description="which rig of a multi-rig scenario this camera runs "
+                                    "(its `rigs` list); unset: the first")
     # A real source replaces the simulator, e.g. SWARMTRACK_CAMERA_SOURCE='{"type": "video_pair",
     # "left": "l.mp4", "right": "r.mp4", "calibration": "rig.yaml"}' (see swarmtrack_camera.sources).
     # File sources are paced by ``speed`` on their media time (leave the source's own ``realtime``

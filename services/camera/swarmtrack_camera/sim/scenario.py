@@ -15,6 +15,10 @@ Sections
   ``type`` key selects it.
 - ``camera``: where the rig stands (``distance_m``/``azimuth_deg``/``elevation_deg`` around the
   volume centre, see ``StereoRig.looking_at``) and its intrinsics.
+- ``rigs``: several rigs watching the same swarm (optional): each a ``rig_id`` and where it stands
+  (``distance_m``/``azimuth_deg``/``elevation_deg``, unset: ``camera``'s), all with ``camera``'s
+  intrinsics. Every rig renders the same truth; ``for_rig(rig_id)`` is the one-rig scenario a
+  camera service runs.
 - ``background``: ``sky`` (gradient), ``clouds`` (gradient and soft clouds, the default),
   ``ground`` (clouds above a textured ground plane) or ``buildings`` (ground and a skyline).
 - ``noise``: per-frame Gaussian sensor noise in grey levels.
@@ -170,6 +174,15 @@ class CameraConfig(_Section):
     baseline_m: float = Field(0.12, gt=0, le=100)
 
 
+class RigPlacement(_Section):
+    """One rig of a multi-rig scenario: its id and where it stands (unset: the ``camera`` section's)."""
+
+    rig_id: Id
+    distance_m: float | None = Field(None, gt=0, le=10000)
+    azimuth_deg: float | None = Field(None, ge=-360, le=360)
+    elevation_deg: float | None = Field(None, ge=-90, le=90)
+
+
 class BackgroundConfig(_Section):
     """The static scene behind the drones, rendered once per view (exact stereo for finite depth)."""
 
@@ -232,6 +245,7 @@ class Scenario(_Section):
     drone: DroneConfig = DroneConfig()
     motion: MotionConfig = FlockingMotionConfig()
     camera: CameraConfig = CameraConfig()
+    rigs: list[RigPlacement] | None = Field(None, min_length=1, description="several rigs on one swarm")
     background: BackgroundConfig = BackgroundConfig()
     noise: NoiseConfig = NoiseConfig()
     randomisation: RandomisationConfig = RandomisationConfig()
@@ -289,7 +303,48 @@ class Scenario(_Section):
                              f"({motion.min_start_separation_m}) apart inside volume.size_m ({self.volume.size_m})")
         return self
 
+    @model_validator(mode="after")
+    def _rigs_each_valid(self) -> Scenario:
+        if self.rigs is None:
+            return self
+        ids = [placement.rig_id for placement in self.rigs]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"rigs: rig ids must be unique, got {ids}")
+        for index, placement in enumerate(self.rigs):
+            try:
+                self.for_rig(placement.rig_id)
+            except ValidationError as exc:  # the one-rig checks (distance, ground), named by rig
+                raise ValueError(f"rigs[{index}] ({placement.rig_id}): {format_validation_error(exc).strip()}") from None
+        return self
+
+    @property
+    def rig_ids(self) -> list[str]:
+        """Every rig's id: the ``rigs`` list's, or the one ``rig_id``."""
+        return [self.rig_id] if self.rigs is None else [placement.rig_id for placement in self.rigs]
+
+    def for_rig(self, rig_id: str | None = None) -> Scenario:
+        """The one-rig scenario of rig ``rig_id`` (None: the first): same swarm, same seed, so the
+        same truth, seen from that rig's place."""
+        if self.rigs is None:
+            if rig_id not in (None, self.rig_id):
+                raise ValueError(f"scenario {self.name} has one rig, {self.rig_id}, not {rig_id}")
+            return self
+        placement = self.rigs[0] if rig_id is None else next(
+            (p for p in self.rigs if p.rig_id == rig_id), None)
+        if placement is None:
+            raise ValueError(f"scenario {self.name} has no rig {rig_id} (its rigs: {', '.join(self.rig_ids)})")
+        where = placement.model_dump(exclude={"rig_id"}, exclude_none=True)
+        return Scenario.model_validate({**self.model_dump(exclude={"rigs"}), "rig_id": placement.rig_id,
+                                        "camera": {**self.camera.model_dump(), **where}})
+
+    def build_rigs(self) -> list[StereoRig]:
+        """Every rig's StereoRig, in the ``rigs`` order."""
+        return [self.for_rig(rig_id).build_rig() for rig_id in self.rig_ids]
+
     def build_rig(self) -> StereoRig:
+        """The first rig's StereoRig (the only one, without ``rigs``)."""
+        if self.rigs is not None:
+            return self.for_rig().build_rig()
         cam = self.camera
         return StereoRig.looking_at(
             distance_m=cam.distance_m,

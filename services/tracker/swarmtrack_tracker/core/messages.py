@@ -29,15 +29,21 @@ def tracks_message(snap: TrackSnapshot, msg: schemas.PointsMsg, producer: str) -
     the tracker, and comes back with its id when it is matched again, but is left out of the
     message, so the API and dashboard never show a prediction that has drifted off its drone.
     """
-    tracks = [
+    return schemas.TracksMsg(**schemas.carried_header(msg, producer), tracks=snapshot_tracks(
+        snap, lambda row: msg.points[row].left_box))
+
+
+def snapshot_tracks(snap: TrackSnapshot, box_of) -> list[schemas.Track]:
+    """The snapshot's reported tracks as messages; ``box_of(row)``: the left box of the input row a
+    track was matched to this frame (None where the input has no image box, e.g. fused points)."""
+    return [
         schemas.Track(
             id=int(snap.ids[i]), status=STATUS_NAMES[int(snap.status[i])], predicted=bool(snap.predicted[i]),
             position=tuple(map(float, snap.positions[i])), velocity=tuple(map(float, snap.velocities[i])),
             covariance=tuple(tuple(map(float, row)) for row in snap.covariances[i]),
             age=int(snap.ages[i]), hits=int(snap.hits[i]), last_seen_s=float(snap.last_seen[i]),
-            box_left=msg.points[snap.det_index[i]].left_box if snap.det_index[i] >= 0 else None,
+            box_left=box_of(int(snap.det_index[i])) if snap.det_index[i] >= 0 else None,
             class_id=int(snap.class_ids[i]), class_score=min(float(snap.class_scores[i]), 1.0),
         )
         for i in np.flatnonzero(snap.reported)
     ]
-    return schemas.TracksMsg(**schemas.carried_header(msg, producer), tracks=tracks)

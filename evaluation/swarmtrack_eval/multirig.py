@@ -1,0 +1,172 @@
+"""Several rigs on one swarm: the fused world tracks scored against truth, next to each rig alone.
+
+Each rig of a multi-rig scenario is recorded through the real pipeline on its own (camera,
+detector, triangulator and tracker processes for that rig, lossless, frames 0..N-1): the
+simulator draws the same swarm for every rig, so frame k of each recording is the same instant.
+The fusion is then run offline on the recorded points, frame by frame, exactly as the fusion
+service runs it (``swarmtrack_fusion.core.WorldTracker``), and so is every peer that can take
+several rigs (Stone Soup's sequential multi-sensor updates).
+
+Truth for the fused view: every drone that at least one rig sees (in both of its images); for a
+rig alone: the drones that rig sees, as in the one-rig evaluation.
+
+The crisscross pair family (``crisscross_pair``): fast swarms on straight paths through the
+centre, where drones pass in front of each other along a rig's line of sight, watched by two rigs
+at 90 degrees; drawn per seed like ``family.member`` (its own generator and ranges).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from swarmtrack_camera.sim import load_scenario
+from swarmtrack_fusion.core import RigPoints, WorldTracker
+from swarmtrack_shared import schemas
+from swarmtrack_tracker.core import TrackStatus
+
+from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, Recording, TrackerScore, score_outputs, tracks_frame
+from .peers import OursTracker, PointsFrame, TrackedFrame
+
+PAIR_RANGES: dict[str, tuple[float, float]] = {
+    "n_drones": (12, 24),
+    "speed_mps": (1.5, 2.5),
+    "edge_m": (2.0, 3.0),
+    "crossing_radius_m": (0.3, 0.6),
+    "distance_edges": (1.5, 2.0),
+    "azimuth_deg": (-180.0, 180.0),
+    "elevation_deg": (0.0, 20.0),
+}
+
+
+def crisscross_pair(seed: int) -> dict:
+    """Scenario document of the crisscross pair family's member ``seed`` (two rigs at 90 degrees)."""
+    rng = np.random.default_rng([29, seed])
+
+    def draw(key: str, digits: int = 2) -> float:
+        low, high = PAIR_RANGES[key]
+        return round(float(rng.uniform(low, high)), digits)
+
+    n = int(rng.integers(PAIR_RANGES["n_drones"][0], PAIR_RANGES["n_drones"][1] + 1))
+    edge, speed = draw("edge_m"), draw("speed_mps")
+    azimuth, elevation = draw("azimuth_deg", 1), draw("elevation_deg", 1)
+    return {
+        "name": f"crisscross_pair_s{seed}",
+        "seed": int(rng.integers(0, 2**31 - 1)),
+        "n_drones": n,
+        "fps": 25.0,
+        "duration_s": 30.0,
+        "volume": {"size_m": edge},
+        "motion": {"type": "crisscross", "speed_mps": speed, "crossing_radius_m": draw("crossing_radius_m"),
+                   "max_elevation_deg": 30.0},
+        "camera": {"distance_m": round(edge * draw("distance_edges"), 2), "elevation_deg": elevation},
+        "rigs": [{"rig_id": "rig0", "azimuth_deg": azimuth},
+                 {"rig_id": "rig1", "azimuth_deg": round((azimuth + 90.0 + 180.0) % 360.0 - 180.0, 1)}],
+        "background": {"type": "clouds"},
+        "noise": {"sigma": 2.0},
+    }
+
+
+def record_rigs(scenario_path: Path, workdir: Path, frames: int, backend: dict | None = None,
+                speed: float = 0.0) -> dict[str, Recording]:
+    """Every rig of a scenario recorded on its own (see the module docstring): rig id -> Recording."""
+    from .run import record  # the pipeline's imports only where runs are recorded
+
+    rigs = load_scenario(scenario_path).rig_ids
+    return {rig: record(scenario_path, Path(workdir) / rig, frames, speed=speed, backend=backend, rig_id=rig)
+            for rig in rigs}
+
+
+def union_truth(recordings: dict[str, Recording]) -> dict[int, schemas.TruthMsg]:
+    """Per seq, the truth with every drone some rig sees in both its images (the fused view's)."""
+    first, *others = recordings.values()
+    out = {}
+    for seq, msg in first.truth.items():
+        seen = {d.id: d for d in msg.drones if d.box_left is not None and d.box_right is not None}
+        for rec in others:
+            for d in rec.truth[seq].drones if seq in rec.truth else ():
+                if d.box_left is not None and d.box_right is not None:
+                    seen.setdefault(d.id, d)
+        unseen = [d for d in msg.drones if d.id not in seen]
+        out[seq] = msg.model_copy(update={"drones": list(seen.values()) + unseen})
+    return out
+
+
+def rig_points(msg: schemas.PointsMsg) -> RigPoints:
+    """A recorded PointsMsg as the fusion core's input."""
+    frame = PointsFrame.from_message(msg)
+    classes = np.array([p.class_id for p in msg.points], np.int64).reshape(-1)
+    return RigPoints(msg.rig_id, msg.capture_time_s, frame.positions, frame.covariances, frame.scores, classes)
+
+
+class FusedOurs:
+    """Our fusion (the service's WorldTracker), reporting confirmed and lost tracks like ``ours``."""
+
+    name = "ours-fused"
+
+    def __init__(self, **world) -> None:
+        self.world = WorldTracker(**world)
+
+    def update_rigs(self, t: float, messages: list[schemas.PointsMsg]) -> TrackedFrame:
+        snap = self.world.update(t, [rig_points(m) for m in messages])
+        live = snap.reported & (snap.status != TrackStatus.TENTATIVE)  # as the service publishes
+        return TrackedFrame(snap.ids[live].astype(np.int64), snap.positions[live])
+
+
+@dataclass(frozen=True)
+class MultiRigScore:
+    scenario: str
+    rigs: tuple[str, ...]
+    frames_scored: int
+    fused: dict[str, TrackerScore]  # tracker name -> its score on the fused view
+    per_rig: dict[str, dict[str, TrackerScore]]  # rig -> tracker name -> score on that rig alone
+
+    def as_dict(self) -> dict:
+        return {"scenario": self.scenario, "rigs": list(self.rigs), "frames_scored": self.frames_scored,
+                "fused": {k: v.as_dict() for k, v in self.fused.items()},
+                "per_rig": {rig: {k: v.as_dict() for k, v in scores.items()} for rig, scores in self.per_rig.items()}}
+
+
+def score_multirig(scenario: str, recordings: dict[str, Recording], fused_trackers: dict[str, object] | None = None,
+                   rig_trackers: dict[str, callable] | None = None, gate_m: float = DEFAULT_GATE_M,
+                   warmup_frames: int = DEFAULT_WARMUP_FRAMES) -> MultiRigScore:
+    """Score every fused tracker (``update_rigs(t, messages)``) on the union truth, and each rig's
+    published tracks and ``rig_trackers`` (name -> factory of a fresh one-rig FrameTracker) on
+    that rig alone, on the same frames (those every recording has, after the warm-up)."""
+    common = set.intersection(*(set(r.points) & set(r.truth) for r in recordings.values()))
+    seqs = sorted(s for s in common if s >= min(common, default=0) + warmup_frames)
+    if not seqs:
+        raise ValueError(f"{scenario}: no frame that every rig recorded")
+    truth = union_truth(recordings)
+    fused = {}
+    for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
+        outputs, times = {}, []
+        for seq in sorted(common):
+            messages = [rec.points[seq] for rec in recordings.values()]
+            started = time.perf_counter()
+            outputs[seq] = tracker.update_rigs(messages[0].capture_time_s, messages)
+            times.append((time.perf_counter() - started) * 1e3)
+        score = score_outputs(name, truth, outputs, seqs, gate_m)
+        fused[name] = _timed(score, times)
+    per_rig = {}
+    for rig, rec in recordings.items():
+        scores = {"ours (bus)": score_outputs("ours (bus)", rec.truth,
+                                              {s: tracks_frame(m) for s, m in rec.tracks.items()}, seqs, gate_m)}
+        for name, make in (rig_trackers or {"ours": OursTracker}).items():
+            tracker, outputs, times = make(), {}, []
+            for seq in sorted(common):
+                started = time.perf_counter()
+                outputs[seq] = tracker.update(PointsFrame.from_message(rec.points[seq]))
+                times.append((time.perf_counter() - started) * 1e3)
+            scores[name] = _timed(score_outputs(name, rec.truth, outputs, seqs, gate_m), times)
+        per_rig[rig] = scores
+    return MultiRigScore(scenario, tuple(recordings), len(seqs), fused, per_rig)
+
+
+def _timed(score: TrackerScore, times_ms: list[float]) -> TrackerScore:
+    import dataclasses
+
+    return dataclasses.replace(score, ms_per_frame=float(np.mean(times_ms)),
+                               ms_per_frame_p95=float(np.percentile(times_ms, 95)))

@@ -1,0 +1,1 @@
+"""Fusion of several stereo rigs into one world track set with global identities."""
