@@ -39,7 +39,7 @@ from swarmtrack_shared.settings import load_mapping
 from .processes import ServiceProcess, service_env
 from .supervision import supervise
 
-SERVICES = ("camera", "detector", "triangulator", "tracker", "api")
+SERVICES = ("camera", "detector", "triangulator", "tracker", "fusion", "api")
 
 
 class HostBus(BaseModel):
@@ -79,7 +79,7 @@ class HostConfig(BaseModel):
         return BusSettings(mode="router", connect=self.router.connect, listen=self.router.listen,
                            allow_remote=self.router.allow_remote, **self.bus.model_dump(exclude_none=True))
 
-    def kind(self, name: str) -> Literal["camera", "detector", "triangulator", "tracker", "api"]:
+    def kind(self, name: str) -> Literal["camera", "detector", "triangulator", "tracker", "fusion", "api"]:
         kind = self.services[name].get("service", name)
         if kind not in SERVICES:
             raise ValueError(f"host {self.host}: service {name!r} runs unknown service {kind!r}; known: {SERVICES}")

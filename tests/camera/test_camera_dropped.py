@@ -14,13 +14,13 @@ from swarmtrack_shared.bus import Counters, subscribe_decoded, wait_for
 from swarmtrack_shared.testing import client_session, client_settings
 
 
-def run_without_detectors(router_endpoint, settings: CameraSettings, expected: int, provider=None):
+def run_without_detectors(router_endpoint, settings: CameraSettings, expected: int, provider=None, rig: str = "rig0"):
     """Run the camera to its max_frames with no detector -> the FrameDroppedMsgs announced (once
     ``expected`` arrived), the subscriber's counters, the service and the time its run ended."""
     dropped: list[schemas.FrameDroppedMsg] = []
     with client_session(router_endpoint) as session:
         counters = Counters()
-        sub = subscribe_decoded(session, keys.dropped("rig0"),
+        sub = subscribe_decoded(session, keys.dropped(rig),
                                 lambda p, a: schemas.decode(schemas.FrameDroppedMsg, p, a), dropped.append,
                                 counters, logging.getLogger("test"), "dropped")
         service = CameraService(settings, provider=provider)
@@ -77,3 +77,22 @@ def test_a_rig_behind_its_frame_clock_skips_frames_instead_of_sending_the_past(r
     # And what is sent is fresh: the last rendered one within about one render time of its capture
     # time (without skipping, 60 x 0.08 s = 4.8 s behind).
     assert ended - rendered[-1].capture_time_s < 0.6
+
+
+def test_rigs_sharing_a_frame_clock_epoch_stamp_each_instant_alike(router_endpoint):
+    """Guards multi-rig fusion: simulated rigs of one swarm started apart agree on what a seq is
+    and when it was captured, because both count from the shared epoch (frames before the start
+    are skipped, announced camera_behind)."""
+    epoch = time.time() - 1.0  # the scenario started a second ago
+    stamps = {}
+    for rig in ("rig0", "rig1"):
+        settings = CameraSettings(bus=client_settings(router_endpoint), scenario="crisscross_2rigs", scenario_rig=rig,
+                                  frame_clock_epoch_s=epoch, max_frames=30, wait_for_detectors_s=0,
+                                  stats_interval_s=0, publish_truth=False)
+        received, _, _, _ = run_without_detectors(router_endpoint, settings, 30, rig=rig)
+        assert {m.rig_id for m in received} == {rig}
+        stamps[rig] = {m.seq: m.capture_time_s for m in received}
+        assert all(abs(t - (epoch + seq / 25.0)) < 1e-6 for seq, t in stamps[rig].items())
+        skipped = [m.seq for m in received if m.reason == "camera_behind"]
+        assert len(skipped) >= 20, "a second of frames was due before the camera started"
+    assert stamps["rig0"] == stamps["rig1"]

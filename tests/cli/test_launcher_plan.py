@@ -4,6 +4,8 @@ the same host plan that ``swarmtrack host`` reads from a file."""
 import argparse
 import json
 
+import pytest
+
 from swarmtrack_cli.hosts import host_plan, load_host, service_processes
 from swarmtrack_cli.launcher import default_detectors, detector_threads, local_host
 
@@ -46,3 +48,23 @@ def test_up_plans_its_machine_as_a_host_file_would(tmp_path):
     ours = service_processes(config, standby=True)
     assert [(p.name, p.module, p.env) for p in from_file[1:]] == [(p.name, p.module, p.env) for p in ours]
     assert all(p.standby for p in ours) and not any(p.standby for p in from_file)
+
+
+def test_a_multi_rig_scenario_runs_each_rigs_stages_and_the_fusion_on_one_shared_clock(monkeypatch):
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    config = local_host(up_args(scenario="crisscross_2rigs"), now=1000.0)
+    plan = service_processes(config)
+    names = [p.name for p in plan]
+    assert names[:2] == ["api", "fusion"] and names[-2:] == ["camera-rig0", "camera-rig1"]
+    assert {"tracker-rig0", "tracker-rig1", "triangulator-rig0", "triangulator-rig1", "detector-rig0-0",
+            "detector-rig1-0"} <= set(names)
+    env = {p.name: p.env for p in plan}
+    assert json.loads(env["fusion"]["SWARMTRACK_FUSION_RIGS"]) == ["rig0", "rig1"]
+    for rig in ("rig0", "rig1"):
+        camera = env[f"camera-{rig}"]
+        assert camera["SWARMTRACK_CAMERA_SCENARIO_RIG"] == rig
+        assert float(camera["SWARMTRACK_CAMERA_FRAME_CLOCK_EPOCH_S"]) == 1005.0  # one epoch for both
+        assert env[f"tracker-{rig}"]["SWARMTRACK_TRACKER_RIG_ID"] == rig
+        assert env[f"detector-{rig}-0"]["SWARMTRACK_DETECTOR_RIG_ID"] == rig
+    with pytest.raises(ValueError, match="speed 1"):
+        local_host(up_args(scenario="crisscross_2rigs", speed=0.0))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swarmtrack_fusion.core import RigPoints, WorldTracker, merge_points
+from swarmtrack_fusion.core import RigPoints, WorldTracker
 
 DEPTH_SIGMA, LATERAL_SIGMA = 0.05, 0.005  # m: a rig at ~3 m is 10x less sure along its line of sight
 
@@ -23,57 +23,49 @@ def observe(rig_id: str, axis: int, truth: np.ndarray, t: float, rng, score: flo
                      np.zeros(len(truth), np.int64))
 
 
-def test_two_rigs_at_90_degrees_fuse_one_drone_better_than_either():
+def test_two_rigs_at_90_degrees_track_a_drone_better_than_either():
+    """Each rig alone is ~4 cm off along its line of sight; both rigs' points in one filter give
+    about the lateral error in every axis."""
     rng = np.random.default_rng(0)
-    truth = np.array([[0.3, -0.2, 0.1]])
-    errors = {"rig0": [], "rig1": [], "fused": []}
-    for _ in range(200):
-        a, b = observe("rig0", 1, truth, 0.0, rng), observe("rig1", 0, truth, 0.0, rng)
-        merged = merge_points([a, b])
-        assert len(merged) == 1 and merged.members.tolist() == [[0, 0]]
-        errors["rig0"].append(np.linalg.norm(a.positions[0] - truth[0]))
-        errors["rig1"].append(np.linalg.norm(b.positions[0] - truth[0]))
-        errors["fused"].append(np.linalg.norm(merged.positions[0] - truth[0]))
-    mean = {k: float(np.mean(v)) for k, v in errors.items()}
-    # Each rig's error is its depth error (~4 cm); fused, every axis has one rig's lateral sigma.
-    assert mean["fused"] < 0.25 * min(mean["rig0"], mean["rig1"]), mean
-    assert np.all(np.linalg.eigvalsh(merged.covariances[0]) < 1.01 * LATERAL_SIGMA**2)
+    errors = {}
+    for rigs in (("rig0",), ("rig1",), ("rig0", "rig1")):
+        world, err = WorldTracker(), []
+        for k in range(150):
+            t = k / 25
+            truth = np.array([[0.5 * np.cos(t), 0.5 * np.sin(t), 0.1]])
+            sets = [observe(r, 1 if r == "rig0" else 0, truth, t, rng) for r in rigs]
+            snap = world.update(t, sets)
+            if k >= 25:
+                err.append(np.linalg.norm(snap.positions[0] - truth[0]))
+        assert len(snap.ids) == 1
+        errors[rigs] = float(np.mean(err))
+    both, alone = errors[("rig0", "rig1")], min(errors[("rig0",)], errors[("rig1",)])
+    assert both < 0.5 * alone, errors
 
 
-def test_close_drones_pair_with_their_own_points_and_a_drone_one_rig_misses_stays():
+def test_a_new_drone_both_rigs_see_starts_one_track_and_each_rigs_row_is_kept():
     rng = np.random.default_rng(1)
-    # Two drones 12 cm apart along rig0's line of sight (y), a third only rig1 sees.
-    truth = np.array([[0.0, 0.0, 0.0], [0.0, 0.12, 0.0], [1.0, 0.5, 0.3]])
-    a = observe("rig0", 1, truth[:2], 0.0, rng)
-    b = observe("rig1", 0, truth[[2, 1, 0]], 0.0, rng)
-    merged = merge_points([a, b])
-    assert len(merged) == 3
-    by_rig0 = {int(r0): int(r1) for r0, r1 in merged.members if r0 >= 0}
-    assert by_rig0 == {0: 2, 1: 1}
-    only_rig1 = merged.members[merged.members[:, 0] < 0]
-    assert only_rig1.tolist() == [[-1, 0]]
-    nearest = np.linalg.norm(merged.positions[:, None] - truth[None], axis=2).min(axis=1)
-    assert np.all(nearest < 0.03)
+    truth = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.3]])  # the second only rig1 sees
+    world = WorldTracker()
+    for k in range(3):
+        t = k / 25
+        a, b = observe("rig0", 1, truth[:1], t, rng), observe("rig1", 0, truth[::-1], t, rng)
+        snap = world.update(t, [b, a])  # any order: sets are taken in rig id order
+    assert len(snap.ids) == 2 and np.all(snap.status == 1)
+    shared = int(np.argmin(np.linalg.norm(snap.positions - truth[0], axis=1)))
+    # set_det_index rows: rig0's set first, then rig1's; the drone both see has a row in each.
+    assert snap.set_det_index[:, shared].tolist() == [0, 1]
+    assert snap.set_det_index[:, 1 - shared].tolist() == [-1, 0]
 
 
-def test_low_scores_are_left_out_and_a_rig_never_merges_its_own_points():
-    twins = RigPoints("rig0", 0.0, np.zeros((2, 3)), np.repeat(rig_covariance(1)[None], 2, 0), np.array([0.9, 0.8]),
-                      np.array([0, 2]))
+def test_low_scores_start_nothing_and_a_rig_given_twice_is_refused():
     faint = RigPoints("rig1", 0.0, np.zeros((1, 3)), rig_covariance(0)[None], np.array([0.05]), np.zeros(1, np.int64))
-    merged = merge_points([twins, faint])
-    assert len(merged) == 2 and merged.members[:, 1].tolist() == [-1, -1]
-    assert merged.classes.tolist() == [0, 2]
+    world = WorldTracker()
+    assert len(world.update(0.0, [faint])) == 0
     with pytest.raises(ValueError, match="one point set per rig"):
-        merge_points([twins, twins])
+        world.update(0.04, [faint, faint])
     with pytest.raises(ValueError, match="must agree"):
         RigPoints("rig0", 0.0, np.zeros((2, 3)), np.zeros((1, 3, 3)), np.zeros(2), np.zeros(2, np.int64))
-
-
-def test_the_fused_score_and_class_are_the_best_points():
-    a = RigPoints("rig0", 0.0, np.zeros((1, 3)), rig_covariance(1)[None], np.array([0.65]), np.array([1]))
-    b = RigPoints("rig1", 0.0, np.zeros((1, 3)), rig_covariance(0)[None], np.array([0.8]), np.array([0]))
-    merged = merge_points([a, b])
-    assert merged.scores.tolist() == [0.8] and merged.classes.tolist() == [0]
 
 
 def swarm(t: float) -> np.ndarray:

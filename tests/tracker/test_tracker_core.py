@@ -626,3 +626,30 @@ def test_birth_separation_matches_the_reference():
         for name in ("ids", "status", "det_index", "reported"):
             np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
         np.testing.assert_allclose(got.positions, expected.positions, rtol=0, atol=1e-9)
+
+
+def test_update_sets_is_update_with_every_sensor_of_one_instant():
+    """One set is exactly ``update``; an empty second set changes nothing; a track only the second
+    set measures counts as measured (not lost)."""
+    from swarmtrack_tracker.core import Tracker3D
+
+    rng = np.random.default_rng(5)
+    cov = np.repeat((np.eye(3) * 1e-4)[None], 3, 0)
+    single, multi = Tracker3D(), Tracker3D()
+    for k in range(30):
+        t = k / 25
+        points = np.array([[t, 0.0, 0.0], [0.0, t, 1.0], [1.0, 1.0, t]]) + rng.normal(0, 0.005, (3, 3))
+        scores = np.full(3, 0.9)
+        a = single.update(t, points, cov, scores)
+        empty = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), None)
+        # From frame 20, the second sensor alone sees the third drone.
+        if k < 20:
+            sets = [(points, cov, scores, None), empty]
+        else:
+            sets = [(points[:2], cov[:2], scores[:2], None), (points[2:], cov[2:], scores[2:], None)]
+        b = multi.update_sets(t, sets)
+        if k < 20:
+            assert np.array_equal(a.ids, b.ids) and np.allclose(a.positions, b.positions, atol=1e-12)
+            assert np.array_equal(a.det_index, b.det_index)
+    assert np.all(b.status == 1) and not np.any(b.predicted)
+    assert b.set_det_index[1].tolist().count(0) == 1 and b.det_index.tolist() == [0, 1, 2]

@@ -167,8 +167,12 @@ class CameraService:
         anchor: tuple[float, float] | None = None
         provider = self.provider
         log.info("rig %s: %s, speed %s", self.rig_id, provider.describe(), settings.speed)
+        first_t = None
+        if settings.frame_clock_epoch_s is not None:  # t = 0 at the shared epoch: skip to now
+            epoch = settings.frame_clock_epoch_s
+            anchor, first_t = (epoch, time.monotonic() - (time.time() - epoch)), 0.0
         try:
-            generated, first_t = 0, None
+            generated = 0
             while not stop.is_set() and (settings.max_frames == 0 or generated < settings.max_frames):
                 self.heartbeat.beat()
                 paced = settings.speed > 0 and provider.relative_time

@@ -55,6 +55,11 @@ class CameraSettings(BaseSettings):
     # with no state file to keep. "zero": 0, 1, 2 ... each run (tests, evaluation, recordings).
     seq_origin: Literal["zero", "clock"] = Field("zero", description="where frame seqs start: 0, or the "
                                                  "wall clock in ms (never repeats across restarts)")
+    # Several simulated rigs on one swarm agree on capture times only if they agree on when the
+    # scenario starts: the launcher hands every rig's camera the same epoch.
+    frame_clock_epoch_s: float | None = Field(None, gt=0, description="simulator, paced: the wall-clock time "
+                                              "(Unix s) of the scenario's t = 0 (capture time = it + t), shared "
+                                              "by the rigs of one swarm; unset: the first frame's send time")
     wait_for_detectors_s: float = Field(10.0, ge=0, description="how long to wait for a first detector")
     publish_truth: bool = Field(True, description="simulator only: real sources have no truth")
     stats_interval_s: float = Field(10.0, ge=0)
@@ -65,6 +70,8 @@ class CameraSettings(BaseSettings):
             raise ValueError("rig_file describes a real source; the simulator's rig comes from its scenario")
         if self.source is not None and self.rig_file is None and self.source.calibration is None:
             raise ValueError("a source needs rig_file or source.calibration: the triangulator needs its geometry")
+        if self.frame_clock_epoch_s is not None and (self.source is not None or self.speed <= 0):
+            raise ValueError("frame_clock_epoch_s: only for the simulator, paced (speed > 0)")
         if self.lossless and isinstance(self.source, LiveStereoConfig):
             raise ValueError("lossless: a live camera does not wait for the detectors (its frames would go stale)")
         return self

@@ -8,7 +8,7 @@ instants are no longer waited for). Publishes the world tracks as a ``TracksMsg`
 recorders and viewers serve the world view like a rig's. A world frame's seq is its capture time
 in milliseconds (never repeats across restarts, orders like the capture times).
 
-The numerical work is in ``core`` (merging and the world tracker) and ``align`` (capture-time
+The numerical work is in ``core`` (the world tracker, clock offsets) and ``align`` (capture-time
 grouping); this module is the bus around them. Each rig's clock is measured against the
 reference rig's from the drones both see; a rig off by more than ``clock_offset_warn_s`` is
 logged and shows in the stats (``clock_offset_ms.<rig>``).
@@ -47,7 +47,7 @@ class FusionService:
         self.heartbeat = Heartbeat.from_env()
         self.latency = LatencyRecorder()
         reference = settings.reference_rig or (settings.rigs[0] if settings.rigs else None)
-        self.world = WorldTracker(settings.tracker, reference, settings.merge_gate, settings.merge_cov_scale)
+        self.world = WorldTracker(settings.tracker, reference)
         self.aligner = CaptureAligner(settings.align_tolerance_s, settings.max_wait_s)
         self._lock = threading.Lock()
         self._alive: set[str] = set()  # rigs whose triangulator holds a liveliness token

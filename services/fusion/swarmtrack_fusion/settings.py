@@ -21,10 +21,6 @@ class FusionSettings(BaseSettings):
     reference_rig: Id | None = Field(None, description="the clock every other rig's offset is measured against; "
                                      "unset: the first of `rigs`, or the first rig heard")
     tracker: TrackerConfig = Field(default_factory=TrackerConfig)
-    merge_gate: float = Field(16.27, gt=0, description="chi-square gate (3 dof) for two rigs' points to be one "
-                              "object (16.27 = 99.9 %)")
-    merge_cov_scale: float = Field(4.0, ge=1.0, description="factor on the points' covariances in that gate "
-                                   "(the pipeline's are over-confident, as in the tracker's gate)")
     align_tolerance_s: float = Field(0.02, gt=0, description="capture times this close are one instant "
                                      "(under half a frame interval)")
     max_wait_s: float = Field(0.1, ge=0, description="how long an instant waits for a slower rig's points")

@@ -14,7 +14,8 @@ from filterpy.kalman import KalmanFilter
 from . import kalman
 from .association import associate_dense
 from .config import TrackerConfig
-from .tracker import COAST_CALIBRATION_MIN, NIS_GAIN, NIS_SMOOTHING, SWARM_MIN_TRACKS, TrackSnapshot, TrackStatus, validate_detections
+from .tracker import COAST_CALIBRATION_MIN, NIS_GAIN, NIS_SMOOTHING, SWARM_MIN_TRACKS, TrackSnapshot, TrackStatus
+from .validation import validate_detections
 
 
 class _Track:

@@ -39,6 +39,7 @@ from .config import TrackerConfig
 from .motion import ConstantVelocity, MotionModel
 from .neighbours import pairs_within
 from .state import TRACK_COLUMNS, TrackerState, TrackTable
+from .validation import validate_classes, validate_detections
 
 
 # Adaptive process noise: the innovations' weight in their running mean, and how strongly its
@@ -109,77 +110,11 @@ class TrackSnapshot:
     # (K,) bool: published; False for a lost track the report policy holds back (still live,
     # still re-associated: see TrackerConfig.report_lost_frames / report_lost_max_std_m)
     reported: np.ndarray
+    # (S, K) the row each of update_sets' S sets matched to the track this frame, -1 if none
+    set_det_index: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
-
-
-def validate_classes(classes, count: int, n_classes: int) -> np.ndarray:
-    """(M,) int64 class ids of the detections, all 0 (drone) when None; ValueError naming the fault."""
-    if classes is None:
-        return np.zeros(count, dtype=np.int64)
-    classes = np.asarray(classes)
-    if classes.shape != (count,) or (count and not np.issubdtype(classes.dtype, np.integer)):
-        raise ValueError(f"classes must be ({count},) integers, got {classes.shape} {classes.dtype}")
-    if count and (classes.min() < 0 or classes.max() >= n_classes):
-        raise ValueError(f"class ids must be in [0, {n_classes}), got {classes.min()}..{classes.max()}")
-    return classes.astype(np.int64, copy=False)
-
-
-def validate_detections(positions, covariances, scores):
-    """Detections as float arrays (M, 3), (M, 3, 3), (M,); ValueError naming what is wrong."""
-    positions = np.asarray(positions, dtype=float)
-    covariances = np.asarray(covariances, dtype=float)
-    scores = np.asarray(scores, dtype=float)
-    if positions.size == 0 and covariances.size == 0 and scores.size == 0:
-        return np.empty((0, 3)), np.empty((0, 3, 3)), np.empty(0)
-    if positions.ndim != 2 or positions.shape[1] != 3:
-        raise ValueError(f"positions must have shape (M, 3), got {positions.shape}")
-    count = positions.shape[0]
-    if covariances.shape != (count, 3, 3):
-        raise ValueError(f"covariances must have shape ({count}, 3, 3), got {covariances.shape}")
-    if scores.shape != (count,):
-        raise ValueError(f"scores must have shape ({count},), got {scores.shape}")
-    for name, values in (("positions", positions), ("covariances", covariances),
-                         ("scores", scores)):
-        if not np.all(np.isfinite(values)):
-            raise ValueError(f"{name} must be finite")
-    if not _symmetric(covariances):
-        raise ValueError("covariances must be symmetric")
-    doubtful = ~_clearly_positive_definite(covariances)
-    try:
-        if doubtful.any():
-            np.linalg.cholesky(covariances[doubtful])
-    except np.linalg.LinAlgError:
-        bad = int(np.argmin(np.linalg.eigvalsh(covariances)[:, 0]))
-        raise ValueError(f"covariances must be positive definite (row {bad} is not)") from None
-    return positions, covariances, scores
-
-
-def _symmetric(matrices: np.ndarray) -> bool:
-    """np.allclose(matrices, their transposes, rtol=1e-9, atol=1e-15) for finite (M, 3, 3), on the
-    three off-diagonal pairs only (a diagonal always passes): allclose's full pass cost a tenth
-    of a ten-thousand-point update."""
-    upper, lower = matrices[:, (0, 0, 1), (1, 2, 2)], matrices[:, (1, 2, 2), (0, 0, 1)]  # (M, 3) each
-    # allclose tests each entry against its mirror, and the mirror against it.
-    return bool(np.all(np.abs(upper - lower) <= 1e-15 + 1e-9 * np.minimum(np.abs(upper), np.abs(lower))))
-
-
-# A pivot above this share of its diagonal entry is positive whatever the rounding of its
-# computation (about 1e-16 of the diagonal).
-_PIVOT_MARGIN = 1e-9
-
-
-def _clearly_positive_definite(matrices: np.ndarray) -> np.ndarray:
-    """(M,) bool: the symmetric 3x3 matrices (M, 3, 3) whose Cholesky pivots, in closed form, are
-    positive by a margin far above rounding, so np.linalg.cholesky (called on the others only:
-    on a stack it is dominated by per-matrix overhead) would accept them too."""
-    a00, a01, a02 = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
-    a11, a12, a22 = matrices[:, 1, 1], matrices[:, 1, 2], matrices[:, 2, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):  # a zero pivot gives inf or nan: not clearly
-        pivot_1 = a11 - a01 * a01 / a00
-        pivot_2 = a22 - a02 * a02 / a00 - (a12 - a02 * a01 / a00) ** 2 / pivot_1
-        return (a00 > 0) & (pivot_1 > _PIVOT_MARGIN * a11) & (pivot_2 > _PIVOT_MARGIN * a22)
 
 
 class Tracker3D:
@@ -243,14 +178,31 @@ class Tracker3D:
         (M, 3, 3), scores (M,) and classes (M,) (schemas.OBJECT_CLASSES ids; None: all drones);
         returns the live tracks. Association ignores the class: a class is voted on, over the
         track's measurements, so one frame's misreading neither breaks a track nor starts one."""
+        return self.update_sets(t, [(positions, covariances, scores, classes)])
+
+    def update_sets(self, t: float, sets) -> TrackSnapshot:
+        """``update`` with several sensors' detections of one instant: ``sets`` of (positions,
+        covariances, scores, classes), e.g. one per stereo rig, in one world frame.
+
+        One prediction to t; then each set in turn goes through the three association stages
+        against the tracks as the sets before it left them, and corrects the tracks it matches
+        (the sequential multi-sensor Kalman update: a drone two rigs see takes both measurements,
+        each weighted by its own covariance). A track measured by any set counts as measured. The
+        detections no set matched start tracks as in ``update`` (births spaced, the surest first,
+        so two rigs' points of one new drone start one track). The snapshot's ``det_index`` is the
+        first row matched in the sets' concatenation; ``set_det_index`` has each set's row.
+        """
         cfg = self.config
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"timestamp must be finite, got {t}")
         if self._last_t is not None and not t > self._last_t:
             raise ValueError(f"timestamps must increase: got t={t!r} after t={self._last_t!r}")
-        positions, covariances, scores = validate_detections(positions, covariances, scores)
-        classes = validate_classes(classes, scores.shape[0], self._tracks.class_votes.shape[1])
+        n_classes = self._tracks.class_votes.shape[1]
+        checked = []
+        for positions, covariances, scores, classes in sets:
+            positions, covariances, scores = validate_detections(positions, covariances, scores)
+            checked.append((positions, covariances, scores, validate_classes(classes, scores.shape[0], n_classes)))
 
         if self._last_t is not None:
             dt = t - self._last_t
@@ -262,18 +214,19 @@ class Tracker3D:
         self._resuming = False
         self._tracks.ages += 1
 
-        det_of_track = self._associate(positions, covariances, scores)  # (N,)
-        matched = det_of_track >= 0
-        rows = np.flatnonzero(matched)
-        if rows.size:
-            fed = det_of_track[rows]  # (K,) the detection each measured track takes
-            self._correct(rows, positions[fed], covariances[fed])
-            self._vote(rows, classes[fed], scores[fed])
+        per_set = [self._measure(positions, covariances, scores, classes) for positions, covariances, scores, classes
+                   in checked]  # (N,) detection row per track, -1 if none, for each set
+        matched = np.zeros(len(self._tracks), dtype=bool)
+        for det_of_track in per_set:
+            matched |= det_of_track >= 0
         self._advance_lifecycle(matched, t)
         keep = self._live_tracks(matched)
 
+        positions, covariances, scores, classes = (np.concatenate([c[i] for c in checked]) for i in range(4))
+        offsets = np.cumsum([0] + [c[2].shape[0] for c in checked])  # first row of each set
         used = np.zeros(scores.shape[0], dtype=bool)
-        used[det_of_track[matched]] = True
+        for first, det_of_track in zip(offsets, per_set):
+            used[first + det_of_track[det_of_track >= 0]] = True
         newborn = np.flatnonzero(~used & (scores >= cfg.new_track_score))
         if cfg.min_birth_separation_m is not None and newborn.size:
             measured_now = self._tracks.states[matched, :3]  # (K, 3)
@@ -282,7 +235,27 @@ class Tracker3D:
         # The deletions and the births in one new table (one copy of it).
         self._tracks = self._tracks.select_extend(keep, newborn.size, **self._new_tracks(
             positions[newborn], covariances[newborn], t, classes[newborn], scores[newborn]))
-        return self._snapshot(t, np.concatenate([det_of_track[keep], newborn]))
+        # (S, K) each set's row per track (a newborn's own row in the set it came from).
+        set_rows = np.full((len(checked), int(keep.sum()) + newborn.size), -1, dtype=np.intp)
+        for k, (first, det_of_track) in enumerate(zip(offsets, per_set)):
+            kept = det_of_track[keep]
+            set_rows[k, :kept.size] = np.where(kept >= 0, kept, -1)
+            born_here = (newborn >= first) & (newborn < offsets[k + 1])
+            set_rows[k, kept.size:][born_here] = newborn[born_here] - first
+        det_index = np.full(set_rows.shape[1], -1, dtype=np.intp)
+        for k in reversed(range(len(checked))):  # the first set's row where several matched
+            det_index = np.where(set_rows[k] >= 0, set_rows[k] + offsets[k], det_index)
+        return self._snapshot(t, det_index, set_rows)
+
+    def _measure(self, positions, covariances, scores, classes) -> np.ndarray:
+        """One set's association and correction; returns its detection row per track (N,), -1 if none."""
+        det_of_track = self._associate(positions, covariances, scores)  # (N,)
+        rows = np.flatnonzero(det_of_track >= 0)
+        if rows.size:
+            fed = det_of_track[rows]  # (K,) the detection each measured track takes
+            self._correct(rows, positions[fed], covariances[fed])
+            self._vote(rows, classes[fed], scores[fed])
+        return det_of_track
 
     def _predict(self, dt: float) -> None:
         """Every track to dt seconds later: lost tracks' velocities damped (they halve every
@@ -451,7 +424,7 @@ class Tracker3D:
         variance = np.trace(self._tracks.state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
         return variance * max(self._coast_calibration, COAST_CALIBRATION_MIN)
 
-    def _snapshot(self, t: float, det_of_track: np.ndarray) -> TrackSnapshot:
+    def _snapshot(self, t: float, det_of_track: np.ndarray, set_rows: np.ndarray) -> TrackSnapshot:
         tracks = self._tracks
         return TrackSnapshot(
             t=t,
@@ -468,4 +441,5 @@ class Tracker3D:
             class_ids=tracks.class_votes.argmax(axis=1),
             class_scores=tracks.class_votes.max(axis=1) / np.maximum(tracks.class_votes.sum(axis=1), 1e-12),
             reported=self._reported(),
+            set_det_index=set_rows,
         )
