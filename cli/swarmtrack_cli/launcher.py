@@ -4,6 +4,7 @@
     swarmtrack router [--listen tcp/127.0.0.1:7447] | swarmtrack router --host-file deploy/hosts/cpu.yaml
     swarmtrack host deploy/hosts/cpu.yaml [--set tracker.state_dir=/data]   (see swarmtrack_cli.hosts)
     swarmtrack record|replay|info ...   (see swarmtrack_cli.recording)
+    swarmtrack register --reference rigA --rig-file rigB.json ...   (see swarmtrack_fusion.register_cli)
 
 ``up`` runs a zenoh router inside the launcher, starts every service as its own process (each
 opens its own session: never fork after zenoh is in use), prints where the API is, and stops
@@ -22,6 +23,7 @@ import logging
 import os
 import sys
 import threading
+import time
 import urllib.request
 
 from swarmtrack_api.settings import POSTGRES_SCHEMES
@@ -64,20 +66,55 @@ def history_setting(history: str) -> dict[str, str]:
     return {"db_path": history}
 
 
-def local_host(args: argparse.Namespace) -> HostConfig:
-    """``up``'s machine as one host of its own: every stage around the router at ``--router``."""
+def scenario_rigs(args: argparse.Namespace) -> list[str]:
+    """The rigs of ``--scenario`` when it has several (each then runs its own stages and the fusion
+    joins them), else []. A real ``--source`` is one rig."""
+    if args.source:
+        return []
+    from swarmtrack_camera.sim import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    return scenario.rig_ids if scenario.rigs is not None and len(scenario.rigs) > 1 else []
+
+
+# Rigs' cameras start at slightly different moments; a shared epoch this far ahead lets each be
+# up before the swarm's t = 0 (a later one skips to the current frame, so all agree on every instant).
+RIG_EPOCH_LEAD_S = 5.0
+
+
+def local_host(args: argparse.Namespace, now: float | None = None) -> HostConfig:
+    """``up``'s machine as one host of its own: every stage around the router at ``--router``;
+    for a multi-rig scenario, each rig's camera, detectors, triangulator and tracker, and the fusion."""
     backend = {"type": "onnx", "model_path": args.model} if args.model else {"type": args.backend}
+    rigs = scenario_rigs(args)
+    if rigs and args.speed != 1.0:
+        raise ValueError(f"scenario {args.scenario} has {len(rigs)} rigs: they share one real-time clock "
+                         "(--speed 1 only)")
+    per_rig = max(1, args.detectors // len(rigs)) if rigs else args.detectors
     if backend["type"] == "onnx":
-        backend["intra_op_threads"] = detector_threads(args.detectors)
-    detectors = {f"detector-{i}": {"service": "detector", "instance_id": f"detector-{i}", "backend": backend}
-                 for i in range(args.detectors)}
+        backend["intra_op_threads"] = detector_threads(per_rig * max(1, len(rigs)))
     # seq_origin clock: a camera the supervisor restarts goes on above the seqs in the history.
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
         camera.update(source=load_mapping(args.source), rig_file=args.rig_file)
-    services = {"api": {"host": args.api_host, "port": args.api_port, **history_setting(args.history)},
-                "tracker": {"state_dir": os.path.abspath(args.state_dir)}, "triangulator": {},
-                **detectors, "camera": camera}
+    services: dict[str, dict] = {"api": {"host": args.api_host, "port": args.api_port, **history_setting(args.history)}}
+    state_dir = os.path.abspath(args.state_dir)
+    if not rigs:
+        services.update({"tracker": {"state_dir": state_dir}, "triangulator": {}})
+        services.update({f"detector-{i}": {"service": "detector", "instance_id": f"detector-{i}", "backend": backend}
+                         for i in range(per_rig)})
+        services["camera"] = camera
+        return HostConfig(host="local", router=HostRouter(listen=[args.router]), services=services)
+    services["fusion"] = {"rigs": rigs}
+    epoch = round((time.time() if now is None else now) + RIG_EPOCH_LEAD_S, 3)
+    for rig in rigs:
+        services[f"tracker-{rig}"] = {"service": "tracker", "rig_id": rig, "state_dir": state_dir}
+        services[f"triangulator-{rig}"] = {"service": "triangulator", "rig_id": rig}
+        services.update({f"detector-{rig}-{i}": {"service": "detector", "rig_id": rig,
+                                                 "instance_id": f"detector-{rig}-{i}", "backend": backend}
+                         for i in range(per_rig)})
+        services[f"camera-{rig}"] = {"service": "camera", **camera, "scenario_rig": rig,
+                                     "frame_clock_epoch_s": epoch}
     return HostConfig(host="local", router=HostRouter(listen=[args.router]), services=services)
 
 
@@ -97,7 +134,11 @@ def announce_when_up(api_url: str, within_s: float = 120.0) -> None:
 
 
 def up(args: argparse.Namespace) -> int:
-    config = local_host(args)
+    try:
+        config = local_host(args)
+    except ValueError as exc:  # a scenario that does not load, or a multi-rig one off real time
+        print(f"swarmtrack up: {exc}", file=sys.stderr)
+        return 2
     children = service_processes(config, standby=args.standby)
     os.makedirs(args.state_dir, exist_ok=True)
     router = open_session(config.router_settings())
@@ -133,11 +174,16 @@ def main(argv: list[str] | None = None) -> int:
         from . import viewers
 
         return viewers.main(argv)
+    if argv and argv[0] == "register":
+        from swarmtrack_fusion import register_cli
+
+        return register_cli.main(argv[1:])
     parser = argparse.ArgumentParser(prog="swarmtrack", description="Run swarmtrack on this machine.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, text in (("record", "record bus topics to an MCAP file"), ("replay", "replay an MCAP recording"),
                        ("info", "summarise an MCAP recording"), ("foxglove", "live bridge to Foxglove"),
-                       ("rerun", "log to Rerun (.rrd or viewer)"), ("ros2-bridge", "tracks as ROS 2 topics (rmw_zenoh)")):
+                       ("rerun", "log to Rerun (.rrd or viewer)"), ("ros2-bridge", "tracks as ROS 2 topics (rmw_zenoh)"),
+                       ("register", "a rig's pose from the tracks it shares with another rig")):
         sub.add_parser(name, help=f"{text} (see 'swarmtrack {name} --help')")
     p_up = sub.add_parser("up", help="run router and every service on this machine")
     p_up.add_argument("--detectors", type=int, default=None,
