@@ -79,14 +79,15 @@ def record_rigs(scenario_path: Path, workdir: Path, frames: int, backend: dict |
             for rig in rigs}
 
 
-def union_truth(recordings: dict[str, Recording]) -> dict[int, schemas.TruthMsg]:
-    """Per seq, the truth with every drone some rig sees in both its images (the fused view's)."""
-    first, *others = recordings.values()
+def union_truth(truths: dict[str, dict[int, schemas.TruthMsg]]) -> dict[int, schemas.TruthMsg]:
+    """Per seq, the truth with every drone some rig sees in both its images (the fused view's),
+    from each rig's truth messages by seq."""
+    first, *others = truths.values()
     out = {}
-    for seq, msg in first.truth.items():
+    for seq, msg in first.items():
         seen = {d.id: d for d in msg.drones if d.box_left is not None and d.box_right is not None}
-        for rec in others:
-            for d in rec.truth[seq].drones if seq in rec.truth else ():
+        for truth in others:
+            for d in truth[seq].drones if seq in truth else ():
                 if d.box_left is not None and d.box_right is not None:
                     seen.setdefault(d.id, d)
         unseen = [d for d in msg.drones if d.id not in seen]
@@ -139,7 +140,7 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     seqs = sorted(s for s in common if s >= min(common, default=0) + warmup_frames)
     if not seqs:
         raise ValueError(f"{scenario}: no frame that every rig recorded")
-    truth = union_truth(recordings)
+    truth = union_truth({rig: rec.truth for rig, rec in recordings.items()})
     fused = {}
     for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
         outputs, times = {}, []

@@ -6,8 +6,9 @@
 
 Each rig runs its own camera (one rig of the scenario), detector, triangulator and tracker; the
 fusion stage joins them. The cameras share a frame-clock epoch, so frame k of every rig is the same
-instant with the same capture time, whichever camera started first. Lossless by default (each
-camera waits for its detector): the checks that use it are of accuracy and identities, not speed.
+instant with the same capture time, whichever camera started first. Lossless by default: each
+camera waits for its detector, so on a busy machine one rig's points of an instant may come
+seconds after another's; give the fusion a ``max_wait_s`` to match (``fusion_extra``).
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ from pathlib import Path
 
 from swarmtrack_camera.sim import load_scenario
 from swarmtrack_cli.processes import ServiceProcess, service_env, stop_all
+from swarmtrack_shared import keys
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.testing import client_session, free_port, local_router
 
 from .recorder import Recorder
 
-# Every rig's stages have started before this much of the epoch lead has passed, on a loaded 2-core box.
+# The cameras start once every other stage is up, and have started within this on a loaded 2-core
+# box (a camera's imports and session took up to 5 s there).
 EPOCH_LEAD_S = 8.0
 
 
@@ -46,7 +49,8 @@ class MultiRigPipeline:
         return self.recorders[self.world_id]
 
     def _proc(self, name: str, module: str, prefix: str, **values) -> ServiceProcess:
-        env = service_env(prefix, self._endpoint, stats_interval_s=0, **values)
+        stats = {} if prefix == "API" else {"stats_interval_s": 0}
+        env = service_env(prefix, self._endpoint, **stats, **values)
         process = ServiceProcess(name, module, env, self.workdir / f"{name}.log").start()
         self.processes.append(process)
         return process
@@ -70,6 +74,7 @@ class MultiRigPipeline:
                 self._proc(f"triangulator-{rig}", "swarmtrack_triangulator", "TRIANGULATOR", rig_id=rig)
                 self._proc(f"detector-{rig}", "swarmtrack_detector", "DETECTOR", rig_id=rig,
                            instance_id=f"detector-{rig}", backend=self.backend)
+            self._wait_for_stages(session)
             self.epoch_s = round(time.time() + EPOCH_LEAD_S, 3)
             for rig in self.rigs:
                 self.start_camera(rig)
@@ -78,14 +83,31 @@ class MultiRigPipeline:
             raise
         return self
 
+    def _wait_for_stages(self, session, timeout_s: float = 90.0) -> None:
+        """Until every rig's triangulator, tracker and detector and the fusion hold their liveliness
+        tokens (the cameras then start on a clock every stage is ready for)."""
+        def alive(selector: str) -> list[str]:
+            return [str(r.ok.key_expr) for r in session.liveliness().get(selector, timeout=1.0) if r.ok]
+
+        def ready() -> bool:
+            if "fusion" not in {keys.service_of_stage_key(k) for k in alive(keys.stages_alive(self.world_id))}:
+                return False
+            return all({"triangulator", "tracker"} <= {keys.service_of_stage_key(k) for k in alive(keys.stages_alive(rig))}
+                       and alive(keys.detectors_alive(rig)) for rig in self.rigs)
+        if not wait_for(ready, timeout_s, interval_s=0.2):
+            raise RuntimeError(f"the stages were not all up after {timeout_s:.0f}s:\n{self.logs()}")
+
     def start_camera(self, rig: str) -> ServiceProcess:
-        """(Re)start rig ``rig``'s camera on the shared frame clock (a restarted one skips to the
-        current frame unless lossless)."""
+        """Start rig ``rig``'s camera on the shared frame clock."""
         self.cameras[rig] = self._proc(
             f"camera-{rig}", "swarmtrack_camera", "CAMERA", scenario=self.scenario, scenario_rig=rig,
             speed=self.speed, lossless=self.lossless, max_frames=self.max_frames, wait_for_detectors_s=60,
             frame_clock_epoch_s=self.epoch_s)
         return self.cameras[rig]
+
+    def process(self, name: str) -> ServiceProcess:
+        """The stage called ``name`` (e.g. ``triangulator-rig1``), to kill or restart it."""
+        return next(p for p in self.processes if p.name == name)
 
     def wait_for_cameras(self, timeout_s: float = 300.0) -> None:
         """Wait until every camera has sent its frames and the world tracks of the last instant are in."""
