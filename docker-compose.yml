@@ -108,6 +108,23 @@ services:
     depends_on:
       router: { condition: service_healthy }
 
+  # Several rigs (profile multirig): each rig's camera, detector, triangulator and tracker with its
+  # own SWARMTRACK_*_RIG_ID (and the cameras one SWARMTRACK_CAMERA_FRAME_CLOCK_EPOCH_S when
+  # simulated), and this stage joining them into the world view on keys.tracks("world").
+  fusion:
+    profiles: [multirig]
+    restart: unless-stopped
+    build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: fusion } }
+    healthcheck: *heartbeat
+    environment:
+      <<: *bus
+      SWARMTRACK_FUSION_BUS__CONNECT: '["tcp/router:7447"]'
+      SWARMTRACK_FUSION_BUS__ALLOW_REMOTE: "true"
+      SWARMTRACK_FUSION_BUS__CONNECT_TIMEOUT_MS: "-1"
+      SWARMTRACK_FUSION_RIGS: ${SWARMTRACK_FUSION_RIGS:-["rig0", "rig1"]}
+    depends_on:
+      router: { condition: service_healthy }
+
   api:
     restart: unless-stopped
     build: { context: ., dockerfile: deploy/Dockerfile, args: { SERVICE: api } }

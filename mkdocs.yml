@@ -55,6 +55,7 @@ nav:
   - The API: api.md
   - Real cameras and recorded data: cameras.md
   - Viewers and ROS 2: viewers.md
+  - Several rigs: fusion.md
   - Evaluation and results:
       - Results: results.md
       - Evaluation: evaluation.md

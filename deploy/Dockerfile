@@ -10,8 +10,11 @@ ARG ONNXRUNTIME=""
 RUN apt-get update && apt-get install -y --no-install-recommends libglib2.0-0 && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY shared /app/shared
+# The fusion stage runs the tracker's numerical core: its image installs that package too.
+COPY services/tracker /app/services/tracker
 COPY services/${SERVICE} /app/services/${SERVICE}
-RUN test -n "${SERVICE}" && pip install --no-cache-dir /app/shared /app/services/${SERVICE}
+RUN test -n "${SERVICE}" && pip install --no-cache-dir /app/shared \
+    $(if [ "${SERVICE}" = fusion ]; then echo /app/services/tracker; fi) /app/services/${SERVICE}
 RUN if [ -n "${ONNXRUNTIME}" ]; then pip uninstall -y onnxruntime \
     && pip install --no-cache-dir "${ONNXRUNTIME}[cuda,cudnn]>=1.17"; fi
 # The work loops touch this file; compose's healthchecks read its age.

@@ -15,7 +15,7 @@ from swarmtrack_shared.settings import build_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
-SERVICES = {"camera", "detector", "triangulator", "tracker", "api"}
+SERVICES = {"camera", "detector", "triangulator", "tracker", "fusion", "api"}
 # compose service -> the swarmtrack service it runs (the GPU profile's detector is a detector, the
 # postgres profile's API replicas an API).
 CONTAINERS = {**{s: s for s in SERVICES}, "detector-gpu": "detector", "api-pg": "api"}

@@ -95,24 +95,22 @@ def union_truth(truths: dict[str, dict[int, schemas.TruthMsg]]) -> dict[int, sch
     return out
 
 
-def rig_points(msg: schemas.PointsMsg) -> RigPoints:
-    """A recorded PointsMsg as the fusion core's input."""
-    frame = PointsFrame.from_message(msg)
-    classes = np.array([p.class_id for p in msg.points], np.int64).reshape(-1)
-    return RigPoints(msg.rig_id, msg.capture_time_s, frame.positions, frame.covariances, frame.scores, classes)
-
-
 class FusedOurs:
-    """Our fusion (the service's WorldTracker), reporting confirmed and lost tracks like ``ours``."""
+    """Our fusion (the service's WorldTracker) as a multi-rig peer: ``update_rigs`` takes each
+    rig's PointsFrame of one instant and reports what the service publishes (confirmed and lost
+    tracks; ``statuses`` to choose)."""
 
     name = "ours-fused"
 
-    def __init__(self, **world) -> None:
+    def __init__(self, statuses: tuple[str, ...] = ("confirmed", "lost"), **world) -> None:
         self.world = WorldTracker(**world)
+        self._statuses = np.array([int(TrackStatus[s.upper()]) for s in statuses])
 
-    def update_rigs(self, t: float, messages: list[schemas.PointsMsg]) -> TrackedFrame:
-        snap = self.world.update(t, [rig_points(m) for m in messages])
-        live = snap.reported & (snap.status != TrackStatus.TENTATIVE)  # as the service publishes
+    def update_rigs(self, frames: list[PointsFrame]) -> TrackedFrame:
+        sets = [RigPoints(f"rig{k}", f.t, f.positions, f.covariances, f.scores, np.zeros(len(f.scores), np.int64))
+                for k, f in enumerate(frames)]  # the class does not enter the scores
+        snap = self.world.update(frames[0].t, sets)
+        live = snap.reported & np.isin(snap.status, self._statuses)
         return TrackedFrame(snap.ids[live].astype(np.int64), snap.positions[live])
 
 
@@ -133,7 +131,7 @@ class MultiRigScore:
 def score_multirig(scenario: str, recordings: dict[str, Recording], fused_trackers: dict[str, object] | None = None,
                    rig_trackers: dict[str, callable] | None = None, gate_m: float = DEFAULT_GATE_M,
                    warmup_frames: int = DEFAULT_WARMUP_FRAMES) -> MultiRigScore:
-    """Score every fused tracker (``update_rigs(t, messages)``) on the union truth, and each rig's
+    """Score every fused tracker (``update_rigs(frames)``, each rig's PointsFrame of one instant) on the union truth, and each rig's
     published tracks and ``rig_trackers`` (name -> factory of a fresh one-rig FrameTracker) on
     that rig alone, on the same frames (those every recording has, after the warm-up)."""
     common = set.intersection(*(set(r.points) & set(r.truth) for r in recordings.values()))
@@ -145,9 +143,9 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
         outputs, times = {}, []
         for seq in sorted(common):
-            messages = [rec.points[seq] for rec in recordings.values()]
+            frames = [PointsFrame.from_message(rec.points[seq]) for rec in recordings.values()]
             started = time.perf_counter()
-            outputs[seq] = tracker.update_rigs(messages[0].capture_time_s, messages)
+            outputs[seq] = tracker.update_rigs(frames)
             times.append((time.perf_counter() - started) * 1e3)
         score = score_outputs(name, truth, outputs, seqs, gate_m)
         fused[name] = _timed(score, times)

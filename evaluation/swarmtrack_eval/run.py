@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
-from swarmtrack_camera.sim import load_scenario
+from swarmtrack_camera.sim import load_scenario, resolve_scenario
 
 from .evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, Recording, RunScore, score_run
 from .experiments import EXPERIMENTS, PEER_SCENARIOS, QUICK_POINTS, Experiment, Point, file_experiment, run_key
@@ -48,9 +48,10 @@ def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
     ``backend`` is the detector's setting (see ``detector_backend``); default the shipped ONNX model.
     ``rig_id``: which rig of a multi-rig scenario (None: the first).
     """
+    scenario_path = resolve_scenario(scenario_path)  # a path, or a bundled scenario's name
     scenario = load_scenario(scenario_path).for_rig(rig_id)
     rig_extra = {} if rig_id is None else {"camera_extra": {"scenario_rig": rig_id}}
-    with Pipeline(str(Path(scenario_path).resolve()), workdir, max_frames=frames, speed=speed,
+    with Pipeline(str(scenario_path.resolve()), workdir, max_frames=frames, speed=speed,
                   backend=backend or detector_backend(), rig_id=scenario.rig_id, **rig_extra) as run:
         run.wait_for_camera(timeout_s=120 + 4 * frames / scenario.fps)
         rec = run.recorder

@@ -1,0 +1,142 @@
+"""Several rigs against one: fused world tracks and each rig alone, scored on the same frames.
+
+    python benchmarks/bench_fusion.py record --seeds 1 2 3 4 5 --out /tmp/fusion   # crisscross pairs
+    python benchmarks/bench_fusion.py record --scenario paper_30_2rigs --out /tmp/fusion
+    python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup]
+    python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
+
+``record`` runs every rig of each scenario through the real pipeline (swarmtrack_eval.multirig,
+lossless, frames 0..N-1, the classical detector unless --backend onnx) and keeps the recordings
+(pickles: a local cache, not a format). ``score`` prints, per recording, each rig alone (our
+tracker on that rig's points, against the drones that rig sees) and the fusion (our WorldTracker,
+the fusion service's core, and any --peers fed every rig's points, against the drones some rig
+sees): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``cost``
+times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
+each seeing every one of N drones at 25 Hz.
+The crisscross pair family (fast swarms crossing near the centre, two rigs at 90 degrees) is
+``multirig.crisscross_pair``; its seeds are drawn there, nothing here is tuned on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+
+def record(args: argparse.Namespace) -> None:
+    from swarmtrack_eval.multirig import crisscross_pair, record_rigs
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(f"crisscross_pair_s{s}", crisscross_pair(s)) for s in args.seeds]
+    jobs += [(name, None) for name in args.scenario]
+    for name, doc in jobs:
+        path = name
+        if doc is not None:
+            path = out / f"{name}.yaml"
+            path.write_text(yaml.safe_dump(doc, sort_keys=False))
+        started = time.time()
+        recs = record_rigs(path, out / f"run_{name}_{args.backend}", args.frames, backend={"type": args.backend})
+        with open(out / f"{name}_{args.backend}.pkl", "wb") as f:
+            pickle.dump({"scenario": name, "backend": args.backend, "recordings": recs}, f)
+        print(f"{name}: {len(recs)} rigs, {args.frames} frames, recorded in {time.time() - started:.0f} s", flush=True)
+
+
+def _row(label: str, score) -> str:
+    mot = score.mot
+    ms = f"{score.ms_per_frame:6.2f}" if score.ms_per_frame is not None else "     -"
+    return (f"  {label:<28} MOTA {mot.mota:6.3f}  IDF1 {mot.idf1:6.3f}  HOTA {mot.hota:6.3f}  IDsw {mot.id_switches:4d}"
+            f"  err {score.mean_error_m * 100:5.2f} cm  det {score.detection_rate:5.3f}  fp/f {score.false_tracks_per_frame:5.2f}"
+            f"  ms {ms}")
+
+
+def score(args: argparse.Namespace) -> None:
+    from swarmtrack_eval.multirig import FusedOurs, score_multirig
+    from swarmtrack_eval.peers import OursTracker
+
+    print(f"# bench_fusion score: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          "our tracker's default TrackerConfig")
+    for path in args.recordings:
+        with open(path, "rb") as f:
+            saved = pickle.load(f)
+        recs = saved["recordings"]
+        first = next(iter(recs.values()))
+        drones = len(next(iter(first.truth.values())).drones)
+        fused = {"ours fused": FusedOurs(), "ours fused, confirmed": FusedOurs(statuses=("confirmed",))}
+        rig_trackers = {"ours": OursTracker, "ours, confirmed": lambda: OursTracker(statuses=("confirmed",))}
+        for peer in args.peers:
+            from swarmtrack_eval.peers import make_tracker
+
+            fused[f"{peer} fused"] = make_tracker(peer, first.fps)
+            rig_trackers[peer] = lambda peer=peer: make_tracker(peer, first.fps)
+        result = score_multirig(saved["scenario"], recs, fused, rig_trackers)
+        print(f"\n{saved['scenario']} ({drones} drones, {len(recs)} rigs, {saved['backend']} detector, "
+              f"{result.frames_scored} frames scored)")
+        for rig, scores in result.per_rig.items():
+            for name, s in scores.items():
+                if name != "ours (bus)":
+                    print(_row(f"{rig} alone, {name}", s))
+        for name, s in result.fused.items():
+            print(_row(name, s))
+
+
+def cost(args: argparse.Namespace) -> None:
+    from swarmtrack_fusion.core import RigPoints, WorldTracker
+
+    rng = np.random.default_rng(0)
+    world = WorldTracker()
+    phase = rng.uniform(0, 2 * np.pi, args.drones)
+    height = rng.uniform(-1, 1, args.drones)
+    times = []
+    for k in range(args.frames):
+        t = k / 25.0
+        truth = np.stack([1.5 * np.cos(t + phase), 1.5 * np.sin(t + phase), height], axis=1)
+        sets = []
+        for r in range(args.rigs):
+            sigmas = np.full(3, 0.005)
+            sigmas[r % 2] = 0.05  # rigs looking along x or y
+            cov = np.diag(sigmas**2)
+            sets.append(RigPoints(f"rig{r}", t, truth + rng.normal(0, sigmas, truth.shape),
+                                  np.repeat(cov[None], args.drones, 0), np.full(args.drones, 0.9),
+                                  np.zeros(args.drones, np.int64)))
+        started = time.perf_counter()
+        world.update(t, sets)
+        times.append((time.perf_counter() - started) * 1e3)
+    steady = np.array(times[25:])
+    print(f"# bench_fusion cost: {platform.machine()}, {os.cpu_count()} cores, one thread, Python "
+          f"{platform.python_version()}; {args.rigs} rigs x {args.drones} drones, {args.frames} frames at 25 Hz")
+    print(f"  world tracker update: mean {steady.mean():.2f} ms, p95 {np.percentile(steady, 95):.2f} ms, "
+          f"max {steady.max():.2f} ms (budget at 25 Hz: 40 ms; target 10 ms)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("record")
+    p.add_argument("--seeds", type=int, nargs="*", default=[])
+    p.add_argument("--scenario", nargs="*", default=[], help="bundled or YAML multi-rig scenarios")
+    p.add_argument("--frames", type=int, default=250)
+    p.add_argument("--backend", choices=("classical", "onnx"), default="classical")
+    p.add_argument("--out", required=True)
+    p = sub.add_parser("score")
+    p.add_argument("recordings", nargs="+")
+    p.add_argument("--peers", nargs="*", default=[], help="peer trackers (swarmtrack_eval.peers) fed every rig's points")
+    p = sub.add_parser("cost")
+    p.add_argument("--rigs", type=int, default=4)
+    p.add_argument("--drones", type=int, default=30)
+    p.add_argument("--frames", type=int, default=250)
+    args = parser.parse_args(argv)
+    {"record": record, "score": score, "cost": cost}[args.command](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
