@@ -12,6 +12,10 @@ the services.
   defaults rescaled to metres (below).
 - ``motpy``: motpy 0.0.10 on axis-aligned 3D boxes of the drone's size around each point
   (3D IoU matching), constant-velocity model in metres.
+- ``stonesoup``, ``stonesoup-jpda``: Stone Soup on the 3D points, each with its own covariance
+  as its measurement noise, a 3D constant-velocity Kalman filter and a Mahalanobis gate; GNN or
+  JPDA association, each at the setting tuned on a family seed the evaluation never runs (see
+  stonesoup_peer.py, which also feeds several rigs' points: ``update_rigs``).
 - ``bytetrack``, ``sort``, ``ocsort``: roboflow ``trackers`` 2.6.1 on the left image's boxes, with
   the paper's ByteTrack thresholds where they exist; a tracked box's 3D position is the point
   triangulated from that left box and its matched right box, so these trackers associate in
@@ -235,7 +239,8 @@ def _ocsort(fps: float):
     return OCSORTTracker(lost_track_buffer=LOST_FRAMES, frame_rate=fps)
 
 
-PEER_NAMES = ("ours", "ours-confirmed", "norfair", "motpy", "ab3dmot", "bytetrack", "sort", "ocsort")
+PEER_NAMES = ("ours", "ours-confirmed", "norfair", "motpy", "ab3dmot", "stonesoup", "stonesoup-jpda", "bytetrack",
+              "sort", "ocsort")
 
 
 def make_tracker(name: str, fps: float, drone_size_m: float = 0.3) -> FrameTracker:
@@ -250,6 +255,10 @@ def make_tracker(name: str, fps: float, drone_size_m: float = 0.3) -> FrameTrack
         return MotpyTracker(fps, drone_size_m)
     if name == "ab3dmot":
         return Ab3dmotTracker(fps, drone_size_m)
+    if name in ("stonesoup", "stonesoup-jpda"):
+        from .stonesoup_peer import JPDA_CONFIG, StoneSoupConfig, StoneSoupTracker
+
+        return StoneSoupTracker(fps, StoneSoupConfig() if name == "stonesoup" else JPDA_CONFIG, name=name)
     makers = {"bytetrack": _bytetrack, "sort": _sort, "ocsort": _ocsort}
     if name not in makers:
         raise ValueError(f"unknown tracker {name!r}; known: {', '.join(PEER_NAMES)}")
