@@ -64,6 +64,14 @@ def query(db_path, sql, *args):
         return conn.execute(sql, args).fetchall()
 
 
+def confirmed_track_count(db_path) -> int:
+    """0 until the API has created the history: its file appears a moment before its tables."""
+    try:
+        return len(query(db_path, "SELECT DISTINCT track_id FROM track_states WHERE status = 'confirmed'"))
+    except sqlite3.OperationalError:
+        return 0
+
+
 def test_each_stage_killed_and_restarted_recovers(tmp_path):
     db_path = tmp_path / "history.sqlite3"
     api_port = free_port()
@@ -101,8 +109,7 @@ def test_each_stage_killed_and_restarted_recovers(tmp_path):
         kills = dict.fromkeys(procs, 0)
         results, standby_rss = {}, {}
         try:
-            assert wait_for(lambda: len(query(db_path, "SELECT DISTINCT track_id FROM track_states WHERE "
-                                              "status = 'confirmed'")) >= 8 if db_path.exists() else False,
+            assert wait_for(lambda: confirmed_track_count(db_path) >= 8,
                             120, 0.5), "\n".join(p.output()[-1500:] for p in procs.values())
             time.sleep(2.0)
 
