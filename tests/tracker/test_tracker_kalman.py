@@ -112,3 +112,31 @@ def test_update_of_rows_in_place_equals_update_and_leaves_the_other_rows():
     others = np.setdiff1d(np.arange(count), rows)
     np.testing.assert_array_equal(states[others], before_states[others])
     np.testing.assert_array_equal(covs[others], before_covs[others])
+
+
+def test_fused_measurements_update_as_filterpy_updating_with_each_in_turn():
+    """One update with fuse_measurements' result equals filterpy's sequential updates with every
+    measurement of a track (one to three per track, some tracks measured once, in any order)."""
+    rng = np.random.default_rng(11)
+    count = 40
+    states, covs = rng.normal(size=(count, 6)), random_spd6(rng, count)
+    rows = np.concatenate([np.arange(count), rng.integers(0, count, 25), rng.integers(0, count // 2, 10)])
+    rng.shuffle(rows)
+    rows = rows[rows % 7 != 3]  # some tracks not measured at all
+    measured, measured_covs = rng.normal(size=(rows.size, 3)), random_spd(rng, rows.size, 0.05)
+    fused_rows, fused, fused_covs = kalman.fuse_measurements(rows, measured, measured_covs)
+    assert fused_rows.tolist() == sorted(set(rows.tolist()))
+    got_states, got_covs = states.copy(), covs.copy()
+    got_states[fused_rows], got_covs[fused_rows] = kalman.update(states[fused_rows], covs[fused_rows], fused, fused_covs)
+    for row in range(count):
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x, kf.P, kf.H = states[row].copy(), covs[row].copy(), kalman.MEASUREMENT_MATRIX.copy()
+        for k in np.flatnonzero(rows == row):
+            kf.update(measured[k], R=measured_covs[k])
+        np.testing.assert_allclose(got_states[row], kf.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got_covs[row], kf.P, rtol=0, atol=1e-9)
+    once = [row for row in fused_rows if np.count_nonzero(rows == row) == 1]  # kept exactly as given
+    assert once
+    for row in once:
+        k, u = np.flatnonzero(rows == row)[0], np.flatnonzero(fused_rows == row)[0]
+        assert np.array_equal(fused[u], measured[k]) and np.array_equal(fused_covs[u], measured_covs[k])

@@ -10,9 +10,9 @@ by construction; fusing tracks instead would inherit each rig's identity switche
 cross along its line of sight (the case a second viewpoint exists to separate) and would have to
 undo them afterwards.
 
-Per capture time (``WorldTracker.update``): one prediction, then each rig's points in turn are
-associated with the tracks as the rigs before it left them and correct them
-(``Tracker3D.update_sets``, the sequential multi-sensor update). Merging the rigs' points into
+Per capture time (``WorldTracker.update``): one prediction, then each rig's points are
+associated with the predicted tracks and every matched track is corrected once with all its
+points (``Tracker3D.update_sets``, the multi-sensor update). Merging the rigs' points into
 one point per drone first was measured too and lost identities where drones cross (a point one
 rig merged from two drones pairs with the wrong point of the other): docs/fusion.md.
 

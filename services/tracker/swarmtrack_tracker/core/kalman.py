@@ -125,6 +125,38 @@ def symmetric_3x3_inverse(matrices: np.ndarray):
     return adjugate / determinants[:, None, None], determinants
 
 
+def fuse_measurements(rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray):
+    """Several independent position measurements of one track as one: rows (K,) the track each
+    measurement (K, 3) with covariance (K, 3, 3) is of -> the distinct rows (U,), and for each the
+    information-weighted mean (U, 3) and its covariance (U, 3, 3), R = (sum R_i^-1)^-1 and
+    z = R sum R_i^-1 z_i.
+
+    With H = [I 0] and independent noise, one Kalman update with the fused measurement is the
+    same as updating with each in turn (the information filter's sum). A row measured once
+    keeps its measurement as given (no inversion).
+    """
+    unique, inverse, counts = np.unique(rows, return_inverse=True, return_counts=True)
+    if unique.size == rows.size:
+        order = np.argsort(rows)
+        return rows[order], positions[order], covariances[order]
+    fused_positions, fused_covs = np.empty((unique.size, 3)), np.empty((unique.size, 3, 3))
+    single = counts[inverse] == 1  # (K,) the measurements of rows measured once
+    fused_covs[inverse[single]] = covariances[single]
+    fused_positions[inverse[single]] = positions[single]
+    several = ~single
+    informations, _ = symmetric_3x3_inverse(covariances[several])  # (S, 3, 3)
+    targets = np.flatnonzero(counts > 1)  # (G,) the rows measured several times, in unique's order
+    slot = np.searchsorted(targets, inverse[several])  # (S,) each measurement's group
+    information = np.zeros((targets.size, 3, 3))
+    np.add.at(information, slot, informations)
+    weighted = np.zeros((targets.size, 3))
+    np.add.at(weighted, slot, np.einsum("kij,kj->ki", informations, positions[several]))
+    covs, _ = symmetric_3x3_inverse(information)
+    fused_covs[targets] = covs
+    fused_positions[targets] = np.einsum("kij,kj->ki", covs, weighted)
+    return unique, fused_positions, fused_covs
+
+
 def mahalanobis_sq(residuals: np.ndarray, innovation_covs: np.ndarray):
     """Squared Mahalanobis distance y^T S^-1 y and ln|S| per pair.
 

@@ -184,10 +184,13 @@ class Tracker3D:
         """``update`` with several sensors' detections of one instant: ``sets`` of (positions,
         covariances, scores, classes), e.g. one per stereo rig, in one world frame.
 
-        One prediction to t; then each set in turn goes through the three association stages
-        against the tracks as the sets before it left them, and corrects the tracks it matches
-        (the sequential multi-sensor Kalman update: a drone two rigs see takes both measurements,
-        each weighted by its own covariance). A track measured by any set counts as measured. The
+        One prediction to t; then each set goes through the three association stages against
+        the predicted tracks, and every track some set matched is corrected once with all its
+        matched points, each weighted by its own covariance (the multi-sensor Kalman update: a
+        drone two rigs see takes both measurements). Associating each set against the tracks as
+        the sets before it had corrected them was tried and measured: no better identities
+        (crossing drones seen by two rigs, docs/fusion.md) for one correction per set. A track
+        measured by any set counts as measured. The
         detections no set matched start tracks as in ``update`` (births spaced, the surest first,
         so two rigs' points of one new drone start one track). The snapshot's ``det_index`` is the
         first row matched in the sets' concatenation; ``set_det_index`` has each set's row.
@@ -214,11 +217,8 @@ class Tracker3D:
         self._resuming = False
         self._tracks.ages += 1
 
-        per_set = [self._measure(positions, covariances, scores, classes) for positions, covariances, scores, classes
-                   in checked]  # (N,) detection row per track, -1 if none, for each set
-        matched = np.zeros(len(self._tracks), dtype=bool)
-        for det_of_track in per_set:
-            matched |= det_of_track >= 0
+        per_set = [self._associate(positions, covariances, scores) for positions, covariances, scores, _ in checked]
+        matched = self._measure(checked, per_set)
         self._advance_lifecycle(matched, t)
         keep = self._live_tracks(matched)
 
@@ -247,15 +247,26 @@ class Tracker3D:
             det_index = np.where(set_rows[k] >= 0, set_rows[k] + offsets[k], det_index)
         return self._snapshot(t, det_index, set_rows)
 
-    def _measure(self, positions, covariances, scores, classes) -> np.ndarray:
-        """One set's association and correction; returns its detection row per track (N,), -1 if none."""
-        det_of_track = self._associate(positions, covariances, scores)  # (N,)
-        rows = np.flatnonzero(det_of_track >= 0)
-        if rows.size:
+    def _measure(self, checked, per_set) -> np.ndarray:
+        """Correct every track some set matched (``per_set``: each set's detection row per track,
+        -1 if none) and count its classes; returns (N,) whether each track was measured. A track
+        several sets matched takes their information-weighted mean in one update
+        (``kalman.fuse_measurements``), the same as one update per set in turn."""
+        matched = np.zeros(len(self._tracks), dtype=bool)
+        measured = []
+        for (positions, covariances, scores, classes), det_of_track in zip(checked, per_set):
+            rows = np.flatnonzero(det_of_track >= 0)
             fed = det_of_track[rows]  # (K,) the detection each measured track takes
-            self._correct(rows, positions[fed], covariances[fed])
+            matched[rows] = True
             self._vote(rows, classes[fed], scores[fed])
-        return det_of_track
+            measured.append((rows, positions[fed], covariances[fed]))
+        if len(measured) == 1:
+            rows, points, point_covs = measured[0]
+        else:
+            rows, points, point_covs = kalman.fuse_measurements(*(np.concatenate(m) for m in zip(*measured)))
+        if rows.size:
+            self._correct(rows, points, point_covs)
+        return matched
 
     def _predict(self, dt: float) -> None:
         """Every track to dt seconds later: lost tracks' velocities damped (they halve every
