@@ -129,6 +129,23 @@ class StereoRig(BaseModel):
         sigma_d = disparity_sigma_px if disparity_sigma_px is not None else np.sqrt(2) * self.centre_sigma_px
         return np.asarray(depth_m) ** 2 / (self.fx * self.baseline_m) * sigma_d
 
+    # ---- field of view ----------------------------------------------------------------------
+    def field_of_view_deg(self) -> tuple[float, float]:
+        """(horizontal, vertical) full angles of the left camera's view, degrees (the principal
+        point need not be centred: each side's half-angle on its own)."""
+        horizontal = np.arctan2(self.cx, self.fx) + np.arctan2(self.width - self.cx, self.fx)
+        vertical = np.arctan2(self.cy, self.fy) + np.arctan2(self.height - self.cy, self.fy)
+        return float(np.degrees(horizontal)), float(np.degrees(vertical))
+
+    def view_corners_world(self, depth_m: float = 1.0) -> np.ndarray:
+        """(4, 3) world points where the left image's corners (top-left, top-right, bottom-right,
+        bottom-left) see at ``depth_m`` along the optical axis: with ``position_world_m``, the
+        edges of the view frustum a viewer draws."""
+        corners_px = np.array([[0.0, 0.0], [self.width, 0.0], [self.width, self.height], [0.0, self.height]])
+        rays = np.column_stack([(corners_px[:, 0] - self.cx) / self.fx, (corners_px[:, 1] - self.cy) / self.fy,
+                                np.ones(4)])  # (4, 3) camera frame, depth 1
+        return self.camera_to_world(depth_m * rays)
+
     # ---- construction and files -----------------------------------------------------------
     @classmethod
     def looking_at(

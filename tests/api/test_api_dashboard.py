@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
-from swarmtrack_shared import keys, schemas
+from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.bus import Counters, wait_for
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.service import LatencyRecorder, PeriodicStats
@@ -303,6 +303,69 @@ def test_dashboard_shows_other_objects_muted_and_drones_first(api_settings, publ
     assert top["positions"]["22"][0] >= canvas_width - 8.5  # the airplane far out: at the right edge
     assert "hide=bird" in address and drone_box_disabled
     assert not bird_shown_again and 21 not in rows_again and 22 in rows_again
+
+
+CAMERA_RGB = (0x5B, 0x8F, 0xC7)  # dashboard.js CAMERA_COLOUR
+
+
+def _cameras(page, canvas: str) -> dict:
+    """The cameras a view drew (rig id -> pixel position) and the pixel colour at each."""
+    return page.evaluate("""(selector) => {
+        const canvas = document.querySelector(selector);
+        const cameras = JSON.parse(canvas.dataset.cameras || "{}");
+        const dpr = canvas.width / canvas.clientWidth;
+        const ctx = canvas.getContext("2d");
+        const out = {};
+        for (const [id, [x, y]] of Object.entries(cameras)) {
+            out[id] = {at: [x, y], rgb: Array.from(ctx.getImageData(Math.round(x * dpr), Math.round(y * dpr), 1, 1).data.slice(0, 3)),
+                       width: canvas.clientWidth, height: canvas.clientHeight};
+        }
+        return out;
+    }""", canvas)
+
+
+def test_dashboard_draws_each_cameras_pose_and_view(api_settings, publisher, router_endpoint, serve, browser, tmp_path):
+    """Issue 29: the fused world view shows every rig's camera where its camera says it stands
+    (asked on the bus, keys.rig) with its view frustum; a rig's own view shows its camera only."""
+    front = StereoRig.looking_at(3.0, elevation_deg=10.0, rig_id="rig0")  # on -Y, looking along +Y
+    side = StereoRig.looking_at(3.0, 90.0, 10.0, rig_id="rig1")  # on +X, looking along -X
+    with serve(api_settings(rig_poses_interval_s=0.5)) as base, client_session(router_endpoint) as session, \
+            MovingSwarm(publisher, session, rig_id="world", drones=4):
+        served = [bus.declare_rig_queryable(session, rig) for rig in (front, side)]
+        try:
+            page = browser.new_page(viewport={"width": 1480, "height": 1050})
+            errors: list[str] = []
+            page.on("pageerror", lambda error: errors.append(str(error)))
+            page.goto(base + "/#rig=world")
+            page.wait_for_function("() => Object.keys(JSON.parse(document.querySelector('#view-top').dataset.cameras"
+                                   " || '{}')).length === 2", timeout=15_000)
+            page.wait_for_selector('#tracks-table tbody tr[data-track-id="4"]', timeout=15_000)
+            page.wait_for_timeout(500)
+            top, elevation = _cameras(page, "#view-top"), _cameras(page, "#view-side")
+            drones = _drawn(page, "#view-top")["positions"]
+            page.screenshot(path=str(tmp_path / "dashboard-rigs.png"), full_page=True)
+            shutil.copyfile(tmp_path / "dashboard-rigs.png", "/tmp/dashboard-rigs.png")
+            one = browser.new_page(viewport={"width": 1480, "height": 1050})
+            one.goto(base + "/#rig=rig1")
+            one.wait_for_function("() => Object.keys(JSON.parse(document.querySelector('#view-top').dataset.cameras"
+                                  " || '{}')).length > 0", timeout=15_000)
+            only = _cameras(one, "#view-top")
+        finally:
+            for queryable in served:
+                queryable.undeclare()
+    assert errors == []
+    assert set(top) == set(elevation) == {"rig0", "rig1"} and set(only) == {"rig1"}
+    for drawn in (top, elevation, only):
+        for camera in drawn.values():
+            assert _near(camera["rgb"], CAMERA_RGB), drawn
+    xs, ys = zip(*drones.values())
+    assert len(drones) == 4
+    # Top view (x right, y up): rig0 on -Y below the swarm, near its x; rig1 on +X right of it, near its y.
+    (x0, y0), (x1, y1) = top["rig0"]["at"], top["rig1"]["at"]
+    assert y0 > max(ys) + 50 and min(xs) - 60 < x0 < max(xs) + 60
+    assert x1 > max(xs) + 50 and min(ys) - 60 < y1 < max(ys) + 60
+    # Side view (x right, z up): rig1 on +X, right of rig0.
+    assert elevation["rig1"]["at"][0] > elevation["rig0"]["at"][0] + 100
 
 
 def test_dashboard_with_an_api_key(api_settings, publisher, router_endpoint, serve, browser):

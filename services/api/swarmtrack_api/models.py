@@ -147,6 +147,23 @@ class ProbePublic(_Public):
 
 
 # ---- rigs and previews ---------------------------------------------------------------------
+class RigPosePublic(_Public):
+    """A rig's camera as its camera serves it (``keys.rig``): where it is and what it sees."""
+
+    position_world_m: tuple[float, float, float] = Field(description="the left camera's centre, world frame")
+    rotation_world_from_left: tuple[tuple[float, float, float], ...] = Field(
+        description="3x3, camera (x right, y down, z forward) to world")
+    view_direction: tuple[float, float, float] = Field(description="the optical axis, a unit vector in the world")
+    horizontal_fov_deg: float
+    vertical_fov_deg: float
+    view_corners_world_m: list[tuple[float, float, float]] = Field(
+        description="where the image's corners (top-left, top-right, bottom-right, bottom-left) see at 1 m "
+                    "along the optical axis: with the position, the view frustum's edges")
+    width: int
+    height: int
+    baseline_m: float
+
+
 class RigPublic(_Public):
     """One rig seen on the bus and what arrived from it since the service started."""
 
@@ -160,6 +177,8 @@ class RigPublic(_Public):
     last_preview_seq: int | None
     last_preview_age_s: float | None
     services: int = Field(description="service instances reporting stats for this rig")
+    pose: RigPosePublic | None = Field(None, description="the rig's camera pose and field of view, as its camera "
+                                                        "serves it; None for a rig without a camera (the fused world)")
 
 
 class RigsPublic(_Public):

@@ -21,6 +21,7 @@ from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
 from .classes import class_ids
 from .live import LiveState
+from .rig_poses import RigPoses
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
 from .store import HistoryWriter, open_history
@@ -45,6 +46,7 @@ class ApiRuntime:
         self.writer = HistoryWriter(self.history, settings.writer, settings.retention, self.counters)
         self.broadcast = TracksBroadcast(settings.stream, self.counters)
         self.services = ServiceStatsStore(settings.services, settings.rigs)
+        self.rig_poses = RigPoses(self._rig_keys(keys.rig), settings.rig_poses_interval_s, self.counters)
         self.session: zenoh.Session | None = None
         self._subscribers: list[zenoh.Subscriber] = []
         self._analytics_stop = threading.Event()
@@ -85,6 +87,7 @@ class ApiRuntime:
             raise
         if self.settings.analytics.interval_s > 0:
             self._analytics_thread.start()
+        self.rig_poses.start(self.session)
         log.info("subscribed to %s; history in %s (%d rows)", ", ".join(k for k, *_ in self._subscriptions()),
                  self.history.location, self.writer.rows)
 
@@ -134,6 +137,7 @@ class ApiRuntime:
         self._analytics_stop.set()
         if self._analytics_thread.is_alive():
             self._analytics_thread.join(timeout=5)
+        self.rig_poses.stop()
         if self.session is not None:
             self.session.close()
         self.writer.stop()

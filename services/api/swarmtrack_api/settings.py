@@ -138,6 +138,8 @@ class ApiSettings(BaseSettings):
         list(DEFAULT_CLASSES), min_length=1, description="object classes the swarm figures and close-approach alerts count: "
                                              "the analytics topic's, and GET /api/v1/analytics' without ?class=")
     rigs: list[RigId] | None = Field(None, description="rigs to follow; None follows every rig")
+    rig_poses_interval_s: float = Field(5.0, ge=0.0, le=3600.0, description="ask every camera for its rig "
+                                        "(pose, field of view: GET /api/v1/rigs) this often; 0: never")
     stale_after_s: float | None = Field(
         5.0, gt=0.0, description="a rig whose last TracksMsg arrived longer ago (receive clock) is left out "
                                  "of the current tracks; None keeps its last tracks forever")

@@ -6,10 +6,19 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, status
 from fastapi.responses import Response
+from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.schemas import BoxXYXY, class_name
 
 from ..live import Preview
-from ..models import ErrorPublic, PreviewBoxPublic, PreviewPublic, PreviewTrackPublic, RigPublic, RigsPublic
+from ..models import (
+    ErrorPublic,
+    PreviewBoxPublic,
+    PreviewPublic,
+    PreviewTrackPublic,
+    RigPosePublic,
+    RigPublic,
+    RigsPublic,
+)
 from ..settings import INT64_MAX, RigId
 from .deps import GUARDED, GUARDED_RESPONSES, Runtime
 
@@ -24,14 +33,16 @@ _NOT_FOUND = {404: {"model": ErrorPublic}}
 
 @router.get("/rigs", response_model=RigsPublic)
 def list_rigs(runtime: Runtime) -> RigsPublic:
-    """Every rig that sent tracks, previews or stats since the service started, sorted by id."""
+    """Every rig that sent tracks, previews or stats since the service started, or whose camera
+    answered for its pose, sorted by id."""
     activity = runtime.live.activity()
+    poses = runtime.rig_poses.rigs()
     current = runtime.live.current(include_stale=True)
     services: dict[str, int] = {}
     for instance in runtime.services.instances():
         services[instance.report.rig_id] = services.get(instance.report.rig_id, 0) + 1
     data = []
-    for rig_id in sorted(set(activity) | set(services)):
+    for rig_id in sorted(set(activity) | set(services) | set(poses)):
         seen = activity.get(rig_id)
         snapshot = current.get(rig_id)
         stale = snapshot is None or runtime.live.is_stale(snapshot)
@@ -45,8 +56,19 @@ def list_rigs(runtime: Runtime) -> RigsPublic:
             previews=seen.previews if seen else 0,
             last_preview_seq=seen.last_preview_seq if seen else None,
             last_preview_age_s=_age(runtime, seen.last_preview_monotonic if seen else None),
-            services=services.get(rig_id, 0)))
+            services=services.get(rig_id, 0),
+            pose=_pose(poses[rig_id]) if rig_id in poses else None))
     return RigsPublic(data=data, count=len(data))
+
+
+def _pose(rig: StereoRig) -> RigPosePublic:
+    horizontal, vertical = rig.field_of_view_deg()
+    return RigPosePublic(
+        position_world_m=rig.position_world_m, rotation_world_from_left=rig.rotation_world_from_left,
+        view_direction=tuple(float(v) for v in rig.R_world_from_left[:, 2]),
+        horizontal_fov_deg=horizontal, vertical_fov_deg=vertical,
+        view_corners_world_m=[tuple(float(v) for v in corner) for corner in rig.view_corners_world(1.0)],
+        width=rig.width, height=rig.height, baseline_m=rig.baseline_m)
 
 
 def _age(runtime: Runtime, monotonic: float | None) -> float | None:

@@ -3,7 +3,8 @@
 // Tracks come from the WebSocket /api/v1/stream (every frame); while it is down the page polls
 // /api/v1/tracks. The preview, analytics, services and health are polled. Every drawn track's
 // pixel position is written to its canvas as data-positions (JSON), and its class as data-classes,
-// so that tests and users can see what the page shows.
+// so that tests and users can see what the page shows; each camera drawn (its pose and view, from
+// /api/v1/rigs: the selected rig's, or every rig's in the fused world view) as data-cameras.
 //
 // Tracks of every class are asked for (?class=all): drones are drawn prominent (status colours,
 // on top), birds, airplanes and helicopters muted (a shape and colour per class, smaller, under
@@ -33,6 +34,7 @@
   };
   const OTHER_LABEL = "#7c8da1";
   const VIEW_BACKGROUND = "#0f151d";
+  const CAMERA_COLOUR = "#5b8fc7";
   const MAIN_COUNTER = { camera: "frames.sent", detector: "frames.detected", triangulator: "points.published",
                          tracker: "tracks.published" };
   const PROBLEM = /(dropped|malformed|handler_errors|rejected|failed)/;
@@ -76,6 +78,7 @@
 
   // ---- state per rig -------------------------------------------------------------------------
   const rigs = new Map();  // rig id -> { update, trails: Map(id -> [{t, p}]), seqs: [[ms, seq]] }
+  const poses = new Map();  // rig id -> its camera's pose and view (GET /api/v1/rigs), where it has a camera
   const hashState = new URLSearchParams(location.hash.slice(1));
   let selectedRig = hashState.get("rig") || null;
   // Classes the user hid (never drones), kept in the address as #...&hide=bird,airplane
@@ -288,9 +291,14 @@
 
   // The world window of a view: the cube plus a margin, grown (never shrunk) to hold every drone
   // and its trail of the selected rig, so the picture does not jump with every frame.
-  function growExtent(view, rig) {
+  function growExtent(view, rig, shownPoses) {
     const [a, b] = view.axes;
     const extent = view.extent || { lo: [-BASE_HALF_EXTENT_M, -BASE_HALF_EXTENT_M], hi: [BASE_HALF_EXTENT_M, BASE_HALF_EXTENT_M] };
+    for (const [, pose] of shownPoses) {  // every camera drawn stands inside the window
+      const p = pose.position_world_m;
+      extent.lo = [Math.min(extent.lo[0], p[a] - 0.3), Math.min(extent.lo[1], p[b] - 0.3)];
+      extent.hi = [Math.max(extent.hi[0], p[a] + 0.3), Math.max(extent.hi[1], p[b] + 0.3)];
+    }
     if (rig) {
       for (const [id, trail] of rig.trails) {
         if (!rig.drones.has(id)) continue;  // others (an airplane far out) sit at the edge instead
@@ -334,12 +342,50 @@
     }
   }
 
+  // The cameras a view shows: the selected rig's own, or, for a view no camera has (the fused
+  // world), every rig's.
+  function shownPoses() {
+    if (selectedRig && poses.has(selectedRig)) return [[selectedRig, poses.get(selectedRig)]];
+    return [...poses.entries()];
+  }
+
+  // A camera in a view: its centre, and its view frustum out to just past the cube (the edges
+  // from the centre through the image corners, and the far rectangle), projected on the view.
+  function drawCameras(ctx, view, px, py, cameras) {
+    const [a, b] = view.axes;
+    const drawn = {};
+    ctx.lineWidth = 1;
+    ctx.font = "10px system-ui, sans-serif";
+    for (const [id, pose] of cameras) {
+      const c = pose.position_world_m;
+      const depth = Math.hypot(c[0], c[1], c[2]) + CUBE_HALF_M;
+      const far = pose.view_corners_world_m.map((q) => [0, 1, 2].map((i) => c[i] + depth * (q[i] - c[i])));
+      ctx.strokeStyle = CAMERA_COLOUR;
+      ctx.globalAlpha = 0.55;
+      ctx.beginPath();
+      for (const q of far) { ctx.moveTo(px(c[a]), py(c[b])); ctx.lineTo(px(q[a]), py(q[b])); }
+      far.forEach((q, i) => (i ? ctx.lineTo : ctx.moveTo).call(ctx, px(q[a]), py(q[b])));
+      ctx.closePath();
+      ctx.stroke();
+      ctx.globalAlpha = 1;
+      const x = px(c[a]), y = py(c[b]);
+      ctx.fillStyle = CAMERA_COLOUR;
+      ctx.fillRect(x - 4, y - 4, 8, 8);
+      ctx.fillStyle = OTHER_LABEL;
+      ctx.textAlign = "left";
+      ctx.fillText(id, x + 7, y + 12);
+      drawn[id] = [Math.round(x * 10) / 10, Math.round(y * 10) / 10];
+    }
+    view.canvas.dataset.cameras = JSON.stringify(drawn);
+  }
+
   function drawView(view, rig) {
     const { canvas, axes: [a, b], names } = view;
     const { ctx, width, height } = sizeCanvas(canvas);
     ctx.fillStyle = VIEW_BACKGROUND;
     ctx.fillRect(0, 0, width, height);
-    const { lo, hi } = growExtent(view, rig);
+    const cameras = shownPoses();
+    const { lo, hi } = growExtent(view, rig, cameras);
     const pad = 26;
     const scale = Math.min((width - 2 * pad) / (hi[0] - lo[0]), (height - 2 * pad) / (hi[1] - lo[1]));
     const mid = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2];
@@ -372,6 +418,7 @@
     ctx.fillText(names[0] + " →", width - 8, height - 9);
     ctx.textAlign = "left";
     ctx.fillText("↑ " + names[1], 6, 12);
+    drawCameras(ctx, view, px, py, cameras);
 
     const positions = {};
     const classes = {};
@@ -727,7 +774,11 @@
 
   async function refreshRigs() {
     const body = await api("api/v1/rigs");
-    for (const rig of body.data) rigState(rig.rig_id);
+    for (const rig of body.data) {
+      rigState(rig.rig_id);
+      if (rig.pose) poses.set(rig.rig_id, rig.pose);
+    }
+    scheduleRender();
     if (!selectedRig && body.data.length) selectRig(body.data[0].rig_id);
     else if (selectedRig) addRigOption(selectedRig);
   }
