@@ -1,8 +1,8 @@
 """What every viewer draws the same way, free of any viewer's SDK: the Foxglove views (``views``),
 the Rerun logger and the ROS 2 bridge all take it from here, so none imports another's library.
 
-Covariance ellipsoids, arrow orientations, track trails, the colours and labels of tracks and
-boxes by status and object class, the world frame's name, a time stamp's (seconds, nanoseconds) and
+Covariance ellipsoids, arrow orientations, track trails, rigs' view frustums, the colours and
+labels of tracks and boxes by status and object class, the world frame's name, a time stamp's (seconds, nanoseconds) and
 a frame's two images as JPEG.
 """
 
@@ -126,6 +126,22 @@ class Trails:
         for track in msg.tracks:
             trails.setdefault(track.id, collections.deque(maxlen=self.length)).append(tuple(track.position))
         return {track_id: list(points) for track_id, points in trails.items()}, gone
+
+
+CAMERA_COLOUR = (0.36, 0.56, 0.78)  # a rig's camera and view frustum (the dashboard's CAMERA_COLOUR)
+FRUSTUM_BEYOND_ORIGIN_M = 1.0  # a frustum reaches this far past the world origin (the 2 m cube's half)
+
+
+def frustum_segments(rig) -> np.ndarray:
+    """(8, 2, 3) world line segments of a rig's view (``StereoRig``): the four edges from the left
+    camera's centre through its image corners, and the far rectangle, out to just past the world
+    origin (where the observed volume is), as the dashboard draws them."""
+    centre = rig.t_world_from_left
+    depth = float(np.linalg.norm(centre)) + FRUSTUM_BEYOND_ORIGIN_M
+    far = rig.view_corners_world(depth)  # (4, 3)
+    edges = [(centre, corner) for corner in far]
+    rim = [(far[i], far[(i + 1) % 4]) for i in range(4)]
+    return np.array(edges + rim)
 
 
 def seconds_nanoseconds(seconds: float) -> tuple[int, int]:

@@ -11,7 +11,9 @@ or this bridge at the ROS router with ``--router``):
   and its trail (LINE_STRIP, ``trails``)). A drone's markers are in its status colour; any other
   class's are in that class's colour (``geometry.CLASS_COLOURS``), in namespaces prefixed by the
   class (``bird/tracks``, ``bird/labels``, ...; an RViz user unticks them to hide that class) and
-  its text names the class (``#7 bird``);
+  its text names the class (``#7 bird``); and the cameras it shows, each its view frustum
+  (LINE_LIST, ns ``rigs``) and its rig id (``rig_labels``): the rig's own camera, or every rig's
+  for the fused ``world`` (asked of the cameras on ``keys.rig`` every 5 s);
 - ``/swarmtrack/<rig>/tracks/poses``: ``geometry_msgs/msg/PoseArray`` in ``world`` (each pose's x
   axis along the track's velocity; order as in the message).
 (A ``-`` in a rig id becomes ``_`` in the ROS names.) ``ros2 topic echo
@@ -50,12 +52,16 @@ import xxhash
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
-from swarmtrack_shared import schemas
+from swarmtrack_shared import keys, schemas
+from swarmtrack_shared.bus import Counters
+from swarmtrack_shared.rig_poses import RigPoses
 
 from .geometry import (
+    CAMERA_COLOUR,
     WORLD_FRAME,
     Trails,
     ellipsoid,
+    frustum_segments,
     is_drone,
     quaternion_x_to,
     seconds_nanoseconds,
@@ -174,8 +180,17 @@ def _marker(header, ns: str, marker_id: int, kind: int, action: int = 0, pose=No
         mesh_use_embedded_materials=False)
 
 
-def marker_array(msg: schemas.TracksMsg, trails: dict[int, list]):
-    """A ``visualization_msgs/msg/MarkerArray`` of one frame's tracks."""
+def shown_rigs(rig_id: str, rigs: dict) -> list:
+    """The cameras a rig's picture shows: its own, or, for a rig with no camera (the fused world),
+    every rig's, by id."""
+    if rig_id in rigs:
+        return [rigs[rig_id]]
+    return [rigs[r] for r in sorted(rigs)]
+
+
+def marker_array(msg: schemas.TracksMsg, trails: dict[int, list], rigs: dict | None = None):
+    """A ``visualization_msgs/msg/MarkerArray`` of one frame's tracks, and of the cameras it shows
+    (``rigs``: rig id -> ``StereoRig``; ``shown_rigs``)."""
     Marker = _msg("visualization_msgs/msg/Marker")
     header = _header(msg)
     markers = [_marker(header, "", 0, Marker.SPHERE, action=Marker.DELETEALL)]
@@ -195,6 +210,13 @@ def marker_array(msg: schemas.TracksMsg, trails: dict[int, list]):
                                colour=(r, g, b, 1.0), points=(_point(track.position), _point(tip))))
         markers.append(_marker(header, f"{prefix}trails", track.id, Marker.LINE_STRIP, scale=(0.01, 0.0, 0.0),
                                colour=(r, g, b, 0.8), points=[_point(p) for p in trails.get(track.id, [])]))
+    for index, rig in enumerate(shown_rigs(msg.rig_id, rigs or {})):
+        segments = frustum_segments(rig)
+        markers.append(_marker(header, "rigs", index, Marker.LINE_LIST, scale=(0.01, 0.0, 0.0),
+                               colour=(*CAMERA_COLOUR, 0.7), points=[_point(p) for p in segments.reshape(-1, 3)]))
+        above = rig.t_world_from_left + (0.0, 0.0, 0.12)
+        markers.append(_marker(header, "rig_labels", index, Marker.TEXT_VIEW_FACING, pose=_pose(above),
+                               scale=(0.0, 0.0, 0.08), colour=(*CAMERA_COLOUR, 1.0), text=rig.rig_id))
     return _msg(MARKER_ARRAY)(markers=markers)
 
 
@@ -210,7 +232,7 @@ class Ros2Bridge:
     -> rmw_zenoh topics, with a node and one publisher liveliness token per topic."""
 
     def __init__(self, session: zenoh.Session, rig: str = "rig0", domain: int = 0, node: str = "swarmtrack_bridge",
-                 namespace: str = "/", trail_length: int = 50) -> None:
+                 namespace: str = "/", trail_length: int = 50, rig_poses_interval_s: float = 5.0) -> None:
         if not 0 <= domain <= 232:
             raise ValueError("a ROS domain id is 0..232")
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", node):
@@ -225,6 +247,8 @@ class Ros2Bridge:
         self._publishers: dict[tuple[str, str], _Publisher] = {}
         self._node_token: zenoh.LivelinessToken | None = None
         self._tap = BusTap(session, ["tracks"], self._on_sample, rig=rig)
+        # The cameras' poses for the rig markers: every rig's (the world view shows them all).
+        self.rig_poses = RigPoses([keys.any_rig(keys.rig)], rig_poses_interval_s, Counters())
         self.published = 0
         self.undecodable = 0
 
@@ -239,6 +263,7 @@ class Ros2Bridge:
         if self.rig != "*":
             self._declare(self.rig)
         self._tap.start()
+        self.rig_poses.start(self.session)
         log.info("ROS 2 bridge (rmw_zenoh, domain %d): %s", self.domain, ", ".join(
             t for (rig, t) in self._publishers))
         return self
@@ -270,7 +295,7 @@ class Ros2Bridge:
             return
         self._declare(msg.rig_id)
         trails, _ = self.trails.update(msg)
-        messages = {MARKER_ARRAY: marker_array(msg, trails), POSE_ARRAY: pose_array(msg)}
+        messages = {MARKER_ARRAY: marker_array(msg, trails, self.rig_poses.rigs()), POSE_ARRAY: pose_array(msg)}
         for (rig_id, _topic), pub in self._publishers.items():
             if rig_id != msg.rig_id:
                 continue
@@ -280,6 +305,7 @@ class Ros2Bridge:
 
     def stop(self) -> None:
         self._tap.stop()
+        self.rig_poses.stop()
         for pub in self._publishers.values():
             pub.token.undeclare()
             pub.publisher.undeclare()

@@ -324,6 +324,47 @@ def test_ros2_bridge_publishes_rmw_zenoh_topics(router_endpoint):
     assert poses.poses[0].position.x == pytest.approx(0.01)
 
 
+def test_ros2_bridge_draws_each_cameras_view_for_the_world_and_its_own_for_a_rig(router_endpoint):
+    """Issue 29: with the cameras' poses asked on the bus (keys.rig), the world's markers carry every
+    rig's view frustum and id, a rig's only its own; each frustum's far corners project onto the
+    image corners, and its edges start at the camera."""
+    from swarmtrack_cli import ros2_bridge as ros
+    from swarmtrack_shared import bus
+
+    cameras = {r.rig_id: r for r in (StereoRig.looking_at(3.0, 0.0, 10.0, rig_id="rig0"),
+                                     StereoRig.looking_at(4.0, 90.0, 10.0, rig_id="rig1"))}
+    with client_session(router_endpoint) as producer, client_session(router_endpoint) as ros_side:
+        received: dict[str, bytes] = {}
+        sub = ros_side.declare_subscriber("0/swarmtrack/**", lambda s: received.__setitem__(
+            str(s.key_expr).split("/")[2], s.payload.to_bytes()) if "MarkerArray" in str(s.key_expr) else None)
+        served = [bus.declare_rig_queryable(producer, rig) for rig in cameras.values()]
+        with client_session(router_endpoint) as bridge_session, \
+                ros.Ros2Bridge(bridge_session, rig="*", rig_poses_interval_s=0.2) as bridge:
+            assert wait_for(lambda: len(bridge.rig_poses.rigs()) == 2, 10.0)
+            time.sleep(0.3)
+            for rig_id in ("world", "rig1"):
+                payload, attachment = schemas.encode(tracks_msg(0).model_copy(update={"rig_id": rig_id}))
+                producer.put(keys.tracks(rig_id), payload, attachment=attachment)
+            assert wait_for(lambda: {"world", "rig1"} <= set(received), 5.0), received.keys()
+        for queryable in served:
+            queryable.undeclare()
+        sub.undeclare()
+    drawn = {}
+    for rig_id, data in received.items():
+        markers = ros.TYPESTORE.deserialize_cdr(data, ros.MARKER_ARRAY).markers
+        drawn[rig_id] = ([m for m in markers if m.ns == "rigs"], [m.text for m in markers if m.ns == "rig_labels"])
+    assert drawn["world"][1] == ["rig0", "rig1"] and drawn["rig1"][1] == ["rig1"]
+    for rig_id, frustum in zip(("rig0", "rig1"), drawn["world"][0]):
+        rig = cameras[rig_id]
+        assert frustum.type == frustum.LINE_LIST and frustum.header.frame_id == "world"
+        points = np.array([[p.x, p.y, p.z] for p in frustum.points]).reshape(8, 2, 3)
+        assert points[:4, 0] == pytest.approx(np.repeat(rig.t_world_from_left[None], 4, 0))  # edges from the camera
+        uv, _, depth = rig.project(points[:4, 1])
+        assert uv == pytest.approx(np.array([[0, 0], [800, 0], [800, 800], [0, 800]]), abs=1e-6)
+        assert np.all(depth > np.linalg.norm(rig.t_world_from_left))  # out past the swarm's centre
+        assert points[4:, 0] == pytest.approx(points[:4, 1])  # the far rectangle through those corners
+
+
 # ---- object classes ---------------------------------------------------------------------------
 def classed_tracks_msg(seq: int = 0) -> schemas.TracksMsg:
     """A confirmed drone (#1) beside a confirmed bird (#2), both boxed, and a tentative airplane (#3):

@@ -21,7 +21,7 @@ from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
 from .classes import class_ids
 from .live import LiveState
-from .rig_poses import RigPoses
+from swarmtrack_shared.rig_poses import RigPoses
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
 from .store import HistoryWriter, open_history

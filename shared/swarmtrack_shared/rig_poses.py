@@ -1,9 +1,9 @@
 """Every camera's rig description (intrinsics, pose in the world), for the viewers.
 
-The camera is the source of truth for its geometry and serves it on ``keys.rig(rig)``; the API asks
-every rig it follows (one ``get`` on the wildcard key, or one per configured rig) every
-``rig_poses_interval_s``, so a rig that starts, moves (re-registered) or is replaced shows up
-within an interval. A reply that is not a ``StereoRig`` is logged, counted (``rig.malformed``) and
+The camera is the source of truth for its geometry and serves it on ``keys.rig(rig)``; the API and
+the ROS 2 bridge ask every rig they follow (one ``get`` on the wildcard key, or one per rig) every
+``interval_s`` from a thread of their own (never from a zenoh callback), so a rig that starts,
+moves (re-registered) or is replaced shows up within an interval. A reply that is not a ``StereoRig`` is logged, counted (``rig.malformed``) and
 dropped; a rig that stops answering keeps its last pose (a rig's pose does not change because its
 camera restarts).
 """
@@ -15,10 +15,11 @@ import threading
 
 import zenoh
 from pydantic import ValidationError
-from swarmtrack_shared.bus import Counters
-from swarmtrack_shared.rig import StereoRig
 
-log = logging.getLogger("swarmtrack.api.rigs")
+from .bus import Counters
+from .rig import StereoRig
+
+log = logging.getLogger("swarmtrack.rig_poses")
 QUERY_TIMEOUT_S = 1.0
 
 
