@@ -15,6 +15,8 @@ from test_deploy import settings_class
 
 HOST_FILES = sorted((Path(__file__).resolve().parents[2] / "deploy" / "hosts").glob("*.yaml"))
 HOSTS = {path.stem: load_host(path) for path in HOST_FILES}
+# Several rigs on one swarm (issue 29): a camera host per rig and a fusion host.
+MULTIRIG = {path.stem: load_host(path) for path in sorted(HOST_FILES[0].parent.glob("multirig/*.yaml"))}
 
 
 def test_the_documented_hosts_exist():
@@ -24,9 +26,9 @@ def test_the_documented_hosts_exist():
                      "detector-a": {"detector"}, "detector-b": {"detector"}}
 
 
-@pytest.mark.parametrize("host", sorted(HOSTS))
+@pytest.mark.parametrize("host", sorted(HOSTS) + [f"multirig/{h}" for h in sorted(MULTIRIG)])
 def test_every_session_gets_the_measured_link_settings(host):
-    config = HOSTS[host]
+    config = MULTIRIG[host.removeprefix("multirig/")] if host.startswith("multirig/") else HOSTS[host]
     router = zenoh_config(config.router_settings())
     assert json.loads(router.get_json("scouting/multicast/enabled")) is False
     assert json.loads(router.get_json("transport/link/tx/lease")) == 1000
@@ -51,6 +53,19 @@ def test_routers_form_a_mesh_with_one_connecting_side_per_link():
     assert len(links) == len(set(links)), "a pair of routers is connected from both sides"
     pairs = {frozenset((a, b)) for a in HOSTS for b in HOSTS if a != b and not (a + b).count("detector") == 2}
     assert set(links) == pairs
+
+
+def test_multirig_hosts_link_each_camera_host_to_the_fusion_host_only():
+    """The fusion host's router connects to every camera host's; the camera hosts exchange nothing.
+    Each camera host runs one rig's camera, detector and triangulator under that rig's id."""
+    assert set(MULTIRIG) == {"rig0", "rig1", "fusion"}
+    assert MULTIRIG["fusion"].router.connect == [MULTIRIG[r].router.listen[1] for r in ("rig0", "rig1")]
+    assert MULTIRIG["fusion"].services["fusion"]["rigs"] == ["rig0", "rig1"]
+    for rig in ("rig0", "rig1"):
+        config = MULTIRIG[rig]
+        assert config.router.connect == [] and set(config.services) == {"camera", "detector", "triangulator"}
+        assert config.services["camera"]["scenario_rig"] == rig  # the camera's rig id is the scenario rig's
+        assert config.services["detector"]["rig_id"] == config.services["triangulator"]["rig_id"] == rig
 
 
 def test_overrides_and_errors_name_the_setting(tmp_path):

@@ -118,6 +118,36 @@ def test_two_rigs_give_one_world_track_per_drone_and_it_survives_a_rig_leaving_a
     assert not [r for r in caplog.records if "clock" in r.getMessage() and r.levelno >= logging.WARNING]
 
 
+def test_instants_every_rig_lost_are_gone_past_so_tracks_are_still_born(router_endpoint, fusion):
+    """A loaded deployment loses frames: where every rig announced its frame of an instant dropped,
+    the world tracker is not stepped with nothing (that would count a miss on every track, and a
+    tentative track dies of one, so with every other instant lost none was ever confirmed)."""
+    rng = np.random.default_rng(2)
+    received: list[schemas.TracksMsg] = []
+    with client_session(router_endpoint) as session:
+        sub = world_tracks(session, received)
+        rigs = {"rig0": Rig(session, "rig0"), "rig1": Rig(session, "rig1")}
+        dropped = {rig: declare_publisher(session, keys.dropped(rig)) for rig in rigs}
+        assert wait_for(lambda: len(fusion.awaited(time.monotonic()) | fusion._alive) == 2, 5.0)
+        for seq in range(60):
+            t = seq / FPS
+            for rig, axis in (("rig0", 1), ("rig1", 0)):
+                if seq % 2:  # every other instant, both rigs lose their frame
+                    payload, attachment = schemas.encode(schemas.FrameDroppedMsg(
+                        rig_id=rig, seq=seq, capture_time_s=T0 + t, reason="camera_behind"))
+                    dropped[rig].put(payload, attachment=attachment)
+                else:
+                    rigs[rig].send(rig_message(rig, axis, seq, t, T0 + t, rng))
+            time.sleep(0.01)
+        assert wait_for(lambda: received and received[-1].capture_time_s >= T0 + 58 / FPS - 1e-6, 10.0), \
+            (len(received), fusion.counters.snapshot())
+        sub.undeclare()
+    assert fusion.counters.get("frames.lost_by_every_rig") == 30
+    assert len(received) == 30 and all(round((m.capture_time_s - T0) * FPS) % 2 == 0 for m in received)
+    assert {t.id for t in received[-1].tracks if t.status == "confirmed"} and \
+        sum(t.status == "confirmed" for t in received[-1].tracks) == 4
+
+
 def test_a_rig_whose_clock_runs_late_is_reported(router_endpoint, fusion, caplog):
     rng = np.random.default_rng(1)
     late_s = 0.05

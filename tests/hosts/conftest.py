@@ -1,6 +1,7 @@
 """A multi-host deployment inside Linux network namespaces of its own (root only).
 
-One namespace per host (camera, cpu, api, detector-a, detector-b) and one holding a bridge; each
+One namespace per host (camera, cpu, api, detector-a, detector-b; for several rigs, rig0, rig1 and
+fusion: deploy/hosts/multirig) and one holding a bridge; each
 host's ``eth0`` is one end of a veth pair whose other end is a port of that bridge. Addresses are
 the host files' (10.213.0.0/24) and exist only inside these namespaces; the root namespace gets
 none. Each host runs ``swarmtrack host deploy/hosts/<host>.yaml`` (its router and services) via
@@ -49,9 +50,17 @@ def namespaces_usable() -> str | None:
     return None
 
 
+# Several rigs (issue 29): a camera host per rig and a fusion host. The rigs' simulated cameras
+# share one epoch (set when the cluster starts); both run at the same slow speed.
+MULTIRIG_HOSTS = {"rig0": 21, "rig1": 22, "fusion": 23}
+MULTIRIG_SPEED = 0.5
+
+
 class Cluster:
-    def __init__(self, tmp: Path) -> None:
-        self.tmp, self.prefix = tmp, f"st{os.getpid() % 100000}"
+    def __init__(self, tmp: Path, hosts: dict[str, int] = HOSTS, host_dir: Path = ROOT / "deploy" / "hosts",
+                 overrides: dict[str, list[str]] = OVERRIDES, tag: str = "") -> None:
+        self.tmp, self.prefix = tmp, f"st{os.getpid() % 100000}{tag}"
+        self.hosts, self.host_dir, self.overrides = hosts, host_dir, overrides
         self.bridge_ns = f"{self.prefix}-br"
         self.namespaces: list[str] = []
         self.procs: dict[str, subprocess.Popen] = {}
@@ -72,7 +81,7 @@ class Cluster:
         sh(*br, "ip", "link", "set", "lo", "up")
         sh(*br, "ip", "link", "add", "br0", "type", "bridge")
         sh(*br, "ip", "link", "set", "br0", "up")
-        for host, last in HOSTS.items():
+        for host, last in self.hosts.items():
             ns = self.ns(host)
             sh("ip", "netns", "add", ns)
             self.namespaces.append(ns)
@@ -102,9 +111,9 @@ class Cluster:
         return proc
 
     def start_host(self, host: str, overrides: list[str] | None = None) -> None:
-        overrides = OVERRIDES.get(host, []) if overrides is None else overrides
+        overrides = self.overrides.get(host, []) if overrides is None else overrides
         self._spawn(host, host, [sys.executable, "-m", "swarmtrack_cli.launcher", "host",
-                                 str(ROOT / "deploy" / "hosts" / f"{host}.yaml"),
+                                 str(self.host_dir / f"{host}.yaml"),
                                  *[a for o in overrides for a in ("--set", o)],
                                  "--state-file", str(self.state_file(host))])
 
@@ -136,7 +145,7 @@ class Cluster:
         return path.read_text(errors="replace") if path.exists() else ""
 
     def teardown(self) -> None:
-        children = {host: list(self.children(host).values()) for host in HOSTS}
+        children = {host: list(self.children(host).values()) for host in self.hosts}
         orphans: list[int] = []
         for proc in self.procs.values():
             if proc.poll() is None:
@@ -167,6 +176,29 @@ def cluster(tmp_path_factory):
     try:
         cluster.build_network()
         for host in HOSTS:
+            cluster.start_host(host)
+        yield cluster
+    finally:
+        cluster.teardown()
+
+
+@pytest.fixture(scope="module")
+def multirig_cluster(tmp_path_factory):
+    """Two camera hosts (one rig each: camera, classical detector, triangulator) and a fusion host
+    (fusion and API), deploy/hosts/multirig, the cameras on one shared epoch."""
+    reason = namespaces_usable()
+    if reason:
+        pytest.skip(f"multi-host tests skipped: {reason}")
+    epoch = round(time.time() + 20.0, 3)  # every host up (routers linked, stages subscribed) before t = 0
+    camera = [f"camera.speed={MULTIRIG_SPEED}", f"camera.frame_clock_epoch_s={epoch}",
+              'detector.backend={"type": "classical"}']
+    cluster = Cluster(tmp_path_factory.mktemp("multirig"), MULTIRIG_HOSTS, ROOT / "deploy" / "hosts" / "multirig",
+                      # Ten processes per rig pair on two cores: a rig's points of an instant can
+                      # come seconds after the other's; the fusion waits for them (default 0.1 s).
+                      {"rig0": camera, "rig1": camera, "fusion": ["fusion.max_wait_s=2.0"]}, tag="m")
+    try:
+        cluster.build_network()
+        for host in MULTIRIG_HOSTS:
             cluster.start_host(host)
         yield cluster
     finally:

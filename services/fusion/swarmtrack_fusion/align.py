@@ -9,6 +9,12 @@ time already released is late: counted and dropped.
 
 Sets whose capture times lie within ``tolerance_s`` of a group's time are that instant (cameras
 triggered together stamp within a few ms; half a frame interval never joins two frames).
+
+A rig's notice that it lost its frame of an instant (``RigPoints.dropped``) fills that rig's place
+in the instant's group, and says nothing of the rig's other frames: a camera that falls behind
+announces the frames it skips at once, while the frame before them is still being detected, so a
+notice must not count as the rig having moved past that frame (its points would then come late).
+A group of notices only carries nothing: it leaves without moving the released time on.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ class CaptureAligner:
         self.tolerance_s, self.max_wait_s = tolerance_s, max_wait_s
         self._groups: list[_Group] = []  # by capture time
         self._released_t: float | None = None
-        self._newest: dict[str, float] = {}  # rig -> newest capture time it gave
+        self._newest: dict[str, float] = {}  # rig -> newest capture time it gave points of
         self.late = 0  # sets for an instant already released
         self.duplicates = 0  # a second set of one rig for one instant
         self.incomplete = 0  # groups released by the deadline with an awaited rig missing
@@ -42,7 +48,8 @@ class CaptureAligner:
         if self._released_t is not None and t <= self._released_t + self.tolerance_s:
             self.late += 1
             return
-        self._newest[points.rig_id] = max(t, self._newest.get(points.rig_id, t))
+        if not points.dropped:
+            self._newest[points.rig_id] = max(t, self._newest.get(points.rig_id, t))
         group = next((g for g in self._groups if abs(g.t - t) <= self.tolerance_s), None)
         if group is None:
             group = _Group(t, now)
@@ -65,7 +72,8 @@ class CaptureAligner:
                 break
             self.incomplete += bool(missing)
             self._groups.pop(0)
-            self._released_t = group.t
+            if not all(s.dropped for s in group.sets.values()):
+                self._released_t = group.t
             out.append((group.t, [group.sets[rig] for rig in sorted(group.sets)]))
         return out
 

@@ -39,6 +39,9 @@ class RigPoints:
     covariances: np.ndarray  # (M, 3, 3)
     scores: np.ndarray  # (M,)
     classes: np.ndarray  # (M,) int64 schemas.OBJECT_CLASSES ids
+    # The rig's frame of this instant was lost (its camera announced it dropped): no observation at
+    # all, unlike a frame that saw nothing. It tells the aligner not to wait for the rig.
+    dropped: bool = False
 
     def __post_init__(self) -> None:
         m = self.scores.shape[0]
@@ -48,8 +51,9 @@ class RigPoints:
                              f"{self.scores.shape} {self.classes.shape}")
 
     @classmethod
-    def empty(cls, rig_id: str, t: float) -> RigPoints:
-        return cls(rig_id, t, np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0, np.int64))
+    def empty(cls, rig_id: str, t: float, dropped: bool = False) -> RigPoints:
+        """No points: a frame that saw nothing, or (``dropped``) one that was lost."""
+        return cls(rig_id, t, np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0, np.int64), dropped)
 
 
 @dataclass

@@ -125,7 +125,7 @@ class FusionService:
             self._heard[msg.rig_id] = now
         if isinstance(msg, schemas.FrameDroppedMsg):
             self.counters.inc("frames.dropped_by_rig")
-            self.aligner.push(RigPoints.empty(msg.rig_id, msg.capture_time_s), now)
+            self.aligner.push(RigPoints.empty(msg.rig_id, msg.capture_time_s, dropped=True), now)
             return
         self.latency.observe_since_capture("fusion_in", msg.capture_time_s)
         self.counters.inc("points.received")
@@ -136,6 +136,12 @@ class FusionService:
             log.warning("rig %s frame %d rejected: %s", msg.rig_id, msg.seq, exc)
 
     def _fuse(self, t: float, sets: list[RigPoints]) -> None:
+        # An instant every rig lost is gone past, as a rig's tracker goes past a dropped frame: fed
+        # to the world tracker, it would count a miss on every track (a tentative track dies of one).
+        sets = [s for s in sets if not s.dropped]
+        if not sets:
+            self.counters.inc("frames.lost_by_every_rig")
+            return
         started = time.perf_counter()
         try:
             snap = self.world.update(t, sets)
