@@ -137,3 +137,40 @@ def test_postgres_overlays_run_two_api_replicas_on_a_dsn_from_a_secret(overlay):
     assert server_env["POSTGRES_PASSWORD"]["valueFrom"]["secretKeyRef"]["name"] == "swarmtrack-history"
     assert server["readinessProbe"]["exec"]["command"][0] == "pg_isready"
     assert objects(overlay, "Service")["postgres"]["spec"]["ports"][0]["port"] == 5432
+
+
+# ---- several rigs (issue 29) -------------------------------------------------------------------
+MULTIRIG = render("multirig") if KUBECTL else []
+
+
+def test_multirig_overlay_runs_each_rigs_stages_and_the_fusion_with_selectors_of_their_own():
+    deployments = {o["metadata"]["name"]: o for o in MULTIRIG if o["kind"] == "Deployment"}
+    assert set(deployments) == STAGES | {f"{s}-rig1" for s in STAGES - {"api"}} | {"fusion"}
+    # No Deployment's selector picks another's pods (rig0's and rig1's share app.kubernetes.io/name).
+    for name, d in deployments.items():
+        selector = d["spec"]["selector"]["matchLabels"]
+        for other, o in deployments.items():
+            labels = o["spec"]["template"]["metadata"]["labels"]
+            assert (other == name) == (selector.items() <= labels.items()), (name, other)
+    rig_of = {}
+    for name, d in deployments.items():
+        stage = name.removesuffix("-rig1")
+        env = {e["name"]: e.get("value", SECRET_VALUES.get(secret_key(e), "k8s-secret-value-of-16-plus-chars"))
+               for e in container(d)["env"]}
+        settings = build_settings(settings_class(stage), env)
+        assert settings.bus.connect == ["tcp/router:7447"] and settings.bus.lease_ms == 1000
+        assert container(d)["image"].startswith("registry.example.com/swarmtrack-")
+        if stage == "camera":
+            assert settings.scenario == "crisscross_2rigs"
+            rig_of[name] = settings.scenario_rig
+        elif stage in ("detector", "triangulator", "tracker"):
+            rig_of[name] = settings.rig_id
+        elif stage == "fusion":
+            assert settings.rigs == ["rig0", "rig1"]
+    assert rig_of == {**{s: "rig0" for s in ("camera", "detector", "triangulator", "tracker")},
+                      **{f"{s}-rig1": "rig1" for s in ("camera", "detector", "triangulator", "tracker")}}
+    hpas = {o["spec"]["scaleTargetRef"]["name"] for o in MULTIRIG if o["kind"] == "HorizontalPodAutoscaler"}
+    assert hpas == {"detector", "detector-rig1"}
+    claims = {v["persistentVolumeClaim"]["claimName"] for n in ("tracker", "tracker-rig1")
+              for v in deployments[n]["spec"]["template"]["spec"]["volumes"]}
+    assert claims == {"tracker-state", "tracker-state-rig1"}  # each rig's id ledger its own
