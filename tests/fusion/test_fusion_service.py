@@ -139,7 +139,9 @@ def test_instants_every_rig_lost_are_gone_past_so_tracks_are_still_born(router_e
                 else:
                     rigs[rig].send(rig_message(rig, axis, seq, t, T0 + t, rng))
             time.sleep(0.01)
-        assert wait_for(lambda: received and received[-1].capture_time_s >= T0 + 58 / FPS - 1e-6, 10.0), \
+        # The last lost instant (59) leaves after the last fused one (58): wait for both.
+        assert wait_for(lambda: received and received[-1].capture_time_s >= T0 + 58 / FPS - 1e-6
+                        and fusion.counters.get("frames.lost_by_every_rig") >= 30, 10.0), \
             (len(received), fusion.counters.snapshot())
         sub.undeclare()
     assert fusion.counters.get("frames.lost_by_every_rig") == 30
