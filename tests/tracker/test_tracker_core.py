@@ -653,3 +653,15 @@ def test_update_sets_is_update_with_every_sensor_of_one_instant():
             assert np.array_equal(a.det_index, b.det_index)
     assert np.all(b.status == 1) and not np.any(b.predicted)
     assert b.set_det_index[1].tolist().count(0) == 1 and b.det_index.tolist() == [0, 1, 2]
+
+
+def test_update_sets_with_no_set_predicts_and_counts_a_miss():
+    """No sensor reported this instant (none at all, not empty ones): every track is a miss."""
+    from swarmtrack_tracker.core import Tracker3D
+
+    tracker = Tracker3D()
+    cov = np.repeat((np.eye(3) * 1e-4)[None], 2, 0)
+    for k in range(5):
+        tracker.update(k / 25, np.array([[0.0, 0, 0], [1.0, 0, 0]]) + 0.01 * k, cov, np.full(2, 0.9))
+    snapshot = tracker.update_sets(5 / 25, [])
+    assert len(snapshot) == 2 and np.all(snapshot.status == 2) and np.all(snapshot.det_index == -1)

@@ -190,10 +190,10 @@ class Tracker3D:
         drone two rigs see takes both measurements). Associating each set against the tracks as
         the sets before it had corrected them was tried and measured: no better identities
         (crossing drones seen by two rigs, docs/fusion.md) for one correction per set. A track
-        measured by any set counts as measured. The
-        detections no set matched start tracks as in ``update`` (births spaced, the surest first,
-        so two rigs' points of one new drone start one track). The snapshot's ``det_index`` is the
-        first row matched in the sets' concatenation; ``set_det_index`` has each set's row.
+        measured by any set counts as measured. The detections no set matched start tracks as in
+        ``update`` (births spaced, the surest first, so two rigs' points of one new drone start one
+        track). The snapshot's ``det_index`` is the first row matched in the sets' concatenation;
+        ``set_det_index`` has each set's row.
         """
         cfg = self.config
         t = float(t)
@@ -203,7 +203,7 @@ class Tracker3D:
             raise ValueError(f"timestamps must increase: got t={t!r} after t={self._last_t!r}")
         n_classes = self._tracks.class_votes.shape[1]
         checked = []
-        for positions, covariances, scores, classes in sets:
+        for positions, covariances, scores, classes in sets or [(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), None)]:
             positions, covariances, scores = validate_detections(positions, covariances, scores)
             checked.append((positions, covariances, scores, validate_classes(classes, scores.shape[0], n_classes)))
 
