@@ -3,6 +3,7 @@
     python benchmarks/bench_fusion.py record --seeds 1 2 3 4 5 --out /tmp/fusion   # crisscross pairs
     python benchmarks/bench_fusion.py record --scenario paper_30_2rigs --out /tmp/fusion
     python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup]
+    python benchmarks/bench_fusion.py errors /tmp/fusion/*.pkl
     python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
 
 ``record`` runs every rig of each scenario through the real pipeline (swarmtrack_eval.multirig,
@@ -10,7 +11,8 @@ lossless, frames 0..N-1, the classical detector unless --backend onnx) and keeps
 (pickles: a local cache, not a format). ``score`` prints, per recording, each rig alone (our
 tracker on that rig's points, against the drones that rig sees) and the fusion (our WorldTracker,
 the fusion service's core, and any --peers fed every rig's points, against the drones some rig
-sees): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``cost``
+sees): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
+splits each rig's point error along and across its line of sight (``errors.__doc__``). ``cost``
 times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
 each seeing every one of N drones at 25 Hz.
 The crisscross pair family (fast swarms crossing near the centre, two rigs at 90 degrees) is
@@ -88,6 +90,55 @@ def score(args: argparse.Namespace) -> None:
             print(_row(name, s))
 
 
+def errors(args: argparse.Namespace) -> None:
+    """Where each rig's 3D error comes from: its points matched to the truth (nearest, within
+    0.3 m), the error along the point's covariance's long axis (the line of sight) and across it,
+    the normalised error squared (3 when the covariance is right), and our tracker's confirmed,
+    measured tracks on the same frames."""
+    from scipy.optimize import linear_sum_assignment
+    from swarmtrack_eval.peers import PointsFrame
+    from swarmtrack_tracker.core import Tracker3D
+
+    def matched(found: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not len(found):
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        distance = np.linalg.norm(found[:, None] - truth[None], axis=2)
+        rows, cols = linear_sum_assignment(distance)
+        near = distance[rows, cols] < 0.3
+        return rows[near], cols[near]
+
+    print(f"# bench_fusion errors: {platform.machine()}, Python {platform.python_version()}; points within 0.3 m "
+          "of a drone, frames 10 on; our tracker's default TrackerConfig")
+    for path in args.recordings:
+        with open(path, "rb") as f:
+            saved = pickle.load(f)
+        print(f"\n{saved['scenario']} ({saved['backend']} detector)")
+        for rig, rec in saved["recordings"].items():
+            tracker = Tracker3D()
+            along, across, nis, tracked = [], [], [], []
+            for seq in sorted(rec.points):
+                frame = PointsFrame.from_message(rec.points[seq])
+                snap = tracker.update(frame.t, frame.positions, frame.covariances, frame.scores)
+                if seq < 10 or seq not in rec.truth:
+                    continue
+                truth = np.array([d.position for d in rec.truth[seq].drones])
+                rows, cols = matched(frame.positions, truth)
+                for i, j in zip(rows, cols):
+                    error, cov = frame.positions[i] - truth[j], frame.covariances[i]
+                    axis = np.linalg.eigh(cov)[1][:, -1]
+                    along.append(abs(error @ axis))
+                    across.append(np.sqrt(max(error @ error - (error @ axis) ** 2, 0.0)))
+                    nis.append(error @ np.linalg.solve(cov, error))
+                shown = (snap.status == 1) & (snap.det_index >= 0)
+                rows, cols = matched(snap.positions[shown], truth)
+                tracked += list(np.linalg.norm(snap.positions[shown][rows] - truth[cols], axis=1))
+            along, across = np.array(along), np.array(across)
+            print(f"  {rig}: {along.size} points, 3D error {np.hypot(along, across).mean() * 100:5.2f} cm "
+                  f"(along the line of sight {along.mean() * 100:4.2f}, across {across.mean() * 100:4.2f} cm), "
+                  f"normalised error squared mean {np.mean(nis):4.2f} (3 if the covariances were right); "
+                  f"confirmed measured tracks {np.mean(tracked) * 100:5.2f} cm")
+
+
 def cost(args: argparse.Namespace) -> None:
     from swarmtrack_fusion.core import RigPoints, WorldTracker
 
@@ -129,12 +180,14 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("score")
     p.add_argument("recordings", nargs="+")
     p.add_argument("--peers", nargs="*", default=[], help="peer trackers (swarmtrack_eval.peers) fed every rig's points")
+    p = sub.add_parser("errors")
+    p.add_argument("recordings", nargs="+")
     p = sub.add_parser("cost")
     p.add_argument("--rigs", type=int, default=4)
     p.add_argument("--drones", type=int, default=30)
     p.add_argument("--frames", type=int, default=250)
     args = parser.parse_args(argv)
-    {"record": record, "score": score, "cost": cost}[args.command](args)
+    {"record": record, "score": score, "errors": errors, "cost": cost}[args.command](args)
     return 0
 
 
