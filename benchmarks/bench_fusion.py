@@ -95,17 +95,9 @@ def errors(args: argparse.Namespace) -> None:
     0.3 m), the error along the point's covariance's long axis (the line of sight) and across it,
     the normalised error squared (3 when the covariance is right), and our tracker's confirmed,
     measured tracks on the same frames."""
-    from scipy.optimize import linear_sum_assignment
+    from swarmtrack_eval.metrics import match_positions
     from swarmtrack_eval.peers import PointsFrame
     from swarmtrack_tracker.core import Tracker3D
-
-    def matched(found: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if not len(found):
-            return np.zeros(0, np.intp), np.zeros(0, np.intp)
-        distance = np.linalg.norm(found[:, None] - truth[None], axis=2)
-        rows, cols = linear_sum_assignment(distance)
-        near = distance[rows, cols] < 0.3
-        return rows[near], cols[near]
 
     print(f"# bench_fusion errors: {platform.machine()}, Python {platform.python_version()}; points within 0.3 m "
           "of a drone, frames 10 on; our tracker's default TrackerConfig")
@@ -122,16 +114,15 @@ def errors(args: argparse.Namespace) -> None:
                 if seq < 10 or seq not in rec.truth:
                     continue
                 truth = np.array([d.position for d in rec.truth[seq].drones])
-                rows, cols = matched(frame.positions, truth)
-                for i, j in zip(rows, cols):
+                pairs, _ = match_positions(truth, frame.positions, 0.3)
+                for j, i in pairs:
                     error, cov = frame.positions[i] - truth[j], frame.covariances[i]
                     axis = np.linalg.eigh(cov)[1][:, -1]
                     along.append(abs(error @ axis))
                     across.append(np.sqrt(max(error @ error - (error @ axis) ** 2, 0.0)))
                     nis.append(error @ np.linalg.solve(cov, error))
                 shown = (snap.status == 1) & (snap.det_index >= 0)
-                rows, cols = matched(snap.positions[shown], truth)
-                tracked += list(np.linalg.norm(snap.positions[shown][rows] - truth[cols], axis=1))
+                tracked += list(match_positions(truth, snap.positions[shown], 0.3)[1])
             along, across = np.array(along), np.array(across)
             print(f"  {rig}: {along.size} points, 3D error {np.hypot(along, across).mean() * 100:5.2f} cm "
                   f"(along the line of sight {along.mean() * 100:4.2f}, across {across.mean() * 100:4.2f} cm), "

@@ -75,20 +75,6 @@ def recordings(folder: Path) -> dict[str, dict[str, object]]:
     return {name: rigs for name, rigs in found.items() if set(rigs) == {"a", "b"}}
 
 
-def fused_truth(recs) -> dict[int, object]:
-    """Per seq, every drone in view of at least one rig (truth_in_view keeps those with both boxes)."""
-    first, *others = recs
-    truth = {}
-    for seq in sorted(set.intersection(*(set(r.truth) for r in recs))):
-        drones = {d.id: d for d in first.truth[seq].drones}
-        for rec in others:
-            for drone in rec.truth[seq].drones:
-                if drone.box_left is not None and drone.box_right is not None:
-                    drones[drone.id] = drone
-        truth[seq] = first.truth[seq].model_copy(update={"drones": list(drones.values())})
-    return truth
-
-
 def _row(score, times) -> dict:
     return {"mota": score.mot.mota, "idf1": score.mot.idf1, "hota": score.mot.hota,
             "id_switches": score.mot.id_switches, "error_cm": 100 * score.mean_error_m,
@@ -112,6 +98,7 @@ def score_fused(recs, make, frames: int | None = None) -> dict:
     """Both rigs' points of each seq through update_rigs. Each recording ran on its own clock, so
     every rig's frame takes the first rig's capture time of that seq (a seq is one simulated instant)."""
     from swarmtrack_eval.evaluate import score_outputs
+    from swarmtrack_eval.multirig import union_truth
     from swarmtrack_eval.peers import PointsFrame
 
     seqs = [s for s in _frames(recs[0], frames) if all(s in r.points for r in recs)]
@@ -122,7 +109,7 @@ def score_fused(recs, make, frames: int | None = None) -> dict:
         started = time.perf_counter()
         outputs[seq] = tracker.update_rigs(rigs)
         times.append((time.perf_counter() - started) * 1e3)
-    truth = fused_truth(recs)
+    truth = union_truth({k: r.truth for k, r in enumerate(recs)})  # every drone some rig sees
     return _row(score_outputs("x", truth, outputs, [s for s in seqs if s in truth][WARMUP_FRAMES:]), times)
 
 

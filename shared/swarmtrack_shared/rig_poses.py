@@ -3,9 +3,9 @@
 The camera is the source of truth for its geometry and serves it on ``keys.rig(rig)``; the API and
 the ROS 2 bridge ask every rig they follow (one ``get`` on the wildcard key, or one per rig) every
 ``interval_s`` from a thread of their own (never from a zenoh callback), so a rig that starts,
-moves (re-registered) or is replaced shows up within an interval. A reply that is not a ``StereoRig`` is logged, counted (``rig.malformed``) and
-dropped; a rig that stops answering keeps its last pose (a rig's pose does not change because its
-camera restarts).
+moves (re-registered) or is replaced shows up within an interval. A reply that is not a
+``StereoRig`` is logged, counted (``rig.malformed``) and dropped; a rig that stops answering keeps
+its last pose (a rig's pose does not change because its camera restarts).
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ QUERY_TIMEOUT_S = 1.0
 
 
 class RigPoses:
+    """The latest ``StereoRig`` each camera answered on ``rig_keys``, asked every ``interval_s``."""
+
     def __init__(self, rig_keys: list[str], interval_s: float, counters: Counters) -> None:
         self._keys, self._interval_s, self._counters = rig_keys, interval_s, counters
         self._rigs: dict[str, StereoRig] = {}

@@ -174,12 +174,13 @@ def browser():
             launched.close()
 
 
-def _drawn(page, canvas: str) -> dict:
-    """What the canvas reports it drew (track id -> pixel position), with the colour of the pixel at
-    each position read in the same task, so both come from one rendered frame."""
-    return page.evaluate("""(selector) => {
+def _drawn(page, canvas: str, drawn: str = "positions") -> dict:
+    """What the canvas reports it drew (its data-positions: track id -> pixel position; or
+    data-cameras: rig id -> pixel position), with the colour of the pixel at each position read in
+    the same task, so both come from one rendered frame."""
+    return page.evaluate("""([selector, drawn]) => {
         const canvas = document.querySelector(selector);
-        const positions = JSON.parse(canvas.dataset.positions || "{}");
+        const positions = JSON.parse(canvas.dataset[drawn] || "{}");
         const dpr = canvas.width / canvas.clientWidth;
         const ctx = canvas.getContext("2d");
         const pixels = {};
@@ -187,7 +188,7 @@ def _drawn(page, canvas: str) -> dict:
             pixels[id] = Array.from(ctx.getImageData(Math.round(x * dpr), Math.round(y * dpr), 1, 1).data.slice(0, 3));
         }
         return {positions, pixels, trailPoints: Number(canvas.dataset.trailPoints), seq: Number(canvas.dataset.seq)};
-    }""", canvas)
+    }""", [canvas, drawn])
 
 
 def test_dashboard_shows_moving_tracks_preview_analytics_and_services(api_settings, publisher, router_endpoint,
@@ -309,19 +310,9 @@ CAMERA_RGB = (0x5B, 0x8F, 0xC7)  # dashboard.js CAMERA_COLOUR
 
 
 def _cameras(page, canvas: str) -> dict:
-    """The cameras a view drew (rig id -> pixel position) and the pixel colour at each."""
-    return page.evaluate("""(selector) => {
-        const canvas = document.querySelector(selector);
-        const cameras = JSON.parse(canvas.dataset.cameras || "{}");
-        const dpr = canvas.width / canvas.clientWidth;
-        const ctx = canvas.getContext("2d");
-        const out = {};
-        for (const [id, [x, y]] of Object.entries(cameras)) {
-            out[id] = {at: [x, y], rgb: Array.from(ctx.getImageData(Math.round(x * dpr), Math.round(y * dpr), 1, 1).data.slice(0, 3)),
-                       width: canvas.clientWidth, height: canvas.clientHeight};
-        }
-        return out;
-    }""", canvas)
+    """The cameras a view drew: rig id -> its pixel position ("at") and the colour there ("rgb")."""
+    drawn = _drawn(page, canvas, "cameras")
+    return {rig: {"at": at, "rgb": drawn["pixels"][rig]} for rig, at in drawn["positions"].items()}
 
 
 def test_dashboard_draws_each_cameras_pose_and_view(api_settings, publisher, router_endpoint, serve, browser, tmp_path):

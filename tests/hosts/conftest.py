@@ -167,19 +167,23 @@ class Cluster:
             sh("ip", "netns", "del", ns, check=False)
 
 
+def running(cluster: Cluster):
+    """A fixture's body: the cluster's network and every host started, torn down after (also on a failure)."""
+    try:
+        cluster.build_network()
+        for host in cluster.hosts:
+            cluster.start_host(host)
+        yield cluster
+    finally:
+        cluster.teardown()
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     reason = namespaces_usable()
     if reason:
         pytest.skip(f"multi-host tests skipped: {reason}")
-    cluster = Cluster(tmp_path_factory.mktemp("hosts"))
-    try:
-        cluster.build_network()
-        for host in HOSTS:
-            cluster.start_host(host)
-        yield cluster
-    finally:
-        cluster.teardown()
+    yield from running(Cluster(tmp_path_factory.mktemp("hosts")))
 
 
 @pytest.fixture(scope="module")
@@ -196,10 +200,4 @@ def multirig_cluster(tmp_path_factory):
                       # Ten processes per rig pair on two cores: a rig's points of an instant can
                       # come seconds after the other's; the fusion waits for them (default 0.1 s).
                       {"rig0": camera, "rig1": camera, "fusion": ["fusion.max_wait_s=2.0"]}, tag="m")
-    try:
-        cluster.build_network()
-        for host in MULTIRIG_HOSTS:
-            cluster.start_host(host)
-        yield cluster
-    finally:
-        cluster.teardown()
+    yield from running(cluster)

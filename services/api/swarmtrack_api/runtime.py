@@ -15,13 +15,13 @@ from collections.abc import Callable
 import zenoh
 from swarmtrack_shared import bus, keys, schemas
 from swarmtrack_shared.bus import Counters
+from swarmtrack_shared.rig_poses import RigPoses
 from swarmtrack_shared.service import LatencyRecorder
 
 from .analytics import analyse_frame
 from .broadcast import TracksBroadcast
 from .classes import class_ids
 from .live import LiveState
-from swarmtrack_shared.rig_poses import RigPoses
 from .service_stats import ServiceStatsStore, decode_stats
 from .settings import ApiSettings
 from .store import HistoryWriter, open_history
