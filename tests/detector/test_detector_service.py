@@ -108,3 +108,60 @@ def test_an_error_in_the_overlapped_step_stops_the_worker(router_endpoint, frame
     finally:
         stop.set()
         service.close()
+
+
+@pytest.fixture(scope="module")
+def far_hd_frames():
+    scenario = load_scenario("hd_far_30")  # 30 drones of about 35 px in 1920x1080 frames
+    sim = Simulator(scenario, scenario.build_rig())
+    return [sim.step() for _ in range(4)]
+
+
+def test_a_roi_worker_tiles_its_frames_guided_by_its_pool(router_endpoint, far_hd_frames):
+    """ROI mode over the bus: the first frame is detected whole; a pool member's published
+    detections guide this worker's next frame (it never saw the one before); a malformed message on
+    the detections key is counted and dropped, and the worker goes on."""
+    settings = DetectorSettings(bus=client_settings(router_endpoint), instance_id="det-test", inbox_size=FRAMES,
+                                preview_interval_s=0, stats_interval_s=0, roi={"enabled": True})
+    service = DetectorService(settings)
+    received: list[schemas.DetectionsMsg] = []
+    stop = threading.Event()
+    runner = threading.Thread(target=service.run, args=(stop,))
+    with client_session(router_endpoint) as session:
+        sub = subscribe_decoded(session, keys.detections("rig0"),
+                                lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), received.append,
+                                Counters(), logging.getLogger("test"), "detections")
+        runner.start()
+        try:
+            publisher = frame_publisher(session)
+            send_frame(publisher, far_hd_frames[0])
+            assert wait_for(lambda: len(received) == 1, 60.0)
+            assert service.counters.get("roi.whole_frames") == 1 and len(received[0].left) >= 25
+            # Frame 5 comes after a frame (4) that another worker of the pool detected, and this
+            # worker's own frame 0 is beyond guide_frames (3): only the pool's boxes (here this
+            # worker's of frame 0, republished as the other's) can guide it.
+            other = received[0].model_copy(update={"seq": 4, "producer": "det-other"})
+            detections_pub = declare_publisher(session, keys.detections("rig0"))
+            detections_pub.put(b"{not json", attachment=b'{"v": 1}')
+            payload, attachment = schemas.encode(other)
+            detections_pub.put(payload, attachment=attachment)
+            assert wait_for(lambda: service.counters.get("guides.received") >= 3, 10.0)  # frame 0's own, two more
+            assert service.counters.get("guides.malformed") == 1
+            # Simulator frames 1 and 2 go out as seq 5 and 6.
+            for seq, frame in ((5, far_hd_frames[1]), (6, far_hd_frames[2])):
+                payload, attachment = schemas.encode_frame(
+                    {"rig_id": "rig0", "seq": seq, "capture_time_s": frame.t, "producer": "test"}, frame.left,
+                    frame.right)
+                publisher.put(payload, attachment=attachment)
+            assert wait_for(lambda: len([m for m in received if m.producer == "det-test"]) == 3, 60.0)
+            assert service.counters.get("roi.whole_frames") == 1 and service.counters.get("roi.tiled_frames") == 2
+            assert service.counters.get("roi.tiles") >= 2
+            ours = [m for m in received if m.producer == "det-test"]
+            assert [m.seq for m in ours] == [0, 5, 6]
+            assert all(len(m.left) >= 25 for m in ours)
+            assert all(d.disparity_px is not None for d in ours[-1].left if d.score > 0.7)
+        finally:
+            stop.set()
+            runner.join(10.0)
+            service.close()
+            sub.undeclare()

@@ -24,6 +24,7 @@ from swarmtrack_shared.service import Heartbeat, LatencyRecorder, PeriodicStats,
 
 from .backends import create_backend
 from .core import detections_message
+from .roi import RoiDetector
 from .stereo import right_partners, stereo_disparities
 from .settings import DetectorSettings
 
@@ -61,6 +62,15 @@ class DetectorService:
         self._preview_pub = declare_publisher(self.session, keys.preview(settings.rig_id), lossy=True)
         self._sub = subscribe_decoded(self.session, keys.frames(settings.rig_id, self.instance),
                                       schemas.decode_frame, self.inbox.put, self.counters, log, "frames")
+        self.roi: RoiDetector | None = None
+        self._guides_sub = None
+        if settings.roi.enabled:
+            # The pool's detections guide this worker's tiles as its own do (a worker sees every n-th frame).
+            self.roi = RoiDetector(self.backend, settings.roi)
+            self._guides_sub = subscribe_decoded(
+                self.session, keys.detections(settings.rig_id),
+                lambda payload, attachment: schemas.decode(schemas.DetectionsMsg, payload, attachment),
+                self._remember_guides, self.counters, log, "guides")
         self._token = self.session.liveliness().declare_token(keys.detector_alive(settings.rig_id, self.instance))
         log.info("worker %s ready for rig %s with backend %s", self.instance, settings.rig_id,
                  settings.backend.type)
@@ -95,7 +105,12 @@ class DetectorService:
     def _detect(self, header: schemas.FrameHeader, left, right) -> None:
         self.latency.observe_since_capture("detector_in", header.capture_time_s)
         started = time.perf_counter()
-        if self.settings.stereo_mode == "left_only":
+        if self.roi is not None:
+            left_rows, right_rows = self.roi.detect(left, header.seq), None
+            plan = self.roi.last_plan
+            self.counters.inc("roi.whole_frames" if plan.whole_frame else "roi.tiled_frames")
+            self.counters.inc("roi.tiles", len(plan.tiles))
+        elif self.settings.stereo_mode == "left_only":
             left_rows, right_rows = self.backend.detect(left), None
         else:
             left_rows, right_rows = self.backend.detect_pair(left, right)
@@ -106,6 +121,11 @@ class DetectorService:
         else:
             self._stereo_step = self._stereo_pool.submit(self._stereo_and_publish, header, left, right, left_rows,
                                                          right_rows, backend_s)
+
+    def _remember_guides(self, msg: schemas.DetectionsMsg) -> None:
+        if msg.producer != self.instance:  # this worker's own boxes are remembered when found
+            rows = np.array([(*d.box, d.score) for d in msg.left], dtype=np.float32).reshape(-1, 5)
+            self.roi.memory.remember(msg.seq, rows)
 
     def _finish_stereo_step(self) -> None:
         """Wait for the overlapped stereo step of the previous frame (its error, if any, is raised here)."""
@@ -143,6 +163,8 @@ class DetectorService:
         if self._token is not None:
             self._token.undeclare()
         self._sub.undeclare()
+        if self._guides_sub is not None:
+            self._guides_sub.undeclare()
         self._pub.undeclare()
         self._preview_pub.undeclare()
         self.session.close()

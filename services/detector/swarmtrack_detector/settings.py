@@ -11,6 +11,7 @@ from swarmtrack_shared.bus import BusSettings
 from swarmtrack_shared.schemas import Id
 
 from .backends import DetectorConfig, OnnxConfig
+from .roi import RoiSettings
 
 
 class DetectorSettings(BaseSettings):
@@ -41,6 +42,9 @@ class DetectorSettings(BaseSettings):
     # of every model + matching, on a machine whose other core the camera and the rest share.
     overlap_stereo: bool = Field(True, description="match frame n's boxes in the right image (and publish) on a "
                                  "second thread while the backend runs frame n+1; results stay in order")
+    # A frame costs what its drones need, not what its pixels do (swarmtrack_detector.roi): tiles
+    # around the recent detections plus one discovery band a frame. For HD frames; off by default.
+    roi: RoiSettings = Field(default_factory=RoiSettings)
     preview_interval_s: float = Field(0.5, ge=0, description="publish a JPEG preview this often (0: never)")
     inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
     drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")
@@ -51,4 +55,7 @@ class DetectorSettings(BaseSettings):
         if self.stereo_mode == "left_only" and not self.measure_disparity:
             raise ValueError("stereo_mode left_only finds right boxes by measuring disparities: "
                              "it needs measure_disparity")
+        if self.roi.enabled and self.stereo_mode != "left_only":
+            raise ValueError("roi.enabled detects the left image in tiles and finds the right boxes by disparity: "
+                             "it needs stereo_mode left_only")
         return self

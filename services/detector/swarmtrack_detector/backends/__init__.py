@@ -201,6 +201,16 @@ class DetectorBackend(abc.ABC):
     def detect(self, image: np.ndarray) -> np.ndarray:
         return self.detect_batch([image])[0]
 
+    def propose_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The boxes of parts of a frame (ROI mode's tiles), before any look at the whole frame:
+        :meth:`verify_frame` takes them, merged, in the frame's pixels. The default is
+        :meth:`detect_batch` (a backend with no second look)."""
+        return self.detect_batch(images)
+
+    def verify_frame(self, image: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The final rows of a frame from the merged proposals of its parts (the default: as they are)."""
+        return rows
+
     def detect_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         left_dets, right_dets = self.detect_batch([left, right])
         return left_dets, right_dets

@@ -25,6 +25,8 @@ from swarmtrack_detector.yolo import (
 )
 
 log = logging.getLogger(__name__)
+# Images of one run at most: a stereo pair, or ROI mode's tiles (equal sizes, so no padding is wasted).
+MAX_DYNAMIC_BATCH = 32
 
 
 def find_manifest(model_path: Path) -> Path | None:
@@ -93,8 +95,9 @@ class OnnxBackend(DetectorBackend):
         self._input_name = model_input.name
         self._input_dtype = np.float16 if model_input.type == "tensor(float16)" else np.float32
         batch_dim, _, graph_h, graph_w = model_input.shape
-        # A dynamic batch takes the stereo pair in one run; a fixed batch of 1 needs two.
-        self._max_batch = 2 if not isinstance(batch_dim, int) or batch_dim >= 2 else 1
+        # A dynamic batch takes the stereo pair (or ROI mode's tiles) in one run; a fixed batch of 1 one at a time.
+        self._max_batch = (MAX_DYNAMIC_BATCH if not isinstance(batch_dim, int)
+                           else max(1, min(batch_dim, MAX_DYNAMIC_BATCH)))
         self._fixed_batch = batch_dim if isinstance(batch_dim, int) else None
         in_h = self.manifest.input_height or (graph_h if isinstance(graph_h, int) else None)
         in_w = self.manifest.input_width or (graph_w if isinstance(graph_w, int) else None)
@@ -163,6 +166,16 @@ class OnnxBackend(DetectorBackend):
         return outputs
 
     def detect_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        return self._detect_batch(images, verify=True)
+
+    def propose_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The model's boxes without the verifier (ROI tiles: it looks at the merged boxes in the frame)."""
+        return self._detect_batch(images, verify=False)
+
+    def verify_frame(self, image: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        return rows if self.verifier is None else self._verified(image, rows)
+
+    def _detect_batch(self, images: Sequence[np.ndarray], verify: bool) -> list[np.ndarray]:
         results: list[np.ndarray] = []
         for start in range(0, len(images), self._max_batch):
             chunk = images[start : start + self._max_batch]
@@ -179,7 +192,7 @@ class OnnxBackend(DetectorBackend):
                 boxes = transform.to_original(cand.boxes)
                 rows = self._select(boxes, cand.scores, cand.class_ids, apply_nms=not cand.nms_done,
                                     filter_classes=self.verifier is None)
-                results.append(rows if self.verifier is None else self._verified(image, rows))
+                results.append(rows if self.verifier is None or not verify else self._verified(image, rows))
         return results
 
     def _verified(self, image: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -1,0 +1,193 @@
+"""ROI mode (swarmtrack_detector.roi): the planning arithmetic on its own, then the shipped model
+detecting HD simulator frames in regions against the same model on the whole frames (real ONNX
+Runtime)."""
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from swarmtrack_detector.nms import box_iou
+from swarmtrack_detector.roi import (
+    GuideMemory,
+    RoiDetector,
+    RoiSettings,
+    Window,
+    band_of,
+    band_window,
+    cut_tile,
+    guided_windows,
+    merge_rectangles,
+    owned,
+    plan_frame,
+    scale_level,
+    tile_rows_to_frame,
+)
+
+HD = (1080, 1920)
+SETTINGS = RoiSettings(enabled=True)
+
+
+def box(cx, cy, size):
+    return [cx - size / 2, cy - size / 2, cx + size / 2, cy + size / 2]
+
+
+def area(rects):
+    return float(np.sum((rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1])))
+
+
+def test_scale_levels_never_enlarge_and_step_by_a_root_of_two():
+    levels = scale_level(np.array([3.0, 1.0, 0.9, 0.70, 0.5, 0.3]))
+    assert levels.tolist() == pytest.approx([1.0, 1.0, 2**-0.5, 0.5, 0.5, 2**-2])
+
+
+def test_a_small_drone_is_seen_in_full_resolution_and_a_large_one_downscaled():
+    small, large = guided_windows(np.array([box(300, 300, 20), box(1500, 600, 200)]), HD, SETTINGS)
+    assert small.scale == 1.0 and large.scale == 0.25  # 200 px brought to at most object_px (64)
+    for window, (cx, cy, size) in ((small, (300, 300, 20)), (large, (1500, 600, 200))):
+        assert window.width >= SETTINGS.context * size
+        assert window.width * window.scale >= SETTINGS.min_window_px
+        assert window.x0 + window.width / 2 == pytest.approx(cx) and window.y0 + window.height / 2 == pytest.approx(cy)
+
+
+def test_windows_are_clipped_to_the_frame():
+    (window,) = guided_windows(np.array([box(5, 1075, 40)]), HD, SETTINGS)
+    assert window.x0 == 0 and window.y0 + window.height == 1080
+    assert window.width < SETTINGS.context * 40 + 32  # cut by the corner, not shifted
+
+
+def test_overlapping_windows_of_one_level_merge_and_distant_ones_do_not():
+    near = guided_windows(np.array([box(500, 500, 40), box(530, 510, 40)]), HD, SETTINGS)
+    assert len(near) == 1 and near[0].contains(np.array([box(500, 500, 40), box(530, 510, 40)])).all()
+    far = guided_windows(np.array([box(500, 500, 40), box(1500, 500, 40)]), HD, SETTINGS)
+    assert len(far) == 2
+
+
+def test_merging_never_costs_more_pixels_than_the_rectangles_apart():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        corners = rng.uniform(0, 1000, (12, 2))
+        rects = np.concatenate([corners, corners + rng.uniform(50, 200, (12, 2))], axis=1)
+        merged = merge_rectangles(rects)
+        assert area(merged) <= area(rects) + 1e-6
+        for rect in rects:  # every rectangle is inside one merged rectangle
+            assert any((m[:2] <= rect[:2] + 1e-9).all() and (m[2:] >= rect[2:] - 1e-9).all() for m in merged)
+
+
+def test_a_box_inside_a_coarser_window_by_one_level_gets_none_of_its_own():
+    big, small = box(800, 500, 100), box(800, 470, 80)  # levels 0.5 and 0.71: one step apart
+    windows = guided_windows(np.array([big, small]), HD, SETTINGS)
+    assert [w.scale for w in windows] == [0.5]
+    # Two steps apart (a far drone in front of a close one): it keeps its finer window.
+    windows = guided_windows(np.array([box(800, 500, 200), box(800, 470, 30)]), HD, SETTINGS)
+    assert sorted(w.scale for w in windows) == [0.25, 1.0]
+
+
+@pytest.mark.parametrize("bands", [1, 3, 4, 7])
+def test_the_bands_cover_every_row_within_as_many_frames(bands):
+    settings = RoiSettings(enabled=True, discovery_bands=bands, band_overlap_px=16)
+    for start in (0, 5):
+        covered = np.zeros(HD[0], dtype=bool)
+        for seq in range(start, start + bands):
+            band = band_window(band_of(seq, bands), HD, settings)
+            covered[int(band.y0):int(band.y0 + band.height)] = True
+            assert band.width == HD[1] and band.scale == 0.5  # auto at 1920x1080
+        assert covered.all()
+    # Neighbouring bands overlap by band_overlap_px on each side.
+    if bands > 1:
+        first, second = band_window(0, HD, settings), band_window(1, HD, settings)
+        assert first.y0 + first.height - second.y0 == pytest.approx(2 * 16)
+
+
+def test_discovery_scale_auto_follows_the_frame_size():
+    settings = RoiSettings()
+    assert [settings.band_scale(hw) for hw in [(800, 800), (1080, 1920), (2160, 3840), (512, 640)]] == [1, 0.5, 0.25, 1]
+    assert RoiSettings(discovery_scale=0.7).band_scale(HD) == 0.7
+    with pytest.raises(ValidationError, match="discovery_scale"):
+        RoiSettings(discovery_scale=0)
+
+
+def test_a_tile_maps_back_onto_the_frame():
+    image = np.full((400, 600, 3), 230, np.uint8)
+    image[100:140, 300:360] = 20
+    window = Window(200.0, 40.0, 256.0, 256.0, 0.5)
+    tile = cut_tile(image, window)
+    assert tile.shape == (128, 128, 3)
+    ys, xs = np.nonzero(tile[..., 0] < 125)
+    tile_box = np.array([[xs.min(), ys.min(), xs.max() + 1, ys.max() + 1, 0.9, 0]], np.float32)
+    (frame_box,) = tile_rows_to_frame(tile_box, window, (400, 600), 2.0)
+    assert frame_box[:4] == pytest.approx([300, 100, 360, 140], abs=2.0)
+
+
+def test_a_window_past_the_frame_is_padded_not_stretched():
+    image = np.zeros((100, 100, 3), np.uint8)
+    tile = cut_tile(image, Window(-20.0, 60.0, 64.0, 64.0, 1.0), pad_value=114)
+    assert tile.shape == (64, 64, 3)
+    assert (tile[:, :20] == 114).all() and (tile[40:, 20:] == 114).all() and (tile[:40, 20:] == 0).all()
+
+
+def test_boxes_cut_by_an_inner_tile_edge_are_dropped_but_not_at_the_frame_edge():
+    rows = np.array([[0, 10, 20, 30, 0.9, 0], [50, 50, 70, 70, 0.9, 0], [100, 10, 128, 30, 0.9, 0]], np.float32)
+    inner = tile_rows_to_frame(rows, Window(100.0, 100.0, 128.0, 128.0, 1.0), (1000, 1000), 2.0)
+    assert inner[:, 0].tolist() == [150]  # the left and the right box touch inner edges
+    at_corner = tile_rows_to_frame(rows, Window(0.0, 0.0, 128.0, 128.0, 1.0), (1000, 1000), 2.0)
+    assert at_corner[:, 0].tolist() == [0, 50]  # the left edge is the frame's
+
+
+def test_a_box_an_earlier_window_holds_is_its_answer():
+    fine = Window(0.0, 0.0, 200.0, 200.0, 1.0)
+    band = Window(0.0, 0.0, 1000.0, 300.0, 0.5)
+    inside, elsewhere = box(100, 100, 30), box(600, 100, 30)
+    band_rows = np.array([[*inside, 0.8, 0], [*elsewhere, 0.8, 0]], np.float32)
+    kept_fine, kept_band = owned([np.zeros((0, 6), np.float32), band_rows], [fine, band])
+    assert kept_band[:, 0].tolist() == [elsewhere[0]]
+    edge = np.array([[*box(190, 100, 30), 0.8, 0]], np.float32)  # in the fine window, but no room around it
+    assert owned([np.zeros((0, 6), np.float32), edge], [fine, band])[1].shape[0] == 1
+
+
+def test_no_recent_frame_or_too_many_regions_means_the_whole_frame():
+    assert plan_frame(None, 7, HD, SETTINGS).whole_frame
+    assert not plan_frame(np.zeros((0, 4)), 7, HD, SETTINGS).whole_frame  # known: nothing there
+    crowd = np.array([box(x, y, 60) for x in range(60, 1900, 200) for y in range(60, 1060, 200)])
+    assert plan_frame(crowd, 7, HD, SETTINGS).whole_frame
+
+
+def test_guides_keep_the_newest_box_of_a_drone_and_the_drones_only_older_frames_saw():
+    memory = GuideMemory(RoiSettings(enabled=True, guide_frames=2, guide_min_score=0.3))
+    assert memory.guides(10) is None
+    memory.remember(8, np.array([[*box(100, 100, 20), 0.9], [*box(500, 500, 20), 0.9]], np.float32))
+    memory.remember(9, np.array([[*box(104, 101, 20), 0.9], [*box(900, 900, 20), 0.2]], np.float32))
+    guides = memory.guides(10)
+    assert guides.tolist() == [box(104, 101, 20), box(500, 500, 20)]  # 8's first drone is 9's; 0.2 too weak
+    assert memory.guides(11).tolist() == [box(104, 101, 20)]  # frame 8 is beyond guide_frames
+    assert memory.guides(12) is None
+
+
+@pytest.fixture(scope="module")
+def far_hd_frames():
+    """hd_far_30: 30 drones of about 35 px in 1920x1080 frames."""
+    from swarmtrack_camera.sim import Simulator, load_scenario
+
+    scenario = load_scenario("hd_far_30")
+    sim = Simulator(scenario, scenario.build_rig())
+    return [sim.step() for _ in range(6)]
+
+
+def test_roi_mode_finds_what_the_whole_frame_finds_at_a_fraction_of_the_pixels(far_hd_frames):
+    from swarmtrack_detector.backends import OnnxConfig, create_backend
+
+    backend = create_backend(OnnxConfig(execution_provider="cpu", intra_op_threads=1))
+    roi = RoiDetector(backend, RoiSettings(enabled=True))
+    found = total = 0
+    for index, frame in enumerate(far_hd_frames):
+        rows = roi.detect(frame.left, frame.seq)
+        plan = roi.last_plan
+        assert plan.whole_frame == (index == 0)  # the first frame has nothing to guide it
+        if index == 0:
+            continue
+        assert plan.pixels < 0.4 * HD[0] * HD[1]
+        whole = backend.detect(frame.left)
+        whole, rows = whole[whole[:, 4] >= 0.5], rows[rows[:, 4] >= 0.5]
+        total += whole.shape[0]
+        found += int((box_iou(whole[:, :4], rows[:, :4]).max(axis=1) >= 0.5).sum())
+        assert rows.shape[0] <= whole.shape[0] + 1  # no crop invents drones
+    assert total >= 5 * 25 and found >= 0.97 * total
