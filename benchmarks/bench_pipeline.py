@@ -1,8 +1,11 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30] [--model PATH] [--no-verify]
-        [--stereo-mode left_only|both] [--threads N] [--detectors N] [--serial-stereo] [--warmup 25]
-        [--rounds 3] [--json OUT]
+    .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30 | --scenarios hd_30 ...]
+        [--roi] [--model PATH] [--no-verify] [--stereo-mode left_only|both] [--threads N] [--detectors N]
+        [--serial-stereo] [--warmup 25] [--rounds 3] [--json OUT]
+
+``--scenarios`` runs bundled scenarios by name (hd_30, hd_far_30, swarm_60) instead of paper_N;
+``--roi`` runs the detector in ROI mode (swarmtrack_detector.roi), in the stage timing as in the services.
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
@@ -36,6 +39,7 @@ from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_cli.launcher import default_detectors, detector_threads
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.core import to_detections
+from swarmtrack_detector.roi import RoiDetector, RoiSettings
 from swarmtrack_detector.settings import DetectorSettings
 from swarmtrack_detector.stereo import right_partners, stereo_disparities
 from swarmtrack_eval.pipeline import Pipeline
@@ -54,11 +58,12 @@ def ms(samples: list[float]) -> float:
     return statistics.median(samples) * 1e3
 
 
-def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str) -> dict[str, float]:
+def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str, roi: RoiSettings) -> dict[str, float]:
     sc = load_scenario(scenario)
     rig = sc.build_rig()
     sim, backend = Simulator(sc, rig), create_backend(backend_cfg)
-    backend.warmup()
+    backend.warmup((rig.height, rig.width))
+    regions = RoiDetector(backend, roi) if roi.enabled else None
     tracker, match_cfg = Tracker3D(TrackerConfig()), StereoMatchConfig()
     settings = DetectorSettings()
     t_sim, t_det, t_tri, t_trk = [], [], [], []
@@ -67,7 +72,7 @@ def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str) -> di
         f = sim.step()
         t1 = time.perf_counter()
         if stereo_mode == "left_only":  # what the detector service does (DetectorService._detect)
-            left = backend.detect(f.left)
+            left = backend.detect(f.left) if regions is None else regions.detect(f.left, f.seq)
             disparities, residuals = stereo_disparities(f.left, f.right, left, *settings.disparity_search_px,
                                                         return_residuals=True)
             right = right_partners(left, disparities, residuals, settings.max_match_residual)
@@ -128,6 +133,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 30], choices=sorted(SCENARIOS))
+    parser.add_argument("--scenarios", nargs="+", default=None, metavar="NAME",
+                        help="bundled scenarios (or YAML paths) instead of --drones' paper_N")
+    parser.add_argument("--roi", action="store_true", help="the detector in ROI mode (roi.enabled)")
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                         help="detector backend (default: the shipped ONNX model, what the services run)")
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
@@ -152,7 +160,9 @@ def main() -> None:
         onnx_args = ({"model_path": args.model} if args.model else {}) | {"intra_op_threads": threads,
                                                                          "verify": not args.no_verify}
         backend_cfg = OnnxConfig(**onnx_args)
-    detector_extra = {"stereo_mode": args.stereo_mode, "overlap_stereo": not args.serial_stereo}
+    roi = RoiSettings(enabled=args.roi)
+    detector_extra = {"stereo_mode": args.stereo_mode, "overlap_stereo": not args.serial_stereo,
+                      **({"roi": {"enabled": True}} if args.roi else {})}
     # The services get the very config the stage timing uses, so both rows describe one detector.
     backend_env = backend_cfg.model_dump(mode="json", exclude_defaults=True) | {"type": backend_cfg.type}
     model = provenance.onnx_model(backend_cfg)  # the file the backend resolves, as the services do
@@ -162,18 +172,19 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
           f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
           f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.detectors} detector worker(s), "
-          f"{args.frames} frames per run after {args.warmup} warm-up frames")
-    header = ("drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
+          f"{args.frames} frames per run after {args.warmup} warm-up frames, ROI mode {'on' if args.roi else 'off'}")
+    header = ("scenario" if args.scenarios else "drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
               "e2e fps (camera at 25)", "dropped at 25 (why)", "latency p50 ms", "p95 ms",
               "p50 hops at 25: to detector / detect / to points / to tracks ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     rows = []
-    for n in args.drones:
-        stages = stage_times(SCENARIOS[n], args.frames, backend_cfg, args.stereo_mode)
-        flat = end_to_end(SCENARIOS[n], args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup)
+    runs = {name: name for name in args.scenarios} if args.scenarios else {n: SCENARIOS[n] for n in args.drones}
+    for n, scenario in runs.items():
+        stages = stage_times(scenario, args.frames, backend_cfg, args.stereo_mode, roi)
+        flat = end_to_end(scenario, args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup)
         # This machine's pace varies from minute to minute (a round's detect hop was 32 ms, the next
         # one's 54 ms): several rounds at 25 fps, the table shows the median one by frames dropped.
-        rounds = [end_to_end(SCENARIOS[n], args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
+        rounds = [end_to_end(scenario, args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
                   for _ in range(args.rounds)]
         live = sorted(rounds, key=lambda r: r["dropped"])[len(rounds) // 2]
         reasons = ", ".join(f"{k} {v}" for k, v in live["reasons"].items()) or "-"
@@ -183,7 +194,7 @@ def main() -> None:
                dropped, live["p50"], live["p95"],
                " / ".join(f"{v:.1f}" for v in live["hops"].values()))
         print("| " + " | ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row) + " |", flush=True)
-        rows.append({"drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": flat["fps"],
+        rows.append({"scenario" if args.scenarios else "drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": flat["fps"],
                      "fps_at_25": live["fps"], "dropped_at_25": live["dropped"], "dropped_reasons": live["reasons"],
                      "latency_p50_ms": live["p50"], "latency_p95_ms": live["p95"], "hops_p50_ms": live["hops"],
                      "rounds_at_25": [{k: r[k] for k in ("dropped", "reasons", "p50", "p95", "fps")} for r in rounds]})
@@ -194,7 +205,7 @@ def main() -> None:
             threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
             pinning="none", frames=args.frames, warmup_frames=args.warmup, rounds_at_25=args.rounds,
             detectors=args.detectors,
-            overlap_stereo=not args.serial_stereo),
+            overlap_stereo=not args.serial_stereo, roi=roi.model_dump() if args.roi else None),
             "header": list(header), "rows": rows})
 
 

@@ -203,6 +203,7 @@ class Recording:
     detected_seqs: frozenset[int]  # frames that reached a detector (the others found every detector busy)
     truth_arrivals: dict[int, float]  # wall clock, s: the camera's real pace
     dropped: dict[int, str] = field(default_factory=dict)  # seq -> reason, of frames announced dropped
+    detect_ms: dict[int, float] = field(default_factory=dict)  # seq -> the detector's time on the pair (its message's)
 
 
 @dataclass(frozen=True)

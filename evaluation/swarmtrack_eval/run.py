@@ -42,17 +42,19 @@ def detector_backend(backend: str = DEFAULT_BACKEND, model: Path | None = None) 
 
 
 def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
-           backend: dict | None = None, rig_id: str | None = None) -> Recording:
+           backend: dict | None = None, rig_id: str | None = None, detector_extra: dict | None = None) -> Recording:
     """Run one scenario through the real pipeline and keep what it published.
 
     ``backend`` is the detector's setting (see ``detector_backend``); default the shipped ONNX model.
-    ``rig_id``: which rig of a multi-rig scenario (None: the first).
+    ``rig_id``: which rig of a multi-rig scenario (None: the first). ``detector_extra``: further
+    detector settings (e.g. ``{"roi": {"enabled": True}}``).
     """
     scenario_path = resolve_scenario(scenario_path)  # a path, or a bundled scenario's name
     scenario = load_scenario(scenario_path).for_rig(rig_id)
     rig_extra = {} if rig_id is None else {"camera_extra": {"scenario_rig": rig_id}}
     with Pipeline(str(scenario_path.resolve()), workdir, max_frames=frames, speed=speed,
-                  backend=backend or detector_backend(), rig_id=scenario.rig_id, **rig_extra) as run:
+                  backend=backend or detector_backend(), rig_id=scenario.rig_id, detector_extra=detector_extra,
+                  **rig_extra) as run:
         run.wait_for_camera(timeout_s=120 + 4 * frames / scenario.fps)
         rec = run.recorder
         return Recording(
@@ -60,6 +62,7 @@ def record(scenario_path: Path, workdir: Path, frames: int, speed: float = 1.0,
             truth=dict(rec.truth), points=dict(rec.points), tracks=dict(rec.tracks),
             detected_seqs=frozenset(rec.detections), truth_arrivals=dict(rec.truth_arrivals),
             dropped={seq: msg.reason for seq, msg in rec.dropped.items()},
+            detect_ms={seq: msgs[0].detect_ms for seq, msgs in rec.detections.items()},
         )
 
 
