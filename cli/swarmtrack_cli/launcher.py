@@ -1,6 +1,6 @@
 """``swarmtrack``: run the whole system on one machine as separate local processes.
 
-    swarmtrack up [--detectors N (default 2)] [--scenario paper_10] [--api-port 8000] ...
+    swarmtrack up [--detectors N (default 2)] [--scenario paper_10] [--roi] [--api-port 8000] ...
     swarmtrack router [--listen tcp/127.0.0.1:7447] | swarmtrack router --host-file deploy/hosts/cpu.yaml
     swarmtrack host deploy/hosts/cpu.yaml [--set tracker.state_dir=/data]   (see swarmtrack_cli.hosts)
     swarmtrack record|replay|info ...   (see swarmtrack_cli.recording)
@@ -93,6 +93,7 @@ def local_host(args: argparse.Namespace, now: float | None = None) -> HostConfig
     per_rig = max(1, args.detectors // len(rigs)) if rigs else args.detectors
     if backend["type"] == "onnx":
         backend["intra_op_threads"] = detector_threads(per_rig * max(1, len(rigs)))
+    detector = {"backend": backend, **({"roi": {"enabled": True}} if args.roi else {})}
     # seq_origin clock: a camera the supervisor restarts goes on above the seqs in the history.
     camera = {"scenario": args.scenario, "speed": args.speed, "max_frames": args.max_frames, "seq_origin": "clock"}
     if args.source:  # a real stereo source instead of the simulator (see swarmtrack_camera.sources)
@@ -101,7 +102,7 @@ def local_host(args: argparse.Namespace, now: float | None = None) -> HostConfig
     state_dir = os.path.abspath(args.state_dir)
     if not rigs:
         services.update({"tracker": {"state_dir": state_dir}, "triangulator": {}})
-        services.update({f"detector-{i}": {"service": "detector", "instance_id": f"detector-{i}", "backend": backend}
+        services.update({f"detector-{i}": {"service": "detector", "instance_id": f"detector-{i}", **detector}
                          for i in range(per_rig)})
         services["camera"] = camera
         return HostConfig(host="local", router=HostRouter(listen=[args.router]), services=services)
@@ -111,7 +112,7 @@ def local_host(args: argparse.Namespace, now: float | None = None) -> HostConfig
         services[f"tracker-{rig}"] = {"service": "tracker", "rig_id": rig, "state_dir": state_dir}
         services[f"triangulator-{rig}"] = {"service": "triangulator", "rig_id": rig}
         services.update({f"detector-{rig}-{i}": {"service": "detector", "rig_id": rig,
-                                                 "instance_id": f"detector-{rig}-{i}", "backend": backend}
+                                                 "instance_id": f"detector-{rig}-{i}", **detector}
                          for i in range(per_rig)})
         services[f"camera-{rig}"] = {"service": "camera", **camera, "scenario_rig": rig,
                                      "frame_clock_epoch_s": epoch}
@@ -192,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     p_up.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                       help="detection backend: the shipped ONNX model (default) or the classical OpenCV one")
     p_up.add_argument("--model", default=None, help="another ONNX model (YOLOv6/v8/YOLO11 export) for the detectors")
+    p_up.add_argument("--roi", action="store_true",
+                      help="detectors in ROI mode: regions around the recent detections plus a discovery band a frame "
+                      "(for HD cameras: docs/hd.md)")
     p_up.add_argument("--source", default=None,
                       help="real stereo source config (JSON/YAML: video_pair, side_by_side, image_folders, live)")
     p_up.add_argument("--rig-file", default=None, help="rig of the --source (default: its calibration)")

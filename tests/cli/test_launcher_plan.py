@@ -23,7 +23,8 @@ def up_args(**overrides) -> argparse.Namespace:
     return argparse.Namespace(**{
         "router": "tcp/127.0.0.1:7447", "standby": False, "api_host": "127.0.0.1", "api_port": 8000,
         "history": "h.sqlite3", "state_dir": "state", "model": None, "backend": "onnx", "detectors": 2,
-        "scenario": "paper_10", "speed": 1.0, "max_frames": 0, "source": None, "rig_file": None, **overrides})
+        "scenario": "paper_10", "speed": 1.0, "max_frames": 0, "source": None, "rig_file": None, "roi": False,
+        **overrides})
 
 
 def test_the_plan_starts_the_asked_for_workers_with_their_threads(monkeypatch):
@@ -35,6 +36,20 @@ def test_the_plan_starts_the_asked_for_workers_with_their_threads(monkeypatch):
     backends = [json.loads(p.env["SWARMTRACK_DETECTOR_BACKEND"]) for p in detectors]
     assert backends == [{"type": "onnx", "intra_op_threads": 2}] * 2  # 8 cores: half of them, shared by two
     assert all(p.env["SWARMTRACK_CAMERA_SEQ_ORIGIN"] == "clock" for p in plan if p.name == "camera")
+
+
+def test_up_roi_puts_every_detector_in_roi_mode(monkeypatch):
+    from swarmtrack_detector.settings import DetectorSettings
+
+    for args in (up_args(roi=True, scenario="hd_far_30"), up_args(roi=True, scenario="crisscross_2rigs")):
+        detectors = [p for p in service_processes(local_host(args, now=1000.0)) if p.module == "swarmtrack_detector"]
+        assert detectors
+        for process in detectors:
+            for name, value in process.env.items():
+                monkeypatch.setenv(name, value)
+            assert DetectorSettings().roi.enabled
+    plain = [p for p in service_processes(local_host(up_args())) if p.module == "swarmtrack_detector"]
+    assert all("SWARMTRACK_DETECTOR_ROI" not in p.env for p in plain)
 
 
 def test_up_plans_its_machine_as_a_host_file_would(tmp_path):
