@@ -5,8 +5,10 @@ left image, on the image at half scale, and in ROI mode (swarmtrack_detector.roi
 detections guiding the next frames, as one worker does) on the same images, and prints per mode:
 ms a frame (p50 / p95, the model and the tiling together), the pixels the model saw a frame, the
 share of frames detected whole, and the left boxes' recall and precision against the simulator's
-boxes (IoU >= 0.5, drones at least half visible; detections scoring >= 0.5). One thread
-(``--threads``), the shipped int8 model unless ``--model``.
+boxes (IoU >= 0.5, drones at least half visible; detections scoring >= 0.5), and for
+``--appearing`` drones hidden (painted over with the scene behind them) until a frame of the first
+half, the frames from its appearance to its first detection scoring the tracker's new_track_score
+(where a track can start). One thread (``--threads``), the shipped int8 model unless ``--model``.
 
 ``pipeline``: runs each scenario and seed through the real services (swarmtrack_eval, lossless:
 every frame, so the scores do not depend on the machine's load) twice, whole frames and ROI mode,
@@ -24,6 +26,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -42,19 +45,19 @@ SCORE = 0.5
 MIN_VISIBLE = 0.5
 
 
-def matched(truth: np.ndarray, rows: np.ndarray) -> tuple[int, int]:
-    """(true boxes found, detections that found one), greedy by IoU."""
-    rows = rows[rows[:, 4] >= SCORE]
+def matched(truth: np.ndarray, rows: np.ndarray, score: float = SCORE) -> np.ndarray:
+    """(T,) bool: which true boxes a detection scoring >= score found, one-to-one, greedy by IoU."""
+    rows = rows[rows[:, 4] >= score]
+    found = np.zeros(truth.shape[0], dtype=bool)
     if truth.shape[0] == 0 or rows.shape[0] == 0:
-        return 0, 0
+        return found
     iou = box_iou(truth, rows[:, :4])
-    found = 0
     while iou.size and iou.max() >= MATCH_IOU:
         t, d = np.unravel_index(np.argmax(iou), iou.shape)
         iou[t, :] = 0.0
         iou[:, d] = 0.0
-        found += 1
-    return found, found
+        found[t] = True
+    return found
 
 
 def scenario_file(name: str) -> Path:
@@ -65,59 +68,102 @@ def scenario_file(name: str) -> Path:
     return evaluation if not Path(name).exists() and evaluation.exists() else resolve_scenario(name)
 
 
-def run_mode(name, detect, frames):
+@dataclass
+class View:
+    """One left image as the modes see it, with the simulator's boxes of the drones in it."""
+
+    seq: int
+    image: np.ndarray
+    truth: np.ndarray  # (T, 4) boxes of the drones at least MIN_VISIBLE visible (and appeared)
+    ids: np.ndarray  # (T,)
+
+
+def rendered_views(scenario_name: str, count: int, appearing: int, seed: int = 0) -> tuple[list[View], dict[int, int]]:
+    """The scenario's first ``count`` left images; ``appearing`` drones (drawn with ``seed``) are
+    painted over with the scene behind them until a frame drawn in [5, count / 2], so that they
+    appear there as a new drone does. Returns the views and each appearing drone's first frame."""
+    scenario = load_scenario(scenario_file(scenario_name))
+    sim = Simulator(scenario, scenario.build_rig())
+    rng = np.random.default_rng(seed)
+    hidden = rng.choice(scenario.n_drones, size=min(appearing, scenario.n_drones), replace=False)
+    first_frame = {int(k) + 1: int(rng.integers(5, max(count // 2, 6))) for k in hidden}  # SimFrame ids are 1..N
+    background = sim.backgrounds[0]
+    views = []
+    for _ in range(count):
+        frame = sim.step()
+        image = frame.left.copy()
+        shown = (frame.visible_left >= MIN_VISIBLE) & np.isfinite(frame.boxes_left[:, 0])
+        for k, drone in enumerate(frame.ids):
+            if frame.seq < first_frame.get(int(drone), 0) and np.isfinite(frame.boxes_left[k, 0]):
+                x0, y0, x1, y1 = np.round(frame.boxes_left[k] + [-3, -3, 3, 3]).astype(int).clip(0)
+                image[y0:y1, x0:x1] = background[y0:y1, x0:x1]
+                shown[k] = False
+        views.append(View(frame.seq, image, frame.boxes_left[shown], frame.ids[shown]))
+    return views, first_frame
+
+
+def run_mode(name, detect, views, first_frame, new_track_score: float):
+    """The mode's timing, pixels, recall and precision over the views, and each appearing drone's
+    frames from its appearance to its first detection scoring new_track_score (a track's start)."""
     times, pixels, whole = [], [], 0
     truths = found = dets = 0
-    for frame in frames:
+    discovered: dict[int, int] = {}
+    for view in views:
         t0 = time.perf_counter()
-        rows, frame_pixels, was_whole = detect(frame)
+        rows, frame_pixels, was_whole = detect(view)
         times.append(time.perf_counter() - t0)
         pixels.append(frame_pixels)
         whole += was_whole
-        visible = (frame.visible_left >= MIN_VISIBLE) & np.isfinite(frame.boxes_left[:, 0])
-        truth = frame.boxes_left[visible]
-        hit, _ = matched(truth, rows)
-        truths += truth.shape[0]
-        found += hit
+        truths += view.truth.shape[0]
+        found += int(matched(view.truth, rows).sum())
         dets += int((rows[:, 4] >= SCORE).sum())
+        for drone in view.ids[matched(view.truth, rows, new_track_score)]:
+            if int(drone) in first_frame and int(drone) not in discovered:
+                discovered[int(drone)] = view.seq - first_frame[int(drone)]
     times_ms = np.array(times[3:]) * 1e3  # the first frames warm the tile shapes
+    delays = list(discovered.values())
     return {"mode": name, "p50": np.percentile(times_ms, 50), "p95": np.percentile(times_ms, 95),
-            "mpx": np.mean(pixels) / 1e6, "whole": whole / len(frames),
-            "recall": found / max(truths, 1), "precision": found / max(dets, 1)}
+            "mpx": np.mean(pixels) / 1e6, "whole": whole / len(views),
+            "recall": found / max(truths, 1), "precision": found / max(dets, 1),
+            "found_new": f"{len(delays)}/{len(first_frame)}",
+            "delay": (f"{np.median(delays):.1f}/{max(delays)}" if delays else "-")}
 
 
 def frames_command(args) -> None:
+    from swarmtrack_tracker.core import TrackerConfig
+
     overrides = dict(item.split("=", 1) for item in args.set)
     settings = RoiSettings.model_validate({"enabled": True, **overrides})
     backend = create_backend(OnnxConfig(model_path=args.model, intra_op_threads=args.threads))
+    new_track_score = TrackerConfig().new_track_score
     print(f"{provenance.cpu_model()}, load {provenance.load_1min()} | model {backend.model_path.name}, "
-          f"{args.threads} thread(s) | {settings}")
-    print(f"{'scenario':<14} {'mode':<6} {'p50 ms':>7} {'p95 ms':>7} {'Mpx':>6} {'whole':>6} {'recall':>7} {'prec.':>6}")
+          f"{args.threads} thread(s) | {args.frames} frames, {args.appearing} drones appearing | {settings}")
+    print(f"{'scenario':<14} {'mode':<6} {'p50 ms':>7} {'p95 ms':>7} {'Mpx':>6} {'whole':>6} {'recall':>7} {'prec.':>6} "
+          f"{'new found':>9} {'frames to find p50/max':>22}")
     for scenario_name in args.scenarios:
-        scenario = load_scenario(scenario_file(scenario_name))
-        sim = Simulator(scenario, scenario.build_rig())
-        frames = [sim.step() for _ in range(args.frames)]
-        backend.warmup(frames[0].left.shape[:2])
-        full_pixels = frames[0].left.shape[0] * frames[0].left.shape[1]
+        views, first_frame = rendered_views(scenario_name, args.frames, args.appearing)
+        backend.warmup(views[0].image.shape[:2])
+        full_pixels = views[0].image.shape[0] * views[0].image.shape[1]
         roi = RoiDetector(backend, settings)
 
-        def full(frame):
-            return backend.detect(frame.left), full_pixels, True
+        def full(view):
+            return backend.detect(view.image), full_pixels, True
 
-        def half(frame):
-            small = cv2.resize(frame.left, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        def half(view):
+            small = cv2.resize(view.image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
             rows = backend.detect(small)
             rows[:, :4] *= 2.0
             return rows, full_pixels // 4, True
 
-        def tiled(frame):
-            rows = roi.detect(frame.left, frame.seq)
+        def tiled(view):
+            rows = roi.detect(view.image, view.seq)
             plan = roi.last_plan
             return rows, full_pixels if plan.whole_frame else plan.pixels, plan.whole_frame
 
-        for result in (run_mode("full", full, frames), run_mode("half", half, frames), run_mode("roi", tiled, frames)):
-            print(f"{scenario_name:<14} {result['mode']:<6} {result['p50']:7.1f} {result['p95']:7.1f} "
-                  f"{result['mpx']:6.2f} {result['whole']:6.2f} {result['recall']:7.3f} {result['precision']:6.3f}")
+        for mode, detect in (("full", full), ("half", half), ("roi", tiled)):
+            r = run_mode(mode, detect, views, first_frame, new_track_score)
+            print(f"{scenario_name:<14} {r['mode']:<6} {r['p50']:7.1f} {r['p95']:7.1f} {r['mpx']:6.2f} {r['whole']:6.2f} "
+                  f"{r['recall']:7.3f} {r['precision']:6.3f} {r['found_new']:>9} {r['delay']:>22}", flush=True)
 
 
 def confirmation_delays(rec, gate_m: float) -> tuple[list[int], list[int]]:
@@ -192,6 +238,8 @@ def main() -> None:
     frames.add_argument("--threads", type=int, default=1)
     frames.add_argument("--model", default=None, help="ONNX model (default: the shipped one)")
     frames.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="RoiSettings fields")
+    frames.add_argument("--appearing", type=int, default=5, help="drones hidden until a frame of the first half "
+                        "(painted over with the scene behind them): how soon each mode finds a new drone")
     pipeline = sub.add_parser("pipeline", help="MOTA, IDF1 and confirmation delay through the services")
     pipeline.add_argument("--scenarios", nargs="+", default=["tracking_10", "crisscross_20", "hd_far_30"])
     pipeline.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
