@@ -8,6 +8,7 @@ from pydantic import ValidationError
 
 from swarmtrack_detector.nms import box_iou
 from swarmtrack_detector.roi import (
+    GRID_PX,
     GuideMemory,
     RoiDetector,
     RoiSettings,
@@ -46,7 +47,11 @@ def test_a_small_drone_is_seen_in_full_resolution_and_a_large_one_downscaled():
     for window, (cx, cy, size) in ((small, (300, 300, 20)), (large, (1500, 600, 200))):
         assert window.width >= SETTINGS.context * size
         assert window.width * window.scale >= SETTINGS.min_window_px
-        assert window.x0 + window.width / 2 == pytest.approx(cx) and window.y0 + window.height / 2 == pytest.approx(cy)
+        room = (SETTINGS.context - 1) / 2  # the box's size times this on every side, at least
+        assert window.contains(np.array([box(cx, cy, size)]), room=room)[0]
+        # On the model's grid: the whole frame's stride lines, so a drone scores as in the whole frame.
+        for edge in (window.x0, window.y0, window.x0 + window.width, window.y0 + window.height):
+            assert edge * window.scale / GRID_PX == pytest.approx(round(edge * window.scale / GRID_PX), abs=0.05)
 
 
 def test_windows_are_clipped_to_the_frame():
@@ -92,10 +97,11 @@ def test_the_bands_cover_every_row_within_as_many_frames(bands):
             covered[int(band.y0):int(band.y0 + band.height)] = True
             assert band.width == HD[1] and band.scale == 0.5  # auto at 1920x1080
         assert covered.all()
-    # Neighbouring bands overlap by band_overlap_px on each side.
+    # Neighbouring bands overlap by at least band_overlap_px on each side (grown to the grid).
     if bands > 1:
         first, second = band_window(0, HD, settings), band_window(1, HD, settings)
-        assert first.y0 + first.height - second.y0 == pytest.approx(2 * 16)
+        assert first.y0 + first.height - second.y0 >= 2 * 16
+        assert second.y0 * second.scale % GRID_PX == 0
 
 
 def test_discovery_scale_auto_follows_the_frame_size():
@@ -191,3 +197,29 @@ def test_roi_mode_finds_what_the_whole_frame_finds_at_a_fraction_of_the_pixels(f
         found += int((box_iou(whole[:, :4], rows[:, :4]).max(axis=1) >= 0.5).sum())
         assert rows.shape[0] <= whole.shape[0] + 1  # no crop invents drones
     assert total >= 5 * 25 and found >= 0.97 * total
+
+
+def test_a_region_on_the_grid_scores_as_the_whole_frame_and_one_off_it_does_not():
+    """Why regions start on GRID_PX lines: a CNN is not shift-invariant below its stride. The
+    shipped model's proposals in a region on the grid match the whole frame's for every drone well
+    inside it; the same region shifted by 8 px changes some scores by far more."""
+    from swarmtrack_camera.sim import Simulator, load_scenario
+    from swarmtrack_detector.backends import OnnxConfig, create_backend
+
+    backend = create_backend(OnnxConfig(execution_provider="cpu", intra_op_threads=1, verify=False))
+    scenario = load_scenario("paper_30")
+    image = Simulator(scenario, scenario.build_rig()).step().left
+    whole = backend.propose_batch([image])[0]
+    whole = whole[whole[:, 4] >= 0.3]
+
+    def score_gap(offset: float) -> float:
+        region = Window(6 * GRID_PX + offset, 6 * GRID_PX + offset, 13 * GRID_PX, 13 * GRID_PX, 1.0)
+        rows = tile_rows_to_frame(backend.propose_batch([cut_tile(image, region)])[0], region, image.shape[:2], 2.0)
+        inner = whole[Window(region.x0 + 64, region.y0 + 64, region.width - 128, region.height - 128, 1.0)
+                      .contains(whole[:, :4])]
+        assert inner.shape[0] >= 10
+        iou = box_iou(inner[:, :4], rows[:, :4])
+        return float(np.abs(inner[:, 4] - rows[iou.argmax(axis=1), 4]).max())
+
+    assert score_gap(0.0) < 0.02
+    assert score_gap(8.0) > 0.05

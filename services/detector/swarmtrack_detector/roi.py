@@ -43,6 +43,11 @@ from .nms import empty_detections, select_detections
 # discovery_scale "auto" scans a frame's bands at the scale that brings it to about this many pixels
 # (the paper's 800x800, which the shipped model was made for), rounded down to a scale level.
 AUTO_DISCOVERY_PIXELS = 800 * 800
+# Every region starts and ends on a grid of this many model pixels (the largest stride of YOLO
+# models): a CNN is not shift-invariant below its stride, and a region off the whole frame's grid
+# scored the same drone differently (0.16 against 0.73 at full scale). Lone regions then also share
+# a few sizes, and each size goes through the model in one batch.
+GRID_PX = 32
 
 
 class RoiSettings(BaseModel):
@@ -112,17 +117,17 @@ class Window:
                 & (boxes[:, 2] + inset <= self.x0 + self.width) & (boxes[:, 3] + inset <= self.y0 + self.height))
 
 
-def _placed(centre: float, side: float, limit: int) -> float:
-    """The start of a window of ``side`` centred at ``centre``, shifted (not shrunk) into [0, limit]."""
-    return float(np.clip(centre - side / 2.0, 0.0, max(limit - side, 0.0)))
-
-
-SIDE_STEP_PX = 32
-
-
 def scale_level(scale: np.ndarray) -> np.ndarray:
     """Scales rounded down to the levels 1, 2^-1/2, 1/2, ...: guides of one level share regions."""
     return np.power(2.0, np.floor(2.0 * np.log2(np.minimum(scale, 1.0)) + 1e-9) / 2.0)
+
+
+def on_grid(rects: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Rectangles (K, 4) xyxy grown outwards to the nearest lines of a grid of GRID_PX model pixels
+    at each one's scale (K,), whole frame pixels (a union of two on one grid stays on it)."""
+    step = (GRID_PX / np.asarray(scales, dtype=np.float64))[:, None]  # frame pixels per grid cell
+    return np.concatenate([np.floor(np.floor(rects[:, :2] / step) * step),
+                           np.ceil(np.ceil(rects[:, 2:] / step) * step)], axis=1)
 
 
 def merge_rectangles(rects: np.ndarray) -> np.ndarray:
@@ -156,12 +161,10 @@ def guided_windows(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSe
         return []
     sizes = np.maximum(np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]), 1.0)
     levels = scale_level(settings.object_px / sizes)
-    # Sides rounded up to whole steps of the model's input, so that lone windows share a few sizes
-    # and go through the model in one batch each.
-    model_sides = np.ceil(np.maximum(settings.context * sizes * levels, settings.min_window_px) / SIDE_STEP_PX)
-    sides = model_sides * SIDE_STEP_PX / levels
+    sides = np.maximum(settings.context * sizes, settings.min_window_px / levels)
     centres = (boxes[:, :2] + boxes[:, 2:4]) / 2.0
-    squares = np.concatenate([centres - sides[:, None] / 2.0, centres + sides[:, None] / 2.0], axis=1)
+    squares = on_grid(np.concatenate([centres - sides[:, None] / 2.0, centres + sides[:, None] / 2.0], axis=1),
+                      levels)
     squares[:, [0, 2]] = np.clip(squares[:, [0, 2]], 0.0, width)  # (fancy indexing copies: no out=)
     squares[:, [1, 3]] = np.clip(squares[:, [1, 3]], 0.0, height)
     # A box that a coarser level's square (guided by a larger drone) already holds with room gets no
@@ -191,9 +194,11 @@ def band_window(band: int, image_hw: tuple[int, int], settings: RoiSettings) -> 
     ``band_overlap_px`` on each inner side, at ``discovery_scale``."""
     height, width = image_hw
     share = height / settings.discovery_bands
-    top = max(0.0, band * share - settings.band_overlap_px)
-    bottom = min(float(height), (band + 1) * share + settings.band_overlap_px)
-    return Window(0.0, top, float(width), bottom - top, settings.band_scale(image_hw))
+    scale = settings.band_scale(image_hw)
+    rows = np.array([[0.0, band * share - settings.band_overlap_px, width, (band + 1) * share + settings.band_overlap_px]])
+    _, top, _, bottom = on_grid(rows, np.array([scale]))[0]
+    top, bottom = max(0.0, top), min(float(height), bottom)
+    return Window(0.0, top, float(width), bottom - top, scale)
 
 
 def cut_tile(image: np.ndarray, window: Window, pad_value: int = 114) -> np.ndarray:
@@ -231,8 +236,9 @@ def tile_rows_to_frame(rows: np.ndarray, window: Window, image_hw: tuple[int, in
     if window.y0 + window.height < height - 0.5:
         cut |= boxes[:, 3] >= tile_h - edge_margin_px
     kept = rows[~cut].copy()
-    kept[:, [0, 2]] = kept[:, [0, 2]] / window.scale + window.x0
-    kept[:, [1, 3]] = kept[:, [1, 3]] / window.scale + window.y0
+    # The tile's own size per axis (its sides are whole pixels: a hair off the nominal scale).
+    kept[:, [0, 2]] = kept[:, [0, 2]] * (window.width / tile_w) + window.x0
+    kept[:, [1, 3]] = kept[:, [1, 3]] * (window.height / tile_h) + window.y0
     kept[:, [0, 2]] = np.clip(kept[:, [0, 2]], 0.0, width)
     kept[:, [1, 3]] = np.clip(kept[:, [1, 3]], 0.0, height)
     return kept
