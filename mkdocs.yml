@@ -56,6 +56,7 @@ nav:
   - Real cameras and recorded data: cameras.md
   - Viewers and ROS 2: viewers.md
   - Several rigs: fusion.md
+  - HD cameras and big swarms: hd.md
   - Evaluation and results:
       - Results: results.md
       - Evaluation: evaluation.md
