@@ -166,6 +166,9 @@ def test_guides_keep_the_newest_box_of_a_drone_and_the_drones_only_older_frames_
     assert guides.tolist() == [box(104, 101, 20), box(500, 500, 20)]  # 8's first drone is 9's; 0.2 too weak
     assert memory.guides(11).tolist() == [box(104, 101, 20)]  # frame 8 is beyond guide_frames
     assert memory.guides(12) is None
+    # A sequence that starts again (a replay onto a running worker) is not hidden by the old one's frames.
+    memory.remember(0, np.array([[*box(300, 300, 20), 0.9]], np.float32))
+    assert memory.guides(1).tolist() == [box(300, 300, 20)] and memory.guides(10) is None
 
 
 @pytest.fixture(scope="module")

@@ -303,6 +303,8 @@ class GuideMemory:
     def remember(self, seq: int, rows: np.ndarray) -> None:
         boxes = np.asarray(rows[rows[:, 4] >= self._settings.guide_min_score, :4], dtype=np.float32)
         with self._lock:
+            if self._frames and seq < max(self._frames) - 4 * self._settings.guide_frames:
+                self._frames.clear()  # the sequence started again (a replay, a camera reset): the old frames are stale
             self._frames[seq] = boxes
             if len(self._frames) > 4 * self._settings.guide_frames:
                 newest = max(self._frames)
