@@ -1,11 +1,13 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30 | --scenarios hd_30 ...]
-        [--roi] [--model PATH] [--no-verify] [--stereo-mode left_only|both] [--threads N] [--detectors N]
+        [--roi] [--prerender] [--model PATH] [--no-verify] [--stereo-mode left_only|both] [--threads N] [--detectors N]
         [--serial-stereo] [--warmup 25] [--rounds 3] [--json OUT]
 
 ``--scenarios`` runs bundled scenarios by name (hd_30, hd_far_30, swarm_60) instead of paper_N;
-``--roi`` runs the detector in ROI mode (swarmtrack_detector.roi), in the stage timing as in the services.
+``--roi`` runs the detector in ROI mode (swarmtrack_detector.roi), in the stage timing as in the services;
+``--prerender`` has the camera render its frames before it starts (a camera that renders nothing, as a
+real one or a replay: the end-to-end rows then carry no render cost).
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
@@ -136,6 +138,8 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=None, metavar="NAME",
                         help="bundled scenarios (or YAML paths) instead of --drones' paper_N")
     parser.add_argument("--roi", action="store_true", help="the detector in ROI mode (roi.enabled)")
+    parser.add_argument("--prerender", action="store_true", help="end to end, the camera renders its frames "
+                        "before it starts (prerender_frames): what a camera that renders nothing costs")
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                         help="detector backend (default: the shipped ONNX model, what the services run)")
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
@@ -172,19 +176,23 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
           f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
           f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.detectors} detector worker(s), "
-          f"{args.frames} frames per run after {args.warmup} warm-up frames, ROI mode {'on' if args.roi else 'off'}")
+          f"{args.frames} frames per run after {args.warmup} warm-up frames, ROI mode {'on' if args.roi else 'off'}, "
+          f"frames {'prerendered' if args.prerender else 'rendered live'}")
     header = ("scenario" if args.scenarios else "drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
               "e2e fps (camera at 25)", "dropped at 25 (why)", "latency p50 ms", "p95 ms",
               "p50 hops at 25: to detector / detect / to points / to tracks ms")
     print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
     rows = []
+    camera_extra = {"prerender_frames": args.warmup + args.frames} if args.prerender else None
     runs = {name: name for name in args.scenarios} if args.scenarios else {n: SCENARIOS[n] for n in args.drones}
     for n, scenario in runs.items():
         stages = stage_times(scenario, args.frames, backend_cfg, args.stereo_mode, roi)
-        flat = end_to_end(scenario, args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup)
+        flat = end_to_end(scenario, args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup,
+                          camera_extra)
         # This machine's pace varies from minute to minute (a round's detect hop was 32 ms, the next
         # one's 54 ms): several rounds at 25 fps, the table shows the median one by frames dropped.
-        rounds = [end_to_end(scenario, args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup)
+        rounds = [end_to_end(scenario, args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup,
+                             camera_extra)
                   for _ in range(args.rounds)]
         live = sorted(rounds, key=lambda r: r["dropped"])[len(rounds) // 2]
         reasons = ", ".join(f"{k} {v}" for k, v in live["reasons"].items()) or "-"
@@ -205,7 +213,8 @@ def main() -> None:
             threads=(threads or "ONNX Runtime's default") if backend_cfg.type == "onnx" else None,
             pinning="none", frames=args.frames, warmup_frames=args.warmup, rounds_at_25=args.rounds,
             detectors=args.detectors,
-            overlap_stereo=not args.serial_stereo, roi=roi.model_dump() if args.roi else None),
+            overlap_stereo=not args.serial_stereo, roi=roi.model_dump() if args.roi else None,
+            prerendered=args.prerender),
             "header": list(header), "rows": rows})
 
 

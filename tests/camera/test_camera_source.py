@@ -183,3 +183,4 @@ def test_source_settings_are_validated(videos, tmp_path):
     with pytest.raises(ValueError, match="64x48 but rig rig0 is 80x60"):
         provider.next_frame()
     provider.close()
+

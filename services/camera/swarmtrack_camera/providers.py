@@ -8,6 +8,7 @@ pairs; only the simulator has ground truth.
 from __future__ import annotations
 
 import abc
+import collections
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,9 +67,10 @@ class FrameProvider(abc.ABC):
 class SimulatedProvider(FrameProvider):
     """The simulated rig of a scenario; never ends."""
 
-    def __init__(self, scenario: str | Path, rig_id: str | None = None) -> None:
+    def __init__(self, scenario: str | Path, rig_id: str | None = None, prerender_frames: int = 0) -> None:
         """``scenario``: a bundled scenario name or a scenario YAML path; ``rig_id``: which of its
-        rigs (None: the first)."""
+        rigs (None: the first); ``prerender_frames``: frames rendered now and handed out later
+        without the render's cost (then the simulator renders on)."""
         from .sim import (  # the simulator's imports stay out of other tools
             Simulator,
             load_scenario,
@@ -78,15 +80,19 @@ class SimulatedProvider(FrameProvider):
         self.rig = self.scenario.build_rig()
         self.sim = Simulator(self.scenario, self.rig)
         self.frame_interval_s = 1.0 / self.scenario.fps
+        self._ready = collections.deque(self.sim.step() for _ in range(prerender_frames))
 
     def next_frame(self) -> ProvidedFrame:
-        frame = self.sim.step()
+        frame = self._ready.popleft() if self._ready else self.sim.step()
         return ProvidedFrame(frame.seq, frame.t, frame.left, frame.right, truth=frame)
 
     def next_t_s(self) -> float:
-        return self.sim.seq / self.scenario.fps
+        return self._ready[0].t if self._ready else self.sim.seq / self.scenario.fps
 
     def skip(self) -> tuple[int, float]:
+        if self._ready:
+            frame = self._ready.popleft()
+            return frame.seq, frame.t
         seq, t_s = self.sim.seq, self.next_t_s()
         self.sim.skip()
         return seq, t_s

@@ -57,7 +57,7 @@ def make_provider(settings: CameraSettings) -> FrameProvider:
     """The simulator of ``settings.scenario``, or the real source when ``settings.source`` is set."""
     if settings.source is not None:
         return SourceProvider(settings.source, settings.rig_file)
-    return SimulatedProvider(settings.scenario, settings.scenario_rig)  # a bundled name or a path
+    return SimulatedProvider(settings.scenario, settings.scenario_rig, settings.prerender_frames)  # a name or a path
 
 
 def prepare(settings: CameraSettings) -> dict:

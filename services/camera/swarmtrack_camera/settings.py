@@ -38,6 +38,10 @@ class CameraSettings(BaseSettings):
                                   "unpaced (speed 0); not for live cameras")
     max_frames: int = Field(0, ge=0, description="stop after this many frames of the source, frames skipped "
                             "unrendered (camera_behind) included (0: run until stopped)")
+    # Benchmarks of what a camera that renders nothing costs (a real camera, a replay): the first N
+    # frames are rendered before the frame clock starts, so the loop only hands them out.
+    prerender_frames: int = Field(0, ge=0, description="simulator: render this many frames before starting "
+                                  "(held in memory: 12 MB a 1920x1080 pair), then hand them out unrendered")
     encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = Field(90, ge=10, le=100)
     # 2: one frame detected while the next waits, so the detector never idles on a round trip;
@@ -72,6 +76,8 @@ class CameraSettings(BaseSettings):
             raise ValueError("a source needs rig_file or source.calibration: the triangulator needs its geometry")
         if self.frame_clock_epoch_s is not None and (self.source is not None or self.speed <= 0):
             raise ValueError("frame_clock_epoch_s: only for the simulator, paced (speed > 0)")
+        if self.prerender_frames and self.source is not None:
+            raise ValueError("prerender_frames: only for the simulator (a source's frames are not rendered)")
         if self.lossless and isinstance(self.source, LiveStereoConfig):
             raise ValueError("lossless: a live camera does not wait for the detectors (its frames would go stale)")
         return self
