@@ -137,18 +137,19 @@ def test_a_roi_worker_tiles_its_frames_guided_by_its_pool(router_endpoint, far_h
             send_frame(publisher, far_hd_frames[0])
             assert wait_for(lambda: len(received) == 1, 60.0)
             assert service.counters.get("roi.whole_frames") == 1 and len(received[0].left) >= 25
-            # Frame 5 comes after a frame (4) that another worker of the pool detected, and this
-            # worker's own frame 0 is beyond guide_frames (3): only the pool's boxes (here this
+            # Frame 13 comes after a frame (12) that another worker of the pool detected, and this
+            # worker's own frame 0 is beyond guide_frames (8): only the pool's boxes (here this
             # worker's of frame 0, republished as the other's) can guide it.
-            other = received[0].model_copy(update={"seq": 4, "producer": "det-other"})
+            assert settings.roi.guide_frames < 13
+            other = received[0].model_copy(update={"seq": 12, "producer": "det-other"})
             detections_pub = declare_publisher(session, keys.detections("rig0"))
             detections_pub.put(b"{not json", attachment=b'{"v": 1}')
             payload, attachment = schemas.encode(other)
             detections_pub.put(payload, attachment=attachment)
             assert wait_for(lambda: service.counters.get("guides.received") >= 3, 10.0)  # frame 0's own, two more
             assert service.counters.get("guides.malformed") == 1
-            # Simulator frames 1 and 2 go out as seq 5 and 6.
-            for seq, frame in ((5, far_hd_frames[1]), (6, far_hd_frames[2])):
+            # Simulator frames 1 and 2 go out as seq 13 and 14.
+            for seq, frame in ((13, far_hd_frames[1]), (14, far_hd_frames[2])):
                 payload, attachment = schemas.encode_frame(
                     {"rig_id": "rig0", "seq": seq, "capture_time_s": frame.t, "producer": "test"}, frame.left,
                     frame.right)
@@ -157,7 +158,7 @@ def test_a_roi_worker_tiles_its_frames_guided_by_its_pool(router_endpoint, far_h
             assert service.counters.get("roi.whole_frames") == 1 and service.counters.get("roi.tiled_frames") == 2
             assert service.counters.get("roi.tiles") >= 2
             ours = [m for m in received if m.producer == "det-test"]
-            assert [m.seq for m in ours] == [0, 5, 6]
+            assert [m.seq for m in ours] == [0, 13, 14]
             assert all(len(m.left) >= 25 for m in ours)
             assert all(d.disparity_px is not None for d in ours[-1].left if d.score > 0.7)
         finally:

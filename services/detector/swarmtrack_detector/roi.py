@@ -62,7 +62,10 @@ class RoiSettings(BaseModel):
     min_window_px: float = Field(96.0, ge=16.0, description="a guided region is at least this wide for the model")
     context: float = Field(3.0, ge=1.5, le=16.0, description="a guided window's side over its box's longer side "
                            "(room for the drone to move between frames)")
-    guide_frames: int = Field(3, ge=1, le=50, description="a frame's boxes guide the windows of the frames up to "
+    # A worker of a pool that falls behind sees every fifth frame or so, and the pool's newest boxes
+    # are as old: with 3 most frames then had no guide and were detected whole (measured at 25 fps
+    # in HD). A drone moves a fraction of its size a frame, so an 8-frame-old box still lies in its window.
+    guide_frames: int = Field(8, ge=1, le=50, description="a frame's boxes guide the windows of the frames up to "
                               "this many sequence numbers later")
     # The many boxes at the service's low floor (0.1) are mostly parts and echoes of drones already guided.
     guide_min_score: float = Field(0.3, ge=0.0, le=1.0, description="boxes scoring lower guide no window")
