@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 
@@ -32,16 +33,18 @@ def frame_publisher(session):
     return publisher
 
 
-def send_frame(publisher, frame) -> None:
+def send_frame(publisher, frame, seq: int | None = None) -> None:
+    """The simulator's frame, as frame ``seq`` (default its own)."""
     payload, attachment = schemas.encode_frame(
-        {"rig_id": "rig0", "seq": frame.seq, "capture_time_s": frame.t, "producer": "test"}, frame.left, frame.right)
+        {"rig_id": "rig0", "seq": frame.seq if seq is None else seq, "capture_time_s": frame.t, "producer": "test"},
+        frame.left, frame.right)
     publisher.put(payload, attachment=attachment)
 
 
-def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[schemas.DetectionsMsg]:
-    """Every frame sent at once to one worker (an inbox that holds them all) -> its DetectionsMsgs in arrival order."""
-    settings = DetectorSettings(bus=client_settings(endpoint), instance_id="det-test", overlap_stereo=overlap_stereo,
-                                inbox_size=FRAMES, preview_interval_s=0, stats_interval_s=0)
+@contextlib.contextmanager
+def running_worker(endpoint: str, settings: DetectorSettings):
+    """A worker of ``settings`` running on its own thread -> (the service, a client session, the
+    DetectionsMsgs its rig's key carries, in arrival order); stopped and closed on exit."""
     received: list[schemas.DetectionsMsg] = []
     service = DetectorService(settings)
     stop = threading.Event()
@@ -52,15 +55,23 @@ def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[sch
                                 Counters(), logging.getLogger("test"), "detections")
         runner.start()
         try:
-            publisher = frame_publisher(session)
-            for f in frames:
-                send_frame(publisher, f)
-            assert wait_for(lambda: len(received) == len(frames), 60.0), len(received)
+            yield service, session, received
         finally:
             stop.set()
             runner.join(10.0)
             service.close()
             sub.undeclare()
+
+
+def detect_over_the_bus(endpoint: str, frames, overlap_stereo: bool) -> list[schemas.DetectionsMsg]:
+    """Every frame sent at once to one worker (an inbox that holds them all) -> its DetectionsMsgs in arrival order."""
+    settings = DetectorSettings(bus=client_settings(endpoint), instance_id="det-test", overlap_stereo=overlap_stereo,
+                                inbox_size=FRAMES, preview_interval_s=0, stats_interval_s=0)
+    with running_worker(endpoint, settings) as (_, session, received):
+        publisher = frame_publisher(session)
+        for f in frames:
+            send_frame(publisher, f)
+        assert wait_for(lambda: len(received) == len(frames), 60.0), len(received)
     return received
 
 
@@ -123,46 +134,29 @@ def test_a_roi_worker_tiles_its_frames_guided_by_its_pool(router_endpoint, far_h
     the detections key is counted and dropped, and the worker goes on."""
     settings = DetectorSettings(bus=client_settings(router_endpoint), instance_id="det-test", inbox_size=FRAMES,
                                 preview_interval_s=0, stats_interval_s=0, roi={"enabled": True})
-    service = DetectorService(settings)
-    received: list[schemas.DetectionsMsg] = []
-    stop = threading.Event()
-    runner = threading.Thread(target=service.run, args=(stop,))
-    with client_session(router_endpoint) as session:
-        sub = subscribe_decoded(session, keys.detections("rig0"),
-                                lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a), received.append,
-                                Counters(), logging.getLogger("test"), "detections")
-        runner.start()
-        try:
-            publisher = frame_publisher(session)
-            send_frame(publisher, far_hd_frames[0])
-            assert wait_for(lambda: len(received) == 1, 60.0)
-            assert service.counters.get("roi.whole_frames") == 1 and len(received[0].left) >= 25
-            # Frame 13 comes after a frame (12) that another worker of the pool detected, and this
-            # worker's own frame 0 is beyond guide_frames (8): only the pool's boxes (here this
-            # worker's of frame 0, republished as the other's) can guide it.
-            assert settings.roi.guide_frames < 13
-            other = received[0].model_copy(update={"seq": 12, "producer": "det-other"})
-            detections_pub = declare_publisher(session, keys.detections("rig0"))
-            detections_pub.put(b"{not json", attachment=b'{"v": 1}')
-            payload, attachment = schemas.encode(other)
-            detections_pub.put(payload, attachment=attachment)
-            assert wait_for(lambda: service.counters.get("guides.received") >= 3, 10.0)  # frame 0's own, two more
-            assert service.counters.get("guides.malformed") == 1
-            # Simulator frames 1 and 2 go out as seq 13 and 14.
-            for seq, frame in ((13, far_hd_frames[1]), (14, far_hd_frames[2])):
-                payload, attachment = schemas.encode_frame(
-                    {"rig_id": "rig0", "seq": seq, "capture_time_s": frame.t, "producer": "test"}, frame.left,
-                    frame.right)
-                publisher.put(payload, attachment=attachment)
-            assert wait_for(lambda: len([m for m in received if m.producer == "det-test"]) == 3, 60.0)
-            assert service.counters.get("roi.whole_frames") == 1 and service.counters.get("roi.tiled_frames") == 2
-            assert service.counters.get("roi.tiles") >= 2
-            ours = [m for m in received if m.producer == "det-test"]
-            assert [m.seq for m in ours] == [0, 13, 14]
-            assert all(len(m.left) >= 25 for m in ours)
-            assert all(d.disparity_px is not None for d in ours[-1].left if d.score > 0.7)
-        finally:
-            stop.set()
-            runner.join(10.0)
-            service.close()
-            sub.undeclare()
+    with running_worker(router_endpoint, settings) as (service, session, received):
+        publisher = frame_publisher(session)
+        send_frame(publisher, far_hd_frames[0])
+        assert wait_for(lambda: len(received) == 1, 60.0)
+        assert service.counters.get("roi.whole_frames") == 1 and len(received[0].left) >= 25
+        # Frame 13 comes after a frame (12) that another worker of the pool detected, and this
+        # worker's own frame 0 is beyond guide_frames (8): only the pool's boxes (here this
+        # worker's of frame 0, republished as the other's) can guide it.
+        assert settings.roi.guide_frames < 13
+        other = received[0].model_copy(update={"seq": 12, "producer": "det-other"})
+        detections_pub = declare_publisher(session, keys.detections("rig0"))
+        detections_pub.put(b"{not json", attachment=b'{"v": 1}')
+        payload, attachment = schemas.encode(other)
+        detections_pub.put(payload, attachment=attachment)
+        assert wait_for(lambda: service.counters.get("guides.received") >= 3, 10.0)  # frame 0's own, two more
+        assert service.counters.get("guides.malformed") == 1
+        # Simulator frames 1 and 2 go out as seq 13 and 14.
+        send_frame(publisher, far_hd_frames[1], seq=13)
+        send_frame(publisher, far_hd_frames[2], seq=14)
+        assert wait_for(lambda: len([m for m in received if m.producer == "det-test"]) == 3, 60.0)
+        assert service.counters.get("roi.whole_frames") == 1 and service.counters.get("roi.tiled_frames") == 2
+        assert service.counters.get("roi.tiles") >= 2
+        ours = [m for m in received if m.producer == "det-test"]
+        assert [m.seq for m in ours] == [0, 13, 14]
+        assert all(len(m.left) >= 25 for m in ours)
+        assert all(d.disparity_px is not None for d in ours[-1].left if d.score > 0.7)
