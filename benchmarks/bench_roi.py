@@ -169,21 +169,20 @@ def frames_command(args) -> None:
 def confirmation_delays(rec, gate_m: float) -> tuple[list[int], list[int]]:
     """Frames from each drone's first frame in both views to the first frame a confirmed track
     matches it (within gate_m, one-to-one): (drones there from the first frame, drones that came later)."""
+    from swarmtrack_eval.evaluate import tracks_frame, truth_in_view
     from swarmtrack_eval.metrics import match_positions
 
     first_seen: dict[int, int] = {}
     confirmed_at: dict[int, int] = {}
     start = min(rec.truth)
     for seq in sorted(rec.truth):
-        drones = [d for d in rec.truth[seq].drones if d.box_left is not None and d.box_right is not None]
-        for d in drones:
-            first_seen.setdefault(d.id, seq)
-        tracks = [t for t in rec.tracks[seq].tracks if t.status == "confirmed"] if seq in rec.tracks else []
-        truth_pos = np.array([d.position for d in drones], float).reshape(-1, 3)
-        track_pos = np.array([t.position for t in tracks], float).reshape(-1, 3)
+        ids, truth_pos = truth_in_view(rec.truth[seq])
+        for drone in ids:
+            first_seen.setdefault(int(drone), seq)
+        track_pos = tracks_frame(rec.tracks[seq], ("confirmed",)).positions if seq in rec.tracks else np.zeros((0, 3))
         pairs, _ = match_positions(truth_pos, track_pos, gate_m)
         for row in np.asarray(pairs).reshape(-1, 2)[:, 0]:
-            confirmed_at.setdefault(drones[int(row)].id, seq)
+            confirmed_at.setdefault(int(ids[int(row)]), seq)
     delays = {i: confirmed_at[i] - first_seen[i] for i in first_seen if i in confirmed_at}
     return ([v for i, v in delays.items() if first_seen[i] == start],
             [v for i, v in delays.items() if first_seen[i] > start])
