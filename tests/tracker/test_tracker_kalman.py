@@ -80,10 +80,10 @@ def random_spd6(rng, count):
 
 
 def test_in_place_constant_velocity_prediction_equals_the_matrix_form():
-    """predict_constant_velocity (3x3 blocks, Q on the diagonals, in place, in chunks) equals
-    predict with F and each track's scaled Q, over more tracks than a chunk."""
+    """predict_constant_velocity (3x3 blocks, Q on the diagonals, in place, compiled) equals
+    predict with F and each track's scaled Q."""
     rng = np.random.default_rng(3)
-    count = 2 * kalman.CHUNK_TRACKS + 17
+    count = 4113
     states, covs = rng.normal(size=(count, 6)), random_spd6(rng, count)
     covs = (covs + covs.transpose(0, 2, 1)) / 2.0  # exactly symmetric
     factors = rng.uniform(0.25, 9.0, count)
@@ -96,19 +96,22 @@ def test_in_place_constant_velocity_prediction_equals_the_matrix_form():
     np.testing.assert_array_equal(covs[:, :3, :3], covs[:, :3, :3].transpose(0, 2, 1))  # still exactly
 
 
-def test_update_of_rows_in_place_equals_update_and_leaves_the_other_rows():
-    """update_rows (in place, in chunks) gives the measured rows what update gives them, over
-    more rows than a chunk, and leaves every other track as it was."""
+def test_update_of_rows_in_place_equals_filterpy_and_leaves_the_other_rows():
+    """update_rows (in place, rows in any order) gives each measured row what filterpy's update
+    gives it and leaves every other track as it was."""
     rng = np.random.default_rng(4)
-    count = 3 * kalman.CHUNK_TRACKS
+    count = 6144
     states, covs = rng.normal(size=(count, 6)), random_spd6(rng, count)
-    rows = np.flatnonzero(rng.random(count) < 0.8)
+    rows = rng.permutation(np.flatnonzero(rng.random(count) < 0.8))
     measured, measured_covs = rng.normal(size=(rows.size, 3)), random_spd(rng, rows.size, 0.02)
-    expected_states, expected_covs = kalman.update(states[rows], covs[rows], measured, measured_covs)
     before_states, before_covs = states.copy(), covs.copy()
     kalman.update_rows(states, covs, rows, measured, measured_covs)
-    np.testing.assert_allclose(states[rows], expected_states, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(covs[rows], expected_covs, rtol=0, atol=1e-12)
+    for k in rng.choice(rows.size, 60, replace=False):
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x, kf.P, kf.H = before_states[rows[k]].copy(), before_covs[rows[k]].copy(), kalman.MEASUREMENT_MATRIX.copy()
+        kf.update(measured[k], R=measured_covs[k])
+        np.testing.assert_allclose(states[rows[k]], kf.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(covs[rows[k]], kf.P, rtol=0, atol=1e-9)
     others = np.setdiff1d(np.arange(count), rows)
     np.testing.assert_array_equal(states[others], before_states[others])
     np.testing.assert_array_equal(covs[others], before_covs[others])

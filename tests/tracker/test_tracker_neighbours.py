@@ -2,8 +2,8 @@
 
 Guards: every pair within its query's radius is found and no other, whatever the scale, the
 spread of the radii (a few coasted tracks with wide balls), points far outside every ball, a
-sparse grid (binary search instead of the cell table), balls wider than the point set (every
-point a candidate) and a spread too large for a grid (the KD-tree fallback).
+sparse grid (points 1 km and 1e9 m apart), balls wider than the point set (every point a
+candidate) and a spread too large for a grid's keys (the KD-tree fallback).
 """
 
 import numpy as np
@@ -25,7 +25,6 @@ def found(queries, radii, points):
     return set(pairs)
 
 
-# 40 queries: every pair tested; 600: the grid.
 @pytest.mark.parametrize("num_queries", [40, 600])
 @pytest.mark.parametrize("scale", [0.01, 1.0, 300.0])
 @pytest.mark.parametrize("seed", range(3))
@@ -61,8 +60,9 @@ def test_far_points_sparse_grids_and_wide_balls():
     assert found(spread, np.full(600, 0.1), near) == brute_force(spread, np.full(600, 0.1), near)
 
 
-def test_more_queries_than_a_chunk_match_the_kd_tree():
-    """Ten thousand queries (answered in chunks) find what scipy's KD-tree finds."""
+def test_ten_thousand_queries_match_the_kd_tree():
+    """Ten thousand queries (more pairs than the first guess at their number) find what scipy's
+    KD-tree finds."""
     rng = np.random.default_rng(6)
     queries = rng.uniform(-7.0, 7.0, (10_000, 3))
     points = np.concatenate([queries[:9000] + rng.normal(0.0, 0.03, (9000, 3)), rng.uniform(-7.0, 7.0, (500, 3))])

@@ -10,7 +10,7 @@ neighbours.
 
 ``associate`` avoids the dense N x M problem: a grid search (neighbours.py) gives candidate
 pairs within a Euclidean radius that provably contains the gate, Mahalanobis distances are
-evaluated only for those (``gated_pairs``), and the admissible pairs split into connected
+evaluated only for those (``gated_pairs``, in a compiled loop), and the admissible pairs split into connected
 components that are solved independently (``solve_pairs``: components with one track or one
 detection, nearly all of them, vectorised; the others by linear_sum_assignment each).
 ``associate_dense`` solves the same problem in one dense matrix and is the reference it is
@@ -22,10 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .kalman import UPPER_TRIANGLE, mahalanobis_sq_of_entries
 from .neighbours import pairs_within
 
 _EMPTY = np.empty(0, dtype=np.intp)
@@ -84,20 +84,39 @@ DEFAULT_GATE_OPTIONS = GateOptions()
 
 def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx, gate,
                 options: GateOptions = DEFAULT_GATE_OPTIONS):
-    """Cost of the given pairs and whether each is admissible (see GateOptions).
-
-    Entry by entry (the residual's 3, the innovation covariance's upper 6), each a gather of
-    one column: gathering (K, 3, 3) blocks and taking their entries apart costs twice as much.
-    """
-    residuals = tuple(det_positions[:, i][det_idx] - track_positions[:, i][track_idx] for i in range(3))
-    innovation_covs = tuple(track_covs[:, i, j][track_idx] + det_covs[:, i, j][det_idx] for i, j in UPPER_TRIANGLE)
-    distances_sq, log_dets = mahalanobis_sq_of_entries(residuals, innovation_covs)
+    """Cost of the given pairs and whether each is admissible (see GateOptions)."""
+    distances_sq, log_dets, metric_sq = _pair_distances(track_positions, track_covs, det_positions, det_covs,
+                                                        track_idx, det_idx)
     inside = distances_sq <= gate
     if options.min_gate_m > 0.0 or options.max_gate_m < math.inf:
-        metric_sq = residuals[0] ** 2 + residuals[1] ** 2 + residuals[2] ** 2  # (K,)
         inside |= metric_sq <= options.min_gate_m**2
         inside &= metric_sq <= options.max_gate_m**2
     return _costs(distances_sq, log_dets, gate, options), inside
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx):  # pragma: no cover
+    """(K,) each for the pairs (track_idx, det_idx) (K,): the squared Mahalanobis distance
+    y^T S^-1 y, ln|S| and the squared metric distance |y|^2, with y = z_j - x_i and
+    S = P_i + R_j (kalman.mahalanobis_sq's closed form, pair by pair in compiled code)."""
+    count = track_idx.size
+    distances_sq, log_dets, metric_sq = np.empty(count), np.empty(count), np.empty(count)
+    for k in range(count):
+        i, j = track_idx[k], det_idx[k]
+        y0 = det_positions[j, 0] - track_positions[i, 0]
+        y1 = det_positions[j, 1] - track_positions[i, 1]
+        y2 = det_positions[j, 2] - track_positions[i, 2]
+        a, b, c = track_covs[i, 0, 0] + det_covs[j, 0, 0], track_covs[i, 0, 1] + det_covs[j, 0, 1], track_covs[i, 0, 2] + det_covs[j, 0, 2]
+        d, e, f = track_covs[i, 1, 1] + det_covs[j, 1, 1], track_covs[i, 1, 2] + det_covs[j, 1, 2], track_covs[i, 2, 2] + det_covs[j, 2, 2]
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        determinant = a * c00 + b * c01 + c * c02
+        quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                     + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
+        distances_sq[k] = quadratic / determinant
+        log_dets[k] = np.log(determinant)
+        metric_sq[k] = y0 * y0 + y1 * y1 + y2 * y2
+    return distances_sq, log_dets, metric_sq
 
 
 def _costs(distances_sq, log_dets, gate, options: GateOptions):
@@ -117,8 +136,8 @@ def candidate_pairs(track_positions: np.ndarray, track_covs: np.ndarray,
     """
     if track_positions.shape[0] == 0 or det_positions.shape[0] == 0:
         return _EMPTY, _EMPTY
-    max_det_trace = np.trace(det_covs, axis1=1, axis2=2).max()
-    radii = np.sqrt(gate * (np.trace(track_covs, axis1=1, axis2=2) + max_det_trace))  # (N,)
+    max_det_trace = (det_covs[:, 0, 0] + det_covs[:, 1, 1] + det_covs[:, 2, 2]).max()
+    radii = np.sqrt(gate * (track_covs[:, 0, 0] + track_covs[:, 1, 1] + track_covs[:, 2, 2] + max_det_trace))  # (N,)
     return pairs_within(track_positions, np.maximum(radii, min_radius_m), det_positions)
 
 

@@ -4,21 +4,20 @@ State per track: x = [px, py, pz, vx, vy, vz] (metres, metres/second), covarianc
 Measurement: a 3D position z with its own covariance R (from triangulation), H = [I3 0].
 Every function works on a stack of N tracks at once; the maths is exactly that of
 filterpy.kalman.KalmanFilter (predict: x = F x, P = F P F^T + Q; update with the Joseph form),
-which the tests check to ~1e-9.
+which the tests check to ~1e-9. The tracker's two steps per frame (predict_constant_velocity,
+update_rows) run in numba-compiled loops over the tracks, in place: a 6x6 filter is a few hundred
+flops, and numpy spent more on each step's temporaries than on them (measured in
+benchmarks/bench_tracker.py). The first call compiles them (cached on disk beside this file, or
+in NUMBA_CACHE_DIR).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 STATE_DIM = 6
 MEAS_DIM = 3
-
-# The batched steps work through at most this many tracks at a time, so that their temporaries
-# stay in the cache and in memory the allocator already holds: whole, ten thousand tracks'
-# temporaries were fresh pages every frame (about 5,900 page faults an update), which cost a
-# quarter of the update on the 2-core VM.
-CHUNK_TRACKS = 2048
 
 # H = [I3 0]: the filter observes position only.
 MEASUREMENT_MATRIX = np.hstack([np.eye(MEAS_DIM), np.zeros((MEAS_DIM, MEAS_DIM))])  # (3, 6)
@@ -77,26 +76,35 @@ def predict_constant_velocity(states: np.ndarray, state_covs: np.ndarray, dt: fl
     and state_covs (N, 6, 6).
 
     F P F^T in 3x3 blocks (pp' = pp + dt (pv + vp + dt vv), pv' = pv + dt vv, vp' = vp + dt vv,
-    vv' = vv) and Q on the blocks' diagonals only: the stacked 6x6 matmuls and the (N, 6, 6) Q
-    they need took 2.5 times as long for ten thousand tracks; and pv + vp keeps pp' as symmetric
-    as pp was.
+    vv' = vv) and Q on the blocks' diagonals only, one track at a time in compiled code: the
+    numpy form, however batched, paid for its temporaries (ten thousand tracks' covariances
+    moved to component-major and back every frame) more than for its arithmetic; and pv + vp
+    keeps pp' as symmetric as pp was.
     """
-    states[:, :3] += dt * states[:, 3:]
-    for start in range(0, state_covs.shape[0], CHUNK_TRACKS):
-        block = state_covs[start:start + CHUNK_TRACKS]
-        # Component-major (6, 6, C): each block's entries are rows along the tracks, where a
-        # strided (C, 3, 3) view would loop over 3 entries at a time.
-        covs = np.ascontiguousarray(np.moveaxis(block, 0, -1))
-        velocity_step = dt * covs[3:, 3:]
-        covs[:3, :3] += dt * (covs[:3, 3:] + covs[3:, :3] + velocity_step)  # before pv and vp change
-        covs[:3, 3:] += velocity_step
-        covs[3:, :3] += velocity_step
-        factors = noise_factors[start:start + CHUNK_TRACKS]
-        for axis in range(MEAS_DIM):
+    _predict_constant_velocity(states, state_covs, float(dt), np.ascontiguousarray(noise, dtype=float),
+                               np.ascontiguousarray(noise_factors, dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _predict_constant_velocity(states, state_covs, dt, noise, noise_factors):  # pragma: no cover (compiled)
+    for k in range(states.shape[0]):
+        covs = state_covs[k]
+        for i in range(3):
+            states[k, i] += dt * states[k, i + 3]
+            for j in range(3):  # pp first: it reads pv and vp before they change
+                covs[i, j] += dt * (covs[i, j + 3] + covs[i + 3, j] + dt * covs[i + 3, j + 3])
+        for i in range(3):
+            for j in range(3):
+                velocity_step = dt * covs[i + 3, j + 3]
+                covs[i, j + 3] += velocity_step
+                covs[i + 3, j] += velocity_step
+        factor = noise_factors[k]
+        for axis in range(3):
             # Q is a multiple of I3 in each block (white_acceleration_noise): only diagonals change.
-            for row, col in ((axis, axis), (axis, axis + 3), (axis + 3, axis), (axis + 3, axis + 3)):
-                covs[row, col] += factors * noise[row, col]
-        block[...] = np.moveaxis(covs, -1, 0)
+            covs[axis, axis] += factor * noise[axis, axis]
+            covs[axis, axis + 3] += factor * noise[axis, axis + 3]
+            covs[axis + 3, axis] += factor * noise[axis + 3, axis]
+            covs[axis + 3, axis + 3] += factor * noise[axis + 3, axis + 3]
 
 
 # The upper triangle of a symmetric 3x3 matrix, the only entries the closed forms read.
@@ -160,18 +168,12 @@ def fuse_measurements(rows: np.ndarray, positions: np.ndarray, covariances: np.n
 def mahalanobis_sq(residuals: np.ndarray, innovation_covs: np.ndarray):
     """Squared Mahalanobis distance y^T S^-1 y and ln|S| per pair.
 
-    residuals (K, 3), innovation_covs (K, 3, 3) -> (K,), (K,).
+    residuals (K, 3), innovation_covs (K, 3, 3) -> (K,), (K,). The quadratic form is taken on
+    the adjugate's six distinct entries, without building S^-1.
     """
-    return mahalanobis_sq_of_entries(tuple(residuals[:, i] for i in range(3)),
-                                     tuple(innovation_covs[:, i, j] for i, j in UPPER_TRIANGLE))
-
-
-def mahalanobis_sq_of_entries(residuals, innovation_covs):
-    """``mahalanobis_sq`` from the residuals' 3 entries and the innovation covariances' upper
-    triangle (UPPER_TRIANGLE's 6 entries), (K,) each. The quadratic form is taken on the
-    adjugate's six distinct entries, without building S^-1."""
-    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(*innovation_covs)
-    y0, y1, y2 = residuals
+    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(
+        *(innovation_covs[:, i, j] for i, j in UPPER_TRIANGLE))
+    y0, y1, y2 = residuals[:, 0], residuals[:, 1], residuals[:, 2]
     quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
                  + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
     return quadratic / determinants, np.log(determinants)
@@ -182,46 +184,60 @@ def update(states: np.ndarray, state_covs: np.ndarray, positions: np.ndarray,
     """Measurement update of K tracks with one position each.
 
     states (K, 6), state_covs (K, 6, 6), positions (K, 3), covariances (K, 3, 3) -> updated
-    states (K, 6), state covariances (K, 6, 6) (a view of a component-major array).
+    copies of states (K, 6) and state covariances (K, 6, 6).
     The Joseph form keeps P symmetric positive definite over long runs, as filterpy does.
     """
-    covs = np.ascontiguousarray(np.moveaxis(state_covs, 0, -1))  # (6, 6, K)
-    updated_states = _update_component_major(states, covs, positions, covariances)
-    return updated_states, np.moveaxis(covs, -1, 0)
+    updated_states, updated_covs = np.array(states, dtype=float), np.array(state_covs, dtype=float)
+    update_rows(updated_states, updated_covs, np.arange(updated_states.shape[0]), positions, covariances)
+    return updated_states, updated_covs
 
 
 def update_rows(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, positions: np.ndarray,
                 covariances: np.ndarray) -> None:
     """``update`` of the tracks ``rows`` (K,) of states (N, 6) and state_covs (N, 6, 6), in place,
-    with positions (K, 3) and covariances (K, 3, 3); in chunks of CHUNK_TRACKS (see there)."""
-    for start in range(0, rows.size, CHUNK_TRACKS):
-        chunk = slice(start, start + CHUNK_TRACKS)
-        covs = np.ascontiguousarray(np.moveaxis(np.take(state_covs, rows[chunk], axis=0), 0, -1))  # (6, 6, C)
-        states[rows[chunk]] = _update_component_major(states[rows[chunk]], covs, positions[chunk], covariances[chunk])
-        state_covs[rows[chunk]] = np.moveaxis(covs, -1, 0)
+    with positions (K, 3) and covariances (K, 3, 3); the other rows are left as they are.
 
-
-def _update_component_major(states: np.ndarray, covs: np.ndarray, positions: np.ndarray,
-                            covariances: np.ndarray) -> np.ndarray:
-    """The update of states (K, 6) (returned, updated) and covs (6, 6, K) (updated in place).
-
-    The products run component-major (one entry of every track's matrix per contiguous row), so
-    numpy's loops run along the tracks: a stack of 6x6 and 3x3 matmuls spends most of its time
-    in per-matrix overhead. The (6, 6, K) arrays are updated in place: on the 2-core VM a fresh
-    array of ten thousand tracks' covariances costs more in page faults than its arithmetic.
+    One track at a time in compiled code (see predict_constant_velocity); the products are
+    those of filterpy's Joseph form, factored: with A = I - K H, A P = P - K (H P), and
+    (A P) A^T + K R K^T = A P - (A P H^T - K R) K^T (for the optimal K the bracket is rounding).
     """
-    measured_covs = np.ascontiguousarray(np.moveaxis(covariances, 0, -1))  # (3, 3, K) R
-    innovation_covs = covs[:3, :3] + measured_covs  # (3, 3, K) S = H P H^T + R
-    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(
-        *(innovation_covs[i, j] for i, j in UPPER_TRIANGLE))
-    inverse_innovation = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]]) / determinants  # (3, 3, K)
-    gains = np.einsum("ijk,jlk->ilk", covs[:, :3], inverse_innovation)  # (6, 3, K) P H^T S^-1
-    residuals = positions - states[:, :3]  # (K, 3)
-    updated_states = states + np.einsum("ijk,kj->ki", gains, residuals)  # (K, 6)
-    # Joseph form A P A^T + K R K^T with A = I - K H, factored: A P = P - K (H P), and
-    # (A P) A^T + K R K^T = A P - (A P H^T - K R) K^T (for the optimal K the bracket is rounding).
-    product = np.einsum("ijk,jlk->ilk", gains, covs[:3])  # (6, 6, K) K H P
-    covs -= product  # A P
-    bracket = covs[:, :3] - np.einsum("ijk,jlk->ilk", gains, measured_covs)  # (6, 3, K)
-    covs -= np.einsum("ijk,ljk->ilk", bracket, gains, out=product)  # A P A^T + K R K^T
-    return updated_states
+    _update_rows(states, state_covs, np.ascontiguousarray(rows, dtype=np.intp),
+                 np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(covariances, dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _update_rows(states, state_covs, rows, positions, covariances):  # pragma: no cover (compiled)
+    gain = np.empty((6, 3))  # K = P H^T S^-1
+    inverse = np.empty((3, 3))  # S^-1
+    applied = np.empty((6, 6))  # A P
+    bracket = np.empty((6, 3))  # A P H^T - K R
+    for k in range(rows.size):
+        row = rows[k]
+        covs, measured_cov = state_covs[row], covariances[k]
+        a, b, c = covs[0, 0] + measured_cov[0, 0], covs[0, 1] + measured_cov[0, 1], covs[0, 2] + measured_cov[0, 2]
+        d, e, f = covs[1, 1] + measured_cov[1, 1], covs[1, 2] + measured_cov[1, 2], covs[2, 2] + measured_cov[2, 2]
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        determinant = a * c00 + b * c01 + c * c02
+        inverse[0, 0], inverse[0, 1], inverse[0, 2] = c00 / determinant, c01 / determinant, c02 / determinant
+        inverse[1, 1], inverse[1, 2], inverse[2, 2] = c11 / determinant, c12 / determinant, c22 / determinant
+        inverse[1, 0], inverse[2, 0], inverse[2, 1] = inverse[0, 1], inverse[0, 2], inverse[1, 2]
+        for i in range(6):
+            for j in range(3):
+                gain[i, j] = covs[i, 0] * inverse[0, j] + covs[i, 1] * inverse[1, j] + covs[i, 2] * inverse[2, j]
+        residual0 = positions[k, 0] - states[row, 0]
+        residual1 = positions[k, 1] - states[row, 1]
+        residual2 = positions[k, 2] - states[row, 2]
+        for i in range(6):
+            states[row, i] += gain[i, 0] * residual0 + gain[i, 1] * residual1 + gain[i, 2] * residual2
+        for i in range(6):
+            for j in range(6):
+                applied[i, j] = covs[i, j] - (gain[i, 0] * covs[0, j] + gain[i, 1] * covs[1, j] + gain[i, 2] * covs[2, j])
+        for i in range(6):
+            for j in range(3):
+                bracket[i, j] = applied[i, j] - (gain[i, 0] * measured_cov[0, j] + gain[i, 1] * measured_cov[1, j]
+                                                 + gain[i, 2] * measured_cov[2, j])
+        for i in range(6):
+            for j in range(6):
+                covs[i, j] = applied[i, j] - (bracket[i, 0] * gain[j, 0] + bracket[i, 1] * gain[j, 1]
+                                              + bracket[i, 2] * gain[j, 2])

@@ -90,6 +90,20 @@ def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarr
     return keep
 
 
+def _load_compiled_steps() -> None:
+    """Run a few updates of a scratch tracker through every compiled path of an update (the
+    filter's steps, the grid search and the pair-by-pair one, the pair costs), so that numba
+    loads them from its cache, or compiles them, now."""
+    rng = np.random.default_rng(0)
+    positions = rng.uniform(-2.0, 2.0, (64, 3))  # enough points for the grid, few births
+    covariances, scores = np.tile(np.eye(3) * 1e-4, (64, 1, 1)), np.full(64, 0.9)
+    scratch = Tracker3D()
+    for frame in range(3):
+        scratch.update(0.04 * frame, positions, covariances, scores)
+        positions = np.concatenate([positions, rng.uniform(-2.0, 2.0, (2, 3))])
+        covariances, scores = np.tile(np.eye(3) * 1e-4, (positions.shape[0], 1, 1)), np.full(positions.shape[0], 0.9)
+
+
 @dataclass(frozen=True)
 class TrackSnapshot:
     """Every live track after one update, ordered by id. K = number of live tracks."""
@@ -124,7 +138,12 @@ class Tracker3D:
     with increasing ids, deletions compact), so every step is a batched numpy operation over
     tracks. Every filter step is the motion model's: ``motion_model(config)`` (motion.py),
     constant velocity unless given another.
+
+    The filter, gating and neighbour search run compiled (numba); the first Tracker3D of a
+    process loads them (compiles them, the first time on a machine: seconds), so no update does.
     """
+
+    _steps_loaded = False  # per process, as numba's compiled functions are
 
     def __init__(self, config: TrackerConfig | None = None, first_id: int = 1,
                  motion_model: Callable[[TrackerConfig], MotionModel] = ConstantVelocity):
@@ -143,6 +162,9 @@ class Tracker3D:
         # innovation variance (report_calibration_weight); a property of the swarm, not of a
         # track, so it outlives the tracks (it is not part of TrackerState).
         self._coast_calibration = 1.0
+        if not Tracker3D._steps_loaded:  # the first tracker of the process
+            Tracker3D._steps_loaded = True
+            _load_compiled_steps()
 
     @property
     def next_id(self) -> int:
