@@ -143,3 +143,19 @@ def test_fused_measurements_update_as_filterpy_updating_with_each_in_turn():
     for row in once:
         k, u = np.flatnonzero(rows == row)[0], np.flatnonzero(fused_rows == row)[0]
         assert np.array_equal(fused[u], measured[k]) and np.array_equal(fused_covs[u], measured_covs[k])
+
+
+def test_damped_velocities_scale_the_velocity_rows_and_columns_of_the_covariance():
+    """damp_velocities(decay) on some rows: v * decay, the position-velocity blocks of P times
+    decay, the velocity block times decay squared (P stays the covariance of the damped
+    state); the other rows are left as they are."""
+    rng = np.random.default_rng(12)
+    states, covs = rng.normal(size=(50, 6)), random_spd6(rng, 50)
+    rows, decay = np.array([3, 17, 42, 0]), 0.8
+    expected_states, expected_covs = states.copy(), covs.copy()
+    damping = np.diag([1.0, 1.0, 1.0, decay, decay, decay])
+    expected_states[rows] = states[rows] @ damping
+    expected_covs[rows] = damping @ covs[rows] @ damping
+    kalman.damp_velocities(states, covs, rows, decay)
+    np.testing.assert_allclose(states, expected_states, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(covs, expected_covs, rtol=1e-15, atol=0)

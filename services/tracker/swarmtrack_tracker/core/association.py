@@ -10,9 +10,9 @@ neighbours.
 
 ``associate`` avoids the dense N x M problem: a grid search (neighbours.py) gives candidate
 pairs within a Euclidean radius that provably contains the gate, Mahalanobis distances are
-evaluated only for those (``gated_pairs``, in a compiled loop), and the admissible pairs split into connected
+evaluated only for those (``gated_pairs``), and the admissible pairs split into connected
 components that are solved independently (``solve_pairs``: components with one track or one
-detection, nearly all of them, vectorised; the others by linear_sum_assignment each).
+detection, nearly all of them, in one compiled pass; the others by linear_sum_assignment each).
 ``associate_dense`` solves the same problem in one dense matrix and is the reference it is
 tested against.
 """
@@ -178,26 +178,9 @@ def solve_pairs(track_idx: np.ndarray, det_idx: np.ndarray, costs: np.ndarray,
     """
     if track_idx.size == 0:
         return _EMPTY, _EMPTY
-    # A component with one track (or one detection) is a star: the track's detections have no
-    # other track. Stars are told from the pairs' degrees, without labelling the graph.
-    pairs_of_track, pairs_of_det = np.bincount(track_idx), np.bincount(det_idx)
-    det_only_here = pairs_of_det[det_idx] == 1  # (K,) the pair is its detection's only one
-    track_only_here = pairs_of_track[track_idx] == 1
-    one_track = np.bincount(track_idx, weights=det_only_here)[track_idx] == pairs_of_track[track_idx]
-    one_det = np.bincount(det_idx, weights=track_only_here)[det_idx] == pairs_of_det[det_idx]
-    lone = det_only_here & track_only_here  # a component of one pair
-    matched_tracks, matched_dets = [track_idx[lone]], [det_idx[lone]]
-
-    star = (one_track | one_det) & ~lone
-    if star.any():
-        # Label a star by its one track, or by its one detection after all track numbers.
-        labels = np.where(one_track, track_idx, pairs_of_track.size + det_idx)[star]
-        many_idx = np.where(one_track, det_idx, track_idx)[star]
-        picked = np.flatnonzero(star)[_star_choice(many_idx, costs[star], labels, max_cardinality)]
-        matched_tracks.append(track_idx[picked])
-        matched_dets.append(det_idx[picked])
-
-    rest = np.flatnonzero(~(one_track | one_det))
+    matched_tracks, matched_dets, in_star = _lone_and_stars(track_idx, det_idx, costs, max_cardinality)
+    matched_tracks, matched_dets = [matched_tracks], [matched_dets]
+    rest = np.flatnonzero(~in_star)
     if rest.size:
         pair_labels = _component_labels(track_idx[rest], det_idx[rest])
         by_component = np.argsort(pair_labels, kind="stable")
@@ -225,20 +208,59 @@ def _component_labels(track_idx: np.ndarray, det_idx: np.ndarray) -> np.ndarray:
             return track_labels[track_idx]
 
 
-def _star_choice(many_idx, costs, labels, max_cardinality: bool) -> np.ndarray:
-    """For the pairs (K,) of components with one track or one detection each (a star: it matches
-    one pair), the index of each component's pair that ``_solve_pairs`` would choose: the least
-    cost as its matrix holds it (max_cardinality: less the component's least), ties to the
-    lowest index on the star's many side ``many_idx`` (K,), as linear_sum_assignment breaks them."""
-    if max_cardinality:
-        least = np.full(int(labels.max()) + 1, np.inf)
-        np.minimum.at(least, labels, costs)
-        costs = costs - least[labels]
-    else:
-        costs = np.minimum(costs, 0.0)
-    order = np.lexsort((many_idx, costs, labels))
-    sorted_labels = labels[order]
-    return order[np.r_[True, sorted_labels[1:] != sorted_labels[:-1]]]  # each component's first
+@numba.njit(cache=True, nogil=True)
+def _lone_and_stars(track_idx, det_idx, costs, max_cardinality):  # pragma: no cover (compiled)
+    """The components with one track or one detection (a star: it matches one pair; a lone pair
+    is one), told from the pairs' degrees without labelling the graph: their matched tracks (S,)
+    and detections (S,), and (K,) whether each pair is in one. A star's pair is the one
+    ``_solve_pairs`` would choose: the least cost as its matrix holds it (max_cardinality: less
+    the star's least; else min(cost, 0)), ties to the lowest index on the star's many side, as
+    linear_sum_assignment breaks them."""
+    num_tracks, num_dets = track_idx.max() + 1, det_idx.max() + 1
+    pairs_of_track, pairs_of_det = np.zeros(num_tracks, np.int64), np.zeros(num_dets, np.int64)
+    for k in range(track_idx.size):
+        pairs_of_track[track_idx[k]] += 1
+        pairs_of_det[det_idx[k]] += 1
+    # A track's pairs whose detection has no other track (and the converse): all of them, a star.
+    exclusive_of_track, exclusive_of_det = np.zeros(num_tracks, np.int64), np.zeros(num_dets, np.int64)
+    for k in range(track_idx.size):
+        if pairs_of_det[det_idx[k]] == 1:
+            exclusive_of_track[track_idx[k]] += 1
+        if pairs_of_track[track_idx[k]] == 1:
+            exclusive_of_det[det_idx[k]] += 1
+    # A star labelled by its one track, or by its one detection after all track numbers.
+    labels = np.full(track_idx.size, -1, np.int64)
+    least = np.full(num_tracks + num_dets, np.inf)
+    for k in range(track_idx.size):
+        track, det = track_idx[k], det_idx[k]
+        if exclusive_of_track[track] == pairs_of_track[track]:
+            labels[k] = track
+        elif exclusive_of_det[det] == pairs_of_det[det]:
+            labels[k] = num_tracks + det
+        if labels[k] >= 0:
+            least[labels[k]] = min(least[labels[k]], costs[k])
+    best = np.full(num_tracks + num_dets, -1, np.int64)
+    best_cost = np.empty(num_tracks + num_dets)
+    count = 0
+    for k in range(track_idx.size):
+        label = labels[k]
+        if label < 0:
+            continue
+        cost = costs[k] - least[label] if max_cardinality else min(costs[k], 0.0)
+        many = det_idx[k] if label < num_tracks else track_idx[k]
+        chosen = best[label]
+        if chosen < 0:
+            count += 1
+        if chosen < 0 or cost < best_cost[label] or (
+                cost == best_cost[label] and many < (det_idx[chosen] if label < num_tracks else track_idx[chosen])):
+            best[label], best_cost[label] = k, cost
+    matched_tracks, matched_dets = np.empty(count, np.intp), np.empty(count, np.intp)
+    count = 0
+    for label in range(best.size):
+        if best[label] >= 0:
+            matched_tracks[count], matched_dets[count] = track_idx[best[label]], det_idx[best[label]]
+            count += 1
+    return matched_tracks, matched_dets, labels >= 0
 
 
 def associate_dense(track_positions: np.ndarray, track_covs: np.ndarray,

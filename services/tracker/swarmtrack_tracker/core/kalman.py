@@ -107,6 +107,22 @@ def _predict_constant_velocity(states, state_covs, dt, noise, noise_factors):  #
             covs[axis + 3, axis + 3] += factor * noise[axis + 3, axis + 3]
 
 
+def damp_velocities(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, decay: float) -> None:
+    """Scale the velocities of the tracks ``rows`` (K,) by ``decay``, in place, and their
+    covariance with them (the velocity rows and columns of P, the velocity block twice)."""
+    _damp_velocities(states, state_covs, np.ascontiguousarray(rows, dtype=np.intp), float(decay))
+
+
+@numba.njit(cache=True, nogil=True)
+def _damp_velocities(states, state_covs, rows, decay):  # pragma: no cover (compiled)
+    for row in rows:
+        for i in range(3, 6):
+            states[row, i] *= decay
+            for j in range(6):
+                state_covs[row, i, j] *= decay
+                state_covs[row, j, i] *= decay
+
+
 # The upper triangle of a symmetric 3x3 matrix, the only entries the closed forms read.
 UPPER_TRIANGLE = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 

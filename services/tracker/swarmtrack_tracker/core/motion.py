@@ -68,6 +68,4 @@ class ConstantVelocity:
         kalman.update_rows(tracks.states, tracks.state_covs, rows, measured, measured_covs)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
-        tracks.states[rows, 3:] *= decay
-        tracks.state_covs[rows, 3:, :] *= decay
-        tracks.state_covs[rows, :, 3:] *= decay
+        kalman.damp_velocities(tracks.states, tracks.state_covs, rows, decay)

@@ -69,6 +69,11 @@ class TrackStatus(enum.IntEnum):
     LOST = 2
 
 
+# The statuses as plain ints for the update's own reads: an IntEnum member's lookup
+# (EnumType.__getattr__) at the dozen places an update reads one cost about 0.2 ms a frame.
+_TENTATIVE, _CONFIRMED, _LOST = int(TrackStatus.TENTATIVE), int(TrackStatus.CONFIRMED), int(TrackStatus.LOST)
+
+
 def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarray,
                   min_separation: float) -> np.ndarray:
     """(B,) bool: which candidate positions (B, 3) start tracks, taken by descending score
@@ -190,7 +195,7 @@ class Tracker3D:
         self._tracks = TrackTable.empty(self._columns).extend(
             len(state), **{name: getattr(saved, name) for name in saved.columns})
         status = self._tracks.status
-        status[status == TrackStatus.CONFIRMED] = TrackStatus.LOST
+        status[status == _CONFIRMED] = _LOST
         self._last_t = state.last_t
         self._next_id = max(self._next_id, state.next_id)
         self._resuming = True
@@ -295,7 +300,7 @@ class Tracker3D:
         coast_velocity_half_life_s), then the motion model's prediction with each track's
         process noise."""
         half_life = self.config.coast_velocity_half_life_s
-        lost = np.flatnonzero(self._tracks.status == TrackStatus.LOST)
+        lost = np.flatnonzero(self._tracks.status == _LOST)
         if half_life is not None and lost.size:
             self.motion.damp_velocities(self._tracks, lost, 0.5 ** (dt / half_life))
         self.motion.predict(self._tracks, dt, self._process_noise_scales())
@@ -317,7 +322,7 @@ class Tracker3D:
         quantile, scales = self.config.swarm_accel_quantile, self._tracks.accel_scale
         if quantile is None:
             return scales
-        swarm = scales[self._tracks.status != TrackStatus.TENTATIVE]
+        swarm = scales[self._tracks.status != _TENTATIVE]
         floor = min(_quantile(swarm, quantile), 1.0) if swarm.size >= SWARM_MIN_TRACKS else 1.0
         return np.maximum(scales, floor)
 
@@ -343,11 +348,11 @@ class Tracker3D:
         weight = self.config.report_calibration_weight
         if weight is None:
             return
-        back = ((self._tracks.status[rows] == TrackStatus.LOST)
+        back = ((self._tracks.status[rows] == _LOST)
                 & (self._tracks.misses[rows] >= self.config.report_calibration_min_misses))
         if not back.any():
             return
-        predicted = np.trace(innovation_covs[back], axis1=1, axis2=2)  # (B,)
+        predicted = innovation_covs[back][:, (0, 1, 2), (0, 1, 2)].sum(axis=1)  # (B,)
         for ratio in np.einsum("bi,bi->b", residuals[back], residuals[back]) / predicted:
             self._coast_calibration += weight * (float(ratio) - self._coast_calibration)
 
@@ -373,12 +378,12 @@ class Tracker3D:
 
         high = scores >= cfg.high_score
         pair_high = high[det_idx]  # (K,) every other detection paired is a low-score one
-        high[match((status != TrackStatus.TENTATIVE)[track_idx] & pair_high)] = False
+        high[match((status != _TENTATIVE)[track_idx] & pair_high)] = False
         # The low-score stage (the still unmatched confirmed tracks with low-score detections) and
         # the tentative stage (tentative tracks with the high-score detections left) share no
         # track and no detection, so no component mixes them: one solve does both.
-        low_stage = ((status == TrackStatus.CONFIRMED) & (det_of_track < 0))[track_idx] & ~pair_high
-        match(low_stage | ((status == TrackStatus.TENTATIVE)[track_idx] & high[det_idx]))
+        low_stage = ((status == _CONFIRMED) & (det_of_track < 0))[track_idx] & ~pair_high
+        match(low_stage | ((status == _TENTATIVE)[track_idx] & high[det_idx]))
         return det_of_track
 
     def _advance_lifecycle(self, matched: np.ndarray, t: float) -> None:
@@ -390,10 +395,10 @@ class Tracker3D:
         tracks.last_seen[matched] = t
         tracks.last_measured[matched] = tracks.states[matched, :3]
         confirm = matched & (
-            (status == TrackStatus.LOST)
-            | ((status == TrackStatus.TENTATIVE) & (tracks.hits >= self.config.min_hits)))
-        status[confirm] = TrackStatus.CONFIRMED
-        status[~matched & (status == TrackStatus.CONFIRMED)] = TrackStatus.LOST
+            (status == _LOST)
+            | ((status == _TENTATIVE) & (tracks.hits >= self.config.min_hits)))
+        status[confirm] = _CONFIRMED
+        status[~matched & (status == _CONFIRMED)] = _LOST
 
     def _coast_in_bounds(self) -> np.ndarray:
         """(N,) bool: the prediction is within reach of the last measurement and in the volume."""
@@ -416,7 +421,7 @@ class Tracker3D:
         if cfg.lost_keep_max_std_m is not None:
             recent |= ((tracks.misses <= cfg.lost_keep_max_frames)
                        & (self._calibrated_variance() <= cfg.lost_keep_max_std_m**2))
-        return matched | ((tracks.status == TrackStatus.LOST) & recent & self._coast_in_bounds())
+        return matched | ((tracks.status == _LOST) & recent & self._coast_in_bounds())
 
     def _vote(self, rows: np.ndarray, classes: np.ndarray, scores: np.ndarray) -> None:
         """The measured tracks' class votes: the old ones decayed (class_vote_decay), then each
@@ -433,7 +438,7 @@ class Tracker3D:
         count = positions.shape[0]
         if not count:
             return {}
-        status = TrackStatus.CONFIRMED if self.config.min_hits <= 1 else TrackStatus.TENTATIVE
+        status = _CONFIRMED if self.config.min_hits <= 1 else _TENTATIVE
         votes = np.zeros((count, self._tracks.class_votes.shape[1]))
         votes[np.arange(count), classes] = scores
         ids = np.arange(self._next_id, self._next_id + count)
@@ -449,12 +454,13 @@ class Tracker3D:
             plausible &= tracks.misses <= cfg.report_lost_frames
         if cfg.report_lost_max_std_m is not None:
             plausible &= self._calibrated_variance() <= cfg.report_lost_max_std_m**2
-        return plausible | (tracks.status != TrackStatus.LOST)
+        return plausible | (tracks.status != _LOST)
 
     def _calibrated_variance(self) -> np.ndarray:
         """(N,) trace of each track's position covariance times the swarm's coasting calibration:
         the squared 1-sigma radius the report and keep bounds test."""
-        variance = np.trace(self._tracks.state_covs[:, :3, :3], axis1=1, axis2=2)  # (N,)
+        covs = self._tracks.state_covs
+        variance = covs[:, 0, 0] + covs[:, 1, 1] + covs[:, 2, 2]  # (N,)
         return variance * max(self._coast_calibration, COAST_CALIBRATION_MIN)
 
     def _snapshot(self, t: float, det_of_track: np.ndarray, set_rows: np.ndarray) -> TrackSnapshot:
