@@ -21,7 +21,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 # Distributions whose versions move the figures; the ones not installed are left out.
 PACKAGES = ("numpy", "scipy", "onnxruntime", "onnxruntime-gpu", "opencv-python-headless", "opencv-python",
-            "eclipse-zenoh", "filterpy", "fastapi")
+            "eclipse-zenoh", "filterpy", "numba", "fastapi")
 
 
 def _rel(path: Path | str) -> str:

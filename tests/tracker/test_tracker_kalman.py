@@ -159,3 +159,19 @@ def test_damped_velocities_scale_the_velocity_rows_and_columns_of_the_covariance
     kalman.damp_velocities(states, covs, rows, decay)
     np.testing.assert_allclose(states, expected_states, rtol=1e-15, atol=0)
     np.testing.assert_allclose(covs, expected_covs, rtol=1e-15, atol=0)
+
+
+def test_innovation_statistics_match_numpy_linalg():
+    """innovation_statistics: y^T S^-1 y, |y|^2 and trace(S) of each measured row's innovation
+    (y = z - H x, S = H P H^T + R), rows in any order, equal np.linalg's."""
+    rng = np.random.default_rng(13)
+    states, covs = rng.normal(size=(80, 6)), random_spd6(rng, 80)
+    rows = rng.permutation(80)[:30]
+    measured, measured_covs = rng.normal(size=(30, 3)), random_spd(rng, 30, 0.05)
+    nis, residuals_sq, traces = kalman.innovation_statistics(states, covs, rows, measured, measured_covs)
+    residuals = measured - states[rows, :3]
+    innovation_covs = covs[rows, :3, :3] + measured_covs
+    expected = np.einsum("ki,ki->k", residuals, np.linalg.solve(innovation_covs, residuals[..., None])[..., 0])
+    np.testing.assert_allclose(nis, expected, rtol=1e-9)
+    np.testing.assert_allclose(residuals_sq, np.sum(residuals**2, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(traces, np.trace(innovation_covs, axis1=1, axis2=2), rtol=1e-12)

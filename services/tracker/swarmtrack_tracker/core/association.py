@@ -98,7 +98,7 @@ def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx,
 def _pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx):  # pragma: no cover
     """(K,) each for the pairs (track_idx, det_idx) (K,): the squared Mahalanobis distance
     y^T S^-1 y, ln|S| and the squared metric distance |y|^2, with y = z_j - x_i and
-    S = P_i + R_j (kalman.mahalanobis_sq's closed form, pair by pair in compiled code)."""
+    S = P_i + R_j (kalman.innovation_statistics' closed form, pair by pair in compiled code)."""
     count = track_idx.size
     distances_sq, log_dets, metric_sq = np.empty(count), np.empty(count), np.empty(count)
     for k in range(count):

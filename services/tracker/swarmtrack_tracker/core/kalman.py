@@ -181,18 +181,37 @@ def fuse_measurements(rows: np.ndarray, positions: np.ndarray, covariances: np.n
     return unique, fused_positions, fused_covs
 
 
-def mahalanobis_sq(residuals: np.ndarray, innovation_covs: np.ndarray):
-    """Squared Mahalanobis distance y^T S^-1 y and ln|S| per pair.
+def innovation_statistics(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, positions: np.ndarray,
+                          covariances: np.ndarray):
+    """For the tracks ``rows`` (K,) of states (N, 6), state_covs (N, 6, 6) and their measured
+    positions (K, 3), covariances (K, 3, 3), before the update: the squared Mahalanobis distance
+    of each innovation y^T S^-1 y (the normalised innovation squared), |y|^2 and trace(S), (K,)
+    each, with y = z - H x and S = H P H^T + R. The quadratic form is taken on the adjugate's six
+    distinct entries, without building S^-1."""
+    return _innovation_statistics(states, state_covs, np.ascontiguousarray(rows, dtype=np.intp),
+                                  np.ascontiguousarray(positions, dtype=float),
+                                  np.ascontiguousarray(covariances, dtype=float))
 
-    residuals (K, 3), innovation_covs (K, 3, 3) -> (K,), (K,). The quadratic form is taken on
-    the adjugate's six distinct entries, without building S^-1.
-    """
-    (c00, c01, c02, c11, c12, c22), determinants = _adjugate_and_determinant(
-        *(innovation_covs[:, i, j] for i, j in UPPER_TRIANGLE))
-    y0, y1, y2 = residuals[:, 0], residuals[:, 1], residuals[:, 2]
-    quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
-                 + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
-    return quadratic / determinants, np.log(determinants)
+
+@numba.njit(cache=True, nogil=True)
+def _innovation_statistics(states, state_covs, rows, positions, covariances):  # pragma: no cover (compiled)
+    count = rows.size
+    distances_sq, residuals_sq, traces = np.empty(count), np.empty(count), np.empty(count)
+    for k in range(count):
+        covs, measured_cov = state_covs[rows[k]], covariances[k]
+        y0 = positions[k, 0] - states[rows[k], 0]
+        y1 = positions[k, 1] - states[rows[k], 1]
+        y2 = positions[k, 2] - states[rows[k], 2]
+        a, b, c = covs[0, 0] + measured_cov[0, 0], covs[0, 1] + measured_cov[0, 1], covs[0, 2] + measured_cov[0, 2]
+        d, e, f = covs[1, 1] + measured_cov[1, 1], covs[1, 2] + measured_cov[1, 2], covs[2, 2] + measured_cov[2, 2]
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                     + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
+        distances_sq[k] = quadratic / (a * c00 + b * c01 + c * c02)
+        residuals_sq[k] = y0 * y0 + y1 * y1 + y2 * y2
+        traces[k] = a + d + f
+    return distances_sq, residuals_sq, traces
 
 
 def update(states: np.ndarray, state_covs: np.ndarray, positions: np.ndarray,

@@ -96,17 +96,17 @@ def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarr
 
 
 def _load_compiled_steps() -> None:
-    """Run a few updates of a scratch tracker through every compiled path of an update (the
-    filter's steps, the grid search and the pair-by-pair one, the pair costs), so that numba
-    loads them from its cache, or compiles them, now."""
+    """Run a few updates of a scratch tracker through the compiled paths of an update (the
+    checks, the filter's steps, the coasting, the grid search and the pair-by-pair one, the pair
+    costs, the stars), so that numba loads them from its cache, or compiles them, now."""
     rng = np.random.default_rng(0)
-    positions = rng.uniform(-2.0, 2.0, (64, 3))  # enough points for the grid, few births
-    covariances, scores = np.tile(np.eye(3) * 1e-4, (64, 1, 1)), np.full(64, 0.9)
+    drones = rng.uniform(-2.0, 2.0, (64, 3))  # enough points for the grid
     scratch = Tracker3D()
-    for frame in range(3):
-        scratch.update(0.04 * frame, positions, covariances, scores)
-        positions = np.concatenate([positions, rng.uniform(-2.0, 2.0, (2, 3))])
-        covariances, scores = np.tile(np.eye(3) * 1e-4, (positions.shape[0], 1, 1)), np.full(positions.shape[0], 0.9)
+    for frame in range(4):
+        seen = drones[5:] if frame >= 2 else drones  # five tracks lost, then coasted
+        points = np.concatenate([seen, rng.uniform(-2.0, 2.0, (2, 3))])  # a few births
+        scratch.update(0.04 * frame, points, np.tile(np.eye(3) * 1e-4, (points.shape[0], 1, 1)),
+                       np.full(points.shape[0], 0.9))
 
 
 @dataclass(frozen=True)
@@ -249,7 +249,8 @@ class Tracker3D:
         self._advance_lifecycle(matched, t)
         keep = self._live_tracks(matched)
 
-        positions, covariances, scores, classes = (np.concatenate([c[i] for c in checked]) for i in range(4))
+        positions, covariances, scores, classes = checked[0] if len(checked) == 1 else (
+            np.concatenate([c[i] for c in checked]) for i in range(4))
         offsets = np.cumsum([0] + [c[2].shape[0] for c in checked])  # first row of each set
         used = np.zeros(scores.shape[0], dtype=bool)
         for first, det_of_track in zip(offsets, per_set):
@@ -309,10 +310,10 @@ class Tracker3D:
         """Update the tracks ``rows`` (K,) with their matched points (K, 3), covariances (K, 3, 3)."""
         tracks = self._tracks
         # The innovations before the update, which both adaptive rules read.
-        residuals = measured - tracks.states[rows, :3]  # (K, 3)
-        innovation_covs = tracks.state_covs[rows, :3, :3] + measured_covs  # (K, 3, 3)
-        self._calibrate_coasting(rows, residuals, innovation_covs)
-        self._adapt_process_noise(rows, residuals, innovation_covs)
+        nis, residuals_sq, innovation_traces = kalman.innovation_statistics(
+            tracks.states, tracks.state_covs, rows, measured, measured_covs)
+        self._calibrate_coasting(rows, residuals_sq, innovation_traces)
+        self._adapt_process_noise(rows, nis)
         self.motion.update(tracks, rows, measured, measured_covs)
 
     def _process_noise_scales(self) -> np.ndarray:
@@ -326,25 +327,24 @@ class Tracker3D:
         floor = min(_quantile(swarm, quantile), 1.0) if swarm.size >= SWARM_MIN_TRACKS else 1.0
         return np.maximum(scales, floor)
 
-    def _adapt_process_noise(self, rows: np.ndarray, residuals: np.ndarray, innovation_covs: np.ndarray) -> None:
+    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray) -> None:
         """Scale matched tracks' process noise by how their innovations compare with the
-        covariance: the normalised innovation squared (3 dof, mean 3) smoothed over a few
-        frames, its ratio to 3 nudging the scale (in [adaptive_accel_min_scale,
-        adaptive_accel_max_scale])."""
+        covariance: the normalised innovation squared (``nis`` (K,) of the ``rows``, 3 dof, mean
+        3) smoothed over a few frames, its ratio to 3 nudging the scale (in
+        [adaptive_accel_min_scale, adaptive_accel_max_scale])."""
         limit = self.config.adaptive_accel_max_scale
         if limit is None or limit == 1.0:
             return
         tracks = self._tracks
-        nis, _ = kalman.mahalanobis_sq(residuals, innovation_covs)  # (K,)
         tracks.nis[rows] = (1.0 - NIS_SMOOTHING) * tracks.nis[rows] + NIS_SMOOTHING * nis
         factor = (tracks.nis[rows] / 3.0) ** NIS_GAIN
         tracks.accel_scale[rows] = np.clip(tracks.accel_scale[rows] * factor,
                                            self.config.adaptive_accel_min_scale, limit)
 
-    def _calibrate_coasting(self, rows: np.ndarray, residuals: np.ndarray, innovation_covs: np.ndarray) -> None:
+    def _calibrate_coasting(self, rows: np.ndarray, residuals_sq: np.ndarray, innovation_traces: np.ndarray) -> None:
         """Fold the lost tracks among the matched ``rows`` (K,) that coasted long enough into the
-        swarm's ratio of squared innovation to predicted innovation variance; ``residuals``
-        (K, 3) and ``innovation_covs`` (K, 3, 3) are the rows' innovations before the update."""
+        swarm's ratio of squared innovation to predicted innovation variance; ``residuals_sq``
+        (K,) and ``innovation_traces`` (K,) are the rows' |y|^2 and trace(S) before the update."""
         weight = self.config.report_calibration_weight
         if weight is None:
             return
@@ -352,8 +352,7 @@ class Tracker3D:
                 & (self._tracks.misses[rows] >= self.config.report_calibration_min_misses))
         if not back.any():
             return
-        predicted = innovation_covs[back][:, (0, 1, 2), (0, 1, 2)].sum(axis=1)  # (B,)
-        for ratio in np.einsum("bi,bi->b", residuals[back], residuals[back]) / predicted:
+        for ratio in residuals_sq[back] / innovation_traces[back]:
             self._coast_calibration += weight * (float(ratio) - self._coast_calibration)
 
     def _associate(self, positions, covariances, scores) -> np.ndarray:

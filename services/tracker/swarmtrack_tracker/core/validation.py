@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
@@ -49,11 +50,20 @@ def validate_detections(positions, covariances, scores):
 
 def _symmetric(matrices: np.ndarray) -> bool:
     """np.allclose(matrices, their transposes, rtol=1e-9, atol=1e-15) for finite (M, 3, 3), on the
-    three off-diagonal pairs only (a diagonal always passes): allclose's full pass cost a tenth
-    of a ten-thousand-point update."""
-    upper, lower = matrices[:, (0, 0, 1), (1, 2, 2)], matrices[:, (1, 2, 2), (0, 0, 1)]  # (M, 3) each
-    # allclose tests each entry against its mirror, and the mirror against it.
-    return bool(np.all(np.abs(upper - lower) <= 1e-15 + 1e-9 * np.minimum(np.abs(upper), np.abs(lower))))
+    three off-diagonal pairs only (a diagonal always passes), in a compiled loop: allclose's full
+    pass cost a tenth of a ten-thousand-point update."""
+    return bool(_symmetric_entries(matrices))
+
+
+@numba.njit(cache=True, nogil=True)
+def _symmetric_entries(matrices):  # pragma: no cover (compiled)
+    for k in range(matrices.shape[0]):
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            upper, lower = matrices[k, i, j], matrices[k, j, i]
+            # allclose tests each entry against its mirror, and the mirror against it.
+            if not abs(upper - lower) <= 1e-15 + 1e-9 * min(abs(upper), abs(lower)):
+                return False
+    return True
 
 
 # A pivot above this share of its diagonal entry is positive whatever the rounding of its
@@ -65,9 +75,17 @@ def _clearly_positive_definite(matrices: np.ndarray) -> np.ndarray:
     """(M,) bool: the symmetric 3x3 matrices (M, 3, 3) whose Cholesky pivots, in closed form, are
     positive by a margin far above rounding, so np.linalg.cholesky (called on the others only:
     on a stack it is dominated by per-matrix overhead) would accept them too."""
-    a00, a01, a02 = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
-    a11, a12, a22 = matrices[:, 1, 1], matrices[:, 1, 2], matrices[:, 2, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):  # a zero pivot gives inf or nan: not clearly
+    return _pivots_clearly_positive(matrices, _PIVOT_MARGIN)
+
+
+# error_model numpy: a zero pivot gives inf or nan (not clearly positive), not an exception.
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pivots_clearly_positive(matrices, margin):  # pragma: no cover (compiled)
+    clear = np.empty(matrices.shape[0], dtype=np.bool_)
+    for k in range(matrices.shape[0]):
+        a00, a01, a02 = matrices[k, 0, 0], matrices[k, 0, 1], matrices[k, 0, 2]
+        a11, a12, a22 = matrices[k, 1, 1], matrices[k, 1, 2], matrices[k, 2, 2]
         pivot_1 = a11 - a01 * a01 / a00
         pivot_2 = a22 - a02 * a02 / a00 - (a12 - a02 * a01 / a00) ** 2 / pivot_1
-        return (a00 > 0) & (pivot_1 > _PIVOT_MARGIN * a11) & (pivot_2 > _PIVOT_MARGIN * a22)
+        clear[k] = (a00 > 0) and (pivot_1 > margin * a11) and (pivot_2 > margin * a22)
+    return clear
