@@ -18,6 +18,8 @@ $(RUNTIME_STAMP): $(addsuffix /pyproject.toml,$(SERVICES))
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
 	$(BIN)/python -m pip install -q $(addprefix -e ,$(SERVICES))
+	@echo "compiling the tracker's numba steps (once per machine)"
+	$(BIN)/python -c "from swarmtrack_tracker.core import Tracker3D; Tracker3D()"
 	touch $@
 
 # Tests also need the evaluation package, its peers and the test tools, and the dashboard's

@@ -7,6 +7,15 @@ from swarmtrack_shared.testing import local_router
 from swarmtrack_shared.testing_postgres import PostgresServer
 
 
+def pytest_sessionstart(session):
+    """Load the tracker's compiled steps (numba) before any test: a first compile on this machine,
+    or after an edit of a compiled function, takes seconds, and in a service a test starts it
+    would count against the test's readiness timeouts."""
+    from swarmtrack_tracker.core import Tracker3D
+
+    Tracker3D()
+
+
 @pytest.fixture
 def router_endpoint():
     """A real zenoh router on a free loopback port, for one test."""
