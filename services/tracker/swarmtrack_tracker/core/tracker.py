@@ -30,8 +30,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import kalman
 from .association import gated_pairs, solve_pairs
@@ -83,16 +83,24 @@ def spaced_births(candidates: np.ndarray, scores: np.ndarray, occupied: np.ndarr
     near, by = pairs_within(candidates, np.full(candidates.shape[0], min_separation), occupied)
     gaps = occupied[by] - candidates[near]
     keep[near[np.einsum("ki,ki->k", gaps, gaps) < min_separation**2]] = False  # one exactly at it does not block
-    pairs = cKDTree(candidates).query_pairs(min_separation, output_type="ndarray")  # (P, 2)
-    if pairs.size:
-        order = np.argsort(-scores, kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(order.size)
-        pairs = np.where((rank[pairs[:, 0]] < rank[pairs[:, 1]])[:, None], pairs, pairs[:, ::-1])  # (better, worse)
-        for i in order[np.isin(order, pairs[:, 0])]:  # the few candidates near a worse one
-            if keep[i]:
-                keep[pairs[pairs[:, 0] == i, 1]] = False
+    _drop_worse_neighbours(candidates, np.argsort(-scores, kind="stable"), keep, float(min_separation))
     return keep
+
+
+@numba.njit(cache=True, nogil=True)
+def _drop_worse_neighbours(candidates, order, keep, min_separation):  # pragma: no cover (compiled)
+    """In ``order`` (best first), each candidate still kept drops every later one within
+    min_separation (a dropped one drops none); pair by pair: the births of a frame are few."""
+    for rank in range(order.size):
+        better = order[rank]
+        if not keep[better]:
+            continue
+        for worse in order[rank + 1:]:
+            gap_x = candidates[worse, 0] - candidates[better, 0]
+            gap_y = candidates[worse, 1] - candidates[better, 1]
+            gap_z = candidates[worse, 2] - candidates[better, 2]
+            if gap_x * gap_x + gap_y * gap_y + gap_z * gap_z <= min_separation * min_separation:
+                keep[worse] = False
 
 
 def _load_compiled_steps() -> None:
