@@ -103,6 +103,41 @@ def _drop_worse_neighbours(candidates, order, keep, min_separation):  # pragma: 
                 keep[worse] = False
 
 
+@numba.njit(cache=True, nogil=True)
+def _lifecycle_step(status, hits, misses, last_seen, last_measured, states, state_covs, matched, t, min_hits,
+                    max_lost_frames, keep_frames, keep_variance, variance_factor, max_coast_sq, low, high):  # pragma: no cover
+    """Tracker3D._advance_lifecycle, track by track, in place; ``keep_variance`` the bound on the
+    calibrated variance (trace of the position covariance times ``variance_factor``) that keeps a
+    lost track up to ``keep_frames`` (-inf: none), ``max_coast_sq`` the squared coasting reach,
+    low and high (3,) the coast volume's corners (inf: unbounded)."""
+    keep = np.empty(status.size, dtype=np.bool_)
+    for k in range(status.size):
+        if matched[k]:
+            hits[k] += 1
+            misses[k] = 0
+            last_seen[k] = t
+            for axis in range(3):
+                last_measured[k, axis] = states[k, axis]
+            if status[k] == _LOST or (status[k] == _TENTATIVE and hits[k] >= min_hits):
+                status[k] = _CONFIRMED
+            keep[k] = True
+            continue
+        misses[k] += 1
+        if status[k] == _CONFIRMED:
+            status[k] = _LOST
+        if status[k] != _LOST:  # an unmatched tentative track
+            keep[k] = False
+            continue
+        variance = (state_covs[k, 0, 0] + state_covs[k, 1, 1] + state_covs[k, 2, 2]) * variance_factor
+        recent = misses[k] <= max_lost_frames or (misses[k] <= keep_frames and variance <= keep_variance)
+        strayed_sq, inside = 0.0, True
+        for axis in range(3):
+            strayed_sq += (states[k, axis] - last_measured[k, axis]) ** 2
+            inside = inside and low[axis] <= states[k, axis] <= high[axis]
+        keep[k] = recent and strayed_sq <= max_coast_sq and inside
+    return keep
+
+
 def _load_compiled_steps() -> None:
     """Run a few updates of a scratch tracker through the compiled paths of an update (the
     checks, the filter's steps, the coasting, the grid search and the pair-by-pair one, the pair
@@ -254,8 +289,7 @@ class Tracker3D:
 
         per_set = [self._associate(positions, covariances, scores) for positions, covariances, scores, _ in checked]
         matched = self._measure(checked, per_set)
-        self._advance_lifecycle(matched, t)
-        keep = self._live_tracks(matched)
+        keep = self._advance_lifecycle(matched, t)
 
         positions, covariances, scores, classes = checked[0] if len(checked) == 1 else (
             np.concatenate([c[i] for c in checked]) for i in range(4))
@@ -393,42 +427,22 @@ class Tracker3D:
         match(low_stage | ((status == _TENTATIVE)[track_idx] & high[det_idx]))
         return det_of_track
 
-    def _advance_lifecycle(self, matched: np.ndarray, t: float) -> None:
-        tracks = self._tracks
-        status = tracks.status
-        tracks.hits[matched] += 1
-        tracks.misses[matched] = 0
-        tracks.misses[~matched] += 1
-        tracks.last_seen[matched] = t
-        tracks.last_measured[matched] = tracks.states[matched, :3]
-        confirm = matched & (
-            (status == _LOST)
-            | ((status == _TENTATIVE) & (tracks.hits >= self.config.min_hits)))
-        status[confirm] = _CONFIRMED
-        status[~matched & (status == _CONFIRMED)] = _LOST
-
-    def _coast_in_bounds(self) -> np.ndarray:
-        """(N,) bool: the prediction is within reach of the last measurement and in the volume."""
-        cfg = self.config
-        positions, last_measured = self._tracks.states[:, :3], self._tracks.last_measured
-        ok = np.ones(positions.shape[0], dtype=bool)
-        if cfg.max_coast_distance_m is not None:
-            strayed = np.einsum("ki,ki->k", positions - last_measured, positions - last_measured)
-            ok &= strayed <= cfg.max_coast_distance_m**2
-        if cfg.coast_volume is not None:
-            low, high = np.asarray(cfg.coast_volume[0]), np.asarray(cfg.coast_volume[1])
-            ok &= np.all((positions >= low) & (positions <= high), axis=1)
-        return ok
-
-    def _live_tracks(self, matched: np.ndarray) -> np.ndarray:
-        """(N,) bool: the tracks to keep; unmatched tentative tracks and lost tracks coasted too
-        long or too far are deleted."""
+    def _advance_lifecycle(self, matched: np.ndarray, t: float) -> np.ndarray:
+        """Count each track's hits and misses (``matched`` (N,): measured this frame at time t),
+        confirm and lose tracks; returns (N,) bool: the tracks to keep. Unmatched tentative
+        tracks are deleted, and lost tracks coasted too long (beyond max_lost_frames, or
+        lost_keep_max_frames while their calibrated spread is within lost_keep_max_std_m), too
+        far from their last measurement (max_coast_distance_m) or out of coast_volume."""
         cfg, tracks = self.config, self._tracks
-        recent = tracks.misses <= cfg.max_lost_frames
-        if cfg.lost_keep_max_std_m is not None:
-            recent |= ((tracks.misses <= cfg.lost_keep_max_frames)
-                       & (self._calibrated_variance() <= cfg.lost_keep_max_std_m**2))
-        return matched | ((tracks.status == _LOST) & recent & self._coast_in_bounds())
+        no_bound = math.inf
+        low, high = ((np.full(3, -no_bound), np.full(3, no_bound)) if cfg.coast_volume is None
+                     else (np.asarray(cfg.coast_volume[0], dtype=float), np.asarray(cfg.coast_volume[1], dtype=float)))
+        return _lifecycle_step(
+            tracks.status, tracks.hits, tracks.misses, tracks.last_seen, tracks.last_measured, tracks.states,
+            tracks.state_covs, matched, float(t), cfg.min_hits, cfg.max_lost_frames, cfg.lost_keep_max_frames,
+            -no_bound if cfg.lost_keep_max_std_m is None else cfg.lost_keep_max_std_m**2,
+            max(self._coast_calibration, COAST_CALIBRATION_MIN),
+            no_bound if cfg.max_coast_distance_m is None else cfg.max_coast_distance_m**2, low, high)
 
     def _vote(self, rows: np.ndarray, classes: np.ndarray, scores: np.ndarray) -> None:
         """The measured tracks' class votes: the old ones decayed (class_vote_decay), then each
