@@ -4,8 +4,9 @@ scipy's cKDTree answers ``query_ball_point`` with one Python list per query, abo
 on the 2-core machine: at ten thousand tracks a quarter of an update went there. Here one
 compiled loop (numba) answers every query. The data points are sorted by the cell of a uniform
 grid over them whose cells along z have consecutive keys, so the points of a run of cells along
-z are one slice of the sorted points, found by binary search; each query takes the runs that
-cover its ball's bounding box, and the points in them are cut to the radius exactly. The cell is
+z are one slice of the sorted points, found in a table of each cell's first point (by binary
+search on a sparse grid); each query takes the runs that cover its ball's bounding box, and the
+points in them are cut to the radius exactly. A few queries test every point instead. The cell is
 twice a typical radius (the 90th percentile), so most queries take at most 4 runs of 2 cells; a
 coasted track's wider ball takes more, and one over more cells than there are points is tested
 against every point instead.
@@ -24,10 +25,12 @@ _TYPICAL_RADIUS_QUANTILE = 0.9
 # Points spread over more cells than an int64 key can number (queries with tiny radii over an
 # absurd box) fall back to the KD-tree.
 _MAX_CELLS = 2.0**62
-# Every pair is tested when there are at most this many pairs per query and point: sorting the
-# points into a grid costs about as much as testing them against 40 queries (measured: 55 births
-# against nine thousand tracks, 1.8 ms on a grid, 2.4 pair by pair).
-_BRUTE_FORCE_PAIRS_PER_POINT = 25
+# Every pair is tested when there are at most this many (the grid's set-up, about 50 us, tests
+# as many: 30 tracks' gating took 62 us on the grid, 10 us pair by pair) or at most this many per
+# query and point (sorting the points into a grid costs about as much as testing them against 10
+# queries: 55 births against nine thousand tracks took 0.44 ms on the grid, 2.4 ms pair by pair).
+_BRUTE_FORCE_PAIRS = 10_000
+_BRUTE_FORCE_PAIRS_PER_POINT = 8
 # Up to this many cells per point, each cell's first sorted point is tabulated; on a sparser grid
 # the runs are found by binary search instead.
 _DENSE_CELLS_PER_POINT = 8
@@ -43,13 +46,14 @@ def pairs_within(queries: np.ndarray, radii: np.ndarray, points: np.ndarray):
         return _EMPTY, _EMPTY
     queries, points = np.ascontiguousarray(queries, dtype=float), np.ascontiguousarray(points, dtype=float)
     radii = np.ascontiguousarray(radii, dtype=float)
+    pairs = num_queries * num_points
+    if pairs <= _BRUTE_FORCE_PAIRS or pairs <= _BRUTE_FORCE_PAIRS_PER_POINT * (num_queries + num_points):
+        return _all_pairs_within(queries, radii, points)
     rank = int(_TYPICAL_RADIUS_QUANTILE * (num_queries - 1))
     cell = 2.0 * float(np.partition(radii, rank)[rank])
     low, extent = _cell_bounds(points, cell)
     if not np.prod(extent) < _MAX_CELLS:
         return _tree_pairs(queries, radii, points)
-    if num_queries * num_points <= _BRUTE_FORCE_PAIRS_PER_POINT * (num_queries + num_points):
-        return _all_pairs_within(queries, radii, points)
     keys = _cell_keys(points, cell, low, extent)
     total_cells = int(np.prod(extent))
     if total_cells <= _DENSE_CELLS_PER_POINT * num_points:
