@@ -26,6 +26,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .kalman import pair_distances
 from .neighbours import pairs_within
 
 _EMPTY = np.empty(0, dtype=np.intp)
@@ -85,38 +86,13 @@ DEFAULT_GATE_OPTIONS = GateOptions()
 def _pair_costs(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx, gate,
                 options: GateOptions = DEFAULT_GATE_OPTIONS):
     """Cost of the given pairs and whether each is admissible (see GateOptions)."""
-    distances_sq, log_dets, metric_sq = _pair_distances(track_positions, track_covs, det_positions, det_covs,
-                                                        track_idx, det_idx)
+    distances_sq, log_dets, metric_sq = pair_distances(track_positions, track_covs, det_positions, det_covs,
+                                                       track_idx, det_idx)
     inside = distances_sq <= gate
     if options.min_gate_m > 0.0 or options.max_gate_m < math.inf:
         inside |= metric_sq <= options.min_gate_m**2
         inside &= metric_sq <= options.max_gate_m**2
     return _costs(distances_sq, log_dets, gate, options), inside
-
-
-@numba.njit(cache=True, nogil=True)
-def _pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx):  # pragma: no cover
-    """(K,) each for the pairs (track_idx, det_idx) (K,): the squared Mahalanobis distance
-    y^T S^-1 y, ln|S| and the squared metric distance |y|^2, with y = z_j - x_i and
-    S = P_i + R_j (kalman.innovation_statistics' closed form, pair by pair in compiled code)."""
-    count = track_idx.size
-    distances_sq, log_dets, metric_sq = np.empty(count), np.empty(count), np.empty(count)
-    for k in range(count):
-        i, j = track_idx[k], det_idx[k]
-        y0 = det_positions[j, 0] - track_positions[i, 0]
-        y1 = det_positions[j, 1] - track_positions[i, 1]
-        y2 = det_positions[j, 2] - track_positions[i, 2]
-        a, b, c = track_covs[i, 0, 0] + det_covs[j, 0, 0], track_covs[i, 0, 1] + det_covs[j, 0, 1], track_covs[i, 0, 2] + det_covs[j, 0, 2]
-        d, e, f = track_covs[i, 1, 1] + det_covs[j, 1, 1], track_covs[i, 1, 2] + det_covs[j, 1, 2], track_covs[i, 2, 2] + det_covs[j, 2, 2]
-        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-        determinant = a * c00 + b * c01 + c * c02
-        quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
-                     + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
-        distances_sq[k] = quadratic / determinant
-        log_dets[k] = np.log(determinant)
-        metric_sq[k] = y0 * y0 + y1 * y1 + y2 * y2
-    return distances_sq, log_dets, metric_sq
 
 
 def _costs(distances_sq, log_dets, gate, options: GateOptions):

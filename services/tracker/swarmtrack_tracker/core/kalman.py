@@ -181,6 +181,50 @@ def fuse_measurements(rows: np.ndarray, positions: np.ndarray, covariances: np.n
     return unique, fused_positions, fused_covs
 
 
+@numba.njit(cache=True, nogil=True)
+def _adjugate_3x3(a, b, c, d, e, f):  # pragma: no cover (compiled)
+    """``_adjugate_and_determinant`` of one matrix, for the compiled loops: the adjugate's upper
+    triangle (00, 01, 02, 11, 12, 22) and the determinant. The loops that call it live in this
+    file: numba's cache notices an edit of the caller's own file only."""
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    return c00, c01, c02, c11, c12, c22, a * c00 + b * c01 + c * c02
+
+
+@numba.njit(cache=True, nogil=True)
+def _mahalanobis_sq(a, b, c, d, e, f, y0, y1, y2):  # pragma: no cover (compiled)
+    """y^T S^-1 y and |S| for the symmetric S with upper triangle a..f, on S's adjugate."""
+    c00, c01, c02, c11, c12, c22, determinant = _adjugate_3x3(a, b, c, d, e, f)
+    quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                 + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
+    return quadratic / determinant, determinant
+
+
+def pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx):
+    """(K,) each for the pairs (track_idx, det_idx) (K,) of tracks (positions (N, 3), position
+    covariances (N, 3, 3)) and detections ((M, 3), (M, 3, 3)): the squared Mahalanobis distance
+    y^T S^-1 y, ln|S| and the squared metric distance |y|^2, with y = z_j - x_i and S = P_i + R_j."""
+    return _pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_distances(track_positions, track_covs, det_positions, det_covs, track_idx, det_idx):  # pragma: no cover
+    count = track_idx.size
+    distances_sq, log_dets, metric_sq = np.empty(count), np.empty(count), np.empty(count)
+    for k in range(count):
+        i, j = track_idx[k], det_idx[k]
+        y0 = det_positions[j, 0] - track_positions[i, 0]
+        y1 = det_positions[j, 1] - track_positions[i, 1]
+        y2 = det_positions[j, 2] - track_positions[i, 2]
+        distances_sq[k], determinant = _mahalanobis_sq(
+            track_covs[i, 0, 0] + det_covs[j, 0, 0], track_covs[i, 0, 1] + det_covs[j, 0, 1],
+            track_covs[i, 0, 2] + det_covs[j, 0, 2], track_covs[i, 1, 1] + det_covs[j, 1, 1],
+            track_covs[i, 1, 2] + det_covs[j, 1, 2], track_covs[i, 2, 2] + det_covs[j, 2, 2], y0, y1, y2)
+        log_dets[k] = np.log(determinant)
+        metric_sq[k] = y0 * y0 + y1 * y1 + y2 * y2
+    return distances_sq, log_dets, metric_sq
+
+
 def innovation_statistics(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, positions: np.ndarray,
                           covariances: np.ndarray):
     """For the tracks ``rows`` (K,) of states (N, 6), state_covs (N, 6, 6) and their measured
@@ -204,11 +248,7 @@ def _innovation_statistics(states, state_covs, rows, positions, covariances):  #
         y2 = positions[k, 2] - states[rows[k], 2]
         a, b, c = covs[0, 0] + measured_cov[0, 0], covs[0, 1] + measured_cov[0, 1], covs[0, 2] + measured_cov[0, 2]
         d, e, f = covs[1, 1] + measured_cov[1, 1], covs[1, 2] + measured_cov[1, 2], covs[2, 2] + measured_cov[2, 2]
-        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-        quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
-                     + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
-        distances_sq[k] = quadratic / (a * c00 + b * c01 + c * c02)
+        distances_sq[k], _ = _mahalanobis_sq(a, b, c, d, e, f, y0, y1, y2)
         residuals_sq[k] = y0 * y0 + y1 * y1 + y2 * y2
         traces[k] = a + d + f
     return distances_sq, residuals_sq, traces
@@ -251,9 +291,7 @@ def _update_rows(states, state_covs, rows, positions, covariances):  # pragma: n
         covs, measured_cov = state_covs[row], covariances[k]
         a, b, c = covs[0, 0] + measured_cov[0, 0], covs[0, 1] + measured_cov[0, 1], covs[0, 2] + measured_cov[0, 2]
         d, e, f = covs[1, 1] + measured_cov[1, 1], covs[1, 2] + measured_cov[1, 2], covs[2, 2] + measured_cov[2, 2]
-        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-        determinant = a * c00 + b * c01 + c * c02
+        c00, c01, c02, c11, c12, c22, determinant = _adjugate_3x3(a, b, c, d, e, f)
         inverse[0, 0], inverse[0, 1], inverse[0, 2] = c00 / determinant, c01 / determinant, c02 / determinant
         inverse[1, 1], inverse[1, 2], inverse[2, 2] = c11 / determinant, c12 / determinant, c22 / determinant
         inverse[1, 0], inverse[2, 0], inverse[2, 1] = inverse[0, 1], inverse[0, 2], inverse[1, 2]

@@ -441,7 +441,7 @@ class Tracker3D:
             tracks.status, tracks.hits, tracks.misses, tracks.last_seen, tracks.last_measured, tracks.states,
             tracks.state_covs, matched, float(t), cfg.min_hits, cfg.max_lost_frames, cfg.lost_keep_max_frames,
             -no_bound if cfg.lost_keep_max_std_m is None else cfg.lost_keep_max_std_m**2,
-            max(self._coast_calibration, COAST_CALIBRATION_MIN),
+            self._variance_calibration(),
             no_bound if cfg.max_coast_distance_m is None else cfg.max_coast_distance_m**2, low, high)
 
     def _vote(self, rows: np.ndarray, classes: np.ndarray, scores: np.ndarray) -> None:
@@ -482,7 +482,11 @@ class Tracker3D:
         the squared 1-sigma radius the report and keep bounds test."""
         covs = self._tracks.state_covs
         variance = covs[:, 0, 0] + covs[:, 1, 1] + covs[:, 2, 2]  # (N,)
-        return variance * max(self._coast_calibration, COAST_CALIBRATION_MIN)
+        return variance * self._variance_calibration()
+
+    def _variance_calibration(self) -> float:
+        """The factor on a track's position variance from the swarm's coasting calibration."""
+        return max(self._coast_calibration, COAST_CALIBRATION_MIN)
 
     def _snapshot(self, t: float, det_of_track: np.ndarray, set_rows: np.ndarray) -> TrackSnapshot:
         tracks = self._tracks
