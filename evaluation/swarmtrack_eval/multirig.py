@@ -17,6 +17,7 @@ at 90 degrees; drawn per seed like ``family.member`` (its own generator and rang
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,7 +144,7 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
         outputs, times = {}, []
         for seq in sorted(common):
-            frames = [PointsFrame.from_message(rec.points[seq]) for rec in recordings.values()]
+            frames = one_instant([PointsFrame.from_message(rec.points[seq]) for rec in recordings.values()])
             started = time.perf_counter()
             outputs[seq] = tracker.update_rigs(frames)
             times.append((time.perf_counter() - started) * 1e3)
@@ -164,8 +165,14 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     return MultiRigScore(scenario, tuple(recordings), len(seqs), fused, per_rig)
 
 
-def _timed(score: TrackerScore, times_ms: list[float]) -> TrackerScore:
-    import dataclasses
+def one_instant(frames: list[PointsFrame]) -> list[PointsFrame]:
+    """Every rig's frame of one seq, on the first rig's clock. The rigs are recorded one after the
+    other (``record_rigs``), so their capture times differ by the recordings' starts (minutes),
+    while frame k of each is the same simulated instant; a fused tracker that orders scans by
+    time (Stone Soup) would otherwise go back and forth in time between the rigs' scans."""
+    return [dataclasses.replace(frame, t=frames[0].t) for frame in frames]
 
+
+def _timed(score: TrackerScore, times_ms: list[float]) -> TrackerScore:
     return dataclasses.replace(score, ms_per_frame=float(np.mean(times_ms)),
                                ms_per_frame_p95=float(np.percentile(times_ms, 95)))

@@ -87,6 +87,35 @@ def test_a_target_both_rigs_see_from_the_first_frame_is_one_track():
     assert len(ids) == 1
 
 
+def test_rigs_recorded_one_after_the_other_are_fused_on_one_clock():
+    """Each rig of a multi-rig run is recorded on its own (multirig.record_rigs): frame k is the
+    same instant in both, but their capture times differ by minutes. On their own clocks, a track
+    the second rig misses is predicted minutes ahead and back, and Stone Soup loses it (14
+    identities for these 3 targets); put on the first rig's clock (multirig.one_instant), each
+    target keeps one track."""
+    from swarmtrack_eval.multirig import one_instant
+
+    rng = np.random.default_rng(4)
+    paths = [straight_line(40, start, velocity)[0] for start, velocity in
+             (([0, 0, 0], [0.5, 0.2, 0]), ([0.6, 0, 0], [-0.4, 0.3, 0]), ([0, 0.6, 0.3], [0.2, -0.5, 0]))]
+    t = np.arange(40) / FPS
+    tracker = StoneSoupTracker(FPS)
+    ids = set()
+    for k in range(40):
+        truth = np.stack([path[k] for path in paths])
+        seen_by_second = truth[1:] if k % 3 == 0 else truth  # it misses the first target every third frame
+        rigs = [points(t[k], truth + rng.normal(0, 0.01, truth.shape), [0.01] * 3, seq=k),
+                points(t[k] + 105.2, seen_by_second + rng.normal(0, 0.01, seen_by_second.shape), [0.01] * 3, seq=k)]
+        same = one_instant(rigs)
+        assert [f.t for f in same] == [t[k], t[k]] and same[1].seq == k
+        np.testing.assert_array_equal(same[1].positions, rigs[1].positions)
+        out = tracker.update_rigs(same)
+        if k >= 5:
+            assert len(out.ids) == 3
+            ids |= set(out.ids.tolist())
+    assert len(ids) == 3
+
+
 def test_without_points_tracks_coast_then_are_deleted():
     config = StoneSoupConfig()
     tracker = StoneSoupTracker(FPS, config)
