@@ -3,6 +3,7 @@
     python benchmarks/bench_fusion.py record --seeds 1 2 3 4 5 --out /tmp/fusion   # crisscross pairs
     python benchmarks/bench_fusion.py record --scenario paper_30_2rigs --out /tmp/fusion
     python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup]
+    python benchmarks/bench_fusion.py score /tmp/tune/*.pkl --fused-only --world '{"adaptive_accel_min_scale": 0.5}'
     python benchmarks/bench_fusion.py errors /tmp/fusion/*.pkl
     python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
 
@@ -10,8 +11,8 @@
 lossless, frames 0..N-1, the classical detector unless --backend onnx) and keeps the recordings
 (pickles: a local cache, not a format). ``score`` prints, per recording, each rig alone (our
 tracker on that rig's points, against the drones that rig sees) and the fusion (our WorldTracker,
-the fusion service's core, and any --peers fed every rig's points, against the drones some rig
-sees): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
+the fusion service's core, with --world's overrides of its WorldTrackerConfig, and any --peers fed
+every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
 splits each rig's point error along and across its line of sight (``errors.__doc__``). ``cost``
 times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
 each seeing every one of N drones at 25 Hz.
@@ -22,6 +23,7 @@ The crisscross pair family (fast swarms crossing near the centre, two rigs at 90
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pickle
 import platform
@@ -63,28 +65,33 @@ def _row(label: str, score) -> str:
 def score(args: argparse.Namespace) -> None:
     from swarmtrack_eval.multirig import FusedOurs, score_multirig
     from swarmtrack_eval.peers import OursTracker
+    from swarmtrack_fusion.core import WorldTrackerConfig
 
+    world = WorldTrackerConfig(**json.loads(args.world))
     print(f"# bench_fusion score: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          "our tracker's default TrackerConfig")
+          f"each rig alone with the default TrackerConfig, fused with WorldTrackerConfig(**{args.world})")
     for path in args.recordings:
         with open(path, "rb") as f:
             saved = pickle.load(f)
         recs = saved["recordings"]
         first = next(iter(recs.values()))
         drones = len(next(iter(first.truth.values())).drones)
-        fused = {"ours fused": FusedOurs(), "ours fused, confirmed": FusedOurs(statuses=("confirmed",))}
-        rig_trackers = {"ours": OursTracker, "ours, confirmed": lambda: OursTracker(statuses=("confirmed",))}
+        fused = {"ours fused": FusedOurs(config=world),
+                 "ours fused, confirmed": FusedOurs(statuses=("confirmed",), config=world)}
+        rig_trackers = {} if args.fused_only else {
+            "ours": OursTracker, "ours, confirmed": lambda: OursTracker(statuses=("confirmed",))}
         for peer in args.peers:
             from swarmtrack_eval.peers import make_tracker
 
             fused[f"{peer} fused"] = make_tracker(peer, first.fps)
-            rig_trackers[peer] = lambda peer=peer: make_tracker(peer, first.fps)
+            if not args.fused_only:
+                rig_trackers[peer] = lambda peer=peer: make_tracker(peer, first.fps)
         result = score_multirig(saved["scenario"], recs, fused, rig_trackers)
         print(f"\n{saved['scenario']} ({drones} drones, {len(recs)} rigs, {saved['backend']} detector, "
               f"{result.frames_scored} frames scored)")
         for rig, scores in result.per_rig.items():
             for name, s in scores.items():
-                if name != "ours (bus)":
+                if name in rig_trackers:
                     print(_row(f"{rig} alone, {name}", s))
         for name, s in result.fused.items():
             print(_row(name, s))
@@ -171,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("score")
     p.add_argument("recordings", nargs="+")
     p.add_argument("--peers", nargs="*", default=[], help="peer trackers (swarmtrack_eval.peers) fed every rig's points")
+    p.add_argument("--world", default="{}", help="JSON overrides of the fusion's WorldTrackerConfig")
+    p.add_argument("--fused-only", action="store_true", help="leave out each rig alone")
     p = sub.add_parser("errors")
     p.add_argument("recordings", nargs="+")
     p = sub.add_parser("cost")

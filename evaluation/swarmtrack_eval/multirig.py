@@ -154,7 +154,7 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     for rig, rec in recordings.items():
         scores = {"ours (bus)": score_outputs("ours (bus)", rec.truth,
                                               {s: tracks_frame(m) for s, m in rec.tracks.items()}, seqs, gate_m)}
-        for name, make in (rig_trackers or {"ours": OursTracker}).items():
+        for name, make in ({"ours": OursTracker} if rig_trackers is None else rig_trackers).items():
             tracker, outputs, times = make(), {}, []
             for seq in sorted(common):
                 started = time.perf_counter()

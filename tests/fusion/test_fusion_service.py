@@ -171,3 +171,19 @@ def test_a_rig_whose_clock_runs_late_is_reported(router_endpoint, fusion, caplog
 def test_settings_refuse_a_world_id_among_the_rigs():
     with pytest.raises(ConfigError, match="world_id"):
         build_settings(FusionSettings, {}, rigs=["rig0", "world"])
+
+
+def test_the_world_trackers_process_noise_floor_survives_other_tracker_settings():
+    """The world tracker keeps accel_std as its floor (WorldTrackerConfig) however its other
+    fields are set: from the environment, from keywords, or not at all."""
+    from swarmtrack_fusion.core import WorldTracker
+
+    assert WorldTracker().tracker.config.adaptive_accel_min_scale == 1.0  # the evaluation's default too
+    assert build_settings(FusionSettings, {}).tracker.adaptive_accel_min_scale == 1.0
+    from_env = build_settings(FusionSettings, {"SWARMTRACK_FUSION_TRACKER__GATE": "20.0"})
+    assert from_env.tracker.gate == 20.0 and from_env.tracker.adaptive_accel_min_scale == 1.0
+    assert build_settings(FusionSettings, {}, tracker={"max_lost_frames": 30}).tracker.adaptive_accel_min_scale == 1.0
+    lowered = build_settings(FusionSettings, {"SWARMTRACK_FUSION_TRACKER__ADAPTIVE_ACCEL_MIN_SCALE": "0.5"})
+    assert lowered.tracker.adaptive_accel_min_scale == 0.5
+    with pytest.raises(ConfigError, match="adaptive_accel_min_scale"):
+        build_settings(FusionSettings, {"SWARMTRACK_FUSION_TRACKER__ADAPTIVE_ACCEL_MIN_SCALE": "1.5"})

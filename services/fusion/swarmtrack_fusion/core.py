@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydantic import Field
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackSnapshot
 
 
@@ -103,11 +104,28 @@ class ClockOffsets:
         return {rig: -self._vd[rig] / vv for rig, vv in sorted(self._vv.items()) if vv >= min_motion}
 
 
+class WorldTrackerConfig(TrackerConfig):
+    """The world tracker's parameters: a rig's tracker's (TrackerConfig), but a smooth flyer's
+    process noise never goes below accel_std.
+
+    Two rigs' points of one drone pin it down in every axis, and at a few metres their covariances
+    are larger than their errors (the triangulator's 2 cm floor): the innovations of every track
+    then look calm, the adaptation reads that as smooth flight and lowers the process noise, and
+    the filter follows its prediction instead of points better than it thinks. Chosen on five
+    crisscross pairs (seeds 0 and 6-9, never reported): against the rig default (0.5) the floor 1.0
+    raised HOTA on all five (by 0.01-0.07) with IDF1 as high or higher, and lowered the mean 3D
+    error by 0.15-0.4 cm (docs/fusion.md)."""
+
+    adaptive_accel_min_scale: float = Field(
+        1.0, gt=0.0, le=1.0, description="smallest factor on accel_std a track's process noise "
+        "adapts to (with adaptive_accel_max_scale set); 1.0 in the world tracker, see WorldTrackerConfig")
+
+
 class WorldTracker:
     """Several rigs' points, one capture time at a time, into one Tracker3D of world tracks."""
 
     def __init__(self, config: TrackerConfig | None = None, reference_rig: str | None = None) -> None:
-        self.tracker = Tracker3D(config or TrackerConfig())
+        self.tracker = Tracker3D(config or WorldTrackerConfig())
         self.clocks = ClockOffsets(reference_rig)
 
     def update(self, t: float, point_sets: list[RigPoints]) -> TrackSnapshot:

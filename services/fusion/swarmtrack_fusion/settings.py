@@ -6,7 +6,8 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from swarmtrack_shared.bus import BusSettings
 from swarmtrack_shared.schemas import Id
-from swarmtrack_tracker.core import TrackerConfig
+
+from .core import WorldTrackerConfig
 
 
 class FusionSettings(BaseSettings):
@@ -20,7 +21,7 @@ class FusionSettings(BaseSettings):
                                   "publishes points")
     reference_rig: Id | None = Field(None, description="the clock every other rig's offset is measured against; "
                                      "unset: the first of `rigs`, or the first rig heard")
-    tracker: TrackerConfig = Field(default_factory=TrackerConfig)
+    tracker: WorldTrackerConfig = Field(default_factory=WorldTrackerConfig)
     align_tolerance_s: float = Field(0.02, gt=0, description="capture times this close are one instant "
                                      "(under half a frame interval)")
     max_wait_s: float = Field(0.1, ge=0, description="how long an instant waits for a slower rig's points")
