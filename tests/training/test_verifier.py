@@ -103,14 +103,15 @@ def test_crops_train_export_and_the_service_runs_the_verifier(tmp_path, squares_
     assert dets.shape[1] == 6 and np.all(np.diff(dets[:, 4]) <= 0)
 
 
-def test_a_larger_window_side_travels_from_the_crops_to_the_manifest_and_the_service(tmp_path, squares_folder):
+def test_another_window_travels_from_the_crops_to_the_manifest_and_the_service(tmp_path, squares_folder):
     crops, run = tmp_path / "crops48.npz", tmp_path / "run48"
     verifier.main(["crops", "--proposer", str(tmp_path / "proposer.onnx"), "--data", str(squares_folder),
-                   "--crop-px", "48", "--out", str(crops)])
+                   "--crop-px", "48", "--context", "4", "--out", str(crops)])
     assert np.load(crops)["windows"].shape[1:] == (48, 48, 3)
     verifier.main(["train", "--crops", str(crops), "--epochs", "1", "--batch", "16", "--held-out", "0.5",
                    "--threads", "1", "--out", str(run)])
-    assert verifier.load_net(run / "last.pt")[1]["crop_px"] == 48
+    checkpoint = verifier.load_net(run / "last.pt")[1]
+    assert (checkpoint["crop_px"], checkpoint["context"]) == (48, 4.0)
 
     # Nets of different sides are not averaged: their windows differ.
     small = tmp_path / "run32"
@@ -118,14 +119,15 @@ def test_a_larger_window_side_travels_from_the_crops_to_the_manifest_and_the_ser
                    "--out", str(tmp_path / "crops32.npz")])
     verifier.main(["train", "--crops", str(tmp_path / "crops32.npz"), "--epochs", "1", "--batch", "16",
                    "--held-out", "0.5", "--threads", "1", "--out", str(small)])
-    with pytest.raises(SystemExit, match="different sides"):
+    with pytest.raises(SystemExit, match="different windows"):
         verifier.main(["export", "--weights", str(run / "last.pt"), str(small / "last.pt"),
                        "--out", str(tmp_path / "mixed.onnx")])
 
     verifier.main(["export", "--weights", str(run / "last.pt"), "--detector", str(tmp_path / "proposer.onnx")])
     exported = tmp_path / "proposer_verifier.onnx"
-    assert json.loads((tmp_path / "proposer.json").read_text())["verifier"]["crop_px"] == 48
-    assert verifier.window_side(exported) == 48  # what tune reads back from the file
+    entry = json.loads((tmp_path / "proposer.json").read_text())["verifier"]
+    assert (entry["crop_px"], entry["context"]) == (48, 4.0)
+    assert verifier.window_of(exported) == (48, 4.0)  # what tune reads back from the file
     backend = create_backend(OnnxConfig(model_path=tmp_path / "proposer.onnx"))
     image = cv2.imread(str(next((squares_folder / "images").iterdir())))
     assert backend.verifier is not None and backend.detect(image).shape[1] == 6

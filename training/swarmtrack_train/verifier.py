@@ -3,7 +3,7 @@ helicopter) that takes a second look at every box the detector proposes
 (swarmtrack_detector.verifier).
 
 Sized for two CPU cores: the proposer runs once over the training frames and its boxes become
-windows of ``--crop-px`` (32 px shipped; ``crops``, minutes); the classifier learns from those windows (``train``, about a
+windows of ``--crop-px`` (32 px shipped) around ``--context`` times the box (2.5 shipped; ``crops``, minutes); the classifier learns from those windows (``train``, about a
 CPU-minute an epoch); ``export`` writes its ONNX file beside the detector's model and names it in
 that model's manifest.
 
@@ -105,7 +105,7 @@ def label_proposals(proposals: np.ndarray, truth_boxes: np.ndarray, truth_classe
 
 
 def collect(folder: YoloFolder, proposer: ServiceDetector, stride: int, background_per_image: int,
-            rng: np.random.Generator, crop_px: int = CROP_PX) -> dict[str, np.ndarray]:
+            rng: np.random.Generator, crop_px: int = CROP_PX, context: float = CONTEXT) -> dict[str, np.ndarray]:
     """Windows, box sizes, labels and video names of every ``stride``-th image of a folder."""
     windows, sizes, labels, videos = [], [], [], []
     for index in range(0, len(folder), stride):
@@ -119,7 +119,7 @@ def collect(folder: YoloFolder, proposer: ServiceDetector, stride: int, backgrou
         kind = np.concatenate([kinds[keep], 1 + item.classes.astype(np.int64)])
         if boxes.shape[0] == 0:
             continue
-        windows.append(crop_windows(image, boxes, crop_px, CONTEXT, MIN_WINDOW_PX))
+        windows.append(crop_windows(image, boxes, crop_px, context, MIN_WINDOW_PX))
         sizes.append(box_size_features(boxes))
         labels.append(kind)
         videos.extend([video_of(item.path)] * boxes.shape[0])
@@ -166,7 +166,8 @@ class Averaged(nn.Module):
 def load_net(weights: Path) -> tuple[CropNet, dict]:
     """A trained net (eval mode) and its checkpoint's fields."""
     checkpoint = torch.load(weights, map_location="cpu")
-    checkpoint.setdefault("crop_px", CROP_PX)  # checkpoints from before the side was a setting
+    checkpoint.setdefault("crop_px", CROP_PX)  # checkpoints from before the window was a setting
+    checkpoint.setdefault("context", CONTEXT)
     net = CropNet(width=checkpoint["width"], dropout=checkpoint.get("dropout", 0.0))
     net.load_state_dict(checkpoint["state_dict"])
     return net.eval(), checkpoint
@@ -225,6 +226,7 @@ def train(args: argparse.Namespace) -> None:
     valid = data["labels"] >= 0
     windows, sizes, labels = data["windows"][valid], data["sizes"][valid], data["labels"][valid]
     crop_px = windows.shape[1]  # the side the windows were cut at (crops --crop-px)
+    context = float(data["context"]) if "context" in data.files else CONTEXT  # crops --context
     hold = held_out(data["videos"][valid], args.held_out)
     train_idx, val_idx = np.flatnonzero(~hold), np.flatnonzero(hold)
     counts = np.bincount(labels[train_idx], minlength=len(VERIFIER_CLASSES))
@@ -261,7 +263,7 @@ def train(args: argparse.Namespace) -> None:
         print(json.dumps(row), flush=True)
         log.write(json.dumps(row) + "\n")
         log.flush()
-        torch.save({"width": net.width, "dropout": net.dropout, "crop_px": crop_px, "state_dict": net.state_dict(), "epoch": epoch}, args.out / "last.pt")
+        torch.save({"width": net.width, "dropout": net.dropout, "crop_px": crop_px, "context": context, "state_dict": net.state_dict(), "epoch": epoch}, args.out / "last.pt")
 
 
 def training_record(weights: Path, epoch: int, parameters: int) -> dict:
@@ -280,16 +282,23 @@ def export(args: argparse.Namespace) -> None:
     """The ONNX file (probabilities out: the mean of the given nets'); with ``--detector``, beside
     that model and named in its manifest (and in the int8 twin's, where there is one)."""
     loaded = [load_net(weights) for weights in args.weights]
-    sides = {checkpoint["crop_px"] for _, checkpoint in loaded}
-    if len(sides) != 1:
-        raise SystemExit(f"the nets were trained on windows of different sides {sorted(sides)}: average nets of one side")
-    crop_px = sides.pop()
+    windows = {(checkpoint["crop_px"], checkpoint["context"]) for _, checkpoint in loaded}
+    if len(windows) != 1:
+        raise SystemExit(f"the nets were trained on different windows (side, context) {sorted(windows)}: "
+                         "average nets of one kind")
+    crop_px, context = windows.pop()
     detectors = [Path(d) for d in args.detector]
     out = args.out or detectors[0].with_name(detectors[0].stem + "_verifier.onnx")
     example = (torch.zeros(2, 3, crop_px, crop_px), torch.zeros(2, 2))
     torch.onnx.export(Averaged([net for net, _ in loaded]), example, str(out), input_names=["windows", "sizes"],
                       output_names=["probabilities"], opset_version=13, dynamo=False,
                       dynamic_axes={"windows": {0: "boxes"}, "sizes": {0: "boxes"}, "probabilities": {0: "boxes"}})
+    import onnx  # torch's exporter needs it, so the training environment has it
+
+    model = onnx.load(str(out))  # the window in the file itself, for tune (the manifest says it for the service)
+    for key, value in (("crop_px", crop_px), ("context", context)):
+        model.metadata_props.add(key=key, value=str(value))
+    onnx.save(model, str(out))
     print(f"wrote {out}")
     training = {"nets": [training_record(weights, checkpoint["epoch"], sum(p.numel() for p in net.parameters()))
                          for weights, (net, checkpoint) in zip(args.weights, loaded)], "reproduce": args.reproduce}
@@ -299,7 +308,7 @@ def export(args: argparse.Namespace) -> None:
         manifest_path = detector.with_suffix(".json")
         manifest = json.loads(manifest_path.read_text())
         manifest["verifier"] = {
-            "file": out.name, "class_names": VERIFIER_CLASSES, "crop_px": crop_px, "context": CONTEXT,
+            "file": out.name, "class_names": VERIFIER_CLASSES, "crop_px": crop_px, "context": context,
             "min_window_px": MIN_WINDOW_PX, "score_power": args.score_power, "max_crops": args.max_crops,
             "min_score": args.min_score, "sha256": hashlib.sha256(out.read_bytes()).hexdigest(), "training": training,
         }
@@ -326,19 +335,22 @@ class VerdictRecorder:
         return rows_to_detections(rows)
 
 
-def window_side(verifier_onnx: Path) -> int:
-    """The window side an exported verifier takes: its input is (boxes, 3, side, side)."""
-    import onnx  # torch's exporter needs it, so the training environment has it
+def window_of(verifier_onnx: Path) -> tuple[int, float]:
+    """The window an exported verifier takes: its side (the input is (boxes, 3, side, side)) and
+    its context (written by ``export``; files from before it have the shipped 2.5)."""
+    import onnx
 
-    dims = onnx.load(str(verifier_onnx)).graph.input[0].type.tensor_type.shape.dim
-    return int(dims[2].dim_value)
+    model = onnx.load(str(verifier_onnx))
+    side = int(model.graph.input[0].type.tensor_type.shape.dim[2].dim_value)
+    context = {p.key: p.value for p in model.metadata_props}.get("context", CONTEXT)
+    return side, float(context)
 
 
 def tune(args: argparse.Namespace) -> None:
     """Each verifier at each score power, on the calibration half only (the test half stays for
     score.py's report), against the proposer alone."""
-    verifiers = [CropVerifier(VerifierManifest(file=path.name, class_names=VERIFIER_CLASSES, crop_px=window_side(path),
-                                               context=CONTEXT, min_window_px=MIN_WINDOW_PX),
+    verifiers = [CropVerifier(VerifierManifest(file=path.name, class_names=VERIFIER_CLASSES, crop_px=window_of(path)[0],
+                                               context=window_of(path)[1], min_window_px=MIN_WINDOW_PX),
                               path.parent, {n: i for i, n in enumerate(CLASS_NAMES)}) for path in args.verifier]
     recorder = VerdictRecorder(args.detector, verifiers, args.max_crops, args.threads)
     calibration = split_calibration_test(validation_videos(args.src), args.seed)["calibration"]
@@ -385,12 +397,13 @@ def crops(args: argparse.Namespace) -> None:
     parts = []
     for source, stride in zip(args.data, strides):
         started = time.time()
-        parts.append(collect(YoloFolder(source), proposer, stride, args.background_per_image, rng, args.crop_px))
+        parts.append(collect(YoloFolder(source), proposer, stride, args.background_per_image, rng, args.crop_px,
+                             args.context))
         print(f"{source}: {parts[-1]['labels'].size} windows in {time.time() - started:.0f} s "
               f"({np.bincount(parts[-1]['labels'] + 1, minlength=6).tolist()} left-out/bg/drone/bird/airplane/helicopter)",
               flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(args.out, **{key: np.concatenate([p[key] for p in parts]) for key in parts[0]})
+    np.savez(args.out, context=np.float64(args.context), **{key: np.concatenate([p[key] for p in parts]) for key in parts[0]})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -402,6 +415,7 @@ def main(argv: list[str] | None = None) -> None:
     c.add_argument("--stride", type=int, nargs="+", default=[1], help="every n-th image, per folder (the last repeats)")
     c.add_argument("--background-per-image", type=int, default=8)
     c.add_argument("--crop-px", type=int, default=CROP_PX, help="the side windows are scaled to")
+    c.add_argument("--context", type=float, default=CONTEXT, help="a window's side in multiples of its box's longer side")
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", type=Path, required=True)
