@@ -12,7 +12,8 @@ lossless, frames 0..N-1, the classical detector unless --backend onnx) and keeps
 (pickles: a local cache, not a format). ``score`` prints, per recording, each rig alone (our
 tracker on that rig's points, against the drones that rig sees) and the fusion (our WorldTracker,
 the fusion service's core, with --world's overrides of its WorldTrackerConfig, and any --peers fed
-every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out): MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
+every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out):
+MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
 splits each rig's point error along and across its line of sight (``errors.__doc__``). ``cost``
 times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
 each seeing every one of N drones at 25 Hz.

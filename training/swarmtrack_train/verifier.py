@@ -3,8 +3,9 @@ helicopter) that takes a second look at every box the detector proposes
 (swarmtrack_detector.verifier).
 
 Sized for two CPU cores: the proposer runs once over the training frames and its boxes become
-windows of ``--crop-px`` (32 px shipped) around ``--context`` times the box (2.5 shipped; ``crops``, minutes); the classifier learns from those windows (``train``, about a
-CPU-minute an epoch); ``export`` writes its ONNX file beside the detector's model and names it in
+windows (``crops``, minutes: ``--context`` times the box's longer side, scaled to ``--crop-px``;
+2.5 and 32 px shipped); the classifier learns from those windows (``train``, about a CPU-minute
+an epoch at 32 px); ``export`` writes its ONNX file beside the detector's model and names it in
 that model's manifest.
 
 - Windows: every proposal of the detector (its service path: native resolution, its NMS, the
@@ -263,7 +264,8 @@ def train(args: argparse.Namespace) -> None:
         print(json.dumps(row), flush=True)
         log.write(json.dumps(row) + "\n")
         log.flush()
-        torch.save({"width": net.width, "dropout": net.dropout, "crop_px": crop_px, "context": context, "state_dict": net.state_dict(), "epoch": epoch}, args.out / "last.pt")
+        torch.save({"width": net.width, "dropout": net.dropout, "crop_px": crop_px, "context": context,
+                    "state_dict": net.state_dict(), "epoch": epoch}, args.out / "last.pt")
 
 
 def training_record(weights: Path, epoch: int, parameters: int) -> dict:
