@@ -297,9 +297,10 @@ def export(args: argparse.Namespace) -> None:
                       dynamic_axes={"windows": {0: "boxes"}, "sizes": {0: "boxes"}, "probabilities": {0: "boxes"}})
     import onnx  # torch's exporter needs it, so the training environment has it
 
-    model = onnx.load(str(out))  # the window in the file itself, for tune (the manifest says it for the service)
-    for key, value in (("crop_px", crop_px), ("context", context)):
-        model.metadata_props.add(key=key, value=str(value))
+    # The window's context in the file itself, for tune (its side is the input's shape; the
+    # manifest says both for the service).
+    model = onnx.load(str(out))
+    model.metadata_props.add(key="context", value=str(context))
     onnx.save(model, str(out))
     print(f"wrote {out}")
     training = {"nets": [training_record(weights, checkpoint["epoch"], sum(p.numel() for p in net.parameters()))
@@ -351,9 +352,12 @@ def window_of(verifier_onnx: Path) -> tuple[int, float]:
 def tune(args: argparse.Namespace) -> None:
     """Each verifier at each score power, on the calibration half only (the test half stays for
     score.py's report), against the proposer alone."""
-    verifiers = [CropVerifier(VerifierManifest(file=path.name, class_names=VERIFIER_CLASSES, crop_px=window_of(path)[0],
-                                               context=window_of(path)[1], min_window_px=MIN_WINDOW_PX),
-                              path.parent, {n: i for i, n in enumerate(CLASS_NAMES)}) for path in args.verifier]
+    verifiers = []
+    for path in args.verifier:
+        side, context = window_of(path)
+        manifest = VerifierManifest(file=path.name, class_names=VERIFIER_CLASSES, crop_px=side, context=context,
+                                    min_window_px=MIN_WINDOW_PX)
+        verifiers.append(CropVerifier(manifest, path.parent, {n: i for i, n in enumerate(CLASS_NAMES)}))
     recorder = VerdictRecorder(args.detector, verifiers, args.max_crops, args.threads)
     calibration = split_calibration_test(validation_videos(args.src), args.seed)["calibration"]
     recorded = []
