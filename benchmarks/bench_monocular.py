@@ -26,6 +26,7 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+from swarmtrack_detector.backends.onnx import resolve_model_path
 from swarmtrack_eval.halmstad import load_halmstad_labels
 from swarmtrack_eval.monocular import PixelTrackingConfig, make_backend, run_monocular
 
@@ -52,7 +53,8 @@ def main() -> int:
     backend = make_backend(args.backend, args.model, args.score_threshold)
     tracking = PixelTrackingConfig(score_thresholds=tuple(args.track_scores) if args.track_scores else None)
     threshold = args.score_threshold if args.score_threshold is not None else backend.config.score_threshold
-    model = f" {backend.config.model_path.name}" if args.backend == "onnx" else ""
+    # the file the backend runs: model_path unset means the shipped model for this machine's provider
+    model = f" {resolve_model_path(backend.config).name}" if args.backend == "onnx" else ""
     print(f"machine: {platform.machine()}, backend {args.backend}{model}, detector score threshold {threshold}, "
           f"tracker thresholds {args.track_scores or 'paper 0.6 0.1 0.7'}; P/R: detection precision/recall; "
           "covered: labelled objects with a confirmed track at IoU >= 0.3")

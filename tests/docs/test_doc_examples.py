@@ -261,7 +261,7 @@ def test_monocular_footage(sandbox, request):
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == report["frames"] == report["labelled_frames"] > 250
     video.release()
     assert f"V_DRONE_007.mp4: {report['frames']} frames" in out
-    # docs/cameras.md quotes these settings' coverage: a confirmed track on 99.7 % of the labelled drone.
+    # docs/cameras.md quotes these settings' coverage: a confirmed track on 97.4 % of the labelled drone.
     assert report["tracks"]["coverage"] > 0.95 and report["detection"]["iou=0.3"]["recall"] > 0.9
 
 

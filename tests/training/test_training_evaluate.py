@@ -248,3 +248,23 @@ def test_false_drones_count_drone_boxes_on_frames_without_drones_only():
     assert np.isnan(false_drones_per_frame(detections[3:], truths[3:], threshold=0.5))
     ap = coco_ap_by_class(detections, truths, (0.5,))
     assert set(ap) == {0, 1} and ap[1][0.5] == pytest.approx(1 / 3, abs=0.02) and ap[0][0.5] == pytest.approx(1.0)
+
+
+def test_the_false_drone_cap_lifts_the_threshold_above_one_videos_excess():
+    """20 airplane frames at 0.05 false drones a frame allow one false drone: with false drones
+    at 0.8, 0.7 and 0.6 the threshold must lie above 0.7 (0.7001), so that only the 0.8 one
+    counts; a video called by its own class, a drone video and a video within the cap set no
+    bound; and the cap counts the video's frames, not its boxes."""
+    from swarmtrack_train.score import VideoScore, false_drone_cap, split_metrics
+
+    box = np.array([[10, 10, 30, 30]], np.float32)
+    airliner = _frames(VideoScore("V_AIRPLANE_001", "airplane"), [0.8, 0.7, 0.6, *[None] * 17], box)
+    called_an_airplane = _frames(VideoScore("V_AIRPLANE_002", "airplane"), [0.99] * 20, box, class_id=2)
+    within = _frames(VideoScore("V_HELICOPTER_001", "helicopter"), [0.95, *[None] * 19], box)
+    drone = _frames(VideoScore("V_DRONE_001", "drone"), [0.99] * 20, box)
+    cap = false_drone_cap([airliner, called_an_airplane, within, drone], max_per_frame=0.05)
+    assert cap == pytest.approx(0.7001)
+    at_cap = split_metrics([drone, airliner], threshold=cap)["classes"]["airplane"]
+    assert at_cap["worst_video_false_drones_per_frame"] == pytest.approx(0.05)
+    assert false_drone_cap([called_an_airplane, within, drone], max_per_frame=0.05) == 0.0
+    assert false_drone_cap([airliner], max_per_frame=0.15) == 0.0  # three allowed in 20 frames

@@ -26,6 +26,7 @@ import argparse
 import datetime as dt
 import hashlib
 import json
+import math
 import os
 import platform
 import sys
@@ -57,6 +58,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODEL = REPO_ROOT / "services" / "detector" / "swarmtrack_detector" / "models" / "drone_yolo6s.onnx"
 HALMSTAD = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
 RULE = "lowest threshold (highest recall) whose precision is still >= min_precision"
+CAP_RULE = (" and at which no other kind's video has more than max_false_drones_per_frame false drones a frame")
 DRONE = 0
 OTHER_KINDS = [name for name in CLASS_NAMES if name != "drone"]  # bird, airplane, helicopter
 
@@ -144,6 +146,27 @@ def pick_drone_threshold(videos: list[VideoScore], min_precision: float) -> floa
     dets, truths = _as_drone_task(videos)
     scores, tp, n_truth = match_detections(dets, truths, MATCH_IOU)
     return round(pick_threshold(scores, tp, n_truth, min_precision), 4)
+
+
+def false_drone_cap(videos: list[VideoScore], max_per_frame: float) -> float:
+    """The lowest threshold (4 decimals) at which every non-drone video of ``videos`` has at most
+    ``max_per_frame`` false drones a frame (drone-class boxes scoring >= it); 0 when every video
+    already has."""
+    cap = 0.0
+    for video in videos:
+        if video.kind == "drone" or not video.detections:
+            continue
+        scores = np.sort(np.concatenate([d.scores[d.classes == DRONE] for d in video.detections]))[::-1]
+        allowed = int(np.floor(max_per_frame * len(video.detections) + 1e-9))
+        if scores.size <= allowed:
+            continue
+        above = scores[allowed]  # the first box too many: the threshold must lie above it
+        threshold = math.ceil(float(above) * 1e4) / 1e4
+        # compared as the scores are (float32: numpy compares a float32 array with a float in float32)
+        while np.float32(threshold) <= above:
+            threshold = round(threshold + 1e-4, 4)
+        cap = max(cap, threshold)
+    return round(cap, 4)
 
 
 def _false_drones(video: VideoScore, threshold: float) -> list[int]:
@@ -286,7 +309,9 @@ def markdown(report: dict) -> str:
            f"^{env['verifier_score_power']}" if env.get("verifier") else ""),
         f"- path: {cfg['path']}; NMS IoU {cfg['nms_iou']}, service score floor {cfg['score_floor']}",
         f"- threshold: {report['threshold']:.4f} = {cfg['threshold_rule']['rule']} "
-        f"(min precision {cfg['threshold_rule']['min_precision']}, IoU {cfg['threshold_rule']['match_iou']}), "
+        f"(min precision {cfg['threshold_rule']['min_precision']}, IoU {cfg['threshold_rule']['match_iou']}"
+        + (f", max false drones a frame {cfg['threshold_rule']['max_false_drones_per_frame']}"
+           if "max_false_drones_per_frame" in cfg["threshold_rule"] else "") + "), "
         f"{cfg['threshold_rule']['picked_on']}; reported on the test half",
         f"- frames: every {cfg['frame_step']}-th decoded frame (0, {cfg['frame_step']}, ...) of each video, labels from "
         "the corrected csv files (`swarmtrack_eval.halmstad.load_halmstad_labels`)",
@@ -354,12 +379,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--min-precision", type=float, default=0.9)
     parser.add_argument("--threshold", type=float, default=None,
                         help="score at this drone threshold instead of picking one (another model's operating point)")
+    parser.add_argument("--max-false-drones-per-frame", type=float, default=0.05, metavar="F",
+                        help="the threshold is also at least the lowest at which every calibration video of another "
+                             "kind has at most F false drones a frame (issue 27's target); a negative value: no such bound")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--synthetic", nargs="*", default=[], metavar="NAME=FOLDER", help="YOLO folders scored at the same threshold")
     parser.add_argument("--json", type=Path, default=REPO_ROOT / "results" / "detector.json")
     parser.add_argument("--md", type=Path, default=REPO_ROOT / "results" / "detector.md")
     parser.add_argument("--update-manifest", action="store_true", help="write metrics, score_threshold and its rule into the model's manifest")
     args = parser.parse_args(argv)
+    if args.max_false_drones_per_frame < 0:
+        args.max_false_drones_per_frame = None
 
     manifest_path = args.model.with_suffix(".json")
     manifest = json.loads(manifest_path.read_text())
@@ -376,6 +406,11 @@ def main(argv: list[str] | None = None) -> None:
         threshold = pick_drone_threshold(scored["calibration"], args.min_precision)
         rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)",
                 "min_precision": args.min_precision, "match_iou": MATCH_IOU, "rule": RULE}
+        if args.max_false_drones_per_frame is not None:
+            # The per-video target is a bound of its own: a pooled precision can hide one airliner
+            # video's false drones among many clean frames.
+            threshold = max(threshold, false_drone_cap(scored["calibration"], args.max_false_drones_per_frame))
+            rule |= {"rule": RULE + CAP_RULE, "max_false_drones_per_frame": args.max_false_drones_per_frame}
     else:
         threshold = args.threshold
         rule = {"picked_on": "given (--threshold)", "min_precision": args.min_precision, "match_iou": MATCH_IOU,
