@@ -1,7 +1,7 @@
 """Monocular mode on real footage: our detector and a 2D view of our tracker on one video.
 
     python -m swarmtrack_eval.monocular VIDEO.mp4 [--labels V.csv] [--backend classical|onnx \\
-        --model PATH] [--max-frames N] [--out annotated.mp4] [--json report.json]
+        --model PATH] [--class drone|all|bird,airplane] [--max-frames N] [--out annotated.mp4] [--json report.json]
 
 Runs a detector backend of swarmtrack_detector on every frame (``DetectorBackend.detect``, one
 image) and feeds the boxes to swarmtrack_tracker's ``Tracker3D`` in pixels. With labels (the
@@ -9,6 +9,12 @@ Halmstad drone-dataset CSV beside the video by default, see :mod:`swarmtrack_eva
 reports detection precision and recall at IoU 0.3 and 0.5 and how well the tracks cover the
 labelled target; without, detections and tracks per frame (the bird videos: every detection of
 a drone detector there is a false alarm).
+
+Classes count as the API counts them: the tracker votes each track's class from its boxes', and
+only the targets' classes (``--class``, drones by default) are scored: a detection of another
+class is neither a hit nor a false drone, a track voted another class neither covers a label nor
+is a false track (an airliner tracked as an airplane is what a counter-drone user wants). Those
+tracks are counted apart (``other_class_tracks_per_frame``) and drawn in grey.
 
 2D adaptation of the tracker: each box centre becomes the point (cx, cy, 0) in pixels with an
 isotropic covariance sigma^2 I, sigma = max(min_centre_sigma_px, centre_sigma_frac * sqrt(w h)),
@@ -37,6 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from swarmtrack_camera.sources import SourceError
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.nms import box_iou
+from swarmtrack_shared.schemas import DRONE_CLASS, OBJECT_CLASSES, class_id_of, class_name
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
 
 from .halmstad import load_halmstad_labels
@@ -137,6 +144,15 @@ class TrackBoxes:
     confirmed: np.ndarray  # (T,) bool: status CONFIRMED (measured this frame or within min_hits)
     predicted: np.ndarray  # (T,) bool: no detection this frame
     boxes: np.ndarray  # (T, 4) filtered centre with the last matched detection's size
+    class_ids: np.ndarray  # (T,) int64: the track's class vote (schemas.OBJECT_CLASSES)
+
+    def of_classes(self, classes: tuple[int, ...] | None) -> "TrackBoxes":
+        """The tracks voted one of ``classes`` (None: all)."""
+        if classes is None:
+            return self
+        keep = np.isin(self.class_ids, classes)
+        return TrackBoxes(self.ids[keep], self.confirmed[keep], self.predicted[keep], self.boxes[keep],
+                          self.class_ids[keep])
 
 
 class PixelTracker:
@@ -164,7 +180,7 @@ class PixelTracker:
         """Advance to time t (s) with one frame's detections (K, 6)."""
         detections = np.asarray(detections, dtype=np.float64).reshape(-1, 6)
         positions, covariances, scores = box_measurements(detections, self.config)
-        snapshot = self._tracker.update(t, positions, covariances, scores)
+        snapshot = self._tracker.update(t, positions, covariances, scores, detections[:, 5].astype(np.int64))
         boxes = np.zeros((len(snapshot), 4))
         for row, track_id in enumerate(snapshot.ids.tolist()):
             det = int(snapshot.det_index[row])
@@ -175,7 +191,8 @@ class PixelTracker:
             boxes[row] = (cx - width / 2, cy - height / 2, cx + width / 2, cy + height / 2)
         live = set(snapshot.ids.tolist())
         self._size = {k: v for k, v in self._size.items() if k in live}
-        return TrackBoxes(snapshot.ids.copy(), snapshot.status == self._confirmed, snapshot.predicted.copy(), boxes)
+        return TrackBoxes(snapshot.ids.copy(), snapshot.status == self._confirmed, snapshot.predicted.copy(), boxes,
+                          snapshot.class_ids.copy())
 
 
 class TrackEvaluator:
@@ -235,6 +252,7 @@ class MonocularReport:
     frames: int
     labelled_frames: int  # frames whose label has a box
     detections: int
+    target_detections: int  # of the scored classes (the detection figures' boxes)
     detect_ms_mean: float
     detection: dict[str, dict[str, float]] = field(default_factory=dict)  # "iou=0.3" -> counts, precision, recall
     tracks: dict[str, float] = field(default_factory=dict)
@@ -256,8 +274,9 @@ class MonocularReport:
                 lines.append(f"  {name[4:]:>5} {row['true_positives']:6.0f} {row['false_positives']:6.0f} "
                              f"{row['false_negatives']:6.0f} {row['precision']:10.3f} {row['recall']:8.3f}")
         t = self.tracks
-        line = (f"  tracks: {t['distinct_confirmed_ids']:.0f} confirmed id(s), "
-                f"{t['confirmed_per_frame']:.2f} confirmed/frame")
+        line = (f"  tracks ({t['classes']}): {t['distinct_confirmed_ids']:.0f} confirmed id(s), "
+                f"{t['confirmed_per_frame']:.2f} confirmed/frame, "
+                f"{t['other_class_tracks_per_frame']:.2f} confirmed/frame of other classes")
         if "coverage" in t:
             line += (f", target covered in {t['coverage']:.3f} of labelled frames (IoU >= {t['iou']}), "
                      f"{t['id_switches']:.0f} id switch(es), {t['false_tracks_per_frame']:.2f} false tracks/frame")
@@ -265,7 +284,8 @@ class MonocularReport:
         return "\n".join(lines)
 
 
-def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, labels: np.ndarray) -> np.ndarray:
+def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, labels: np.ndarray,
+          classes: tuple[int, ...] | None) -> np.ndarray:
     out = image.copy()
 
     def rect(box, colour, thickness):
@@ -276,20 +296,26 @@ def _draw(image: np.ndarray, detections: np.ndarray, tracks: TrackBoxes, labels:
         rect(label, (0, 200, 0), 1)  # green: labels
     for det in detections:
         rect(det[:4], (0, 220, 255), 1)  # yellow: detections
-    for track_id, box, confirmed in zip(tracks.ids, tracks.boxes, tracks.confirmed):
+    for track_id, box, confirmed, class_id in zip(tracks.ids, tracks.boxes, tracks.confirmed, tracks.class_ids):
         if confirmed:
-            rect(box, (0, 0, 255), 2)  # red: confirmed tracks with their id
-            cv2.putText(out, str(track_id), (int(box[0]), max(10, int(box[1]) - 3)), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.45, (0, 0, 255), 1, cv2.LINE_AA)
+            target = classes is None or class_id in classes
+            colour = (0, 0, 255) if target else (160, 160, 160)  # red: targets' tracks; grey: other classes
+            text = str(track_id) if target else f"{track_id} {class_name(int(class_id))}"
+            rect(box, colour, 2)
+            cv2.putText(out, text, (int(box[0]), max(10, int(box[1]) - 3)), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.45, colour, 1, cv2.LINE_AA)
     return out
 
 
 def run_monocular(video: str | Path, backend, labels: list[np.ndarray] | None = None,
                   max_frames: int = 0, annotated_out: str | Path | None = None,
-                  tracking: PixelTrackingConfig | None = None, backend_name: str = "") -> MonocularReport:
+                  tracking: PixelTrackingConfig | None = None, backend_name: str = "",
+                  classes: tuple[int, ...] | None = (DRONE_CLASS,)) -> MonocularReport:
     """Detect and track every frame of ``video`` (up to ``max_frames``, 0: all) with ``backend``
     (a swarmtrack_detector DetectorBackend); score against ``labels`` when given (per frame from 0,
-    boxes (L, 4), as :func:`swarmtrack_eval.halmstad.load_halmstad_labels` reads them)."""
+    boxes (L, 4), as :func:`swarmtrack_eval.halmstad.load_halmstad_labels` reads them), counting
+    the detections and tracks of ``classes`` only (schemas.OBJECT_CLASSES ids; None: every class)."""
+    other_tracks = target_detections = 0
     detection_eval = DetectionEvaluator()
     track_eval = TrackEvaluator()
     tracker = PixelTracker(tracking)
@@ -312,22 +338,28 @@ def run_monocular(video: str | Path, backend, labels: list[np.ndarray] | None = 
                 # Frame index / fps, not the container's timestamp: the tracker needs strictly
                 # increasing times and some files repeat or omit them.
                 tracks = tracker.update(frame.index / fps, detections)
+                targets = tracks.of_classes(classes)
+                scored = detections if classes is None else detections[np.isin(detections[:, 5], classes)]
+                target_detections += len(scored)
+                other_tracks += int(tracks.confirmed.sum() - targets.confirmed.sum())
                 label_boxes = None  # (L, 4) with labels, L = 0 on a frame without a target
                 if labels is not None:
                     label_boxes = labels[frame.index] if frame.index < len(labels) else np.zeros((0, 4))
-                    detection_eval.add(detections[:, :4], label_boxes)
+                    detection_eval.add(scored[:, :4], label_boxes)
                     labelled += bool(len(label_boxes))
-                track_eval.add(tracks, label_boxes)
+                track_eval.add(targets, label_boxes)
                 total_detections += len(detections)
                 frames += 1
                 if writer is not None:
                     writer.write(_draw(frame.image, detections, tracks,
-                                       label_boxes if label_boxes is not None else np.zeros((0, 4))))
+                                       label_boxes if label_boxes is not None else np.zeros((0, 4)), classes))
         finally:
             if writer is not None:
                 writer.release()
     track_summary = {"distinct_confirmed_ids": float(len(track_eval.ids)),
-                     "confirmed_per_frame": track_eval.confirmed_tracks / frames if frames else float("nan")}
+                     "confirmed_per_frame": track_eval.confirmed_tracks / frames if frames else float("nan"),
+                     "classes": "all" if classes is None else ",".join(class_name(c) for c in classes),
+                     "other_class_tracks_per_frame": other_tracks / frames if frames else float("nan")}
     if labels is not None:
         track_summary.update({
             "iou": track_eval.iou,
@@ -340,9 +372,19 @@ def run_monocular(video: str | Path, backend, labels: list[np.ndarray] | None = 
         detection = {f"iou={t}": {**asdict(c), "precision": c.precision, "recall": c.recall}
                      for t, c in detection_eval.counts.items()}
     return MonocularReport(video=Path(video).name, backend=backend_name or type(backend).__name__, frames=frames,
-                           labelled_frames=labelled, detections=total_detections,
+                           labelled_frames=labelled, detections=total_detections, target_detections=target_detections,
                            detect_ms_mean=1000 * detect_s / frames if frames else float("nan"),
                            detection=detection, tracks=track_summary)
+
+
+def parse_classes(text: str) -> tuple[int, ...] | None:
+    """``all`` or a comma list of class names -> their ids, sorted (None: every class)."""
+    if text.strip().lower() == "all":
+        return None
+    ids = tuple(sorted({class_id_of(name) for name in text.split(",") if name.strip()}))
+    if not ids:
+        raise ValueError(f"no class named in {text!r}: known are {', '.join(OBJECT_CLASSES)}, or all")
+    return ids
 
 
 def make_backend(kind: str, model: Path | None = None, score_threshold: float | None = None):
@@ -367,6 +409,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--track-scores", type=float, nargs=3, metavar=("HIGH", "LOW", "NEW"),
                         help="tracker score thresholds (default: the paper's 0.6 0.1 0.7; on real footage the "
                              "shipped model wants 0.46 0.25 0.55 with --score-threshold 0.25)")
+    parser.add_argument("--class", dest="classes", default="drone",
+                        help="the classes scored as targets: a name, a comma list or all (default: drone; "
+                             "tracks voted another class are counted apart)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
     parser.add_argument("--out", type=Path, help="write an annotated MP4 here")
     parser.add_argument("--json", type=Path, help="write the report as JSON here")
@@ -378,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             tracking = PixelTrackingConfig(score_thresholds=tuple(args.track_scores) if args.track_scores else None)
             report = run_monocular(args.video, backend, labels, args.max_frames, args.out, tracking=tracking,
-                                   backend_name=args.backend)
+                                   backend_name=args.backend, classes=parse_classes(args.classes))
         finally:
             backend.close()
     except (SourceError, ValueError, OSError) as exc:

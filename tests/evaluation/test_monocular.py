@@ -167,14 +167,15 @@ def test_real_halmstad_drone_video(tmp_path, capsys):
     loose, strict = report["detection"]["iou=0.3"], report["detection"]["iou=0.5"]
     for row in (loose, strict):
         assert row["true_positives"] + row["false_negatives"] == labelled_boxes
-        assert row["true_positives"] + row["false_positives"] == report["detections"]
+        assert row["true_positives"] + row["false_positives"] == report["target_detections"] <= report["detections"]
     assert loose["recall"] >= strict["recall"]
     assert report["detections"] > 0 and "V_DRONE_001.mp4" in printed and "recall" in printed
 
 
 def _tracks(ids, boxes):
     ids = np.asarray(ids)
-    return TrackBoxes(ids, np.ones(len(ids), bool), np.zeros(len(ids), bool), np.asarray(boxes, float).reshape(-1, 4))
+    return TrackBoxes(ids, np.ones(len(ids), bool), np.zeros(len(ids), bool), np.asarray(boxes, float).reshape(-1, 4),
+                      np.zeros(len(ids), np.int64))
 
 
 def test_track_evaluator_follows_each_of_two_objects():
@@ -191,3 +192,49 @@ def test_track_evaluator_follows_each_of_two_objects():
         evaluator.add(tracks, labels)
     assert evaluator.covered == evaluator.labelled == 12
     assert evaluator.id_switches == 2 and evaluator.false_tracks == 0
+
+
+def test_only_the_target_classes_are_scored_and_other_tracks_are_counted_apart(tmp_path):
+    """A labelled black square (a drone to the blob model) and an unlabelled blue one (a bird to
+    it) fly side by side through a real ONNX model: scoring drones, the bird's boxes are no false
+    positives and its track no false track, but it is counted as another class's track; scoring
+    every class (``all``), the same boxes and track count against the model."""
+    from swarmtrack_detector.testing import build_blob_detector, draw_squares, save_model
+
+    video, labels_path = tmp_path / "pair.avi", tmp_path / "pair.csv"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (384, 320))
+    rows = ["frame,x,y,w,h"]
+    for k in range(30):
+        drone, bird = [40 + 3 * k, 100, 60 + 3 * k, 120], [40 + 3 * k, 220, 60 + 3 * k, 240]
+        writer.write(draw_squares((320, 384), np.array([drone, bird]), np.array([False, True])))
+        rows.append(f"{k + 1},{drone[0]},{drone[1]},20,20")
+    writer.release()
+    labels_path.write_text("\n".join(rows) + "\n")
+    manifest = {"class_names": ["drone", "bird"], "normalisation": {"scale": 1 / 255, "channel_order": "RGB"},
+                "input_width": 384, "input_height": 320}
+    model = save_model(build_blob_detector("yolov6"), tmp_path / "blob.onnx", manifest)
+    labels = load_halmstad_labels(labels_path)
+    reports = {}
+    for name, classes in (("drones", (0,)), ("all", None)):
+        backend = make_backend("onnx", model)
+        reports[name] = run_monocular(video, backend, labels, classes=classes,
+                                      annotated_out=tmp_path / f"{name}.mp4")
+        backend.close()
+    drones, every = reports["drones"], reports["all"]
+    assert drones.detections == every.detections == 60  # both squares in every frame
+    assert drones.target_detections == 30 and every.target_detections == 60
+    assert drones.detection["iou=0.5"]["false_positives"] == 0 and drones.detection["iou=0.5"]["recall"] == 1.0
+    assert every.detection["iou=0.5"]["false_positives"] == 30
+    assert drones.tracks["false_tracks_per_frame"] == 0.0 and drones.tracks["other_class_tracks_per_frame"] > 0.9
+    assert every.tracks["false_tracks_per_frame"] > 0.9 and every.tracks["other_class_tracks_per_frame"] == 0.0
+    assert drones.tracks["coverage"] == every.tracks["coverage"] > 0.9
+    assert drones.tracks["classes"] == "drone" and every.tracks["classes"] == "all"
+
+
+def test_parse_classes_reads_names_lists_and_all():
+    from swarmtrack_eval.monocular import parse_classes
+
+    assert parse_classes("drone") == (0,) and parse_classes("airplane,bird") == (1, 2)
+    assert parse_classes("all") is None
+    with pytest.raises(ValueError, match="kite"):
+        parse_classes("kite")
