@@ -32,6 +32,7 @@ import os
 import platform
 import statistics
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -58,6 +59,66 @@ SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
 
 def ms(samples: list[float]) -> float:
     return statistics.median(samples) * 1e3
+
+
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far, all its threads (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S  # utime, stime: fields 14 and 15 of stat(5)
+
+
+class CpuSampler:
+    """Cores each process of a pipeline run keeps busy: every service process's CPU seconds and
+    this one's (the router and the recording client run in it), read every ``interval_s`` from
+    the first reading after ``start_when()`` holds (so a camera's start-up and prerendering do not
+    count) to the end, so that a process that exits (the camera, at its last frame) keeps its
+    last reading."""
+
+    def __init__(self, run: Pipeline, start_when, interval_s: float = 0.2) -> None:
+        self.run, self.start_when, self.interval_s = run, start_when, interval_s
+        self.started: float | None = None
+        self.first: dict[str, float] = {}
+        self.last: dict[str, tuple[float, float]] = {}  # name -> (CPU seconds, monotonic time)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="cpu-sampler", daemon=True)
+
+    def _read(self) -> None:
+        if self.started is None:
+            if not self.start_when():
+                return
+            self.started = time.monotonic()
+        now = time.monotonic()
+        pids = {p.name: p.process.pid for p in self.run.processes if p.running()} | {"router + recorder": os.getpid()}
+        for name, pid in pids.items():
+            try:
+                seconds = cpu_seconds(pid)
+            except (FileNotFoundError, ProcessLookupError):  # it exited between the two reads
+                continue
+            self.first.setdefault(name, seconds)
+            self.last[name] = (seconds, now)
+
+    def _sample(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self._read()
+
+    def __enter__(self) -> "CpuSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._read()
+
+    def cores(self) -> dict[str, float]:
+        """Per process, CPU seconds over wall seconds, each to its own last reading."""
+        if self.started is None:
+            return {}
+        return {name: (seconds - self.first[name]) / max(at - self.started, 1e-9)
+                for name, (seconds, at) in self.last.items()}
 
 
 def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str, roi: RoiSettings) -> dict[str, float]:
@@ -109,7 +170,8 @@ def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=warmup + frames,
                                                         backend=backend, speed=speed, detector_extra=detector_extra,
                                                         detectors=detectors, camera_extra=camera_extra) as run:
-        run.wait_for_camera(timeout_s=600)
+        with CpuSampler(run, start_when=lambda: bool(run.recorder.tracks)) as cpu:
+            run.wait_for_camera(timeout_s=600)
         rec = run.recorder
         tracked = [seq for seq in measured if seq in rec.tracks]
         arrivals = sorted(rec.arrivals[seq] for seq in tracked)
@@ -128,7 +190,9 @@ def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector
     return {"fps": (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan"),
             "p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
             "dropped": frames - len(tracked), "reasons": dict(sorted(reasons.items())),
-            "hops": {name: ms(v) if v else float("nan") for name, v in hops.items()}}
+            "hops": {name: ms(v) if v else float("nan") for name, v in hops.items()},
+            # from the camera's start to the last frame's tracks, warm-up frames included
+            "cpu_cores": cpu.cores()}
 
 
 def main() -> None:
@@ -205,7 +269,21 @@ def main() -> None:
         rows.append({"scenario" if args.scenarios else "drones": n, **{f"{k}_ms": v for k, v in stages.items()}, "fps_flat_out": flat["fps"],
                      "fps_at_25": live["fps"], "dropped_at_25": live["dropped"], "dropped_reasons": live["reasons"],
                      "latency_p50_ms": live["p50"], "latency_p95_ms": live["p95"], "hops_p50_ms": live["hops"],
-                     "rounds_at_25": [{k: r[k] for k in ("dropped", "reasons", "p50", "p95", "fps")} for r in rounds]})
+                     "rounds_at_25": [{k: r[k] for k in ("dropped", "reasons", "p50", "p95", "fps")} for r in rounds],
+                     "cpu_cores_flat_out": flat["cpu_cores"], "cpu_cores_at_25": live["cpu_cores"]})
+    # Where the cores go: a stage slower in the pipeline than alone either waits for a core or
+    # shares one; the sum against the machine's cores says which.
+    print(f"\nCPU cores each process kept busy (CPU seconds over wall seconds, first tracks to the last; "
+          f"{os.cpu_count()} cores):\n")
+    names = sorted({name for row in rows for key in ("cpu_cores_flat_out", "cpu_cores_at_25") for name in row[key]})
+    header = ("scenario" if args.scenarios else "drones", "camera pace", *names, "total")
+    print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    for row in rows:
+        for label, key in (("flat out", "cpu_cores_flat_out"), ("at 25", "cpu_cores_at_25")):
+            cores = row[key]
+            print("| " + " | ".join([f"{row['scenario' if args.scenarios else 'drones']}", label,
+                                      *(f"{cores[n]:.2f}" if n in cores else "-" for n in names),
+                                      f"{sum(cores.values()):.2f}"]) + " |", flush=True)
     if args.json:
         provenance.write_json(args.json, {"what_ran": ran.finish(
             backend=backend_cfg.type, model=model, stereo_mode=args.stereo_mode,

@@ -9,7 +9,10 @@ does not queue the samples behind it), each p50 / p95 over ``--pairs`` pairs sen
 (25 fps), with the bytes a pair takes on the wire and the mean absolute pixel error a lossy
 encoding leaves.
 
-    .venv/bin/python benchmarks/bench_transport.py [--pairs 60] [--scenarios hd_30 paper_30]
+    .venv/bin/python benchmarks/bench_transport.py [--pairs 60] [--scenarios hd_30 paper_30] [--shm-pool-mb 16 256]
+
+``--shm-pool-mb``: the publishing session's shared-memory pool (``BusSettings.shm_pool_bytes``), one row
+set each (default: zenoh's own, 16 MiB; a pair larger than the pool goes through the TCP link).
 """
 
 from __future__ import annotations
@@ -51,7 +54,8 @@ def subscriber(endpoint: str, key: str, results, ready) -> None:
         sub.undeclare()
 
 
-def measure(endpoint: str, pairs: list[tuple[np.ndarray, np.ndarray]], encoding: str, quality: int, count: int) -> dict:
+def measure(endpoint: str, pairs: list[tuple[np.ndarray, np.ndarray]], encoding: str, quality: int, count: int,
+            shm_pool_bytes: int | None = None) -> dict:
     key = keys.frames("rig0", "bench")
     context = multiprocessing.get_context("spawn")
     results, ready = context.Queue(), context.Event()
@@ -60,7 +64,7 @@ def measure(endpoint: str, pairs: list[tuple[np.ndarray, np.ndarray]], encoding:
     encode_s, decode_s, sent_at, sizes, errors = [], [], {}, [], []
     try:
         assert ready.wait(60)
-        with client_session(endpoint) as session:
+        with client_session(endpoint, shm_pool_bytes=shm_pool_bytes) as session:
             publisher = declare_publisher(session, key)
             assert wait_for(lambda: publisher.matching_status.matching, 10.0)
             for seq in range(count):
@@ -94,10 +98,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pairs", type=int, default=60, help="pairs sent per row (after 5 not counted)")
     parser.add_argument("--scenarios", nargs="+", default=["hd_30", "paper_30"])
+    parser.add_argument("--shm-pool-mb", type=int, nargs="+", default=[None], help="the publisher's shared-memory pool, MiB")
+    parser.add_argument("--encodings", nargs="+", default=[f"{e} {q}" if e == "jpeg" else e for e, q in ENCODINGS],
+                        help="of bgr8, 'jpeg 90', 'jpeg 75'")
     args = parser.parse_args()
     print(f"{provenance.cpu_model()}, load {provenance.load_1min()}, zenoh {provenance.versions().get('eclipse-zenoh')}"
           " | a Python router on loopback, publisher and subscriber in separate processes, 25 fps")
-    print(f"{'frames':<18} {'encoding':<9} {'MB/pair':>7} {'encode p50/p95':>15} {'transport p50/p95':>18} "
+    print(f"{'frames':<18} {'shm pool':>8} {'encoding':<9} {'MB/pair':>7} {'encode p50/p95':>15} {'transport p50/p95':>18} "
           f"{'decode p50/p95':>15} {'pixel err':>9}")
     with local_router() as endpoint:
         for name in args.scenarios:
@@ -106,15 +113,19 @@ def main() -> None:
             frames = [sim.step() for _ in range(4)]
             pairs = [(f.left, f.right) for f in frames]
             size = f"{frames[0].left.shape[1]}x{frames[0].left.shape[0]}"
-            for encoding, quality in ENCODINGS:
-                r = measure(endpoint, pairs, encoding, quality, args.pairs + 5)
+            for pool_mb, (encoding, quality) in [(mb, eq) for mb in args.shm_pool_mb for eq in ENCODINGS]:
                 label = encoding if encoding == "bgr8" else f"jpeg {quality}"
+                if label not in args.encodings:
+                    continue
+                r = measure(endpoint, pairs, encoding, quality, args.pairs + 5,
+                            None if pool_mb is None else pool_mb << 20)
 
                 def p(values):
                     values = values[2:]  # the first pairs warm the sessions and buffers
                     return f"{np.percentile(values, 50):6.1f}/{np.percentile(values, 95):6.1f}"
 
-                print(f"{name + ' ' + size:<18} {label:<9} {r['mb']:7.2f} {p(r['encode']):>15} {p(r['transport']):>18} "
+                pool = "16 MiB" if pool_mb is None else f"{pool_mb} MiB"
+                print(f"{name + ' ' + size:<18} {pool:>8} {label:<9} {r['mb']:7.2f} {p(r['encode']):>15} {p(r['transport']):>18} "
                       f"{p(r['decode']):>15} {r['error']:9.2f}", flush=True)
 
 

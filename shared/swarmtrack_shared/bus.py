@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -58,6 +59,11 @@ class BusSettings(BaseModel):
     lease_ms: int | None = Field(None, ge=100, description="a link silent this long is closed (zenoh: 10000)")
     keep_alive: int | None = Field(None, ge=1, description="keep-alive messages per lease (zenoh: 4)")
     retry: ConnectRetry | None = Field(None, description="reconnect period of lost connect endpoints")
+    # zenoh hands a message to processes on its host through shared memory only when it fits this
+    # session's pool; a larger one goes through the TCP link, copied (a 50 MB 4K stereo pair took
+    # 89 ms that way against 1.6 ms for a 12 MB HD pair that fits; docs/hd.md).
+    shm_pool_bytes: int | None = Field(None, ge=1 << 20, description="shared-memory pool of the messages this "
+                                       "session publishes (zenoh: 16 MiB); the camera sizes its own to its frames")
 
     @field_validator("connect", "listen")
     @classmethod
@@ -93,7 +99,25 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         conf.insert_json5("transport/link/tx/keep_alive", json.dumps(settings.keep_alive))
     if settings.retry is not None:
         conf.insert_json5("connect/retry", settings.retry.model_dump_json())
+    if settings.shm_pool_bytes is not None:
+        conf.insert_json5("transport/shared_memory/transport_optimization/pool_size", json.dumps(settings.shm_pool_bytes))
     return conf
+
+
+ZENOH_SHM_POOL_BYTES = 16 << 20  # zenoh's default transport_optimization pool
+
+
+def shm_pool_for(message_bytes: int, in_flight: int = 4, shm_dir: str = "/dev/shm") -> int:
+    """A shared-memory pool for a publisher of ``message_bytes`` messages: ``in_flight`` of them
+    (each stays in the pool until every local subscriber has let it go), at least zenoh's default,
+    at most half of ``shm_dir``'s size (a container's /dev/shm is 64 MB unless configured; a pool
+    it cannot hold would fail at the first large put)."""
+    wanted = max(ZENOH_SHM_POOL_BYTES, in_flight * message_bytes + (1 << 20))
+    try:
+        stat = os.statvfs(shm_dir)
+    except OSError:  # no shared memory here: zenoh sends every message over its link anyway
+        return ZENOH_SHM_POOL_BYTES
+    return max(ZENOH_SHM_POOL_BYTES, min(wanted, stat.f_blocks * stat.f_frsize // 2))
 
 
 def open_session(settings: BusSettings) -> zenoh.Session:

@@ -29,13 +29,14 @@ def local_router() -> Iterator[str]:
         router.close()
 
 
-def client_settings(endpoint: str) -> BusSettings:
-    return BusSettings(mode="client", connect=[endpoint], connect_timeout_ms=5000)
+def client_settings(endpoint: str, **bus) -> BusSettings:
+    """A client of ``endpoint``; ``bus``: other BusSettings fields."""
+    return BusSettings(mode="client", connect=[endpoint], connect_timeout_ms=5000, **bus)
 
 
 @contextlib.contextmanager
-def client_session(endpoint: str):
-    session = open_session(client_settings(endpoint))
+def client_session(endpoint: str, **bus):
+    session = open_session(client_settings(endpoint, **bus))
     try:
         yield session
     finally:

@@ -7,7 +7,14 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared import keys
-from swarmtrack_shared.bus import BusSettings, declare_rig_queryable, query_rig, zenoh_config
+from swarmtrack_shared.bus import (
+    ZENOH_SHM_POOL_BYTES,
+    BusSettings,
+    declare_rig_queryable,
+    query_rig,
+    shm_pool_for,
+    zenoh_config,
+)
 from swarmtrack_shared.net import endpoint_host, is_loopback
 from swarmtrack_shared.rig import StereoRig
 from swarmtrack_shared.settings import ConfigError, build_settings
@@ -85,6 +92,36 @@ def test_bus_defaults_are_loopback_without_multicast():
     conf = zenoh_config(settings)
     assert conf.get_json("scouting/multicast/enabled") == "false"
     assert conf.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
+
+
+def test_the_shared_memory_pool_is_zenohs_unless_set():
+    """Unset, zenoh's own 16 MiB; set, the session's config carries it (read back from zenoh)."""
+    key = "transport/shared_memory/transport_optimization/pool_size"
+    assert zenoh_config(BusSettings()).get_json(key) == str(ZENOH_SHM_POOL_BYTES)
+    assert zenoh_config(BusSettings(shm_pool_bytes=100 << 20)).get_json(key) == str(100 << 20)
+    with pytest.raises(ValueError, match="shm_pool_bytes"):
+        BusSettings(shm_pool_bytes=1000)
+
+
+@pytest.mark.parametrize("shm_bytes, expected", [
+    (24 << 30, 2 * (2 * 3840 * 2160 * 3) + (1 << 20)),  # a host's /dev/shm: two 4K pairs and a margin
+    (64 << 20, 32 << 20),  # a container's default 64 MB: half of it
+])
+def test_a_frame_pool_holds_its_pairs_within_half_the_shared_memory(monkeypatch, shm_bytes, expected):
+    """Two 4K pairs (50 MB each) want 101 MB, capped at half of /dev/shm, never below zenoh's
+    default (small frames; no shared memory at all)."""
+    import os
+
+    class Stat:
+        f_blocks, f_frsize = shm_bytes // 4096, 4096
+
+    monkeypatch.setattr(os, "statvfs", lambda path: Stat)
+    assert shm_pool_for(2 * 3840 * 2160 * 3, in_flight=2) == expected
+    assert shm_pool_for(2 * 640 * 480 * 3, in_flight=2) == ZENOH_SHM_POOL_BYTES
+
+
+def test_a_frame_pool_without_shared_memory_is_zenohs_default(tmp_path):
+    assert shm_pool_for(50 << 20, shm_dir=str(tmp_path / "none")) == ZENOH_SHM_POOL_BYTES
 
 
 @pytest.mark.parametrize("endpoint", ["tcp/0.0.0.0:7447", "tcp/10.0.0.5:7447", "tcp/router:7447"])

@@ -24,6 +24,7 @@ from swarmtrack_shared.bus import (
     declare_publisher,
     declare_rig_queryable,
     open_session,
+    shm_pool_for,
     subscribe_decoded,
     wait_for,
 )
@@ -92,7 +93,11 @@ class CameraService:
         # yet: the token and the subscription reach us by different paths, and a frame put before
         # the subscription arrives is dropped on our side without an error.
         self._pending: set[str] = set()
-        self.session = open_session(settings.bus)
+        bus = settings.bus
+        if bus.shm_pool_bytes is None:  # room for a few raw stereo pairs (4K ones do not fit zenoh's default)
+            pair_bytes = 2 * self.rig.width * self.rig.height * 3
+            bus = bus.model_copy(update={"shm_pool_bytes": shm_pool_for(pair_bytes, in_flight=2)})
+        self.session = open_session(bus)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._truth_pub = declare_publisher(self.session, keys.truth(self.rig_id))
         self._dropped_pub = declare_publisher(self.session, keys.dropped(self.rig_id))
