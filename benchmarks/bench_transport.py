@@ -104,7 +104,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"{provenance.cpu_model()}, load {provenance.load_1min()}, zenoh {provenance.versions().get('eclipse-zenoh')}"
           " | a Python router on loopback, publisher and subscriber in separate processes, 25 fps")
-    print(f"{'frames':<18} {'shm pool':>8} {'encoding':<9} {'MB/pair':>7} {'encode p50/p95':>15} {'transport p50/p95':>18} "
+    print(f"{'frames':<18} {'shm pool':>8}  {'encoding':<9} {'MB/pair':>7} {'encode p50/p95':>15} {'transport p50/p95':>18} "
           f"{'decode p50/p95':>15} {'pixel err':>9}")
     with local_router() as endpoint:
         for name in args.scenarios:
@@ -125,7 +125,7 @@ def main() -> None:
                     return f"{np.percentile(values, 50):6.1f}/{np.percentile(values, 95):6.1f}"
 
                 pool = "16 MiB" if pool_mb is None else f"{pool_mb} MiB"
-                print(f"{name + ' ' + size:<18} {pool:>8} {label:<9} {r['mb']:7.2f} {p(r['encode']):>15} {p(r['transport']):>18} "
+                print(f"{name + ' ' + size:<18} {pool:>8}  {label:<9} {r['mb']:7.2f} {p(r['encode']):>15} {p(r['transport']):>18} "
                       f"{p(r['decode']):>15} {r['error']:9.2f}", flush=True)
 
 

@@ -30,6 +30,7 @@ def test_bench_transport_moves_every_encoding_through_a_router():
     out = run("benchmarks/bench_transport.py", "--pairs", "4", "--scenarios", "paper_30")
     rows = [line for line in out.splitlines() if line.startswith("paper_30 ")]
     cells = [re.split(r"\s{2,}", r.strip()) for r in rows]
-    assert [c[1] for c in cells] == ["bgr8", "jpeg 90", "jpeg 75"]
-    sizes = [float(c[2]) for c in cells]  # MB a pair
+    assert [c[1] for c in cells] == ["16 MiB"] * 3  # the publisher's shared-memory pool: zenoh's default
+    assert [c[2] for c in cells] == ["bgr8", "jpeg 90", "jpeg 75"]
+    sizes = [float(c[3]) for c in cells]  # MB a pair
     assert sizes[0] == 3.84 and sizes[0] > 5 * sizes[1] > 5 * sizes[2]  # raw: two 800x800x3 images
