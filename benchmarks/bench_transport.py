@@ -34,13 +34,12 @@ ENCODINGS = (("bgr8", 90), ("jpeg", 90), ("jpeg", 75))
 FRAME_PERIOD_S = 0.04
 
 
-def subscriber(endpoint: str, key: str, results, ready) -> None:
+def subscriber(endpoint: str, key: str, results, ready, stop) -> None:
     """Child process: every sample's arrival wall time goes to ``results`` (the decode is timed
-    apart: done here, a slow decode would queue the next samples and count as transport)."""
+    apart: done here, a slow decode would queue the next samples and count as transport) until
+    ``stop`` is set. It closes its session then: a process ended by a signal leaves zenoh's
+    shared-memory files in /dev/shm."""
     import json
-    import threading
-
-    done = threading.Event()
 
     def on_sample(sample) -> None:
         arrived = time.time()
@@ -50,7 +49,7 @@ def subscriber(endpoint: str, key: str, results, ready) -> None:
     with client_session(endpoint) as session:
         sub = session.declare_subscriber(key, on_sample)
         ready.set()
-        done.wait(timeout=600)
+        stop.wait(timeout=600)
         sub.undeclare()
 
 
@@ -58,8 +57,8 @@ def measure(endpoint: str, pairs: list[tuple[np.ndarray, np.ndarray]], encoding:
             shm_pool_bytes: int | None = None) -> dict:
     key = keys.frames("rig0", "bench")
     context = multiprocessing.get_context("spawn")
-    results, ready = context.Queue(), context.Event()
-    child = context.Process(target=subscriber, args=(endpoint, key, results, ready))
+    results, ready, stop = context.Queue(), context.Event(), context.Event()
+    child = context.Process(target=subscriber, args=(endpoint, key, results, ready, stop))
     child.start()
     encode_s, decode_s, sent_at, sizes, errors = [], [], {}, [], []
     try:
@@ -85,8 +84,11 @@ def measure(endpoint: str, pairs: list[tuple[np.ndarray, np.ndarray]], encoding:
                 time.sleep(max(0.0, FRAME_PERIOD_S - (time.perf_counter() - started)))
             got = [results.get(timeout=60) for _ in range(count)]
     finally:
-        child.terminate()
+        stop.set()
         child.join(10)
+        if child.is_alive():  # it did not close in time
+            child.terminate()
+            child.join(10)
     transport = np.array([arrived - sent_at[seq] for seq, arrived in got]) * 1e3
     decode = np.array(decode_s) * 1e3
     encode = np.array(encode_s) * 1e3
