@@ -61,13 +61,19 @@ class ReplayBackend:
         return next(self._rows)
 
 
+def labelled_drones(report) -> float:
+    """The labelled drones of one drone video's report (each found or missed once)."""
+    counts = report.detection["iou=0.3"]
+    return counts["true_positives"] + counts["false_negatives"]
+
+
 def summary(reports: dict[str, object]) -> dict[str, float]:
-    """Mean coverage and false drone tracks a frame of drone videos; false drone tracks a frame of
-    the others (mean and worst video)."""
+    """The drone videos' pooled accuracy, mean coverage, false drone tracks a frame and identity
+    switches; the other videos' false drone tracks a frame (mean and worst video) and their
+    other-class tracks."""
     drones = [r for name, r in reports.items() if name.startswith("V_DRONE")]
-    labelled = sum(r.detection["iou=0.3"]["true_positives"] + r.detection["iou=0.3"]["false_negatives"] for r in drones)
-    covered = sum(r.tracks["coverage"] * (r.detection["iou=0.3"]["true_positives"]
-                                          + r.detection["iou=0.3"]["false_negatives"]) for r in drones)
+    labelled = sum(labelled_drones(r) for r in drones)
+    covered = sum(r.tracks["coverage"] * labelled_drones(r) for r in drones)
     false = sum(r.tracks["false_tracks_per_frame"] * r.frames for r in drones)
     switches = sum(r.tracks["id_switches"] for r in drones)
     others = {name: r for name, r in reports.items() if not name.startswith("V_DRONE")}
@@ -76,7 +82,7 @@ def summary(reports: dict[str, object]) -> dict[str, float]:
     return {"accuracy": (covered - false - switches) / labelled,
             "coverage": statistics.mean(r.tracks["coverage"] for r in drones),
             "false_on_drone_videos": statistics.mean(r.tracks["false_tracks_per_frame"] for r in drones),
-            "id_switches": float(sum(r.tracks["id_switches"] for r in drones)),
+            "id_switches": float(switches),
             "false_on_other_videos": statistics.mean(other_false.values()),
             "worst_other_video": other_false[worst], "worst_other_name": worst,
             "other_class_tracks_on_other_videos": statistics.mean(

@@ -43,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from swarmtrack_camera.sources import SourceError
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
 from swarmtrack_detector.nms import box_iou
-from swarmtrack_shared.schemas import DRONE_CLASS, OBJECT_CLASSES, class_id_of, class_name
+from swarmtrack_shared.schemas import DRONE_CLASS, class_ids, class_name
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
 
 from .halmstad import load_halmstad_labels
@@ -378,13 +378,9 @@ def run_monocular(video: str | Path, backend, labels: list[np.ndarray] | None = 
 
 
 def parse_classes(text: str) -> tuple[int, ...] | None:
-    """``all`` or a comma list of class names -> their ids, sorted (None: every class)."""
-    if text.strip().lower() == "all":
-        return None
-    ids = tuple(sorted({class_id_of(name) for name in text.split(",") if name.strip()}))
-    if not ids:
-        raise ValueError(f"no class named in {text!r}: known are {', '.join(OBJECT_CLASSES)}, or all")
-    return ids
+    """``--class``: ``all`` or a comma list of class names -> their ids, sorted (None: every
+    class), read as the API reads ``?class=``."""
+    return class_ids([text.strip()])
 
 
 def make_backend(kind: str, model: Path | None = None, score_threshold: float | None = None):

@@ -107,7 +107,7 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
 ZENOH_SHM_POOL_BYTES = 16 << 20  # zenoh's default transport_optimization pool
 
 
-def shm_pool_for(message_bytes: int, in_flight: int = 4, shm_dir: str = "/dev/shm") -> int:
+def shm_pool_for(message_bytes: int, in_flight: int = 2, shm_dir: str = "/dev/shm") -> int:
     """A shared-memory pool for a publisher of ``message_bytes`` messages: ``in_flight`` of them
     (each stays in the pool until every local subscriber has let it go), at least zenoh's default,
     at most half of ``shm_dir``'s size (a container's /dev/shm is 64 MB unless configured; a pool

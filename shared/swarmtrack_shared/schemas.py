@@ -14,6 +14,7 @@ attachment or a wrong image size raise ``DecodeError`` with a message saying wha
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from typing import Annotated, ClassVar, Literal, TypeVar
 
 import numpy as np
@@ -51,6 +52,23 @@ def class_id_of(name: str) -> int:
         return OBJECT_CLASSES.index(name.strip().lower())
     except ValueError:
         raise ValueError(f"unknown object class {name!r}: known are {', '.join(OBJECT_CLASSES)}") from None
+
+
+#: The selection of every class, wherever classes are chosen by name (the API's ``?class=``,
+#: monocular mode's ``--class``).
+ALL_CLASSES = "all"
+
+
+def class_ids(values: Iterable[str]) -> tuple[int, ...] | None:
+    """Class selections (each ``all`` or a comma list of names) -> the sorted class ids they
+    select; ``None`` (no filter) for ``all`` or when every class is named. An unknown name is an
+    error naming the known ones."""
+    ids: set[int] = set()
+    for value in values:
+        if value == ALL_CLASSES:
+            return None
+        ids.update(class_id_of(name) for name in value.split(","))
+    return None if len(ids) == len(OBJECT_CLASSES) else tuple(sorted(ids))
 
 
 class DecodeError(ValueError):

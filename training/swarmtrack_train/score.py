@@ -58,7 +58,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODEL = REPO_ROOT / "services" / "detector" / "swarmtrack_detector" / "models" / "drone_yolo6s.onnx"
 HALMSTAD = REPO_ROOT.parent / "shared" / "data" / "halmstad-drone"
 RULE = "lowest threshold (highest recall) whose precision is still >= min_precision"
-CAP_RULE = (" and at which no other kind's video has more than max_false_drones_per_frame false drones a frame")
+CAP_RULE = " and at which no other kind's video has more than max_false_drones_per_frame false drones a frame"
 DRONE = 0
 OTHER_KINDS = [name for name in CLASS_NAMES if name != "drone"]  # bird, airplane, helicopter
 

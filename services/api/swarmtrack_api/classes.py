@@ -5,16 +5,15 @@ every track route takes (drone by default: the class the system is for).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from typing import Annotated, Literal
 
 from pydantic import AfterValidator, WithJsonSchema
-from swarmtrack_shared.schemas import DRONE_CLASS, OBJECT_CLASSES, class_id_of
+from swarmtrack_shared.schemas import ALL_CLASSES, DRONE_CLASS, OBJECT_CLASSES, class_ids  # noqa: F401 (the routes' class_ids: parsed in the shared contract, as monocular mode parses --class)
 
 #: A class name, as the public models write it (the enum follows OBJECT_CLASSES).
 ObjectClassName = Literal[OBJECT_CLASSES]  # type: ignore[valid-type]  (a tuple subscript: its members)
 
-ALL = "all"
+ALL = ALL_CLASSES
 DEFAULT_CLASSES = (OBJECT_CLASSES[DRONE_CLASS],)
 _NAME = "|".join(OBJECT_CLASSES)
 #: One ``?class=`` value: ``all``, or class names joined by commas. Exact lower-case names only, so
@@ -40,17 +39,6 @@ ClassValue = Annotated[str, AfterValidator(_known),
                                        "examples": ["drone", "bird,airplane", ALL]})]
 #: A ``?class=`` parameter: repeatable, the values adding up.
 ClassValues = tuple[ClassValue, ...]
-
-
-def class_ids(values: Iterable[str]) -> tuple[int, ...] | None:
-    """``?class=`` values (each ``all`` or a comma list) -> the sorted class ids they select;
-    ``None`` (no filter) for ``all`` or when every class is named."""
-    ids: set[int] = set()
-    for value in values:
-        if value == ALL:
-            return None
-        ids.update(class_id_of(name) for name in value.split(","))
-    return None if len(ids) == len(OBJECT_CLASSES) else tuple(sorted(ids))
 
 
 def keeps(selection: tuple[int, ...] | None, class_id: int) -> bool:

@@ -94,9 +94,9 @@ class CameraService:
         # the subscription arrives is dropped on our side without an error.
         self._pending: set[str] = set()
         bus = settings.bus
-        if bus.shm_pool_bytes is None:  # room for a few raw stereo pairs (4K ones do not fit zenoh's default)
+        if bus.shm_pool_bytes is None:  # room for two raw stereo pairs (a 4K one does not fit zenoh's default)
             pair_bytes = 2 * self.rig.width * self.rig.height * 3
-            bus = bus.model_copy(update={"shm_pool_bytes": shm_pool_for(pair_bytes, in_flight=2)})
+            bus = bus.model_copy(update={"shm_pool_bytes": shm_pool_for(pair_bytes)})
         self.session = open_session(bus)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._truth_pub = declare_publisher(self.session, keys.truth(self.rig_id))
