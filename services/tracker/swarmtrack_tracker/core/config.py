@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .association import GateOptions
@@ -43,6 +45,14 @@ class TrackerConfig(BaseModel):
     swarm_accel_quantile: float | None = Field(
         0.75, gt=0.0, le=1.0, description="no track's factor on accel_std is below this quantile "
         "of the confirmed and lost tracks' own factors (at most 1); None: every track adapts on its own")
+    motion_model: Literal["constant_velocity", "imm"] = Field(
+        "constant_velocity", description="constant_velocity: one filter (accel_std, adapted per track); "
+        "imm: an interacting multiple model of a calm and a manoeuvring constant-velocity mode (imm_accel_stds)")
+    imm_accel_stds: tuple[float, float] = Field(
+        (1.0, 6.0), description="white acceleration std of the IMM's calm and manoeuvring modes, m/s^2 (each "
+        "times the track's adapted factor, as accel_std is)")
+    imm_mode_dwell_s: float = Field(1.0, gt=0.0, description="mean time an IMM mode lasts before the track "
+                                    "switches to the other, s")
     # The simulated drones fly at up to 1 m/s; a wider prior lets a new track grab a neighbour's point.
     init_velocity_std: float = Field(1.0, gt=0.0, description="velocity prior std of a new "
                                      "track, m/s per axis")
@@ -114,6 +124,9 @@ class TrackerConfig(BaseModel):
         if self.coast_volume is not None and not all(
                 low < high for low, high in zip(*self.coast_volume)):
             raise ValueError(f"coast_volume must be (min corner, max corner), got {self.coast_volume}")
+        if not 0.0 < self.imm_accel_stds[0] <= self.imm_accel_stds[1]:
+            raise ValueError(f"imm_accel_stds must be (calm, manoeuvring) with 0 < calm <= manoeuvring, "
+                             f"got {self.imm_accel_stds}")
         if self.lost_keep_max_frames < self.max_lost_frames:
             raise ValueError(f"lost_keep_max_frames must be >= max_lost_frames, got "
                              f"{self.lost_keep_max_frames} < {self.max_lost_frames}")

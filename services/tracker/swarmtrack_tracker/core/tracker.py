@@ -36,6 +36,7 @@ import numpy as np
 from . import kalman
 from .association import gated_pairs, solve_pairs
 from .config import TrackerConfig
+from .imm import InteractingMultipleModel
 from .motion import ConstantVelocity, MotionModel
 from .neighbours import pairs_within
 from .state import TRACK_COLUMNS, TrackerState, TrackTable
@@ -48,6 +49,8 @@ NIS_SMOOTHING, NIS_GAIN = 0.3, 0.25
 # Confirmed and lost tracks needed before the swarm's floor on process noise (swarm_accel_quantile) is
 # taken from them; with fewer, the floor is 1 (accel_std).
 SWARM_MIN_TRACKS = 3
+# TrackerConfig.motion_model -> the motion model it names.
+MOTION_MODELS = {"constant_velocity": ConstantVelocity, "imm": InteractingMultipleModel}
 # The swarm's coasting calibration (TrackerConfig.report_calibration_weight) comes from a few
 # gated re-finds: it may loosen the report bound on the variance by at most this factor.
 COAST_CALIBRATION_MIN = 0.5
@@ -185,7 +188,7 @@ class Tracker3D:
     The tracks are the rows of one table (state.TrackTable), ordered by id (births are appended
     with increasing ids, deletions compact), so every step is a batched numpy operation over
     tracks. Every filter step is the motion model's: ``motion_model(config)`` (motion.py),
-    constant velocity unless given another.
+    by default the one ``config.motion_model`` names (constant velocity, or imm.py's IMM).
 
     The filter, gating and neighbour search run compiled (numba); the first Tracker3D of a
     process loads them (compiles them, the first time on a machine: seconds), so no update does.
@@ -194,11 +197,11 @@ class Tracker3D:
     _steps_loaded = False  # per process, as numba's compiled functions are
 
     def __init__(self, config: TrackerConfig | None = None, first_id: int = 1,
-                 motion_model: Callable[[TrackerConfig], MotionModel] = ConstantVelocity):
+                 motion_model: Callable[[TrackerConfig], MotionModel] | None = None):
         if first_id < 1:
             raise ValueError("first_id must be >= 1")
         self.config = TrackerConfig() if config is None else config
-        self.motion = motion_model(self.config)
+        self.motion = (motion_model or MOTION_MODELS[self.config.motion_model])(self.config)
         if taken := TRACK_COLUMNS.keys() & self.motion.columns.keys():
             raise ValueError(f"the motion model's columns {sorted(taken)} are the tracker's own")
         self._columns = {**TRACK_COLUMNS, **self.motion.columns}

@@ -1,0 +1,144 @@
+"""An interacting multiple model (IMM) motion model: constant velocity in a calm and a manoeuvring mode.
+
+One constant-velocity filter cannot both smooth a drone that flies straight (small process
+noise: the estimate averages many points) and follow one that brakes and turns (large noise: it
+trusts each new point). The IMM (Blom and Bar-Shalom 1988; Bar-Shalom, Li and Kirubarajan,
+*Estimation with Applications to Tracking and Navigation*, 11.6) runs one filter per mode, each
+with its own white-acceleration std (``TrackerConfig.imm_accel_stds``), and weighs them by how
+well each has predicted the track's points, with a Markov chain between the modes (a mode lasts
+``imm_mode_dwell_s`` on average). A lost track has no points to weigh: its modes drift to even
+odds, so its predicted covariance grows as the manoeuvring mode's does, which is what a drone
+that may turn while hidden needs.
+
+The tracker reads the modes' combined estimate (``states``, ``state_covs``: the moment-matched
+mixture), as with any motion model; the modes live in this model's own columns of the track
+table. They are not saved: a restored track starts both modes from its combined estimate, at
+even odds. Every step is batched over the tracks (numpy, and kalman.py's compiled loops run on
+the modes as on N x M tracks).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import kalman
+from .state import Column, TrackTable
+
+if TYPE_CHECKING:
+    from .config import TrackerConfig
+
+MODES = 2
+
+
+class InteractingMultipleModel:
+    """Two constant-velocity modes (white acceleration of std ``config.imm_accel_stds``, each
+    times the tracker's per-track noise factor), mixed as an IMM; a new track starts in even odds."""
+
+    columns: Mapping[str, Column] = {
+        "mode_probs": Column((MODES,), fill=0.0, saved=False),  # all zero: modes not yet set
+        "mode_states": Column((MODES, kalman.STATE_DIM), saved=False),
+        "mode_covs": Column((MODES, kalman.STATE_DIM, kalman.STATE_DIM), saved=False),
+    }
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self.accel_stds = np.asarray(config.imm_accel_stds, dtype=float)
+        if self.accel_stds.shape != (MODES,):
+            raise ValueError(f"imm_accel_stds must be {MODES} values, got {config.imm_accel_stds}")
+        self.dwell_s = config.imm_mode_dwell_s
+        self.init_velocity_std = config.init_velocity_std
+
+    def initiate(self, positions: np.ndarray, covariances: np.ndarray) -> dict[str, np.ndarray]:
+        states, state_covs = kalman.initiate(positions, covariances, self.init_velocity_std)
+        return {"states": states, "state_covs": state_covs, **_modes_from(states, state_covs)}
+
+    def transition(self, dt: float) -> np.ndarray:
+        """(M, M) Markov matrix, [i, j] = P(mode j after dt | mode i): each mode is left at the
+        rate 1 / dwell_s, towards the other."""
+        switch = (1.0 - math.exp(-dt / self.dwell_s)) / (MODES - 1) if dt > 0 else 0.0
+        matrix = np.full((MODES, MODES), switch)
+        np.fill_diagonal(matrix, 1.0 - switch * (MODES - 1))
+        return matrix
+
+    def predict(self, tracks: TrackTable, dt: float, noise_scales: np.ndarray) -> None:
+        if not len(tracks):
+            return
+        self._set_unset_modes(tracks)
+        probs, states, covs = tracks.mode_probs, tracks.mode_states, tracks.mode_covs
+        # Mixing: each mode's filter starts from the others' estimates, weighted by the odds
+        # that the track was in that mode and moves to this one.
+        predicted = probs @ self.transition(dt)  # (N, M) c_j
+        weights = probs[:, :, None] * self.transition(dt)[None] / predicted[:, None, :]  # (N, i, j) mu_i|j
+        mixed_states = np.einsum("nij,nid->njd", weights, states)  # (N, M, 6)
+        spread = states[:, :, None, :] - mixed_states[:, None, :, :]  # (N, i, j, 6)
+        mixed_covs = np.einsum("nij,nijde->njde", weights,
+                               covs[:, :, None] + spread[..., :, None] * spread[..., None, :])
+        flat_states = mixed_states.reshape(-1, kalman.STATE_DIM)
+        flat_covs = mixed_covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
+        factors = (np.asarray(noise_scales, dtype=float)[:, None] * (self.accel_stds / self.accel_stds[0])[None]) ** 2
+        kalman.predict_constant_velocity(flat_states, flat_covs, dt, kalman.white_acceleration_noise(dt, self.accel_stds[0]),
+                                         factors.reshape(-1))
+        tracks.mode_probs, tracks.mode_states, tracks.mode_covs = predicted, mixed_states, mixed_covs
+        _combine(tracks, np.arange(len(tracks)))
+
+    def update(self, tracks: TrackTable, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
+        if not rows.size:
+            return
+        self._set_unset_modes(tracks)
+        states, covs = tracks.mode_states[rows], tracks.mode_covs[rows]  # (K, M, 6), (K, M, 6, 6)
+        # Each mode's likelihood of its point, from its own innovation.
+        innovation_covs = covs[:, :, :3, :3] + measured_covs[:, None]  # (K, M, 3, 3)
+        inverses, determinants = kalman.symmetric_3x3_inverse(innovation_covs.reshape(-1, 3, 3))
+        residuals = (measured[:, None, :] - states[:, :, :3]).reshape(-1, 3)
+        distances_sq = np.einsum("ki,kij,kj->k", residuals, inverses, residuals).reshape(-1, MODES)
+        log_likelihoods = -0.5 * (distances_sq + np.log(determinants).reshape(-1, MODES))
+        log_posterior = np.log(np.maximum(tracks.mode_probs[rows], 1e-300)) + log_likelihoods
+        log_posterior -= log_posterior.max(axis=1, keepdims=True)
+        # No floor is needed on a mode's odds: the next prediction's mixing gives it back at
+        # least its switching probability.
+        posterior = np.exp(log_posterior)
+        tracks.mode_probs[rows] = posterior / posterior.sum(axis=1, keepdims=True)
+        flat_states, flat_covs = states.reshape(-1, kalman.STATE_DIM), covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
+        kalman.update_rows(flat_states, flat_covs, np.arange(flat_states.shape[0]), np.repeat(measured, MODES, axis=0),
+                           np.repeat(measured_covs, MODES, axis=0))
+        tracks.mode_states[rows], tracks.mode_covs[rows] = flat_states.reshape(states.shape), flat_covs.reshape(covs.shape)
+        _combine(tracks, rows)
+
+    def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
+        if not rows.size:
+            return
+        self._set_unset_modes(tracks)
+        mode_rows = (rows[:, None] * MODES + np.arange(MODES)[None]).reshape(-1)
+        flat_states = tracks.mode_states.reshape(-1, kalman.STATE_DIM)
+        flat_covs = tracks.mode_covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
+        kalman.damp_velocities(flat_states, flat_covs, mode_rows, decay)
+        _combine(tracks, rows)
+
+    def _set_unset_modes(self, tracks: TrackTable) -> None:
+        """Tracks whose modes are unset (restored from a saved state, or added by a caller that
+        set only states and covariances) start both modes from their estimate."""
+        unset = np.flatnonzero(tracks.mode_probs.sum(axis=1) == 0.0)
+        if unset.size:
+            modes = _modes_from(tracks.states[unset], tracks.state_covs[unset])
+            for name, values in modes.items():
+                getattr(tracks, name)[unset] = values
+
+
+def _modes_from(states: np.ndarray, state_covs: np.ndarray) -> dict[str, np.ndarray]:
+    """Both modes at the estimate (B, 6), (B, 6, 6), at even odds."""
+    count = states.shape[0]
+    return {"mode_probs": np.full((count, MODES), 1.0 / MODES),
+            "mode_states": np.repeat(states[:, None], MODES, axis=1),
+            "mode_covs": np.repeat(state_covs[:, None], MODES, axis=1)}
+
+
+def _combine(tracks: TrackTable, rows: np.ndarray) -> None:
+    """The tracks' ``states`` and ``state_covs`` (rows (K,)) as the moment-matched mixture of their modes."""
+    probs, states, covs = tracks.mode_probs[rows], tracks.mode_states[rows], tracks.mode_covs[rows]
+    combined = np.einsum("km,kmd->kd", probs, states)
+    spread = states - combined[:, None]
+    tracks.states[rows] = combined
+    tracks.state_covs[rows] = np.einsum("km,kmde->kde", probs, covs + spread[..., :, None] * spread[..., None, :])
