@@ -2,7 +2,7 @@
 
     python benchmarks/bench_fusion.py record --seeds 1 2 3 4 5 --out /tmp/fusion   # crisscross pairs
     python benchmarks/bench_fusion.py record --scenario paper_30_2rigs --out /tmp/fusion
-    python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup]
+    python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup] [--rig-variant 'imm={"motion_model": "imm"}']
     python benchmarks/bench_fusion.py score /tmp/tune/*.pkl --fused-only --world '{"adaptive_accel_min_scale": 0.5}'
     python benchmarks/bench_fusion.py errors /tmp/fusion/*.pkl
     python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
@@ -12,7 +12,8 @@ lossless, frames 0..N-1, the classical detector unless --backend onnx) and keeps
 (pickles: a local cache, not a format). ``score`` prints, per recording, each rig alone (our
 tracker on that rig's points, against the drones that rig sees) and the fusion (our WorldTracker,
 the fusion service's core, with --world's overrides of its WorldTrackerConfig, and any --peers fed
-every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out):
+every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out,
+--rig-variant adds each rig alone with other TrackerConfig settings):
 MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
 splits each rig's point error along and across its line of sight (``errors.__doc__``). ``cost``
 times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
@@ -63,14 +64,26 @@ def _row(label: str, score) -> str:
             f"  ms {ms}")
 
 
+def _mean_row(label: str, scores: list) -> str:
+    mean = lambda values: float(np.mean(values))  # noqa: E731
+    return (f"  {label:<36} MOTA {mean([s.mot.mota for s in scores]):6.3f}  IDF1 {mean([s.mot.idf1 for s in scores]):6.3f}"
+            f"  HOTA {mean([s.mot.hota for s in scores]):6.3f}  IDsw {mean([s.mot.id_switches for s in scores]):6.1f}"
+            f"  err {mean([s.mean_error_m for s in scores]) * 100:5.2f} cm  det {mean([s.detection_rate for s in scores]):5.3f}"
+            f"  fp/f {mean([s.false_tracks_per_frame for s in scores]):5.2f}")
+
+
 def score(args: argparse.Namespace) -> None:
     from swarmtrack_eval.multirig import FusedOurs, score_multirig
     from swarmtrack_eval.peers import OursTracker
     from swarmtrack_fusion.core import WorldTrackerConfig
+    from swarmtrack_tracker.core import TrackerConfig
 
     world = WorldTrackerConfig(**json.loads(args.world))
     print(f"# bench_fusion score: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"each rig alone with the default TrackerConfig, fused with WorldTrackerConfig(**{args.world})")
+          f"each rig alone with the default TrackerConfig"
+          + "".join(f" and as 'ours {name}' with TrackerConfig(**{json.dumps(o)})" for name, o in args.rig_variant)
+          + f", fused with WorldTrackerConfig(**{args.world})")
+    rows: dict[str, list] = {}  # row label -> its scores, one per recording (or rig)
     for path in args.recordings:
         with open(path, "rb") as f:
             saved = pickle.load(f)
@@ -81,6 +94,8 @@ def score(args: argparse.Namespace) -> None:
                  "ours fused, confirmed": FusedOurs(statuses=("confirmed",), config=world)}
         rig_trackers = {} if args.fused_only else {
             "ours": OursTracker, "ours, confirmed": lambda: OursTracker(statuses=("confirmed",))}
+        for label, overrides in ([] if args.fused_only else args.rig_variant):
+            rig_trackers[f"ours {label}"] = lambda o=overrides: OursTracker(TrackerConfig(**o))
         for peer in args.peers:
             from swarmtrack_eval.peers import make_tracker
 
@@ -94,8 +109,14 @@ def score(args: argparse.Namespace) -> None:
             for name, s in scores.items():
                 if name in rig_trackers:
                     print(_row(f"{rig} alone, {name}", s))
+                    rows.setdefault(f"a rig alone, {name}", []).append(s)
         for name, s in result.fused.items():
             print(_row(name, s))
+            rows.setdefault(name, []).append(s)
+    if len(args.recordings) > 1:
+        print(f"\nmean over the {len(args.recordings)} recordings (each rig alone: over every rig of them)")
+        for name, scores in rows.items():
+            print(_mean_row(f"{name} ({len(scores)})", scores))
 
 
 def errors(args: argparse.Namespace) -> None:
@@ -167,6 +188,13 @@ def cost(args: argparse.Namespace) -> None:
           f"max {steady.max():.2f} ms (budget at 25 Hz: 40 ms; target 10 ms)")
 
 
+def _variant(text: str) -> tuple[str, dict]:
+    name, sep, overrides = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=JSON, got {text!r}")
+    return name, json.loads(overrides)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -181,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--peers", nargs="*", default=[], help="peer trackers (swarmtrack_eval.peers) fed every rig's points")
     p.add_argument("--world", default="{}", help="JSON overrides of the fusion's WorldTrackerConfig")
     p.add_argument("--fused-only", action="store_true", help="leave out each rig alone")
+    p.add_argument("--rig-variant", action="append", default=[], type=_variant, metavar="NAME=JSON",
+                   help="also each rig alone with these TrackerConfig overrides, as 'ours NAME' (repeatable)")
     p = sub.add_parser("errors")
     p.add_argument("recordings", nargs="+")
     p = sub.add_parser("cost")

@@ -1,13 +1,16 @@
 """Throughput of the whole pipeline and of each stage, on this machine.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 150] [--drones 10 30 | --scenarios hd_30 ...]
-        [--roi] [--prerender] [--model PATH] [--no-verify] [--stereo-mode left_only|both] [--threads N] [--detectors N]
+        [--roi] [--prerender | --replay] [--model PATH] [--no-verify] [--stereo-mode left_only|both] [--threads N] [--detectors N]
         [--serial-stereo] [--warmup 25] [--rounds 3] [--json OUT]
 
 ``--scenarios`` runs bundled scenarios by name (hd_30, hd_far_30, swarm_60) instead of paper_N;
 ``--roi`` runs the detector in ROI mode (swarmtrack_detector.roi), in the stage timing as in the services;
 ``--prerender`` has the camera render its frames before it starts (a camera that renders nothing, as a
-real one or a replay: the end-to-end rows then carry no render cost).
+real one or a replay: the end-to-end rows then carry no render cost); ``--replay`` has no camera at
+all: the scenario's frames are written to a recording first (``swarmtrack_eval.pipeline.simulated_recording``,
+as ``swarmtrack record --frames`` stores a camera's) and ``swarmtrack replay --restamp --frames-to-live``
+feeds them (the dropped frames then have no reasons: only a camera announces why).
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
@@ -45,7 +48,7 @@ from swarmtrack_detector.core import to_detections
 from swarmtrack_detector.roi import RoiDetector, RoiSettings
 from swarmtrack_detector.settings import DetectorSettings
 from swarmtrack_detector.stereo import right_partners, stereo_disparities
-from swarmtrack_eval.pipeline import Pipeline
+from swarmtrack_eval.pipeline import Pipeline, simulated_recording
 from swarmtrack_shared import schemas
 from swarmtrack_tracker.core import Tracker3D, TrackerConfig
 from swarmtrack_tracker.core.messages import measurement_arrays, tracks_message
@@ -160,7 +163,8 @@ def stage_times(scenario: str, frames: int, backend_cfg, stereo_mode: str, roi: 
 
 
 def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector_extra: dict,
-               detectors: int = 1, warmup: int = 0, camera_extra: dict | None = None) -> dict:
+               detectors: int = 1, warmup: int = 0, camera_extra: dict | None = None,
+               replay: Path | None = None) -> dict:
     """Over the bus, ``warmup`` frames then ``frames`` measured ones: tracked frames per second (from
     the first to the last measured frame's tracks), latency p50 / p95 ms, frames dropped and why
     (the camera's announcements), per-hop p50 ms. The warm-up frames count for nothing: a
@@ -169,7 +173,8 @@ def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector
     measured = range(warmup, warmup + frames)
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=warmup + frames,
                                                         backend=backend, speed=speed, detector_extra=detector_extra,
-                                                        detectors=detectors, camera_extra=camera_extra) as run:
+                                                        detectors=detectors, camera_extra=camera_extra,
+                                                        replay=replay) as run:
         with CpuSampler(run, start_when=lambda: bool(run.recorder.tracks)) as cpu:
             run.wait_for_camera(timeout_s=600)
         rec = run.recorder
@@ -204,6 +209,8 @@ def main() -> None:
     parser.add_argument("--roi", action="store_true", help="the detector in ROI mode (roi.enabled)")
     parser.add_argument("--prerender", action="store_true", help="end to end, the camera renders its frames "
                         "before it starts (prerender_frames): what a camera that renders nothing costs")
+    parser.add_argument("--replay", action="store_true", help="end to end, no camera: a recording of the "
+                        "scenario's frames (written first) fed by `swarmtrack replay --restamp` at the pace asked")
     parser.add_argument("--backend", choices=("onnx", "classical"), default="onnx",
                         help="detector backend (default: the shipped ONNX model, what the services run)")
     parser.add_argument("--model", type=Path, help="another ONNX model (with --backend onnx)")
@@ -241,7 +248,7 @@ def main() -> None:
           f"{platform.python_version()}, backend: {backend_cfg.type}{model_text}, stereo mode {args.stereo_mode}, "
           f"ONNX Runtime intra-op threads: {threads if threads else 'its default'}, {args.detectors} detector worker(s), "
           f"{args.frames} frames per run after {args.warmup} warm-up frames, ROI mode {'on' if args.roi else 'off'}, "
-          f"frames {'prerendered' if args.prerender else 'rendered live'}")
+          f"frames {'replayed from a recording' if args.replay else 'prerendered' if args.prerender else 'rendered live'}")
     header = ("scenario" if args.scenarios else "drones", "sim ms", "detect ms", "triang. ms", "track ms", "e2e fps (camera flat out)",
               "e2e fps (camera at 25)", "dropped at 25 (why)", "latency p50 ms", "p95 ms",
               "p50 hops at 25: to detector / detect / to points / to tracks ms")
@@ -249,15 +256,21 @@ def main() -> None:
     rows = []
     camera_extra = {"prerender_frames": args.warmup + args.frames} if args.prerender else None
     runs = {name: name for name in args.scenarios} if args.scenarios else {n: SCENARIOS[n] for n in args.drones}
+    recordings = tempfile.TemporaryDirectory() if args.replay else None
     for n, scenario in runs.items():
         stages = stage_times(scenario, args.frames, backend_cfg, args.stereo_mode, roi)
+        replay = None
+        if recordings is not None:
+            replay = simulated_recording(scenario, Path(recordings.name) / f"{scenario}.mcap", args.warmup + args.frames)
         flat = end_to_end(scenario, args.frames, backend_env, 0.0, detector_extra, args.detectors, args.warmup,
-                          camera_extra)
+                          camera_extra, replay)
         # This machine's pace varies from minute to minute (a round's detect hop was 32 ms, the next
         # one's 54 ms): several rounds at 25 fps, the table shows the median one by frames dropped.
         rounds = [end_to_end(scenario, args.frames, backend_env, 1.0, detector_extra, args.detectors, args.warmup,
-                             camera_extra)
+                             camera_extra, replay)
                   for _ in range(args.rounds)]
+        if replay is not None:
+            replay.unlink()
         live = sorted(rounds, key=lambda r: r["dropped"])[len(rounds) // 2]
         reasons = ", ".join(f"{k} {v}" for k, v in live["reasons"].items()) or "-"
         dropped = f"{live['dropped']} ({reasons})" + (
@@ -292,7 +305,7 @@ def main() -> None:
             pinning="none", frames=args.frames, warmup_frames=args.warmup, rounds_at_25=args.rounds,
             detectors=args.detectors,
             overlap_stereo=not args.serial_stereo, roi=roi.model_dump() if args.roi else None,
-            prerendered=args.prerender),
+            prerendered=args.prerender, replayed=args.replay),
             "header": list(header), "rows": rows})
 
 

@@ -10,7 +10,9 @@ association), run for at most 200 targets (it is quadratic). Also prints identit
 (a target's detection feeding a different confirmed track than before) and the share of
 detected target-frames whose detection fed a confirmed track.
 
-    .venv/bin/python benchmarks/bench_tracker.py [--frames 200] [--targets 30 200 1000 3000 10000] [--json OUT]
+    .venv/bin/python benchmarks/bench_tracker.py [--frames 200] [--targets 30 200 1000 3000 10000] [--imm] [--json OUT]
+
+``--imm`` adds Tracker3D with the IMM motion model (TrackerConfig(motion_model="imm")) to every row.
 
 ``--json OUT`` also writes the rows and what ran (machine, versions, pinning, the command line).
 """
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarmtrack_tracker.core import Tracker3D, TrackStatus
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig, TrackStatus
 from swarmtrack_tracker.core.reference import FilterpyTracker3D
 
 import provenance  # benchmarks/provenance.py
@@ -105,6 +107,8 @@ def main():
                         help="the target counts, one table row each (and one for the reference up to "
                         f"{REFERENCE_MAX_TARGETS})")
     parser.add_argument("--json", type=Path, metavar="OUT", help="also write the rows and what ran to this file")
+    parser.add_argument("--imm", action="store_true", help="also Tracker3D with the IMM motion model "
+                        "(TrackerConfig(motion_model='imm'))")
     args = parser.parse_args()
     ran = provenance.start()
     pinning = "none"
@@ -121,6 +125,8 @@ def main():
     rows = []
     for num_targets in args.targets:
         candidates = [("Tracker3D (batched)", Tracker3D())]
+        if args.imm:
+            candidates.append(("Tracker3D, IMM", Tracker3D(TrackerConfig(motion_model="imm"))))
         if num_targets <= REFERENCE_MAX_TARGETS:
             candidates.append(("filterpy + dense LSA", FilterpyTracker3D()))
         for name, tracker in candidates:

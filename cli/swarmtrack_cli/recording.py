@@ -53,7 +53,7 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         stats = replay(session, reader, rate=args.rate, topics=args.topics, frames_to=args.frames_to,
                        frames_to_live=args.frames_to_live, serve_rig=not args.no_rig,
-                       wait_for_detectors_s=args.wait_detectors, stop=stop)
+                       wait_for_detectors_s=args.wait_detectors, restamp=args.restamp, stop=stop)
     finally:
         session.close()
     counts = ", ".join(f"{topic} {n}" for topic, n in stats.published.items())
@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     frames.add_argument("--frames-to-live", action="store_true", help="spread frames over live detector workers")
     rep.add_argument("--wait-detectors", type=float, default=10.0, help="with --frames-to-live: seconds to wait")
     rep.add_argument("--no-rig", action="store_true", help="do not serve the recorded rig on keys.rig")
+    rep.add_argument("--restamp", action="store_true",
+                     help="stamp each frame with the time it is published, as a live camera does (with --topics frames)")
     rep.add_argument("--router", default=DEFAULT_ROUTER)
     inf = sub.add_parser("info", help="print what a recording holds")
     inf.add_argument("recording", type=Path)

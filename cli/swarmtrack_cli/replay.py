@@ -1,7 +1,7 @@
 """``swarmtrack replay``: publish a recording's messages onto the bus, in recorded order.
 
     swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
-        [--router tcp/127.0.0.1:7447]
+        [--restamp] [--router tcp/127.0.0.1:7447]
 
 Replay publishes in file order, paced on ``log_time``: ``rate`` 1 is the recorded rate, 2 twice as
 fast, 0 as fast as possible. Every replayed message is published reliably (congestion control
@@ -14,7 +14,9 @@ that a triangulator started against the replay finds its geometry (``--no-rig`` 
 Detectors keep only the newest frame when they fall behind, as they do live: replay frames at
 ``--rate 1`` or slower to have every frame detected.
 Replay onto a fresh pipeline: the capture times are the recorded ones, and a tracker refuses time
-going backwards.
+going backwards. ``--restamp`` (frames only) gives each frame the wall-clock time it is published
+as its capture time, as a live camera stamps its frames: the recording then feeds a running
+pipeline (or one that ran before), and latency from capture is measured as for a camera.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from pathlib import Path
 import zenoh
 
 from swarmtrack_camera.dispatch import Dispatcher
-from swarmtrack_shared import keys
+from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import declare_publisher, declare_rig_queryable, wait_for
 
 from .mcap_io import RecordingReader
@@ -44,6 +46,7 @@ log = logging.getLogger("swarmtrack.recording")
 class ReplayStats:
     published: dict[str, int] = field(default_factory=dict)  # topic -> messages published
     frames_dropped_no_worker: int = 0
+    frames_not_restamped: int = 0  # with restamp: frames without a valid header, published as recorded
     duration_s: float = 0.0
 
 
@@ -108,16 +111,25 @@ class LiveDetectors:
             subscriber.undeclare()
 
 
+def restamped(attachment: bytes | None, capture_time_s: float) -> bytes:
+    """A frame's attachment (its FrameHeader) with another capture time; ValueError when it is
+    not a valid FrameHeader."""
+    header = schemas.FrameHeader.model_validate_json(attachment or b"")
+    return header.model_copy(update={"capture_time_s": capture_time_s}).model_dump_json().encode()
+
+
 def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate: float = 1.0,
            topics: Iterable[str] | None = None, frames_to: str | None = None, frames_to_live: bool = False,
-           serve_rig: bool = True, wait_for_detectors_s: float = 10.0,
+           serve_rig: bool = True, wait_for_detectors_s: float = 10.0, restamp: bool = False,
            stop: threading.Event | None = None) -> ReplayStats:
     """Publish a recording's messages onto the bus in recorded order, paced by ``rate``.
 
     ``rate`` 1: the recorded pace; 2: twice as fast; 0: as fast as possible. ``frames_to``
     sends every frame to that detector worker; ``frames_to_live`` to the live ones in turn
     (waiting up to ``wait_for_detectors_s`` for the first; later frames with none alive are
-    dropped and counted). Otherwise frames go to the keys they were recorded on.
+    dropped and counted). Otherwise frames go to the keys they were recorded on. ``restamp``: each
+    frame's capture time is the wall-clock time it is published (only frames may be replayed then:
+    the other topics' messages would keep their recorded times).
     """
     if not rate >= 0 or math.isinf(rate):
         raise ValueError(f"rate must be a finite number >= 0, got {rate}")
@@ -127,6 +139,8 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
         keys.frames("rig0", frames_to)  # validates the worker id
     reader = recording if isinstance(recording, RecordingReader) else RecordingReader(recording)
     wanted = parse_topics(topics) if topics is not None else TOPICS
+    if restamp and tuple(wanted) != ("frames",):
+        raise ValueError(f"restamp replays frames only (topics frames), got topics {','.join(wanted)}")
     replays_frames = "frames" in wanted and any(c.topic == "frames" for c in reader.channels)
     frame_rigs = sorted({keys.rig_of_frames_key(c.key) for c in reader.channels if c.topic == "frames"})
     stop = stop or threading.Event()
@@ -178,10 +192,17 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
                     continue
                 key = keys.frames(rig, worker)
             publisher = publisher_for(key)
-            if message.attachment is None:
+            attachment = message.attachment
+            if restamp and message.topic == "frames":
+                try:
+                    attachment = restamped(attachment, time.time())
+                except ValueError as exc:  # published as recorded: its detector counts it malformed
+                    stats.frames_not_restamped += 1
+                    log.warning("frame %d of %s kept its recorded header: %s", stats.published["frames"], key, exc)
+            if attachment is None:
                 publisher.put(message.payload)
             else:
-                publisher.put(message.payload, attachment=message.attachment)
+                publisher.put(message.payload, attachment=attachment)
             stats.published[message.topic] += 1
         stats.duration_s = time.monotonic() - start_mono
     finally:

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from swarmtrack_cli.processes import ServiceProcess, service_env, stop_all
-from swarmtrack_shared import keys
+from swarmtrack_shared import keys, schemas
 from swarmtrack_shared.bus import wait_for
 from swarmtrack_shared.testing import client_session, free_port, local_router
 
@@ -29,8 +29,12 @@ class Pipeline:
     def __init__(self, scenario: str, workdir: Path, *, max_frames: int, detectors: int = 1,
                  backend: dict | None = None, speed: float = 1.0, with_api: bool = False,
                  tracker: dict | None = None, camera_extra: dict | None = None, detector_extra: dict | None = None,
-                 rig_id: str = "rig0") -> None:
+                 rig_id: str = "rig0", replay: Path | None = None) -> None:
+        """``replay``: a recording of frames (``swarmtrack record --frames``, or
+        :func:`simulated_recording`) fed by ``swarmtrack replay --restamp`` at ``speed`` instead of
+        the camera: the system as a real camera's recording drives it, with no render cost."""
         self.scenario, self.workdir, self.max_frames = scenario, Path(workdir), max_frames
+        self.replay = replay
         self.detectors, self.backend, self.speed, self.with_api = detectors, backend, speed, with_api
         self.tracker, self.camera_extra, self.rig_id = tracker, camera_extra or {}, rig_id
         self.detector_extra = detector_extra or {}
@@ -71,6 +75,13 @@ class Pipeline:
             self.__exit__(None, None, None)
             raise
         self._started = time.monotonic()
+        if self.replay is not None:
+            argv = ["-m", "swarmtrack_cli.recording", "replay", str(self.replay), "--rate", str(self.speed),
+                    "--topics", "frames", "--frames-to-live", "--restamp", "--wait-detectors", "60",
+                    "--router", endpoint]
+            self.processes.append(ServiceProcess("replay", "swarmtrack_cli.recording", {}, self.workdir / "replay.log",
+                                                 argv=argv).start())
+            return self
         proc("camera", "swarmtrack_camera", "CAMERA", scenario=self.scenario, speed=self.speed,
              max_frames=self.max_frames, wait_for_detectors_s=60, **{**stats, **self.camera_extra})
         return self
@@ -90,6 +101,7 @@ class Pipeline:
 
     @property
     def camera(self) -> ServiceProcess:
+        """The frames' source: the camera, or the replay."""
         return self.processes[-1]
 
     def wait_for_camera(self, timeout_s: float = 300.0) -> None:
@@ -114,3 +126,30 @@ class Pipeline:
         self.recorder.close()
         self._session_cm.__exit__(None, None, None)
         self._router_cm.__exit__(None, None, None)
+
+
+def simulated_recording(scenario: str, path: Path, frames: int, worker: str = "detector-0", start_s: float = 0.0) -> Path:
+    """A recording of ``frames`` raw frames of ``scenario``'s simulated rig at its fps, as
+    ``swarmtrack record --frames`` writes a camera's (the rig in its metadata, each frame received
+    at its capture time, ``start_s`` + seq / fps), for ``swarmtrack replay`` to feed a pipeline."""
+    from swarmtrack_camera.providers import SimulatedProvider
+    from swarmtrack_cli.mcap_io import RecordingWriter
+
+    provider = SimulatedProvider(scenario)
+    rig, key = provider.rig, keys.frames(provider.rig.rig_id, worker)
+    writer = RecordingWriter(path)
+    writer.open({"rig": rig.rig_id, "topics": "frames", "schema_version": str(schemas.SCHEMA_VERSION),
+                 "started_at": "simulated", "zenoh": "none"})
+    try:
+        for _ in range(frames):
+            frame = provider.next_frame()
+            capture_s = start_s + frame.seq * provider.frame_interval_s
+            payload, attachment = schemas.encode_frame(
+                {"rig_id": rig.rig_id, "seq": frame.seq, "capture_time_s": capture_s, "producer": "simulated"},
+                frame.left, frame.right)
+            writer.add("frames", key, int(round(capture_s * 1e9)), payload, attachment)
+        writer.finish({rig.rig_id: rig.model_dump_json()})
+    except BaseException:
+        writer.close()
+        raise
+    return path

@@ -154,6 +154,38 @@ def test_replay_reproduces_bytes_and_order(router_endpoint, tmp_path):
     assert collector.items == messages
 
 
+def test_restamp_gives_each_frame_the_time_it_is_published(router_endpoint, tmp_path):
+    """``restamp``: every frame comes back with its recorded payload and header but a capture time
+    from the replay's wall clock (increasing, within the replay's span), as a live camera stamps
+    it; a frame whose header is not a FrameHeader is published as recorded and counted; other
+    topics cannot be restamped."""
+    path = tmp_path / "frames.mcap"
+    frames = [(keys.frames(RIG, "det-a"), *frame_message(seq)) for seq in range(5)]
+    frames.append((keys.frames(RIG, "det-a"), b"\x00" * 8, b'{"not": "a frame header"}'))
+    record(router_endpoint, path, frames, topics=("frames",), gap_s=0.04)
+    reader = mcap_io.RecordingReader(path)
+    with pytest.raises(ValueError, match="frames only"):
+        replay(None, reader, restamp=True)  # refused before the bus is touched
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        collector = Collector(listener, keys.frames(RIG, "det-a"))
+        time.sleep(0.3)
+        before = time.time()
+        stats = replay(player, reader, rate=1.0, topics=("frames",), restamp=True)
+        after = time.time()
+        wait_for(lambda: collector.count() >= len(frames), 5.0)
+        collector.close()
+    assert stats.published == {"frames": 6} and stats.frames_not_restamped == 1
+    received = [schemas.FrameHeader.model_validate_json(attachment) for _, _, attachment in collector.items[:5]]
+    recorded = [schemas.FrameHeader.model_validate_json(attachment) for _, _, attachment in frames[:5]]
+    times = [header.capture_time_s for header in received]
+    assert before <= times[0] and times[-1] <= after and times == sorted(times)
+    assert times[-1] - times[0] > 0.1  # paced: the recorded 40 ms apart, not all at once
+    for got, sent in zip(received, recorded):
+        assert got.model_copy(update={"capture_time_s": sent.capture_time_s}) == sent
+    assert [payload for _, payload, _ in collector.items] == [payload for _, payload, _ in frames]
+    assert collector.items[5][2] == frames[5][2]  # the bad header as recorded
+
+
 def image_times(path) -> list[int]:
     """Log times of a recording's left-camera JPEG views."""
     with open(path, "rb") as handle:

@@ -7,6 +7,7 @@ The simulated rig flies the paper's first scenario (10 drones, 2 m cube, rig 3 m
 import json
 import subprocess
 import sys
+import time
 
 import httpx
 import pytest
@@ -159,3 +160,28 @@ def test_malformed_messages_are_counted_and_dropped(tmp_path):
     # ...and the system still tracks every drone (a track may be coasting through a missed frame).
     assert sum(t["status"] in ("confirmed", "lost") for t in tracks["data"]) == 10
     assert score.detection_rate > 0.95 and score.mean_error_m < 0.03
+
+
+def test_a_recording_replayed_in_place_of_the_camera_is_tracked_frame_by_frame(tmp_path):
+    """``Pipeline(replay=...)``: a recording of the simulated rig's frames (simulated_recording, as
+    ``swarmtrack record --frames`` stores a camera's) fed by ``swarmtrack replay --restamp`` is
+    tracked like the camera's frames: every frame, in order, stamped when it was replayed (the
+    recording's capture times start at 0), with the rig the recording carries."""
+    from swarmtrack_eval.pipeline import simulated_recording
+
+    frames = 60
+    recording = simulated_recording("paper_10", tmp_path / "paper_10.mcap", frames)
+    started = time.time()
+    with Pipeline("paper_10", tmp_path, max_frames=frames, speed=SPEED, replay=recording, **ROUTING) as run:
+        run.wait_for_camera()
+        tracks = dict(run.recorder.tracks)
+        arrivals = dict(run.recorder.arrivals)
+    assert run.camera.name == "replay" and run.camera.returncode == 0
+    assert set(tracks) == set(range(frames)), f"frames without tracks: {sorted(set(range(frames)) - set(tracks))}"
+    times = [tracks[seq].capture_time_s for seq in range(frames)]
+    assert times == sorted(times) and times[0] > started
+    assert 0.9 * (frames - 1) * 0.04 / SPEED < times[-1] - times[0] < 2 * (frames - 1) * 0.04 / SPEED  # paced
+    assert all(0 < arrivals[seq] - tracks[seq].capture_time_s < 2.0 for seq in range(frames))  # latency from capture
+    held = [t for t in tracks[frames - 1].tracks if t.status in ("confirmed", "lost")]
+    assert len(held) == 10  # the ten drones (one may be hidden by another, coasting)
+    assert len({t.id for seq in range(30, frames) for t in tracks[seq].tracks if t.status == "confirmed"}) <= 11
