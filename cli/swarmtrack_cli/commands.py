@@ -25,9 +25,10 @@ def stop_event() -> threading.Event:
     return threading.Event()
 
 
-def client_session(router: str) -> zenoh.Session:
-    """A client session to the router at ``router``. Close it when done."""
-    return open_session(BusSettings(mode="client", connect=[router]))
+def client_session(router: str, shm_pool_bytes: int | None = None) -> zenoh.Session:
+    """A client session to the router at ``router`` (``shm_pool_bytes``: its shared-memory pool,
+    None: zenoh's). Close it when done."""
+    return open_session(BusSettings(mode="client", connect=[router], shm_pool_bytes=shm_pool_bytes))
 
 
 def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace,

@@ -17,7 +17,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from swarmtrack_shared.bus import DEFAULT_ROUTER
+from swarmtrack_shared.bus import DEFAULT_ROUTER, shm_pool_for
+from swarmtrack_shared.rig import StereoRig
 
 from .commands import client_session, run_command, stop_event
 from .info import describe
@@ -49,7 +50,7 @@ def _record(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     reader = RecordingReader(args.recording)  # a bad file fails before the bus is touched
     stop = stop_event()
-    session = client_session(args.router)
+    session = client_session(args.router, frames_pool_bytes(reader))
     try:
         stats = replay(session, reader, rate=args.rate, topics=args.topics, frames_to=args.frames_to,
                        frames_to_live=args.frames_to_live, serve_rig=not args.no_rig,
@@ -60,6 +61,17 @@ def _replay(args: argparse.Namespace) -> int:
     dropped = f", {stats.frames_dropped_no_worker} frame(s) with no live detector" if stats.frames_dropped_no_worker else ""
     print(f"replayed {counts} message(s) in {stats.duration_s:.1f}s{dropped}", flush=True)
     return 0
+
+
+def frames_pool_bytes(reader: RecordingReader) -> int | None:
+    """The shared-memory pool a replay of ``reader``'s raw frames needs, as the camera sizes its
+    own (two raw pairs of its largest rig, ``bus.shm_pool_for``): with zenoh's 16 MiB, a replayed
+    HD pair (12 MB) waited on the one before it and went through the TCP link. None: no frames
+    (zenoh's default pool)."""
+    if not any(c.topic == "frames" for c in reader.channels) or not reader.rigs:
+        return None
+    sizes = [StereoRig.model_validate_json(text) for text in reader.rigs.values()]
+    return shm_pool_for(max(rig.width * rig.height * 3 * 2 for rig in sizes))
 
 
 def _info(args: argparse.Namespace) -> int:

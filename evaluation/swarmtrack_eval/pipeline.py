@@ -128,16 +128,19 @@ class Pipeline:
         self._router_cm.__exit__(None, None, None)
 
 
-def simulated_recording(scenario: str, path: Path, frames: int, worker: str = "detector-0", start_s: float = 0.0) -> Path:
+def simulated_recording(scenario: str, path: Path, frames: int, worker: str = "detector-0", start_s: float = 0.0,
+                        compression: str = "none") -> Path:
     """A recording of ``frames`` raw frames of ``scenario``'s simulated rig at its fps, as
-    ``swarmtrack record --frames`` writes a camera's (the rig in its metadata, each frame received
-    at its capture time, ``start_s`` + seq / fps), for ``swarmtrack replay`` to feed a pipeline."""
+    ``swarmtrack record --frames --compression none`` writes a camera's (the rig in its metadata,
+    each frame received at its capture time, ``start_s`` + seq / fps), for ``swarmtrack replay`` to
+    feed a pipeline. Uncompressed by default: the replay stands in for a camera, and decompressing
+    every raw HD pair would cost it more CPU than a camera spends on a frame."""
     from swarmtrack_camera.providers import SimulatedProvider
     from swarmtrack_cli.mcap_io import RecordingWriter
 
     provider = SimulatedProvider(scenario)
     rig, key = provider.rig, keys.frames(provider.rig.rig_id, worker)
-    writer = RecordingWriter(path)
+    writer = RecordingWriter(path, compression)
     writer.open({"rig": rig.rig_id, "topics": "frames", "schema_version": str(schemas.SCHEMA_VERSION),
                  "started_at": "simulated", "zenoh": "none"})
     try:
