@@ -34,7 +34,7 @@ import zenoh
 
 from swarmtrack_camera.dispatch import Dispatcher
 from swarmtrack_shared import keys, schemas
-from swarmtrack_shared.bus import declare_publisher, declare_rig_queryable, wait_for
+from swarmtrack_shared.bus import Counters, declare_publisher, declare_rig_queryable, subscribe_decoded, wait_for
 
 from .mcap_io import RecordingReader
 from .topics import TOPICS, parse_topics
@@ -56,21 +56,34 @@ class LiveDetectors:
 
     A worker's liveliness token makes it pending; it is routed to once ``ready`` says this
     session sees its frame subscriber (token and subscription travel separately, and a frame put
-    in between would vanish). A replay publishes reliably and waits for no result, so a frame is
-    done once put: none stays in flight, and the Dispatcher's choice (fewest in flight, then the
-    longest since its last frame) takes the live workers in turn.
+    in between would vanish). A frame is in flight at its worker until that worker's detections
+    of it come back (the camera's acknowledgement), so each frame goes to the worker with the
+    fewest in flight, then the longest since its last frame: a worker slow on one frame is not
+    handed the next one while another is idle. A replay never drops a frame for want of a free
+    worker (it publishes reliably): with every worker busy, the least busy takes it.
     """
+
+    MAX_IN_FLIGHT = 1 << 30  # no cap: every frame is routed
 
     def __init__(self, session: zenoh.Session, rigs: Iterable[str]) -> None:
         self._lock = threading.Lock()
-        self._dispatchers = {rig: Dispatcher() for rig in rigs}
+        self._dispatchers = {rig: Dispatcher(max_in_flight=self.MAX_IN_FLIGHT) for rig in rigs}
         self._pending: dict[str, set[str]] = {rig: set() for rig in self._dispatchers}
-        self._numbers = itertools.count()  # frame numbers for the Dispatcher's bookkeeping
+        self._numbers = itertools.count()  # stand-in numbers for frames whose header has no seq
         self._subscribers = [
             session.liveliness().declare_subscriber(keys.detectors_alive(rig),
                                                     lambda s, rig=rig: self._on_token(rig, s), history=True)
             for rig in self._dispatchers
         ]
+        self._subscribers += [
+            subscribe_decoded(session, keys.detections(rig), lambda p, a: schemas.decode(schemas.DetectionsMsg, p, a),
+                              lambda msg, rig=rig: self._on_detections(rig, msg), Counters(), log, "acks")
+            for rig in self._dispatchers
+        ]
+
+    def _on_detections(self, rig: str, msg: schemas.DetectionsMsg) -> None:  # a zenoh thread
+        with self._lock:
+            self._dispatchers[rig].acknowledged(msg.producer, msg.seq)
 
     def _on_token(self, rig: str, sample: zenoh.Sample) -> None:  # a zenoh thread
         worker = keys.worker_of_detector_key(sample.key_expr)
@@ -95,20 +108,28 @@ class LiveDetectors:
         with self._lock:
             return bool(self._dispatchers[rig].workers)
 
-    def next_worker(self, rig: str, ready: Callable[[str], bool]) -> str | None:
-        """The worker for the next frame of ``rig``; None when no worker is routable."""
+    def next_worker(self, rig: str, ready: Callable[[str], bool], seq: int | None = None) -> str | None:
+        """The worker for frame ``seq`` of ``rig`` (None: a frame without a readable header, which
+        no acknowledgement will settle: it expires from the count); None when no worker is routable."""
         self.admit(rig, ready)
-        number = next(self._numbers)
+        number = seq if seq is not None else -1 - next(self._numbers)
         with self._lock:
             dispatcher = self._dispatchers[rig]
             worker = dispatcher.choose(number, time.monotonic())
-            if worker is not None:
-                dispatcher.acknowledged(worker, number)  # published reliably: nothing to wait for
+            dispatcher.take_lost(time.monotonic())  # unanswered frames leave the count; nobody announces them
             return worker
 
     def close(self) -> None:
         for subscriber in self._subscribers:
             subscriber.undeclare()
+
+
+def frame_seq(attachment: bytes | None) -> int | None:
+    """The seq of a recorded frame's header; None when it has no valid one."""
+    try:
+        return schemas.FrameHeader.model_validate_json(attachment or b"").seq
+    except ValueError:
+        return None
 
 
 def restamped(attachment: bytes | None, capture_time_s: float) -> bytes:
@@ -186,7 +207,8 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
             key = message.key
             if message.topic == "frames" and (frames_to is not None or live is not None):
                 rig = keys.rig_of_frames_key(key)
-                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig))
+                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig),
+                                                                                   frame_seq(message.attachment))
                 if worker is None:
                     stats.frames_dropped_no_worker += 1
                     continue

@@ -306,6 +306,37 @@ def test_live_workers_without_a_seen_subscriber_get_no_frames(router_endpoint, t
     assert collector.count() == 4
 
 
+def test_live_frames_go_to_the_worker_with_the_fewest_unanswered(router_endpoint, tmp_path):
+    """A live worker's frame stays in flight until its detections come back, as the camera
+    counts them: det-x answers every frame, det-y none, so after one frame each every frame goes
+    to det-x (taken in turn, they would split evenly)."""
+    path = tmp_path / "frames.mcap"
+    messages = [(keys.frames(RIG, "det-a"), *frame_message(seq)) for seq in range(8)]
+    record(router_endpoint, path, messages, topics=("frames",), gap_s=0.02)
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        answers = listener.declare_publisher(keys.detections(RIG))
+
+        def answer(sample) -> None:  # det-x: detections of each frame at once
+            header = schemas.FrameHeader.model_validate_json(sample.attachment.to_bytes())
+            payload, attachment = schemas.encode(schemas.DetectionsMsg(
+                rig_id=RIG, seq=header.seq, capture_time_s=header.capture_time_s, producer="det-x", width=16,
+                height=12, left=[], right=[]))
+            answers.put(payload, attachment=attachment)
+
+        answering = listener.declare_subscriber(keys.frames(RIG, "det-x"), answer)
+        tokens = [listener.liveliness().declare_token(keys.detector_alive(RIG, w)) for w in ("det-x", "det-y")]
+        live = {w: Collector(listener, keys.frames(RIG, w)) for w in ("det-x", "det-y")}
+        time.sleep(0.3)
+        stats = replay(player, mcap_io.RecordingReader(path), rate=1.0, frames_to_live=True, wait_for_detectors_s=5.0)
+        wait_for(lambda: sum(c.count() for c in live.values()) >= 8, 5.0)
+        for entity in (*tokens, answering, answers):
+            entity.undeclare()
+        for c in live.values():
+            c.close()
+    assert stats.published["frames"] == 8
+    assert {w: c.count() for w, c in live.items()} == {"det-x": 7, "det-y": 1}
+
+
 def test_rate_paces_the_replay(router_endpoint, tmp_path):
     """Rate 1 takes about the recorded span, rate 4 about a quarter of it, rate 0 no pacing at all."""
     path = tmp_path / "paced.mcap"

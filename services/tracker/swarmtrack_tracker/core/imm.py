@@ -13,8 +13,9 @@ that may turn while hidden needs.
 The tracker reads the modes' combined estimate (``states``, ``state_covs``: the moment-matched
 mixture), as with any motion model; the modes live in this model's own columns of the track
 table. They are not saved: a restored track starts both modes from its combined estimate, at
-even odds. Every step is batched over the tracks (numpy, and kalman.py's compiled loops run on
-the modes as on N x M tracks).
+even odds. Every step runs compiled over the tracks (kalman.py: the interaction, the modes'
+odds and the mixture are loops of their own; the prediction and the update are the
+constant-velocity filter's, run on the modes as on N x M tracks).
 """
 
 from __future__ import annotations
@@ -67,55 +68,35 @@ class InteractingMultipleModel:
         if not len(tracks):
             return
         self._set_unset_modes(tracks)
-        probs, states, covs = tracks.mode_probs, tracks.mode_states, tracks.mode_covs
-        # Mixing: each mode's filter starts from the others' estimates, weighted by the odds
-        # that the track was in that mode and moves to this one.
-        predicted = probs @ self.transition(dt)  # (N, M) c_j
-        weights = probs[:, :, None] * self.transition(dt)[None] / predicted[:, None, :]  # (N, i, j) mu_i|j
-        mixed_states = np.einsum("nij,nid->njd", weights, states)  # (N, M, 6)
-        spread = states[:, :, None, :] - mixed_states[:, None, :, :]  # (N, i, j, 6)
-        mixed_covs = np.einsum("nij,nijde->njde", weights,
-                               covs[:, :, None] + spread[..., :, None] * spread[..., None, :])
-        flat_states = mixed_states.reshape(-1, kalman.STATE_DIM)
-        flat_covs = mixed_covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
+        # Interaction: each mode's filter starts from the modes' estimates, weighted by the odds
+        # that the track was in that mode and moves to this one; the odds become the predicted ones.
+        kalman.imm_mix(tracks.mode_probs, tracks.mode_states, tracks.mode_covs, self.transition(dt))
         factors = (np.asarray(noise_scales, dtype=float)[:, None] * (self.accel_stds / self.accel_stds[0])[None]) ** 2
-        kalman.predict_constant_velocity(flat_states, flat_covs, dt, kalman.white_acceleration_noise(dt, self.accel_stds[0]),
-                                         factors.reshape(-1))
-        tracks.mode_probs, tracks.mode_states, tracks.mode_covs = predicted, mixed_states, mixed_covs
-        _combine(tracks, np.arange(len(tracks)))
+        kalman.predict_constant_velocity(_flat_states(tracks), _flat_covs(tracks), dt,
+                                         kalman.white_acceleration_noise(dt, self.accel_stds[0]), factors.reshape(-1))
+        kalman.imm_combine(np.arange(len(tracks)), tracks.mode_probs, tracks.mode_states, tracks.mode_covs,
+                           tracks.states, tracks.state_covs)
 
     def update(self, tracks: TrackTable, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
         if not rows.size:
             return
         self._set_unset_modes(tracks)
-        states, covs = tracks.mode_states[rows], tracks.mode_covs[rows]  # (K, M, 6), (K, M, 6, 6)
-        # Each mode's likelihood of its point, from its own innovation.
-        innovation_covs = covs[:, :, :3, :3] + measured_covs[:, None]  # (K, M, 3, 3)
-        inverses, determinants = kalman.symmetric_3x3_inverse(innovation_covs.reshape(-1, 3, 3))
-        residuals = (measured[:, None, :] - states[:, :, :3]).reshape(-1, 3)
-        distances_sq = np.einsum("ki,kij,kj->k", residuals, inverses, residuals).reshape(-1, MODES)
-        log_likelihoods = -0.5 * (distances_sq + np.log(determinants).reshape(-1, MODES))
-        log_posterior = np.log(np.maximum(tracks.mode_probs[rows], 1e-300)) + log_likelihoods
-        log_posterior -= log_posterior.max(axis=1, keepdims=True)
-        # No floor is needed on a mode's odds: the next prediction's mixing gives it back at
-        # least its switching probability.
-        posterior = np.exp(log_posterior)
-        tracks.mode_probs[rows] = posterior / posterior.sum(axis=1, keepdims=True)
-        flat_states, flat_covs = states.reshape(-1, kalman.STATE_DIM), covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
-        kalman.update_rows(flat_states, flat_covs, np.arange(flat_states.shape[0]), np.repeat(measured, MODES, axis=0),
-                           np.repeat(measured_covs, MODES, axis=0))
-        tracks.mode_states[rows], tracks.mode_covs[rows] = flat_states.reshape(states.shape), flat_covs.reshape(covs.shape)
-        _combine(tracks, rows)
+        # Each mode's likelihood of its point, from its own innovation, weighs the odds (no floor
+        # is needed on a mode's odds: the next interaction gives it back at least its switching
+        # probability); then each mode's filter takes the point.
+        kalman.imm_posterior(rows, measured, measured_covs, tracks.mode_probs, tracks.mode_states, tracks.mode_covs)
+        kalman.update_rows(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows),
+                           np.repeat(measured, MODES, axis=0), np.repeat(measured_covs, MODES, axis=0))
+        kalman.imm_combine(rows, tracks.mode_probs, tracks.mode_states, tracks.mode_covs, tracks.states,
+                           tracks.state_covs)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         if not rows.size:
             return
         self._set_unset_modes(tracks)
-        mode_rows = (rows[:, None] * MODES + np.arange(MODES)[None]).reshape(-1)
-        flat_states = tracks.mode_states.reshape(-1, kalman.STATE_DIM)
-        flat_covs = tracks.mode_covs.reshape(-1, kalman.STATE_DIM, kalman.STATE_DIM)
-        kalman.damp_velocities(flat_states, flat_covs, mode_rows, decay)
-        _combine(tracks, rows)
+        kalman.damp_velocities(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), decay)
+        kalman.imm_combine(rows, tracks.mode_probs, tracks.mode_states, tracks.mode_covs, tracks.states,
+                           tracks.state_covs)
 
     def _set_unset_modes(self, tracks: TrackTable) -> None:
         """Tracks whose modes are unset (restored from a saved state, or added by a caller that
@@ -135,10 +116,22 @@ def _modes_from(states: np.ndarray, state_covs: np.ndarray) -> dict[str, np.ndar
             "mode_covs": np.repeat(state_covs[:, None], MODES, axis=1)}
 
 
-def _combine(tracks: TrackTable, rows: np.ndarray) -> None:
-    """The tracks' ``states`` and ``state_covs`` (rows (K,)) as the moment-matched mixture of their modes."""
-    probs, states, covs = tracks.mode_probs[rows], tracks.mode_states[rows], tracks.mode_covs[rows]
-    combined = np.einsum("km,kmd->kd", probs, states)
-    spread = states - combined[:, None]
-    tracks.states[rows] = combined
-    tracks.state_covs[rows] = np.einsum("km,kmde->kde", probs, covs + spread[..., :, None] * spread[..., None, :])
+def _mode_rows(rows: np.ndarray) -> np.ndarray:
+    """Rows (K,) of the track table -> the (K * M,) rows of their modes in the flat views."""
+    return (np.asarray(rows)[:, None] * MODES + np.arange(MODES)[None]).reshape(-1)
+
+
+def _flat_states(tracks: TrackTable) -> np.ndarray:
+    """The modes' states as (N * M, 6), a view: kalman.py's steps run on the modes as on tracks."""
+    return _flat_view(tracks.mode_states, (-1, kalman.STATE_DIM))
+
+
+def _flat_covs(tracks: TrackTable) -> np.ndarray:
+    return _flat_view(tracks.mode_covs, (-1, kalman.STATE_DIM, kalman.STATE_DIM))
+
+
+def _flat_view(array: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    # A reshape of a non-contiguous array is a copy, and the steps' in-place results would be lost.
+    if not array.flags.c_contiguous:
+        raise ValueError("the IMM's mode columns must be C-contiguous (the track table makes them so)")
+    return array.reshape(shape)

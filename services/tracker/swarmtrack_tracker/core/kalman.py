@@ -314,3 +314,108 @@ def _update_rows(states, state_covs, rows, positions, covariances):  # pragma: n
             for j in range(6):
                 covs[i, j] = applied[i, j] - (bracket[i, 0] * gain[j, 0] + bracket[i, 1] * gain[j, 1]
                                               + bracket[i, 2] * gain[j, 2])
+
+
+# ---- the IMM's steps (imm.py), compiled here beside the loops they share ----------------------
+
+
+def imm_mix(mode_probs: np.ndarray, mode_states: np.ndarray, mode_covs: np.ndarray, transition: np.ndarray) -> None:
+    """The IMM's interaction, in place: mode_probs (N, M) become the predicted odds c_j =
+    sum_i p_ij mu_i, and each mode's state (N, M, 6) and covariance (N, M, 6, 6) the mixture of
+    all modes weighted by mu_i|j = p_ij mu_i / c_j (its spread included); ``transition`` (M, M)."""
+    _imm_mix(mode_probs, mode_states, mode_covs, np.ascontiguousarray(transition, dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _imm_mix(probs, states, covs, transition):  # pragma: no cover (compiled)
+    count, modes = probs.shape
+    predicted = np.empty(modes)
+    weights = np.empty((modes, modes))  # [i, j]: mu_i|j
+    mixed_states = np.empty((modes, 6))
+    mixed_covs = np.empty((modes, 6, 6))
+    for n in range(count):
+        for j in range(modes):
+            odds = 0.0
+            for i in range(modes):
+                odds += probs[n, i] * transition[i, j]
+            predicted[j] = odds
+            for i in range(modes):
+                weights[i, j] = probs[n, i] * transition[i, j] / odds
+        for j in range(modes):
+            for d in range(6):
+                mean = 0.0
+                for i in range(modes):
+                    mean += weights[i, j] * states[n, i, d]
+                mixed_states[j, d] = mean
+            for d in range(6):
+                for e in range(6):
+                    value = 0.0
+                    for i in range(modes):
+                        value += weights[i, j] * (covs[n, i, d, e] + (states[n, i, d] - mixed_states[j, d])
+                                                  * (states[n, i, e] - mixed_states[j, e]))
+                    mixed_covs[j, d, e] = value
+        for j in range(modes):  # after every mode's mixture: each reads the modes as they were
+            probs[n, j] = predicted[j]
+            for d in range(6):
+                states[n, j, d] = mixed_states[j, d]
+                for e in range(6):
+                    covs[n, j, d, e] = mixed_covs[j, d, e]
+
+
+def imm_combine(rows: np.ndarray, mode_probs: np.ndarray, mode_states: np.ndarray, mode_covs: np.ndarray,
+                states: np.ndarray, state_covs: np.ndarray) -> None:
+    """The tracks ``rows`` (K,): their states (N, 6) and state_covs (N, 6, 6) set, in place, to
+    the moment-matched mixture of their modes (mode_probs (N, M), mode_states, mode_covs)."""
+    _imm_combine(np.ascontiguousarray(rows, dtype=np.intp), mode_probs, mode_states, mode_covs, states, state_covs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _imm_combine(rows, probs, mode_states, mode_covs, states, state_covs):  # pragma: no cover (compiled)
+    modes = probs.shape[1]
+    for k in range(rows.size):
+        n = rows[k]
+        for d in range(6):
+            mean = 0.0
+            for m in range(modes):
+                mean += probs[n, m] * mode_states[n, m, d]
+            states[n, d] = mean
+        for d in range(6):
+            for e in range(6):
+                value = 0.0
+                for m in range(modes):
+                    value += probs[n, m] * (mode_covs[n, m, d, e] + (mode_states[n, m, d] - states[n, d])
+                                            * (mode_states[n, m, e] - states[n, e]))
+                state_covs[n, d, e] = value
+
+
+def imm_posterior(rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray, mode_probs: np.ndarray,
+                  mode_states: np.ndarray, mode_covs: np.ndarray) -> None:
+    """Before the tracks ``rows`` (K,) are updated with positions (K, 3), covariances (K, 3, 3):
+    their mode odds (mode_probs (N, M)) times each mode's likelihood of its point, N(y; 0, S) with
+    y = z - H x_m and S = H P_m H^T + R, normalised, in place."""
+    _imm_posterior(np.ascontiguousarray(rows, dtype=np.intp), np.ascontiguousarray(positions, dtype=float),
+                   np.ascontiguousarray(covariances, dtype=float), mode_probs, mode_states, mode_covs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _imm_posterior(rows, positions, covariances, probs, mode_states, mode_covs):  # pragma: no cover (compiled)
+    modes = probs.shape[1]
+    log_posterior = np.empty(modes)
+    for k in range(rows.size):
+        n, measured_cov = rows[k], covariances[k]
+        best = -np.inf
+        for m in range(modes):
+            covs = mode_covs[n, m]
+            distance_sq, determinant = _mahalanobis_sq(
+                covs[0, 0] + measured_cov[0, 0], covs[0, 1] + measured_cov[0, 1], covs[0, 2] + measured_cov[0, 2],
+                covs[1, 1] + measured_cov[1, 1], covs[1, 2] + measured_cov[1, 2], covs[2, 2] + measured_cov[2, 2],
+                positions[k, 0] - mode_states[n, m, 0], positions[k, 1] - mode_states[n, m, 1],
+                positions[k, 2] - mode_states[n, m, 2])
+            log_posterior[m] = np.log(max(probs[n, m], 1e-300)) - 0.5 * (distance_sq + np.log(determinant))
+            best = max(best, log_posterior[m])
+        total = 0.0
+        for m in range(modes):
+            log_posterior[m] = np.exp(log_posterior[m] - best)
+            total += log_posterior[m]
+        for m in range(modes):
+            probs[n, m] = log_posterior[m] / total

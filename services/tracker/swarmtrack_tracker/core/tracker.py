@@ -147,12 +147,12 @@ def _load_compiled_steps() -> None:
     costs, the stars), so that numba loads them from its cache, or compiles them, now."""
     rng = np.random.default_rng(0)
     drones = rng.uniform(-2.0, 2.0, (64, 3))  # enough points for the grid
-    scratch = Tracker3D()
-    for frame in range(4):
-        seen = drones[5:] if frame >= 2 else drones  # five tracks lost, then coasted
-        points = np.concatenate([seen, rng.uniform(-2.0, 2.0, (2, 3))])  # a few births
-        scratch.update(0.04 * frame, points, np.tile(np.eye(3) * 1e-4, (points.shape[0], 1, 1)),
-                       np.full(points.shape[0], 0.9))
+    for scratch in (Tracker3D(), Tracker3D(TrackerConfig(motion_model="imm"))):  # each motion model's steps
+        for frame in range(4):
+            seen = drones[5:] if frame >= 2 else drones  # five tracks lost, then coasted
+            points = np.concatenate([seen, rng.uniform(-2.0, 2.0, (2, 3))])  # a few births
+            scratch.update(0.04 * frame, points, np.tile(np.eye(3) * 1e-4, (points.shape[0], 1, 1)),
+                           np.full(points.shape[0], 0.9))
 
 
 @dataclass(frozen=True)
