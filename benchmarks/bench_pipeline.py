@@ -9,8 +9,9 @@
 ``--prerender`` has the camera render its frames before it starts (a camera that renders nothing, as a
 real one or a replay: the end-to-end rows then carry no render cost); ``--replay`` has no camera at
 all: the scenario's frames are written to a recording first (``swarmtrack_eval.pipeline.simulated_recording``,
-as ``swarmtrack record --frames`` stores a camera's) and ``swarmtrack replay --restamp --frames-to-live``
-feeds them (the dropped frames then have no reasons: only a camera announces why).
+as ``swarmtrack record --frames`` stores a camera's) and ``swarmtrack replay --restamp --frames-to-live
+--max-in-flight 2`` feeds them: each frame stamped when it is published and routed to the worker
+with the fewest unanswered, a frame that finds both holding two dropped, as the camera does.
 
 Per stage: each numerical core timed in this process on the same simulated frames (one process,
 no thread pinning; ONNX Runtime threads as ``swarmtrack up`` gives each detector worker on this
@@ -41,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmtrack_camera.settings import CameraSettings
 from swarmtrack_camera.sim import Simulator, load_scenario
 from swarmtrack_cli.launcher import default_detectors, detector_threads
 from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig, create_backend
@@ -58,6 +60,9 @@ from swarmtrack_triangulator.core import points_message
 import provenance  # benchmarks/provenance.py
 
 SCENARIOS = {10: "paper_10", 20: "paper_20", 30: "paper_30"}
+# The replay drops a frame that finds both workers holding this many, as the camera does (its
+# max_in_flight): the rows then compare a recording's pace with the camera's under one policy.
+REPLAY_MAX_IN_FLIGHT = CameraSettings.model_fields["max_in_flight"].default
 
 
 def ms(samples: list[float]) -> float:
@@ -174,7 +179,7 @@ def end_to_end(scenario: str, frames: int, backend: dict, speed: float, detector
     with tempfile.TemporaryDirectory() as tmp, Pipeline(scenario, Path(tmp), max_frames=warmup + frames,
                                                         backend=backend, speed=speed, detector_extra=detector_extra,
                                                         detectors=detectors, camera_extra=camera_extra,
-                                                        replay=replay) as run:
+                                                        replay=replay, replay_max_in_flight=REPLAY_MAX_IN_FLIGHT) as run:
         with CpuSampler(run, start_when=lambda: bool(run.recorder.tracks)) as cpu:
             run.wait_for_camera(timeout_s=600)
         rec = run.recorder

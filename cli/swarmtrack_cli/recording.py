@@ -54,11 +54,13 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         stats = replay(session, reader, rate=args.rate, topics=args.topics, frames_to=args.frames_to,
                        frames_to_live=args.frames_to_live, serve_rig=not args.no_rig,
-                       wait_for_detectors_s=args.wait_detectors, restamp=args.restamp, stop=stop)
+                       wait_for_detectors_s=args.wait_detectors, restamp=args.restamp,
+                       max_in_flight=args.max_in_flight, stop=stop)
     finally:
         session.close()
     counts = ", ".join(f"{topic} {n}" for topic, n in stats.published.items())
     dropped = f", {stats.frames_dropped_no_worker} frame(s) with no live detector" if stats.frames_dropped_no_worker else ""
+    dropped += f", {stats.frames_dropped_busy} dropped with every detector busy" if stats.frames_dropped_busy else ""
     print(f"replayed {counts} message(s) in {stats.duration_s:.1f}s{dropped}", flush=True)
     return 0
 
@@ -104,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     frames.add_argument("--frames-to", metavar="WORKER", help="send every frame to this detector worker")
     frames.add_argument("--frames-to-live", action="store_true", help="spread frames over live detector workers")
     rep.add_argument("--wait-detectors", type=float, default=10.0, help="with --frames-to-live: seconds to wait")
+    rep.add_argument("--max-in-flight", type=int, default=None, metavar="N",
+                     help="with --frames-to-live: drop (and announce) a frame that finds every worker holding N "
+                          "unanswered, as the live camera does (its max_in_flight is 2); default: send every frame")
     rep.add_argument("--no-rig", action="store_true", help="do not serve the recorded rig on keys.rig")
     rep.add_argument("--restamp", action="store_true",
                      help="stamp each frame with the time it is published, as a live camera does (with --topics frames)")

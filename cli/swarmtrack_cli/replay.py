@@ -1,7 +1,7 @@
 """``swarmtrack replay``: publish a recording's messages onto the bus, in recorded order.
 
-    swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live] \\
-        [--restamp] [--router tcp/127.0.0.1:7447]
+    swarmtrack replay run.mcap [--rate 1.0] [--topics frames] [--frames-to WORKER | --frames-to-live \\
+        [--max-in-flight N]] [--restamp] [--router tcp/127.0.0.1:7447]
 
 Replay publishes in file order, paced on ``log_time``: ``rate`` 1 is the recorded rate, 2 twice as
 fast, 0 as fast as possible. Every replayed message is published reliably (congestion control
@@ -46,6 +46,7 @@ log = logging.getLogger("swarmtrack.recording")
 class ReplayStats:
     published: dict[str, int] = field(default_factory=dict)  # topic -> messages published
     frames_dropped_no_worker: int = 0
+    frames_dropped_busy: int = 0  # with max_in_flight: every live worker held that many (announced dropped)
     frames_not_restamped: int = 0  # with restamp: frames without a valid header, published as recorded
     duration_s: float = 0.0
 
@@ -59,15 +60,15 @@ class LiveDetectors:
     in between would vanish). A frame is in flight at its worker until that worker's detections
     of it come back (the camera's acknowledgement), so each frame goes to the worker with the
     fewest in flight, then the longest since its last frame: a worker slow on one frame is not
-    handed the next one while another is idle. A replay never drops a frame for want of a free
-    worker (it publishes reliably): with every worker busy, the least busy takes it.
+    handed the next one while another is idle. With ``max_in_flight`` None no frame is dropped for
+    want of a free worker (the least busy takes it); with a number, a frame that finds every
+    worker holding that many is dropped, as the live camera drops it.
     """
 
-    MAX_IN_FLIGHT = 1 << 30  # no cap: every frame is routed
-
-    def __init__(self, session: zenoh.Session, rigs: Iterable[str]) -> None:
+    def __init__(self, session: zenoh.Session, rigs: Iterable[str], max_in_flight: int | None = None) -> None:
         self._lock = threading.Lock()
-        self._dispatchers = {rig: Dispatcher(max_in_flight=self.MAX_IN_FLIGHT) for rig in rigs}
+        cap = 1 << 30 if max_in_flight is None else max_in_flight
+        self._dispatchers = {rig: Dispatcher(max_in_flight=cap) for rig in rigs}
         self._pending: dict[str, set[str]] = {rig: set() for rig in self._dispatchers}
         self._numbers = itertools.count()  # stand-in numbers for frames whose header has no seq
         self._subscribers = [
@@ -110,7 +111,8 @@ class LiveDetectors:
 
     def next_worker(self, rig: str, ready: Callable[[str], bool], seq: int | None = None) -> str | None:
         """The worker for frame ``seq`` of ``rig`` (None: a frame without a readable header, which
-        no acknowledgement will settle: it expires from the count); None when no worker is routable."""
+        no acknowledgement will settle: it expires from the count); None when no worker is
+        routable or every one holds ``max_in_flight`` frames (``routable`` tells which)."""
         self.admit(rig, ready)
         number = seq if seq is not None else -1 - next(self._numbers)
         with self._lock:
@@ -118,6 +120,10 @@ class LiveDetectors:
             worker = dispatcher.choose(number, time.monotonic())
             dispatcher.take_lost(time.monotonic())  # unanswered frames leave the count; nobody announces them
             return worker
+
+    def routable(self, rig: str) -> bool:
+        with self._lock:
+            return bool(self._dispatchers[rig].workers)
 
     def close(self) -> None:
         for subscriber in self._subscribers:
@@ -142,7 +148,7 @@ def restamped(attachment: bytes | None, capture_time_s: float) -> bytes:
 def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate: float = 1.0,
            topics: Iterable[str] | None = None, frames_to: str | None = None, frames_to_live: bool = False,
            serve_rig: bool = True, wait_for_detectors_s: float = 10.0, restamp: bool = False,
-           stop: threading.Event | None = None) -> ReplayStats:
+           max_in_flight: int | None = None, stop: threading.Event | None = None) -> ReplayStats:
     """Publish a recording's messages onto the bus in recorded order, paced by ``rate``.
 
     ``rate`` 1: the recorded pace; 2: twice as fast; 0: as fast as possible. ``frames_to``
@@ -150,7 +156,10 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
     (waiting up to ``wait_for_detectors_s`` for the first; later frames with none alive are
     dropped and counted). Otherwise frames go to the keys they were recorded on. ``restamp``: each
     frame's capture time is the wall-clock time it is published (only frames may be replayed then:
-    the other topics' messages would keep their recorded times).
+    the other topics' messages would keep their recorded times). ``max_in_flight`` (with
+    ``frames_to_live``): a frame that finds every live worker holding that many unanswered is
+    dropped and announced on ``keys.dropped`` (reason ``no_detector``), as the live camera does, so
+    the tracker does not wait for it; None: every frame is sent.
     """
     if not rate >= 0 or math.isinf(rate):
         raise ValueError(f"rate must be a finite number >= 0, got {rate}")
@@ -160,6 +169,8 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
         keys.frames("rig0", frames_to)  # validates the worker id
     reader = recording if isinstance(recording, RecordingReader) else RecordingReader(recording)
     wanted = parse_topics(topics) if topics is not None else TOPICS
+    if max_in_flight is not None and (max_in_flight < 1 or not frames_to_live):
+        raise ValueError(f"max_in_flight must be >= 1 and go with frames_to_live, got {max_in_flight}")
     if restamp and tuple(wanted) != ("frames",):
         raise ValueError(f"restamp replays frames only (topics frames), got topics {','.join(wanted)}")
     replays_frames = "frames" in wanted and any(c.topic == "frames" for c in reader.channels)
@@ -186,7 +197,7 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
         if serve_rig and replays_frames:
             queryables.extend(declare_rig_queryable(session, rig_json) for rig_json in reader.rigs.values())
         if frames_to_live and replays_frames:
-            live = LiveDetectors(session, frame_rigs)
+            live = LiveDetectors(session, frame_rigs, max_in_flight)
         if live is not None and not wait_for(lambda: routable_everywhere() or stop.is_set(), wait_for_detectors_s):
             log.warning("no live detector for rig(s) %s after %.1fs; frames are dropped until one joins",
                         ",".join(frame_rigs), wait_for_detectors_s)
@@ -207,8 +218,15 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
             key = message.key
             if message.topic == "frames" and (frames_to is not None or live is not None):
                 rig = keys.rig_of_frames_key(key)
-                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig),
-                                                                                   frame_seq(message.attachment))
+                seq = frame_seq(message.attachment)
+                worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig), seq)
+                if worker is None and live is not None and live.routable(rig):  # every worker busy: dropped
+                    stats.frames_dropped_busy += 1
+                    if seq is not None:  # as the camera drops it: told, so the tracker does not wait for it
+                        payload, attachment = schemas.encode(schemas.FrameDroppedMsg(
+                            rig_id=rig, seq=seq, capture_time_s=time.time(), producer="replay", reason="no_detector"))
+                        publisher_for(keys.dropped(rig)).put(payload, attachment=attachment)
+                    continue
                 if worker is None:
                     stats.frames_dropped_no_worker += 1
                     continue

@@ -29,12 +29,14 @@ class Pipeline:
     def __init__(self, scenario: str, workdir: Path, *, max_frames: int, detectors: int = 1,
                  backend: dict | None = None, speed: float = 1.0, with_api: bool = False,
                  tracker: dict | None = None, camera_extra: dict | None = None, detector_extra: dict | None = None,
-                 rig_id: str = "rig0", replay: Path | None = None) -> None:
+                 rig_id: str = "rig0", replay: Path | None = None, replay_max_in_flight: int | None = None) -> None:
         """``replay``: a recording of frames (``swarmtrack record --frames``, or
         :func:`simulated_recording`) fed by ``swarmtrack replay --restamp`` at ``speed`` instead of
-        the camera: the system as a real camera's recording drives it, with no render cost."""
+        the camera: the system as a real camera's recording drives it, with no render cost.
+        ``replay_max_in_flight``: its ``--max-in-flight`` (2: the live camera's policy; None: every
+        frame sent)."""
         self.scenario, self.workdir, self.max_frames = scenario, Path(workdir), max_frames
-        self.replay = replay
+        self.replay, self.replay_max_in_flight = replay, replay_max_in_flight
         self.detectors, self.backend, self.speed, self.with_api = detectors, backend, speed, with_api
         self.tracker, self.camera_extra, self.rig_id = tracker, camera_extra or {}, rig_id
         self.detector_extra = detector_extra or {}
@@ -79,6 +81,8 @@ class Pipeline:
             argv = ["-m", "swarmtrack_cli.recording", "replay", str(self.replay), "--rate", str(self.speed),
                     "--topics", "frames", "--frames-to-live", "--restamp", "--wait-detectors", "60",
                     "--router", endpoint]
+            if self.replay_max_in_flight is not None:
+                argv += ["--max-in-flight", str(self.replay_max_in_flight)]
             self.processes.append(ServiceProcess("replay", "swarmtrack_cli.recording", {}, self.workdir / "replay.log",
                                                  argv=argv).start())
             return self

@@ -337,6 +337,31 @@ def test_live_frames_go_to_the_worker_with_the_fewest_unanswered(router_endpoint
     assert {w: c.count() for w, c in live.items()} == {"det-x": 7, "det-y": 1}
 
 
+def test_max_in_flight_drops_and_announces_frames_no_worker_can_take(router_endpoint, tmp_path):
+    """``max_in_flight``: as the live camera, a frame that finds every live worker holding that many
+    unanswered is not sent but announced dropped (``no_detector``), so the tracker does not wait:
+    det-y never answers, so with a cap of 2 it gets two frames and the other six are dropped."""
+    path = tmp_path / "frames.mcap"
+    messages = [(keys.frames(RIG, "det-a"), *frame_message(seq)) for seq in range(8)]
+    record(router_endpoint, path, messages, topics=("frames",), gap_s=0.02)
+    reader = mcap_io.RecordingReader(path)
+    with pytest.raises(ValueError, match="frames_to_live"):
+        replay(None, reader, max_in_flight=2)
+    with client_session(router_endpoint) as listener, client_session(router_endpoint) as player:
+        token = listener.liveliness().declare_token(keys.detector_alive(RIG, "det-y"))
+        frames, dropped = Collector(listener, keys.frames(RIG, "det-y")), Collector(listener, keys.dropped(RIG))
+        time.sleep(0.3)
+        stats = replay(player, reader, rate=1.0, frames_to_live=True, max_in_flight=2, wait_for_detectors_s=5.0)
+        wait_for(lambda: frames.count() + dropped.count() >= 8, 5.0)
+        token.undeclare()
+        frames.close()
+        dropped.close()
+    assert (stats.published["frames"], stats.frames_dropped_busy, stats.frames_dropped_no_worker) == (2, 6, 0)
+    assert frames.count() == 2
+    announced = [schemas.decode(schemas.FrameDroppedMsg, payload, attachment) for _, payload, attachment in dropped.items]
+    assert [(m.seq, m.reason) for m in announced] == [(seq, "no_detector") for seq in range(2, 8)]
+
+
 def test_rate_paces_the_replay(router_endpoint, tmp_path):
     """Rate 1 takes about the recorded span, rate 4 about a quarter of it, rate 0 no pacing at all."""
     path = tmp_path / "paced.mcap"
