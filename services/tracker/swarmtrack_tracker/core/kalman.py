@@ -342,18 +342,7 @@ def _imm_mix(probs, states, covs, transition):  # pragma: no cover (compiled)
             for i in range(modes):
                 weights[i, j] = probs[n, i] * transition[i, j] / odds
         for j in range(modes):
-            for d in range(6):
-                mean = 0.0
-                for i in range(modes):
-                    mean += weights[i, j] * states[n, i, d]
-                mixed_states[j, d] = mean
-            for d in range(6):
-                for e in range(6):
-                    value = 0.0
-                    for i in range(modes):
-                        value += weights[i, j] * (covs[n, i, d, e] + (states[n, i, d] - mixed_states[j, d])
-                                                  * (states[n, i, e] - mixed_states[j, e]))
-                    mixed_covs[j, d, e] = value
+            _mixture(weights[:, j], states[n], covs[n], mixed_states[j], mixed_covs[j])
         for j in range(modes):  # after every mode's mixture: each reads the modes as they were
             probs[n, j] = predicted[j]
             for d in range(6):
@@ -371,21 +360,27 @@ def imm_combine(rows: np.ndarray, mode_probs: np.ndarray, mode_states: np.ndarra
 
 @numba.njit(cache=True, nogil=True)
 def _imm_combine(rows, probs, mode_states, mode_covs, states, state_covs):  # pragma: no cover (compiled)
-    modes = probs.shape[1]
     for k in range(rows.size):
         n = rows[k]
-        for d in range(6):
-            mean = 0.0
-            for m in range(modes):
-                mean += probs[n, m] * mode_states[n, m, d]
-            states[n, d] = mean
-        for d in range(6):
-            for e in range(6):
-                value = 0.0
-                for m in range(modes):
-                    value += probs[n, m] * (mode_covs[n, m, d, e] + (mode_states[n, m, d] - states[n, d])
-                                            * (mode_states[n, m, e] - states[n, e]))
-                state_covs[n, d, e] = value
+        _mixture(probs[n], mode_states[n], mode_covs[n], states[n], state_covs[n])
+
+
+@numba.njit(cache=True, nogil=True)
+def _mixture(weights, means, covs, mean, cov):  # pragma: no cover (compiled)
+    """The moment-matched Gaussian of components (M, 6), (M, 6, 6) weighted by weights (M,),
+    summing to 1, into mean (6,) and cov (6, 6): sum w_m (P_m + (x_m - x)(x_m - x)^T)."""
+    components = weights.size
+    for d in range(6):
+        value = 0.0
+        for m in range(components):
+            value += weights[m] * means[m, d]
+        mean[d] = value
+    for d in range(6):
+        for e in range(6):
+            value = 0.0
+            for m in range(components):
+                value += weights[m] * (covs[m, d, e] + (means[m, d] - mean[d]) * (means[m, e] - mean[e]))
+            cov[d, e] = value
 
 
 def imm_posterior(rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray, mode_probs: np.ndarray,
