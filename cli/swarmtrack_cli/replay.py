@@ -106,8 +106,7 @@ class LiveDetectors:
                     if worker in self._pending[rig]:  # it may have left meanwhile
                         self._pending[rig].discard(worker)
                         self._dispatchers[rig].worker_joined(worker)
-        with self._lock:
-            return bool(self._dispatchers[rig].workers)
+        return self.routable(rig)
 
     def next_worker(self, rig: str, ready: Callable[[str], bool], seq: int | None = None) -> str | None:
         """The worker for frame ``seq`` of ``rig`` (None: a frame without a readable header, which
@@ -122,6 +121,7 @@ class LiveDetectors:
             return worker
 
     def routable(self, rig: str) -> bool:
+        """Whether ``rig`` has a worker frames can be routed to."""
         with self._lock:
             return bool(self._dispatchers[rig].workers)
 
@@ -152,8 +152,8 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
     """Publish a recording's messages onto the bus in recorded order, paced by ``rate``.
 
     ``rate`` 1: the recorded pace; 2: twice as fast; 0: as fast as possible. ``frames_to``
-    sends every frame to that detector worker; ``frames_to_live`` to the live ones in turn
-    (waiting up to ``wait_for_detectors_s`` for the first; later frames with none alive are
+    sends every frame to that detector worker; ``frames_to_live`` to the live one with the fewest
+    frames unanswered (waiting up to ``wait_for_detectors_s`` for the first; later frames with none alive are
     dropped and counted). Otherwise frames go to the keys they were recorded on. ``restamp``: each
     frame's capture time is the wall-clock time it is published (only frames may be replayed then:
     the other topics' messages would keep their recorded times). ``max_in_flight`` (with
