@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from swarmtrack_shared import schemas
 from swarmtrack_shared.bus import DEFAULT_ROUTER, shm_pool_for
 from swarmtrack_shared.rig import StereoRig
 
@@ -72,8 +73,8 @@ def frames_pool_bytes(reader: RecordingReader) -> int | None:
     (zenoh's default pool)."""
     if not any(c.topic == "frames" for c in reader.channels) or not reader.rigs:
         return None
-    sizes = [StereoRig.model_validate_json(text) for text in reader.rigs.values()]
-    return shm_pool_for(max(rig.width * rig.height * 3 * 2 for rig in sizes))
+    rigs = [StereoRig.model_validate_json(text) for text in reader.rigs.values()]
+    return shm_pool_for(max(schemas.raw_pair_bytes(rig.width, rig.height) for rig in rigs))
 
 
 def _info(args: argparse.Namespace) -> int:

@@ -130,19 +130,12 @@ class LiveDetectors:
             subscriber.undeclare()
 
 
-def frame_seq(attachment: bytes | None) -> int | None:
-    """The seq of a recorded frame's header; None when it has no valid one."""
+def frame_header(attachment: bytes | None) -> schemas.FrameHeader | None:
+    """A recorded frame's header; None when it has no valid one."""
     try:
-        return schemas.FrameHeader.model_validate_json(attachment or b"").seq
+        return schemas.FrameHeader.model_validate_json(attachment or b"")
     except ValueError:
         return None
-
-
-def restamped(attachment: bytes | None, capture_time_s: float) -> bytes:
-    """A frame's attachment (its FrameHeader) with another capture time; ValueError when it is
-    not a valid FrameHeader."""
-    header = schemas.FrameHeader.model_validate_json(attachment or b"")
-    return header.model_copy(update={"capture_time_s": capture_time_s}).model_dump_json().encode()
 
 
 def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate: float = 1.0,
@@ -216,9 +209,11 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
                 if delay > 0 and stop.wait(delay):
                     break
             key = message.key
+            # A frame's header, read once where routing or restamping needs it.
+            header = frame_header(message.attachment) if message.topic == "frames" and (live is not None or restamp) else None
+            seq = header.seq if header is not None else None
             if message.topic == "frames" and (frames_to is not None or live is not None):
                 rig = keys.rig_of_frames_key(key)
-                seq = frame_seq(message.attachment)
                 worker = frames_to if frames_to is not None else live.next_worker(rig, subscribed(rig), seq)
                 if worker is None and live is not None and live.routable(rig):  # every worker busy: dropped
                     stats.frames_dropped_busy += 1
@@ -234,11 +229,11 @@ def replay(session: zenoh.Session, recording: RecordingReader | str | Path, rate
             publisher = publisher_for(key)
             attachment = message.attachment
             if restamp and message.topic == "frames":
-                try:
-                    attachment = restamped(attachment, time.time())
-                except ValueError as exc:  # published as recorded: its detector counts it malformed
+                if header is not None:
+                    attachment = header.model_copy(update={"capture_time_s": time.time()}).model_dump_json().encode()
+                else:  # published as recorded: its detector counts it malformed
                     stats.frames_not_restamped += 1
-                    log.warning("frame %d of %s kept its recorded header: %s", stats.published["frames"], key, exc)
+                    log.warning("frame %d of %s has no valid FrameHeader: kept as recorded", stats.published["frames"], key)
             if attachment is None:
                 publisher.put(message.payload)
             else:

@@ -113,6 +113,11 @@ class FrameHeader(Message):
     right_bytes: int = Field(ge=0, description="length of the right image in the payload")
 
 
+def raw_pair_bytes(width: int, height: int) -> int:
+    """The payload of one raw (bgr8) stereo pair of width x height views."""
+    return 2 * width * height * 3
+
+
 def encode_frame(header_fields: dict, left: np.ndarray, right: np.ndarray, encoding: str = "bgr8",
                  jpeg_quality: int = 90) -> tuple[bytes, bytes]:
     """Stereo pair (H, W, 3) uint8 BGR x2 -> (payload, attachment)."""

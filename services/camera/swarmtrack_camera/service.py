@@ -95,7 +95,7 @@ class CameraService:
         self._pending: set[str] = set()
         bus = settings.bus
         if bus.shm_pool_bytes is None:  # room for two raw stereo pairs (a 4K one does not fit zenoh's default)
-            pair_bytes = 2 * self.rig.width * self.rig.height * 3
+            pair_bytes = schemas.raw_pair_bytes(self.rig.width, self.rig.height)
             bus = bus.model_copy(update={"shm_pool_bytes": shm_pool_for(pair_bytes)})
         self.session = open_session(bus)
         self._publishers: dict[str, zenoh.Publisher] = {}

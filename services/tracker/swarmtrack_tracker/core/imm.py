@@ -46,9 +46,7 @@ class InteractingMultipleModel:
     }
 
     def __init__(self, config: TrackerConfig) -> None:
-        self.accel_stds = np.asarray(config.imm_accel_stds, dtype=float)
-        if self.accel_stds.shape != (MODES,):
-            raise ValueError(f"imm_accel_stds must be {MODES} values, got {config.imm_accel_stds}")
+        self.accel_stds = np.asarray(config.imm_accel_stds, dtype=float)  # (MODES,): the config's type says so
         self.dwell_s = config.imm_mode_dwell_s
         self.init_velocity_std = config.init_velocity_std
 
@@ -74,29 +72,25 @@ class InteractingMultipleModel:
         factors = (np.asarray(noise_scales, dtype=float)[:, None] * (self.accel_stds / self.accel_stds[0])[None]) ** 2
         kalman.predict_constant_velocity(_flat_states(tracks), _flat_covs(tracks), dt,
                                          kalman.white_acceleration_noise(dt, self.accel_stds[0]), factors.reshape(-1))
-        kalman.imm_combine(np.arange(len(tracks)), tracks.mode_probs, tracks.mode_states, tracks.mode_covs,
-                           tracks.states, tracks.state_covs)
+        _combine(tracks, np.arange(len(tracks)))
 
     def update(self, tracks: TrackTable, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
         if not rows.size:
-            return
-        self._set_unset_modes(tracks)
+            return  # (the modes are set: a prediction comes first in every frame)
         # Each mode's likelihood of its point, from its own innovation, weighs the odds (no floor
         # is needed on a mode's odds: the next interaction gives it back at least its switching
         # probability); then each mode's filter takes the point.
         kalman.imm_posterior(rows, measured, measured_covs, tracks.mode_probs, tracks.mode_states, tracks.mode_covs)
         kalman.update_rows(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows),
                            np.repeat(measured, MODES, axis=0), np.repeat(measured_covs, MODES, axis=0))
-        kalman.imm_combine(rows, tracks.mode_probs, tracks.mode_states, tracks.mode_covs, tracks.states,
-                           tracks.state_covs)
+        _combine(tracks, rows)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         if not rows.size:
             return
         self._set_unset_modes(tracks)
         kalman.damp_velocities(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), decay)
-        kalman.imm_combine(rows, tracks.mode_probs, tracks.mode_states, tracks.mode_covs, tracks.states,
-                           tracks.state_covs)
+        _combine(tracks, rows)
 
     def _set_unset_modes(self, tracks: TrackTable) -> None:
         """Tracks whose modes are unset (restored from a saved state, or added by a caller that
@@ -114,6 +108,11 @@ def _modes_from(states: np.ndarray, state_covs: np.ndarray) -> dict[str, np.ndar
     return {"mode_probs": np.full((count, MODES), 1.0 / MODES),
             "mode_states": np.repeat(states[:, None], MODES, axis=1),
             "mode_covs": np.repeat(state_covs[:, None], MODES, axis=1)}
+
+
+def _combine(tracks: TrackTable, rows: np.ndarray) -> None:
+    """The tracks ``rows``' ``states`` and ``state_covs``: the mixture of their modes."""
+    kalman.imm_combine(rows, tracks.mode_probs, tracks.mode_states, tracks.mode_covs, tracks.states, tracks.state_covs)
 
 
 def _mode_rows(rows: np.ndarray) -> np.ndarray:

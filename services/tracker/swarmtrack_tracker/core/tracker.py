@@ -141,13 +141,14 @@ def _lifecycle_step(status, hits, misses, last_seen, last_measured, states, stat
     return keep
 
 
-def _load_compiled_steps() -> None:
+def _load_compiled_steps(motion_models: set[str]) -> None:
     """Run a few updates of a scratch tracker through the compiled paths of an update (the
     checks, the filter's steps, the coasting, the grid search and the pair-by-pair one, the pair
     costs, the stars), so that numba loads them from its cache, or compiles them, now."""
     rng = np.random.default_rng(0)
     drones = rng.uniform(-2.0, 2.0, (64, 3))  # enough points for the grid
-    for scratch in (Tracker3D(), Tracker3D(TrackerConfig(motion_model="imm"))):  # each motion model's steps
+    for name in sorted(motion_models):  # each motion model's own steps (constant velocity: the tracker's too)
+        scratch = Tracker3D(TrackerConfig(motion_model=name))
         for frame in range(4):
             seen = drones[5:] if frame >= 2 else drones  # five tracks lost, then coasted
             points = np.concatenate([seen, rng.uniform(-2.0, 2.0, (2, 3))])  # a few births
@@ -194,7 +195,9 @@ class Tracker3D:
     process loads them (compiles them, the first time on a machine: seconds), so no update does.
     """
 
-    _steps_loaded = False  # per process, as numba's compiled functions are
+    # The motion models whose compiled steps this process has loaded (numba's functions are per
+    # process); constant velocity's with the first tracker, since the tracker's own come with it.
+    _models_loaded: set[str] = set()
 
     def __init__(self, config: TrackerConfig | None = None, first_id: int = 1,
                  motion_model: Callable[[TrackerConfig], MotionModel] | None = None):
@@ -213,9 +216,9 @@ class Tracker3D:
         # innovation variance (report_calibration_weight); a property of the swarm, not of a
         # track, so it outlives the tracks (it is not part of TrackerState).
         self._coast_calibration = 1.0
-        if not Tracker3D._steps_loaded:  # the first tracker of the process
-            Tracker3D._steps_loaded = True
-            _load_compiled_steps()
+        if missing := {"constant_velocity", self.config.motion_model} - Tracker3D._models_loaded:
+            Tracker3D._models_loaded |= missing
+            _load_compiled_steps(missing)
 
     @property
     def next_id(self) -> int:
