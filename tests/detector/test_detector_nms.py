@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swarmtrack_detector.nms import batched_nms, box_iou, nms, select_detections
+from swarmtrack_detector.nms import batched_nms, box_iou, merge_nested, nms, select_detections
 
 
 def random_boxes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -78,3 +78,50 @@ def test_select_detections_threshold_filter_cap():
     assert set(only_zero[:, 5].tolist()) == {0.0} and len(only_zero) == 2
     capped = select_detections(boxes, scores, classes, score_threshold=0.0, iou_threshold=0.5, max_detections=2)
     assert capped[:, 4].tolist() == pytest.approx([0.9, 0.7])
+
+
+def test_a_loose_box_around_a_tight_one_folds_into_it():
+    """The Halmstad failure: a tight box (0.7) and a loose one around it (0.4), IoU 0.48, both
+    survive NMS 0.5; merged they are one row at the better score, its corners the score-weighted
+    mean. A box of the same class that only touches, and a nested box of another class, stay."""
+    rows = np.array([[379, 250, 403, 267, 0.7, 0], [376, 246, 409, 272, 0.4, 0],
+                     [400, 265, 430, 290, 0.3, 0], [380, 251, 402, 266, 0.2, 1]], np.float32)
+    assert box_iou(rows[0, :4], rows[1, :4])[0, 0] < 0.5
+    merged = merge_nested(rows, 0.8)
+    assert merged.shape == (3, 6)
+    expected = (0.7 * rows[0, :4] + 0.4 * rows[1, :4]) / 1.1
+    np.testing.assert_allclose(merged[0, :4], expected, rtol=1e-6)
+    assert merged[0, 4] == pytest.approx(0.7) and merged[0, 5] == 0
+    np.testing.assert_array_equal(merged[1:], rows[2:])
+    # class-agnostic: the other class's nested box folds in too
+    assert merge_nested(rows, 0.8, class_agnostic=True).shape == (2, 6)
+    # a stricter overlap than the loose box's coverage (24 * 17 of 33 * 26 -> the tight box is
+    # wholly inside, coverage 1.0) still folds; nothing folds where nothing nests
+    far = rows.copy()
+    far[1, :4] += 100
+    np.testing.assert_array_equal(merge_nested(far, 0.8), far)
+    # a part of a larger object (a rotor inside a close drone's box: 3 times smaller) stays
+    part = np.array([[100, 100, 160, 160, 0.8, 0], [110, 110, 140, 140, 0.5, 0]], np.float32)
+    np.testing.assert_array_equal(merge_nested(part, 0.8), part)
+    assert merge_nested(part, 0.8, max_area_ratio=4.0).shape == (1, 6)
+
+
+def test_merge_nested_is_one_pass_in_score_order():
+    """A box folded into the best one is not a head itself: the boxes nested in it but not in the
+    best stay for later heads. Empty and one-row inputs pass through; the overlap is checked."""
+    rows = np.array([[0, 0, 20, 20, 0.9, 0], [6, 6, 26, 26, 0.8, 0], [7, 7, 20, 20, 0.5, 0],
+                     [12, 12, 26, 26, 0.4, 0]], np.float32)
+    merged = merge_nested(rows, 0.8)
+    # row 2 lies inside both row 0 and row 1: it folds into row 0 (the first head); row 1 does not
+    # nest in row 0 (coverage 196 / 400), so it heads its own group with row 3
+    assert merged.shape == (2, 6)
+    np.testing.assert_allclose(merged[0, :4], (0.9 * rows[0, :4] + 0.5 * rows[2, :4]) / 1.4, rtol=1e-6)
+    np.testing.assert_allclose(merged[1, :4], (0.8 * rows[1, :4] + 0.4 * rows[3, :4]) / 1.2, rtol=1e-6)
+    assert merge_nested(rows[:1], 0.8).shape == (1, 6)
+    assert merge_nested(np.zeros((0, 6), np.float32), 0.8).shape == (0, 6)
+    with pytest.raises(ValueError, match="min_overlap"):
+        merge_nested(rows, 0.0)
+    # in the selection: after NMS and the cap
+    picked = select_detections(rows[:, :4], rows[:, 4], rows[:, 5], score_threshold=0.1, iou_threshold=0.5,
+                               nested_overlap=0.8)
+    np.testing.assert_allclose(picked, merged, rtol=1e-6)

@@ -188,7 +188,9 @@ def test_native_resize_runs_frames_unscaled_and_boxes_stay_in_frame_pixels():
     batch, _ = preprocess([left], None, backend.manifest.normalisation, backend.manifest.pad_value, m)
     raw = backend._session.run(None, {"images": batch})
     direct = decode_outputs(raw, "yolov6", 1, 0.01)[0]
-    native = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize="native", score_threshold=0.01))
+    # merge_nested off: the top box must be the graph's own, not one folded with its neighbours
+    native = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize="native",
+                                       score_threshold=0.01, merge_nested=False))
     found = native.detect(left)
     assert len(found) > 0
     top = direct.boxes[int(np.argmax(direct.scores))]
@@ -218,6 +220,24 @@ def test_nms_overlap_comes_from_the_manifest_unless_the_config_sets_it(tmp_path)
     scores, classes = np.array([0.9, 0.8, 0.2], np.float32), np.zeros(3, np.int64)
     assert len(forced._select(boxes, scores, classes)) == 2
     assert len(from_manifest._select(boxes, scores, classes)) == 3
+
+
+def test_nested_boxes_fold_as_the_manifest_says_unless_the_config_turns_it_off(tmp_path):
+    """The manifest's nested_overlap runs after NMS (a loose box around a tight one is one
+    detection); no manifest value: off; OnnxConfig(merge_nested=False): off."""
+    graph = build_blob_detector("yolov6", INPUT_HW)
+    boxes = np.array([[379, 250, 403, 267], [376, 246, 409, 272]], np.float32)  # IoU 0.48: NMS keeps both
+    scores, classes = np.array([0.7, 0.4], np.float32), np.zeros(2, np.int64)
+    plain = create_backend(OnnxConfig(model_path=save_model(graph, tmp_path / "plain.onnx", MANIFEST),
+                                      execution_provider="cpu"))
+    assert plain.nested_overlap is None and len(plain._select(boxes, scores, classes)) == 2
+    path = save_model(graph, tmp_path / "m.onnx", {**MANIFEST, "nested_overlap": 0.8})
+    folding = create_backend(OnnxConfig(model_path=path, execution_provider="cpu"))
+    assert folding.nested_overlap == 0.8
+    (row,) = folding._select(boxes, scores, classes)
+    np.testing.assert_allclose(row[:4], (0.7 * boxes[0] + 0.4 * boxes[1]) / 1.1, rtol=1e-6)
+    off = create_backend(OnnxConfig(model_path=path, execution_provider="cpu", merge_nested=False))
+    assert off.nested_overlap is None and len(off._select(boxes, scores, classes)) == 2
 
 
 def test_model_classes_are_mapped_onto_the_bus_classes(tmp_path):

@@ -118,6 +118,13 @@ def test_size_features_and_the_verified_score():
     np.testing.assert_allclose(box_size_features(np.array([[0, 0, 32, 8]])), [[5.0, 3.0]])
     np.testing.assert_allclose(verified_scores(np.array([0.8, 1.0]), np.array([0.25, 0.0]), 0.5), [0.4, 0.0])
     np.testing.assert_allclose(verified_scores(np.array([0.3]), np.array([0.9]), 0.0), [0.3])
+    # The two questions apart: p(drone) 0.4 of p(an object) 0.5 -> p(drone | object) 0.8;
+    # 0.8 ** 1 * 0.5 ** 0 = 0.8 of the proposal; equal powers give the one-power score.
+    proposal, p_drone, p_object = np.array([1.0]), np.array([0.4]), np.array([0.5])
+    np.testing.assert_allclose(verified_scores(proposal, p_drone, 1.0, p_object, 0.0), [0.8], rtol=1e-6)
+    np.testing.assert_allclose(verified_scores(proposal, p_drone, 1.0, p_object, 2.0), [0.2], rtol=1e-6)
+    np.testing.assert_allclose(verified_scores(proposal, p_drone, 0.5, p_object, 0.5),
+                               verified_scores(proposal, p_drone, 0.5), rtol=1e-6)
 
 
 def test_boxes_under_min_score_keep_the_proposer_class_and_score(model_dir):

@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import pickle
 import time
 import zlib
 from pathlib import Path
@@ -312,8 +313,8 @@ def export(args: argparse.Namespace) -> None:
         manifest = json.loads(manifest_path.read_text())
         manifest["verifier"] = {
             "file": out.name, "class_names": VERIFIER_CLASSES, "crop_px": crop_px, "context": context,
-            "min_window_px": MIN_WINDOW_PX, "score_power": args.score_power, "max_crops": args.max_crops,
-            "min_score": args.min_score, "sha256": hashlib.sha256(out.read_bytes()).hexdigest(), "training": training,
+            "min_window_px": MIN_WINDOW_PX, "score_power": args.score_power, "object_power": args.object_power,
+            "max_crops": args.max_crops, "min_score": args.min_score, "sha256": hashlib.sha256(out.read_bytes()).hexdigest(), "training": training,
         }
         manifest_path.write_text(json.dumps(manifest, indent=1) + "\n")
         print(f"named it in {manifest_path}")
@@ -349,6 +350,31 @@ def window_of(verifier_onnx: Path) -> tuple[int, float]:
     return side, float(context)
 
 
+def _recorded_pass(args: argparse.Namespace, recorder: VerdictRecorder) -> list:
+    """The calibration videos' rows and probabilities: from ``--record`` where that file was written
+    by a pass with the same detector, verifiers and frames, else by a pass now (then saved there)."""
+    key = {"detector": hashlib.sha256(args.detector.read_bytes()).hexdigest(),
+           "verifiers": [hashlib.sha256(path.read_bytes()).hexdigest() for path in args.verifier],
+           "max_crops": args.max_crops, "frame_step": args.frame_step, "seed": args.seed, "src": str(args.src)}
+    if args.record and args.record.is_file():
+        with args.record.open("rb") as f:
+            saved = pickle.load(f)
+        if saved["key"] == key:
+            print(f"recorded pass read from {args.record}", flush=True)
+            return saved["recorded"]
+        print(f"{args.record} is of another pass: running again", flush=True)
+    recorded = []
+    for name in split_calibration_test(validation_videos(args.src), args.seed)["calibration"]:
+        recorder.frames = []
+        recorded.append((score_video(recorder, args.src / f"{name}.mp4", args.frame_step), recorder.frames))
+        print(f"{name}: {len(recorder.frames)} frames", flush=True)
+    if args.record:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        with args.record.open("wb") as f:
+            pickle.dump({"key": key, "recorded": recorded}, f)
+    return recorded
+
+
 def tune(args: argparse.Namespace) -> None:
     """Each verifier at each score power, on the calibration half only (the test half stays for
     score.py's report), against the proposer alone."""
@@ -359,19 +385,16 @@ def tune(args: argparse.Namespace) -> None:
                                     min_window_px=MIN_WINDOW_PX)
         verifiers.append(CropVerifier(manifest, path.parent, {n: i for i, n in enumerate(CLASS_NAMES)}))
     recorder = VerdictRecorder(args.detector, verifiers, args.max_crops, args.threads)
-    calibration = split_calibration_test(validation_videos(args.src), args.seed)["calibration"]
-    recorded = []
-    for name in calibration:
-        recorder.frames = []
-        recorded.append((score_video(recorder, args.src / f"{name}.mp4", args.frame_step), recorder.frames))
-        print(f"{name}: {len(recorder.frames)} frames", flush=True)
     floor = recorder.backend.config.score_threshold
-    print(f"| verifier | score power | threshold | drone AP@0.3 / AP@0.5 | P / R, IoU 0.3 (P with non-drone frames) | "
+    recorded = _recorded_pass(args, recorder)
+    print(f"| verifier | score power / object power | threshold | drone AP@0.3 / AP@0.5 | P / R, IoU 0.3 (P with non-drone frames) | "
           f"own R at P >= {args.min_precision} | false drones / frame: bird / airplane / helicopter | "
           "bird / airplane / helicopter AP@0.5 |")
     print("|---|---|---|---|---|---|---|---|")
-    trials = [(None, None)] + [(k, power) for k in range(len(verifiers)) for power in args.powers]
-    for which, power in trials:  # (None, None): the proposer alone
+    object_powers = [None] + [p for p in args.object_powers if p not in args.powers]
+    trials = [(None, None, None)] + [(k, power, object_power) for k in range(len(verifiers)) for power in args.powers
+                                     for object_power in object_powers]
+    for which, power, object_power in trials:  # (None, None, None): the proposer alone
         videos = []
         for video, frames in recorded:
             detections = []
@@ -379,7 +402,8 @@ def tune(args: argparse.Namespace) -> None:
                 if which is not None and rows.shape[0]:
                     looked_at = rows[:, 4] >= args.min_score
                     rows = verifiers[which].combine(
-                        rows, looked_at, probabilities[which][looked_at] if looked_at.any() else None, power)
+                        rows, looked_at, probabilities[which][looked_at] if looked_at.any() else None, power,
+                        object_power)
                     rows = rows[rows[:, 4] >= floor]
                 detections.append(rows_to_detections(rows))
             videos.append(VideoScore(video.name, video.kind, video.frames, detections, video.truths))
@@ -387,7 +411,8 @@ def tune(args: argparse.Namespace) -> None:
         m = split_metrics(videos, threshold, args.min_precision)
         c = m["classes"]
         name = "none (the proposer alone)" if which is None else f"`{args.verifier[which]}`"
-        print(f"| {name} | {'-' if power is None else power} | {threshold:.3f} | {m['ap30']:.3f} / {m['ap50']:.3f} | "
+        powers = '-' if power is None else f"{power} / {power if object_power is None else object_power}"
+        print(f"| {name} | {powers} | {threshold:.3f} | {m['ap30']:.3f} / {m['ap50']:.3f} | "
               f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f} ({m['precision_iou30_with_negatives']:.2f}) | "
               f"{m['own_recall_iou30']:.2f} | "
               + " / ".join(f"{c[k]['false_drones_per_frame']:.3f}" for k in OTHER_KINDS) + " | "
@@ -441,6 +466,9 @@ def main(argv: list[str] | None = None) -> None:
     u.add_argument("--detector", type=Path, required=True, help="the proposer's ONNX model")
     u.add_argument("--verifier", type=Path, nargs="+", required=True, help="verifier ONNX files (export --out)")
     u.add_argument("--powers", type=float, nargs="+", default=[0.5, 1.0, 2.0])
+    u.add_argument("--object-powers", type=float, nargs="*", default=[],
+                   help="also each of these powers on p(an object), the score power then on p(class | an object)")
+    u.add_argument("--record", type=Path, help="save the pass's rows and probabilities here, or read them if saved")
     u.add_argument("--max-crops", type=int, default=100)
     u.add_argument("--min-score", type=float, default=0.2, help="proposals under it are left unverified")
     u.add_argument("--src", type=Path, default=HALMSTAD)
@@ -455,6 +483,7 @@ def main(argv: list[str] | None = None) -> None:
     e.add_argument("--out", type=Path, help="where to write it (default: beside the first --detector)")
     e.add_argument("--reproduce", nargs="*", default=[], help="the commands that made it, for the manifest")
     e.add_argument("--score-power", type=float, default=1.0)
+    e.add_argument("--object-power", type=float, help="the power on p(an object) (default: the score power)")
     e.add_argument("--max-crops", type=int, default=100)
     e.add_argument("--min-score", type=float, default=0.2)
     args = parser.parse_args(argv)

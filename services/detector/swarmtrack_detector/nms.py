@@ -86,6 +86,54 @@ def batched_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, io
     return nms(boxes + offsets, scores, iou_threshold)
 
 
+# A loose box drawn around an object is about twice the tight one's area (the Halmstad labels:
+# 1.5-2.5); a part of a larger object (a close drone's rotor, a helicopter's skid) is smaller
+# than that, and folding a part into its object's box shrinks the box (close-range scenes).
+NESTED_MAX_AREA_RATIO = 2.5
+
+
+def merge_nested(rows: np.ndarray, min_overlap: float, class_agnostic: bool = False,
+                 max_area_ratio: float = NESTED_MAX_AREA_RATIO) -> np.ndarray:
+    """Fold boxes nested in a better-scoring one into it: (K, 6) score-sorted rows -> fewer rows.
+
+    A model trained on loosely drawn boxes answers one object with a tight box and a looser one
+    around it, whose IoU (often 0.4-0.5) survives NMS: one object, two detections. Here a box
+    whose intersection with a better-scoring box of its class covers ``min_overlap`` of the
+    smaller of the two, the larger at most ``max_area_ratio`` times the smaller's area, is folded
+    into that box: the kept box takes the score-weighted mean of their corners and keeps its own
+    score and class. Two drones one behind the other rarely nest that deeply at so alike a size,
+    and the tracker's 3D gate, not this, keeps them apart.
+    """
+    if not 0.0 < min_overlap <= 1.0:
+        raise ValueError(f"min_overlap must be in (0, 1], got {min_overlap}")
+    if rows.shape[0] < 2:
+        return rows
+    boxes = rows[:, :4].astype(np.float64)
+    inter_w = np.maximum(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0.0)
+    inter_h = np.maximum(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0.0)
+    intersection = inter_w * inter_h
+    area = box_area(boxes)
+    smaller, larger = np.minimum(area[:, None], area[None, :]), np.maximum(area[:, None], area[None, :])
+    nested = (intersection > 0) & (intersection >= min_overlap * smaller) & (larger <= max_area_ratio * smaller)
+    if not class_agnostic:
+        nested &= rows[:, None, 5] == rows[None, :, 5]
+    nested = np.triu(nested, 1)  # row i before row j: i scores at least as high
+    if not nested.any():
+        return rows
+    merged, keep = rows.copy(), np.ones(rows.shape[0], dtype=bool)
+    for head in np.flatnonzero(nested.any(axis=1)):
+        if not keep[head]:
+            continue  # folded into a better box already; what nests in it stays for that box's peers
+        members = np.flatnonzero(nested[head] & keep)
+        if members.size == 0:
+            continue
+        keep[members] = False
+        group = np.concatenate([[head], members])
+        weights = rows[group, 4].astype(np.float64)
+        merged[head, :4] = (boxes[group] * weights[:, None]).sum(axis=0) / max(weights.sum(), 1e-12)
+    return merged[keep]
+
+
 def select_detections(
     boxes: np.ndarray,
     scores: np.ndarray,
@@ -97,11 +145,13 @@ def select_detections(
     max_detections: int | None = None,
     class_agnostic: bool = False,
     apply_nms: bool = True,
+    nested_overlap: float | None = None,
 ) -> np.ndarray:
     """Threshold, filter by class, suppress and cap candidates -> (K, 6) float32, score desc.
 
     boxes (N, 4) xyxy, scores (N,), class_ids (N,). ``apply_nms=False`` is for models that
     already ran NMS inside the graph (end-to-end exports): the rest of the selection still runs.
+    ``nested_overlap``: after NMS, :func:`merge_nested` at that overlap (None: not).
     """
     boxes = np.asarray(boxes, dtype=np.float32).reshape(-1, 4)
     scores = np.asarray(scores, dtype=np.float32).reshape(-1)
@@ -118,10 +168,10 @@ def select_detections(
         keep = nms(boxes, scores, iou_threshold)
     else:
         keep = batched_nms(boxes, scores, class_ids, iou_threshold)
-    if max_detections is not None:
+    if max_detections is not None:  # before the merge, which then costs at most max_detections^2
         keep = keep[:max_detections]
     detections = np.empty((keep.size, DETECTION_COLUMNS), dtype=np.float32)
     detections[:, 0:4] = boxes[keep]
     detections[:, 4] = scores[keep]
     detections[:, 5] = class_ids[keep]
-    return detections
+    return detections if nested_overlap is None else merge_nested(detections, nested_overlap, class_agnostic)

@@ -377,4 +377,5 @@ class RoiDetector:
         cfg = self.backend.config
         return select_detections(rows[:, :4], rows[:, 4], rows[:, 5].astype(np.int64), score_threshold=0.0,
                                  iou_threshold=self.backend.nms_iou, class_filter=None,
-                                 max_detections=cfg.max_detections, class_agnostic=cfg.class_agnostic_nms)
+                                 max_detections=cfg.max_detections, class_agnostic=cfg.class_agnostic_nms,
+                                 nested_overlap=self.backend.nested_overlap)

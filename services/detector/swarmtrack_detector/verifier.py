@@ -4,7 +4,9 @@ The detector's one pass over the whole frame proposes boxes; a distant airplane 
 there is a few pixels of the same dark shape as a drone. The verifier looks again at each proposed
 box, in a window around it (the object with some sky or ground), scaled to a few dozen pixels, and
 answers one of background / drone / bird / airplane / helicopter. Its answer replaces the box's
-class and scales its score (``score = proposal * p(class) ** score_power``), so a confident drone
+class and scales its score (``score = proposal * p(class | an object) ** score_power *
+p(an object) ** object_power``; with ``object_power`` unset, ``proposal * p(class) ** score_power``),
+so a confident drone
 stays a confident drone, an airplane the proposer took for one is an airplane, and no score rises
 above the proposer's (the tracker's thresholds keep their meaning).
 It costs what the boxes need (a few milliseconds for a hundred crops), not what the pixels do.
@@ -36,9 +38,13 @@ class VerifierManifest(BaseModel):
     # The window's side: this many times the box's longer side, at least min_window_px.
     context: float = Field(2.5, ge=1.0, le=8.0)
     min_window_px: int = Field(24, ge=1)
-    # score = proposal * p(class) ** score_power: 0 keeps the proposer's scores (the verifier
-    # then only names the class), larger values trust the verifier more.
+    # score = proposal * p(class | an object) ** score_power * p(an object) ** object_power,
+    # p(an object) = 1 - p(background). 0 keeps the proposer's scores (the verifier then only names
+    # the class), larger values trust the verifier more. object_power None is score_power, which
+    # is proposal * p(class) ** score_power; a smaller one leaves more of the object-or-sky question
+    # to the proposer, which looked at the whole frame, and the what-kind question to the verifier.
     score_power: float = Field(1.0, ge=0.0, le=4.0)
+    object_power: float | None = Field(None, ge=0.0, le=4.0)
     # Only the best-scoring proposals of an image are looked at again; the rest are dropped.
     max_crops: int = Field(100, gt=0)
     # Boxes the proposer scored below this are published as it scored them, unverified: they feed
@@ -90,9 +96,18 @@ def to_verifier_input(windows_bgr: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(windows_bgr[..., ::-1].transpose(0, 3, 1, 2), dtype=np.float32) / 255.0
 
 
-def verified_scores(proposal: np.ndarray, probability: np.ndarray, power: float) -> np.ndarray:
-    """``proposal * probability ** power`` of two (N,) arrays in [0, 1]: never above the proposal."""
-    return (proposal * np.power(probability, power)).astype(np.float32)
+def verified_scores(proposal: np.ndarray, probability: np.ndarray, power: float,
+                    object_probability: np.ndarray | None = None, object_power: float | None = None) -> np.ndarray:
+    """``proposal * probability ** power`` of two (N,) arrays in [0, 1]: never above the proposal.
+
+    With ``object_probability`` (p(an object), N,) and an ``object_power``, ``probability`` is
+    p(class) and the score is ``proposal * (p(class) / p(an object)) ** power * p(an object) **
+    object_power``: the two questions weighed apart (equal powers give the one-power score)."""
+    if object_power is None or object_probability is None or object_power == power:
+        return (proposal * np.power(probability, power)).astype(np.float32)
+    is_object = np.maximum(object_probability, 1e-12)
+    given_object = np.minimum(probability / is_object, 1.0)
+    return (proposal * np.power(given_object, power) * np.power(is_object, object_power)).astype(np.float32)
 
 
 class CropVerifier:
@@ -136,23 +151,26 @@ class CropVerifier:
         rows = rows[: self.manifest.max_crops]
         looked_at = rows[:, 4] >= self.manifest.min_score
         probabilities = self.probabilities(image, rows[looked_at, :4]) if looked_at.any() else None
-        return self.combine(rows, looked_at, probabilities, self.manifest.score_power)
+        return self.combine(rows, looked_at, probabilities, self.manifest.score_power, self.manifest.object_power)
 
     def combine(self, rows: np.ndarray, looked_at: np.ndarray, probabilities: np.ndarray | None,
-                score_power: float) -> np.ndarray:
+                score_power: float, object_power: float | None = None) -> np.ndarray:
         """Rows (K, 6), which of them were looked at (K,) and the probabilities of those -> the
         verdict on those, the others as they were, all re-sorted by score."""
         if probabilities is None:
             return rows.copy()
-        merged = np.concatenate([self.verdict(rows[looked_at], probabilities, score_power), rows[~looked_at]])
+        merged = np.concatenate([self.verdict(rows[looked_at], probabilities, score_power, object_power),
+                                 rows[~looked_at]])
         return merged[np.argsort(-merged[:, 4], kind="stable")]
 
-    def verdict(self, rows: np.ndarray, probabilities: np.ndarray, score_power: float) -> np.ndarray:
+    def verdict(self, rows: np.ndarray, probabilities: np.ndarray, score_power: float,
+                object_power: float | None = None) -> np.ndarray:
         """Rows (K, 6) and their (K, len(class_names)) probabilities -> rows with the likeliest
         object class (bus ids) and the score scaled by its probability, in the same order."""
         rows = rows.copy()
         objects = probabilities[:, self._object_columns]  # (K, objects): background left out
         best = np.argmax(objects, axis=1)
-        rows[:, 4] = verified_scores(rows[:, 4], objects[np.arange(rows.shape[0]), best], score_power)
+        rows[:, 4] = verified_scores(rows[:, 4], objects[np.arange(rows.shape[0]), best], score_power,
+                                     objects.sum(axis=1), object_power)
         rows[:, 5] = self._object_bus_ids[best]
         return rows  # combine sorts them with the rows not looked at

@@ -73,6 +73,9 @@ class ModelManifest(BaseModel):
     # The NMS overlap the model was scored with; the ONNX backend runs it unless its config sets
     # ``iou_threshold``. None (no manifest, or a manifest without it): the paper's 0.5.
     nms_iou: float | None = Field(None, ge=0.0, le=1.0)
+    # After NMS, fold a box into a better one of its class that covers this much of the smaller
+    # of the two (nms.merge_nested: a loose box around a tight one is one object). None: off.
+    nested_overlap: float | None = Field(None, gt=0.0, le=1.0)
     # The operating point that the published precision / recall were measured at. The detector
     # does NOT filter at it: the service keeps its config's low floor (0.1) because the tracker's
     # ByteTrack second stage feeds on the low-score boxes; consumers that want the reported

@@ -193,7 +193,8 @@ class TrackerService:
 
     def _extra_stats(self) -> dict:
         alive = self._alive
-        return {"reorder.late": self.reorder.late, "reorder.skipped": self.reorder.skipped,
+        return {"reorder.late": self.reorder.late, "reorder.duplicates": self.reorder.duplicates,
+                "reorder.skipped": self.reorder.skipped,
                 "reorder.gone_skipped": self.reorder.gone_skipped,
                 "tracks.alive": alive[0], "tracks.confirmed": alive[1]}
 

@@ -146,6 +146,9 @@ class OnnxConfig(BackendConfigBase):
     # else DEFAULT_NMS_IOU (the paper's 0.5). score_threshold stays the service's low floor, not
     # the manifest's operating point (see ModelManifest.score_threshold).
     iou_threshold: float | None = Field(None, ge=0.0, le=1.0)
+    # Fold nested boxes as the manifest's ``nested_overlap`` says (what its metrics were scored
+    # with); off: NMS alone.
+    merge_nested: bool = True
     # Run the crop classifier the manifest names (its "verifier"), if it names one: it gives each
     # box its class and scales its score (swarmtrack_detector.verifier). Off: the model's own.
     verify: bool = True
@@ -233,6 +236,11 @@ class DetectorBackend(abc.ABC):
         """The NMS overlap this backend runs (a backend may take it from its model's manifest)."""
         return DEFAULT_NMS_IOU if self.config.iou_threshold is None else self.config.iou_threshold
 
+    @property
+    def nested_overlap(self) -> float | None:
+        """The overlap at which nested boxes fold into one after NMS (nms.merge_nested); None: not."""
+        return None
+
     def _select(
         self, boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, apply_nms: bool = True,
         filter_classes: bool = True,
@@ -248,6 +256,7 @@ class DetectorBackend(abc.ABC):
             max_detections=cfg.max_detections,
             class_agnostic=cfg.class_agnostic_nms,
             apply_nms=apply_nms,
+            nested_overlap=self.nested_overlap,
         )
         if self._class_lut is not None:
             rows[:, 5] = self._class_lut[rows[:, 5].astype(np.int64)]

@@ -125,8 +125,9 @@ class OnnxBackend(DetectorBackend):
             bus_ids = {name: index for index, name in enumerate(schemas.OBJECT_CLASSES)}
             self.verifier = CropVerifier(self.manifest.verifier, model_path.parent, bus_ids)
         log.info(
-            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, score floor %s, providers %s, verifier %s",
-            model_path, self.input_hw, self.resize, self.layout, self.nms_iou, config.score_threshold, self.providers,
+            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, nested %s, score floor %s, providers %s, verifier %s",
+            model_path, self.input_hw, self.resize, self.layout, self.nms_iou, self.nested_overlap, config.score_threshold,
+            self.providers,
             self.verifier.path if self.verifier else None,
         )
 
@@ -137,6 +138,11 @@ class OnnxBackend(DetectorBackend):
         if self.config.iou_threshold is not None:
             return self.config.iou_threshold
         return DEFAULT_NMS_IOU if self.manifest.nms_iou is None else self.manifest.nms_iou
+
+    @property
+    def nested_overlap(self) -> float | None:
+        """The manifest's ``nested_overlap`` unless the config turns the merge off."""
+        return self.manifest.nested_overlap if self.config.merge_nested else None
 
     def _set_output_order(self) -> None:
         # End-to-end outputs are read by name where the export names them (order may differ).
