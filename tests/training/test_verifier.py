@@ -33,6 +33,16 @@ def test_proposals_are_labelled_by_the_object_they_overlap():
     assert verifier.label_proposals(proposals, truth, np.array([2, 0]), distractor)[3] == -1
 
 
+def test_a_part_of_a_large_object_takes_its_class_where_asked():
+    """A helicopter's skid (a box wholly inside the helicopter's, a ninth of its area, IoU 0.11) is
+    left out by default, and labelled helicopter with part_cover; a box half outside stays out."""
+    helicopter = np.array([[0, 0, 90, 90]], np.float32)
+    proposals = np.array([[30, 60, 60, 90], [75, 75, 105, 105]], np.float32)
+    none = np.zeros((0, 4), np.float32)
+    assert verifier.label_proposals(proposals, helicopter, np.array([3]), none).tolist() == [-1, 0]
+    assert verifier.label_proposals(proposals, helicopter, np.array([3]), none, part_cover=0.7).tolist() == [4, 0]
+
+
 @pytest.fixture
 def squares_folder(tmp_path):
     """Black squares labelled drones and blue ones labelled birds on a bright background."""

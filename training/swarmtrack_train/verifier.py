@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from swarmtrack_detector.backends import OnnxConfig, create_backend
-from swarmtrack_detector.nms import box_iou
+from swarmtrack_detector.nms import NESTED_MAX_AREA_RATIO, box_area, box_iou
 from swarmtrack_detector.verifier import (
     BACKGROUND,
     CropVerifier,
@@ -68,6 +68,8 @@ from .score import (
 VERIFIER_CLASSES = [BACKGROUND, *CLASS_NAMES]  # output order: background first, then the bus's
 CROP_PX, CONTEXT, MIN_WINDOW_PX = 32, 2.5, 24
 OBJECT_IOU, BACKGROUND_IOU = 0.3, 0.1
+# A part of an object: the object at least this many times its area (larger than a loose box around it).
+PART_AREA_RATIO = NESTED_MAX_AREA_RATIO
 
 
 def video_of(path: Path) -> str:
@@ -90,15 +92,27 @@ def jittered(boxes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def label_proposals(proposals: np.ndarray, truth_boxes: np.ndarray, truth_classes: np.ndarray,
-                    distractors: np.ndarray) -> np.ndarray:
+                    distractors: np.ndarray, part_cover: float = 0.0) -> np.ndarray:
     """(K,) int: each proposal's verifier class (0 background, 1 + the object's class), -1 where
-    it half overlaps something (neither an object nor clearly background)."""
+    it half overlaps something (neither an object nor clearly background).
+
+    ``part_cover`` > 0: a proposal lying that much inside a labelled object at least
+    ``PART_AREA_RATIO`` times its area, and overlapping no object by IoU >= 0.3, is a part of that
+    object (a helicopter's skid, an airliner's tail, a drone inside a loosely drawn box) and takes
+    its class: the service's verifier meets such boxes, and left out they were never learnt."""
     labels = np.zeros(proposals.shape[0], dtype=np.int64)
     if truth_boxes.shape[0]:
         iou = box_iou(proposals, truth_boxes)  # (K, T)
         best = iou.argmax(axis=1)
         best_iou = iou[np.arange(proposals.shape[0]), best]
         labels[best_iou >= BACKGROUND_IOU] = -1
+        if part_cover > 0:
+            inside = _covered_by(proposals, truth_boxes)  # (K, T): share of each proposal inside each object
+            area = box_area(proposals)[:, None]
+            parts = (inside >= part_cover) & (box_area(truth_boxes)[None, :] >= PART_AREA_RATIO * area)
+            whole = np.where(parts, box_area(truth_boxes)[None, :], np.inf).argmin(axis=1)  # the smallest such object
+            is_part = parts.any(axis=1) & (best_iou < OBJECT_IOU)
+            labels[is_part] = 1 + truth_classes[whole[is_part]]
         labels[best_iou >= OBJECT_IOU] = 1 + truth_classes[best[best_iou >= OBJECT_IOU]]
     if distractors.shape[0]:
         near = box_iou(proposals, distractors).max(axis=1) >= BACKGROUND_IOU
@@ -106,15 +120,24 @@ def label_proposals(proposals: np.ndarray, truth_boxes: np.ndarray, truth_classe
     return labels
 
 
+def _covered_by(boxes: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(K, T): the share of each of ``boxes``' area that lies inside each of ``others``."""
+    inter_w = np.maximum(np.minimum(boxes[:, None, 2], others[None, :, 2]) - np.maximum(boxes[:, None, 0], others[None, :, 0]), 0)
+    inter_h = np.maximum(np.minimum(boxes[:, None, 3], others[None, :, 3]) - np.maximum(boxes[:, None, 1], others[None, :, 1]), 0)
+    return inter_w * inter_h / np.maximum(box_area(boxes), 1e-9)[:, None]
+
+
 def collect(folder: YoloFolder, proposer: ServiceDetector, stride: int, background_per_image: int,
-            rng: np.random.Generator, crop_px: int = CROP_PX, context: float = CONTEXT) -> dict[str, np.ndarray]:
+            rng: np.random.Generator, crop_px: int = CROP_PX, context: float = CONTEXT,
+            part_cover: float = 0.0) -> dict[str, np.ndarray]:
     """Windows, box sizes, labels and video names of every ``stride``-th image of a folder."""
     windows, sizes, labels, videos = [], [], [], []
     for index in range(0, len(folder), stride):
         item = folder.items[index]
         image = folder.load(index)
         proposals = proposer.detect(image).boxes_xyxy.astype(np.float32)  # score-sorted
-        kinds = label_proposals(proposals, item.boxes_xyxy, item.classes.astype(np.int64), item.distractors_xyxy)
+        kinds = label_proposals(proposals, item.boxes_xyxy, item.classes.astype(np.int64), item.distractors_xyxy,
+                                part_cover)
         background = np.flatnonzero(kinds == 0)[:background_per_image]
         keep = np.concatenate([np.flatnonzero(kinds > 0), background])
         boxes = np.concatenate([proposals[keep], jittered(item.boxes_xyxy, rng)])
@@ -429,7 +452,7 @@ def crops(args: argparse.Namespace) -> None:
     for source, stride in zip(args.data, strides):
         started = time.time()
         parts.append(collect(YoloFolder(source), proposer, stride, args.background_per_image, rng, args.crop_px,
-                             args.context))
+                             args.context, args.part_cover))
         print(f"{source}: {parts[-1]['labels'].size} windows in {time.time() - started:.0f} s "
               f"({np.bincount(parts[-1]['labels'] + 1, minlength=6).tolist()} left-out/bg/drone/bird/airplane/helicopter)",
               flush=True)
@@ -447,6 +470,8 @@ def main(argv: list[str] | None = None) -> None:
     c.add_argument("--background-per-image", type=int, default=8)
     c.add_argument("--crop-px", type=int, default=CROP_PX, help="the side windows are scaled to")
     c.add_argument("--context", type=float, default=CONTEXT, help="a window's side in multiples of its box's longer side")
+    c.add_argument("--part-cover", type=float, default=0.0,
+                   help="label a proposal lying this much inside a much larger object as that object (0: left out)")
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", type=Path, required=True)
