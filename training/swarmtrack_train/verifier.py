@@ -58,6 +58,7 @@ from .score import (
     HALMSTAD,
     OTHER_KINDS,
     VideoScore,
+    false_drone_cap,
     pick_drone_threshold,
     score_video,
     split_calibration_test,
@@ -411,7 +412,7 @@ def tune(args: argparse.Namespace) -> None:
     floor = recorder.backend.config.score_threshold
     recorded = _recorded_pass(args, recorder)
     print(f"| verifier | score power / object power | threshold | drone AP@0.3 / AP@0.5 | P / R, IoU 0.3 (P with non-drone frames) | "
-          f"own R at P >= {args.min_precision} | false drones / frame: bird / airplane / helicopter | "
+          f"own R at P >= {args.min_precision} | false drones / frame: bird / airplane / helicopter (worst video) | "
           "bird / airplane / helicopter AP@0.5 |")
     print("|---|---|---|---|---|---|---|---|")
     object_powers = [None] + [p for p in args.object_powers if p not in args.powers]
@@ -431,6 +432,8 @@ def tune(args: argparse.Namespace) -> None:
                 detections.append(rows_to_detections(rows))
             videos.append(VideoScore(video.name, video.kind, video.frames, detections, video.truths))
         threshold = pick_drone_threshold(videos, args.min_precision)
+        if args.max_false_drones_per_frame >= 0:  # score.py's rule: the per-video bound too
+            threshold = max(threshold, false_drone_cap(videos, args.max_false_drones_per_frame))
         m = split_metrics(videos, threshold, args.min_precision)
         c = m["classes"]
         name = "none (the proposer alone)" if which is None else f"`{args.verifier[which]}`"
@@ -438,7 +441,8 @@ def tune(args: argparse.Namespace) -> None:
         print(f"| {name} | {powers} | {threshold:.3f} | {m['ap30']:.3f} / {m['ap50']:.3f} | "
               f"{m['precision_iou30']:.2f} / {m['recall_iou30']:.2f} ({m['precision_iou30_with_negatives']:.2f}) | "
               f"{m['own_recall_iou30']:.2f} | "
-              + " / ".join(f"{c[k]['false_drones_per_frame']:.3f}" for k in OTHER_KINDS) + " | "
+              + " / ".join(f"{c[k]['false_drones_per_frame']:.3f}" for k in OTHER_KINDS)
+              + f" ({max(c[k]['worst_video_false_drones_per_frame'] for k in OTHER_KINDS):.3f}) | "
               + " / ".join(f"{c[k]['ap50']:.2f}" for k in OTHER_KINDS) + " |", flush=True)
 
 
@@ -500,6 +504,9 @@ def main(argv: list[str] | None = None) -> None:
     u.add_argument("--frame-step", type=int, default=3)
     u.add_argument("--seed", type=int, default=0)
     u.add_argument("--min-precision", type=float, default=0.9)
+    u.add_argument("--max-false-drones-per-frame", type=float, default=0.05, metavar="F",
+                   help="the threshold is also at least the lowest at which every video of another kind has at most F "
+                        "false drones a frame, as score.py picks it (negative: the precision rule alone)")
     u.add_argument("--threads", type=int, default=2)
     e = sub.add_parser("export", help="write the ONNX file beside the detector and name it in its manifest")
     e.add_argument("--weights", type=Path, nargs="+", required=True, help="one net, or several to average")
