@@ -16,12 +16,14 @@ from swarmtrack_detector.roi import (
     band_of,
     band_window,
     cut_tile,
-    guided_windows,
+    guide_squares,
     merge_rectangles,
+    merged_windows,
     owned,
     plan_frame,
     scale_level,
     tile_rows_to_frame,
+    union_area,
 )
 
 HD = (1080, 1920)
@@ -30,6 +32,11 @@ SETTINGS = RoiSettings(enabled=True)
 
 def box(cx, cy, size):
     return [cx - size / 2, cy - size / 2, cx + size / 2, cy + size / 2]
+
+
+def guided_windows(boxes, image_hw, settings):
+    """The planner's windows for these guides: their squares, merged."""
+    return merged_windows(*guide_squares(boxes, image_hw, settings))
 
 
 def area(rects):
@@ -76,6 +83,49 @@ def test_merging_never_costs_more_pixels_than_the_rectangles_apart():
         assert area(merged) <= area(rects) + 1e-6
         for rect in rects:  # every rectangle is inside one merged rectangle
             assert any((m[:2] <= rect[:2] + 1e-9).all() and (m[2:] >= rect[2:] - 1e-9).all() for m in merged)
+
+
+def merged_by_recomputing(rects):
+    """The rule merge_rectangles follows, computed the slow way: every pair's saving again after
+    each merge, the merged rectangle last."""
+    rects = rects.astype(np.float64)
+    while rects.shape[0] > 1:
+        union = np.concatenate([np.minimum(rects[:, None, :2], rects[None, :, :2]),
+                                np.maximum(rects[:, None, 2:], rects[None, :, 2:])], axis=2)
+        sides = (rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1])
+        saving = sides[:, None] + sides[None, :] - (union[..., 2] - union[..., 0]) * (union[..., 3] - union[..., 1])
+        np.fill_diagonal(saving, -np.inf)
+        i, j = np.unravel_index(np.argmax(saving), saving.shape)
+        if saving[i, j] < 0.0:
+            break
+        keep = np.ones(rects.shape[0], dtype=bool)
+        keep[[i, j]] = False
+        rects = np.concatenate([rects[keep], union[i, j][None]])
+    return rects
+
+
+def test_merging_picks_the_same_pairs_as_recomputing_every_saving():
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        count = int(rng.integers(0, 40))
+        corners = rng.uniform(0, 1000, (count, 2))
+        sides = rng.uniform(20, 200, (count, 2))
+        if trial % 2:  # on a grid, of few sizes: many pairs save the same, and the order breaks the ties
+            corners, sides = np.round(corners / 32) * 32, np.round(sides / 32 + 1) * 32
+        rects = np.concatenate([corners, corners + sides], axis=1)
+        assert np.array_equal(merge_rectangles(rects), merged_by_recomputing(rects))
+
+
+def test_the_union_area_counts_overlaps_once():
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        corners = rng.integers(0, 60, (int(rng.integers(1, 12)), 2))
+        rects = np.concatenate([corners, corners + rng.integers(1, 30, corners.shape)], axis=1).astype(float)
+        painted = np.zeros((100, 100), dtype=bool)
+        for x0, y0, x1, y1 in rects.astype(int):
+            painted[y0:y1, x0:x1] = True
+        assert union_area(rects) == painted.sum()
+    assert union_area(np.zeros((0, 4))) == 0.0
 
 
 def test_a_box_inside_a_coarser_window_by_one_level_gets_none_of_its_own():
@@ -155,6 +205,26 @@ def test_no_recent_frame_or_too_many_regions_means_the_whole_frame():
     assert not plan_frame(np.zeros((0, 4)), 7, HD, SETTINGS).whole_frame  # known: nothing there
     crowd = np.array([box(x, y, 60) for x in range(60, 1900, 200) for y in range(60, 1060, 200)])
     assert plan_frame(crowd, 7, HD, SETTINGS).whole_frame
+
+
+def test_the_union_shortcut_decides_as_the_merged_plan_does():
+    # plan_frame calls a frame whole from its squares' union before merging them: the same call
+    # as comparing the merged windows' pixels with the limit, on crowds of every density.
+    rng = np.random.default_rng(7)
+    decided = set()
+    for trial in range(200):
+        image_hw = (HD, (800, 800))[trial % 2]
+        count = int(rng.integers(1, 120))
+        centres = rng.uniform(0, [image_hw[1], image_hw[0]], (count, 2))
+        sizes = rng.uniform(10, 80, (count, 1))
+        guides = np.concatenate([centres - sizes / 2, centres + sizes / 2], axis=1)
+        plan = plan_frame(guides, trial, image_hw, SETTINGS)
+        merged = sum(int(np.prod(w.tile_hw)) for w in guided_windows(guides, image_hw, SETTINGS))
+        band = band_window(band_of(trial, SETTINGS.discovery_bands), image_hw, SETTINGS)
+        over = merged + int(np.prod(band.tile_hw)) > SETTINGS.max_pixel_fraction * image_hw[0] * image_hw[1]
+        assert plan.whole_frame == over
+        decided.add(over)
+    assert decided == {True, False}
 
 
 def test_guides_keep_the_newest_box_of_a_drone_and_the_drones_only_older_frames_saw():

@@ -136,32 +136,64 @@ def on_grid(rects: np.ndarray, scales: np.ndarray) -> np.ndarray:
 def merge_rectangles(rects: np.ndarray) -> np.ndarray:
     """Rectangles (K, 4) xyxy merged pairwise into their bounding box while that covers no more
     area than the two did apart (overlapping or side-by-side windows become one run of the
-    model, which then costs no more pixels), the most overlapping pair first."""
-    rects = rects.astype(np.float64)
-    while rects.shape[0] > 1:
-        area = (rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1])
-        union = np.concatenate([np.minimum(rects[:, None, :2], rects[None, :, :2]),
-                                np.maximum(rects[:, None, 2:], rects[None, :, 2:])], axis=2)  # (K, K, 4)
-        union_area = (union[..., 2] - union[..., 0]) * (union[..., 3] - union[..., 1])
-        saving = area[:, None] + area[None, :] - union_area  # >= 0: merging costs no extra pixel
-        np.fill_diagonal(saving, -np.inf)
-        i, j = np.unravel_index(np.argmax(saving), saving.shape)
-        if saving[i, j] < 0.0:
+    model, which then costs no more pixels), the most overlapping pair first (of equals, the pair
+    of the earliest rectangles, a merged one counting as after every rectangle still apart)."""
+    count = rects.shape[0]
+    if count < 2:
+        return rects.astype(np.float64)
+    # Each merge fills a new slot after the others (slot order is the tie rule's order), and only
+    # the new rectangle's savings are computed, each slot keeping its best partner: a swarm's
+    # hundred guides plan in about a millisecond, where recomputing every pair after each merge
+    # took 15 ms a frame (benchmarks/bench_roi.py frames, swarm_60).
+    size = 2 * count - 1
+    slots = np.zeros((size, 4))
+    slots[:count] = rects
+    area = np.zeros(size)
+    area[:count] = (slots[:count, 2] - slots[:count, 0]) * (slots[:count, 3] - slots[:count, 1])
+    alive = np.zeros(size, dtype=bool)
+    alive[:count] = True
+    saving = np.full((size, size), -np.inf)  # [a, b], a < b: pixels their union saves
+    first = slots[:count]
+    union = np.concatenate([np.minimum(first[:, None, :2], first[None, :, :2]),
+                            np.maximum(first[:, None, 2:], first[None, :, 2:])], axis=2)
+    pair = area[:count, None] + area[None, :count] - (union[..., 2] - union[..., 0]) * (union[..., 3] - union[..., 1])
+    saving[:count, :count] = np.where(np.triu(np.ones((count, count), dtype=bool), 1), pair, -np.inf)
+    partner = np.argmax(saving, axis=1)  # each slot's first best later slot
+    best = saving[np.arange(size), partner]
+    for new in range(count, size):
+        i = int(np.argmax(best))
+        j = int(partner[i])
+        if best[i] < 0.0:
             break
-        keep = np.ones(rects.shape[0], dtype=bool)
-        keep[[i, j]] = False
-        rects = np.concatenate([rects[keep], union[i, j][None]])
-    return rects
+        slots[new, :2] = np.minimum(slots[i, :2], slots[j, :2])
+        slots[new, 2:] = np.maximum(slots[i, 2:], slots[j, 2:])
+        area[new] = (slots[new, 2] - slots[new, 0]) * (slots[new, 3] - slots[new, 1])
+        alive[[i, j]] = False
+        saving[[i, j], :] = -np.inf
+        saving[:, [i, j]] = -np.inf
+        best[[i, j]] = -np.inf
+        others = np.flatnonzero(alive[:new])
+        merged = np.concatenate([np.minimum(slots[new, :2], slots[others, :2]),
+                                 np.maximum(slots[new, 2:], slots[others, 2:])], axis=1)
+        saving[others, new] = area[new] + area[others] - (merged[:, 2] - merged[:, 0]) * (merged[:, 3] - merged[:, 1])
+        for row in others[(partner[others] == i) | (partner[others] == j)]:  # their best partner is gone
+            partner[row] = np.argmax(saving[row])
+            best[row] = saving[row, partner[row]]
+        better = others[saving[others, new] > best[others]]  # the new slot is the latest: ties keep the earlier
+        partner[better], best[better] = new, saving[better, new]
+        alive[new] = True
+    return slots[alive]
 
 
-def guided_windows(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSettings) -> list[Window]:
-    """The regions the guide boxes (G, 4) xyxy call for: around each box a square of ``context``
-    times its longer side (at least ``min_window_px`` model pixels), clipped to the image; each
-    box at the scale that brings it down to ``object_px`` (never enlarged), rounded to a scale
-    level; the squares of one level merged where that costs no extra pixel."""
+def guide_squares(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The squares the guide boxes (G, 4) xyxy call for, (S, 4) xyxy, and their scale levels (S,):
+    around each box a square of ``context`` times its longer side (at least ``min_window_px`` model
+    pixels), on its level's grid, clipped to the image; each box at the scale that brings it down to
+    ``object_px`` (never enlarged), rounded to a scale level. A box that a square one level coarser
+    holds gets none."""
     height, width = image_hw
     if boxes.shape[0] == 0:
-        return []
+        return np.zeros((0, 4)), np.zeros(0)
     sizes = np.maximum(np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]), 1.0)
     levels = scale_level(settings.object_px / sizes)
     sides = np.maximum(settings.context * sizes, settings.min_window_px / levels)
@@ -179,11 +211,29 @@ def guided_windows(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSe
         if coarse.size:
             holders = [Window(*squares[k, :2], *(squares[k, 2:] - squares[k, :2]), 1.0) for k in coarse]
             covered[index] = any(w.contains(boxes[index:index + 1], room=OWNED_ROOM)[0] for w in holders)
+    return squares[~covered], levels[~covered]
+
+
+def merged_windows(squares: np.ndarray, levels: np.ndarray) -> list[Window]:
+    """The squares (S, 4) of each level (S,) merged where that costs no extra pixel, as windows,
+    the finest level first."""
     windows = []
-    for level in np.unique(levels[~covered])[::-1]:
-        for x0, y0, x1, y1 in merge_rectangles(squares[(levels == level) & ~covered]):
+    for level in np.unique(levels)[::-1]:
+        for x0, y0, x1, y1 in merge_rectangles(squares[levels == level]):
             windows.append(Window(float(x0), float(y0), float(x1 - x0), float(y1 - y0), float(level)))
     return windows
+
+
+def union_area(rects: np.ndarray) -> float:
+    """The area the rectangles (K, 4) xyxy cover together (overlaps counted once)."""
+    if rects.shape[0] == 0:
+        return 0.0
+    xs, ys = np.unique(rects[:, [0, 2]]), np.unique(rects[:, [1, 3]])
+    columns, rows = np.searchsorted(xs, rects[:, [0, 2]]), np.searchsorted(ys, rects[:, [1, 3]])
+    inside = np.zeros((ys.size - 1, xs.size - 1), dtype=bool)
+    for (x0, x1), (y0, y1) in zip(columns, rows):
+        inside[y0:y1, x0:x1] = True
+    return float(np.diff(ys) @ inside @ np.diff(xs))
 
 
 def band_of(seq: int, bands: int) -> int:
@@ -279,16 +329,26 @@ class RoiPlan:
         return sum(int(np.prod(w.tile_hw)) for w in self.tiles) + (int(np.prod(self.band.tile_hw)) if self.band else 0)
 
 
+# Merged windows cover at least the union of their squares, so a frame whose squares' union alone
+# gives the model more than the limit is detected whole before the merging, the plan's dearest
+# step. The margin covers the tiles' rounding to whole pixels, so that it decides as the full plan.
+UNION_MARGIN = 1.02
+
+
 def plan_frame(guides: np.ndarray | None, seq: int, image_hw: tuple[int, int], settings: RoiSettings) -> RoiPlan:
     """The windows of frame ``seq`` given the guide boxes (G, 4); the whole frame when there
     are no guides (None: no recent frame known) or the windows would give the model more than
     ``max_pixel_fraction`` of its pixels."""
     if guides is None:
         return RoiPlan([], None, whole_frame=True)
-    tiles = guided_windows(guides, image_hw, settings)
+    squares, levels = guide_squares(guides, image_hw, settings)
     band = band_window(band_of(seq, settings.discovery_bands), image_hw, settings)
-    plan = RoiPlan(tiles, band, whole_frame=False)
-    if plan.pixels > settings.max_pixel_fraction * image_hw[0] * image_hw[1]:
+    limit = settings.max_pixel_fraction * image_hw[0] * image_hw[1]
+    floor = sum(level ** 2 * union_area(squares[levels == level]) for level in np.unique(levels))
+    if floor + np.prod(band.tile_hw) > UNION_MARGIN * limit:
+        return RoiPlan([], None, whole_frame=True)
+    plan = RoiPlan(merged_windows(squares, levels), band, whole_frame=False)
+    if plan.pixels > limit:
         return RoiPlan([], None, whole_frame=True)
     return plan
 
