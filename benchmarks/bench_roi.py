@@ -10,6 +10,10 @@ boxes (IoU >= 0.5, drones at least half visible; detections scoring >= 0.5), and
 half, the frames from its appearance to its first detection scoring the tracker's new_track_score
 (where a track can start). One thread (``--threads``), the shipped int8 model unless ``--model``.
 
+``plan``: the planner alone (roi.plan_frame), on the guides each frame had in a run of ROI mode:
+ms a frame (p50 / p95, the best of ``--repeat`` runs of every frame) and the share of frames
+planned whole. The model's time is not in it, so it measures what the planning costs beside it.
+
 ``pipeline``: runs each scenario and seed through the real services (swarmtrack_eval, lossless:
 every frame, so the scores do not depend on the machine's load) twice, whole frames and ROI mode,
 and prints MOTA, IDF1 and HOTA of the published tracks and the frames from a drone's first
@@ -17,6 +21,7 @@ appearance (in both views) to its first confirmed track (median and 90th percent
 drones, with the drones that entered after the first frame counted apart).
 
     .venv/bin/python benchmarks/bench_roi.py frames [--scenarios hd_30 hd_far_30 paper_30] [--frames 60] [--set object_px=48 ...]
+    .venv/bin/python benchmarks/bench_roi.py plan [--scenarios swarm_60 paper_30 hd_30] [--frames 48] [--repeat 5]
     .venv/bin/python benchmarks/bench_roi.py pipeline [--scenarios tracking_10 crisscross_20] [--seeds 1 2 3 4 5] [--frames 200]
 """
 
@@ -166,6 +171,36 @@ def frames_command(args) -> None:
                   f"{r['recall']:7.3f} {r['precision']:6.3f} {r['found_new']:>9} {r['delay']:>22}", flush=True)
 
 
+def plan_command(args) -> None:
+    from swarmtrack_detector.roi import plan_frame
+
+    settings = RoiSettings(enabled=True)
+    backend = create_backend(OnnxConfig(model_path=args.model, intra_op_threads=1))
+    print(f"{provenance.cpu_model()}, load {provenance.load_1min()} | guides from {backend.model_path.name} in ROI mode, "
+          f"{args.frames} frames, best of {args.repeat} | {settings}")
+    print(f"{'scenario':<14} {'guides p50':>10} {'plan p50 ms':>11} {'plan p95 ms':>11} {'whole':>6}")
+    for scenario_name in args.scenarios:
+        views, _ = rendered_views(scenario_name, args.frames, 0)
+        image_hw = views[0].image.shape[:2]
+        detector = RoiDetector(backend, settings)
+        guides = []
+        for view in views:
+            guides.append(detector.memory.guides(view.seq))
+            detector.detect(view.image, view.seq)
+        times, whole = [], 0
+        for view, frame_guides in zip(views, guides):
+            best = np.inf
+            for _ in range(args.repeat):
+                started = time.perf_counter()
+                plan = plan_frame(frame_guides, view.seq, image_hw, settings)
+                best = min(best, time.perf_counter() - started)
+            times.append(best * 1e3)
+            whole += plan.whole_frame
+        counts = [0 if g is None else g.shape[0] for g in guides]
+        print(f"{scenario_name:<14} {np.median(counts):10.0f} {np.percentile(times, 50):11.2f} {np.percentile(times, 95):11.2f} "
+              f"{whole / len(views):6.2f}", flush=True)
+
+
 def confirmation_delays(rec, gate_m: float) -> tuple[list[int], list[int]]:
     """Frames from each drone's first frame in both views to the first frame a confirmed track
     matches it (within gate_m, one-to-one): (drones there from the first frame, drones that came later)."""
@@ -239,13 +274,18 @@ def main() -> None:
     frames.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="RoiSettings fields")
     frames.add_argument("--appearing", type=int, default=5, help="drones hidden until a frame of the first half "
                         "(painted over with the scene behind them): how soon each mode finds a new drone")
+    plan = sub.add_parser("plan", help="the planner alone, on the guides of a run")
+    plan.add_argument("--scenarios", nargs="+", default=["swarm_60", "paper_30", "hd_30"])
+    plan.add_argument("--frames", type=int, default=48)
+    plan.add_argument("--repeat", type=int, default=5)
+    plan.add_argument("--model", default=None, help="ONNX model (default: the shipped one)")
     pipeline = sub.add_parser("pipeline", help="MOTA, IDF1 and confirmation delay through the services")
     pipeline.add_argument("--scenarios", nargs="+", default=["tracking_10", "crisscross_20", "hd_far_30"])
     pipeline.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
     pipeline.add_argument("--frames", type=int, default=200)
     pipeline.add_argument("--workdir", default=None, help="service logs (default: a new temporary folder)")
     args = parser.parse_args()
-    {"frames": frames_command, "pipeline": pipeline_command}[args.command](args)
+    {"frames": frames_command, "plan": plan_command, "pipeline": pipeline_command}[args.command](args)
 
 
 if __name__ == "__main__":
