@@ -204,13 +204,17 @@ def guide_squares(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSet
     squares[:, [1, 3]] = np.clip(squares[:, [1, 3]], 0.0, height)
     # A box that a coarser level's square (guided by a larger drone) already holds with room gets no
     # square of its own when that level is at most one step coarser: the model sees it well there.
+    # Coarsest level first, so that a holder's own box is already known to hold its square.
     covered = np.zeros(boxes.shape[0], dtype=bool)
-    for index in np.argsort(-sizes, kind="stable"):
-        coarse = np.flatnonzero((levels >= levels[index] / np.sqrt(2.0) - 1e-9) & (levels < levels[index] - 1e-9)
-                                & ~covered)
-        if coarse.size:
-            holders = [Window(*squares[k, :2], *(squares[k, 2:] - squares[k, :2]), 1.0) for k in coarse]
-            covered[index] = any(w.contains(boxes[index:index + 1], room=OWNED_ROOM)[0] for w in holders)
+    inset = OWNED_ROOM * np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])  # as Window.contains
+    for level in np.unique(levels):
+        holders = squares[(levels >= level / np.sqrt(2.0) - 1e-9) & (levels < level - 1e-9) & ~covered]
+        if holders.shape[0] == 0:
+            continue
+        members = np.flatnonzero(levels == level)
+        inner = np.concatenate([boxes[members, :2] - inset[members, None], boxes[members, 2:4] + inset[members, None]], axis=1)
+        held = ((inner[:, None, :2] >= holders[None, :, :2]) & (inner[:, None, 2:] <= holders[None, :, 2:])).all(axis=2)
+        covered[members] = held.any(axis=1)
     return squares[~covered], levels[~covered]
 
 
