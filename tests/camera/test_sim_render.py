@@ -161,6 +161,25 @@ def test_sensor_noise_has_the_configured_sigma_and_changes_every_frame():
     assert left_right[:100, :100].std() > 2.0  # views get independent noise
 
 
+def test_sensor_noise_saturates_at_black_and_white_as_a_signed_add_would():
+    """The pool's noise, added in place, equals the clipped sum of the image and signed noise, at
+    the extremes too (a sigma this large saturates many pixels)."""
+    from swarmtrack_camera.sim.render import NoisePool
+
+    shape = (40, 50, 3)
+    pool = NoisePool(shape, sigma=60.0, rng=np.random.default_rng(1))
+    image = np.random.default_rng(2).integers(0, 256, shape).astype(np.uint8)
+    image[:5] = 0
+    image[5:10] = 255
+    noisy = image.copy()
+    pool.add_to(noisy, np.random.default_rng(3))
+    offset = int(np.random.default_rng(3).integers(0, NoisePool.SPARE + 1))  # the offset add_to drew
+    values = np.clip(np.round(np.random.default_rng(1).normal(0.0, 60.0, image.size + NoisePool.SPARE)), -127, 127)
+    expected = np.clip(image.astype(int) + values[offset:offset + image.size].reshape(shape), 0, 255)
+    assert np.array_equal(noisy, expected)
+    assert (noisy == 0).sum() > image.size // 20 and (noisy == 255).sum() > image.size // 20
+
+
 def test_drones_look_different_from_different_angles():
     """The same drone seen from the side and from above has a different silhouette shape."""
     shapes = []

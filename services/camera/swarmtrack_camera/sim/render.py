@@ -32,7 +32,8 @@ class NoisePool:
     """Gaussian sensor noise read from a precomputed pool at a random offset per image.
 
     Each pixel's noise is then independent from frame to frame (different offsets read different
-    pool entries) at the cost of one saturating add instead of drawing fresh normals each frame.
+    pool entries) at the cost of two saturating uint8 operations instead of drawing fresh normals
+    each frame.
     """
 
     SPARE = 1 << 18  # number of distinct offsets
@@ -40,14 +41,19 @@ class NoisePool:
     def __init__(self, shape: tuple[int, int, int], sigma: float, rng: np.random.Generator):
         self.shape = shape
         self._size = int(np.prod(shape))
-        values = np.round(rng.normal(0.0, sigma, self._size + self.SPARE))
-        self._pool = np.clip(values, -127, 127).astype(np.int8)
+        values = np.clip(np.round(rng.normal(0.0, sigma, self._size + self.SPARE)), -127, 127)
+        # The noise as its positive and negative parts, each uint8: a pixel's value has only one,
+        # so adding one and subtracting the other, each saturating, is the saturating add of the
+        # signed value, and OpenCV's uint8 add and subtract are several times faster than its
+        # add of an int8 array into a uint8 one (1.9 ms an HD image here).
+        self._raise = np.clip(values, 0, None).astype(np.uint8)
+        self._lower = np.clip(-values, 0, None).astype(np.uint8)
 
     def add_to(self, image: np.ndarray, rng: np.random.Generator) -> None:
         """Add noise to a (H, W, 3) uint8 image in place, saturating at 0 and 255."""
         offset = int(rng.integers(0, self.SPARE + 1))
-        noise = self._pool[offset:offset + self._size].reshape(self.shape)
-        cv2.add(image, noise, dst=image, dtype=cv2.CV_8U)
+        cv2.add(image, self._raise[offset:offset + self._size].reshape(self.shape), dst=image)
+        cv2.subtract(image, self._lower[offset:offset + self._size].reshape(self.shape), dst=image)
 
 
 class DroneRenderer:
