@@ -188,7 +188,8 @@ def score_recordings(recordings: list[Path], variants: dict[str, dict], peers: l
         trackers = {f"ours:{name}": _ours(cfg) for name, cfg in variants.items()}
         trackers.update({peer: make_tracker(peer, rec.fps) for peer in peers})
         score = score_run(rec, trackers)
-        table[path.stem] = {name: {**{k: getattr(s.mot, k) for k in METRICS}, "ms": s.ms_per_frame}
+        table[path.stem] = {name: {**{k: getattr(s.mot, k) for k in METRICS}, "error_cm": 100 * s.mean_error_m,
+                                   "ms": s.ms_per_frame}
                             for name, s in score.trackers.items()}
         print(f"  scored {path.stem}", file=sys.stderr, flush=True)
     return table
@@ -202,13 +203,13 @@ def _group(stem: str) -> str:
 def print_table(table: dict) -> None:
     names = list(next(iter(table.values())))
     width = max(map(len, table)) + 2
-    cell = 30
-    print("MOTA / IDF1 / HOTA / ID switches / FP / FN per recording (ms per frame in the summary)")
+    cell = 36
+    print("MOTA / IDF1 / HOTA / ID switches / FP / FN / mean 3D error cm per recording (ms per frame in the summary)")
     print(f"{'recording':<{width}}" + "".join(f"{n:>{cell}}" for n in names))
     for stem, row in table.items():
         print(f"{stem:<{width}}" + "".join(
             f"{r['mota']:>7.3f} {r['idf1']:.3f} {r['hota']:.3f} {r['id_switches']:>4d} {r['false_positives']:>5d}"
-            f" {r['misses']:>5d}".rjust(cell) for r in row.values()))
+            f" {r['misses']:>5d} {r['error_cm']:5.2f}".rjust(cell) for r in row.values()))
     peers = [n for n in names if not n.startswith("ours")]
     groups = sorted({_group(stem) for stem in table})
     for label, members in [(g, [s for s in table if _group(s) == g]) for g in groups] + [("ALL", list(table))]:
@@ -216,12 +217,13 @@ def print_table(table: dict) -> None:
             continue
         print(f"\n{label}: mean over {len(members)} recordings"
               + (f"; wins = recordings where it is >= the best of {', '.join(peers)}" if peers else ""))
-        print(f"{'tracker':<28}{'MOTA':>8}{'IDF1':>8}{'HOTA':>8}{'IDsw':>8}{'FP':>8}{'FN':>8}"
+        print(f"{'tracker':<28}{'MOTA':>8}{'IDF1':>8}{'HOTA':>8}{'IDsw':>8}{'FP':>8}{'FN':>8}{'err cm':>8}"
               + ("   wins MOTA/IDF1/HOTA/IDsw" if peers else ""))
         for n in names:
-            mean = {k: np.mean([table[s][n][k] for s in members]) for k in METRICS}
+            mean = {k: np.mean([table[s][n][k] for s in members]) for k in (*METRICS, "error_cm")}
             line = (f"{n:<28}{mean['mota']:>8.3f}{mean['idf1']:>8.3f}{mean['hota']:>8.3f}"
-                    f"{mean['id_switches']:>8.1f}{mean['false_positives']:>8.0f}{mean['misses']:>8.0f}")
+                    f"{mean['id_switches']:>8.1f}{mean['false_positives']:>8.0f}{mean['misses']:>8.0f}"
+                    f"{mean['error_cm']:>8.2f}")
             if peers:
                 wins = []
                 for k, better in (("mota", max), ("idf1", max), ("hota", max), ("id_switches", min)):
