@@ -47,8 +47,8 @@ from pathlib import Path
 from typing import IO
 
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from swarmtrack_shared import schemas
@@ -303,6 +303,20 @@ def _kind(channel: Channel, schema: Schema | None) -> str:
     return schema.name if schema else ""
 
 
+def iter_records(handle: IO[bytes]) -> Iterator[object]:
+    """The file's records in order, each chunk's CRC checked before its records come out.
+
+    Not the data section's CRC as well (``StreamReader(validate_crcs=True)`` computes both): it
+    runs over the same bytes again and is compared only at the end of the file, after every message
+    was handed out; for a replay of raw HD frames the second pass cost 3.9 ms a frame.
+    """
+    for record in StreamReader(handle, emit_chunks=True).records:
+        if isinstance(record, Chunk):
+            yield from breakup_chunk(record, validate_crc=True)
+        else:
+            yield record
+
+
 class RecordingReader:
     """Opens a recording and checks that it is a complete swarmtrack MCAP file.
 
@@ -386,7 +400,7 @@ class RecordingReader:
         channels: dict[int, Channel] = {}
         try:
             with self.path.open("rb") as handle:
-                for record in StreamReader(handle, validate_crcs=True).records:
+                for record in iter_records(handle):
                     if isinstance(record, Schema):
                         schemas_by_id[record.id] = record
                     elif isinstance(record, Channel):

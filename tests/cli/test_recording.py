@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 from swarmtrack_cli import mcap_io
 from swarmtrack_cli.record import Recorder, RecordingStats
 from swarmtrack_cli.replay import replay
@@ -411,6 +411,27 @@ def test_bad_files_are_refused_clearly(tmp_path):
     (tmp_path / "flipped.mcap").write_bytes(bytes(flipped))
     with pytest.raises(mcap_io.RecordingError, match="corrupt"):
         list(mcap_io.RecordingReader(tmp_path / "flipped.mcap").messages())
+
+    # Uncompressed, a flipped byte inside a message decodes fine: only the chunk's CRC finds it,
+    # and before any message of that chunk comes out.
+    plain = tmp_path / "plain.mcap"
+    with open(plain, "wb") as handle:
+        writer = Writer(handle, compression=CompressionType.NONE, chunk_size=20_000)
+        writer.start(profile=mcap_io.PROFILE, library="test")
+        schema = writer.register_schema("tracks", "jsonschema", b"{}")
+        channel = writer.register_channel(keys.tracks(RIG), mcap_io.MESSAGE_ENCODING, schema, {"topic": "tracks"})
+        for i in range(200):
+            writer.add_message(channel, log_time=i, data=mcap_io.pack(bytes([i % 251]) * 500, b"{}"), publish_time=i)
+        writer.finish()
+    data = bytearray(plain.read_bytes())
+    where = data.index(bytes([150]) * 500) + 250  # the middle of message 150's payload
+    data[where] ^= 0xFF
+    (tmp_path / "plain_flipped.mcap").write_bytes(bytes(data))
+    seen = []
+    with pytest.raises(mcap_io.RecordingError, match="corrupt"):
+        for message in mcap_io.RecordingReader(tmp_path / "plain_flipped.mcap").messages():
+            seen.append(message.payload)
+    assert 0 < len(seen) < 150 and all(len(set(p)) == 1 for p in seen)
 
     result = subprocess.run([sys.executable, "-m", "swarmtrack_cli.recording", "replay", str(tmp_path / "cut.mcap")],
                             capture_output=True, text=True, timeout=60)
