@@ -142,9 +142,9 @@ def merge_rectangles(rects: np.ndarray) -> np.ndarray:
     if count < 2:
         return rects.astype(np.float64)
     # Each merge fills a new slot after the others (slot order is the tie rule's order), and only
-    # the new rectangle's savings are computed, each slot keeping its best partner: a swarm's
-    # hundred guides plan in about a millisecond, where recomputing every pair after each merge
-    # took 15 ms a frame (benchmarks/bench_roi.py frames, swarm_60).
+    # the new rectangle's savings are computed, each slot keeping its best partner: a swarm_60
+    # frame (a hundred guides) plans in about half a millisecond, where recomputing every pair after
+    # each merge took 23 ms (benchmarks/bench_roi.py plan, results/hd/roi_plan/).
     size = 2 * count - 1
     slots = np.zeros((size, 4))
     slots[:count] = rects
@@ -204,7 +204,8 @@ def guide_squares(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSet
     squares[:, [1, 3]] = np.clip(squares[:, [1, 3]], 0.0, height)
     # A box that a coarser level's square (guided by a larger drone) already holds with room gets no
     # square of its own when that level is at most one step coarser: the model sees it well there.
-    # Coarsest level first, so that a holder's own box is already known to hold its square.
+    # Coarsest level first: whether a square's own box was covered (then it holds nothing) is known
+    # before the finer boxes are tried against it.
     covered = np.zeros(boxes.shape[0], dtype=bool)
     inset = OWNED_ROOM * np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])  # as Window.contains
     for level in np.unique(levels):
