@@ -11,7 +11,7 @@ half, the frames from its appearance to its first detection scoring the tracker'
 (where a track can start). One thread (``--threads``), the shipped int8 model unless ``--model``.
 
 ``plan``: the planner alone (roi.plan_frame), on the guides each frame had in a run of ROI mode:
-ms a frame (p50 / p95, the best of ``--repeat`` runs of every frame) and the share of frames
+ms a frame (p50 / p95 / mean, the best of ``--repeat`` runs of every frame) and the share of frames
 planned whole. The model's time is not in it, so it measures what the planning costs beside it.
 
 ``pipeline``: runs each scenario and seed through the real services (swarmtrack_eval, lossless:
@@ -178,7 +178,7 @@ def plan_command(args) -> None:
     backend = create_backend(OnnxConfig(model_path=args.model, intra_op_threads=1))
     print(f"{provenance.cpu_model()}, load {provenance.load_1min()} | guides from {backend.model_path.name} in ROI mode, "
           f"{args.frames} frames, best of {args.repeat} | {settings}")
-    print(f"{'scenario':<14} {'guides p50':>10} {'plan p50 ms':>11} {'plan p95 ms':>11} {'whole':>6}")
+    print(f"{'scenario':<14} {'guides p50':>10} {'plan p50 ms':>11} {'plan p95 ms':>11} {'mean ms':>8} {'whole':>6}")
     for scenario_name in args.scenarios:
         views, _ = rendered_views(scenario_name, args.frames, 0)
         image_hw = views[0].image.shape[:2]
@@ -198,7 +198,7 @@ def plan_command(args) -> None:
             whole += plan.whole_frame
         counts = [0 if g is None else g.shape[0] for g in guides]
         print(f"{scenario_name:<14} {np.median(counts):10.0f} {np.percentile(times, 50):11.2f} {np.percentile(times, 95):11.2f} "
-              f"{whole / len(views):6.2f}", flush=True)
+              f"{np.mean(times):8.2f} {whole / len(views):6.2f}", flush=True)
 
 
 def confirmation_delays(rec, gate_m: float) -> tuple[list[int], list[int]]:

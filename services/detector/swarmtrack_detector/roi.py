@@ -143,8 +143,8 @@ def merge_rectangles(rects: np.ndarray) -> np.ndarray:
         return rects.astype(np.float64)
     # Each merge fills a new slot after the others (slot order is the tie rule's order), and only
     # the new rectangle's savings are computed, each slot keeping its best partner: a swarm_60
-    # frame (a hundred guides) plans in about half a millisecond, where recomputing every pair after
-    # each merge took 23 ms (benchmarks/bench_roi.py plan, results/hd/roi_plan/).
+    # frame (a hundred guides) plans in 2 ms on average, where recomputing every pair after each
+    # merge took 12 (benchmarks/bench_roi.py plan, results/hd/roi_plan/).
     size = 2 * count - 1
     slots = np.zeros((size, 4))
     slots[:count] = rects
