@@ -169,6 +169,17 @@ def false_drone_cap(videos: list[VideoScore], max_per_frame: float) -> float:
     return round(cap, 4)
 
 
+def ruled_threshold(videos: list[VideoScore], min_precision: float, max_false_drones_per_frame: float | None) -> float:
+    """The threshold RULE picks on these videos, raised to the per-video cap (CAP_RULE) unless
+    ``max_false_drones_per_frame`` is None."""
+    threshold = pick_drone_threshold(videos, min_precision)
+    if max_false_drones_per_frame is not None:
+        # The per-video target is a bound of its own: a pooled precision can hide one airliner
+        # video's false drones among many clean frames.
+        threshold = max(threshold, false_drone_cap(videos, max_false_drones_per_frame))
+    return threshold
+
+
 def _false_drones(video: VideoScore, threshold: float) -> list[int]:
     return [int(((d.classes == DRONE) & (d.scores >= threshold)).sum()) for d in video.detections]
 
@@ -403,13 +414,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{split}: {name} ({len(scored[split][-1].frames)} frames)", flush=True)
 
     if args.threshold is None:
-        threshold = pick_drone_threshold(scored["calibration"], args.min_precision)
+        threshold = ruled_threshold(scored["calibration"], args.min_precision, args.max_false_drones_per_frame)
         rule = {"picked_on": "calibration half (drone-class boxes; drone videos, and every other kind's frames as negatives)",
                 "min_precision": args.min_precision, "match_iou": MATCH_IOU, "rule": RULE}
         if args.max_false_drones_per_frame is not None:
-            # The per-video target is a bound of its own: a pooled precision can hide one airliner
-            # video's false drones among many clean frames.
-            threshold = max(threshold, false_drone_cap(scored["calibration"], args.max_false_drones_per_frame))
             rule |= {"rule": RULE + CAP_RULE, "max_false_drones_per_frame": args.max_false_drones_per_frame}
     else:
         threshold = args.threshold

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from swarmtrack_detector.backends import OnnxConfig, create_backend
-from swarmtrack_detector.nms import NESTED_MAX_AREA_RATIO, box_area, box_iou
+from swarmtrack_detector.nms import NESTED_MAX_AREA_RATIO, box_area, box_intersection, box_iou
 from swarmtrack_detector.verifier import (
     BACKGROUND,
     CropVerifier,
@@ -58,8 +58,7 @@ from .score import (
     HALMSTAD,
     OTHER_KINDS,
     VideoScore,
-    false_drone_cap,
-    pick_drone_threshold,
+    ruled_threshold,
     score_video,
     split_calibration_test,
     split_metrics,
@@ -123,9 +122,7 @@ def label_proposals(proposals: np.ndarray, truth_boxes: np.ndarray, truth_classe
 
 def _covered_by(boxes: np.ndarray, others: np.ndarray) -> np.ndarray:
     """(K, T): the share of each of ``boxes``' area that lies inside each of ``others``."""
-    inter_w = np.maximum(np.minimum(boxes[:, None, 2], others[None, :, 2]) - np.maximum(boxes[:, None, 0], others[None, :, 0]), 0)
-    inter_h = np.maximum(np.minimum(boxes[:, None, 3], others[None, :, 3]) - np.maximum(boxes[:, None, 1], others[None, :, 1]), 0)
-    return inter_w * inter_h / np.maximum(box_area(boxes), 1e-9)[:, None]
+    return box_intersection(boxes, others) / np.maximum(box_area(boxes), 1e-9)[:, None]
 
 
 def collect(folder: YoloFolder, proposer: ServiceDetector, stride: int, background_per_image: int,
@@ -431,9 +428,8 @@ def tune(args: argparse.Namespace) -> None:
                     rows = rows[rows[:, 4] >= floor]
                 detections.append(rows_to_detections(rows))
             videos.append(VideoScore(video.name, video.kind, video.frames, detections, video.truths))
-        threshold = pick_drone_threshold(videos, args.min_precision)
-        if args.max_false_drones_per_frame >= 0:  # score.py's rule: the per-video bound too
-            threshold = max(threshold, false_drone_cap(videos, args.max_false_drones_per_frame))
+        threshold = ruled_threshold(videos, args.min_precision,
+                                    None if args.max_false_drones_per_frame < 0 else args.max_false_drones_per_frame)
         m = split_metrics(videos, threshold, args.min_precision)
         c = m["classes"]
         name = "none (the proposer alone)" if which is None else f"`{args.verifier[which]}`"

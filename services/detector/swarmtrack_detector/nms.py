@@ -26,6 +26,15 @@ def box_area(boxes: np.ndarray) -> np.ndarray:
     return widths * heights
 
 
+def box_intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise intersection areas: boxes (N, 4) and (M, 4) xyxy -> (N, M) float64."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)  # (N, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)  # (M, 4)
+    inter_w = np.maximum(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0.0)
+    inter_h = np.maximum(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0.0)
+    return inter_w * inter_h
+
+
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pairwise IoU: boxes (N, 4) and (M, 4) xyxy -> (N, M) float64.
 
@@ -34,9 +43,7 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, dtype=np.float64).reshape(-1, 4)  # (N, 4)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 4)  # (M, 4)
-    inter_w = np.maximum(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0.0)
-    inter_h = np.maximum(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0.0)
-    intersection = inter_w * inter_h  # (N, M)
+    intersection = box_intersection(a, b)  # (N, M)
     union = box_area(a)[:, None] + box_area(b)[None, :] - intersection
     return np.divide(intersection, union, out=np.zeros_like(intersection), where=union > 0)
 
@@ -109,9 +116,7 @@ def merge_nested(rows: np.ndarray, min_overlap: float, class_agnostic: bool = Fa
     if rows.shape[0] < 2:
         return rows
     boxes = rows[:, :4].astype(np.float64)
-    inter_w = np.maximum(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0.0)
-    inter_h = np.maximum(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0.0)
-    intersection = inter_w * inter_h
+    intersection = box_intersection(boxes, boxes)
     area = box_area(boxes)
     smaller, larger = np.minimum(area[:, None], area[None, :]), np.maximum(area[:, None], area[None, :])
     nested = (intersection > 0) & (intersection >= min_overlap * smaller) & (larger <= max_area_ratio * smaller)

@@ -115,9 +115,16 @@ class Window:
     def contains(self, boxes: np.ndarray, room: float = 0.0) -> np.ndarray:
         """(K,) whether each box (K, 4) lies inside the window with ``room`` times its longer side
         to spare on every side."""
-        inset = room * np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
-        return ((boxes[:, 0] - inset >= self.x0) & (boxes[:, 1] - inset >= self.y0)
-                & (boxes[:, 2] + inset <= self.x0 + self.width) & (boxes[:, 3] + inset <= self.y0 + self.height))
+        window = np.array([[self.x0, self.y0, self.x0 + self.width, self.y0 + self.height]])
+        return held_by(boxes, window, room)[:, 0]
+
+
+def held_by(boxes: np.ndarray, rects: np.ndarray, room: float = 0.0) -> np.ndarray:
+    """(K, R) whether each box (K, 4) lies inside each rectangle (R, 4) xyxy with ``room`` times
+    the box's longer side to spare on every side."""
+    inset = (room * np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]))[:, None]
+    inner = np.concatenate([boxes[:, :2] - inset, boxes[:, 2:4] + inset], axis=1)
+    return ((inner[:, None, :2] >= rects[None, :, :2]) & (inner[:, None, 2:] <= rects[None, :, 2:])).all(axis=2)
 
 
 def scale_level(scale: np.ndarray) -> np.ndarray:
@@ -207,15 +214,12 @@ def guide_squares(boxes: np.ndarray, image_hw: tuple[int, int], settings: RoiSet
     # Coarsest level first: whether a square's own box was covered (then it holds nothing) is known
     # before the finer boxes are tried against it.
     covered = np.zeros(boxes.shape[0], dtype=bool)
-    inset = OWNED_ROOM * np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])  # as Window.contains
     for level in np.unique(levels):
         holders = squares[(levels >= level / np.sqrt(2.0) - 1e-9) & (levels < level - 1e-9) & ~covered]
         if holders.shape[0] == 0:
             continue
         members = np.flatnonzero(levels == level)
-        inner = np.concatenate([boxes[members, :2] - inset[members, None], boxes[members, 2:4] + inset[members, None]], axis=1)
-        held = ((inner[:, None, :2] >= holders[None, :, :2]) & (inner[:, None, 2:] <= holders[None, :, 2:])).all(axis=2)
-        covered[members] = held.any(axis=1)
+        covered[members] = held_by(boxes[members, :4], holders, room=OWNED_ROOM).any(axis=1)
     return squares[~covered], levels[~covered]
 
 
