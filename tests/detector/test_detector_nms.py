@@ -95,8 +95,7 @@ def test_a_loose_box_around_a_tight_one_folds_into_it():
     np.testing.assert_array_equal(merged[1:], rows[2:])
     # class-agnostic: the other class's nested box folds in too
     assert merge_nested(rows, 0.8, class_agnostic=True).shape == (2, 6)
-    # a stricter overlap than the loose box's coverage (24 * 17 of 33 * 26 -> the tight box is
-    # wholly inside, coverage 1.0) still folds; nothing folds where nothing nests
+    # nothing folds where nothing nests (the loose box moved away)
     far = rows.copy()
     far[1, :4] += 100
     np.testing.assert_array_equal(merge_nested(far, 0.8), far)
