@@ -4,6 +4,7 @@
     python benchmarks/bench_fusion.py record --scenario paper_30_2rigs --out /tmp/fusion
     python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl [--peers stonesoup] [--rig-variant 'imm={"motion_model": "imm"}']
     python benchmarks/bench_fusion.py score /tmp/tune/*.pkl --fused-only --world '{"adaptive_accel_min_scale": 0.5}'
+    python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl --fused-only --late rig1=2   # rig1's clock 80 ms late
     python benchmarks/bench_fusion.py errors /tmp/fusion/*.pkl
     python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
 
@@ -59,7 +60,7 @@ def record(args: argparse.Namespace) -> None:
 def _row(label: str, score) -> str:
     mot = score.mot
     ms = f"{score.ms_per_frame:6.2f}" if score.ms_per_frame is not None else "     -"
-    return (f"  {label:<28} MOTA {mot.mota:6.3f}  IDF1 {mot.idf1:6.3f}  HOTA {mot.hota:6.3f}  IDsw {mot.id_switches:4d}"
+    return (f"  {label:<34} MOTA {mot.mota:6.3f}  IDF1 {mot.idf1:6.3f}  HOTA {mot.hota:6.3f}  IDsw {mot.id_switches:4d}"
             f"  err {score.mean_error_m * 100:5.2f} cm  det {score.detection_rate:5.3f}  fp/f {score.false_tracks_per_frame:5.2f}"
             f"  ms {ms}")
 
@@ -82,7 +83,8 @@ def score(args: argparse.Namespace) -> None:
     print(f"# bench_fusion score: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"each rig alone with the default TrackerConfig"
           + "".join(f" and as 'ours {name}' with TrackerConfig(**{json.dumps(o)})" for name, o in args.rig_variant)
-          + f", fused with WorldTrackerConfig(**{args.world})")
+          + f", fused with WorldTrackerConfig(**{args.world})"
+          + "".join(f"; {rig}'s points {n} frames late in the fused view" for rig, n in args.late))
     rows: dict[str, list] = {}  # row label -> its scores, one per recording (or rig)
     for path in args.recordings:
         with open(path, "rb") as f:
@@ -92,6 +94,9 @@ def score(args: argparse.Namespace) -> None:
         drones = len(next(iter(first.truth.values())).drones)
         fused = {"ours fused": FusedOurs(config=world),
                  "ours fused, confirmed": FusedOurs(statuses=("confirmed",), config=world)}
+        if args.late:  # the same, fusing the late rig as it sent its points
+            fused["ours fused, offset not corrected"] = FusedOurs(
+                config=world.model_copy(update={"clock_correction_min_s": None}))
         rig_trackers = {} if args.fused_only else {
             "ours": OursTracker, "ours, confirmed": lambda: OursTracker(statuses=("confirmed",))}
         for label, overrides in ([] if args.fused_only else args.rig_variant):
@@ -102,7 +107,7 @@ def score(args: argparse.Namespace) -> None:
             fused[f"{peer} fused"] = make_tracker(peer, first.fps)
             if not args.fused_only:
                 rig_trackers[peer] = lambda peer=peer: make_tracker(peer, first.fps)
-        result = score_multirig(saved["scenario"], recs, fused, rig_trackers)
+        result = score_multirig(saved["scenario"], recs, fused, rig_trackers, late_frames=dict(args.late))
         print(f"\n{saved['scenario']} ({drones} drones, {len(recs)} rigs, {saved['backend']} detector, "
               f"{result.frames_scored} frames scored)")
         for rig, scores in result.per_rig.items():
@@ -113,6 +118,11 @@ def score(args: argparse.Namespace) -> None:
         for name, s in result.fused.items():
             print(_row(name, s))
             rows.setdefault(name, []).append(s)
+        world_tracker = fused["ours fused"].world
+        print("  ours fused: clock offsets measured " + ", ".join(
+            f"{rig} {dt * 1e3:+.1f} ms" for rig, dt in world_tracker.clocks.offsets_s().items())
+            + "; corrected at the end: " + (", ".join(f"{rig} {dt * 1e3:+.1f} ms" for rig, dt in
+                                                     world_tracker.corrections_s().items()) or "none"))
     if len(args.recordings) > 1:
         print(f"\nmean over the {len(args.recordings)} recordings (each rig alone: over every rig of them)")
         for name, scores in rows.items():
@@ -188,6 +198,13 @@ def cost(args: argparse.Namespace) -> None:
           f"max {steady.max():.2f} ms (budget at 25 Hz: 40 ms; target 10 ms)")
 
 
+def _late(text: str) -> tuple[str, int]:
+    rig, _, frames = text.partition("=")
+    if not rig or not frames.lstrip("-").isdigit():
+        raise argparse.ArgumentTypeError(f"expected RIG=FRAMES (an integer), got {text!r}")
+    return rig, int(frames)
+
+
 def _variant(text: str) -> tuple[str, dict]:
     name, sep, overrides = text.partition("=")
     if not sep or not name:
@@ -209,6 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--peers", nargs="*", default=[], help="peer trackers (swarmtrack_eval.peers) fed every rig's points")
     p.add_argument("--world", default="{}", help="JSON overrides of the fusion's WorldTrackerConfig")
     p.add_argument("--fused-only", action="store_true", help="leave out each rig alone")
+    p.add_argument("--late", action="append", default=[], type=_late, metavar="RIG=FRAMES",
+                   help="the fused view gets RIG's points FRAMES frames late (a clock offset), and a row "
+                        "'ours fused, offset not corrected'")
     p.add_argument("--rig-variant", action="append", default=[], type=_variant, metavar="NAME=JSON",
                    help="also each rig alone with these TrackerConfig overrides, as 'ours NAME' (repeatable)")
     p = sub.add_parser("errors")

@@ -104,6 +104,7 @@ class FusedOurs:
     name = "ours-fused"
 
     def __init__(self, statuses: tuple[str, ...] = ("confirmed", "lost"), **world) -> None:
+        world.setdefault("reference_rig", "rig0")  # the service's: the first rig of its list
         self.world = WorldTracker(**world)
         self._statuses = np.array([int(TrackStatus[s.upper()]) for s in statuses])
 
@@ -131,10 +132,17 @@ class MultiRigScore:
 
 def score_multirig(scenario: str, recordings: dict[str, Recording], fused_trackers: dict[str, object] | None = None,
                    rig_trackers: dict[str, callable] | None = None, gate_m: float = DEFAULT_GATE_M,
-                   warmup_frames: int = DEFAULT_WARMUP_FRAMES) -> MultiRigScore:
+                   warmup_frames: int = DEFAULT_WARMUP_FRAMES, late_frames: dict[str, int] | None = None) -> MultiRigScore:
     """Score every fused tracker (``update_rigs(frames)``, each rig's PointsFrame of one instant) on the union truth, and each rig's
     published tracks and ``rig_trackers`` (name -> factory of a fresh one-rig FrameTracker) on
-    that rig alone, on the same frames (those every recording has, after the warm-up)."""
+    that rig alone, on the same frames (those every recording has, after the warm-up).
+
+    ``late_frames`` (rig -> n) injects a clock offset into the fused view: that rig's points of
+    frame seq - n arrive as frame seq's (its stamps n / fps late); each rig alone is scored as
+    recorded."""
+    late_frames = late_frames or {}
+    if unknown := set(late_frames) - set(recordings):
+        raise ValueError(f"late_frames names rigs that are not recorded: {sorted(unknown)}")
     common = set.intersection(*(set(r.points) & set(r.truth) for r in recordings.values()))
     seqs = sorted(s for s in common if s >= min(common, default=0) + warmup_frames)
     if not seqs:
@@ -144,7 +152,7 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
         outputs, times = {}, []
         for seq in sorted(common):
-            frames = one_instant([PointsFrame.from_message(rec.points[seq]) for rec in recordings.values()])
+            frames = one_instant([_late_frame(rec, seq, late_frames.get(rig, 0)) for rig, rec in recordings.items()])
             started = time.perf_counter()
             outputs[seq] = tracker.update_rigs(frames)
             times.append((time.perf_counter() - started) * 1e3)
@@ -163,6 +171,18 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
             scores[name] = _timed(score_outputs(name, rec.truth, outputs, seqs, gate_m), times)
         per_rig[rig] = scores
     return MultiRigScore(scenario, tuple(recordings), len(seqs), fused, per_rig)
+
+
+def _late_frame(recording: Recording, seq: int, late: int) -> PointsFrame:
+    """The rig's frame seq, showing what it saw ``late`` frames before (none before its first)."""
+    frame = PointsFrame.from_message(recording.points[seq])
+    if not late:
+        return frame
+    if seq - late not in recording.points:
+        return dataclasses.replace(frame, positions=frame.positions[:0], covariances=frame.covariances[:0],
+                                   scores=frame.scores[:0], left_boxes=frame.left_boxes[:0],
+                                   right_boxes=frame.right_boxes[:0])
+    return dataclasses.replace(PointsFrame.from_message(recording.points[seq - late]), seq=seq, t=frame.t)
 
 
 def one_instant(frames: list[PointsFrame]) -> list[PointsFrame]:

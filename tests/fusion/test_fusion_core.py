@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swarmtrack_fusion.core import RigPoints, WorldTracker
+from swarmtrack_fusion.core import RigPoints, WorldTracker, WorldTrackerConfig
 
 DEPTH_SIGMA, LATERAL_SIGMA = 0.05, 0.005  # m: a rig at ~3 m is 10x less sure along its line of sight
 
@@ -104,3 +104,32 @@ def test_a_rig_whose_clock_runs_late_is_measured_against_the_reference():
         estimates[late_s] = world.clocks.offsets_s()["rig1"]
     assert abs(estimates[0.0]) < 0.005, estimates
     assert abs(estimates[0.04] - 0.04) < 0.008, estimates
+
+
+def test_a_late_rig_is_fused_on_the_reference_clock_once_its_offset_is_measured():
+    """rig1 shows each instant what happened 80 ms before (8 cm at the swarm's 1 m/s, along
+    rig0's precise axes): fused as sent, the tracks are pulled back along the drones' paths;
+    fused as points of 80 ms before, they are not. They stay about twice as far off as with no
+    offset (0.6 cm here): rig1 is the precise one along rig0's line of sight, and its point of
+    80 ms ago says where the drone is now only through the velocity. The offset is still
+    measured on the points as sent."""
+    late_s = 0.08
+    errors, offsets = {}, {}
+    for name, lag, config in (("no offset", 0.0, WorldTrackerConfig()),
+                              ("late, corrected", late_s, WorldTrackerConfig()),
+                              ("late, as sent", late_s, WorldTrackerConfig(clock_correction_min_s=None))):
+        rng = np.random.default_rng(4)
+        world, err = WorldTracker(config, reference_rig="rig0"), []
+        for k in range(250):
+            t = k / 25
+            snap = world.update(t, [observe("rig0", 1, swarm(t), t, rng), observe("rig1", 0, swarm(t - lag), t, rng)])
+            if k >= 150:  # the offset is measured (and corrected) from about frame 60
+                order = np.argsort(snap.ids)
+                err.append(np.linalg.norm(snap.positions[order] - swarm(t), axis=1).mean())
+        assert len(snap.ids) == 5 and np.all(snap.status == 1), name
+        errors[name], offsets[name] = float(np.mean(err)), world.clocks.offsets_s()["rig1"]
+    assert world.corrections_s() == {}  # as sent: measured, never corrected
+    assert abs(offsets["late, corrected"] - late_s) < 0.008 and abs(offsets["late, as sent"] - late_s) < 0.008, offsets
+    assert errors["late, corrected"] < 2.5 * errors["no offset"], errors
+    assert errors["late, as sent"] > 3.0 * errors["late, corrected"], errors
+

@@ -150,10 +150,12 @@ def test_instants_every_rig_lost_are_gone_past_so_tracks_are_still_born(router_e
         sum(t.status == "confirmed" for t in received[-1].tracks) == 4
 
 
-def test_a_rig_whose_clock_runs_late_is_reported(router_endpoint, fusion, caplog):
+def test_a_rig_whose_clock_runs_late_is_reported_and_fused_on_the_reference_clock(router_endpoint, fusion, caplog):
     rng = np.random.default_rng(1)
     late_s = 0.05
+    received: list = []
     with client_session(router_endpoint) as session:
+        sub = world_tracks(session, received)
         rigs = {"rig0": Rig(session, "rig0"), "rig1": Rig(session, "rig1")}
         with caplog.at_level(logging.WARNING, logger="swarmtrack.fusion"):
             for seq in range(200):
@@ -164,8 +166,20 @@ def test_a_rig_whose_clock_runs_late_is_reported(router_endpoint, fusion, caplog
                 time.sleep(0.005)
             assert wait_for(lambda: "rig1" in fusion.clock_offsets_s(), 10.0)
             assert wait_for(lambda: fusion.counters.get("frames.fused") >= 195, 10.0)
+            assert wait_for(lambda: len(received) >= 195, 10.0)
+        sub.undeclare()
     assert abs(fusion.clock_offsets_s()["rig1"] - late_s) < 0.015, fusion.clock_offsets_s()
-    assert any("rig1: clock +" in r.getMessage() for r in caplog.records)
+    assert any("rig1: clock +" in r.getMessage() and "fused on the reference's clock" in r.getMessage()
+               for r in caplog.records)
+    assert fusion._extra_stats()["clock_corrected_ms.rig1"] == pytest.approx(late_s * 1e3, abs=15)
+    # Fused as sent, rig1's points (precise across x, along which the drones move at up to 1 m/s)
+    # would pull every track about 2.5 cm back along its path; on rig0's clock they do not.
+    errors = []
+    for msg in received[-50:]:
+        truth = swarm(msg.capture_time_s - T0)
+        for track in msg.tracks:
+            errors.append(np.min(np.linalg.norm(truth - np.asarray(track.position), axis=1)))
+    assert len(errors) >= 50 * 4 and np.mean(errors) < 0.012, np.mean(errors)
 
 
 def test_settings_refuse_a_world_id_among_the_rigs():

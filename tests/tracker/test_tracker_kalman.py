@@ -1,10 +1,11 @@
 """Batched Kalman filter versus filterpy, track by track."""
 
 import numpy as np
+import pytest
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
-from swarmtrack_tracker.core import kalman
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig, kalman
 
 
 def random_spd(rng, count, scale):
@@ -175,3 +176,35 @@ def test_innovation_statistics_match_numpy_linalg():
     np.testing.assert_allclose(nis, expected, rtol=1e-9)
     np.testing.assert_allclose(residuals_sq, np.sum(residuals**2, axis=1), rtol=1e-12)
     np.testing.assert_allclose(traces, np.trace(innovation_covs, axis1=1, axis2=2), rtol=1e-12)
+
+
+@pytest.mark.parametrize("motion_model", ["constant_velocity", "imm"])
+def test_a_lagged_set_is_the_kalman_update_of_a_measurement_of_the_past(motion_model):
+    """update_sets' lags: a point of where the drone was lag seconds before t updates the track
+    as z = H x with H = [I, -lag I] (its prediction to t, no process noise over the lag), and a
+    shift back and forth leaves every other track as it was (the IMM's too, mode by mode)."""
+    lag, cov = 0.06, np.diag([4e-4, 1e-4, 9e-4])
+    trackers = [Tracker3D(TrackerConfig(motion_model=motion_model)) for _ in range(2)]
+    path = lambda t: np.array([[1.0 * t, 0.5 - 0.8 * t, 2.0], [3.0, -1.0, 0.2 * t]])  # noqa: E731
+    for k in range(6):
+        for tracker in trackers:
+            tracker.update(k / 25, path(k / 25), np.tile(cov, (2, 1, 1)), np.full(2, 0.9))
+    t = 6 / 25
+    seen = path(t - lag)[:1] + np.array([[0.01, -0.02, 0.005]])  # only the first drone, lagged
+    lagged, predicted = trackers
+    lagged.update_sets(t, [(seen, cov[None], np.array([0.9]), None)], lags_s=[lag])
+    predicted.update_sets(t, [])  # the same prediction, no update
+    before, after = predicted.export_state().tracks, lagged.export_state().tracks
+    if motion_model == "constant_velocity":
+        x, p = before.states[0], before.state_covs[0]
+        h = np.hstack([np.eye(3), -lag * np.eye(3)])
+        gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + cov)
+        np.testing.assert_allclose(after.states[0], x + gain @ (seen[0] - h @ x), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(after.state_covs[0], (np.eye(6) - gain @ h) @ p, rtol=0, atol=1e-10)
+    else:  # the lagged point moved the first track towards where it says the drone is now
+        now = path(t)[0] + np.array([0.01, -0.02, 0.005])
+        assert np.linalg.norm(after.states[0, :3] - now) < np.linalg.norm(before.states[0, :3] - now)
+    np.testing.assert_allclose(after.states[1], before.states[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(after.state_covs[1], before.state_covs[1], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="lags_s"):
+        lagged.update_sets(t + 0.04, [(seen, cov[None], np.array([0.9]), None)], lags_s=[lag, 0.0])

@@ -18,7 +18,13 @@ rig merged from two drones pairs with the wrong point of the other): docs/fusion
 
 ``ClockOffsets``: where one track took a point of the reference rig and one of another rig, their
 difference against the track's velocity estimates that rig's clock offset (a rig whose stamps run
-late by dt reports where the drone was dt earlier: d = -v dt).
+late by dt reports where the drone was dt earlier: d = -v dt). Once a rig's offset is known
+(``WorldTrackerConfig.clock_correction_min_s``), its points are moved onto the reference's clock
+before they are fused: they are taken as measurements of where the drones were dt before the
+instant (``Tracker3D.update_sets``' lags: the update with H = [I, -dt I]). Moving each point
+forward by dt times its track's velocity instead was tried first and is unstable: the velocity
+then feeds its own measurement. The offset goes on being measured on the points as the rig sent
+them, so the correction does not feed its own estimate.
 """
 
 from __future__ import annotations
@@ -64,6 +70,9 @@ class ClockOffsets:
     A running least-squares fit of d = -v dt, where d is the rig's point minus the reference's and v
     the drone's velocity, its sums decayed by ``decay`` a frame (about 1 / (1 - decay) frames
     remembered). Positive: the rig's stamps are late (it says t for what happened at t - dt).
+    v is the track's velocity before the instant's update: the updated one has taken the same
+    points' noise in (a late rig's point, fused as one of the past, pulls the velocity against its
+    own error), which biased the fit (0.087 s for 0.08, tests/fusion/test_fusion_core.py).
     """
 
     reference: str | None  # None: not known yet (nothing is measured until it is set)
@@ -72,19 +81,24 @@ class ClockOffsets:
     _vd: dict[str, float] = field(default_factory=dict)  # sum of v . d
     _vv: dict[str, float] = field(default_factory=dict)  # sum of v . v
     _pairs: dict[str, float] = field(default_factory=dict)  # decayed count of pairs
+    _before: TrackSnapshot | None = None  # the last instant's tracks: their velocities are the priors
 
     def observe(self, point_sets: list[RigPoints], snapshot: TrackSnapshot) -> None:
         """One instant: ``point_sets`` as given to ``Tracker3D.update_sets``, and its snapshot."""
+        before, self._before = self._before, snapshot
         rigs = [p.rig_id for p in point_sets]
-        if self.reference is None or self.reference not in rigs:
+        if self.reference is None or self.reference not in rigs or before is None or not len(before):
             return
         ref = rigs.index(self.reference)
         for rig in self._vv:
             self._vv[rig] *= self.decay
             self._vd[rig] *= self.decay
             self._pairs[rig] *= self.decay
-        # Young tracks' velocities are still settling: they would read as clock offsets.
-        settled = snapshot.hits >= self.min_hits
+        # Each track's velocity before this instant (ids ascend in both snapshots); a track born
+        # since has none. Young tracks' velocities are still settling: they would read as offsets.
+        at = np.minimum(np.searchsorted(before.ids, snapshot.ids), len(before) - 1)
+        known = before.ids[at] == snapshot.ids
+        settled = known & (snapshot.hits >= self.min_hits)
         ref_rows = snapshot.set_det_index[ref]
         for k, rig in enumerate(point_sets):
             rows = snapshot.set_det_index[k]
@@ -92,7 +106,7 @@ class ClockOffsets:
             if k == ref or not both.any():
                 continue
             d = rig.positions[rows[both]] - point_sets[ref].positions[ref_rows[both]]
-            v = snapshot.velocities[both]
+            v = before.velocities[at[both]]
             self._vd[rig.rig_id] = self._vd.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, d))
             self._vv[rig.rig_id] = self._vv.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, v))
             self._pairs[rig.rig_id] = self._pairs.get(rig.rig_id, 0.0) + float(both.sum())
@@ -119,21 +133,43 @@ class WorldTrackerConfig(TrackerConfig):
     adaptive_accel_min_scale: float = Field(
         1.0, gt=0.0, le=1.0, description="smallest factor on accel_std a track's process noise "
         "adapts to (with adaptive_accel_max_scale set); 1.0 in the world tracker, see WorldTrackerConfig")
+    # The fusion service's report threshold: on recordings with no offset the estimate strayed to
+    # 7.5 ms (results/fusion/clock/), and at the swarms' 1-3 m/s 10 ms moves a point 1-3 cm.
+    clock_correction_min_s: float | None = Field(
+        0.01, gt=0.0, description="a rig whose measured clock offset is at least this (s) has its points "
+        "moved onto the reference rig's clock before they are fused; None: offsets are only measured")
+    clock_correction_max_s: float = Field(
+        0.5, gt=0.0, description="an offset larger than this (s) is reported, never corrected: a clock that "
+        "far off, or a rig that far behind, is a fault to fix, not a lag to predict across")
 
 
 class WorldTracker:
     """Several rigs' points, one capture time at a time, into one Tracker3D of world tracks."""
 
-    def __init__(self, config: TrackerConfig | None = None, reference_rig: str | None = None) -> None:
-        self.tracker = Tracker3D(config or WorldTrackerConfig())
+    def __init__(self, config: WorldTrackerConfig | None = None, reference_rig: str | None = None) -> None:
+        config = config or WorldTrackerConfig()
+        self.tracker = Tracker3D(config)
         self.clocks = ClockOffsets(reference_rig)
+        self._correction = (config.clock_correction_min_s, config.clock_correction_max_s)
+
+    def corrections_s(self) -> dict[str, float]:
+        """Rig -> the offset (s) its points are moved by now: the measured offsets that are at
+        least clock_correction_min_s and at most clock_correction_max_s."""
+        low, high = self._correction
+        if low is None:
+            return {}
+        return {rig: dt for rig, dt in self.clocks.offsets_s().items() if low <= abs(dt) <= high}
 
     def update(self, t: float, point_sets: list[RigPoints]) -> TrackSnapshot:
         """Advance to capture time ``t`` with each rig's points of that instant, in rig id order
-        (rigs that saw nothing, or whose frame was lost, simply contribute none)."""
+        (rigs that saw nothing, or whose frame was lost, simply contribute none); a rig whose
+        clock offset is corrected (``corrections_s``) is fused on the reference's clock."""
         point_sets = sorted(point_sets, key=lambda p: p.rig_id)
         if len({p.rig_id for p in point_sets}) != len(point_sets):
             raise ValueError(f"one point set per rig, got {[p.rig_id for p in point_sets]}")
-        snapshot = self.tracker.update_sets(t, [(p.positions, p.covariances, p.scores, p.classes) for p in point_sets])
+        corrections = self.corrections_s()
+        snapshot = self.tracker.update_sets(t, [(p.positions, p.covariances, p.scores, p.classes) for p in point_sets],
+                                            [corrections.get(p.rig_id, 0.0) for p in point_sets])
+        # Measured on the points as sent: the correction must not feed its own estimate.
         self.clocks.observe(point_sets, snapshot)
         return snapshot

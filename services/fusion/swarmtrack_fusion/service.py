@@ -11,7 +11,9 @@ in milliseconds (never repeats across restarts, orders like the capture times).
 The numerical work is in ``core`` (the world tracker, clock offsets) and ``align`` (capture-time
 grouping); this module is the bus around them. Each rig's clock is measured against the
 reference rig's from the drones both see; a rig off by more than ``clock_offset_warn_s`` is
-logged and shows in the stats (``clock_offset_ms.<rig>``).
+logged and shows in the stats (``clock_offset_ms.<rig>``), and from
+``tracker.clock_correction_min_s`` on its points are fused on the reference's clock
+(``clock_corrected_ms.<rig>``).
 """
 
 from __future__ import annotations
@@ -165,8 +167,10 @@ class FusionService:
             off = abs(offset) > self.settings.clock_offset_warn_s
             if off != self._warned.get(rig, False):
                 if off:
-                    log.warning("rig %s: clock %+.0f ms off rig %s's (measured on the drones both see)", rig,
-                                offset * 1e3, self.world.clocks.reference)
+                    corrected = rig in self.world.corrections_s()
+                    log.warning("rig %s: clock %+.0f ms off rig %s's (measured on the drones both see)%s", rig,
+                                offset * 1e3, self.world.clocks.reference,
+                                "; its points are fused on the reference's clock" if corrected else "")
                 else:
                     log.info("rig %s: clock back within %.0f ms of rig %s's", rig,
                              self.settings.clock_offset_warn_s * 1e3, self.world.clocks.reference)
@@ -174,6 +178,7 @@ class FusionService:
 
     def _extra_stats(self) -> dict:
         offsets = {f"clock_offset_ms.{rig}": round(v * 1e3, 1) for rig, v in self.world.clocks.offsets_s().items()}
+        offsets |= {f"clock_corrected_ms.{rig}": round(v * 1e3, 1) for rig, v in self.world.corrections_s().items()}
         return {"align.late": self.aligner.late, "align.duplicates": self.aligner.duplicates,
                 "align.incomplete": self.aligner.incomplete, "rigs.alive": len(self._alive),
                 "tracks.alive": self._tracks_alive[0], "tracks.confirmed": self._tracks_alive[1], **offsets}

@@ -85,6 +85,13 @@ class InteractingMultipleModel:
                            np.repeat(measured, MODES, axis=0), np.repeat(measured_covs, MODES, axis=0))
         _combine(tracks, rows)
 
+    def shift(self, tracks: TrackTable, rows: np.ndarray, dt: float) -> None:
+        if not rows.size:
+            return
+        self._set_unset_modes(tracks)
+        kalman.shift_rows(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), dt)
+        _combine(tracks, rows)
+
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         if not rows.size:
             return

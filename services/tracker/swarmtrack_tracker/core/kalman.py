@@ -61,6 +61,19 @@ def initiate(positions: np.ndarray, covariances: np.ndarray, velocity_std: float
     return states, state_covs
 
 
+def shift_rows(states: np.ndarray, state_covs: np.ndarray, rows: np.ndarray, dt: float) -> None:
+    """The tracks ``rows`` moved dt seconds along their velocity with no process noise, in place:
+    x = F x, P = F P F^T (dt < 0: where they were). Shifting by -dt undoes it exactly (F(-dt)
+    is F(dt)'s inverse), so a measurement of an earlier instant updates the track as it was then
+    and the result moves back: the update with H = [I, -dt I], without the process noise
+    of the dt in between."""
+    if not rows.size:
+        return
+    transition = constant_velocity_transition(dt)
+    states[rows] = states[rows] @ transition.T
+    state_covs[rows] = transition @ state_covs[rows] @ transition.T
+
+
 def predict(states: np.ndarray, state_covs: np.ndarray, transition: np.ndarray,
             process_noise: np.ndarray):
     """One prediction step for every track: states (N, 6), state_covs (N, 6, 6)."""

@@ -41,6 +41,11 @@ class MotionModel(Protocol):
         """The tracks ``rows`` (K,) with their matched positions (K, 3), covariances (K, 3, 3), in place."""
         ...
 
+    def shift(self, tracks: TrackTable, rows: np.ndarray, dt: float) -> None:
+        """The tracks ``rows`` moved dt seconds along their motion without process noise, in
+        place; dt < 0: where they were (a sensor whose points are of an earlier instant)."""
+        ...
+
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         """Scale the velocities of the tracks ``rows`` (and their covariance) by ``decay``, in place:
         a lost track's coasting (TrackerConfig.coast_velocity_half_life_s)."""
@@ -66,6 +71,9 @@ class ConstantVelocity:
 
     def update(self, tracks: TrackTable, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
         kalman.update_rows(tracks.states, tracks.state_covs, rows, measured, measured_covs)
+
+    def shift(self, tracks: TrackTable, rows: np.ndarray, dt: float) -> None:
+        kalman.shift_rows(tracks.states, tracks.state_covs, rows, dt)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
         kalman.damp_velocities(tracks.states, tracks.state_covs, rows, decay)

@@ -256,7 +256,7 @@ class Tracker3D:
         track's measurements, so one frame's misreading neither breaks a track nor starts one."""
         return self.update_sets(t, [(positions, covariances, scores, classes)])
 
-    def update_sets(self, t: float, sets) -> TrackSnapshot:
+    def update_sets(self, t: float, sets, lags_s=None) -> TrackSnapshot:
         """``update`` with several sensors' detections of one instant: ``sets`` of (positions,
         covariances, scores, classes), e.g. one per stereo rig, in one world frame.
 
@@ -270,6 +270,15 @@ class Tracker3D:
         ``update`` (births spaced, the surest first, so two rigs' points of one new drone start one
         track). The snapshot's ``det_index`` is the first row matched in the sets' concatenation;
         ``set_det_index`` has each set's row.
+
+        ``lags_s`` (S,), optional: set k shows where things were lags_s[k] seconds before t (a rig
+        whose clock runs late). The sets of one lag are associated and corrected together against
+        the tracks moved back by it (``MotionModel.shift``, no process noise over the lag: the
+        update with H = [I, -lag I]; adding accel_std's over the lag to the points' covariances
+        was tried, docs/fusion.md), then moved forward again; the lags in increasing order, the
+        unlagged sets first (as above), each later group against the tracks the earlier ones
+        corrected. Each group's correction counts as a measurement for the process noise's
+        adaptation. A birth from a lagged set starts where its point is.
         """
         cfg = self.config
         t = float(t)
@@ -293,8 +302,21 @@ class Tracker3D:
         self._resuming = False
         self._tracks.ages += 1
 
-        per_set = [self._associate(positions, covariances, scores) for positions, covariances, scores, _ in checked]
-        matched = self._measure(checked, per_set)
+        lags = np.zeros(len(checked)) if lags_s is None else np.asarray(lags_s, dtype=float)
+        if lags.shape != (len(checked),) or not np.all(np.isfinite(lags)):
+            raise ValueError(f"lags_s must be one finite lag per set ({len(checked)}), got {lags_s!r}")
+        per_set: list = [None] * len(checked)
+        matched = np.zeros(len(self._tracks), dtype=bool)
+        every_track = np.arange(len(self._tracks))
+        for lag in sorted(set(lags.tolist()), key=lambda lag: (lag != 0.0, lag)):  # the unlagged sets first
+            group = np.flatnonzero(lags == lag).tolist()
+            if lag:
+                self.motion.shift(self._tracks, every_track, -float(lag))
+            for k in group:
+                per_set[k] = self._associate(*checked[k][:3])
+            matched |= self._measure([checked[k] for k in group], [per_set[k] for k in group])
+            if lag:
+                self.motion.shift(self._tracks, every_track, float(lag))
         keep = self._advance_lifecycle(matched, t)
 
         positions, covariances, scores, classes = checked[0] if len(checked) == 1 else (
