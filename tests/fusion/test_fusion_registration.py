@@ -118,6 +118,34 @@ def test_recovers_the_transform_of_a_shuffled_swarm(seed):
 
 
 @pytest.mark.parametrize("seed", range(3))
+def test_a_rig_whose_clock_runs_late_is_registered_with_its_offset(seed):
+    """B stamps t + 0.12 s what it saw at t: the offset is found (within 5 ms), the fit is as good
+    as on a shared clock; taken as shared, the same tracks leave a residual of speed x 0.12 s and
+    a worse fit. On a shared clock the estimate is about 0."""
+    scene = make_scene(seed)
+    shared = register(scene.reference, scene.other)
+    assert abs(shared.clock_offset_s) < 0.004, shared.clock_offset_s
+    late_s = 0.12
+    scene.other = {track_id: TrackSeries(series.times_s + late_s, series.positions_m)
+                   for track_id, series in scene.other.items()}
+    registration = register(scene.reference, scene.other)
+    assert registration.clock_offset_s == pytest.approx(late_s, abs=0.005)
+    assert_recovers(scene, registration, common=8)
+    as_shared = register(scene.reference, scene.other, RegistrationSettings(estimate_clock_offset=False))
+    assert as_shared.clock_offset_s is None
+    assert as_shared.rms_residual_m > 1.5 * registration.rms_residual_m, (as_shared, registration)
+    with pytest.raises(ValueError, match="max_clock_offset_s"):
+        register(scene.reference, scene.other, RegistrationSettings(max_clock_offset_s=0.05))
+
+
+def test_drones_that_hardly_move_leave_the_clock_offset_unknown():
+    scene = make_scene(0)
+    registration = register(scene.reference, scene.other, RegistrationSettings(min_clock_motion=1e6))
+    assert registration.clock_offset_s is None
+    assert_recovers(scene, registration, common=8)
+
+
+@pytest.mark.parametrize("seed", range(3))
 def test_wrong_speed_pairs_and_glitches_do_not_move_the_fit(seed):
     """Drones in twos on one path (the speed profiles cannot tell twins apart, so the speed
     assignment pairs some wrongly) and 3 % of B's samples off by 0.6 m (a wrong detection): the
@@ -248,6 +276,8 @@ def test_register_command_on_json_lines_files(tmp_path, capsys):
     assert code == 0, out
     assert_rig_file_maps_b_onto_a(tmp_path / "rigB.registered.json", true_rig)
     assert "registered rigB onto rigA: RMS residual 0.0" in out and point_pairs_printed(out, 8) > 900
+    offset_ms = float(re.search(r"rigB's clock: ([+-]\d+) ms off rigA's", out).group(1))
+    assert abs(offset_ms) <= 4, out  # the scene's rigs share a clock
 
 
 def test_swarmtrack_register_as_a_process_on_a_recording(tmp_path):

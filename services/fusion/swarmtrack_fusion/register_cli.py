@@ -14,7 +14,8 @@ either rig or both. Only confirmed, measured states count (a predicted position 
 guess).
 
 The rig file is written again to ``--out`` with its pose composed with the fit
-(``registration.registered_rig``); the residual and the pairs used are printed. Exit status 0
+(``registration.registered_rig``); the residual, the pairs used and the rig's clock offset
+against the reference's (``Registration.clock_offset_s``) are printed. Exit status 0
 when registered, 1 when the tracks do not determine the pose (too few common tracks, a
 degenerate layout: the message says which), 2 when the input cannot be read.
 """
@@ -246,6 +247,13 @@ def main(argv: list[str] | None = None) -> int:
           f"({args.reference}:{args.rig} ids {pairs})")
     print(f"{args.rig}'s pose turned {registration.rotation_deg:.2f} deg "
           f"and moved {moved:.3f} m from {args.rig_file}'s; written to {out}")
+    offset = registration.clock_offset_s
+    if offset is None:
+        print(f"{args.rig}'s clock: the drones moved too little to tell it from {args.reference}'s")
+    else:
+        # The same sign and words as the fusion's report (it measures and corrects at run time).
+        print(f"{args.rig}'s clock: {offset * 1e3:+.0f} ms off {args.reference}'s (positive: {args.rig}'s "
+              "stamps are late); the fit took it out")
     return 0
 
 

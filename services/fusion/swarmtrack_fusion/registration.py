@@ -19,8 +19,14 @@ is which of the other (track ids are per rig):
    simultaneous points until the pairs settle; then trimmed least squares drops the point pairs
    whose residual exceeds ``trim_factor`` times the median (a glitch, a stretch on a wrong drone).
 
-Both rigs must share a clock: a rig whose clock is off by dt leaves a residual of about
-speed * dt. Pure numerics: no I/O (``register_cli`` reads the tracks and writes the rig file).
+5. the clocks: a rig whose stamps run late by dt shows where a drone was dt earlier, so under the
+   fit its points lie about -v dt from the reference's (v the drone's velocity). The least-squares
+   dt over the kept pairs is taken off the other rig's times and steps 1-4 run again, until dt
+   settles (``clock_tolerance_s``); ``Registration.clock_offset_s`` is the total, positive when
+   the other rig's stamps are late (the fusion's convention: it then fuses that rig on the
+   reference's clock). Without it an offset leaves a residual of about speed * dt and bends the fit.
+
+Pure numerics: no I/O (``register_cli`` reads the tracks and writes the rig file).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -81,9 +87,16 @@ class RegistrationSettings:
     candidates_per_track: int = 3  # other-rig tracks proposed for each reference track
     max_hypotheses: int = 500
     trim_factor: float = 3.0  # point pairs (and track pairs) beyond this times the median residual (distance) are dropped
+    estimate_clock_offset: bool = True  # step 5 of the module's text; False: the clocks are taken as shared
+    max_clock_offset_s: float = 1.0  # an estimate beyond this is an error (the rigs' tracks hardly overlap in time)
+    clock_tolerance_s: float = 0.001  # step 5 stops once an iteration moves dt by less than this
+    # sum of |v|^2 over the kept point pairs, (m/s)^2, below which the drones moved too little to
+    # tell a clock offset (10: a thousand pairs at 0.1 m/s; 1 cm of noise then gives dt to ~3 ms)
+    min_clock_motion: float = 10.0
 
     def __post_init__(self) -> None:
-        positive = ("max_gap_s", "min_duration_s", "speed_lag_s", "gate_m", "min_spread_m", "trim_factor")
+        positive = ("max_gap_s", "min_duration_s", "speed_lag_s", "gate_m", "min_spread_m", "trim_factor",
+                    "max_clock_offset_s", "clock_tolerance_s", "min_clock_motion")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, not {getattr(self, name)}")
@@ -103,6 +116,10 @@ class Registration:
     rms_residual_m: float  # over the point pairs kept
     point_pairs: int  # simultaneous (reference, other) positions the fit used
     track_pairs: tuple[tuple[int, int], ...]  # (reference id, other id) pairs those came from
+    # s, positive: the other rig's stamps are late (it says t for what happened at t - dt); its
+    # times were taken as t - dt for the fit. None: not estimated (settings) or the drones moved
+    # too little to tell.
+    clock_offset_s: float | None = None
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) points in the other rig's frame -> (N, 3) in the reference's."""
@@ -332,12 +349,60 @@ def _trimmed_fit(source: np.ndarray, target: np.ndarray, trim_factor: float) -> 
 
 
 def register(reference: RigTracks, other: RigTracks, settings: RegistrationSettings | None = None) -> Registration:
-    """The transform mapping ``other``'s positions onto ``reference``'s (see the module's text).
+    """The transform mapping ``other``'s positions onto ``reference``'s, and the other rig's clock
+    offset (see the module's text).
 
-    ValueError, saying what is missing, when the rigs share too little time or too few tracks, or
-    when the common points do not determine a rotation (all on one line).
+    ValueError, saying what is missing, when the rigs share too little time or too few tracks, when
+    the common points do not determine a rotation (all on one line), or when the clock offset comes
+    out beyond ``max_clock_offset_s``.
     """
     settings = settings or RegistrationSettings()
+    registration, problem, pairs = _register_on_shared_clock(reference, other, settings)
+    if not settings.estimate_clock_offset:
+        return registration
+    offset = 0.0
+    for _ in range(10):
+        step = _clock_offset(problem, pairs, registration, settings)
+        if step is None:
+            return registration
+        offset += step
+        if abs(offset) > settings.max_clock_offset_s:
+            raise ValueError(f"the other rig's clock comes out {offset:+.3f} s off the reference's, beyond "
+                             f"max_clock_offset_s={settings.max_clock_offset_s} s: are these the same drones at "
+                             "the same times?")
+        shifted = {track_id: TrackSeries(series.times_s - offset, series.positions_m)
+                   for track_id, series in other.items()}
+        registration, problem, pairs = _register_on_shared_clock(reference, shifted, settings)
+        if abs(step) < settings.clock_tolerance_s:
+            break
+    return replace(registration, clock_offset_s=offset)
+
+
+def _clock_offset(problem: _Problem, pairs: list[tuple[int, int]], registration: Registration,
+                  settings: RegistrationSettings) -> float | None:
+    """The least-squares dt of r = -v dt over the pairs' simultaneous points (r: the other rig's
+    point under the fit minus the reference's, v: the reference track's velocity, from positions
+    ``speed_lag_s`` apart); None when the drones moved too little (``min_clock_motion``)."""
+    lag = max(1, round(settings.speed_lag_s / problem.step_s))
+    if 2 * lag >= problem.reference.shape[1]:
+        return None
+    vv = vr = 0.0
+    for a, b in pairs:
+        reference = problem.reference[a]
+        velocity = (reference[2 * lag:] - reference[:-2 * lag]) / (2 * lag * problem.step_s)  # (G - 2 lag, 3)
+        residual = (_transformed(problem.other[b], registration.rotation, registration.translation)
+                    - reference)[lag:-lag]
+        both = np.isfinite(velocity[:, 0]) & np.isfinite(residual[:, 0])
+        # Only residuals the fit kept: a glitch or a stretch on a wrong drone would read as an offset.
+        both &= np.linalg.norm(np.where(both[:, None], residual, 0.0), axis=1) <= settings.gate_m
+        vv += float(np.einsum("gi,gi->", velocity[both], velocity[both]))
+        vr += float(np.einsum("gi,gi->", velocity[both], residual[both]))
+    return -vr / vv if vv >= settings.min_clock_motion else None
+
+
+def _register_on_shared_clock(reference: RigTracks, other: RigTracks, settings: RegistrationSettings
+                              ) -> tuple[Registration, _Problem, list[tuple[int, int]]]:
+    """Steps 1-4 of the module's text: the fit, the resampled tracks it rests on and its pairs."""
     problem = _Problem(reference, other, settings)
     rotation, translation = max(problem.hypotheses(), key=lambda fit: problem.score(*fit))
     pairs: list[tuple[int, int]] = []
@@ -359,4 +424,4 @@ def register(reference: RigTracks, other: RigTracks, settings: RegistrationSetti
     return Registration(
         rotation=rotation, translation=translation, rms_residual_m=float(np.sqrt(np.mean(residuals ** 2))),
         point_pairs=int(keep.sum()),
-        track_pairs=tuple((problem.reference_ids[a], problem.other_ids[b]) for a, b in pairs))
+        track_pairs=tuple((problem.reference_ids[a], problem.other_ids[b]) for a, b in pairs)), problem, pairs
