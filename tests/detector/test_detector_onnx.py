@@ -173,8 +173,9 @@ def test_native_resize_runs_frames_unscaled_and_boxes_stay_in_frame_pixels():
     left[80:92, 150:170] = 30  # a small dark object
     right = np.roll(left, -6, axis=1)
     shapes = {}
-    for mode in ("native", "letterbox"):
-        backend = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize=mode, score_threshold=0.01))
+    for mode in ("native", "letterbox"):  # one pass (the large-object pass: its own test)
+        backend = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize=mode,
+                                            score_threshold=0.01, large_object_pass=False))
         spy = CountingSession(backend._session)
         backend._session = spy
         backend.detect_pair(left, right)
@@ -190,11 +191,52 @@ def test_native_resize_runs_frames_unscaled_and_boxes_stay_in_frame_pixels():
     direct = decode_outputs(raw, "yolov6", 1, 0.01)[0]
     # merge_nested off: the top box must be the graph's own, not one folded with its neighbours
     native = create_backend(OnnxConfig(model_path=SHIPPED_MODEL, execution_provider="cpu", resize="native",
-                                       score_threshold=0.01, merge_nested=False))
+                                       score_threshold=0.01, merge_nested=False, large_object_pass=False))
     found = native.detect(left)
     assert len(found) > 0
     top = direct.boxes[int(np.argmax(direct.scores))]
     np.testing.assert_allclose(found[0, :4], np.clip(top, 0, [330, 200, 330, 200]), atol=1e-3)
+
+
+def test_the_large_object_pass_finds_drones_too_big_for_the_model_and_only_native_models_run_it():
+    """Two 60 cm drones 1-2 m from the camera (230-290 px across, more than twice the largest the
+    shipped model learnt): the full-resolution pass finds none of them; with the manifest's
+    half-scale pass every one is found (IoU >= 0.5 at score >= 0.3). The pass runs at half the
+    frame's size, and ROI mode's tiles (propose_batch) and letterboxed models run one pass."""
+    from swarmtrack_camera.sim import Simulator
+    from swarmtrack_camera.sim.scenario import Scenario
+    from swarmtrack_detector.backends import SHIPPED_INT8_MODEL
+
+    scenario = Scenario.model_validate({
+        "name": "close", "seed": 4, "n_drones": 2, "fps": 25, "duration_s": 10,
+        "volume": {"size_m": 1.2, "centre": [0, 0, 0]}, "drone": {"size_m": 0.6},
+        "camera": {"distance_m": 1.4, "width": 800, "height": 800, "fx": 600, "fy": 600, "baseline_m": 0.12},
+        "background": {"type": "clouds", "cloud_cover": 0.45}, "noise": {"sigma": 2.0}})
+    sim = Simulator(scenario, scenario.build_rig())
+    frames = [sim.step() for _ in range(40)][::5]
+    found = {}
+    for large in (True, False):
+        backend = create_backend(OnnxConfig(model_path=SHIPPED_INT8_MODEL, execution_provider="cpu",
+                                            intra_op_threads=1, large_object_pass=large))
+        assert (backend.large_object_pass is not None) == large
+        spy = CountingSession(backend._session)
+        backend._session = spy
+        hits = sizes = 0
+        for frame in frames:
+            rows = backend.detect(frame.left)
+            rows = rows[(rows[:, 4] >= 0.3) & (rows[:, 5] == 0)]
+            for box in frame.boxes_left[~np.isnan(frame.boxes_left).any(axis=1)].astype(np.float32):
+                sizes += max(box[2] - box[0], box[3] - box[1]) > 200
+                hits += bool(len(rows)) and iou_one_to_many(box, rows[:, :4]).max() >= 0.5
+        found[large] = (hits, sizes)
+        assert spy.shapes[:2] == ([(1, 3, 800, 800), (1, 3, 400, 400)] if large else [(1, 3, 800, 800)] * 2)
+        if large:  # ROI tiles: one pass
+            spy.shapes.clear()
+            backend.propose_batch([frames[0].left[:320, :320]])
+            assert spy.shapes == [(1, 3, 320, 320)]
+    assert found == {True: (16, 16), False: (0, 16)}, found
+    letterboxed = create_backend(OnnxConfig(model_path=SHIPPED_INT8_MODEL, execution_provider="cpu", resize="letterbox"))
+    assert letterboxed.large_object_pass is None
 
 
 def test_native_resize_needs_a_graph_with_dynamic_size(tmp_path):

@@ -48,6 +48,17 @@ class Normalisation(BaseModel):
         return value
 
 
+class LargeObjectPass(BaseModel):
+    """A second pass of the whole frame, downscaled, for objects larger than the model learnt."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    scale: float = Field(gt=0.0, lt=1.0, description="the second pass's frame scale")
+    # Boxes of the second pass whose longer side (full-resolution px) is under this are left to the
+    # full-resolution pass, which places small objects better.
+    min_px: float = Field(gt=0.0)
+
+
 class ModelManifest(BaseModel):
     """Optional JSON file next to a model (``<model>.json``) describing how to feed and read it.
 
@@ -83,6 +94,10 @@ class ModelManifest(BaseModel):
     score_threshold: float | None = Field(None, ge=0.0, le=1.0)
     # A second look at every box (swarmtrack_detector.verifier); None: the model's own classes.
     verifier: VerifierManifest | None = None
+    # Native-resolution models only: the frame is also run at ``scale``, and that pass's boxes of
+    # at least ``min_px`` join the full pass's before NMS (a drone close to the camera is bigger
+    # than any the model was trained on). None: one pass.
+    large_object_pass: LargeObjectPass | None = None
 
     @classmethod
     def load(cls, path: str | Path) -> "ModelManifest":

@@ -152,6 +152,9 @@ class OnnxConfig(BackendConfigBase):
     # Run the crop classifier the manifest names (its "verifier"), if it names one: it gives each
     # box its class and scales its score (swarmtrack_detector.verifier). Off: the model's own.
     verify: bool = True
+    # Run the manifest's second, downscaled pass for large objects (its "large_object_pass"), if
+    # it names one (native resolution only). Off: one pass at full resolution.
+    large_object_pass: bool = True
 
 
 DetectorConfig = Annotated[Union[ClassicalConfig, OnnxConfig], Field(discriminator="type")]

@@ -9,6 +9,7 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from swarmtrack_shared import schemas
@@ -17,6 +18,7 @@ from swarmtrack_detector.backends import DEFAULT_NMS_IOU, DetectorBackend, OnnxC
 from swarmtrack_detector.verifier import CropVerifier
 from swarmtrack_detector.yolo import (
     END2END_OUTPUT_NAMES,
+    LargeObjectPass,
     Layout,
     ModelManifest,
     decode_outputs,
@@ -125,10 +127,11 @@ class OnnxBackend(DetectorBackend):
             bus_ids = {name: index for index, name in enumerate(schemas.OBJECT_CLASSES)}
             self.verifier = CropVerifier(self.manifest.verifier, model_path.parent, bus_ids)
         log.info(
-            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, nested %s, score floor %s, providers %s, verifier %s",
+            "ONNX model %s: input %s (%s), layout %s, NMS IoU %s, nested %s, score floor %s, providers %s, verifier %s, "
+            "large-object pass %s",
             model_path, self.input_hw, self.resize, self.layout, self.nms_iou, self.nested_overlap, config.score_threshold,
             self.providers,
-            self.verifier.path if self.verifier else None,
+            self.verifier.path if self.verifier else None, self.large_object_pass,
         )
 
     @property
@@ -172,31 +175,63 @@ class OnnxBackend(DetectorBackend):
         return outputs
 
     def detect_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        return self._detect_batch(images, verify=True)
+        return self._detect_batch(images, verify=True, large=self.large_object_pass)
 
     def propose_batch(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """The model's boxes without the verifier (ROI tiles: it looks at the merged boxes in the frame)."""
-        return self._detect_batch(images, verify=False)
+        """The model's boxes without the verifier (ROI tiles: it looks at the merged boxes in the
+        frame) and without the large-object pass (each tile is cut at the scale its drones need)."""
+        return self._detect_batch(images, verify=False, large=None)
 
     def verify_frame(self, image: np.ndarray, rows: np.ndarray) -> np.ndarray:
         return rows if self.verifier is None else self._verified(image, rows)
 
-    def _detect_batch(self, images: Sequence[np.ndarray], verify: bool) -> list[np.ndarray]:
+    @property
+    def large_object_pass(self) -> LargeObjectPass | None:
+        """The manifest's second, downscaled pass, unless the config turns it off or the model is
+        letterboxed (every frame is then resized to the input anyway)."""
+        if not self.config.large_object_pass or self.resize != "native":
+            return None
+        return self.manifest.large_object_pass
+
+    def _candidates(self, images: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]]:
+        """One pass of the model: per image, (boxes (N, 4) in its pixels, scores, class ids,
+        whether the graph did the NMS)."""
+        batch, transforms = preprocess(
+            images, None if self.resize == "native" else self.input_hw, self.manifest.normalisation,
+            self.manifest.pad_value, self.manifest.size_multiple,
+        )
+        outputs = self._run(batch)
+        assert self.layout is not None
+        # Outputs may cover padding items of a fixed batch: decode only the real ones.
+        candidates = decode_outputs(outputs, self.layout, self._fixed_batch or len(images), self.config.score_threshold)
+        return [(transform.to_original(cand.boxes), cand.scores, cand.class_ids, cand.nms_done)
+                for cand, transform in zip(candidates[: len(images)], transforms)]
+
+    def _large_candidates(self, images: Sequence[np.ndarray], large: LargeObjectPass):
+        """The downscaled pass: per image its boxes of at least ``large.min_px``, in the image's pixels."""
+        small = [cv2.resize(image, (max(1, round(image.shape[1] * large.scale)), max(1, round(image.shape[0] * large.scale))),
+                            interpolation=cv2.INTER_AREA) for image in images]
+        out = []
+        for image, small_image, (boxes, scores, class_ids, nms_done) in zip(images, small, self._candidates(small)):
+            boxes = boxes * np.array([image.shape[1] / small_image.shape[1], image.shape[0] / small_image.shape[0]] * 2,
+                                     dtype=np.float32)
+            big = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) >= large.min_px
+            out.append((boxes[big], scores[big], class_ids[big], nms_done))
+        return out
+
+    def _detect_batch(self, images: Sequence[np.ndarray], verify: bool, large: LargeObjectPass | None
+                      ) -> list[np.ndarray]:
         results: list[np.ndarray] = []
         for start in range(0, len(images), self._max_batch):
             chunk = images[start : start + self._max_batch]
-            batch, transforms = preprocess(
-                chunk, None if self.resize == "native" else self.input_hw, self.manifest.normalisation,
-                self.manifest.pad_value, self.manifest.size_multiple,
-            )
-            outputs = self._run(batch)
-            assert self.layout is not None
-            # Outputs may cover padding items of a fixed batch: decode only the real ones.
-            run_batch = self._fixed_batch or len(chunk)
-            candidates = decode_outputs(outputs, self.layout, run_batch, self.config.score_threshold)
-            for image, cand, transform in zip(chunk, candidates[: len(chunk)], transforms):
-                boxes = transform.to_original(cand.boxes)
-                rows = self._select(boxes, cand.scores, cand.class_ids, apply_nms=not cand.nms_done,
+            passes = [self._candidates(chunk)]
+            if large is not None:
+                passes.append(self._large_candidates(chunk, large))
+            for image, *found in zip(chunk, *passes):
+                boxes, scores, class_ids = (np.concatenate([f[i] for f in found]) for i in range(3))
+                # The passes' boxes of one object overlap: one NMS over both (the graph's own NMS, if
+                # it has one, saw one pass only).
+                rows = self._select(boxes, scores, class_ids, apply_nms=len(found) > 1 or not found[0][3],
                                     filter_classes=self.verifier is None)
                 results.append(rows if self.verifier is None or not verify else self._verified(image, rows))
         return results
