@@ -62,6 +62,7 @@ def test_low_scores_start_nothing_and_a_rig_given_twice_is_refused():
     faint = RigPoints("rig1", 0.0, np.zeros((1, 3)), rig_covariance(0)[None], np.array([0.05]), np.zeros(1, np.int64))
     world = WorldTracker()
     assert len(world.update(0.0, [faint])) == 0
+    assert len(world.update(0.02, [])) == 0  # an instant no rig saw anything of
     with pytest.raises(ValueError, match="one point set per rig"):
         world.update(0.04, [faint, faint])
     with pytest.raises(ValueError, match="must agree"):

@@ -169,7 +169,7 @@ class WorldTracker:
             raise ValueError(f"one point set per rig, got {[p.rig_id for p in point_sets]}")
         corrections = self.corrections_s()
         snapshot = self.tracker.update_sets(t, [(p.positions, p.covariances, p.scores, p.classes) for p in point_sets],
-                                            [corrections.get(p.rig_id, 0.0) for p in point_sets])
+                                            [corrections.get(p.rig_id, 0.0) for p in point_sets] if point_sets else None)
         # Measured on the points as sent: the correction must not feed its own estimate.
         self.clocks.observe(point_sets, snapshot)
         return snapshot
