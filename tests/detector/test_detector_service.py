@@ -160,3 +160,22 @@ def test_a_roi_worker_tiles_its_frames_guided_by_its_pool(router_endpoint, far_h
         assert [m.seq for m in ours] == [0, 13, 14]
         assert all(len(m.left) >= 25 for m in ours)
         assert all(d.disparity_px is not None for d in ours[-1].left if d.score > 0.7)
+
+
+def test_a_backend_setting_from_the_environment_without_a_type_is_the_default_backends(monkeypatch):
+    """SWARMTRACK_DETECTOR_BACKEND__MERGE_NESTED=false alone (no __TYPE) turns the default ONNX
+    backend's fold off; a type still picks another backend; a bad value names the field."""
+    from swarmtrack_detector.backends import ClassicalConfig, OnnxConfig
+
+    monkeypatch.setenv("SWARMTRACK_DETECTOR_BACKEND__MERGE_NESTED", "false")
+    monkeypatch.setenv("SWARMTRACK_DETECTOR_BACKEND__LARGE_OBJECT_PASS", "false")
+    backend = DetectorSettings().backend
+    assert isinstance(backend, OnnxConfig) and not backend.merge_nested and not backend.large_object_pass
+    monkeypatch.delenv("SWARMTRACK_DETECTOR_BACKEND__MERGE_NESTED")
+    monkeypatch.delenv("SWARMTRACK_DETECTOR_BACKEND__LARGE_OBJECT_PASS")
+    monkeypatch.setenv("SWARMTRACK_DETECTOR_BACKEND__TYPE", "classical")
+    assert isinstance(DetectorSettings().backend, ClassicalConfig)
+    monkeypatch.delenv("SWARMTRACK_DETECTOR_BACKEND__TYPE")
+    monkeypatch.setenv("SWARMTRACK_DETECTOR_BACKEND__INTRA_OP_THREADS", "-1")
+    with pytest.raises(ValueError, match="intra_op_threads"):
+        DetectorSettings()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from swarmtrack_shared.bus import BusSettings
@@ -49,6 +49,15 @@ class DetectorSettings(BaseSettings):
     inbox_size: int = Field(4, ge=1, description="frames held while busy; the oldest is dropped beyond")
     drain_timeout_s: float = Field(2.0, ge=0, description="on stop, time to finish frames already received")
     stats_interval_s: float = Field(10.0, ge=0)
+
+    @field_validator("backend", mode="before")
+    @classmethod
+    def _settings_without_a_type_are_the_default_backends(cls, value):
+        # SWARMTRACK_DETECTOR_BACKEND__MERGE_NESTED=false arrives as {"merge_nested": "false"}, no
+        # "type": it overrides a setting of the default backend (onnx), it does not pick another.
+        if isinstance(value, dict) and "type" not in value:
+            return {"type": OnnxConfig().type, **value}
+        return value
 
     @model_validator(mode="after")
     def _left_only_needs_disparities(self) -> "DetectorSettings":
