@@ -175,14 +175,12 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
 
 def _late_frame(recording: Recording, seq: int, late: int) -> PointsFrame:
     """The rig's frame seq, showing what it saw ``late`` frames before (none before its first)."""
-    frame = PointsFrame.from_message(recording.points[seq])
-    if not late:
-        return frame
-    if seq - late not in recording.points:
-        return dataclasses.replace(frame, positions=frame.positions[:0], covariances=frame.covariances[:0],
-                                   scores=frame.scores[:0], left_boxes=frame.left_boxes[:0],
-                                   right_boxes=frame.right_boxes[:0])
-    return dataclasses.replace(PointsFrame.from_message(recording.points[seq - late]), seq=seq, t=frame.t)
+    message = recording.points[seq]
+    if late:
+        seen = recording.points.get(seq - late)
+        points = seen.points if seen is not None else []
+        message = message.model_copy(update={"points": points})
+    return PointsFrame.from_message(message)
 
 
 def one_instant(frames: list[PointsFrame]) -> list[PointsFrame]:

@@ -147,15 +147,13 @@ class WorldTracker:
     """Several rigs' points, one capture time at a time, into one Tracker3D of world tracks."""
 
     def __init__(self, config: WorldTrackerConfig | None = None, reference_rig: str | None = None) -> None:
-        config = config or WorldTrackerConfig()
-        self.tracker = Tracker3D(config)
+        self.tracker = Tracker3D(config or WorldTrackerConfig())
         self.clocks = ClockOffsets(reference_rig)
-        self._correction = (config.clock_correction_min_s, config.clock_correction_max_s)
 
     def corrections_s(self) -> dict[str, float]:
         """Rig -> the offset (s) its points are moved by now: the measured offsets that are at
         least clock_correction_min_s and at most clock_correction_max_s."""
-        low, high = self._correction
+        low, high = self.tracker.config.clock_correction_min_s, self.tracker.config.clock_correction_max_s
         if low is None:
             return {}
         return {rig: dt for rig, dt in self.clocks.offsets_s().items() if low <= abs(dt) <= high}

@@ -86,17 +86,18 @@ class InteractingMultipleModel:
         _combine(tracks, rows)
 
     def shift(self, tracks: TrackTable, rows: np.ndarray, dt: float) -> None:
-        if not rows.size:
-            return
-        self._set_unset_modes(tracks)
-        kalman.shift_rows(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), dt)
-        _combine(tracks, rows)
+        self._on_each_mode(tracks, rows, kalman.shift_rows, dt)
 
     def damp_velocities(self, tracks: TrackTable, rows: np.ndarray, decay: float) -> None:
+        self._on_each_mode(tracks, rows, kalman.damp_velocities, decay)
+
+    def _on_each_mode(self, tracks: TrackTable, rows: np.ndarray, step, value: float) -> None:
+        """A kalman.py step ``step(states, state_covs, rows, value)`` on both modes of the tracks
+        ``rows``, in place, then their mixture again."""
         if not rows.size:
             return
         self._set_unset_modes(tracks)
-        kalman.damp_velocities(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), decay)
+        step(_flat_states(tracks), _flat_covs(tracks), _mode_rows(rows), value)
         _combine(tracks, rows)
 
     def _set_unset_modes(self, tracks: TrackTable) -> None:
