@@ -107,6 +107,28 @@ def test_a_rig_whose_clock_runs_late_is_measured_against_the_reference():
     assert abs(estimates[0.04] - 0.04) < 0.008, estimates
 
 
+def test_low_score_points_do_not_read_as_a_clock_offset():
+    """Two rigs on one clock; on every other frame rig1 has only low-score points of the drones,
+    each 2 cm behind its drone (a box on part of it). The tracks take them (the low-score stage),
+    but the offset is measured on sure points only: near zero, where with them it reads about
+    10 ms later."""
+    estimates = {}
+    for name, config in (("sure points", WorldTrackerConfig()), ("every point", WorldTrackerConfig(clock_fit_min_score=0.0))):
+        rng = np.random.default_rng(5)
+        world = WorldTracker(config, reference_rig="rig0")
+        for k in range(300):
+            t = k / 25
+            rig1 = (observe("rig1", 0, swarm(t), t, rng) if k % 2 else
+                    observe("rig1", 0, swarm(t - 0.02), t, rng, score=0.3))
+            snap = world.update(t, [observe("rig0", 1, swarm(t), t, rng), rig1])
+        assert len(snap.ids) == 5 and np.all(snap.status == 1), name
+        estimates[name] = world.clocks.offsets_s(min_motion=50.0)["rig1"]  # half the frames: half the motion
+    assert world.clocks.min_score == 0.0 and WorldTracker().clocks.min_score == 0.6
+    # The same noise in both runs (one seed): their difference is what the low-score points add.
+    assert abs(estimates["sure points"]) < 0.005, estimates
+    assert estimates["every point"] - estimates["sure points"] > 0.008, estimates
+
+
 def test_a_late_rig_is_fused_on_the_reference_clock_once_its_offset_is_measured():
     """rig1 shows each instant what happened 80 ms before (8 cm at the swarm's 1 m/s, along
     rig0's precise axes): fused as sent, the tracks are pulled back along the drones' paths;

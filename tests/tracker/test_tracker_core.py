@@ -311,17 +311,19 @@ def test_many_targets_default_gate_has_no_id_switches():
     assert all(original_ids <= set(snapshot.ids.tolist()) for snapshot in snapshots)
 
 
-def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
+@pytest.mark.parametrize("overrides", [{}, {"robust_update_nis": 3.0}], ids=["default", "robust_update"])
+def test_matches_the_filterpy_reference_tracker_on_a_messy_scene(overrides):
     """Batched tracker == per-track filterpy tracker with dense association, field by field,
     on a dense scene with jittered frame times, 10% misses, clutter, mixed scores and
-    occlusions."""
+    occlusions; also with the robust update (a low limit, so that many points are weighted)."""
     rng = np.random.default_rng(21)
     num_targets = 40
     starts = rng.uniform(-1.0, 1.0, (num_targets, 3))
     velocities = rng.normal(0.0, 0.5, (num_targets, 3))
-    fast, reference = Tracker3D(), FilterpyTracker3D()
+    config = TrackerConfig(**overrides)
+    fast, reference, default = Tracker3D(config), FilterpyTracker3D(config), Tracker3D()
     t = 0.0
-    saw_lost = saw_low_match = saw_held_back = False
+    saw_lost = saw_low_match = saw_held_back = differs_from_default = False
     for frame in range(80):
         t += FRAME_DT * rng.uniform(0.8, 1.2)
         visible = rng.random(num_targets) > 0.1
@@ -334,6 +336,9 @@ def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
         positions, covs, scores, _ = detections(rng, np.concatenate([truth, clutter]), scores)
         got = fast.update(t, positions, covs, scores)
         expected = reference.update(t, positions, covs, scores)
+        plain = default.update(t, positions, covs, scores)
+        differs_from_default |= (plain.positions.shape != got.positions.shape
+                                 or not np.allclose(plain.positions, got.positions, rtol=0, atol=1e-9))
         for name in ("ids", "status", "ages", "hits", "last_seen", "predicted", "det_index",
                      "reported"):
             np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), name)
@@ -345,6 +350,7 @@ def test_matches_the_filterpy_reference_tracker_on_a_messy_scene():
         matched = got.det_index[got.det_index >= 0]
         saw_low_match |= bool(np.any(scores[matched] < 0.6))
     assert saw_lost and saw_low_match and saw_held_back
+    assert differs_from_default == bool(overrides)
 
 
 def test_timestamps_must_increase():
@@ -665,3 +671,61 @@ def test_update_sets_with_no_set_predicts_and_counts_a_miss():
         tracker.update(k / 25, np.array([[0.0, 0, 0], [1.0, 0, 0]]) + 0.01 * k, cov, np.full(2, 0.9))
     snapshot = tracker.update_sets(5 / 25, [])
     assert len(snapshot) == 2 and np.all(snapshot.status == 2) and np.all(snapshot.det_index == -1)
+
+
+def straight_flyer_then(tracker: Tracker3D, last_sets, frames: int = 30):
+    """A drone at 1 m/s along x measured to 1 cm for ``frames`` frames, then the sets
+    ``last_sets(truth)`` (update_sets' (positions, covariances, scores, classes)) one frame later;
+    returns (snapshot, truth of that frame)."""
+    rng = np.random.default_rng(11)
+    cov = (np.eye(3) * 1e-4)[None]
+    for k in range(frames):
+        t = k * FRAME_DT
+        tracker.update(t, np.array([[t, 0.0, 3.0]]) + rng.normal(0, 0.01, (1, 3)), cov, np.array([0.9]))
+    t = frames * FRAME_DT
+    truth = np.array([t, 0.0, 3.0])
+    return tracker.update_sets(t, last_sets(truth)), truth
+
+
+def test_robust_update_keeps_an_outlier_on_its_track_but_barely_moves_it():
+    """A point 8 cm off a 1 cm-confident track passes the (scaled) gate: as given, it drags the
+    track by centimetres; with robust_update_nis its covariance is inflated by NIS / limit, the
+    track keeps it (same id, measured) and moves about half as far. The process noise adapts to
+    the point as given either way."""
+    cov = (np.eye(3) * 1e-4)[None]
+
+    def outlier(truth):
+        return [(truth[None] + np.array([0.0, 0.08, 0.0]), cov, np.array([0.9]), None)]
+
+    plain_tracker, robust_tracker = Tracker3D(), Tracker3D(TrackerConfig(robust_update_nis=7.81))
+    plain, truth = straight_flyer_then(plain_tracker, outlier)
+    robust, _ = straight_flyer_then(robust_tracker, outlier)
+    for snapshot in (plain, robust):
+        assert snapshot.ids.tolist() == [1] and snapshot.det_index.tolist() == [0]
+    plain_off = np.linalg.norm(plain.positions[0] - truth)
+    robust_off = np.linalg.norm(robust.positions[0] - truth)
+    assert plain_off > 0.03, plain_off
+    assert robust_off < 0.6 * plain_off, (robust_off, plain_off)
+    np.testing.assert_allclose(robust_tracker._tracks.accel_scale, plain_tracker._tracks.accel_scale)
+
+
+def test_robust_update_leaves_points_within_the_limit_as_given_and_weighs_each_rigs_point():
+    """A point its track expects is taken as given (the same state as without the rule); of two
+    rigs' points of one drone, only the far one is inflated, so the fused track stays near the
+    good one."""
+    cov = (np.eye(3) * 1e-4)[None]
+    good = lambda truth: [(truth[None], cov, np.array([0.9]), None)]  # noqa: E731
+    plain, _ = straight_flyer_then(Tracker3D(), good)
+    robust, _ = straight_flyer_then(Tracker3D(TrackerConfig(robust_update_nis=7.81)), good)
+    np.testing.assert_allclose(robust.positions, plain.positions, rtol=0, atol=1e-12)
+
+    def two_rigs(truth):
+        return [(truth[None], cov, np.array([0.9]), None),
+                (truth[None] + np.array([0.0, 0.08, 0.0]), cov, np.array([0.9]), None)]
+
+    fused_plain, truth = straight_flyer_then(Tracker3D(), two_rigs)
+    fused_robust, _ = straight_flyer_then(Tracker3D(TrackerConfig(robust_update_nis=7.81)), two_rigs)
+    assert fused_robust.set_det_index[:, 0].tolist() == [0, 0]  # both rigs' points measured it
+    assert np.linalg.norm(fused_plain.positions[0] - truth) > 0.02
+    assert np.linalg.norm(fused_robust.positions[0] - truth) < 0.4 * np.linalg.norm(fused_plain.positions[0] - truth)
+

@@ -16,9 +16,9 @@ points (``Tracker3D.update_sets``, the multi-sensor update). Merging the rigs' p
 one point per drone first was measured too and lost identities where drones cross (a point one
 rig merged from two drones pairs with the wrong point of the other): docs/fusion.md.
 
-``ClockOffsets``: where one track took a point of the reference rig and one of another rig, their
-difference against the track's velocity estimates that rig's clock offset (a rig whose stamps run
-late by dt reports where the drone was dt earlier: d = -v dt). Once a rig's offset is known
+``ClockOffsets``: where one track took a sure point (``clock_fit_min_score``) of the reference rig
+and one of another rig, their difference against the track's velocity estimates that rig's clock
+offset (a rig whose stamps run late by dt reports where the drone was dt earlier: d = -v dt). Once a rig's offset is known
 (``WorldTrackerConfig.clock_correction_min_s``), its points are moved onto the reference's clock
 before they are fused: they are taken as measurements of where the drones were dt before the
 instant (``Tracker3D.update_sets``' lags: the update with H = [I, -dt I]). Moving each point
@@ -78,6 +78,7 @@ class ClockOffsets:
     reference: str | None  # None: not known yet (nothing is measured until it is set)
     decay: float = 0.98
     min_hits: int = 10  # measurements before a track's velocity is trusted
+    min_score: float = 0.0  # only points both rigs scored at least this are compared
     _vd: dict[str, float] = field(default_factory=dict)  # sum of v . d
     _vv: dict[str, float] = field(default_factory=dict)  # sum of v . v
     _pairs: dict[str, float] = field(default_factory=dict)  # decayed count of pairs
@@ -105,6 +106,10 @@ class ClockOffsets:
             both = settled & (rows >= 0) & (ref_rows >= 0)
             if k == ref or not both.any():
                 continue
+            both[both] = ((rig.scores[rows[both]] >= self.min_score)
+                          & (point_sets[ref].scores[ref_rows[both]] >= self.min_score))
+            if not both.any():
+                continue
             d = rig.positions[rows[both]] - point_sets[ref].positions[ref_rows[both]]
             v = before.velocities[at[both]]
             self._vd[rig.rig_id] = self._vd.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, d))
@@ -128,11 +133,29 @@ class WorldTrackerConfig(TrackerConfig):
     the filter follows its prediction instead of points better than it thinks. Chosen on five
     crisscross pairs (seeds 0 and 6-9, never reported): against the rig default (0.5) the floor 1.0
     raised HOTA on all five (by 0.01-0.07) with IDF1 as high or higher, and lowered the mean 3D
-    error by 0.15-0.4 cm (docs/fusion.md)."""
+    error by 0.15-0.4 cm (docs/fusion.md).
+
+    And a point far off for its own covariance moves its track little (``robust_update_nis``): the
+    gate, widened for the rigs' over-confident covariances, lets in boxes on part of a drone and
+    stereo mismatches, which dragged the tracks (a plain Kalman filter that gates them out estimates
+    the positions better, and leaves the points to start false tracks)."""
 
     adaptive_accel_min_scale: float = Field(
         1.0, gt=0.0, le=1.0, description="smallest factor on accel_std a track's process noise "
         "adapts to (with adaptive_accel_max_scale set); 1.0 in the world tracker, see WorldTrackerConfig")
+    # Chosen on the tuning pairs (seeds 0, 6-9) of 3 / 4 / 5 / 6.25 / 7.81 / 11.34 / 16.27 / none:
+    # the best mean HOTA with either detector (tied with 5 and 6.25 on the classical one), the
+    # lowest mean error with the classical one (within 0.01 cm of 6.25's with the shipped one);
+    # 3 kept a few more identities and cost HOTA and error (docs/fusion.md).
+    robust_update_nis: float | None = Field(
+        7.81, gt=0.0, description="a matched point whose normalised innovation squared is above this "
+        "(7.81: chi-square's 95 % point, 3 dof) updates its track with its covariance times NIS / this; "
+        "None: every point as given (see TrackerConfig)")
+    # The shipped detector's low-score boxes (a part of a drone) sit off it in a way that read, on
+    # rigs sharing one clock, as 10-23 ms late, which was then "corrected" (docs/fusion.md).
+    clock_fit_min_score: float = Field(
+        0.6, ge=0.0, le=1.0, description="the clock offset is fitted on the drones both rigs measured with "
+        "points scored at least this (0.6: high_score's default, the sure detections); 0: every point")
     # The fusion service's report threshold: on recordings with no offset the estimate strayed to
     # 7.5 ms (results/fusion/clock/), and at the swarms' 1-3 m/s 10 ms moves a point 1-3 cm.
     clock_correction_min_s: float | None = Field(
@@ -148,7 +171,7 @@ class WorldTracker:
 
     def __init__(self, config: WorldTrackerConfig | None = None, reference_rig: str | None = None) -> None:
         self.tracker = Tracker3D(config or WorldTrackerConfig())
-        self.clocks = ClockOffsets(reference_rig)
+        self.clocks = ClockOffsets(reference_rig, min_score=self.tracker.config.clock_fit_min_score)
 
     def corrections_s(self) -> dict[str, float]:
         """Rig -> the offset (s) its points are moved by now: the measured offsets that are at

@@ -104,6 +104,12 @@ class TrackerConfig(BaseModel):
     gate_cov_scale: float = Field(4.0, ge=1.0, description="factor on the detections' "
                                   "covariances in the association gate and cost (not in the "
                                   "filter update); 1: as given")
+    # A point the gate lets in (its covariance times gate_cov_scale) may still be far off for its
+    # own covariance: a box on part of a drone, a stereo mismatch. Taken as given it drags the track.
+    robust_update_nis: float | None = Field(
+        None, gt=0.0, description="a matched point whose normalised innovation squared (NIS: y^T S^-1 y "
+        "with its own covariance, 3 dof) is above this updates its track with its covariance times "
+        "NIS / this, so an outlier keeps the track but barely moves it; None: every point as given")
     # Association cost and gate (see association.GateOptions).
     log_det_cost: bool = Field(True, description="add ln|S| to the Mahalanobis cost")
     min_gate_m: float = Field(0.0, ge=0.0, description="pairs this close (m) pass the gate "

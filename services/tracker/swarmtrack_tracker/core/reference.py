@@ -98,7 +98,8 @@ class FilterpyTracker3D:
             if track.det_index >= 0:
                 self._calibrate_coasting(track, positions[track.det_index], covariances[track.det_index])
                 self._adapt_process_noise(track, positions[track.det_index], covariances[track.det_index])
-                track.filter.update(positions[track.det_index], R=covariances[track.det_index])
+                track.filter.update(positions[track.det_index], R=self._update_covariance(
+                    track, positions[track.det_index], covariances[track.det_index]))
                 track.hits += 1
                 track.misses = 0
                 track.last_seen = t
@@ -131,6 +132,15 @@ class FilterpyTracker3D:
             self._next_id += 1
             self._tracks.append(track)
         return self._snapshot(t)
+
+    def _update_covariance(self, track: _Track, position, covariance) -> np.ndarray:
+        """The point's covariance for the update: times NIS / robust_update_nis beyond it."""
+        limit = self.config.robust_update_nis
+        if limit is None:
+            return covariance
+        residual = position - track.filter.x[:3]
+        nis = float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
+        return covariance * max(1.0, nis / limit)
 
     def _calibrate_coasting(self, track: _Track, position, covariance) -> None:
         cfg = self.config

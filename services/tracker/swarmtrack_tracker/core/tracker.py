@@ -56,6 +56,13 @@ MOTION_MODELS = {"constant_velocity": ConstantVelocity, "imm": InteractingMultip
 COAST_CALIBRATION_MIN = 0.5
 
 
+def _fused(measured: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
+    """Each set's (rows, points, covariances) as one measurement per row (``kalman.fuse_measurements``)."""
+    if len(measured) == 1:
+        return measured[0]
+    return kalman.fuse_measurements(*(np.concatenate(m) for m in zip(*measured)))
+
+
 def _quantile(values: np.ndarray, q: float) -> float:
     """np.quantile(values, q) (linear interpolation) of a non-empty (K,) array, by a partial
     sort: np.quantile's own overhead (about 60 us) was a tenth of a 30-track update."""
@@ -268,8 +275,9 @@ class Tracker3D:
         (crossing drones seen by two rigs, docs/fusion.md) for one correction per set. A track
         measured by any set counts as measured. The detections no set matched start tracks as in
         ``update`` (births spaced, the surest first, so two rigs' points of one new drone start one
-        track). The snapshot's ``det_index`` is the first row matched in the sets' concatenation;
-        ``set_det_index`` has each set's row.
+        track). With ``robust_update_nis`` set, each point far off its track for its own
+        covariance is weighted down before the points are fused. The snapshot's ``det_index`` is
+        the first row matched in the sets' concatenation; ``set_det_index`` has each set's row.
 
         ``lags_s`` (S,), optional: set k shows where things were lags_s[k] seconds before t (a rig
         whose clock runs late). The sets of one lag are associated and corrected together against
@@ -350,21 +358,28 @@ class Tracker3D:
         -1 if none) and count its classes; returns (N,) whether each track was measured. A track
         several sets matched takes their information-weighted mean in one update
         (``kalman.fuse_measurements``), the same as one update per set in turn."""
+        robust = self.config.robust_update_nis is not None
         matched = np.zeros(len(self._tracks), dtype=bool)
-        measured = []
+        measured, weighted = [], []
         for (positions, covariances, scores, classes), det_of_track in zip(checked, per_set):
             rows = np.flatnonzero(det_of_track >= 0)
             fed = det_of_track[rows]  # (K,) the detection each measured track takes
             matched[rows] = True
             self._vote(rows, classes[fed], scores[fed])
             measured.append((rows, positions[fed], covariances[fed]))
-        if len(measured) == 1:
-            rows, points, point_covs = measured[0]
-        else:
-            rows, points, point_covs = kalman.fuse_measurements(*(np.concatenate(m) for m in zip(*measured)))
+            if robust:  # each set's point weighted on its own, before they are fused
+                weighted.append((rows, positions[fed], self._robust_covariances(rows, positions[fed], covariances[fed])))
+        rows, points, point_covs = _fused(measured)
         if rows.size:
-            self._correct(rows, points, point_covs)
+            # The adaptive rules read the innovations of the points as given; the update takes them weighted.
+            self._correct(rows, points, point_covs, _fused(weighted)[1:] if robust else None)
         return matched
+
+    def _robust_covariances(self, rows: np.ndarray, positions: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+        """The points' covariances (K, 3, 3) for the update: each times max(1, NIS / robust_update_nis),
+        its NIS against its track ``rows`` (K,) as predicted."""
+        nis = kalman.innovation_statistics(self._tracks.states, self._tracks.state_covs, rows, positions, covariances)[0]
+        return covariances * np.maximum(1.0, nis / self.config.robust_update_nis)[:, None, None]
 
     def _predict(self, dt: float) -> None:
         """Every track to dt seconds later: lost tracks' velocities damped (they halve every
@@ -376,14 +391,17 @@ class Tracker3D:
             self.motion.damp_velocities(self._tracks, lost, 0.5 ** (dt / half_life))
         self.motion.predict(self._tracks, dt, self._process_noise_scales())
 
-    def _correct(self, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray) -> None:
-        """Update the tracks ``rows`` (K,) with their matched points (K, 3), covariances (K, 3, 3)."""
+    def _correct(self, rows: np.ndarray, measured: np.ndarray, measured_covs: np.ndarray, update_with=None) -> None:
+        """Update the tracks ``rows`` (K,) with their matched points (K, 3), covariances (K, 3, 3);
+        ``update_with``: other (points, covariances) for the update itself (the robust weighting's)."""
         tracks = self._tracks
         # The innovations before the update, which both adaptive rules read.
         nis, residuals_sq, innovation_traces = kalman.innovation_statistics(
             tracks.states, tracks.state_covs, rows, measured, measured_covs)
         self._calibrate_coasting(rows, residuals_sq, innovation_traces)
         self._adapt_process_noise(rows, nis)
+        if update_with is not None:
+            measured, measured_covs = update_with
         self.motion.update(tracks, rows, measured, measured_covs)
 
     def _process_noise_scales(self) -> np.ndarray:
