@@ -6,6 +6,7 @@
     python benchmarks/bench_fusion.py score /tmp/tune/*.pkl --fused-only --world '{"adaptive_accel_min_scale": 0.5}'
     python benchmarks/bench_fusion.py score /tmp/fusion/*.pkl --fused-only --late rig1=2   # rig1's clock 80 ms late
     python benchmarks/bench_fusion.py errors /tmp/fusion/*.pkl
+    python benchmarks/bench_fusion.py coverage /tmp/fusion/paper_30_2rigs_onnx.pkl
     python benchmarks/bench_fusion.py cost --rigs 4 --drones 30
 
 ``record`` runs every rig of each scenario through the real pipeline (swarmtrack_eval.multirig,
@@ -16,7 +17,8 @@ the fusion service's core, with --world's overrides of its WorldTrackerConfig, a
 every rig's points, against the drones some rig sees; --fused-only leaves each rig alone out,
 --rig-variant adds each rig alone with other TrackerConfig settings):
 MOTA, IDF1, HOTA, identity switches, mean 3D error, coverage by confirmed tracks. ``errors``
-splits each rig's point error along and across its line of sight (``errors.__doc__``). ``cost``
+splits each rig's point error along and across its line of sight (``errors.__doc__``).
+``coverage`` says why drones lack a confirmed fused track (``coverage.__doc__``). ``cost``
 times the world tracker alone (run it on one core: ``OMP_NUM_THREADS=1 taskset -c 0``): R rigs
 each seeing every one of N drones at 25 Hz.
 The crisscross pair family (fast swarms crossing near the centre, two rigs at 90 degrees) is
@@ -169,6 +171,59 @@ def errors(args: argparse.Namespace) -> None:
                   f"confirmed measured tracks {np.mean(tracked) * 100:5.2f} cm")
 
 
+def coverage(args: argparse.Namespace) -> None:
+    """Why a drone some rig sees has no confirmed fused track in a frame: of those drone-frames
+    (frames 10 on), how many a coasting (lost) track covers and how many nothing does (nearest
+    reported track farther than the scoring gate), how many rigs had a point within 10 cm of the
+    drone, and how far the nearest point of any rig was."""
+    from swarmtrack_eval.evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, truth_in_view
+    from swarmtrack_eval.metrics import match_positions
+    from swarmtrack_eval.multirig import FusedOurs, one_instant, union_truth
+    from swarmtrack_eval.peers import PointsFrame
+    from swarmtrack_fusion.core import WorldTrackerConfig
+    from swarmtrack_tracker.core import TrackStatus
+
+    world = WorldTrackerConfig(**json.loads(args.world))
+    print(f"# bench_fusion coverage: {platform.machine()}, Python {platform.python_version()}, "
+          f"WorldTrackerConfig(**{args.world}); frames {DEFAULT_WARMUP_FRAMES} on, gate {DEFAULT_GATE_M} m")
+    for path in args.recordings:
+        with open(path, "rb") as f:
+            saved = pickle.load(f)
+        recs = saved["recordings"]
+        seqs = sorted(set.intersection(*(set(r.points) & set(r.truth) for r in recs.values())))
+        truth = union_truth({rig: rec.truth for rig, rec in recs.items()})
+        fused = FusedOurs(config=world)
+        total, by_track, rigs_near, nearest = 0, {"lost": 0, "none": 0}, np.zeros(len(recs) + 1, int), []
+        for seq in seqs:
+            frames = one_instant([PointsFrame.from_message(rec.points[seq]) for rec in recs.values()])
+            fused.update_rigs(frames)
+            if seq < seqs[0] + DEFAULT_WARMUP_FRAMES:
+                continue
+            snap = fused.last_snapshot
+            _, drones = truth_in_view(truth[seq])
+            shown = snap.reported
+            matched = dict(match_positions(drones, snap.positions[shown], DEFAULT_GATE_M)[0])
+            status = snap.status[shown]
+            total += len(drones)
+            for j, drone in enumerate(drones):
+                if j in matched and status[matched[j]] == int(TrackStatus.CONFIRMED):
+                    continue
+                by_track["lost" if j in matched else "none"] += 1
+                dists = [np.linalg.norm(fr.positions - drone, axis=1).min() for fr in frames if len(fr.positions)]
+                rigs_near[sum(d < 0.1 for d in dists)] += 1
+                nearest.append(min(dists, default=np.inf))
+        missing = by_track["lost"] + by_track["none"]
+        print(f"\n{saved['scenario']} ({saved['backend']} detector, {len(recs)} rigs): {total} drone-frames, "
+              f"{missing} ({missing / max(total, 1) * 100:.1f} %) without a confirmed track: "
+              f"{by_track['lost']} covered by a coasting track, {by_track['none']} by none")
+        if missing:
+            quartiles = np.percentile(np.array(nearest), [25, 50, 75]) * 100
+            print("  rigs with a point within 10 cm of the drone: "
+                  + ", ".join(f"{k}: {n}" for k, n in enumerate(rigs_near))
+                  + f"; nearest point of any rig: quartiles {quartiles[0]:.0f} / {quartiles[1]:.0f} / "
+                  f"{quartiles[2]:.0f} cm")
+
+
 def cost(args: argparse.Namespace) -> None:
     from swarmtrack_fusion.core import RigPoints, WorldTracker
 
@@ -233,12 +288,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="also each rig alone with these TrackerConfig overrides, as 'ours NAME' (repeatable)")
     p = sub.add_parser("errors")
     p.add_argument("recordings", nargs="+")
+    p = sub.add_parser("coverage")
+    p.add_argument("recordings", nargs="+")
+    p.add_argument("--world", default="{}", help="JSON overrides of the fusion's WorldTrackerConfig")
     p = sub.add_parser("cost")
     p.add_argument("--rigs", type=int, default=4)
     p.add_argument("--drones", type=int, default=30)
     p.add_argument("--frames", type=int, default=250)
     args = parser.parse_args(argv)
-    {"record": record, "score": score, "errors": errors, "cost": cost}[args.command](args)
+    {"record": record, "score": score, "errors": errors, "coverage": coverage, "cost": cost}[args.command](args)
     return 0
 
 

@@ -111,7 +111,7 @@ class FusedOurs:
     def update_rigs(self, frames: list[PointsFrame]) -> TrackedFrame:
         sets = [RigPoints(f"rig{k}", f.t, f.positions, f.covariances, f.scores, np.zeros(len(f.scores), np.int64))
                 for k, f in enumerate(frames)]  # the class does not enter the scores
-        snap = self.world.update(frames[0].t, sets)
+        snap = self.last_snapshot = self.world.update(frames[0].t, sets)
         live = snap.reported & np.isin(snap.status, self._statuses)
         return TrackedFrame(snap.ids[live].astype(np.int64), snap.positions[live])
 

@@ -56,3 +56,27 @@ def test_a_late_rig_is_fused_on_the_reference_clock_and_scored_against_the_same_
     assert result.fused["as sent"].mean_error_m > 2.5 * result.fused["corrected"].mean_error_m, result.fused
     with pytest.raises(ValueError, match="rig7"):
         score_multirig("crossing", recs, {"x": FusedOurs()}, rig_trackers={}, late_frames={"rig7": 1})
+
+
+def test_bench_fusion_coverage_counts_the_drone_frames_every_rig_missed(tmp_path):
+    """Both rigs miss drone 4 on frames 60-64: those five drone-frames are covered only by its
+    coasting track, with no rig's point near it; the rest by confirmed tracks."""
+    import pickle
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rng = np.random.default_rng(1)
+    recs = {"rig0": recording("rig0", 1, 100, rng), "rig1": recording("rig1", 0, 100, rng)}
+    for rec in recs.values():
+        for seq in range(60, 65):
+            rec.points[seq] = rec.points[seq].model_copy(update={"points": rec.points[seq].points[:3]})
+    path = tmp_path / "crossing.pkl"
+    path.write_bytes(pickle.dumps({"scenario": "crossing", "backend": "classical", "recordings": recs}))
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "benchmarks/bench_fusion.py", "coverage", str(path)], cwd=root,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "crossing (classical detector, 2 rigs): 360 drone-frames, 5 (1.4 %) without a confirmed track: " \
+           "5 covered by a coasting track, 0 by none" in done.stdout, done.stdout
+    assert "rigs with a point within 10 cm of the drone: 0: 5, 1: 0, 2: 0" in done.stdout, done.stdout
