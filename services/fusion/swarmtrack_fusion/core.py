@@ -67,9 +67,12 @@ class RigPoints:
 class ClockOffsets:
     """Each rig's clock offset against the reference rig, from drones both see (module docstring).
 
-    A running least-squares fit of d = -v dt, where d is the rig's point minus the reference's and v
-    the drone's velocity, its sums decayed by ``decay`` a frame (about 1 / (1 - decay) frames
-    remembered). Positive: the rig's stamps are late (it says t for what happened at t - dt).
+    A running weighted least-squares fit of d = -v dt, where d is the rig's point minus the
+    reference's, v the drone's velocity and each pair's weight 1 / the variance of d along v (from
+    the two points' covariances), its sums decayed by ``decay`` a frame (about 1 / (1 - decay) frames remembered).
+    Positive: the rig's stamps are late (it says t for what happened at t - dt). Unweighted, the
+    rigs' depth errors (persistent over frames) read as offsets: 10-15 ms on rigs 6 m out sharing
+    one clock (``four_rigs_30``, docs/fusion.md).
     v is the track's velocity before the instant's update: the updated one has taken the same
     points' noise in (a late rig's point, fused as one of the past, pulls the velocity against its
     own error), which biased the fit (0.087 s for 0.08, tests/fusion/test_fusion_core.py).
@@ -79,8 +82,9 @@ class ClockOffsets:
     decay: float = 0.98
     min_hits: int = 10  # measurements before a track's velocity is trusted
     min_score: float = 0.0  # only points both rigs scored at least this are compared
-    _vd: dict[str, float] = field(default_factory=dict)  # sum of v . d
-    _vv: dict[str, float] = field(default_factory=dict)  # sum of v . v
+    _wvd: dict[str, float] = field(default_factory=dict)  # sum of w v . d (w: observe's weight)
+    _wvv: dict[str, float] = field(default_factory=dict)  # sum of w v . v
+    _vv: dict[str, float] = field(default_factory=dict)  # sum of v . v: how much the shared drones moved
     _pairs: dict[str, float] = field(default_factory=dict)  # decayed count of pairs
     _before: TrackSnapshot | None = None  # the last instant's tracks: their velocities are the priors
 
@@ -93,7 +97,8 @@ class ClockOffsets:
         ref = rigs.index(self.reference)
         for rig in self._vv:
             self._vv[rig] *= self.decay
-            self._vd[rig] *= self.decay
+            self._wvv[rig] *= self.decay
+            self._wvd[rig] *= self.decay
             self._pairs[rig] *= self.decay
         # Each track's velocity before this instant (ids ascend in both snapshots); a track born
         # since has none. Young tracks' velocities are still settling: they would read as offsets.
@@ -112,7 +117,16 @@ class ClockOffsets:
                 continue
             d = rig.positions[rows[both]] - point_sets[ref].positions[ref_rows[both]]
             v = before.velocities[at[both]]
-            self._vd[rig.rig_id] = self._vd.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, d))
+            # Each pair weighted by 1 / the variance of d along v: a drone flying along either rig's
+            # line of sight is measured where that rig is least sure, and its errors there persist
+            # over many frames. (The full information matrix instead weighs axes the drone does
+            # not move along, where v is mostly noise, and shrank the fit: 62 ms for 80.)
+            covs = rig.covariances[rows[both]] + point_sets[ref].covariances[ref_rows[both]]
+            speed_sq = np.einsum("ki,ki->k", v, v)
+            along_var = np.einsum("ki,kij,kj->k", v, covs, v) / np.maximum(speed_sq, 1e-12)
+            w = 1.0 / along_var
+            self._wvd[rig.rig_id] = self._wvd.get(rig.rig_id, 0.0) + float(np.sum(w * np.einsum("ki,ki->k", v, d)))
+            self._wvv[rig.rig_id] = self._wvv.get(rig.rig_id, 0.0) + float(np.sum(w * speed_sq))
             self._vv[rig.rig_id] = self._vv.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, v))
             self._pairs[rig.rig_id] = self._pairs.get(rig.rig_id, 0.0) + float(both.sum())
 
@@ -120,7 +134,7 @@ class ClockOffsets:
         """Rig -> estimated offset (s) against the reference, for rigs whose shared drones have
         moved enough to tell: sum of |v|^2 over the pairs >= min_motion ((m/s)^2; 100: a hundred
         pairs at 1 m/s, where centimetre points give an offset to a few ms)."""
-        return {rig: -self._vd[rig] / vv for rig, vv in sorted(self._vv.items()) if vv >= min_motion}
+        return {rig: -self._wvd[rig] / self._wvv[rig] for rig, vv in sorted(self._vv.items()) if vv >= min_motion}
 
 
 class WorldTrackerConfig(TrackerConfig):
@@ -145,14 +159,15 @@ class WorldTrackerConfig(TrackerConfig):
         "adapts to (with adaptive_accel_max_scale set); 1.0 in the world tracker, see WorldTrackerConfig")
     # Chosen on the tuning pairs (seeds 0, 6-9) of 3 / 4 / 5 / 6.25 / 7.81 / 11.34 / 16.27 / none:
     # the best mean HOTA with either detector (tied with 5 and 6.25 on the classical one), the
-    # lowest mean error with the classical one (within 0.01 cm of 6.25's with the shipped one);
+    # lowest mean error with either (tied with 6.25, and with 5 on the shipped one);
     # 3 kept a few more identities and cost HOTA and error (docs/fusion.md).
     robust_update_nis: float | None = Field(
         7.81, gt=0.0, description="a matched point whose normalised innovation squared is above this "
         "(7.81: chi-square's 95 % point, 3 dof) updates its track with its covariance times NIS / this; "
         "None: every point as given (see TrackerConfig)")
     # The shipped detector's low-score boxes (a part of a drone) sit off it in a way that read, on
-    # rigs sharing one clock, as 10-23 ms late, which was then "corrected" (docs/fusion.md).
+    # rigs sharing one clock, as 10-23 ms late to the unweighted fit, which was then "corrected"
+    # (docs/fusion.md).
     clock_fit_min_score: float = Field(
         0.6, ge=0.0, le=1.0, description="the clock offset is fitted on the drones both rigs measured with "
         "points scored at least this (0.6: high_score's default, the sure detections); 0: every point")
