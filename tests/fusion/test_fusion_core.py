@@ -129,6 +129,38 @@ def test_low_score_points_do_not_read_as_a_clock_offset():
     assert estimates["every point"] - estimates["sure points"] > 0.008, estimates
 
 
+def straight_flyers(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Six drones at 1 m/s, 0.6 m apart: three along x (rig1's line of sight), three along z
+    (across both rigs' lines of sight). Returns positions and velocities (6, 3)."""
+    velocities = np.array([[1.0, 0, 0]] * 3 + [[0, 0, 1.0]] * 3)
+    starts = np.array([[0.0, 0.6 * k, 0.0] for k in range(3)] + [[2.0, 0.6 * k, 0.0] for k in range(3)])
+    return starts + velocities * t, velocities
+
+
+def test_errors_along_a_rigs_line_of_sight_do_not_read_as_a_clock_offset():
+    """rig1's points of the drones flying along its line of sight lag 3 cm behind them (an error
+    where it is least sure, the same frame after frame); the drones flying across both lines of
+    sight it measures well. The fit weighs each drone by how precisely the two rigs' difference is
+    known along its motion, so the offset stays near zero; an offset that moves every point
+    (rig1 30 ms late) is still measured."""
+    estimates = {}
+    for name in ("lagging depth", "30 ms late"):
+        rng = np.random.default_rng(6)
+        world = WorldTracker(reference_rig="rig0")
+        for k in range(300):
+            t = k / 25
+            truth, velocities = straight_flyers(t)
+            if name == "lagging depth":
+                seen_by_rig1 = truth - 0.03 * velocities * (velocities[:, :1] > 0)  # the x-flyers only
+            else:
+                seen_by_rig1 = straight_flyers(t - 0.03)[0]
+            world.update(t, [observe("rig0", 1, truth, t, rng), observe("rig1", 0, seen_by_rig1, t, rng)])
+        estimates[name] = world.clocks.offsets_s()["rig1"]
+    # Unweighted (the fit before), the lag alone read 16.8 ms: half the drones, 3 cm at 1 m/s.
+    assert abs(estimates["lagging depth"]) < 0.004, estimates
+    assert abs(estimates["30 ms late"] - 0.03) < 0.006, estimates
+
+
 def test_a_late_rig_is_fused_on_the_reference_clock_once_its_offset_is_measured():
     """rig1 shows each instant what happened 80 ms before (8 cm at the swarm's 1 m/s, along
     rig0's precise axes): fused as sent, the tracks are pulled back along the drones' paths;
