@@ -18,13 +18,13 @@ rig merged from two drones pairs with the wrong point of the other): docs/fusion
 
 ``ClockOffsets``: where one track took a sure point (``clock_fit_min_score``) of the reference rig
 and one of another rig, their difference against the track's velocity estimates that rig's clock
-offset (a rig whose stamps run late by dt reports where the drone was dt earlier: d = -v dt). Once a rig's offset is known
-(``WorldTrackerConfig.clock_correction_min_s``), its points are moved onto the reference's clock
-before they are fused: they are taken as measurements of where the drones were dt before the
-instant (``Tracker3D.update_sets``' lags: the update with H = [I, -dt I]). Moving each point
-forward by dt times its track's velocity instead was tried first and is unstable: the velocity
-then feeds its own measurement. The offset goes on being measured on the points as the rig sent
-them, so the correction does not feed its own estimate.
+offset (a rig whose stamps run late by dt reports where the drone was dt earlier: d = -v dt).
+Once a rig's offset is known (``WorldTrackerConfig.clock_correction_min_s``), its points are
+moved onto the reference's clock before they are fused: they are taken as measurements of where
+the drones were dt before the instant (``Tracker3D.update_sets``' lags: the update with
+H = [I, -dt I]). Moving each point forward by dt times its track's velocity instead was tried
+first and is unstable: the velocity then feeds its own measurement. The offset goes on being
+measured on the points as the rig sent them, so the correction does not feed its own estimate.
 """
 
 from __future__ import annotations
@@ -69,10 +69,10 @@ class ClockOffsets:
 
     A running weighted least-squares fit of d = -v dt, where d is the rig's point minus the
     reference's, v the drone's velocity and each pair's weight 1 / the variance of d along v (from
-    the two points' covariances), its sums decayed by ``decay`` a frame (about 1 / (1 - decay) frames remembered).
-    Positive: the rig's stamps are late (it says t for what happened at t - dt). Unweighted, the
-    rigs' depth errors (persistent over frames) read as offsets: 10-15 ms on rigs 6 m out sharing
-    one clock (``four_rigs_30``, docs/fusion.md).
+    the two points' covariances), its sums decayed by ``decay`` a frame (about 1 / (1 - decay)
+    frames remembered). Positive: the rig's stamps are late (it says t for what happened at
+    t - dt). Unweighted, the rigs' depth errors (persistent over frames) read as offsets: 10-15 ms
+    on rigs 6 m out sharing one clock (``four_rigs_30``, docs/fusion.md).
     v is the track's velocity before the instant's update: the updated one has taken the same
     points' noise in (a late rig's point, fused as one of the past, pulls the velocity against its
     own error), which biased the fit (0.087 s for 0.08, tests/fusion/test_fusion_core.py).
