@@ -178,7 +178,7 @@ def coverage(args: argparse.Namespace) -> None:
     drone, and how far the nearest point of any rig was."""
     from swarmtrack_eval.evaluate import DEFAULT_GATE_M, DEFAULT_WARMUP_FRAMES, truth_in_view
     from swarmtrack_eval.metrics import match_positions
-    from swarmtrack_eval.multirig import FusedOurs, one_instant, union_truth
+    from swarmtrack_eval.multirig import FusedOurs, common_seqs, one_instant, union_truth
     from swarmtrack_eval.peers import PointsFrame
     from swarmtrack_fusion.core import WorldTrackerConfig
     from swarmtrack_tracker.core import TrackStatus
@@ -190,7 +190,7 @@ def coverage(args: argparse.Namespace) -> None:
         with open(path, "rb") as f:
             saved = pickle.load(f)
         recs = saved["recordings"]
-        seqs = sorted(set.intersection(*(set(r.points) & set(r.truth) for r in recs.values())))
+        seqs = common_seqs(recs)
         truth = union_truth({rig: rec.truth for rig, rec in recs.items()})
         fused = FusedOurs(config=world)
         total, by_track, rigs_near, nearest = 0, {"lost": 0, "none": 0}, np.zeros(len(recs) + 1, int), []

@@ -106,6 +106,7 @@ class FusedOurs:
     def __init__(self, statuses: tuple[str, ...] = ("confirmed", "lost"), **world) -> None:
         world.setdefault("reference_rig", "rig0")  # the service's: the first rig of its list
         self.world = WorldTracker(**world)
+        self.last_snapshot = None  # the WorldTracker's snapshot of the last update_rigs
         self._statuses = np.array([int(TrackStatus[s.upper()]) for s in statuses])
 
     def update_rigs(self, frames: list[PointsFrame]) -> TrackedFrame:
@@ -143,15 +144,15 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
     late_frames = late_frames or {}
     if unknown := set(late_frames) - set(recordings):
         raise ValueError(f"late_frames names rigs that are not recorded: {sorted(unknown)}")
-    common = set.intersection(*(set(r.points) & set(r.truth) for r in recordings.values()))
-    seqs = sorted(s for s in common if s >= min(common, default=0) + warmup_frames)
+    common = common_seqs(recordings)
+    seqs = [s for s in common if s >= min(common, default=0) + warmup_frames]
     if not seqs:
         raise ValueError(f"{scenario}: no frame that every rig recorded")
     truth = union_truth({rig: rec.truth for rig, rec in recordings.items()})
     fused = {}
     for name, tracker in (fused_trackers or {"ours-fused": FusedOurs()}).items():
         outputs, times = {}, []
-        for seq in sorted(common):
+        for seq in common:
             frames = one_instant([_late_frame(rec, seq, late_frames.get(rig, 0)) for rig, rec in recordings.items()])
             started = time.perf_counter()
             outputs[seq] = tracker.update_rigs(frames)
@@ -164,13 +165,18 @@ def score_multirig(scenario: str, recordings: dict[str, Recording], fused_tracke
                                               {s: tracks_frame(m) for s, m in rec.tracks.items()}, seqs, gate_m)}
         for name, make in ({"ours": OursTracker} if rig_trackers is None else rig_trackers).items():
             tracker, outputs, times = make(), {}, []
-            for seq in sorted(common):
+            for seq in common:
                 started = time.perf_counter()
                 outputs[seq] = tracker.update(PointsFrame.from_message(rec.points[seq]))
                 times.append((time.perf_counter() - started) * 1e3)
             scores[name] = _timed(score_outputs(name, rec.truth, outputs, seqs, gate_m), times)
         per_rig[rig] = scores
     return MultiRigScore(scenario, tuple(recordings), len(seqs), fused, per_rig)
+
+
+def common_seqs(recordings: dict[str, Recording]) -> list[int]:
+    """The frames every recording has both points and truth of, in order."""
+    return sorted(set.intersection(*(set(r.points) & set(r.truth) for r in recordings.values())))
 
 
 def _late_frame(recording: Recording, seq: int, late: int) -> PointsFrame:

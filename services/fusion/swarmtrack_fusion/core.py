@@ -82,10 +82,9 @@ class ClockOffsets:
     decay: float = 0.98
     min_hits: int = 10  # measurements before a track's velocity is trusted
     min_score: float = 0.0  # only points both rigs scored at least this are compared
-    _wvd: dict[str, float] = field(default_factory=dict)  # sum of w v . d (w: observe's weight)
-    _wvv: dict[str, float] = field(default_factory=dict)  # sum of w v . v
-    _vv: dict[str, float] = field(default_factory=dict)  # sum of v . v: how much the shared drones moved
-    _pairs: dict[str, float] = field(default_factory=dict)  # decayed count of pairs
+    # Per rig, the decayed sums of w v . d, w v . v (w: observe's weight) and v . v (how much the
+    # shared drones moved).
+    _sums: dict[str, np.ndarray] = field(default_factory=dict)
     _before: TrackSnapshot | None = None  # the last instant's tracks: their velocities are the priors
 
     def observe(self, point_sets: list[RigPoints], snapshot: TrackSnapshot) -> None:
@@ -95,11 +94,8 @@ class ClockOffsets:
         if self.reference is None or self.reference not in rigs or before is None or not len(before):
             return
         ref = rigs.index(self.reference)
-        for rig in self._vv:
-            self._vv[rig] *= self.decay
-            self._wvv[rig] *= self.decay
-            self._wvd[rig] *= self.decay
-            self._pairs[rig] *= self.decay
+        for sums in self._sums.values():
+            sums *= self.decay
         # Each track's velocity before this instant (ids ascend in both snapshots); a track born
         # since has none. Young tracks' velocities are still settling: they would read as offsets.
         at = np.minimum(np.searchsorted(before.ids, snapshot.ids), len(before) - 1)
@@ -123,18 +119,17 @@ class ClockOffsets:
             # not move along, where v is mostly noise, and shrank the fit: 62 ms for 80.)
             covs = rig.covariances[rows[both]] + point_sets[ref].covariances[ref_rows[both]]
             speed_sq = np.einsum("ki,ki->k", v, v)
-            along_var = np.einsum("ki,kij,kj->k", v, covs, v) / np.maximum(speed_sq, 1e-12)
-            w = 1.0 / along_var
-            self._wvd[rig.rig_id] = self._wvd.get(rig.rig_id, 0.0) + float(np.sum(w * np.einsum("ki,ki->k", v, d)))
-            self._wvv[rig.rig_id] = self._wvv.get(rig.rig_id, 0.0) + float(np.sum(w * speed_sq))
-            self._vv[rig.rig_id] = self._vv.get(rig.rig_id, 0.0) + float(np.einsum("ki,ki->", v, v))
-            self._pairs[rig.rig_id] = self._pairs.get(rig.rig_id, 0.0) + float(both.sum())
+            spread = np.einsum("ki,kij,kj->k", v, covs, v)  # |v|^2 times the variance of d along v
+            # w = |v|^2 / spread = 1 / that variance; a drone at rest tells nothing (w = 0).
+            w = np.divide(speed_sq, spread, out=np.zeros_like(spread), where=spread > 0)
+            added = [np.sum(w * np.einsum("ki,ki->k", v, d)), np.sum(w * speed_sq), np.sum(speed_sq)]
+            self._sums[rig.rig_id] = self._sums.get(rig.rig_id, np.zeros(3)) + added
 
     def offsets_s(self, min_motion: float = 100.0) -> dict[str, float]:
         """Rig -> estimated offset (s) against the reference, for rigs whose shared drones have
         moved enough to tell: sum of |v|^2 over the pairs >= min_motion ((m/s)^2; 100: a hundred
         pairs at 1 m/s, where centimetre points give an offset to a few ms)."""
-        return {rig: -self._wvd[rig] / self._wvv[rig] for rig, vv in sorted(self._vv.items()) if vv >= min_motion}
+        return {rig: -wvd / wvv for rig, (wvd, wvv, vv) in sorted(self._sums.items()) if vv >= min_motion}
 
 
 class WorldTrackerConfig(TrackerConfig):

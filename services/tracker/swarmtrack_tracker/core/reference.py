@@ -138,9 +138,7 @@ class FilterpyTracker3D:
         limit = self.config.robust_update_nis
         if limit is None:
             return covariance
-        residual = position - track.filter.x[:3]
-        nis = float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
-        return covariance * max(1.0, nis / limit)
+        return covariance * max(1.0, _nis(track, position, covariance) / limit)
 
     def _calibrate_coasting(self, track: _Track, position, covariance) -> None:
         cfg = self.config
@@ -155,9 +153,7 @@ class FilterpyTracker3D:
         limit = self.config.adaptive_accel_max_scale
         if limit is None or limit == 1.0:
             return
-        residual = position - track.filter.x[:3]
-        nis = float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
-        track.nis = (1.0 - NIS_SMOOTHING) * track.nis + NIS_SMOOTHING * nis
+        track.nis = (1.0 - NIS_SMOOTHING) * track.nis + NIS_SMOOTHING * _nis(track, position, covariance)
         track.accel_scale = float(np.clip(track.accel_scale * (track.nis / 3.0) ** NIS_GAIN,
                                           self.config.adaptive_accel_min_scale, limit))
 
@@ -219,3 +215,9 @@ class FilterpyTracker3D:
         if cfg.report_lost_frames is not None and track.misses > cfg.report_lost_frames:
             return False
         return cfg.report_lost_max_std_m is None or self._radius(track) <= cfg.report_lost_max_std_m
+
+
+def _nis(track: _Track, position, covariance) -> float:
+    """The point's normalised innovation squared against the track's prediction."""
+    residual = position - track.filter.x[:3]
+    return float(residual @ np.linalg.solve(track.filter.P[:3, :3] + covariance, residual))
