@@ -1,6 +1,6 @@
 """Simulator speed: milliseconds per rendered stereo pair (800x800, with truth), on one core.
 
-Usage: .venv/bin/python benchmarks/bench_sim.py [--frames 200] [--threads 1]
+Usage: .venv/bin/python benchmarks/bench_sim.py [--frames 200] [--threads 1] [--scenarios hd_30 swarm_60]
 
 Targets (camera service at 25 fps on one core with room to spare): <= 15 ms per pair for 10
 drones and <= 25 ms for 30. Runs the shipped scenarios plus the 30-drone case on every background.
@@ -54,14 +54,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1, help="OpenCV threads")
+    parser.add_argument("--scenarios", nargs="+", metavar="NAME",
+                        help="bundled scenarios to run (default: all, and paper_30 on every background)")
     args = parser.parse_args()
     cv2.setNumThreads(args.threads)
 
-    cases = [(path.stem, load_scenario(path)) for path in sorted(SCENARIOS.glob("*.yaml"))]
-    paper_30 = load_scenario(SCENARIOS / "paper_30.yaml")
-    for background in ("sky", "ground", "buildings"):
-        cases.append((f"paper_30/{background}", paper_30.model_copy(
-            update={"background": paper_30.background.model_copy(update={"type": background})})))
+    if args.scenarios:
+        cases = [(name, load_scenario(name)) for name in args.scenarios]
+    else:
+        cases = [(path.stem, load_scenario(path)) for path in sorted(SCENARIOS.glob("*.yaml"))]
+        paper_30 = load_scenario(SCENARIOS / "paper_30.yaml")
+        for background in ("sky", "ground", "buildings"):
+            cases.append((f"paper_30/{background}", paper_30.model_copy(
+                update={"background": paper_30.background.model_copy(update={"type": background})})))
 
     print(f"cv2 threads={args.threads}, {args.frames} frames after {WARMUP} warm-up, ms per stereo pair")
     header = f"{'scenario':<28}{'drones':>7}{'init s':>8}{'mean':>8}{'p50':>8}{'p95':>8}{'cpu':>8}{'vis<0.5':>9}"

@@ -76,13 +76,13 @@ class DroneRenderer:
         self._labels = [np.zeros((rig.height, rig.width), np.uint8) for _ in range(2)]
         self._cameras = camera_centres(rig)
 
-    def _face_colours(self, normals_world: np.ndarray) -> list:
-        """Lambert-shaded opaque BGRA colours, nested lists (N, F, 4) for cv2."""
+    def _face_colours(self, normals_world: np.ndarray) -> np.ndarray:
+        """Lambert-shaded opaque BGRA colours (N, F, 4)."""
         lambert = normals_world @ SUN_DIRECTION  # (N, F)
         lambert = np.where(self.model.quad_two_sided, np.abs(lambert), np.clip(lambert, 0.0, None))
         bgr = np.clip(self._face_base_bgr * (AMBIENT + DIFFUSE * lambert)[..., None], 0, 255)
         bgra = np.concatenate([np.round(bgr), np.full(bgr.shape[:2] + (1,), 255.0)], axis=2)
-        return bgra.tolist()
+        return bgra
 
     def render(self, images: tuple[np.ndarray, np.ndarray], positions: np.ndarray, rotations: np.ndarray):
         """Draw into (left, right) uint8 images in place.
@@ -107,7 +107,9 @@ class DroneRenderer:
 
     def _render_view(self, image, label, uv, depth, camera, positions, normals, face_centres, part_centres, colours):
         model, rig, n = self.model, self.rig, len(positions)
-        low, high = uv.min(axis=1), uv.max(axis=1)  # (N, 2)
+        # Per coordinate: numpy reduces a trailing axis of 2 an order of magnitude slower.
+        low = np.stack([uv[:, :, 0].min(axis=1), uv[:, :, 1].min(axis=1)], axis=1)  # (N, 2)
+        high = np.stack([uv[:, :, 0].max(axis=1), uv[:, :, 1].max(axis=1)], axis=1)
         boxes = np.concatenate([low, high], axis=1)
         boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], -0.5, rig.width - 0.5)
         boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], -0.5, rig.height - 0.5)
@@ -121,24 +123,42 @@ class DroneRenderer:
         face_order = np.argsort(-face_key, axis=1, kind="stable")
         front_in_order = np.take_along_axis(front, face_order, axis=1)
 
+        # The drones to draw, far first (painter's algorithm), and everything the drawing loop
+        # reads for all of them at once: beside OpenCV's drawing, Python's per-drone work is most
+        # of what the loop costs. Each patch has a pixel of margin for anti-aliasing; a drone's
+        # vertices are in fixed point relative to its patch.
+        order = np.argsort(-np.linalg.norm(positions - camera, axis=1))
+        drawn = order[in_view[order]]  # (D,)
+        origins = np.floor(low[drawn]).astype(np.int64) - 1  # (D, 2)
+        ends = np.ceil(high[drawn]).astype(np.int64) + 2
+        points = np.round((uv[drawn] - origins[:, None, :]) * (1 << SUBPIXEL_SHIFT)).astype(np.int32)  # (D, V, 2)
+        # Every drawn drone's front faces in their order, one drone after the other; contiguous,
+        # as cv2 wants them (fancy indexing may lay the result's axes out otherwise).
+        drawn_front = front_in_order[drawn]  # (D, F)
+        faces_per_drone = drawn_front.sum(axis=1)
+        faces = face_order[drawn][drawn_front]
+        face_drone = np.repeat(np.arange(len(drawn)), faces_per_drone)
+        face_points = np.ascontiguousarray(points[face_drone[:, None], model.quads[faces]])  # (faces, 4, 2)
+        face_colours = colours[drawn[face_drone], faces].tolist()
+        bounds = np.concatenate([[0], np.cumsum(faces_per_drone)]).tolist()
+        disc_points = np.ascontiguousarray(points[:, model.discs])  # (D, discs, segments, 2)
+        origins, ends = origins.tolist(), ends.tolist()
+
+        fill, line_aa = cv2.fillConvexPoly, cv2.LINE_AA
         label.fill(0)
         area = np.zeros(n)
         regions = {}
-        for i in np.argsort(-np.linalg.norm(positions - camera, axis=1)):
-            if not in_view[i]:
-                continue
-            x0, y0 = int(np.floor(low[i, 0])) - 1, int(np.floor(low[i, 1])) - 1
-            x1, y1 = int(np.ceil(high[i, 0])) + 2, int(np.ceil(high[i, 1])) + 2
+        for k, i in enumerate(drawn.tolist()):
+            (x0, y0), (x1, y1) = origins[k], ends[k]
             patch = np.zeros((y1 - y0, x1 - x0, 4), np.uint8)
-            points = np.round((uv[i] - (x0, y0)) * (1 << SUBPIXEL_SHIFT)).astype(np.int32)  # (V, 2)
             # Translucent rotors first: solid parts then cover them whichever side they are on.
             if self._draw_rotors:
-                for disc in model.discs:
-                    cv2.fillConvexPoly(patch, points[disc], self._rotor_bgra[i], cv2.LINE_AA, SUBPIXEL_SHIFT)
-            quad_points = points[model.quads]  # (F, 4, 2)
-            drone_colours = colours[i]
-            for face in face_order[i][front_in_order[i]].tolist():
-                cv2.fillConvexPoly(patch, quad_points[face], drone_colours[face], cv2.LINE_AA, SUBPIXEL_SHIFT)
+                rotor_bgra = self._rotor_bgra[i]
+                for disc in disc_points[k]:
+                    fill(patch, disc, rotor_bgra, line_aa, SUBPIXEL_SHIFT)
+            first, last = bounds[k], bounds[k + 1]
+            for quad, colour in zip(face_points[first:last], face_colours[first:last]):
+                fill(patch, quad, colour, line_aa, SUBPIXEL_SHIFT)
             silhouette = patch[:, :, 3] >= SILHOUETTE_ALPHA
             area[i] = np.count_nonzero(silhouette)
             ix0, iy0, ix1, iy1 = max(x0, 0), max(y0, 0), min(x1, rig.width), min(y1, rig.height)
