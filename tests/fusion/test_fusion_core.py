@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from swarmtrack_fusion.core import RigPoints, WorldTracker, WorldTrackerConfig
+from swarmtrack_tracker.core import Tracker3D, TrackerConfig
 
 DEPTH_SIGMA, LATERAL_SIGMA = 0.05, 0.005  # m: a rig at ~3 m is 10x less sure along its line of sight
 
@@ -188,3 +189,24 @@ def test_a_late_rig_is_fused_on_the_reference_clock_once_its_offset_is_measured(
     assert errors["late, corrected"] < 2.5 * errors["no offset"], errors
     assert errors["late, as sent"] > 3.0 * errors["late, corrected"], errors
 
+
+
+def test_the_world_gate_keeps_a_far_point_on_its_track_where_a_rigs_gate_starts_another():
+    """A point 11 cm off a 1 cm-confident track: outside a rig's gate (16.27), so it starts a
+    second track beside the first, which coasts; inside the world tracker's (30), so the one track
+    takes it, and the robust update moves it well under halfway there."""
+    cov = (np.eye(3) * 1e-4)[None]
+
+    def after_far_point(config):
+        tracker, rng = Tracker3D(config), np.random.default_rng(11)
+        for k in range(30):
+            t = k / 25
+            tracker.update(t, np.array([[t, 0.0, 3.0]]) + rng.normal(0, 0.01, (1, 3)), cov, np.array([0.9]))
+        t = 30 / 25
+        return tracker.update_sets(t, [(np.array([[t, 0.11, 3.0]]), cov, np.array([0.9]), None)])
+
+    narrow = after_far_point(WorldTrackerConfig(gate=TrackerConfig().gate))
+    assert narrow.ids.tolist() == [1, 2] and narrow.det_index.tolist() == [-1, 0]
+    wide = after_far_point(WorldTrackerConfig())
+    assert wide.ids.tolist() == [1] and wide.det_index.tolist() == [0]
+    assert abs(wide.positions[0, 1]) < 0.05, wide.positions[0]

@@ -187,13 +187,15 @@ def test_settings_refuse_a_world_id_among_the_rigs():
         build_settings(FusionSettings, {}, rigs=["rig0", "world"])
 
 
-def test_the_world_trackers_process_noise_floor_survives_other_tracker_settings():
-    """The world tracker keeps accel_std as its floor (WorldTrackerConfig) however its other
-    fields are set: from the environment, from keywords, or not at all."""
+def test_the_world_trackers_floor_and_gate_survive_other_tracker_settings():
+    """The world tracker keeps accel_std as its floor and its wider gate (WorldTrackerConfig)
+    however its other fields are set: from the environment, from keywords, or not at all."""
     from swarmtrack_fusion.core import WorldTracker
 
     assert WorldTracker().tracker.config.adaptive_accel_min_scale == 1.0  # the evaluation's default too
     assert build_settings(FusionSettings, {}).tracker.adaptive_accel_min_scale == 1.0
+    # And its wider gate (a rig's is 16.27): the service builds what the evaluation measured.
+    assert WorldTracker().tracker.config.gate == build_settings(FusionSettings, {}).tracker.gate == 30.0
     from_env = build_settings(FusionSettings, {"SWARMTRACK_FUSION_TRACKER__GATE": "20.0"})
     assert from_env.tracker.gate == 20.0 and from_env.tracker.adaptive_accel_min_scale == 1.0
     assert build_settings(FusionSettings, {}, tracker={"max_lost_frames": 30}).tracker.adaptive_accel_min_scale == 1.0

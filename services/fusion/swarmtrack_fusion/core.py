@@ -147,11 +147,19 @@ class WorldTrackerConfig(TrackerConfig):
     And a point far off for its own covariance moves its track little (``robust_update_nis``): the
     gate, widened for the rigs' over-confident covariances, lets in boxes on part of a drone and
     stereo mismatches, which dragged the tracks (a plain Kalman filter that gates them out estimates
-    the positions better, and leaves the points to start false tracks)."""
+    the positions better, and leaves the points to start false tracks). So the world tracker's gate
+    can be wider than a rig's: a far point continues its track instead of starting a new one."""
 
     adaptive_accel_min_scale: float = Field(
         1.0, gt=0.0, le=1.0, description="smallest factor on accel_std a track's process noise "
         "adapts to (with adaptive_accel_max_scale set); 1.0 in the world tracker, see WorldTrackerConfig")
+    # Chosen on eleven crossing pairs no table reports (seeds 0, 6-9, and 18, 20, 21, 26, 31, 34,
+    # where one rig alone gives IDF1 0.54-0.79) among 16.27 / 20 / 25 / 30 / 35 / 50: the best mean
+    # HOTA with the classical detector (tied with 25), within 0.001 of the best (35) with the shipped
+    # one. A point off its track beyond 16.27 had started a new track beside it; with the robust
+    # update it now continues the track and moves it little (docs/fusion.md).
+    gate: float = Field(30.0, gt=0.0, description="chi-square gate on d^2, 3 dof, with the covariances "
+                        "times gate_cov_scale (30 in the world tracker, see WorldTrackerConfig; 16.27 = 99.9%)")
     # Chosen on the tuning pairs (seeds 0, 6-9) of 3 / 4 / 5 / 6.25 / 7.81 / 11.34 / 16.27 / none:
     # the best mean HOTA with either detector (tied with 5 and 6.25 on the classical one), the
     # lowest mean error with either (tied with 6.25, and with 5 on the shipped one);
