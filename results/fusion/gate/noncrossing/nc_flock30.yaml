@@ -1,0 +1,37 @@
+background:
+  cloud_cover: 0.45
+  type: clouds
+camera:
+  azimuth_deg: 0
+  baseline_m: 0.12
+  distance_m: 3.0
+  elevation_deg: 0
+  fx: 600
+  fy: 600
+  height: 800
+  width: 800
+drone:
+  size_m: 0.3
+duration_s: 30
+fps: 25
+motion:
+  type: flocking
+  speed_mps: 0.6
+  min_speed_mps: 0.3
+  max_speed_mps: 1.0
+n_drones: 30
+name: nc_flock30
+noise:
+  sigma: 2.0
+rigs:
+- rig_id: rig0
+  azimuth_deg: 20
+- rig_id: rig1
+  azimuth_deg: 110
+seed: 201
+volume:
+  centre:
+  - 0.0
+  - 0.0
+  - 0.0
+  size_m: 2.0
