@@ -294,8 +294,8 @@ def main() -> None:
     print(f"\nCPU cores each process kept busy (CPU seconds over wall seconds, first tracks to the last; "
           f"{os.cpu_count()} cores):\n")
     names = sorted({name for row in rows for key in ("cpu_cores_flat_out", "cpu_cores_at_25") for name in row[key]})
-    header = ("scenario" if args.scenarios else "drones", "camera pace", *names, "total")
-    print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    cores_header = ("scenario" if args.scenarios else "drones", "camera pace", *names, "total")
+    print("| " + " | ".join(cores_header) + " |\n|" + "---|" * len(cores_header))
     for row in rows:
         for label, key in (("flat out", "cpu_cores_flat_out"), ("at 25", "cpu_cores_at_25")):
             cores = row[key]
