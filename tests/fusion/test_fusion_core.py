@@ -190,11 +190,10 @@ def test_a_late_rig_is_fused_on_the_reference_clock_once_its_offset_is_measured(
     assert errors["late, as sent"] > 3.0 * errors["late, corrected"], errors
 
 
-
 def test_the_world_gate_keeps_a_far_point_on_its_track_where_a_rigs_gate_starts_another():
     """A point 11 cm off a 1 cm-confident track: outside a rig's gate (16.27), so it starts a
     second track beside the first, which coasts; inside the world tracker's (30), so the one track
-    takes it, and the robust update moves it well under halfway there."""
+    takes it, and the robust update moves it less than halfway there."""
     cov = (np.eye(3) * 1e-4)[None]
 
     def after_far_point(config):
