@@ -75,6 +75,12 @@ def _mean_row(label: str, scores: list) -> str:
             f"  fp/f {mean([s.false_tracks_per_frame for s in scores]):5.2f}")
 
 
+def _saved(path: str) -> dict:
+    """A recording ``record`` wrote: its scenario, backend and each rig's Recording."""
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
 def score(args: argparse.Namespace) -> None:
     from swarmtrack_eval.multirig import FusedOurs, score_multirig
     from swarmtrack_eval.peers import OursTracker
@@ -89,8 +95,7 @@ def score(args: argparse.Namespace) -> None:
           + "".join(f"; {rig}'s points {n} frames late in the fused view" for rig, n in args.late))
     rows: dict[str, list] = {}  # row label -> its scores, one per recording (or rig)
     for path in args.recordings:
-        with open(path, "rb") as f:
-            saved = pickle.load(f)
+        saved = _saved(path)
         recs = saved["recordings"]
         first = next(iter(recs.values()))
         drones = len(next(iter(first.truth.values())).drones)
@@ -143,8 +148,7 @@ def errors(args: argparse.Namespace) -> None:
     print(f"# bench_fusion errors: {platform.machine()}, Python {platform.python_version()}; points within 0.3 m "
           "of a drone, frames 10 on; our tracker's default TrackerConfig")
     for path in args.recordings:
-        with open(path, "rb") as f:
-            saved = pickle.load(f)
+        saved = _saved(path)
         print(f"\n{saved['scenario']} ({saved['backend']} detector)")
         for rig, rec in saved["recordings"].items():
             tracker = Tracker3D()
@@ -187,8 +191,7 @@ def coverage(args: argparse.Namespace) -> None:
     print(f"# bench_fusion coverage: {platform.machine()}, Python {platform.python_version()}, "
           f"WorldTrackerConfig(**{args.world}); frames {DEFAULT_WARMUP_FRAMES} on, gate {DEFAULT_GATE_M} m")
     for path in args.recordings:
-        with open(path, "rb") as f:
-            saved = pickle.load(f)
+        saved = _saved(path)
         recs = saved["recordings"]
         seqs = common_seqs(recs)
         truth = union_truth({rig: rec.truth for rig, rec in recs.items()})
